@@ -1,0 +1,32 @@
+#!/usr/bin/env bash
+# Installs everything vvcast and its tests need on a fresh Debian 12 machine (run as root for the apt step):
+# Mesa EGL/OSMesa, Debian's Chromium, iproute2 (network namespaces), a Python venv with the project, the web
+# client's npm packages (pinned in client_web/package-lock.json), and the demo assets.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+APT_PACKAGES=(libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 libosmesa6 chromium iproute2 ffmpeg)
+missing=()
+for p in "${APT_PACKAGES[@]}"; do dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p"); done
+if [ ${#missing[@]} -gt 0 ]; then
+  if [ "$(id -u)" = 0 ]; then
+    apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+  else
+    echo "install.sh: missing Debian packages: ${missing[*]} (run as root, or apt-get install them)" >&2
+    exit 1
+  fi
+fi
+
+PYTHON=${PYTHON:-python3}
+[ -x .venv/bin/python ] || "$PYTHON" -m venv .venv
+.venv/bin/python -m pip install -q --upgrade pip
+.venv/bin/python -m pip install -q -e '.[test]'
+
+if [ -f client_web/package-lock.json ]; then
+  (cd client_web && npm ci --no-audit --no-fund --silent)
+fi
+
+if .venv/bin/vvcast assets --help >/dev/null 2>&1; then
+  .venv/bin/vvcast assets build
+fi

@@ -1,0 +1,7 @@
+#!/usr/bin/env bash
+# The README's test command: ruff, then every test (real traces from ../shared, real EGL/OSMesa, real aiortc
+# peers, real Chromium, the Docker image when run as root).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+.venv/bin/ruff check .
+exec .venv/bin/python -m pytest -ra "$@"

@@ -1,0 +1,51 @@
+"""The ``vvcast`` command line.
+
+Each subcommand lives in its own module, which exposes ``configure(parser)`` and ``run(args) -> int``. Only the
+chosen subcommand's module is imported, so ``vvcast eval`` never loads aiortc or OpenGL.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+#: subcommand -> (module, one-line description)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "eval": ("predictor.eval_cli", "evaluate pose predictors offline on recorded traces"),
+    "serve": ("server.serve_cli", "run the render server (WebSocket + WebRTC)"),
+    "replay": ("server.replay_cli", "replay a recorded trace as a fake headset against a server"),
+    "assets": ("assets.cli", "build or check the demo assets"),
+}
+
+
+def _top_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="vvcast",
+        description="vvcast: cloud rendering for mixed reality with head-motion prediction.",
+        epilog="Run 'vvcast COMMAND --help' for a command's options.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (_, help_text) in COMMANDS.items():
+        sub.add_parser(name, help=help_text, add_help=False)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] not in COMMANDS:
+        parser = _top_parser()
+        if not argv or argv[0] in ("-h", "--help"):
+            parser.print_help()
+            return 0 if argv else 2
+        parser.error(f"unknown command {argv[0]!r}; choose from {', '.join(COMMANDS)}")
+    name = argv[0]
+    module = importlib.import_module(COMMANDS[name][0])
+    parser = argparse.ArgumentParser(prog=f"vvcast {name}", description=COMMANDS[name][1])
+    module.configure(parser)
+    args = parser.parse_args(argv[1:])
+    return int(module.run(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
