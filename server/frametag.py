@@ -1,0 +1,73 @@
+"""In-band frame tags: a 32-block black/white strip in the frame's top-left corner (spec: docs/frametag.md).
+
+24-bit frame number (mod 2^24) then a CRC-8 (poly 0x07, init 0, no reflection, no xorout), MSB first.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+N_BLOCKS = 32
+NUMBER_BITS = 24
+_CRC_POLY = 0x07
+
+
+def block_side_px(height_px: int) -> int:
+    """Block side b in pixels for a frame ``height_px`` high: ``max(8, 2 * floor(H / 120 + 0.5))``."""
+    return max(8, 2 * int(np.floor(height_px / 120 + 0.5)))
+
+
+def crc8(data: bytes) -> int:
+    """CRC-8/SMBUS: polynomial 0x07, initial value 0, no reflection, no final xor."""
+    crc = 0
+    for byte in data:
+        crc ^= byte
+        for _ in range(8):
+            crc = ((crc << 1) ^ _CRC_POLY) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+    return crc
+
+
+def _bits(number: int) -> np.ndarray:
+    n = number % (1 << NUMBER_BITS)
+    word = (n << 8) | crc8(n.to_bytes(3, "big"))
+    return np.array([(word >> (N_BLOCKS - 1 - i)) & 1 for i in range(N_BLOCKS)], dtype=bool)
+
+
+def fits(frame: np.ndarray) -> bool:
+    """Whether a frame (H, W, 3) is large enough to carry a tag (at least 32*b wide and b high)."""
+    h, w = frame.shape[:2]
+    b = block_side_px(h)
+    return w >= N_BLOCKS * b and h >= b
+
+
+def stamp(frame: np.ndarray, number: int) -> None:
+    """Write the tag for ``number`` (taken mod 2^24) into ``frame`` (H, W, 3) uint8 RGB, in place.
+
+    Raises ValueError when the frame is not (H, W, 3) uint8 or too small to carry the strip.
+    """
+    if frame.ndim != 3 or frame.shape[2] != 3 or frame.dtype != np.uint8:
+        raise ValueError(f"frametag.stamp: need an (H, W, 3) uint8 frame, got {frame.shape} {frame.dtype}")
+    if not fits(frame):
+        h, w = frame.shape[:2]
+        b = block_side_px(h)
+        raise ValueError(f"frametag.stamp: a {w}x{h} frame is too small for the tag ({N_BLOCKS * b}x{b} px)")
+    b = block_side_px(frame.shape[0])
+    strip = np.repeat(_bits(number).astype(np.uint8) * 255, b)  # (32*b,)
+    frame[:b, : N_BLOCKS * b, :] = strip[None, :, None]
+
+
+def decode(frame: np.ndarray) -> int | None:
+    """The frame number stamped in ``frame`` (H, W, 3) RGB, or None when there is no valid tag."""
+    if frame.ndim != 3 or frame.shape[2] < 3 or not fits(frame):
+        return None
+    b = block_side_px(frame.shape[0])
+    lo, size = b // 4, b // 2
+    rows = frame[lo : lo + size, : N_BLOCKS * b, :3].astype(np.float32)
+    luma = rows @ np.array([0.299, 0.587, 0.114], dtype=np.float32)  # (size, 32*b)
+    blocks = luma.reshape(size, N_BLOCKS, b)[:, :, lo : lo + size]
+    bits = blocks.mean(axis=(0, 2)) >= 128.0
+    word = 0
+    for bit in bits:
+        word = (word << 1) | int(bit)
+    n, crc = word >> 8, word & 0xFF
+    return n if crc8(n.to_bytes(3, "big")) == crc else None
