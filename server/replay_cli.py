@@ -1,0 +1,159 @@
+"""``vvcast replay TRACE --url URL``: the fake headset (server/replay.py) on the command line.
+
+Exit codes: 0 done; 1 the replay ran but the server ended it early; 2 bad arguments or a bad trace file; 3 the
+server could not be reached, refused the session or the video never connected.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import logging
+import math
+import os
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+
+def _positive(kind: type[int] | type[float], name: str) -> Callable[[str], float]:
+    def parse(text: str) -> float:
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
+        if not math.isfinite(value) or value <= 0:
+            raise argparse.ArgumentTypeError(f"{name} must be > 0, got {text!r}")
+        return value
+
+    return parse
+
+
+def _non_negative(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+    if not math.isfinite(value) or value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text!r}")
+    return value
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "trace", type=Path, help="recorded trace: HoloLens raw CSV or the project's trace format"
+    )
+    parser.add_argument("--url", default="http://127.0.0.1:8080", help="server URL (default %(default)s)")
+    parser.add_argument(
+        "--token", default=None, help="access token (default: the VVCAST_TOKEN environment variable, if set)"
+    )
+    parser.add_argument(
+        "--duration",
+        type=_positive(float, "--duration"),
+        default=None,
+        metavar="S",
+        help="seconds of trace to replay (default: to the trace's end; a shorter trace stops at its end)",
+    )
+    parser.add_argument(
+        "--start",
+        type=_non_negative,
+        default=0.0,
+        metavar="S",
+        help="start this many seconds into the trace (default 0)",
+    )
+    parser.add_argument(
+        "--predictor",
+        default=None,
+        metavar="NAME",
+        help="predictor to ask the server for (default: the server's default)",
+    )
+    parser.add_argument("--codec", choices=("vp8", "h264"), default="vp8", help="video codec (default vp8)")
+    parser.add_argument(
+        "--lat-ms",
+        type=_non_negative,
+        default=None,
+        metavar="MS",
+        help="fix the look-ahead at MS instead of the measured M2P",
+    )
+    parser.add_argument("--width", type=_positive(int, "--width"), default=640, help="frame width px (640)")
+    parser.add_argument(
+        "--height", type=_positive(int, "--height"), default=480, help="frame height px (480)"
+    )
+    parser.add_argument(
+        "--warmup",
+        type=_non_negative,
+        default=1.0,
+        metavar="S",
+        help="leave frames shown in the first S seconds out of the summary (default 1)",
+    )
+    parser.add_argument(
+        "--connect-timeout",
+        type=_positive(float, "--connect-timeout"),
+        default=20.0,
+        metavar="S",
+        help="seconds to wait for the WebSocket and WebRTC to connect (default 20)",
+    )
+    parser.add_argument(
+        "--json",
+        type=Path,
+        default=None,
+        metavar="OUT",
+        help="write per-frame records and the summary as JSON to OUT",
+    )
+    parser.add_argument("--quiet", action="store_true", help="no text summary")
+
+
+def run(args: argparse.Namespace) -> int:
+    # Imported here so that `vvcast replay --help` stays fast.
+    from predictor.trace import TraceFormatError, interpolate, load_trace
+
+    from server.replay import ReplayConfig, ReplayError, ReplaySession, format_summary, ws_url
+
+    try:
+        ws_url(args.url)
+    except ValueError as exc:
+        print(f"vvcast replay: {exc}", file=sys.stderr)
+        return 2
+    logging.basicConfig(level=logging.ERROR, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        trace = load_trace(args.trace)
+    except TraceFormatError as exc:
+        print(f"vvcast replay: bad trace: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"vvcast replay: cannot read trace {args.trace}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    config = ReplayConfig(
+        url=args.url,
+        token=args.token if args.token is not None else os.environ.get("VVCAST_TOKEN") or None,
+        duration_s=args.duration,
+        start_s=args.start,
+        predictor=args.predictor,
+        codec=args.codec,
+        lat_ms=args.lat_ms,
+        width=args.width,
+        height=args.height,
+        warmup_s=args.warmup,
+        connect_timeout_s=args.connect_timeout,
+    )
+    try:
+        session = ReplaySession(trace, config, lambda t_s: interpolate(trace, t_s))
+    except ValueError as exc:
+        print(f"vvcast replay: {args.trace}: {exc}", file=sys.stderr)
+        return 2
+    try:
+        result = asyncio.run(session.run())
+    except ReplayError as exc:
+        print(f"vvcast replay: {exc}", file=sys.stderr)
+        return exc.exit_code
+    if args.json is not None:
+        try:
+            args.json.parent.mkdir(parents=True, exist_ok=True)
+            args.json.write_text(json.dumps(result.as_json(), indent=1, allow_nan=False) + "\n")
+        except OSError as exc:
+            print(f"vvcast replay: cannot write {args.json}: {exc.strerror or exc}", file=sys.stderr)
+            return 2
+    if not args.quiet:
+        print(format_summary(result.summary))
+    return 1 if result.summary.get("aborted") else 0
