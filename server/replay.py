@@ -170,21 +170,26 @@ def _meta_pose(meta: dict[str, Any]) -> tuple[np.ndarray, np.ndarray] | None:
     return np.asarray(pos, dtype=float), quat_arr
 
 
+#: ``true_poses(t_s (M,)) -> (position_m (M, 3), orientation_xyzw (M, 4))``: the trace interpolated at trace
+#: times (s), as ``predictor.trace.interpolate`` with the trace bound.
+TruePoses = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
+
+
 def build_records(
     shown: list[ShownFrame],
     metas: dict[int, dict[str, Any]],
     clock: TraceClock,
-    true_pose: Callable[[float], tuple[np.ndarray, np.ndarray]],
+    true_poses: TruePoses,
     trace_span_s: tuple[float, float],
     warmup_end_ms: float,
 ) -> list[FrameRecord]:
     """Join shown frames with the server's ``frame`` metadata and the trace's true pose.
 
-    ``true_pose(trace_t_s) -> (position_m, orientation_xyzw)`` interpolates the trace; it is asked only for
-    times inside ``trace_span_s``. Frames without a decodable tag, and repeats of a tag already seen, are
-    left out.
+    ``true_poses`` is asked once, only for trace times inside ``trace_span_s``. Frames without a decodable
+    tag, and repeats of a tag already seen, are left out.
     """
-    records: list[FrameRecord] = []
+    rows: list[dict[str, Any]] = []
+    wanted: list[tuple[int, float, np.ndarray, np.ndarray]] = []  # (row, trace time, rendered pos, quat)
     seen: set[int] = set()
     t_lo, t_hi = trace_span_s
     for s in shown:
@@ -202,18 +207,21 @@ def build_records(
             rendered = _meta_pose(meta)
             trace_t = clock.trace_s(s.shown_ms)
             if rendered is not None and t_lo <= trace_t <= t_hi:
-                true_pos, true_quat = true_pose(trace_t)
-                err = registration_error(rendered[0], rendered[1], true_pos, true_quat)
-                rec.update(
-                    rendered_position_m=rendered[0].tolist(),
-                    rendered_orientation_xyzw=rendered[1].tolist(),
-                    true_position_m=np.asarray(true_pos, dtype=float).tolist(),
-                    true_orientation_xyzw=np.asarray(true_quat, dtype=float).tolist(),
-                    angle_error_deg=err.angle_deg,
-                    position_error_m=err.position_m,
-                )
-        records.append(FrameRecord(**rec))
-    return records
+                wanted.append((len(rows), trace_t, rendered[0], rendered[1]))
+        rows.append(rec)
+    if wanted:
+        true_pos, true_quat = true_poses(np.array([w[1] for w in wanted]))
+        for (row, _, r_pos, r_quat), t_pos, t_quat in zip(wanted, true_pos, true_quat, strict=True):
+            err = registration_error(r_pos, r_quat, t_pos, t_quat)
+            rows[row].update(
+                rendered_position_m=r_pos.tolist(),
+                rendered_orientation_xyzw=r_quat.tolist(),
+                true_position_m=np.asarray(t_pos, dtype=float).tolist(),
+                true_orientation_xyzw=np.asarray(t_quat, dtype=float).tolist(),
+                angle_error_deg=err.angle_deg,
+                position_error_m=err.position_m,
+            )
+    return [FrameRecord(**rec) for rec in rows]
 
 
 def summarize(
@@ -310,6 +318,20 @@ def ws_url(url: str) -> str:
     return urlunsplit((schemes[parts.scheme], parts.netloc, path, "", ""))
 
 
+def _ice_servers(welcome: dict[str, Any]) -> list[Any]:
+    """The STUN/TURN servers the server's ``welcome`` hands to clients, as ``server.config.IceServer``."""
+    from server.config import IceServer
+
+    out = []
+    for srv in welcome.get("ice_servers") or []:
+        if not isinstance(srv, dict) or not srv.get("urls"):
+            continue
+        urls = srv["urls"]
+        urls = (urls,) if isinstance(urls, str) else tuple(str(u) for u in urls)
+        out.append(IceServer(urls=urls, username=srv.get("username"), credential=srv.get("credential")))
+    return out
+
+
 @dataclass
 class ReplayResult:
     """Per-frame records and the summary of one replay."""
@@ -339,21 +361,21 @@ class ReplaySession:
     """One replay of one trace against one server (build it, then ``await run()`` once).
 
     ``trace`` is a ``predictor.trace.Trace`` (``name``, ``t_s``, ``position_m``, ``orientation_xyzw``);
-    ``true_pose(trace_t_s)`` interpolates it (``predictor.trace.interpolate`` bound to the trace).
+    ``true_poses(t_s)`` interpolates it (``predictor.trace.interpolate`` with the trace bound).
     """
 
     def __init__(
         self,
         trace: Any,
         config: ReplayConfig,
-        true_pose: Callable[[float], tuple[np.ndarray, np.ndarray]],
+        true_poses: TruePoses,
         clock_ms: Callable[[], float] = client_clock_ms,
     ) -> None:
         if config.codec not in CODECS:
             raise ValueError(f"codec {config.codec!r}: choose from {', '.join(CODECS)}")
         self._trace = trace
         self._cfg = config
-        self._true_pose = true_pose
+        self._true_poses = true_poses
         self._now = clock_ms
         self._t_s = np.asarray(trace.t_s, dtype=float)
         self._schedule = pose_schedule(self._t_s, config.start_s, config.duration_s)
@@ -482,15 +504,13 @@ class ReplaySession:
     # ----- the run -----
     async def run(self) -> ReplayResult:
         """Connect, replay, disconnect; the measurements. Raises :class:`ReplayError` when it cannot run."""
-        from aiortc import (
-            RTCConfiguration,
-            RTCIceServer,
-            RTCPeerConnection,
-            RTCRtpReceiver,
-            RTCSessionDescription,
-        )
+        from aiortc import RTCPeerConnection, RTCRtpReceiver, RTCSessionDescription
 
-        from server.ice import loopback_ice
+        from server.dtls import cap_dtls_at_1_2
+        from server.ice import prepare_loopback_ice_for_url, rtc_configuration
+
+        cap_dtls_at_1_2()  # process-wide start-up configuration, idempotent (server/dtls.py)
+        prepare_loopback_ice_for_url(self._cfg.url)  # 127.0.0.1 host candidates for a loopback server
 
         cfg = self._cfg
         loop = asyncio.get_running_loop()
@@ -531,12 +551,7 @@ class ReplaySession:
                 if cfg.lat_ms is not None:
                     await self._send({"type": "set_lookahead", "lat_ms": cfg.lat_ms})
 
-                ice_servers = [
-                    RTCIceServer(urls=s["urls"], username=s.get("username"), credential=s.get("credential"))
-                    for s in welcome.get("ice_servers") or []
-                    if isinstance(s, dict) and s.get("urls")
-                ]
-                pc = RTCPeerConnection(RTCConfiguration(iceServers=ice_servers))
+                pc = RTCPeerConnection(rtc_configuration(_ice_servers(welcome)))
                 transceiver = pc.addTransceiver("video", direction="recvonly")
                 codecs = [
                     c
@@ -546,8 +561,7 @@ class ReplaySession:
                 transceiver.setCodecPreferences(codecs)
                 tracks: asyncio.Queue[Any] = asyncio.Queue()
                 pc.on("track", lambda track: tracks.put_nowait(track) if track.kind == "video" else None)
-                with loopback_ice(urlsplit(cfg.url).hostname or ""):
-                    await pc.setLocalDescription(await pc.createOffer())
+                await pc.setLocalDescription(await pc.createOffer())
                 await self._send({"type": "offer", "sdp": pc.localDescription.sdp})
                 answer = await asyncio.wait_for(self._answer, cfg.connect_timeout_s)
                 await pc.setRemoteDescription(RTCSessionDescription(sdp=answer["sdp"], type="answer"))
@@ -611,7 +625,7 @@ class ReplaySession:
         cfg = self._cfg
         warmup_end_ms = start_ms + cfg.warmup_s * 1000.0
         span = (float(self._t_s[self._schedule[0]]), float(self._t_s[self._schedule[-1]]))
-        records = build_records(self._shown, self._metas, self._clock, self._true_pose, span, warmup_end_ms)
+        records = build_records(self._shown, self._metas, self._clock, self._true_poses, span, warmup_end_ms)
         numbers = [s.frame for s in self._shown if s.frame is not None]
         out_of_order = sum(1 for a, b in zip(numbers, numbers[1:], strict=False) if b <= a)
         extra = {

@@ -107,7 +107,6 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     # Imported here so that `vvcast replay --help` stays fast.
     from predictor.trace import TraceFormatError, interpolate, load_trace
-
     from server.replay import ReplayConfig, ReplayError, ReplaySession, format_summary, ws_url
 
     try:

@@ -105,14 +105,15 @@ def test_pose_schedule_start_duration_and_repeats() -> None:
         pose_schedule(t, start_s=-1.0)
 
 
-def _turning_head(t_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """A head turning about +y at 90 deg/s while walking along +x at 1 m/s (a test input)."""
-    quat = Rotation.from_euler("y", 90.0 * t_s, degrees=True).as_quat()  # scipy: scalar last
-    return np.array([t_s, 1.6, 0.0]), quat
+def _turning_head(t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A head turning about +y at 90 deg/s while walking along +x at 1 m/s (a test input), at times (M,)."""
+    t = np.asarray(t_s, dtype=float).reshape(-1)
+    quat = Rotation.from_euler("y", 90.0 * t[:, None], degrees=True).as_quat()  # scipy: scalar last
+    return np.column_stack([t, np.full_like(t, 1.6), np.zeros_like(t)]), quat
 
 
 def _meta(frame: int, pose_seq: int, pose_t_ms: float, lookahead_ms: float, rendered_t_s: float) -> dict:
-    pos, quat = _turning_head(rendered_t_s)
+    pos, quat = (a[0] for a in _turning_head(np.array([rendered_t_s])))
     return {
         "type": "frame",
         "frame": frame,

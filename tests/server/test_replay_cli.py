@@ -1,0 +1,63 @@
+"""`vvcast replay` on the command line: bad input or an unreachable server give one clear line, exit code."""
+
+from __future__ import annotations
+
+import socket
+from pathlib import Path
+
+import pytest
+
+from server.cli import main
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _one_line_error(capsys: pytest.CaptureFixture[str]) -> str:
+    err = capsys.readouterr().err.strip()
+    assert "Traceback" not in err
+    assert len(err.splitlines()) == 1, err
+    return err
+
+
+def test_bad_trace_file_names_file_and_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bad = tmp_path / "bad.csv"
+    bad.write_text("timestamp,x,y,z,qx,qy,qz,qw\n0,0,0,0,0,0,0,1\n166000,0,0,zero,0,0,0,1\n")
+    assert main(["replay", str(bad), "--url", f"http://127.0.0.1:{_free_port()}"]) == 2
+    err = _one_line_error(capsys)
+    assert "bad.csv:3" in err and "'z'" in err
+
+
+def test_missing_trace_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["replay", str(tmp_path / "nope.csv")]) == 2
+    assert "nope.csv" in _one_line_error(capsys)
+
+
+def test_start_past_the_end_of_the_trace(hololens_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["replay", str(hololens_dir / "1.csv"), "--start", "1000"]) == 2
+    assert "no trace samples from 1000" in _one_line_error(capsys)
+
+
+def test_bad_url(hololens_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["replay", str(hololens_dir / "1.csv"), "--url", "ftp://127.0.0.1:1"]) == 2
+    assert "ftp://127.0.0.1:1" in _one_line_error(capsys)
+
+
+def test_server_unreachable(hololens_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    port = _free_port()
+    code = main(
+        ["replay", str(hololens_dir / "1.csv"), "--url", f"http://127.0.0.1:{port}", "--duration", "1"]
+    )
+    assert code == 3
+    err = _one_line_error(capsys)
+    assert f"127.0.0.1:{port}" in err and "cannot reach the server" in err
+
+
+def test_bad_duration_is_an_argument_error(hololens_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["replay", str(hololens_dir / "1.csv"), "--duration", "-3"])
+    assert exc.value.code == 2
+    assert "--duration must be > 0" in capsys.readouterr().err
