@@ -101,6 +101,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
         metavar="OUT",
         help="write per-frame records and the summary as JSON to OUT",
     )
+    parser.add_argument(
+        "--aiortc-jitter-buffer",
+        action="store_true",
+        help="keep aiortc's own jitter buffer, which holds each frame until the next one starts (+1 frame "
+        "interval of M2P); default: complete frames on the RTP marker bit, as browsers do",
+    )
     parser.add_argument("--quiet", action="store_true", help="no text summary")
 
 
@@ -135,6 +141,7 @@ def run(args: argparse.Namespace) -> int:
         height=args.height,
         warmup_s=args.warmup,
         connect_timeout_s=args.connect_timeout,
+        marker_jitter_buffer=not args.aiortc_jitter_buffer,
     )
     try:
         session = ReplaySession(trace, config, lambda t_s: interpolate(trace, t_s))

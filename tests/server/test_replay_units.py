@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import asyncio
 import json
 import math
 
 import av
 import numpy as np
 import pytest
+from aiortc.jitterbuffer import JitterBuffer
+from aiortc.rtp import RtpPacket
 from pyquaternion import Quaternion
 from scipy.spatial.transform import Rotation
 
@@ -15,6 +18,7 @@ from server import frametag
 from server.registration import ErrorSummary, geodesic_angle_deg, position_distance_m, registration_error
 from server.replay import (
     FrameRecord,
+    MarkerJitterBuffer,
     ReplayResult,
     ReplaySession,
     ShownFrame,
@@ -23,6 +27,7 @@ from server.replay import (
     format_summary,
     pose_schedule,
     summarize,
+    use_marker_jitter_buffer,
     ws_url,
 )
 
@@ -222,3 +227,62 @@ def test_tags_decode_from_a_pyav_frame(number: int) -> None:
     assert ReplaySession._decode_tag(frame) == number
     white = av.VideoFrame.from_ndarray(np.full((480, 640, 3), 255, np.uint8), format="rgb24")
     assert ReplaySession._decode_tag(white) is None  # no valid tag (all ones fails the CRC)
+
+
+def _packets(n_frames: int, rng: np.random.Generator) -> list[RtpPacket]:
+    """RTP packets of ``n_frames`` video frames of 1-5 packets each, as aiortc's depayloader leaves them."""
+    out, seq = [], 65500  # crosses the 16-bit wrap
+    for f in range(n_frames):
+        n = int(rng.integers(1, 6))
+        for i in range(n):
+            pkt = RtpPacket(
+                payload_type=96, marker=int(i == n - 1), sequence_number=seq % 65536, timestamp=f * 3000
+            )
+            pkt._data = bytes([f % 256, i])  # type: ignore[attr-defined]
+            out.append(pkt)
+            seq += 1
+    return out
+
+
+def _run(buffer: JitterBuffer, packets: list[RtpPacket]) -> list[tuple[int, int, bytes]]:
+    """(packet index at which it came out, RTP timestamp, data) of every frame the buffer puts out."""
+    frames = []
+    for k, pkt in enumerate(packets):
+        _, frame = buffer.add(pkt)
+        if frame is not None:
+            frames.append((k, frame.timestamp, frame.data))
+    return frames
+
+
+@pytest.mark.parametrize("reorder", [False, True])
+def test_marker_jitter_buffer_gives_aiortcs_frames_without_waiting_for_the_next(reorder: bool) -> None:
+    rng = np.random.default_rng(3)
+    packets = _packets(300, rng)
+    if reorder:  # swap neighbours now and then, as a network may
+        for k in range(0, len(packets) - 1, 7):
+            packets[k], packets[k + 1] = packets[k + 1], packets[k]
+    oracle = _run(JitterBuffer(capacity=512, is_video=True), packets)
+    ours = _run(MarkerJitterBuffer(capacity=512, is_video=True), packets)
+    # the same frames in the same order; aiortc's never puts out the last one (no next frame starts)
+    assert [f[1:] for f in ours[: len(oracle)]] == [f[1:] for f in oracle]
+    assert len(ours) == len(oracle) + 1 == 300
+    assert all(a[0] <= b[0] for a, b in zip(ours, oracle, strict=False))  # never later
+    if not reorder:  # in order: each frame comes out with its marker packet
+        last_packet = [k for k, p in enumerate(packets) if p.marker]
+        assert [f[0] for f in ours] == last_packet
+
+
+def test_marker_jitter_buffer_goes_into_a_real_aiortc_receiver() -> None:
+    """Fails loudly when a new aiortc keeps its receiver's jitter buffer elsewhere."""
+    from aiortc import RTCPeerConnection
+
+    async def check() -> None:
+        pc = RTCPeerConnection()
+        try:
+            transceiver = pc.addTransceiver("video", direction="recvonly")
+            assert use_marker_jitter_buffer(transceiver.receiver)
+            assert isinstance(transceiver.receiver._RTCRtpReceiver__jitter_buffer, MarkerJitterBuffer)
+        finally:
+            await pc.close()
+
+    asyncio.run(check())
