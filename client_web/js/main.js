@@ -1,0 +1,401 @@
+// The vvcast page: wires the connection, the desktop and XR head poses, the displayed-frame reports, the stats
+// overlay, trace recording and replay. Everything a script or test may read or drive is on window.vvcast
+// (see docs/client.md). Clock: performance.now() ms for every t_ms sent (clock.js).
+
+import { clientToUnixMs, nowMs } from "./clock.js";
+import { Connection, socketUrl } from "./connection.js";
+import { DesktopControl } from "./desktop_control.js";
+import { FrameWatcher } from "./frame_watcher.js";
+import { blockSidePx, N_BLOCKS } from "./frametag.js";
+import { FrameMetaStore, PoseHistory } from "./pose_history.js";
+import { angleBetweenDeg, distance3 } from "./quat.js";
+import { RollingWindow } from "./rolling.js";
+import { createOverlay } from "./stats_overlay.js";
+import { parseTrace, TracePlayer, TraceRecorder } from "./trace.js";
+import { supportedModes, XRMode } from "./xr_session.js";
+
+const params = new URLSearchParams(location.search);
+const SHOWN_LOG_LIMIT = 5000;
+
+function numParam(name, fallback) {
+  const v = params.get(name);
+  if (v === null || v === "") return fallback;
+  const n = Number(v);
+  if (!Number.isFinite(n)) throw new Error(`URL parameter ${name}=${v} is not a number`);
+  return n;
+}
+
+function even(x) {
+  return 2 * Math.round(x / 2);
+}
+
+class App {
+  constructor() {
+    this.video = document.getElementById("stream");
+    this.stats = {
+      connected: false,
+      connectionState: "idle",
+      connectionDetail: "",
+      session: null,
+      sessions: 0,
+      reconnectAttempts: 0,
+      mode: "desktop",
+      framesShown: 0,
+      framesPresented: 0,
+      videoCallbacks: 0,
+      tagErrors: 0,
+      framesOutOfOrder: 0,
+      lastFrame: null,
+      fps: null,
+      m2pMs: null,
+      m2pServerMs: null,
+      m2pLocalMs: null,
+      lookAheadMs: null,
+      registrationErrorDeg: null,
+      registrationErrorM: null,
+      bitrateKbps: null,
+      predictor: null,
+      predictors: [],
+      serverFps: null,
+      rttMs: null,
+      clockOffsetMs: null,
+      posesSent: 0,
+      pose: null,
+      reprojection: true,
+      blendMode: null,
+      recording: false,
+      recordedPoses: 0,
+      trace: null,
+      lastError: null,
+      errors: 0,
+    };
+    this.shownLog = [];
+    this.metaStore = new FrameMetaStore();
+    this.history = new PoseHistory();
+    this.recorder = new TraceRecorder();
+    this.player = null;
+    this.playerStartMs = 0;
+    this.reprojection = true;
+    this.freezeVideo = false;
+    this.seq = 0;
+    this.predictorChoice = params.get("predictor");
+    this.lastShownFrame = null;
+    this.xrStartInfo = null;
+    this.windows = {
+      presented: new RollingWindow(1000),
+      m2p: new RollingWindow(1000),
+      regDeg: new RollingWindow(1000),
+      regM: new RollingWindow(1000),
+    };
+    this._lastPresented = 0;
+    this.desktopSize = [numParam("w", 640), numParam("h", 480)];
+    this.eyeHeight = numParam("eye_h", 480);
+    this.control = new DesktopControl(this.video, {
+      position: [numParam("x", 0), numParam("y", 0), numParam("z", 0)],
+      yawDeg: numParam("yaw", 0),
+      pitchDeg: numParam("pitch", 0),
+    });
+    this.xr = new XRMode(this);
+    this.watcher = new FrameWatcher(this.video, (info) => this.onVideoFrame(info));
+    this.connection = new Connection({
+      url: socketUrl(location, params.get("token")),
+      hello: () => this.buildHello(),
+      on: {
+        state: (state, detail) => this.onState(state, detail),
+        welcome: (msg) => this.onWelcome(msg),
+        frame: (msg) => this.metaStore.add(msg),
+        stats: (msg) => this.onServerStats(msg),
+        error: (msg) => this.onError(msg),
+        track: (stream) => this.onTrack(stream),
+        rtt: (rtt, offset) => {
+          this.stats.rttMs = rtt;
+          this.stats.clockOffsetMs = offset;
+        },
+      },
+    });
+    this.overlay = createOverlay(this, params.get("stats") === "1");
+  }
+
+  start() {
+    this.watcher.start();
+    this.connection.start();
+    setInterval(() => this.connection.ready && this.connection.ping(), 2000);
+    setInterval(() => this.refreshStats(), 250);
+    const loop = () => {
+      requestAnimationFrame(loop);
+      if (!this.xr.session) this.desktopFrame();
+    };
+    requestAnimationFrame(loop);
+  }
+
+  buildHello() {
+    const hello = { client: "browser", convention: "webxr", codec: params.get("codec") ?? "vp8" };
+    if (this.predictorChoice) hello.predictor = this.predictorChoice;
+    const xr = this.xrStartInfo;
+    if (xr) {
+      const minW = N_BLOCKS * blockSidePx(this.eyeHeight);
+      const eyeW = Math.max(minW, even((this.eyeHeight * xr.viewportWidth) / xr.viewportHeight));
+      hello.client = "webxr";
+      hello.width = eyeW * Math.min(2, xr.views.length);
+      hello.height = this.eyeHeight;
+      hello.views = xr.views.slice(0, 2);
+    } else {
+      [hello.width, hello.height] = this.desktopSize;
+    }
+    return hello;
+  }
+
+  // ---- connection events
+  onState(state, detail) {
+    this.stats.connectionState = state;
+    this.stats.connectionDetail = detail;
+    this.stats.reconnectAttempts = this.connection.reconnects;
+    this.stats.connected = this.connection.connected;
+    this.overlay.status();
+  }
+
+  onWelcome(msg) {
+    this.stats.session = msg.session;
+    this.stats.sessions++;
+    this.stats.predictor = msg.predictor ?? null;
+    this.stats.predictors = msg.predictors ?? [];
+    this.stats.serverFps = msg.fps ?? null;
+    this.stats.m2pServerMs = null;
+    this.lastShownFrame = null;
+    this.metaStore.clear();
+    this.overlay.predictors();
+  }
+
+  onServerStats(msg) {
+    this.stats.serverFps = msg.fps ?? this.stats.serverFps;
+    if (msg.m2p_ms && msg.m2p_ms.n > 0 && Number.isFinite(msg.m2p_ms.p50)) this.stats.m2pServerMs = msg.m2p_ms.p50;
+    if (Number.isFinite(msg.lookahead_ms)) this.stats.serverLookAheadMs = msg.lookahead_ms;
+    if (msg.predictor) this.stats.predictor = msg.predictor;
+    this.stats.server = msg;
+  }
+
+  onError(msg) {
+    this.stats.errors++;
+    this.stats.lastError = `${msg.code}: ${msg.reason ?? ""}${msg.ref ? ` (${msg.ref})` : ""}`;
+    console.warn("vvcast:", this.stats.lastError);
+    this.overlay.status();
+  }
+
+  onTrack(stream) {
+    this.video.srcObject = stream;
+    this.watcher.resetCounters();
+    this.video.play().catch((e) => this.onError({ code: "client_video", reason: e.message }));
+  }
+
+  // ---- poses
+  sendPose(tMs, position, orientation) {
+    this.history.add(tMs, position, orientation);
+    this.stats.pose = { position, orientation };
+    if (this.stats.recording && this.recorder.add(clientToUnixMs(tMs), position, orientation)) {
+      this.stats.recordedPoses = this.recorder.length;
+    }
+    if (!this.connection.ready) return;
+    this.connection.send({ type: "pose", seq: ++this.seq, t_ms: tMs, position, orientation });
+    this.stats.posesSent++;
+  }
+
+  desktopFrame() {
+    const t = nowMs();
+    let pose;
+    if (this.player) {
+      const s = this.player.sample(t - this.playerStartMs);
+      this.stats.trace.elapsedMs = Math.min(t - this.playerStartMs, this.player.durationMs);
+      this.stats.trace.done = s.done;
+      pose = s;
+    } else {
+      pose = this.control.update(t);
+    }
+    this.sendPose(t, pose.position, pose.orientation);
+  }
+
+  // ---- displayed frames
+  onVideoFrame(info) {
+    this.stats.videoCallbacks++;
+    const d = info.presentedFrames - this._lastPresented;
+    if (d > 0) this.windows.presented.push(nowMs(), d);
+    this._lastPresented = info.presentedFrames;
+    this.stats.framesPresented = info.presentedFrames;
+    if (info.frame === null) {
+      this.stats.tagErrors++;
+      return;
+    }
+    if (this.xr.session) return; // in XR, the XR frame loop reports what it draws
+    this.reportShown(info.frame, info.displayMs, null);
+  }
+
+  /** Frame `frame` reached the display at client time `tMs`; `truePose` is the head pose then, if known. */
+  reportShown(frame, tMs, truePose) {
+    this.connection.send({ type: "shown", frame, t_ms: tMs });
+    if (this.lastShownFrame !== null && frame <= this.lastShownFrame) this.stats.framesOutOfOrder++;
+    this.lastShownFrame = frame;
+    this.stats.framesShown++;
+    this.stats.lastFrame = frame;
+    this.shownLog.push({ frame, tMs, session: this.stats.session });
+    if (this.shownLog.length > SHOWN_LOG_LIMIT) this.shownLog.splice(0, this.shownLog.length - SHOWN_LOG_LIMIT);
+    const meta = this.metaStore.get(frame);
+    if (!meta) return;
+    const now = nowMs();
+    this.windows.m2p.push(now, tMs - meta.pose_t_ms);
+    if (Number.isFinite(meta.lookahead_ms)) this.stats.lookAheadMs = meta.lookahead_ms;
+    const actual = truePose ?? this.history.at(tMs);
+    if (actual && meta.orientation && meta.position) {
+      this.windows.regDeg.push(now, angleBetweenDeg(meta.orientation, actual.orientation));
+      this.windows.regM.push(now, distance3(meta.position, actual.position));
+    }
+  }
+
+  refreshStats() {
+    const now = nowMs();
+    const s = this.stats;
+    s.connected = this.connection.connected;
+    s.fps = this.connection.connected ? this.windows.presented.ratePerS(now) : 0;
+    s.m2pLocalMs = this.windows.m2p.median(now);
+    s.m2pMs = s.m2pServerMs ?? s.m2pLocalMs;
+    if (s.lookAheadMs === null && Number.isFinite(s.serverLookAheadMs)) s.lookAheadMs = s.serverLookAheadMs;
+    s.registrationErrorDeg = this.windows.regDeg.median(now);
+    s.registrationErrorM = this.windows.regM.median(now);
+    s.bitrateKbps = this.connection.bitrateKbps;
+    s.reprojection = this.reprojection;
+    s.mode = this.xr.session ? this.xr.mode : "desktop";
+    s.blendMode = this.xr.session ? this.xr.blendMode : null;
+    this.overlay.update();
+  }
+
+  // ---- actions (buttons, overlay and window.vvcast)
+  setPredictor(name) {
+    this.predictorChoice = name;
+    this.connection.send({ type: "set_predictor", name });
+  }
+
+  setReprojection(on) {
+    this.reprojection = Boolean(on);
+    this.stats.reprojection = this.reprojection;
+    this.overlay.update();
+  }
+
+  startRecording() {
+    this.recorder.clear();
+    this.stats.recording = true;
+    this.stats.recordedPoses = 0;
+    this.overlay.update();
+  }
+
+  stopRecording() {
+    this.stats.recording = false;
+    this.overlay.update();
+    return this.recorder.length;
+  }
+
+  traceCSV() {
+    return this.recorder.toCSV();
+  }
+
+  /** Save the recorded trace as a file (the browser's download). */
+  downloadTrace() {
+    const blob = new Blob([this.recorder.toCSV()], { type: "text/csv" });
+    const a = document.createElement("a");
+    a.href = URL.createObjectURL(blob);
+    const stamp = new Date().toISOString().replace(/[:.]/g, "-").slice(0, 19);
+    a.download = `vvcast-trace-${stamp}.csv`;
+    document.body.appendChild(a);
+    a.click();
+    a.remove();
+    setTimeout(() => URL.revokeObjectURL(a.href), 10000);
+    return a.download;
+  }
+
+  /** Replay a HoloLens raw trace (CSV text) as the head motion, at its own timing. */
+  loadTrace(text, name = "trace") {
+    const samples = parseTrace(text, name);
+    this.player = new TracePlayer(samples);
+    this.playerStartMs = nowMs();
+    this.stats.trace = { name, poses: samples.length, durationMs: this.player.durationMs, elapsedMs: 0, done: false };
+    this.overlay.update();
+    return this.stats.trace;
+  }
+
+  stopTrace() {
+    this.player = null;
+    this.stats.trace = null;
+  }
+
+  async enterXR(mode) {
+    let canvas = this.xrCanvas;
+    if (!canvas) canvas = this.xrCanvas = document.createElement("canvas");
+    await this.xr.enter(mode, canvas);
+  }
+
+  async exitXR() {
+    await this.xr.exit();
+  }
+
+  // ---- XR mode callbacks (xr_session.js)
+  onXRStart(info) {
+    this.xrStartInfo = info;
+    this.connection.restart(); // a new session whose hello carries the eye views
+  }
+
+  onXREnd() {
+    this.xrStartInfo = null;
+    this.connection.restart();
+    this.overlay.update();
+  }
+}
+
+async function installEmulator(name) {
+  const iwer = await import("../node_modules/iwer/build/iwer.module.js");
+  let config = iwer[name];
+  if (!config || typeof config !== "object" || !config.supportedSessionModes) {
+    throw new Error(`xr_emulator=${name} is not one of iwer's device configs (e.g. metaQuest3)`);
+  }
+  const blend = params.get("xr_blend");
+  if (blend) config = { ...config, environmentBlendModes: { ...config.environmentBlendModes, "immersive-ar": blend } };
+  const device = new iwer.XRDevice(config, { stereoEnabled: true });
+  device.installRuntime({ forceInstall: true });
+  return device;
+}
+
+async function boot() {
+  const status = document.getElementById("status");
+  try {
+    const api = { ready: false };
+    window.vvcast = api;
+    if (params.get("xr_emulator")) api.xrDevice = await installEmulator(params.get("xr_emulator"));
+    const app = new App();
+    Object.assign(api, {
+      app,
+      stats: app.stats,
+      shownLog: app.shownLog,
+      frameMeta: (n) => app.metaStore.get(n),
+      setPredictor: (n) => app.setPredictor(n),
+      setReprojection: (on) => app.setReprojection(on),
+      setFreezeVideo: (on) => (app.freezeVideo = Boolean(on)),
+      startRecording: () => app.startRecording(),
+      stopRecording: () => app.stopRecording(),
+      traceCSV: () => app.traceCSV(),
+      downloadTrace: () => app.downloadTrace(),
+      loadTrace: (text, name) => app.loadTrace(text, name),
+      stopTrace: () => app.stopTrace(),
+      enterXR: (mode) => app.enterXR(mode),
+      exitXR: () => app.exitXR(),
+      xrReadBack: () => app.xr.readBack(),
+      xr: app.xr,
+      control: app.control,
+      connection: app.connection,
+    });
+    app.start();
+    app.overlay.xrButtons(await supportedModes());
+    api.ready = true;
+  } catch (e) {
+    status.textContent = `vvcast cannot start: ${e.message}`;
+    status.classList.add("bad");
+    console.error(e);
+  }
+}
+
+boot();

@@ -1,0 +1,99 @@
+// The page's controls and stats overlay (toggle with the Stats button or the ` key). The same figures are in
+// window.vvcast.stats; this module only shows them and forwards the controls to the app (main.js).
+
+function fmt(v, digits = 1, unit = "") {
+  return v === null || v === undefined || !Number.isFinite(v) ? "–" : `${v.toFixed(digits)}${unit}`;
+}
+
+export function createOverlay(app, visible) {
+  const $ = (id) => document.getElementById(id);
+  const panel = $("stats");
+  const status = $("status");
+  const select = $("s-predictor");
+  const reproject = $("s-reproject");
+  const recordBtn = $("record");
+  const downloadBtn = $("download");
+  panel.hidden = !visible;
+
+  const toggle = () => {
+    panel.hidden = !panel.hidden;
+  };
+  $("toggle-stats").addEventListener("click", toggle);
+  window.addEventListener("keydown", (e) => {
+    if (e.key === "`") toggle();
+  });
+  select.addEventListener("change", () => app.setPredictor(select.value));
+  reproject.addEventListener("change", () => app.setReprojection(reproject.checked));
+  recordBtn.addEventListener("click", () => {
+    if (app.stats.recording) app.stopRecording();
+    else app.startRecording();
+  });
+  downloadBtn.addEventListener("click", () => app.downloadTrace());
+  $("trace-file").addEventListener("change", async (e) => {
+    const file = e.target.files[0];
+    if (!file) return;
+    try {
+      app.loadTrace(await file.text(), file.name);
+    } catch (err) {
+      app.onError({ code: "bad_trace", reason: err.message });
+    }
+    e.target.value = "";
+  });
+  const enter = async (mode) => {
+    try {
+      await app.enterXR(mode);
+    } catch (err) {
+      app.onError({ code: "xr", reason: `cannot start ${mode}: ${err.message}` });
+    }
+  };
+  $("enter-vr").addEventListener("click", () => enter("immersive-vr"));
+  $("enter-ar").addEventListener("click", () => enter("immersive-ar"));
+
+  return {
+    xrButtons(modes) {
+      $("enter-vr").hidden = !modes.includes("immersive-vr");
+      $("enter-ar").hidden = !modes.includes("immersive-ar");
+    },
+    predictors() {
+      const s = app.stats;
+      select.replaceChildren(
+        ...s.predictors.map((name) => {
+          const o = document.createElement("option");
+          o.value = o.textContent = name;
+          return o;
+        }),
+      );
+      if (s.predictor) select.value = s.predictor;
+    },
+    status() {
+      const s = app.stats;
+      let text = s.connectionState;
+      if (s.connectionState === "connected") text = `connected · session ${s.session}`;
+      if (s.connectionDetail && s.connectionState !== "connected") text += `: ${s.connectionDetail}`;
+      if (s.lastError) text += ` · last error ${s.lastError}`;
+      status.textContent = text;
+      status.classList.toggle("bad", s.connectionState !== "connected" || Boolean(s.lastError));
+    },
+    update() {
+      const s = app.stats;
+      recordBtn.textContent = s.recording ? `Stop (${s.recordedPoses})` : "Record";
+      recordBtn.classList.toggle("on", s.recording);
+      downloadBtn.disabled = s.recording || app.recorder.length === 0;
+      if (panel.hidden) return;
+      $("s-connection").textContent = `${s.connectionState}${s.mode !== "desktop" ? ` · ${s.mode} (${s.blendMode})` : ""}`;
+      $("s-fps").textContent = `${fmt(s.fps)} shown / ${fmt(s.serverFps)} rendered`;
+      $("s-m2p").textContent = `${fmt(s.m2pMs, 1, " ms")} (server ${fmt(s.m2pServerMs, 1)}, local ${fmt(s.m2pLocalMs, 1)})`;
+      $("s-lookahead").textContent = fmt(s.lookAheadMs, 1, " ms");
+      $("s-reg").textContent = `${fmt(s.registrationErrorDeg, 2, "°")} · ${fmt(s.registrationErrorM === null ? null : s.registrationErrorM * 1000, 1, " mm")}`;
+      $("s-bitrate").textContent = fmt(s.bitrateKbps, 0, " kbit/s");
+      $("s-frames").textContent = `${s.framesShown} (tag errors ${s.tagErrors}, out of order ${s.framesOutOfOrder})`;
+      $("s-rtt").textContent = fmt(s.rttMs, 1, " ms");
+      if (s.predictor && select.value !== s.predictor && document.activeElement !== select) select.value = s.predictor;
+      reproject.checked = s.reprojection;
+      const p = s.pose;
+      $("s-pose").textContent = p
+        ? `${p.position.map((v) => v.toFixed(2)).join(", ")} m · ${s.trace ? `trace ${fmt(s.trace.elapsedMs / 1000, 1)}/${fmt(s.trace.durationMs / 1000, 1)} s` : "manual"}`
+        : "–";
+    },
+  };
+}

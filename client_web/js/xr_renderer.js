@@ -1,0 +1,172 @@
+// Draws the server's side-by-side stereo video into the XR WebGL layer: each eye's half as a textured quad,
+// optionally reprojected (reprojection.js) from the pose the frame was rendered for to the current pose.
+// Blend modes: opaque (VR) shows black as black; additive (HoloLens) shows black as transparent by itself;
+// alpha-blend (passthrough AR) keys out the black background into alpha. The tag strip (docs/frametag.md) is
+// masked so it never shows in the headset.
+
+import { blockSidePx, N_BLOCKS } from "./frametag.js";
+
+const VERTEX_SRC = `#version 300 es
+in vec2 a_ndc;
+uniform mat4 u_reproject;   // rendered image NDC -> current eye clip space (identity: no reprojection)
+uniform vec4 u_uv_rect;     // u0, v0, du, dv of this eye's half in the texture
+out vec2 v_uv;
+void main() {
+  vec4 c = u_reproject * vec4(a_ndc, 1.0, 1.0);
+  gl_Position = vec4(c.xy, 0.0, c.w);
+  v_uv = u_uv_rect.xy + (a_ndc * 0.5 + 0.5) * u_uv_rect.zw;
+}`;
+
+const FRAGMENT_SRC = `#version 300 es
+precision mediump float;
+in vec2 v_uv;
+uniform sampler2D u_video;
+uniform int u_key_black;    // 1: alpha-blend display, black becomes transparent
+uniform vec4 u_tag_rect;    // u0, v0, u1, v1 of the tag strip: drawn black
+out vec4 o_color;
+void main() {
+  vec3 c = texture(u_video, v_uv).rgb;
+  if (v_uv.x >= u_tag_rect.x && v_uv.x < u_tag_rect.z && v_uv.y >= u_tag_rect.y && v_uv.y <= u_tag_rect.w) {
+    c = vec3(0.0);
+  }
+  float a = 1.0;
+  if (u_key_black == 1) a = smoothstep(0.03, 0.10, max(c.r, max(c.g, c.b)));
+  o_color = vec4(c * a, a);   // premultiplied alpha
+}`;
+
+function compile(gl, type, src) {
+  const s = gl.createShader(type);
+  gl.shaderSource(s, src);
+  gl.compileShader(s);
+  if (!gl.getShaderParameter(s, gl.COMPILE_STATUS)) throw new Error(`shader: ${gl.getShaderInfoLog(s)}`);
+  return s;
+}
+
+export class XRVideoRenderer {
+  /** @param {WebGL2RenderingContext} gl */
+  constructor(gl) {
+    this.gl = gl;
+    const p = gl.createProgram();
+    gl.attachShader(p, compile(gl, gl.VERTEX_SHADER, VERTEX_SRC));
+    gl.attachShader(p, compile(gl, gl.FRAGMENT_SHADER, FRAGMENT_SRC));
+    gl.linkProgram(p);
+    if (!gl.getProgramParameter(p, gl.LINK_STATUS)) throw new Error(`program: ${gl.getProgramInfoLog(p)}`);
+    this.program = p;
+    this.loc = {
+      ndc: gl.getAttribLocation(p, "a_ndc"),
+      reproject: gl.getUniformLocation(p, "u_reproject"),
+      uvRect: gl.getUniformLocation(p, "u_uv_rect"),
+      video: gl.getUniformLocation(p, "u_video"),
+      key: gl.getUniformLocation(p, "u_key_black"),
+      tag: gl.getUniformLocation(p, "u_tag_rect"),
+    };
+    this.vao = gl.createVertexArray();
+    gl.bindVertexArray(this.vao);
+    const buf = gl.createBuffer();
+    gl.bindBuffer(gl.ARRAY_BUFFER, buf);
+    gl.bufferData(gl.ARRAY_BUFFER, new Float32Array([-1, -1, 1, -1, -1, 1, 1, 1]), gl.STATIC_DRAW);
+    gl.enableVertexAttribArray(this.loc.ndc);
+    gl.vertexAttribPointer(this.loc.ndc, 2, gl.FLOAT, false, 0, 0);
+    gl.bindVertexArray(null);
+    this.texture = gl.createTexture();
+    gl.bindTexture(gl.TEXTURE_2D, this.texture);
+    gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MIN_FILTER, gl.LINEAR);
+    gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MAG_FILTER, gl.LINEAR);
+    gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_WRAP_S, gl.CLAMP_TO_EDGE);
+    gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_WRAP_T, gl.CLAMP_TO_EDGE);
+    gl.texImage2D(gl.TEXTURE_2D, 0, gl.RGBA, 1, 1, 0, gl.RGBA, gl.UNSIGNED_BYTE, new Uint8Array([0, 0, 0, 255]));
+    this.hasFrame = false;
+    this.videoW = 0;
+    this.videoH = 0;
+  }
+
+  /** Copy the video's current frame into the texture (row 0 of the video at v = 1). */
+  upload(video) {
+    const gl = this.gl;
+    gl.bindTexture(gl.TEXTURE_2D, this.texture);
+    gl.pixelStorei(gl.UNPACK_FLIP_Y_WEBGL, true);
+    gl.texImage2D(gl.TEXTURE_2D, 0, gl.RGBA, gl.RGBA, gl.UNSIGNED_BYTE, video);
+    gl.pixelStorei(gl.UNPACK_FLIP_Y_WEBGL, false);
+    this.videoW = video.videoWidth;
+    this.videoH = video.videoHeight;
+    this.hasFrame = true;
+  }
+
+  /** Clear the layer: black for opaque/additive displays, transparent for alpha-blend. */
+  begin(framebuffer, width, height, blendMode) {
+    const gl = this.gl;
+    gl.bindFramebuffer(gl.FRAMEBUFFER, framebuffer);
+    gl.viewport(0, 0, width, height);
+    gl.disable(gl.SCISSOR_TEST);
+    gl.disable(gl.DEPTH_TEST);
+    gl.disable(gl.BLEND);
+    if (blendMode === "alpha-blend") gl.clearColor(0, 0, 0, 0);
+    else gl.clearColor(0, 0, 0, 1);
+    gl.clear(gl.COLOR_BUFFER_BIT);
+  }
+
+  /**
+   * Draw one eye.
+   * @param {{x, y, width, height}} viewport  the eye's viewport in the layer
+   * @param {number} eyeIndex  0 = left half of the video, 1 = right half
+   * @param {number} eyeCount  1 (mono: the whole frame) or 2 (side by side)
+   * @param {Float32Array} reproject  4x4 from reprojection.js (or the identity)
+   * @param {string} blendMode  the session's environmentBlendMode
+   */
+  drawEye(viewport, eyeIndex, eyeCount, reproject, blendMode) {
+    if (!this.hasFrame) return;
+    const gl = this.gl;
+    gl.viewport(viewport.x, viewport.y, viewport.width, viewport.height);
+    gl.useProgram(this.program);
+    gl.bindVertexArray(this.vao);
+    gl.activeTexture(gl.TEXTURE0);
+    gl.bindTexture(gl.TEXTURE_2D, this.texture);
+    gl.uniform1i(this.loc.video, 0);
+    gl.uniformMatrix4fv(this.loc.reproject, false, reproject);
+    const du = 1 / eyeCount;
+    gl.uniform4f(this.loc.uvRect, eyeIndex * du, 0, du, 1);
+    const b = blockSidePx(this.videoH || 1);
+    const tagU = this.videoW ? (N_BLOCKS * b) / this.videoW : 0;
+    const tagV = this.videoH ? b / this.videoH : 0;
+    gl.uniform4f(this.loc.tag, 0, 1 - tagV, tagU, 1);
+    gl.uniform1i(this.loc.key, blendMode === "alpha-blend" ? 1 : 0);
+    gl.drawArrays(gl.TRIANGLE_STRIP, 0, 4);
+    gl.bindVertexArray(null);
+  }
+
+  /**
+   * What was drawn in each viewport (call inside the XR frame callback, after drawing): the count and centroid
+   * (x, y in px from the viewport's bottom-left) of non-black pixels, and the mean colour of those pixels.
+   */
+  readBack(viewports) {
+    const gl = this.gl;
+    return viewports.map((vp) => {
+      const px = new Uint8Array(vp.width * vp.height * 4);
+      gl.readPixels(vp.x, vp.y, vp.width, vp.height, gl.RGBA, gl.UNSIGNED_BYTE, px);
+      let n = 0;
+      let sx = 0;
+      let sy = 0;
+      const sum = [0, 0, 0];
+      for (let y = 0; y < vp.height; y++) {
+        for (let x = 0; x < vp.width; x++) {
+          const o = (y * vp.width + x) * 4;
+          if (px[o] + px[o + 1] + px[o + 2] > 60) {
+            n++;
+            sx += x;
+            sy += y;
+            sum[0] += px[o];
+            sum[1] += px[o + 1];
+            sum[2] += px[o + 2];
+          }
+        }
+      }
+      return {
+        width: vp.width,
+        height: vp.height,
+        litPixels: n,
+        centroid: n ? [sx / n, sy / n] : null,
+        meanRGB: n ? sum.map((s) => s / n) : null,
+      };
+    });
+  }
+}

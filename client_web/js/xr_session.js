@@ -1,0 +1,166 @@
+// WebXR mode: an immersive session whose every XR frame sends the viewer pose (WebXR convention), reads which
+// video frame is current (its tag), reports it as `shown` at the XR frame's predicted display time, and draws
+// each eye's half of the side-by-side stereo video, reprojected from the rendered-for pose to the current one.
+
+import * as mat4 from "../node_modules/gl-matrix/esm/mat4.js";
+import * as vec3 from "../node_modules/gl-matrix/esm/vec3.js";
+import { decodeTag, stripSizePx } from "./frametag.js";
+import { identityMatrix, projectedCorners, reprojectionMatrix } from "./reprojection.js";
+
+/** Which immersive modes this browser offers: a subset of ["immersive-vr", "immersive-ar"]. */
+export async function supportedModes() {
+  if (!navigator.xr) return [];
+  const out = [];
+  for (const mode of ["immersive-vr", "immersive-ar"]) {
+    try {
+      if (await navigator.xr.isSessionSupported(mode)) out.push(mode);
+    } catch {
+      /* not supported */
+    }
+  }
+  return out;
+}
+
+/** The eye views for `hello`: projection (column-major) and the eye's offset from the head, in head axes (m). */
+export function helloViews(viewerPose) {
+  const headInv = mat4.invert(mat4.create(), viewerPose.transform.matrix);
+  return viewerPose.views.map((view) => {
+    const p = view.transform.position;
+    const local = vec3.transformMat4(vec3.create(), vec3.fromValues(p.x, p.y, p.z), headInv);
+    return {
+      projection: Array.from(view.projectionMatrix),
+      eye_offset_m: Array.from(local, (v) => Math.round(v * 1e6) / 1e6),
+    };
+  });
+}
+
+function xyzw(o) {
+  return [o.x, o.y, o.z, o.w];
+}
+
+export class XRMode {
+  /**
+   * @param {object} app  the page: video, metaStore, stats, reprojection (bool), freezeVideo (bool),
+   *   onXRStart({views, eyeWidth, eyeHeight, blendMode}), onXREnd(), sendPose(tMs, p, q), reportShown(frame, tMs, meta, pose)
+   */
+  constructor(app) {
+    this.app = app;
+    this.session = null;
+    this.mode = null;
+    this.blendMode = null;
+    this.gl = null;
+    this.renderer = null;
+    this.refSpace = null;
+    this.renderedViews = null; // the views sent in hello (their projections are what the server rendered with)
+    this.currentFrame = null; // tag number of the frame in the texture
+    this.xrFrames = 0;
+    this.lastCorners = null;
+    this.lastReproject = null;
+    this._readbacks = [];
+    this._tagCanvas = document.createElement("canvas");
+    this._tagCtx = this._tagCanvas.getContext("2d", { willReadFrequently: true });
+  }
+
+  async enter(mode, canvas) {
+    const session = await navigator.xr.requestSession(mode, { optionalFeatures: ["local-floor"] });
+    const { XRVideoRenderer } = await import("./xr_renderer.js");
+    const gl = canvas.getContext("webgl2", { xrCompatible: true, alpha: true, antialias: false });
+    if (!gl) throw new Error("WebGL2 is not available: the XR mode needs it to draw the video");
+    await gl.makeXRCompatible();
+    session.updateRenderState({ baseLayer: new XRWebGLLayer(session, gl, { alpha: true, antialias: false }) });
+    this.refSpace = await session.requestReferenceSpace("local");
+    this.session = session;
+    this.mode = mode;
+    this.blendMode = session.environmentBlendMode ?? (mode === "immersive-ar" ? "alpha-blend" : "opaque");
+    this.gl = gl;
+    this.renderer = this.renderer && this.renderer.gl === gl ? this.renderer : new XRVideoRenderer(gl);
+    this.renderedViews = null;
+    this.currentFrame = null;
+    this.xrFrames = 0;
+    session.addEventListener("end", () => {
+      this.session = null;
+      this._readbacks.splice(0).forEach((r) => r.reject(new Error("the XR session ended")));
+      this.app.onXREnd();
+    });
+    session.requestAnimationFrame((t, f) => this._onFrame(t, f));
+  }
+
+  async exit() {
+    if (this.session) await this.session.end();
+  }
+
+  /** Resolve with what the next XR frame drew in each eye (readPixels must run inside the XR frame callback). */
+  readBack() {
+    return new Promise((resolve, reject) => this._readbacks.push({ resolve, reject }));
+  }
+
+  _readTag(video) {
+    const w = video.videoWidth;
+    const h = video.videoHeight;
+    if (!w || !h) return null;
+    const s = stripSizePx(h);
+    if (w < s.width) return null;
+    if (this._tagCanvas.width !== s.width || this._tagCanvas.height !== s.height) {
+      this._tagCanvas.width = s.width;
+      this._tagCanvas.height = s.height;
+    }
+    this._tagCtx.drawImage(video, 0, 0, s.width, s.height, 0, 0, s.width, s.height);
+    return decodeTag(this._tagCtx.getImageData(0, 0, s.width, s.height).data, s.width, s.height, h, w);
+  }
+
+  _onFrame(timeMs, frame) {
+    const session = frame.session;
+    if (session !== this.session) return;
+    session.requestAnimationFrame((t, f) => this._onFrame(t, f));
+    this.xrFrames++;
+    const pose = frame.getViewerPose(this.refSpace);
+    const layer = session.renderState.baseLayer;
+    if (!pose) return;
+    const app = this.app;
+    const position = [pose.transform.position.x, pose.transform.position.y, pose.transform.position.z];
+    const orientation = xyzw(pose.transform.orientation);
+    if (this.renderedViews === null) {
+      this.renderedViews = helloViews(pose);
+      const vp = layer.getViewport(pose.views[0]);
+      app.onXRStart({ views: this.renderedViews, viewportWidth: vp.width, viewportHeight: vp.height,
+        blendMode: this.blendMode });
+    }
+    app.sendPose(timeMs, position, orientation);
+
+    // Which video frame is current: decode its tag; upload it when it changed.
+    const video = app.video;
+    if (!app.freezeVideo && video.readyState >= 2) {
+      const n = this._readTag(video);
+      if (n !== null && n !== this.currentFrame) {
+        this.renderer.upload(video);
+        this.currentFrame = n;
+        app.reportShown(n, timeMs, { position, orientation });
+      }
+    }
+    const meta = this.currentFrame === null ? null : app.metaStore.get(this.currentFrame);
+    this.renderer.begin(layer.framebuffer, layer.framebufferWidth, layer.framebufferHeight, this.blendMode);
+    const viewports = [];
+    const eyeCount = Math.min(2, pose.views.length);
+    pose.views.forEach((view, i) => {
+      const vp = layer.getViewport(view);
+      if (!vp || vp.width === 0) return;
+      viewports.push({ x: vp.x, y: vp.y, width: vp.width, height: vp.height });
+      let m = identityMatrix();
+      if (app.reprojection && meta && this.renderedViews[i]) {
+        m = reprojectionMatrix(
+          new Float32Array(this.renderedViews[i].projection), meta.orientation,
+          view.projectionMatrix, orientation);
+      }
+      if (i === 0) {
+        this.lastReproject = Array.from(m);
+        this.lastCorners = projectedCorners(m);
+      }
+      this.renderer.drawEye(vp, Math.min(i, eyeCount - 1), eyeCount, m, this.blendMode);
+    });
+    if (this._readbacks.length) {
+      const result = { frame: this.currentFrame, eyes: this.renderer.readBack(viewports),
+        corners: this.lastCorners, reprojection: app.reprojection };
+      this._readbacks.splice(0).forEach((r) => r.resolve(result));
+    }
+  }
+}
