@@ -1,0 +1,99 @@
+"""ICE on loopback, for the server and for the replay client.
+
+aioice (aiortc's ICE agent) leaves 127.0.0.1 out of its host candidates, so two peers on one machine with only
+``lo`` (a network namespace, a CI box) never connect, and do so without any error.
+:func:`prepare_loopback_ice` fixes it for this process: when the peer is reached over a loopback address, or
+the machine has no other IPv4 address, aioice's host-address lookup also returns 127.0.0.1. It is process-wide
+start-up configuration (call it once, before creating peer connections), like picking the encoders; both
+``vvcast serve`` and ``vvcast replay`` call it. Loopback candidates are harmless elsewhere: browsers drop them
+unless told ``--allow-loopback-in-peer-connection``.
+
+Also: :func:`rtc_configuration`, the ``RTCConfiguration`` for the configured STUN/TURN servers; with none it
+passes ``iceServers=[]`` (aiortc's default would contact a public STUN server, which stalls gathering
+offline)."""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import ipaddress
+import logging
+from collections.abc import Callable, Iterable, Iterator
+from urllib.parse import urlparse
+
+import aioice.ice
+import ifaddr
+from aiortc import RTCConfiguration, RTCIceServer
+
+from server.config import IceServer, is_loopback_host
+
+LOG = logging.getLogger("vvcast.ice")
+LOOPBACK_IPV4 = "127.0.0.1"
+_MARK = "_vvcast_loopback"
+
+
+def non_loopback_ipv4_addresses() -> list[str]:
+    out = []
+    for adapter in ifaddr.get_adapters():
+        for ip in adapter.ips:
+            if isinstance(ip.ip, str) and not ipaddress.ip_address(ip.ip).is_loopback:
+                out.append(ip.ip)
+    return out
+
+
+def loopback_candidates_enabled() -> bool:
+    return bool(getattr(aioice.ice.get_host_addresses, _MARK, False))
+
+
+def enable_loopback_candidates() -> None:
+    """Make aioice offer a 127.0.0.1 host candidate too (idempotent, process-wide)."""
+    if loopback_candidates_enabled():
+        return
+    original: Callable[[bool, bool], list[str]] = aioice.ice.get_host_addresses
+
+    @functools.wraps(original)
+    def get_host_addresses(use_ipv4: bool, use_ipv6: bool) -> list[str]:
+        addresses = list(original(use_ipv4, use_ipv6))
+        if use_ipv4 and LOOPBACK_IPV4 not in addresses:
+            addresses.append(LOOPBACK_IPV4)
+        return addresses
+
+    setattr(get_host_addresses, _MARK, True)
+    aioice.ice.get_host_addresses = get_host_addresses
+    LOG.info("ICE: offering loopback (127.0.0.1) host candidates")
+
+
+def loopback_wanted(host: str) -> bool:
+    """Whether a peer at ``host`` (the address bound or connected to) needs loopback candidates."""
+    return is_loopback_host(host) or not non_loopback_ipv4_addresses()
+
+
+def prepare_loopback_ice(host: str, force: bool | None = None) -> bool:
+    """Enable loopback candidates when ``host`` is a loopback address or the machine has no other address
+    (``force`` True/False overrides). Returns whether they are enabled. Server: ``host`` = the bind address.
+    Client (replay): ``host`` = the server URL's host, e.g. ``prepare_loopback_ice(urlparse(url).hostname)``.
+    """
+    want = loopback_wanted(host) if force is None else force
+    if want:
+        enable_loopback_candidates()
+    return loopback_candidates_enabled()
+
+
+def prepare_loopback_ice_for_url(url: str, force: bool | None = None) -> bool:
+    """:func:`prepare_loopback_ice` for a client connecting to ``url`` (ws://, wss://, http://, https://)."""
+    return prepare_loopback_ice(urlparse(url).hostname or "", force)
+
+
+@contextlib.contextmanager
+def loopback_ice(host: str, force: bool | None = None) -> Iterator[bool]:
+    """``with loopback_ice(server_host): await pc.setLocalDescription(...)``: loopback candidates are enabled
+    (as :func:`prepare_loopback_ice`; they stay enabled afterwards, it is process-wide) around the gathering.
+    """
+    yield prepare_loopback_ice(host, force)
+
+
+def rtc_configuration(ice_servers: Iterable[IceServer] = ()) -> RTCConfiguration:
+    servers = [
+        RTCIceServer(urls=list(s.urls), username=s.username, credential=s.credential) for s in ice_servers
+    ]
+    return RTCConfiguration(iceServers=servers)

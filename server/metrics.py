@@ -1,0 +1,95 @@
+"""The server's Prometheus metrics, in a registry owned by one app (no global state): ``/metrics`` serves
+:meth:`ServerMetrics.exposition`. Times in seconds, angles in degrees, distances in metres (Prometheus units).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, is_dataclass
+from typing import Any
+
+from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram, Info, generate_latest
+from prometheus_client.exposition import CONTENT_TYPE_LATEST
+
+TIME_BUCKETS_S = (0.002, 0.005, 0.0075, 0.01, 0.015, 0.02, 0.03, 0.05, 0.075, 0.1, 0.2, 0.5, 1.0)
+M2P_BUCKETS_S = (0.01, 0.02, 0.03, 0.04, 0.05, 0.06, 0.08, 0.1, 0.12, 0.15, 0.2, 0.3, 0.5, 1.0)
+ANGLE_BUCKETS_DEG = (0.1, 0.25, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 45.0, 90.0, 180.0)
+DISTANCE_BUCKETS_M = (0.0005, 0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.5)
+
+
+class ServerMetrics:
+    CONTENT_TYPE = CONTENT_TYPE_LATEST
+
+    def __init__(self) -> None:
+        self.registry = CollectorRegistry(auto_describe=True)
+        r = self.registry
+        self.sessions = Gauge("vvcast_sessions_open", "Sessions open now", registry=r)
+        self.sessions_total = Counter("vvcast_sessions_opened", "Sessions opened since start", registry=r)
+        self.render_workers = Gauge(
+            "vvcast_render_workers", "Render worker threads (GL contexts) alive", registry=r
+        )
+        self.frames_rendered = Counter("vvcast_frames_rendered", "Frames rendered", registry=r)
+        self.frames_sent = Counter("vvcast_frames_sent", "Frames handed to the encoder and sent", registry=r)
+        self.frames_dropped = Counter(
+            "vvcast_frames_dropped",
+            "Frames not sent: 'stale' = rendered but superseded by a newer one before the encoder took it; "
+            "'late' = frame ticks skipped because rendering was still busy",
+            ["reason"],
+            registry=r,
+        )
+        self.render_seconds = Histogram(
+            "vvcast_render_seconds",
+            "Render + read back + colour conversion per frame",
+            buckets=TIME_BUCKETS_S,
+            registry=r,
+        )
+        self.encode_seconds = Histogram(
+            "vvcast_encode_seconds",
+            "Encode + packetise + send per frame (time the sender spends between two frames it takes)",
+            buckets=TIME_BUCKETS_S,
+            registry=r,
+        )
+        self.m2p_seconds = Histogram(
+            "vvcast_m2p_seconds",
+            "Motion-to-photon latency: client shown time - client time of the pose rendered",
+            buckets=M2P_BUCKETS_S,
+            registry=r,
+        )
+        self.registration_error_degrees = Histogram(
+            "vvcast_registration_error_degrees",
+            "Angle between the rendered-for pose and the client's pose at the "
+            "shown time (interpolated from the poses received)",
+            buckets=ANGLE_BUCKETS_DEG,
+            registry=r,
+        )
+        self.registration_error_meters = Histogram(
+            "vvcast_registration_error_meters",
+            "Distance between the rendered-for position and the client's position at the shown time",
+            buckets=DISTANCE_BUCKETS_M,
+            registry=r,
+        )
+        self.lookahead_seconds = Histogram(
+            "vvcast_lookahead_seconds",
+            "Look-ahead used per frame",
+            buckets=M2P_BUCKETS_S,
+            registry=r,
+        )
+        self.messages = Counter("vvcast_messages", "Client messages accepted, by type", ["type"], registry=r)
+        self.bad_input = Counter(
+            "vvcast_bad_input", "Client messages refused, by error code", ["code"], registry=r
+        )
+        self.hardware = Info(
+            "vvcast_hardware", "GPU, render backend and H.264 encoder picked at start-up", registry=r
+        )
+
+    def set_hardware(self, info: Any) -> None:
+        """Export a HardwareInfo (dataclass or mapping) as the Info metric; values become strings."""
+        if hasattr(info, "as_labels"):
+            data = info.as_labels()
+        elif is_dataclass(info) and not isinstance(info, type):
+            data = asdict(info)
+        else:
+            data = dict(info)
+        self.hardware.info({k: "" if v is None else str(v) for k, v in data.items()})
+
+    def exposition(self) -> bytes:
+        return generate_latest(self.registry)

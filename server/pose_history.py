@@ -1,0 +1,80 @@
+"""The poses a session received, kept for a few seconds, so that the client's pose at any recent client time
+can be interpolated (position linearly, orientation by SLERP): the ground truth for the server-side
+registration error of each shown frame. Unity frame, quaternions scalar last (x, y, z, w), times client ms."""
+
+from __future__ import annotations
+
+import bisect
+import math
+from collections import deque
+
+Vec3 = tuple[float, float, float]
+Quat = tuple[float, float, float, float]
+
+
+def slerp(q0: Quat, q1: Quat, u: float) -> Quat:
+    """Spherical interpolation from ``q0`` (u=0) to ``q1`` (u=1) the short way; unit, xyzw."""
+    dot = sum(a * b for a, b in zip(q0, q1, strict=True))
+    if dot < 0:
+        q1 = (-q1[0], -q1[1], -q1[2], -q1[3])
+        dot = -dot
+    if dot > 0.9995:
+        out = tuple(a + u * (b - a) for a, b in zip(q0, q1, strict=True))
+    else:
+        theta = math.acos(min(1.0, dot))
+        s0 = math.sin((1 - u) * theta) / math.sin(theta)
+        s1 = math.sin(u * theta) / math.sin(theta)
+        out = tuple(s0 * a + s1 * b for a, b in zip(q0, q1, strict=True))
+    n = math.sqrt(sum(c * c for c in out))
+    return (out[0] / n, out[1] / n, out[2] / n, out[3] / n)
+
+
+def angle_between_deg(q0: Quat, q1: Quat) -> float:
+    """Geodesic angle (deg) between two unit quaternions (q and -q are the same rotation)."""
+    dot = abs(sum(a * b for a, b in zip(q0, q1, strict=True)))
+    return math.degrees(2.0 * math.acos(min(1.0, dot)))
+
+
+def distance_m(p0: Vec3, p1: Vec3) -> float:
+    return math.dist(p0, p1)
+
+
+class PoseHistory:
+    """Received poses in time order, at most ``span_ms`` old (relative to the newest)."""
+
+    def __init__(self, span_ms: float = 5000.0) -> None:
+        self.span_ms = span_ms
+        self._t: deque[float] = deque()
+        self._p: deque[Vec3] = deque()
+        self._q: deque[Quat] = deque()
+
+    def add(self, t_ms: float, position_m: Vec3, orientation_xyzw: Quat) -> None:
+        if self._t and t_ms <= self._t[-1]:
+            raise ValueError(f"pose at {t_ms} ms is not after the newest one ({self._t[-1]} ms)")
+        self._t.append(t_ms)
+        self._p.append(position_m)
+        self._q.append(orientation_xyzw)
+        while self._t[0] < t_ms - self.span_ms:
+            self._t.popleft()
+            self._p.popleft()
+            self._q.popleft()
+
+    @property
+    def newest_ms(self) -> float | None:
+        return self._t[-1] if self._t else None
+
+    def at(self, t_ms: float) -> tuple[Vec3, Quat] | None:
+        """The pose at ``t_ms`` interpolated between the two poses around it; None outside the history."""
+        if not self._t or t_ms < self._t[0] or t_ms > self._t[-1]:
+            return None
+        i = bisect.bisect_left(self._t, t_ms)
+        if self._t[i] == t_ms:
+            return self._p[i], self._q[i]
+        t0, t1 = self._t[i - 1], self._t[i]
+        u = (t_ms - t0) / (t1 - t0)
+        p0, p1 = self._p[i - 1], self._p[i]
+        p = (p0[0] + u * (p1[0] - p0[0]), p0[1] + u * (p1[1] - p0[1]), p0[2] + u * (p1[2] - p0[2]))
+        return p, slerp(self._q[i - 1], self._q[i], u)
+
+    def __len__(self) -> int:
+        return len(self._t)
