@@ -50,8 +50,8 @@ NVENC_OPTIONS = {
 class HardwareInfo:
     """What the server renders and encodes with.
 
-    gpu: the NVIDIA GPU's name, or None when there is none. render_backend: the PyOpenGL platform for
-    pyrender, ``"egl"`` or ``"osmesa"`` (``PYOPENGL_PLATFORM``). egl_vendor: the EGL that libglvnd would
+    gpu: the NVIDIA GPU's name, or None when there is none. render_backend: the PyOpenGL platform for the
+    renderer, ``"egl"`` or ``"osmesa"`` (``PYOPENGL_PLATFORM``). egl_vendor: the EGL that libglvnd would
     dispatch to: ``"nvidia"`` (then render_backend is ``"egl"``), ``"mesa"`` (llvmpipe on the CPU), or
     ``"none"`` when libEGL does not load. h264_encoder: the PyAV encoder behind aiortc's H.264 path,
     ``"h264_nvenc"`` or ``"libx264"``. reasons: one line per decision, for the log.
@@ -192,16 +192,15 @@ def detect_hardware(
             reasons.append(f"render: {where}; using the CPU")
     if not backend:
         osmesa = ctypes.util.find_library("OSMesa") or "libOSMesa.so.8"
-        if can_load(osmesa):
-            backend = "osmesa"
-            vendor = "mesa" if can_load("libEGL.so.1") else "none"
-            reasons.append("render: OSMesa on the CPU (no MSAA: about half the CPU time of Mesa EGL)")
-        elif can_load("libEGL.so.1"):
+        if can_load("libEGL.so.1"):
             backend, vendor = "egl", "mesa"
-            reasons.append("render: Mesa EGL on the CPU (llvmpipe); OSMesa is not installed")
+            reasons.append("render: Mesa EGL on the CPU (llvmpipe)")
+        elif can_load(osmesa):
+            backend = "osmesa"
+            reasons.append("render: OSMesa on the CPU (libEGL.so.1 does not load)")
         else:
             backend = "egl"
-            reasons.append("render: neither OSMesa nor libEGL.so.1 loads; install Mesa (libegl1 libosmesa6)")
+            reasons.append("render: neither libEGL.so.1 nor OSMesa loads; install Mesa (libegl1 libosmesa6)")
 
     encoder = X264
     if gpu:

@@ -81,8 +81,7 @@ def test_this_machine_gets_the_cpu_path() -> None:
     info = hwaccel.detect_hardware()
     assert info.gpu is None
     assert info.h264_encoder == "libx264"
-    assert info.render_backend in ("osmesa", "egl")
-    assert info.egl_vendor in ("mesa", "none")
+    assert (info.render_backend, info.egl_vendor) == ("egl", "mesa")  # Mesa EGL is installed here
     assert any("no /dev/nvidia<N>" in r for r in info.reasons)
 
 
@@ -114,16 +113,25 @@ def test_fake_gpu_whose_egl_library_does_not_load_renders_on_the_cpu(tmp_path: P
     info = hwaccel.detect_hardware(**fake_gpu_machine(tmp_path), probe=lambda name: None,
                                    can_load=lambda name: name != "libEGL_nvidia.so.0"
                                    and hwaccel.can_load_library(name))
-    assert info.render_backend == "osmesa"
+    assert (info.render_backend, info.egl_vendor) == ("egl", "mesa")
     assert info.h264_encoder == "h264_nvenc"
     assert any("NVIDIA_DRIVER_CAPABILITIES" in r for r in info.reasons)
+
+
+def test_without_egl_the_cpu_path_uses_osmesa(tmp_path: Path) -> None:
+    machine = fake_gpu_machine(tmp_path, vendor_file=False)
+    info = hwaccel.detect_hardware(**machine, probe=lambda name: None,
+                                   can_load=lambda name: "EGL" not in name and hwaccel.can_load_library(name))
+    assert (info.render_backend, info.egl_vendor) == ("osmesa", "none")
+    info = hwaccel.detect_hardware(**machine, probe=lambda name: None, can_load=lambda name: False)
+    assert info.render_backend == "egl" and any("install Mesa" in r for r in info.reasons)
 
 
 def test_fake_gpu_without_the_vendor_file_renders_on_the_cpu(tmp_path: Path) -> None:
     info = hwaccel.detect_hardware(**fake_gpu_machine(tmp_path, vendor_file=False), probe=lambda name: "no",
                                    can_load=nvidia_libs_load)
     assert info.gpu is not None
-    assert info.render_backend == "osmesa" and info.h264_encoder == "libx264"
+    assert (info.render_backend, info.egl_vendor, info.h264_encoder) == ("egl", "mesa", "libx264")
     assert any("no NVIDIA EGL vendor file" in r for r in info.reasons)
 
 
@@ -131,7 +139,7 @@ def test_broken_vendor_file_is_reported_with_its_path(tmp_path: Path) -> None:
     machine = fake_gpu_machine(tmp_path, vendor_file=False)
     (machine["egl_vendor_dirs"][0] / "10_nvidia.json").write_text("{not json")
     info = hwaccel.detect_hardware(**machine, probe=lambda name: None, can_load=nvidia_libs_load)
-    assert info.render_backend == "osmesa"
+    assert info.egl_vendor == "mesa"
     assert any("10_nvidia.json: not a glvnd EGL vendor file" in r for r in info.reasons)
 
 
