@@ -78,6 +78,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help=f"refused messages per second that end a session (default {d.flood_close_per_s})",
     )
     a("--max-sessions", type=int, help=f"concurrent sessions (default {d.max_sessions})")
+    a("--vfov-deg", type=float, help=f"default vertical field of view (default {d.vfov_deg:g})")
+    a("--lat-window", type=int, help=f"M2P samples in the sliding estimate (default {d.lat_window})")
+    a("--lat-quantile", type=float, help=f"quantile of the window used (default {d.lat_quantile:g})")
+    a("--max-width", type=int, help=f"largest frame width a client may ask for (default {d.max_width})")
+    a("--max-height", type=int, help=f"largest frame height (default {d.max_height})")
+    a("--ping-interval-s", type=float, help=f"clock-sync ping period (default {d.ping_interval_s:g})")
+    a("--stats-interval-s", type=float, help=f"stats message period (default {d.stats_interval_s:g})")
     a("--static-dir", type=Path, help="the web client's directory (default client_web/)")
     a("--log-level", choices=("debug", "info", "warning", "error"), help=f"default {d.log_level}")
 

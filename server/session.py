@@ -10,7 +10,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
-import math
 import secrets
 import statistics
 import time
@@ -42,7 +41,6 @@ DEFAULT_ORIENTATION_XYZW = (0.0, 0.0, 0.0, 1.0)
 FRAME_RECORDS = 600  # frames remembered for `shown` (20 s at 30 fps)
 PENDING_REGISTRATION = 300
 OUTGOING_QUEUE = 1000
-NEAR_M, FAR_M = 0.05, 100.0
 
 
 def server_ms() -> float:
@@ -57,20 +55,6 @@ def mirror_z(
     x, y, z = position
     qx, qy, qz, qw = orientation_xyzw
     return (x, y, -z), (-qx, -qy, qz, qw)
-
-
-def perspective(vfov_deg: float, aspect: float, near: float = NEAR_M, far: float = FAR_M) -> np.ndarray:
-    """OpenGL perspective projection (4x4) for a vertical field of view (deg) and width/height aspect."""
-    f = 1.0 / math.tan(math.radians(vfov_deg) / 2)
-    return np.array(
-        [
-            [f / aspect, 0, 0, 0],
-            [0, f, 0, 0],
-            [0, 0, (far + near) / (near - far), 2 * far * near / (near - far)],
-            [0, 0, -1, 0],
-        ],
-        dtype=float,
-    )
 
 
 @dataclass
@@ -305,7 +289,7 @@ class Session:
         self._tasks.append(asyncio.ensure_future(self._stats_loop()))
 
     def _build_view(self, msg: m.Hello) -> Any:
-        from server.render.view import EyeView, View
+        from server.render.view import EyeView, View, perspective
 
         if not msg.views:
             return View.mono(self.width, self.height, self.config.vfov_deg)
