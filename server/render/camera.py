@@ -1,0 +1,74 @@
+"""Unity/HoloLens and WebXR poses -> OpenGL matrices (docs/conventions.md states the conventions).
+
+Unity (the server's frame): left-handed, +x right, +y up, +z forward. WebXR and the OpenGL world:
+right-handed, +y up, -z forward. Both conversions are the reflection S = diag(1, 1, -1): p -> S p, R -> S R S,
+which for a scalar-last quaternion (x, y, z, w) is (-x, -y, z, w). S is its own inverse.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from predictor.pose import Pose
+
+_S = np.diag([1.0, 1.0, -1.0])
+S4 = np.diag([1.0, 1.0, -1.0, 1.0])
+
+
+def mirror_position(position_m: np.ndarray) -> np.ndarray:
+    """Unity <-> WebXR/OpenGL position, metres: (x, y, z) -> (x, y, -z)."""
+    return np.asarray(position_m, dtype=float) * np.array([1.0, 1.0, -1.0])
+
+
+def mirror_quaternion(orientation_xyzw: np.ndarray) -> np.ndarray:
+    """Unity <-> WebXR/OpenGL orientation, quaternion scalar last: (x, y, z, w) -> (-x, -y, z, w)."""
+    q = np.asarray(orientation_xyzw, dtype=float)
+    return np.array([-q[0], -q[1], q[2], q[3]])
+
+
+def webxr_to_unity(position_m: np.ndarray, orientation_xyzw: np.ndarray, t_s: float = 0.0) -> Pose:
+    """A WebXR viewer pose (right-handed, -z forward; quaternion x, y, z, w) as a Unity-frame Pose."""
+    return Pose(t_s, mirror_position(position_m), mirror_quaternion(orientation_xyzw))
+
+
+def _rotation(orientation_xyzw: np.ndarray) -> np.ndarray:
+    q = np.asarray(orientation_xyzw, dtype=float)
+    n = np.linalg.norm(q)
+    if not np.isfinite(n) or n < 1e-9:
+        raise ValueError(f"orientation quaternion (x, y, z, w) {q.tolist()} is not a rotation")
+    return Rotation.from_quat(q / n).as_matrix()
+
+
+def camera_to_world_gl(pose: Pose, eye_offset_m: np.ndarray | None = None) -> np.ndarray:
+    """(4, 4) camera-to-world matrix in the OpenGL world for an eye of the Unity-frame head ``pose``.
+
+    The eye sits at ``position + R @ eye_offset_m`` (Unity, head-frame offset). The OpenGL camera looks
+    down its
+    -z, which is the head's +z (forward) after the mirror.
+    """
+    r_u = _rotation(pose.orientation_xyzw)
+    p_u = np.asarray(pose.position_m, dtype=float)
+    if eye_offset_m is not None:
+        p_u = p_u + r_u @ np.asarray(eye_offset_m, dtype=float)
+    m = np.eye(4)
+    m[:3, :3] = _S @ r_u @ _S
+    m[:3, 3] = _S @ p_u
+    return m
+
+
+def view_matrix_gl(pose: Pose, eye_offset_m: np.ndarray | None = None) -> np.ndarray:
+    """(4, 4) world-to-camera (the OpenGL view matrix) for an eye of the Unity-frame head ``pose``."""
+    c = camera_to_world_gl(pose, eye_offset_m)
+    v = np.eye(4)
+    rt = c[:3, :3].T
+    v[:3, :3] = rt
+    v[:3, 3] = -rt @ c[:3, 3]
+    return v
+
+
+def model_matrix_gl(anchor_m: np.ndarray) -> np.ndarray:
+    """(4, 4) asset-local (Unity) -> OpenGL world: translate by ``anchor_m`` (Unity, m), then mirror z."""
+    t = np.eye(4)
+    t[:3, 3] = np.asarray(anchor_m, dtype=float)
+    return S4 @ t

@@ -1,0 +1,171 @@
+"""The off-screen renderer: an asset drawn at a head pose into an RGB frame (mono or side-by-side stereo).
+
+Own minimal GL path (one unlit textured draw per eye into a single-sampled framebuffer, buffers and texture
+updated in place) on a context made by pyrender's EGL/OSMesa platforms. pyrender's own OffscreenRenderer with
+RenderFlags.FLAT is the test oracle (tests/render/test_oracle.py): same camera, same image.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from predictor.pose import Pose
+from server import frametag
+from server.asset import Asset, TexturedMesh, VolumetricVideo, load
+from server.render.backend import RendererUnavailable, create_context, release_context, select_backend
+from server.render.camera import model_matrix_gl, view_matrix_gl
+from server.render.view import View
+
+__all__ = ["Renderer", "RendererUnavailable"]
+
+#: clip-space y flip, so that glReadPixels' bottom-up rows come out top-first
+_FLIP_Y = np.diag([1.0, -1.0, 1.0, 1.0])
+
+
+class Renderer:
+    """Renders one asset. Not thread-safe: create, use and close it on ONE thread (it owns the GL context).
+
+    Args:
+        asset: a path ``server.asset.load`` accepts, or None for the demo (``assets.default_asset_path()``,
+            built on first use if missing).
+        backend: "auto" (EGL first, then OSMesa), "egl" or "osmesa".
+        tag: stamp the in-band frame tag (docs/frametag.md) when ``render`` gets a frame_number.
+        anchor_m: where the asset's local origin goes in the Unity world (m); default assets.DEMO_ANCHOR_M.
+        cull_back_faces: skip triangles facing away (half the cost on llvmpipe). Needs the winding rule of
+            docs/assets.md (counter-clockwise seen from outside, on the coordinates as stored); off for
+            meshes that break it.
+    """
+
+    def __init__(
+        self,
+        asset: str | Path | None = None,
+        backend: str = "auto",
+        tag: bool = True,
+        anchor_m: np.ndarray | None = None,
+        cull_back_faces: bool = True,
+    ) -> None:
+        import assets
+
+        self.backend_name = select_backend(backend)
+        self.asset: Asset = load(assets.default_asset_path() if asset is None else asset)
+        self.tag = tag
+        self.cull_back_faces = cull_back_faces
+        self._model = model_matrix_gl(assets.DEMO_ANCHOR_M if anchor_m is None else anchor_m)
+        self._platform = create_context(self.backend_name, 64, 64)
+        from OpenGL import GL
+
+        from server.render.glprogram import UnlitProgram
+        from server.render.gpu_mesh import GpuMesh
+
+        self._gl = GL
+        self.gl_renderer: str = GL.glGetString(GL.GL_RENDERER).decode(errors="replace")
+        self.gl_version: str = GL.glGetString(GL.GL_VERSION).decode(errors="replace")
+        self._program = UnlitProgram()
+        self._mesh = GpuMesh()
+        self._framebuffer = None
+        self._shown_index: int | None = None
+        self._prefetch = None
+        #: seconds spent in the last render: "frame" (decode wait + upload), "draw", "read"
+        self.last_timings_s: dict[str, float] = {}
+        if isinstance(self.asset, TexturedMesh):
+            self._mesh.set_mesh(self.asset.mesh)
+            self._mesh.set_texture(self.asset.texture)
+        else:
+            from server.render.playback import Prefetcher
+
+            self._prefetch = Prefetcher(self.asset)
+            self._show(0)
+        self._closed = False
+
+    @property
+    def frame_count(self) -> int:
+        """1 for a static mesh, else the volumetric video's frame count."""
+        return self.asset.frame_count if isinstance(self.asset, VolumetricVideo) else 1
+
+    def _show(self, index: int) -> None:
+        if index == self._shown_index or self._prefetch is None:
+            return
+        frame = self._prefetch.get(index)
+        self._mesh.set_mesh(frame.mesh)
+        self._mesh.set_texture(frame.texture)
+        self._shown_index = index
+
+    def _target(self, width: int, height: int):
+        from server.render.framebuffer import Framebuffer
+
+        fb = self._framebuffer
+        if fb is None or (fb.width, fb.height) != (width, height):
+            if fb is not None:
+                fb.delete()
+            fb = self._framebuffer = Framebuffer(width, height)
+        return fb
+
+    def render(
+        self, pose: Pose, view: View, t_s: float | None = None, frame_number: int | None = None
+    ) -> np.ndarray:
+        """The frame for ``pose`` (Unity frame, quaternion x, y, z, w): (view.height, view.width, 3) uint8.
+
+        ``t_s``: volumetric playback time in seconds (loops at the video's own frame rate; None -> frame 0).
+        ``frame_number``: stamped as the in-band tag when not None and tagging is on (and the frame is at
+        least
+        32 blocks wide).
+        """
+        if self._closed:
+            raise RuntimeError("Renderer.render called after close()")
+        gl = self._gl
+        t0 = time.perf_counter()
+        self._platform.make_current()
+        if isinstance(self.asset, VolumetricVideo):
+            self._show(0 if t_s is None else self.asset.index_at(t_s))
+        t1 = time.perf_counter()
+        fb = self._target(view.width, view.height)
+        fb.bind()
+        # The mirror S (Unity -> OpenGL) and the clip-space y flip each reverse the winding, so together
+        # they keep it: a face counter-clockwise from outside on the stored coordinates is counter-clockwise
+        # on screen.
+        if self.cull_back_faces:
+            gl.glEnable(gl.GL_CULL_FACE)
+            gl.glCullFace(gl.GL_BACK)
+            gl.glFrontFace(gl.GL_CCW)
+        else:
+            gl.glDisable(gl.GL_CULL_FACE)
+        gl.glEnable(gl.GL_DEPTH_TEST)
+        gl.glDepthFunc(gl.GL_LESS)
+        gl.glViewport(0, 0, view.width, view.height)
+        gl.glClearColor(0.0, 0.0, 0.0, 1.0)
+        gl.glClear(gl.GL_COLOR_BUFFER_BIT | gl.GL_DEPTH_BUFFER_BIT)
+        gl.glUseProgram(self._program.id)
+        for eye, (x, y, w, h) in zip(view.eyes, view.viewports(), strict=True):
+            mvp = _FLIP_Y @ eye.projection @ view_matrix_gl(pose, eye.eye_offset_m) @ self._model
+            gl.glViewport(x, y, w, h)
+            gl.glUniformMatrix4fv(self._program.mvp, 1, gl.GL_TRUE, mvp.astype(np.float32))
+            self._mesh.draw()
+        t2 = time.perf_counter()
+        frame = fb.read_rgb()
+        t3 = time.perf_counter()
+        if self.tag and frame_number is not None and frametag.fits(frame):
+            frametag.stamp(frame, frame_number)
+        self.last_timings_s = {"frame": t1 - t0, "draw": t2 - t1, "read": t3 - t2}
+        return frame
+
+    def close(self) -> None:
+        if getattr(self, "_closed", True):
+            return
+        self._closed = True
+        if self._prefetch is not None:
+            self._prefetch.close()
+        self._platform.make_current()
+        if self._framebuffer is not None:
+            self._framebuffer.delete()
+        self._mesh.delete()
+        self._program.delete()
+        release_context(self.backend_name, self._platform)
+
+    def __enter__(self) -> Renderer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
