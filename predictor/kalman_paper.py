@@ -258,6 +258,11 @@ class KalmanPaperPredictor(Predictor):
         pos, quat = from_components((self._x + lat * self._v)[None, :])
         return Pose(float(t_s), pos[0], normalise(quat[0]))
 
+    def predict_trace_lats(self, trace: Trace, lats_s: list[float]) -> list[tuple[np.ndarray, np.ndarray]]:
+        """:meth:`predict_trace` for several look-ahead times from one run of the filter."""
+        states = self.states_trace(trace)
+        return [from_components(states[..., 0] + lat * states[..., 1]) for lat in lats_s]
+
     def predict_trace(self, trace: Trace, lat_s: float) -> tuple[np.ndarray, np.ndarray]:
         """Predictions made at every sample of ``trace`` for ``t_k + lat_s``, from a fresh filter (the state
         of

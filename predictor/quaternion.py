@@ -64,10 +64,13 @@ def geodesic_angle_rad(q1_xyzw: np.ndarray, q2_xyzw: np.ndarray) -> np.ndarray:
 
     ``q`` and ``-q`` are the same rotation (angle 0). Range [0, pi].
     """
-    a = normalise(q1_xyzw)
-    b = normalise(q2_xyzw)
-    dot = np.abs(np.sum(a * b, axis=-1))
-    return 2.0 * np.arccos(np.minimum(1.0, dot))
+    a = np.asarray(q1_xyzw, dtype=float)
+    b = np.asarray(q2_xyzw, dtype=float)
+    norms = np.sqrt(np.einsum("...i,...i->...", a, a) * np.einsum("...i,...i->...", b, b))
+    dot = np.abs(np.einsum("...i,...i->...", a, b))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cos_half = np.where(norms > 0, dot / norms, 1.0)
+    return 2.0 * np.arccos(np.minimum(1.0, cos_half))
 
 
 def paper_angle_rad(q_measured_xyzw: np.ndarray, q_predicted_xyzw: np.ndarray) -> np.ndarray:

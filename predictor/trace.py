@@ -167,17 +167,12 @@ def load_trace(path: Path | str) -> Trace:
             raise TraceFormatError(path, number, f"expected {n_cols} columns, found {len(f)}")
     if len(rows) < 2:
         raise TraceFormatError(path, None, f"expected at least 2 samples, found {len(rows)}")
-    table = np.array(fields, dtype=str)
     hololens = fmt == "hololens"
-    time_col = table[:, index[0]]
+    i_time, i_vals = index[0], index[1:]
     try:
-        if hololens:
-            ticks = np.char.strip(time_col).astype(np.int64)
-            values = np.char.strip(table[:, index[1:]]).astype(float)
-        else:
-            times = np.char.strip(time_col).astype(float)
-            values = np.char.strip(table[:, index[1:]]).astype(float)
-        ok = np.isfinite(values).all() and (hololens or np.isfinite(times).all())
+        times_list = [(int if hololens else float)(f[i_time]) for f in fields]
+        values = np.array([[float(f[i]) for i in i_vals] for f in fields])
+        ok = bool(np.isfinite(values).all()) and (hololens or bool(np.isfinite(times_list).all()))
     except ValueError:
         ok = False
     if not ok:  # find the first offending cell, for the message
@@ -191,6 +186,10 @@ def load_trace(path: Path | str) -> Trace:
                 if not np.isfinite(v):
                     raise _bad_value(path, number, c, cell, False)
         raise TraceFormatError(path, None, "unreadable numbers")  # unreachable: the scan above finds the cell
+    if hololens:
+        ticks = np.array(times_list, dtype=np.int64)
+    else:
+        times = np.array(times_list, dtype=float)
     if hololens:
         start_ticks = int(ticks[0])
         t_s = (ticks - ticks[0]).astype(float) / TICKS_PER_S
