@@ -229,28 +229,32 @@ def build_records(
 
 def summarize(
     records: list[FrameRecord],
+    shown: list[ShownFrame],
     window_ms: tuple[float, float],
     *,
-    frames_received: int,
-    frames_untagged: int,
     frames_rendered: int,
-    out_of_order: int,
     extra: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """The run's summary (docs/replay.md): frames and fps in the measurement window, M2P, registration error.
 
     ``window_ms`` is the measurement window on the client clock (after warm-up, up to the last pose); frames
-    shown in the warm-up are in ``records`` but not in these numbers.
+    shown outside it are in ``records`` but not in these numbers. ``frames``/``fps`` count every frame
+    received in the window, tag or not (a headset displays them all); M2P and registration error are over the
+    ``frames_measured`` ones, whose tag decoded.
     """
-    measured = [r for r in records if not r.warmup and window_ms[0] <= r.shown_ms <= window_ms[1]]
-    span_s = max(window_ms[1] - window_ms[0], 0.0) / 1000.0
+    lo, hi = window_ms
+    measured = [r for r in records if not r.warmup and lo <= r.shown_ms <= hi]
+    in_window = [s for s in shown if lo <= s.shown_ms <= hi]
+    numbers = [s.frame for s in shown if s.frame is not None]
+    span_s = max(hi - lo, 0.0) / 1000.0
     m2p = [r.m2p_ms for r in measured if r.m2p_ms is not None]
     angles = [r.angle_error_deg for r in measured if r.angle_error_deg is not None]
     dists = [r.position_error_m for r in measured if r.position_error_m is not None]
     summary: dict[str, Any] = {
-        "frames": len(measured),
-        "fps": len(measured) / span_s if span_s > 0 else None,
+        "frames": len(in_window),
+        "fps": len(in_window) / span_s if span_s > 0 else None,
         "window_s": span_s,
+        "window_ms": [lo, hi],
         "m2p_ms": {
             "p50": _percentile(m2p, 50),
             "p95": _percentile(m2p, 95),
@@ -261,11 +265,12 @@ def summarize(
             "angle_deg": ErrorSummary.of(angles).as_dict(),
             "position_m": ErrorSummary.of(dists).as_dict(),
         },
-        "frames_received": frames_received,
-        "frames_untagged": frames_untagged,
-        "frames_rendered": frames_rendered,
-        "frames_out_of_order": out_of_order,
+        "frames_measured": len(measured),
+        "frames_untagged": sum(1 for s in in_window if s.frame is None),
         "frames_without_metadata": sum(1 for r in measured if r.pose_t_ms is None),
+        "frames_received_total": len(shown),
+        "frames_rendered_total": frames_rendered,
+        "frames_out_of_order": sum(1 for a, b in zip(numbers, numbers[1:], strict=False) if b <= a),
     }
     if extra:
         summary.update(extra)
@@ -289,9 +294,9 @@ def format_summary(summary: dict[str, Any]) -> str:
         f"  poses sent {summary.get('poses_sent', 0)} over {_fmt(summary.get('duration_s'), '.1f')} s "
         f"(measured window {summary['window_s']:.1f} s, after {_fmt(summary.get('warmup_s'), '.1f')} s "
         "warm-up)",
-        f"  frames shown {summary['frames']} ({_fmt(summary['fps'], '.1f')} fps); received "
-        f"{summary['frames_received']}, untagged {summary['frames_untagged']}, out of order "
-        f"{summary['frames_out_of_order']}, without metadata {summary['frames_without_metadata']}",
+        f"  frames shown {summary['frames']} ({_fmt(summary['fps'], '.1f')} fps), measured "
+        f"{summary['frames_measured']}, tag unreadable {summary['frames_untagged']}, without metadata "
+        f"{summary['frames_without_metadata']}; out of order {summary['frames_out_of_order']}",
         f"  M2P ms: p50 {_fmt(m2p['p50'], '.1f')}  p95 {_fmt(m2p['p95'], '.1f')}  "
         f"mean {_fmt(m2p['mean'], '.1f')}",
         f"  registration error: angle deg mean {_fmt(ang['mean'], '.3f')} p95 {_fmt(ang['p95'], '.3f')}; "
@@ -681,8 +686,6 @@ class ReplaySession:
         warmup_end_ms = start_ms + cfg.warmup_s * 1000.0
         span = (float(self._t_s[self._schedule[0]]), float(self._t_s[self._schedule[-1]]))
         records = build_records(self._shown, self._metas, self._clock, self._true_poses, span, warmup_end_ms)
-        numbers = [s.frame for s in self._shown if s.frame is not None]
-        out_of_order = sum(1 for a, b in zip(numbers, numbers[1:], strict=False) if b <= a)
         extra = {
             "predictor": predictor,
             "trace": getattr(self._trace, "name", None),
@@ -703,12 +706,6 @@ class ReplaySession:
             "last_stats": self._stats[-1] if self._stats else None,
         }
         summary = summarize(
-            records,
-            (warmup_end_ms, end_ms),
-            frames_received=len(self._shown),
-            frames_untagged=sum(1 for s in self._shown if s.frame is None),
-            frames_rendered=len(self._metas),
-            out_of_order=out_of_order,
-            extra=extra,
+            records, self._shown, (warmup_end_ms, end_ms), frames_rendered=len(self._metas), extra=extra
         )
         return ReplayResult(frames=records, summary=summary, stats=self._stats)

@@ -181,17 +181,20 @@ def test_summary_counts_only_the_window_and_is_strict_json() -> None:
     recs = [_record(0, 900.0, 500.0, 50.0, 5.0, warmup=True)]  # warm-up: left out
     recs += [_record(i, 1000.0 + i * 100.0, 20.0 + i, 0.1 * i, 0.01 * i) for i in range(1, 21)]
     recs.append(_record(99, 5000.0, 1.0, 1.0, 1.0))  # after the window: left out
+    shown = [ShownFrame(frame=r.frame, shown_ms=r.shown_ms, index=k) for k, r in enumerate(recs)]
+    shown += [ShownFrame(frame=None, shown_ms=1050.0 + 100.0 * k, index=30 + k) for k in range(4)]  # no tag
+    shown.insert(5, ShownFrame(frame=2, shown_ms=1460.0, index=99))  # tag 2 again, after tag 4
     summary = summarize(
         recs,
+        shown,
         (1000.0, 3000.0),
-        frames_received=25,
-        frames_untagged=2,
         frames_rendered=30,
-        out_of_order=0,
         extra={"predictor": "kalman", "bogus": float("nan")},
     )
-    assert summary["frames"] == 20
-    assert summary["fps"] == pytest.approx(10.0)
+    assert summary["frames"] == 25  # 20 measured + 4 untagged + 1 repeat, in 2 s
+    assert summary["fps"] == pytest.approx(12.5)
+    assert summary["frames_measured"] == 20 and summary["frames_untagged"] == 4
+    assert summary["frames_received_total"] == 27 and summary["frames_out_of_order"] == 1
     m2p = np.arange(21, 41, dtype=float)
     assert summary["m2p_ms"]["p50"] == pytest.approx(np.percentile(m2p, 50))
     assert summary["m2p_ms"]["p95"] == pytest.approx(np.percentile(m2p, 95))

@@ -1,0 +1,130 @@
+"""The fake headset against the real server: `server.app` on a real 127.0.0.1 port, real aiortc peers, real
+renders (Mesa), real HoloLens trace segments from ../shared, replayed at their recorded timing."""
+
+from __future__ import annotations
+
+import asyncio
+from collections.abc import Awaitable, Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from aiohttp import web
+from scipy.spatial.transform import Rotation
+
+from predictor.trace import Trace, interpolate, load_trace, write_trace
+from server.app import create_app
+from server.config import ServerConfig
+from server.replay import ReplayConfig, ReplayError, ReplayResult, ReplaySession
+
+pytestmark = pytest.mark.slow
+
+SEGMENT_S = 5.0
+
+
+def _fastest_segment(trace: Trace, length_s: float) -> float:
+    """Start (s after the first sample) of the ``length_s`` window in which the head turns fastest."""
+    rot = Rotation.from_quat(trace.orientation_xyzw)
+    speed_deg_s = np.degrees((rot[:-1].inv() * rot[1:]).magnitude()) / np.diff(trace.t_s)
+    n = int(round(length_s / np.median(np.diff(trace.t_s))))
+    mean_speed = np.convolve(speed_deg_s, np.ones(n) / n, mode="valid")
+    return float(trace.t_s[int(np.argmax(mean_speed))] - trace.t_s[0])
+
+
+async def _with_server(config: ServerConfig, body: Callable[[str], Awaitable[Any]]) -> Any:
+    """Run ``body(url)`` against a real server (server.app) on a free 127.0.0.1 port."""
+    runner = web.AppRunner(create_app(config))
+    await runner.setup()
+    site = web.TCPSite(runner, "127.0.0.1", 0)
+    await site.start()
+    port = site._server.sockets[0].getsockname()[1]  # type: ignore[union-attr]
+    try:
+        return await body(f"http://127.0.0.1:{port}")
+    finally:
+        await runner.cleanup()
+
+
+async def _replay(trace: Trace, url: str, **options: Any) -> ReplayResult:
+    config = ReplayConfig(url=url, **options)
+    return await ReplaySession(trace, config, lambda t_s: interpolate(trace, t_s)).run()
+
+
+@pytest.fixture(scope="module")
+def moving_segment(hololens_dir: Path) -> tuple[Trace, float]:
+    """Trace 2 of the HoloLens recordings and the start of its 5 s of fastest head turning."""
+    trace = load_trace(hololens_dir / "2.csv")
+    return trace, _fastest_segment(trace, SEGMENT_S)
+
+
+def test_recorded_trace_round_trip_frames_in_order_with_m2p(
+    moving_segment: tuple[Trace, float], tmp_path: Path
+) -> None:
+    """Write a real segment in the project's format, read it back, replay it through a server with a token."""
+    trace, start_s = moving_segment
+    i0 = int(np.searchsorted(trace.t_s, trace.t_s[0] + start_s))
+    i1 = int(np.searchsorted(trace.t_s, trace.t_s[0] + start_s + SEGMENT_S))
+    segment = load_trace(write_trace(trace.slice(i0, i1), tmp_path / "segment.csv"))
+    assert len(segment) == i1 - i0
+
+    result = asyncio.run(
+        _with_server(
+            ServerConfig(port=0, token="s3cret", predictor="baseline"),
+            lambda url: _replay(segment, url, token="s3cret", predictor="kalman-paper"),
+        )
+    )
+    s = result.summary
+    assert s["aborted"] is None and s["server_errors"] == {}
+    assert (
+        s["predictor"] == "kalman-paper" and s["codec"] == "vp8" and (s["width"], s["height"]) == (640, 480)
+    )
+    assert s["poses_sent"] == len(segment)
+    # frames keep coming at a usable rate even on a busy 2-core box, and their tags decode in order
+    assert s["fps"] > 10, s
+    numbers = [r.frame for r in result.frames]
+    assert numbers == sorted(numbers) and len(set(numbers)) == len(numbers)
+    assert s["frames_out_of_order"] == 0
+    assert s["frames_measured"] >= 0.5 * s["frames"]  # see docs/replay.md: 8 px tag blocks vs VP8
+    # M2P is measured for the shown frames, from the server's metadata for the same frame number
+    lo, hi = s["window_ms"]
+    measured = [r for r in result.frames if lo <= r.shown_ms <= hi and r.m2p_ms is not None]
+    assert len(measured) >= 0.9 * s["frames_measured"]
+    assert s["m2p_ms"]["n"] == len(measured)
+    assert 0 < s["m2p_ms"]["p50"] <= s["m2p_ms"]["p95"] < 1000
+    for r in measured:
+        assert r.m2p_ms == pytest.approx(r.shown_ms - r.pose_t_ms)
+        assert r.angle_error_deg is not None and 0 <= r.angle_error_deg < 90
+    assert result.stats and result.stats[-1]["predictor"] == "kalman-paper"
+
+
+def test_prediction_lowers_the_registration_error(moving_segment: tuple[Trace, float]) -> None:
+    """The same fast-turning segment, replayed with no prediction and with a constant-velocity predictor."""
+    trace, start_s = moving_segment
+
+    async def both(url: str) -> dict[str, ReplayResult]:
+        return {
+            name: await _replay(trace, url, predictor=name, start_s=start_s, duration_s=SEGMENT_S)
+            for name in ("baseline", "cv")
+        }
+
+    results = asyncio.run(_with_server(ServerConfig(port=0), both))
+    angle = {k: r.summary["registration_error"]["angle_deg"]["mean"] for k, r in results.items()}
+    n = {k: r.summary["registration_error"]["angle_deg"]["n"] for k, r in results.items()}
+    assert min(n.values()) >= 30, n
+    assert angle["cv"] < 0.8 * angle["baseline"], angle
+
+
+def test_bad_token_is_refused_with_a_clear_error(moving_segment: tuple[Trace, float]) -> None:
+    trace, _ = moving_segment
+
+    async def attempt(url: str) -> list[str]:
+        messages = []
+        for token in ("wrong", None):
+            with pytest.raises(ReplayError) as exc:
+                await _replay(trace, url, token=token, duration_s=1.0)
+            assert exc.value.exit_code == 3
+            messages.append(str(exc.value))
+        return messages
+
+    for message in asyncio.run(_with_server(ServerConfig(port=0, token="s3cret"), attempt)):
+        assert "refused the token (HTTP 401)" in message
