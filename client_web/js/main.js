@@ -16,6 +16,8 @@ import { supportedModes, XRMode } from "./xr_session.js";
 
 const params = new URLSearchParams(location.search);
 const SHOWN_LOG_LIMIT = 5000;
+/** Eye height of the default desktop head (m): the demo figure stands 2 m ahead, centred at 1.6 m (docs/assets.md). */
+const DEFAULT_HEAD_Y_M = 1.6;
 
 function numParam(name, fallback) {
   const v = params.get(name);
@@ -45,6 +47,7 @@ class App {
       videoCallbacks: 0,
       tagErrors: 0,
       framesOutOfOrder: 0,
+      tagsStale: 0,
       lastFrame: null,
       fps: null,
       m2pMs: null,
@@ -91,7 +94,7 @@ class App {
     this.desktopSize = [numParam("w", 640), numParam("h", 480)];
     this.eyeHeight = numParam("eye_h", 480);
     this.control = new DesktopControl(this.video, {
-      position: [numParam("x", 0), numParam("y", 0), numParam("z", 0)],
+      position: [numParam("x", 0), numParam("y", DEFAULT_HEAD_Y_M), numParam("z", 0)],
       yawDeg: numParam("yaw", 0),
       pitchDeg: numParam("pitch", 0),
     });
@@ -162,6 +165,7 @@ class App {
     this.stats.serverFps = msg.fps ?? null;
     this.stats.m2pServerMs = null;
     this.lastShownFrame = null;
+    this.xr.currentFrame = null; // frame numbers start again in a new session
     this.metaStore.clear();
     this.overlay.predictors();
   }
@@ -206,7 +210,8 @@ class App {
       const s = this.player.sample(t - this.playerStartMs);
       this.stats.trace.elapsedMs = Math.min(t - this.playerStartMs, this.player.durationMs);
       this.stats.trace.done = s.done;
-      pose = s;
+      const o = this.playerOffset;
+      pose = { position: [s.position[0] + o[0], s.position[1] + o[1], s.position[2] + o[2]], orientation: s.orientation };
     } else {
       pose = this.control.update(t);
     }
@@ -225,6 +230,11 @@ class App {
       return;
     }
     if (this.xr.session) return; // in XR, the XR frame loop reports what it draws
+    if (this.lastShownFrame !== null && info.frame <= this.lastShownFrame) {
+      // a decoder shows frames in order: a number not above the last one is a stale tag, never a new frame
+      this.stats.tagsStale++;
+      return;
+    }
     this.reportShown(info.frame, info.displayMs, null);
   }
 
@@ -309,12 +319,19 @@ class App {
     return a.download;
   }
 
-  /** Replay a HoloLens raw trace (CSV text) as the head motion, at its own timing. */
+  /**
+   * Replay a HoloLens raw trace (CSV text) as the head motion, at its own timing. Positions are moved so that the
+   * trace starts where the desktop head stands now (recorded traces start near the origin, the figure stands at
+   * eye height); orientations are played as recorded.
+   */
   loadTrace(text, name = "trace") {
     const samples = parseTrace(text, name);
+    const here = this.control.position;
+    this.playerOffset = [0, 1, 2].map((i) => here[i] - samples[0].position[i]);
     this.player = new TracePlayer(samples);
     this.playerStartMs = nowMs();
-    this.stats.trace = { name, poses: samples.length, durationMs: this.player.durationMs, elapsedMs: 0, done: false };
+    this.stats.trace = { name, poses: samples.length, durationMs: this.player.durationMs, elapsedMs: 0, done: false,
+      offsetM: this.playerOffset };
     this.overlay.update();
     return this.stats.trace;
   }

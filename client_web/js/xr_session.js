@@ -7,6 +7,9 @@ import * as vec3 from "../node_modules/gl-matrix/esm/vec3.js";
 import { decodeTag, stripSizePx } from "./frametag.js";
 import { identityMatrix, projectedCorners, reprojectionMatrix } from "./reprojection.js";
 
+/** Eye height (m) assumed where the device has no floor-level space (the demo figure is centred at 1.6 m). */
+const EYE_HEIGHT_M = 1.6;
+
 /** Which immersive modes this browser offers: a subset of ["immersive-vr", "immersive-ar"]. */
 export async function supportedModes() {
   if (!navigator.xr) return [];
@@ -32,6 +35,16 @@ export function helloViews(viewerPose) {
       eye_offset_m: Array.from(local, (v) => Math.round(v * 1e6) / 1e6),
     };
   });
+}
+
+/** local-floor when the device has it, else local moved down by an eye height, so the figure is at eye level. */
+async function floorSpace(session) {
+  try {
+    return await session.requestReferenceSpace("local-floor");
+  } catch {
+    const local = await session.requestReferenceSpace("local");
+    return local.getOffsetReferenceSpace(new XRRigidTransform({ x: 0, y: -EYE_HEIGHT_M, z: 0 }));
+  }
 }
 
 function xyzw(o) {
@@ -68,7 +81,7 @@ export class XRMode {
     if (!gl) throw new Error("WebGL2 is not available: the XR mode needs it to draw the video");
     await gl.makeXRCompatible();
     session.updateRenderState({ baseLayer: new XRWebGLLayer(session, gl, { alpha: true, antialias: false }) });
-    this.refSpace = await session.requestReferenceSpace("local");
+    this.refSpace = await floorSpace(session);
     this.session = session;
     this.mode = mode;
     this.blendMode = session.environmentBlendMode ?? (mode === "immersive-ar" ? "alpha-blend" : "opaque");
@@ -131,7 +144,7 @@ export class XRMode {
     const video = app.video;
     if (!app.freezeVideo && video.readyState >= 2) {
       const n = this._readTag(video);
-      if (n !== null && n !== this.currentFrame) {
+      if (n !== null && (this.currentFrame === null || n > this.currentFrame)) {
         this.renderer.upload(video);
         this.currentFrame = n;
         app.reportShown(n, timeMs, { position, orientation });

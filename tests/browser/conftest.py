@@ -1,0 +1,50 @@
+"""Fixtures for the real-browser tests: Playwright driving Debian's Chromium, a `vvcast serve` on 127.0.0.1."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import pytest
+
+from .harness import CHROMIUM, REPO_ROOT, running_server
+
+
+
+def _require_browser_parts() -> None:
+    if not Path(CHROMIUM).is_file():
+        pytest.fail(f"{CHROMIUM} is missing: scripts/install.sh installs Debian's chromium")
+    if not (REPO_ROOT / "client_web" / "node_modules" / "iwer" / "build" / "iwer.module.js").is_file():
+        pytest.fail("client_web/node_modules is missing: run scripts/install.sh (npm ci in client_web)")
+
+
+@pytest.fixture(scope="session")
+def playwright_instance():
+    _require_browser_parts()
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        yield p
+
+
+@pytest.fixture(scope="module")
+def vv_server(tmp_path_factory):
+    """One `vvcast serve` for a test module (starting one costs seconds: the renderer check loads the asset)."""
+    with running_server(tmp_path_factory.mktemp("serve")) as server:
+        yield server
+
+
+@pytest.fixture
+def browser_ctx(playwright_instance, tmp_path):
+    from .harness import chromium
+
+    with chromium(playwright_instance, tmp_path / "profile", downloads=True) as ctx:
+        yield ctx
+
+
+@pytest.fixture(scope="session")
+def node_bin() -> str:
+    node = shutil.which("node")
+    if node is None:
+        pytest.fail("node is missing: the web client's unit tests and npm ci need Node 20 (scripts/install.sh)")
+    return node

@@ -1,0 +1,99 @@
+"""The web client's pure JavaScript parts: node's own unit tests, and cross-checks against the Python side.
+
+The JS frame-tag decoder must agree with server/frametag.py on frames the server's stamp wrote; the JS trace reader
+and writer must agree with predictor/trace.py on the real HoloLens traces (read in place from ../shared).
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from predictor.trace import load_trace
+from server import frametag
+
+from .harness import REPO_ROOT
+
+JS_DIR = REPO_ROOT / "tests" / "browser" / "js"
+
+
+def _node(node_bin: str, *args: str, timeout_s: float = 60) -> subprocess.CompletedProcess:
+    return subprocess.run([node_bin, *args], cwd=REPO_ROOT / "client_web", capture_output=True, text=True,
+                          timeout=timeout_s)
+
+
+def test_node_unit_tests(node_bin):
+    files = sorted(str(p) for p in JS_DIR.glob("*.test.mjs"))
+    assert files, f"no *.test.mjs in {JS_DIR}"
+    r = _node(node_bin, "--test", *files)
+    assert r.returncode == 0, f"node --test failed:\n{r.stdout[-6000:]}\n{r.stderr[-3000:]}"
+    assert "# fail 0" in r.stdout
+
+
+@pytest.mark.parametrize("width,height", [(640, 480), (1280, 720), (852, 480)])
+def test_js_decoder_agrees_with_server_stamp(node_bin, tmp_path, width, height):
+    rng = np.random.default_rng(height)
+    numbers = [1, 2, 3, 1000, 4095, 65536, 0x123456, 2**24 - 1, *rng.integers(1, 2**24, 12).tolist()]
+    frames = []
+    for i, n in enumerate(numbers):
+        rgb = rng.integers(0, 256, (height, width, 3), dtype=np.uint8)  # busy picture under the strip
+        frametag.stamp(rgb, int(n))
+        if i % 2:  # coding-like noise on every pixel
+            noise = rng.normal(0, 25, rgb.shape)
+            rgb = np.clip(rgb.astype(float) + noise, 0, 255).astype(np.uint8)
+        assert frametag.decode(rgb) == n
+        frames.append(np.concatenate([rgb, np.full((height, width, 1), 255, np.uint8)], axis=2))
+    corrupt = frames[0].copy()
+    b = frametag.block_side_px(height)
+    corrupt[:b, 3 * b : 4 * b, :3] = 255  # flip block 3 of frame number 1: the CRC must catch it
+    frames.append(corrupt)
+    raw = tmp_path / "frames.rgba"
+    raw.write_bytes(np.stack(frames).tobytes())
+    r = _node(node_bin, str(JS_DIR / "decode_frames.mjs"), str(raw), str(width), str(height), str(len(frames)))
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout) == [int(n) for n in numbers] + [None]
+
+
+def test_js_trace_reader_matches_python_on_real_traces(node_bin, hololens_dir):
+    for path in sorted(hololens_dir.glob("*.csv"))[:3]:
+        r = _node(node_bin, str(JS_DIR / "trace_tool.mjs"), "parse", str(path))
+        assert r.returncode == 0, r.stderr
+        js = json.loads(r.stdout)
+        py = load_trace(path)
+        assert len(js) == len(py)
+        t_ms = np.array([s["tMs"] for s in js])
+        np.testing.assert_allclose(t_ms, (py.t_s - py.t_s[0]) * 1000, atol=1e-6)
+        # WebXR <- Unity: mirror z (docs/conventions.md)
+        pos = np.array([s["position"] for s in js])
+        np.testing.assert_allclose(pos, py.position_m * [1, 1, -1], atol=1e-12)
+        q = np.array([s["orientation"] for s in js])
+        q_py = py.orientation_xyzw / np.linalg.norm(py.orientation_xyzw, axis=1, keepdims=True)
+        np.testing.assert_allclose(q, q_py * [-1, -1, 1, 1], atol=1e-12)
+        # and the rotation is S R S with S = diag(1, 1, -1)
+        s = np.diag([1.0, 1.0, -1.0])
+        np.testing.assert_allclose(Rotation.from_quat(q[:50]).as_matrix(),
+                                   s @ Rotation.from_quat(q_py[:50]).as_matrix() @ s, atol=1e-9)
+
+
+def test_js_trace_writer_is_read_by_predictor_trace(node_bin, tmp_path):
+    t0_unix_ms = 1_765_526_400_000.0  # 2025-12-12T08:00:00Z
+    rot = Rotation.from_euler("yx", [[0.3 * i, -0.1 * i] for i in range(40)], degrees=True)
+    poses = [[t0_unix_ms + 11.1 * i, [0.01 * i, 1.6, -0.02 * i], rot[i].as_quat().tolist()] for i in range(40)]
+    src = tmp_path / "poses.json"
+    src.write_text(json.dumps(poses))
+    r = _node(node_bin, str(JS_DIR / "trace_tool.mjs"), "record", str(src))
+    assert r.returncode == 0, r.stderr
+    out = tmp_path / "recorded.csv"
+    out.write_text(r.stdout)
+    tr = load_trace(out)
+    assert len(tr) == 40
+    np.testing.assert_allclose(tr.t_s - tr.t_s[0], 0.0111 * np.arange(40), atol=1e-6)
+    np.testing.assert_allclose(tr.position_m, np.array([p[1] for p in poses]) * [1, 1, -1], atol=1e-12)
+    unity = Rotation.from_quat(tr.orientation_xyzw)
+    s = np.diag([1.0, 1.0, -1.0])
+    np.testing.assert_allclose(unity.as_matrix(), s @ rot.as_matrix() @ s, atol=1e-9)
+    assert tr.start_ticks == 621355968000000000 + int(t0_unix_ms) * 10000
