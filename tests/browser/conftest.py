@@ -1,4 +1,4 @@
-"""Fixtures for the real-browser tests: Playwright driving Debian's Chromium, a `vvcast serve` on 127.0.0.1."""
+"""Fixtures for the real-browser tests: Playwright driving Debian's Chromium, `vvcast serve` on 127.0.0.1."""
 
 from __future__ import annotations
 
@@ -8,7 +8,6 @@ from pathlib import Path
 import pytest
 
 from .harness import CHROMIUM, REPO_ROOT, running_server
-
 
 
 def _require_browser_parts() -> None:
@@ -29,7 +28,7 @@ def playwright_instance():
 
 @pytest.fixture(scope="module")
 def vv_server(tmp_path_factory):
-    """One `vvcast serve` for a test module (starting one costs seconds: the renderer check loads the asset)."""
+    """One `vvcast serve` per test module (a start costs seconds: the renderer check loads the asset)."""
     with running_server(tmp_path_factory.mktemp("serve")) as server:
         yield server
 
@@ -46,5 +45,7 @@ def browser_ctx(playwright_instance, tmp_path):
 def node_bin() -> str:
     node = shutil.which("node")
     if node is None:
-        pytest.fail("node is missing: the web client's unit tests and npm ci need Node 20 (scripts/install.sh)")
+        pytest.fail(
+            "node is missing: the web client's unit tests and npm ci need Node 20 (scripts/install.sh)"
+        )
     return node

@@ -1,4 +1,4 @@
-"""Real parts for the browser tests: a `vvcast serve` subprocess on 127.0.0.1 and Debian's Chromium via Playwright.
+"""Real parts for the browser tests: `vvcast serve` (a subprocess on 127.0.0.1) and Debian's Chromium.
 
 Chromium flags follow ../shared/recipes/README.md (loopback ICE needs --allow-loopback-in-peer-connection; the
 server offers 127.0.0.1 candidates itself when bound to loopback, server/ice.py).
@@ -66,16 +66,29 @@ class Server:
                 self.proc.wait(5)
 
 
-def start_server(log_dir: Path, port: int | None = None, extra: list[str] | None = None,
-                 start_timeout_s: float = 60.0) -> Server:
+def start_server(
+    log_dir: Path, port: int | None = None, extra: list[str] | None = None, start_timeout_s: float = 60.0
+) -> Server:
     """Start `vvcast serve` on 127.0.0.1 (a free port unless given) and wait until it listens."""
     port = port or free_port()
     log_path = log_dir / f"serve-{port}-{time.monotonic_ns()}.log"
-    cmd = [sys.executable, "-m", "server.cli", "serve", "--host", "127.0.0.1", "--port", str(port),
-           "--log-level", "warning", *(extra or [])]
+    cmd = [
+        sys.executable,
+        "-m",
+        "server.cli",
+        "serve",
+        "--host",
+        "127.0.0.1",
+        "--port",
+        str(port),
+        "--log-level",
+        "warning",
+        *(extra or []),
+    ]
     log = log_path.open("w")
-    proc = subprocess.Popen(cmd, cwd=REPO_ROOT, stdout=log, stderr=subprocess.STDOUT,
-                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    proc = subprocess.Popen(
+        cmd, cwd=REPO_ROOT, stdout=log, stderr=subprocess.STDOUT, env={**os.environ, "PYTHONUNBUFFERED": "1"}
+    )
     server = Server(proc, port, log_path)
     deadline = time.monotonic() + start_timeout_s
     while time.monotonic() < deadline:
@@ -101,8 +114,12 @@ def running_server(log_dir: Path, **kw) -> Iterator[Server]:
 def chromium(playwright, profile_dir: Path, downloads: bool = False):
     """A persistent Chromium context (Debian's binary; never `playwright install`)."""
     ctx = playwright.chromium.launch_persistent_context(
-        str(profile_dir), executable_path=CHROMIUM, headless=True, args=CHROMIUM_FLAGS,
-        viewport={"width": 1280, "height": 720}, accept_downloads=downloads,
+        str(profile_dir),
+        executable_path=CHROMIUM,
+        headless=True,
+        args=CHROMIUM_FLAGS,
+        viewport={"width": 1280, "height": 720},
+        accept_downloads=downloads,
     )
     try:
         yield ctx
@@ -129,9 +146,14 @@ def stats(page) -> dict:
 def wait_stats(page, predicate_js: str, timeout_s: float, log: PageLog, what: str) -> dict:
     """Wait until `predicate_js` (an expression over `s` = window.vvcast.stats) holds; fail with the stats."""
     try:
-        page.wait_for_function(f"() => {{ const s = window.vvcast && window.vvcast.stats; return s && ({predicate_js}); }}",
-                               timeout=timeout_s * 1000, polling=200)
+        page.wait_for_function(
+            f"() => {{ const s = window.vvcast && window.vvcast.stats; return s && ({predicate_js}); }}",
+            timeout=timeout_s * 1000,
+            polling=200,
+        )
     except Exception as exc:  # playwright TimeoutError
-        raise AssertionError(f"{what}: not within {timeout_s} s ({exc.__class__.__name__}); "
-                             f"stats={stats(page) if not page.is_closed() else None}\n{log}") from None
+        raise AssertionError(
+            f"{what}: not within {timeout_s} s ({exc.__class__.__name__}); "
+            f"stats={stats(page) if not page.is_closed() else None}\n{log}"
+        ) from None
     return stats(page)

@@ -1,7 +1,7 @@
 """The web client's pure JavaScript parts: node's own unit tests, and cross-checks against the Python side.
 
-The JS frame-tag decoder must agree with server/frametag.py on frames the server's stamp wrote; the JS trace reader
-and writer must agree with predictor/trace.py on the real HoloLens traces (read in place from ../shared).
+The JS frame-tag decoder must agree with server/frametag.py on frames the server's stamp wrote; the JS trace
+reader and writer must agree with predictor/trace.py on the real HoloLens traces (read in place).
 """
 
 from __future__ import annotations
@@ -22,8 +22,9 @@ JS_DIR = REPO_ROOT / "tests" / "browser" / "js"
 
 
 def _node(node_bin: str, *args: str, timeout_s: float = 60) -> subprocess.CompletedProcess:
-    return subprocess.run([node_bin, *args], cwd=REPO_ROOT / "client_web", capture_output=True, text=True,
-                          timeout=timeout_s)
+    return subprocess.run(
+        [node_bin, *args], cwd=REPO_ROOT / "client_web", capture_output=True, text=True, timeout=timeout_s
+    )
 
 
 def test_node_unit_tests(node_bin):
@@ -53,7 +54,9 @@ def test_js_decoder_agrees_with_server_stamp(node_bin, tmp_path, width, height):
     frames.append(corrupt)
     raw = tmp_path / "frames.rgba"
     raw.write_bytes(np.stack(frames).tobytes())
-    r = _node(node_bin, str(JS_DIR / "decode_frames.mjs"), str(raw), str(width), str(height), str(len(frames)))
+    r = _node(
+        node_bin, str(JS_DIR / "decode_frames.mjs"), str(raw), str(width), str(height), str(len(frames))
+    )
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout) == [int(n) for n in numbers] + [None]
 
@@ -75,14 +78,19 @@ def test_js_trace_reader_matches_python_on_real_traces(node_bin, hololens_dir):
         np.testing.assert_allclose(q, q_py * [-1, -1, 1, 1], atol=1e-12)
         # and the rotation is S R S with S = diag(1, 1, -1)
         s = np.diag([1.0, 1.0, -1.0])
-        np.testing.assert_allclose(Rotation.from_quat(q[:50]).as_matrix(),
-                                   s @ Rotation.from_quat(q_py[:50]).as_matrix() @ s, atol=1e-9)
+        np.testing.assert_allclose(
+            Rotation.from_quat(q[:50]).as_matrix(),
+            s @ Rotation.from_quat(q_py[:50]).as_matrix() @ s,
+            atol=1e-9,
+        )
 
 
 def test_js_trace_writer_is_read_by_predictor_trace(node_bin, tmp_path):
     t0_unix_ms = 1_765_526_400_000.0  # 2025-12-12T08:00:00Z
     rot = Rotation.from_euler("yx", [[0.3 * i, -0.1 * i] for i in range(40)], degrees=True)
-    poses = [[t0_unix_ms + 11.1 * i, [0.01 * i, 1.6, -0.02 * i], rot[i].as_quat().tolist()] for i in range(40)]
+    poses = [
+        [t0_unix_ms + 11.1 * i, [0.01 * i, 1.6, -0.02 * i], rot[i].as_quat().tolist()] for i in range(40)
+    ]
     src = tmp_path / "poses.json"
     src.write_text(json.dumps(poses))
     r = _node(node_bin, str(JS_DIR / "trace_tool.mjs"), "record", str(src))
