@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -12,6 +14,7 @@ from predictor.kinematics import (
     linear_velocity_m_s,
     speeds,
 )
+from predictor.trace import load_trace
 
 RNG = np.random.default_rng(20200812)
 
@@ -134,3 +137,18 @@ def test_bad_input_says_what_was_wrong() -> None:
         linear_velocity_m_s(np.array([0.0, 0.01, 0.02]), np.zeros((3, 2)))
     with pytest.raises(ValueError, match=r"orientation_xyzw must have shape \(3, 4\)"):
         angular_velocity_rad_s(np.array([0.0, 0.01, 0.02]), np.zeros((2, 4)))
+
+
+def test_real_hololens_sign_flips_make_no_speed_spikes(hololens_dir: Path) -> None:
+    raw = load_trace(hololens_dir / "1.csv")
+    q = raw.orientation_xyzw
+    flips = np.flatnonzero(np.sum(q[1:] * q[:-1], axis=1) < 0)  # the HoloLens's q -> -q jumps
+    assert flips.size >= 1
+    s = speeds(raw.t_s, raw.position_m, q)
+    assert np.all(np.isfinite(s.angular_deg_s))
+    # a flip read as motion would be ~180 deg in one 16 ms step (> 10,000 deg/s); heads turn < 1000 deg/s
+    assert s.angular_deg_s.max() < 1000.0
+    # and every step's speed equals that of the sign-continuous sequence
+    continuous = q * np.where(np.cumsum(np.r_[0, np.sum(q[1:] * q[:-1], axis=1) < 0]) % 2, -1.0, 1.0)[:, None]
+    np.testing.assert_allclose(speeds(raw.t_s, raw.position_m, continuous).angular_deg_s, s.angular_deg_s,
+                               atol=1e-9)

@@ -132,7 +132,8 @@ def test_figures_are_real_images(written: tuple[Path, list[Path]], name: str, si
         assert im.size == size
     img = _rgb(path)
     assert img.std() > 20  # not a blank canvas
-    assert len(np.unique(img.reshape(-1, 3), axis=0)) > 100  # lines, text, antialiasing
+    packed = (img[..., 0] << 16) | (img[..., 1] << 8) | img[..., 2]
+    assert np.unique(packed).size > 100  # lines, text, antialiasing: many distinct colours
     for c in colours:
         assert _has_colour(img, c), f"{name} shows no {c}"
 
@@ -199,3 +200,18 @@ def test_a_result_without_traces_is_a_clear_error(result: EvalResult, tmp_path: 
     empty = dataclasses.replace(result, traces={}, prepared={}, errors=[], rows=[])
     with pytest.raises(ValueError, match="no traces to plot"):
         write_all(empty, tmp_path, figures=True)
+
+
+def test_online_protocol_report_on_a_raw_trace_with_a_gap(hololens_dir: Path, tmp_path: Path) -> None:
+    res = evaluate([hololens_dir / "8.csv"], ["baseline", "kalman-paper"], [60], protocol="online",
+                   progress=False)
+    paths = write_all(res, tmp_path, figures=True, box_lat_ms=60)
+    assert len(paths) == 7
+    page = _page(tmp_path / "report.html")
+    assert page.rows == {"summary": 2, "ttests": 2, "speeds": 1, "results": 2}
+    text = " ".join(" ".join(page.text).split())
+    assert "Protocol: online" in text
+    assert "n_skipped_gap" in text  # targets in trace 8's 603 ms gap are skipped and counted
+    assert "max 603 ms" in text  # the raw trace's uneven steps, as evaluated
+    img = _rgb(tmp_path / "figures" / "fig1_trace.png")
+    assert img.std() > 20
