@@ -48,9 +48,9 @@ _METRIC_BOTH = (
     "2&middot;acos|&lang;q, q&#770;&rang;| after normalising, treating q and &minus;q as the same rotation. "
     "<b>paper</b> reproduces the published code: the quaternion logarithm's norm on raw 4-vectors, which is "
     "half the rotation angle for small errors, scores a quaternion sign flip as about 180&deg; and has no "
-    "sign handling. Geodesic errors are therefore about twice the paper's for well-behaved predictions, "
-    "while the paper metric's maxima, 99th percentiles and counts above 10&deg;/45&deg; are dominated by "
-    "sign flips rather than by prediction quality."
+    "sign handling. For the same prediction the geodesic angle is therefore about twice the paper's value, "
+    "except around the HoloLens's sign flips, where the paper metric jumps to about 180&deg;: its maxima, "
+    "99th percentiles and counts above 10&deg;/45&deg; measure sign flips more than prediction quality."
 )
 
 
