@@ -1,0 +1,58 @@
+"""Angle metrics against pyquaternion (the paper's own metric) and the geodesic angle's properties."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from pyquaternion import Quaternion
+
+from predictor.metrics import angle_error_deg, summarise
+from predictor.quaternion import geodesic_angle_rad, multiply, normalise, paper_angle_rad, sign_continuous
+
+
+def _random_unit(rng, n):
+    return normalise(rng.normal(size=(n, 4)))
+
+
+def test_paper_metric_equals_pyquaternion_distance():
+    rng = np.random.default_rng(1)
+    q = _random_unit(rng, 200)
+    q_hat = q + rng.normal(0, 0.05, q.shape)  # unnormalised, as the paper's filter outputs
+    q_hat[:20] *= -1  # sign flips score about 180 degrees there
+    ours = paper_angle_rad(q, q_hat)
+    ref = [
+        Quaternion.distance(Quaternion(a[[3, 0, 1, 2]]), Quaternion(b[[3, 0, 1, 2]]))
+        for a, b in zip(q, q_hat, strict=True)
+    ]
+    np.testing.assert_allclose(ours, ref, rtol=1e-12, atol=1e-14)
+    assert np.all(np.rad2deg(ours[:20]) > 150)
+
+
+def test_geodesic_is_the_rotation_angle_and_ignores_sign():
+    rng = np.random.default_rng(2)
+    q = _random_unit(rng, 100)
+    angles = rng.uniform(0, np.pi, 100)
+    axis = normalise(np.column_stack([rng.normal(size=(100, 3)), np.zeros(100)]))[:, :3]
+    delta = np.column_stack([axis * np.sin(angles / 2)[:, None], np.cos(angles / 2)])
+    q2 = multiply(q, delta)
+    np.testing.assert_allclose(geodesic_angle_rad(q, q2), angles, atol=1e-7)
+    np.testing.assert_allclose(geodesic_angle_rad(q, -3.0 * q2), angles, atol=1e-7)
+    assert angle_error_deg(q[:1], -q[:1])[0] == pytest.approx(0.0, abs=1e-5)
+
+
+def test_sign_continuous():
+    q = np.array([[0, 0, 0, 1.0], [0, 0, 0.1, -0.99], [0, 0, 0.2, -0.98], [0, 0, -0.3, 0.95]])
+    out = sign_continuous(q)
+    assert np.all(np.sum(out[1:] * out[:-1], axis=1) > 0)
+    np.testing.assert_allclose(np.abs(out), np.abs(q))
+
+
+def test_summary_counts_and_percentile():
+    ang = np.array([1.0, 10.0, 10.5, 45.0, 46.0] + [0.0] * 95)
+    s = summarise(np.full(100, 0.002), ang)
+    assert s["n_gt10"] == 3 and s["n_gt45"] == 1
+    assert s["p99_ang_deg"] == pytest.approx(np.percentile(ang, 99))
+    assert s["max_ang_deg"] == 46.0
+    assert s["rmse_pos_m"] == pytest.approx(0.002)
+    with pytest.raises(ValueError, match="unknown angle metric"):
+        angle_error_deg(ang[:1, None] * [0, 0, 0, 1], ang[:1, None] * [0, 0, 0, 1], "euler")
