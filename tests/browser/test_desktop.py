@@ -1,0 +1,117 @@
+"""Desktop mode end to end: real `vvcast serve`, real Chromium, real WebRTC video with in-band frame tags."""
+
+from __future__ import annotations
+
+import io
+import os
+import re
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from .harness import PageLog, stats, wait_stats
+
+pytestmark = [pytest.mark.browser, pytest.mark.slow]
+
+#: where to save the screenshot for docs/img/desktop-client.png (set by whoever refreshes the docs)
+SCREENSHOT_OUT = os.environ.get("VVCAST_SCREENSHOT_OUT")
+
+
+def _metric(text: str, name: str, **labels: str) -> float:
+    lab = ",".join(f'{k}="{v}"' for k, v in labels.items())
+    pat = re.escape(name) + (r"\{" + re.escape(lab) + r"\}" if lab else "") + r" ([0-9.e+-]+)"
+    m = re.search("^" + pat + "$", text, re.M)
+    assert m, f"{name}{{{lab}}} is not in /metrics"
+    return float(m.group(1))
+
+
+def test_desktop_end_to_end(vv_server, browser_ctx, tmp_path):
+    page = browser_ctx.new_page()
+    log = PageLog(page)
+    page.goto(vv_server.url + "/?stats=1")
+    s = wait_stats(page, "s.framesShown >= 100", 90, log, "100 frames shown with decoded tags")
+
+    # every shown frame's tag decoded, numbers strictly increasing within the session
+    shown = page.evaluate("() => window.vvcast.shownLog.map((x) => [x.frame, x.tMs, x.session])")
+    session = s["session"]
+    frames = [f for f, _, sess in shown if sess == session]
+    assert len(frames) >= 100
+    assert all(b > a for a, b in zip(frames, frames[1:], strict=False)), f"out of order: {frames[:200]}"
+    times = [t for _, t, sess in shown if sess == session]
+    assert all(b >= a for a, b in zip(times, times[1:], strict=False)), "display times go backwards"
+    assert s["framesOutOfOrder"] == 0
+    # most presented frames carry a readable tag (see the final report: ~10% arrive with one stale 8x8 block)
+    assert s["framesShown"] >= 0.6 * s["videoCallbacks"], s
+
+    # the `shown` reports reached the server: its own M2P measurement and /metrics count them
+    s = wait_stats(page, "s.server && s.server.m2p_ms && s.server.m2p_ms.n >= 50", 30, log, "server M2P")
+    with urllib.request.urlopen(vv_server.url + "/metrics", timeout=10) as r:
+        metrics = r.read().decode()
+    assert _metric(metrics, "vvcast_messages_total", type="shown") >= 50
+    assert _metric(metrics, "vvcast_m2p_seconds_count") >= 50
+
+    # the look-ahead follows the measured M2P (default: no fixed --lat-ms), and the page's own M2P agrees
+    page.wait_for_timeout(3000)
+    s = stats(page)
+    m2p, look = s["server"]["m2p_ms"]["p50"], s["server"]["lookahead_ms"]
+    assert 5 < m2p < 400, s["server"]
+    assert abs(look - m2p) < max(15.0, 0.35 * m2p), f"look-ahead {look} ms does not follow M2P {m2p} ms"
+    assert s["m2pLocalMs"] is not None and abs(s["m2pLocalMs"] - m2p) < max(20.0, 0.5 * m2p), s
+    assert s["connected"] is True and s["connectionState"] == "connected"
+    assert s["fps"] > 10 and s["bitrateKbps"] and s["bitrateKbps"] > 0, s
+    assert s["registrationErrorDeg"] is not None and s["predictor"] in s["predictors"], s
+
+    # a screenshot shows the figure: lit, coloured pixels around the centre of the window
+    png = page.screenshot()
+    img = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)
+    h, w, _ = img.shape
+    centre = img[h // 4 : 3 * h // 4, w // 3 : 2 * w // 3]
+    lit = centre.sum(axis=2) > 90
+    assert lit.mean() > 0.05, f"only {lit.mean():.3f} of the centre is lit: no figure?"
+    chroma = centre.max(axis=2) - centre.min(axis=2)
+    assert (chroma[lit] > 40).mean() > 0.2, "the lit pixels are grey: not the figure's texture colours"
+    (tmp_path / "desktop.png").write_bytes(png)
+    if SCREENSHOT_OUT:
+        Path(SCREENSHOT_OUT).write_bytes(png)
+    assert not [line for line in log.lines if line.startswith("pageerror")], str(log)
+
+
+def test_desktop_controls_and_predictor_switch(vv_server, browser_ctx):
+    page = browser_ctx.new_page()
+    log = PageLog(page)
+    page.goto(vv_server.url + "/?stats=1")
+    s = wait_stats(page, "s.connected && s.predictors.length > 1 && s.posesSent > 10", 60, log, "connected")
+    assert s["pose"]["position"] == pytest.approx([0, 1.6, 0]), "the head stands at the demo's eye height"
+    assert s["pose"]["orientation"] == pytest.approx([0, 0, 0, 1])
+
+    # drag right: turn right (negative yaw about +y in WebXR)
+    page.mouse.move(640, 360)
+    page.mouse.down()
+    page.mouse.move(740, 360, steps=5)
+    page.mouse.up()
+    q = stats(page)["pose"]["orientation"]
+    yaw_deg = np.degrees(2 * np.arctan2(q[1], q[3]))
+    assert yaw_deg == pytest.approx(-25.0, abs=1.0), q
+    # W walks forward along the view direction (yawed -25 deg: towards -z and +x)
+    page.keyboard.down("w")
+    page.wait_for_timeout(500)
+    page.keyboard.up("w")
+    p = stats(page)["pose"]["position"]
+    assert p[2] < -0.2 and p[0] > 0.05 and p[1] == pytest.approx(1.6), p
+
+    # the predictor menu in the overlay switches it live (set_predictor; the server's next stats confirm)
+    other = next(name for name in s["predictors"] if name != s["predictor"])
+    page.select_option("#s-predictor", other)
+    wait_stats(page, f"s.predictor === {other!r}", 10, log, f"predictor switched to {other}")
+    assert stats(page)["lastError"] is None, stats(page)
+
+    # a bad trace file is refused with the line and the reason, and the page keeps running
+    page.set_input_files(
+        "#trace-file", files=[{"name": "bad.csv", "mimeType": "text/csv", "buffer": b"timestamp,x\n1,2\n"}]
+    )
+    s = wait_stats(page, "s.lastError !== null", 5, log, "bad trace refused")
+    assert s["lastError"].startswith("bad_trace: bad.csv: line 1: expected the header"), s["lastError"]
+    assert "bad.csv: line 1" in page.inner_text("#status")
