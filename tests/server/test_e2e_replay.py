@@ -4,7 +4,14 @@ renders (Mesa), real HoloLens trace segments from ../shared, replayed at their r
 from __future__ import annotations
 
 import asyncio
-from collections.abc import Awaitable, Callable
+import json
+import signal
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+from collections.abc import Awaitable, Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +28,7 @@ from server.replay import ReplayConfig, ReplayError, ReplayResult, ReplaySession
 pytestmark = pytest.mark.slow
 
 SEGMENT_S = 5.0
+VVCAST = str(Path(sys.executable).with_name("vvcast"))
 
 
 def _fastest_segment(trace: Trace, length_s: float) -> float:
@@ -128,3 +136,78 @@ def test_bad_token_is_refused_with_a_clear_error(moving_segment: tuple[Trace, fl
 
     for message in asyncio.run(_with_server(ServerConfig(port=0, token="s3cret"), attempt)):
         assert "refused the token (HTTP 401)" in message
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def serve_process() -> Iterator[str]:
+    """`vvcast serve` as its own process on a free 127.0.0.1 port, with a token; yields its URL."""
+    port = _free_port()
+    cmd = [VVCAST, "serve", "--port", str(port), "--token", "s3cret", "--log-level", "warning"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    url = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                with urllib.request.urlopen(url + "/healthz", timeout=1) as resp:
+                    if resp.status == 200:
+                        break
+            except OSError:
+                pass
+            if proc.poll() is not None or time.monotonic() > deadline:
+                raise AssertionError(f"vvcast serve did not come up: {proc.communicate()[0][-2000:]}")
+            time.sleep(0.2)
+        yield url
+    finally:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def test_cli_replays_a_hololens_file_and_writes_json(
+    serve_process: str, moving_segment: tuple[Trace, float], tmp_path: Path
+) -> None:
+    """`vvcast replay` against `vvcast serve`: both as the commands a user runs; a HoloLens-format file."""
+    trace, start_s = moving_segment
+    i0 = int(np.searchsorted(trace.t_s, trace.t_s[0] + start_s))
+    raw = write_trace(trace.slice(i0, i0 + 200), tmp_path / "raw.csv", fmt="hololens")  # about 3.3 s
+    out = tmp_path / "out" / "replay.json"
+    cmd = [
+        VVCAST,
+        "replay",
+        str(raw),
+        "--url",
+        serve_process,
+        "--token",
+        "s3cret",
+        "--predictor",
+        "baseline",
+        "--json",
+        str(out),
+    ]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert "M2P ms: p50" in done.stdout and len(done.stdout.splitlines()) < 20
+    data = json.loads(out.read_text())
+    s = data["summary"]
+    assert s["predictor"] == "baseline" and s["trace"] == "raw" and s["frames"] > 0
+    for key in ("frames", "fps", "predictor"):
+        assert key in s
+    assert set(s["m2p_ms"]) >= {"p50", "p95"}
+    assert set(s["registration_error"]["angle_deg"]) >= {"mean", "p95"}
+    assert set(s["registration_error"]["position_m"]) >= {"mean", "p95"}
+    assert data["frames"] and {"frame", "shown_ms", "m2p_ms", "angle_error_deg"} <= set(data["frames"][0])
+
+    bad = subprocess.run([*cmd[:-2], "--token", "nope"], capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 3
+    assert "refused the token" in bad.stderr and "Traceback" not in bad.stderr
+    assert len(bad.stderr.strip().splitlines()) == 1
