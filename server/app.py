@@ -193,10 +193,12 @@ def detect_hardware() -> Any:
 
 def configure_process(config: ServerConfig, *, hardware: bool = True) -> Any:
     """Process-wide start-up set-up for serving ``config``: DTLS capped at 1.2, loopback ICE candidates when
-    bound to loopback (or forced by ``loopback_ice``), encoder bitrates, and (``hardware``) the GPU/encoder
-    choice. Returns the HardwareInfo (or None). Idempotent; call before the first session."""
+    bound to loopback (or forced by ``loopback_ice``), encoder bitrates, VP8 without the denoiser, and
+    (``hardware``) the GPU/encoder choice. Returns the HardwareInfo (or None). Idempotent; call before the
+    first session."""
     from server.bitrate import configure_bitrate
     from server.dtls import cap_dtls_at_1_2
+    from server.encoder_tuning import install_vp8_encoder
     from server.ice import prepare_loopback_ice
 
     cap_dtls_at_1_2()
@@ -204,4 +206,6 @@ def configure_process(config: ServerConfig, *, hardware: bool = True) -> Any:
         LOG.info("ICE: loopback candidates on (bound to %s)", config.host)
     lo, hi = config.bitrate_bounds_kbps
     configure_bitrate(config.bitrate_kbps, lo, hi)
-    return detect_hardware() if hardware else None
+    info = detect_hardware() if hardware else None
+    install_vp8_encoder()  # after hwaccel, which may re-point aiortc's get_encoder
+    return info

@@ -164,8 +164,8 @@ class Session:
 
     async def handle(self, data: str | bytes) -> None:
         """Handle one WebSocket message; protocol errors are answered, never raised."""
-        if self.closed:
-            return
+        if self.closed or self._closing is not None:
+            return  # closing: the rest is not read
         verdict = self.rate.check()
         if verdict is not Verdict.ACCEPT:
             self.metrics.bad_input.labels("rate_limited").inc()

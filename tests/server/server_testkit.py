@@ -9,14 +9,18 @@ import contextlib
 import json
 import time
 from collections import defaultdict
+from collections.abc import AsyncIterator
 from dataclasses import dataclass, field
 from typing import Any
 
 import aiohttp
+from aiohttp import web
 from aiortc import RTCConfiguration, RTCPeerConnection, RTCRtpReceiver, RTCSessionDescription
 from aiortc.mediastreams import MediaStreamError
 
 from server import frametag
+from server.app import STATE, configure_process, create_app
+from server.config import ServerConfig
 
 CLIENT_CLOCK_OFFSET_MS = 50_000.0  # the test client's clock runs this far ahead of time.monotonic()
 
@@ -62,8 +66,14 @@ class Peer:
             self.messages[kind].append(data)
             self._events[kind].set()
             if kind == "ping" and self.answer_pongs:
-                await self.send({"type": "pong", "id": data["id"], "server_ms": data["server_ms"],
-                                 "client_ms": client_ms()})
+                await self.send(
+                    {
+                        "type": "pong",
+                        "id": data["id"],
+                        "server_ms": data["server_ms"],
+                        "client_ms": client_ms(),
+                    }
+                )
         self.closed_code = self.ws.close_code
 
     async def send(self, message: dict[str, Any] | str) -> None:
@@ -75,8 +85,10 @@ class Peer:
         while len(self.messages[kind]) < count:
             left = deadline - time.monotonic()
             if left <= 0:
-                raise TimeoutError(f"{count} {kind!r} message(s) did not arrive in {timeout_s} s "
-                                   f"(got {dict((k, len(v)) for k, v in self.messages.items())})")
+                raise TimeoutError(
+                    f"{count} {kind!r} message(s) did not arrive in {timeout_s} s "
+                    f"(got {dict((k, len(v)) for k, v in self.messages.items())})"
+                )
             self._events[kind].clear()
             with contextlib.suppress(TimeoutError):
                 await asyncio.wait_for(self._events[kind].wait(), min(left, 0.5))
@@ -90,8 +102,15 @@ class Peer:
         return errors[before]
 
     async def hello(self, **fields: Any) -> dict[str, Any]:
-        message = {"type": "hello", "version": 1, "client": "test", "convention": "unity", "width": 320,
-                   "height": 240, "codec": "vp8"}
+        message = {
+            "type": "hello",
+            "version": 1,
+            "client": "test",
+            "convention": "unity",
+            "width": 320,
+            "height": 240,
+            "codec": "vp8",
+        }
         message.update(fields)
         await self.send(message)
         return (await self.wait_for("welcome"))[0]
@@ -102,8 +121,11 @@ class Peer:
         self.pc = RTCPeerConnection(RTCConfiguration(iceServers=[]))
         transceiver = self.pc.addTransceiver("video", direction="recvonly")
         transceiver.setCodecPreferences(
-            [c for c in RTCRtpReceiver.getCapabilities("video").codecs
-             if c.mimeType.lower() == f"video/{codec}"]
+            [
+                c
+                for c in RTCRtpReceiver.getCapabilities("video").codecs
+                if c.mimeType.lower() == f"video/{codec}"
+            ]
         )
         tracks: asyncio.Queue[Any] = asyncio.Queue()
         self.pc.on("track", lambda track: tracks.put_nowait(track))
@@ -142,3 +164,22 @@ class Peer:
             await self.ws.close()
         if self.http is not None:
             await self.http.close()
+
+
+@contextlib.asynccontextmanager
+async def running_server(
+    config: ServerConfig | None = None, **app_kwargs: Any
+) -> AsyncIterator[tuple[str, Any]]:
+    """Serve ``config`` on 127.0.0.1 (a free port); yields (base URL, the app's state)."""
+    config = (config or ServerConfig()).replace(host="127.0.0.1", port=0)
+    configure_process(config, hardware=False)
+    app = create_app(config, **app_kwargs)
+    runner = web.AppRunner(app, access_log=None)
+    await runner.setup()
+    site = web.TCPSite(runner, "127.0.0.1", 0)
+    await site.start()
+    port = runner.addresses[0][1]
+    try:
+        yield f"http://127.0.0.1:{port}", app[STATE]
+    finally:
+        await runner.cleanup()

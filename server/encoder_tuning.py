@@ -1,0 +1,88 @@
+"""VP8 encoder settings for rendered frames.
+
+aiortc 1.16's Vp8Encoder opens libvpx with ``noise-sensitivity=4`` (the temporal denoiser, meant for camera
+noise) and ``static-thresh=1``. On rendered frames, which have no noise, the denoiser smears small changes in
+otherwise static blocks: the in-band frame tag (docs/frametag.md) then fails to decode on about 4-6 % of
+frames at 640x480 (measured: 7 of 120 frames of the demo asset). :class:`RenderedContentVp8Encoder` is
+aiortc's encoder with the same options except the denoiser off (0 failures in the same frames;
+tests/server/test_encoder_tuning.py keeps aiortc's own settings as the failing reference).
+
+:func:`install_vp8_encoder` routes aiortc's ``get_encoder`` (the name ``aiortc.rtcrtpsender`` calls) for
+video/VP8 to it and leaves every other codec to whatever was installed before (server/hwaccel.py's NVENC
+choice included), so call it after ``hwaccel.configure_encoders``. Process-wide start-up configuration,
+idempotent."""
+
+from __future__ import annotations
+
+import multiprocessing
+from collections.abc import Callable
+from typing import Any
+
+import av
+from aiortc.codecs import vpx
+
+_MARK = "_vvcast_vp8"
+
+
+def vp8_options(bitrate_bps: int, noise_sensitivity: int = 0) -> dict[str, str]:
+    """aiortc 1.16's libvpx options (aiortc/codecs/vpx.py), with the denoiser setting as given."""
+    return {
+        "bufsize": str(bitrate_bps),
+        "cpu-used": "-6",
+        "deadline": "realtime",
+        "lag-in-frames": "0",
+        "minrate": str(bitrate_bps),
+        "maxrate": str(bitrate_bps),
+        "noise-sensitivity": str(noise_sensitivity),
+        "overshoot-pct": "15",
+        "partitions": "0",
+        "static-thresh": "1",
+        "undershoot-pct": "100",
+    }
+
+
+def open_vp8_codec(width: int, height: int, bitrate_bps: int, noise_sensitivity: int = 0) -> Any:
+    """A libvpx encoder context configured as aiortc's (GOP, quantiser range, threads), denoiser as given."""
+    codec = av.CodecContext.create("libvpx", "w")
+    codec.width = width
+    codec.height = height
+    codec.bit_rate = bitrate_bps
+    codec.pix_fmt = "yuv420p"
+    codec.gop_size = 3000
+    codec.qmin = 2
+    codec.qmax = 56
+    codec.options = vp8_options(bitrate_bps, noise_sensitivity)
+    codec.thread_count = vpx.number_of_threads(width * height, multiprocessing.cpu_count())
+    return codec
+
+
+class RenderedContentVp8Encoder(vpx.Vp8Encoder):
+    """aiortc's VP8 encoder, libvpx's temporal denoiser off."""
+
+    def encode(self, frame: av.VideoFrame, force_keyframe: bool = False) -> tuple[list[bytes], int]:
+        codec = self.codec
+        stale = codec is not None and (
+            frame.width != codec.width
+            or frame.height != codec.height
+            or abs(self.target_bitrate - codec.bit_rate) / codec.bit_rate > 0.1
+        )
+        if codec is None or stale:
+            # the same condition aiortc re-opens on; opening it here first makes aiortc keep ours
+            self.codec = open_vp8_codec(frame.width, frame.height, self.target_bitrate)
+        return super().encode(frame, force_keyframe)
+
+
+def install_vp8_encoder() -> None:
+    import aiortc.rtcrtpsender
+
+    current: Callable[[Any], Any] = aiortc.rtcrtpsender.get_encoder
+    if getattr(current, _MARK, False):
+        return
+
+    def get_encoder(codec: Any) -> Any:
+        if codec.mimeType.lower() == "video/vp8":
+            return RenderedContentVp8Encoder()
+        return current(codec)
+
+    setattr(get_encoder, _MARK, True)
+    aiortc.rtcrtpsender.get_encoder = get_encoder
