@@ -106,20 +106,20 @@ def test_recorded_trace_round_trip_frames_in_order_with_m2p(
 
 
 def test_prediction_lowers_the_registration_error(moving_segment: tuple[Trace, float]) -> None:
-    """The same fast-turning segment, replayed with no prediction and with a constant-velocity predictor."""
+    """The same fast-turning segment, replayed with no prediction and with `kalman`."""
     trace, start_s = moving_segment
 
     async def both(url: str) -> dict[str, ReplayResult]:
         return {
             name: await _replay(trace, url, predictor=name, start_s=start_s, duration_s=SEGMENT_S)
-            for name in ("baseline", "cv")
+            for name in ("baseline", "kalman")
         }
 
     results = asyncio.run(_with_server(ServerConfig(port=0), both))
     angle = {k: r.summary["registration_error"]["angle_deg"]["mean"] for k, r in results.items()}
     n = {k: r.summary["registration_error"]["angle_deg"]["n"] for k, r in results.items()}
     assert min(n.values()) >= 30, n
-    assert angle["cv"] < 0.8 * angle["baseline"], angle
+    assert angle["kalman"] < 0.8 * angle["baseline"], angle
 
 
 def test_bad_token_is_refused_with_a_clear_error(moving_segment: tuple[Trace, float]) -> None:
