@@ -141,3 +141,48 @@ def test_sequential_playback_frames_all_render(video: Renderer) -> None:
         img = video.render(HEAD, view, t_s=i / 30, frame_number=i + 1)
         assert frametag.decode(img) == i + 1
         assert near(img, atlas.SHIRT).sum() > 1500
+
+
+def test_same_image_as_pyrender_flat(static: Renderer) -> None:
+    """Oracle: pyrender's own OffscreenRenderer (RenderFlags.FLAT) on the same mesh, texture and camera."""
+    import pyrender
+    import trimesh
+    from PIL import Image
+
+    from server.render.backend import release_context
+    from server.render.camera import camera_to_world_gl
+
+    asset = static.asset
+    view = View.mono(640, 480)
+    # the mesh straight into the OpenGL world, independently of the renderer's model matrix: shift by the anchor,
+    # mirror z, and reverse each triangle so it stays counter-clockwise from outside
+    world = (asset.mesh.positions_m + assets.DEMO_ANCHOR_M) * np.array([1.0, 1.0, -1.0])
+    material = trimesh.visual.material.PBRMaterial(
+        baseColorTexture=Image.fromarray(asset.texture), baseColorFactor=[255, 255, 255, 255]
+    )
+    visual = trimesh.visual.TextureVisuals(uv=asset.mesh.uv, material=material)
+    tm = trimesh.Trimesh(world, asset.mesh.faces[:, ::-1], visual=visual, process=False)
+    scene = pyrender.Scene(bg_color=[0.0, 0.0, 0.0, 1.0], ambient_light=[1.0, 1.0, 1.0])
+    scene.add(pyrender.Mesh.from_trimesh(tm))
+
+    class FixedCamera(pyrender.Camera):
+        def get_projection_matrix(self, width=None, height=None):
+            return view.eyes[0].projection
+
+    scene.add(FixedCamera(znear=0.05, zfar=100.0), pose=camera_to_world_gl(HEAD))
+    oracle = pyrender.OffscreenRenderer(640, 480)
+    try:
+        expected, _ = oracle.render(scene, flags=pyrender.RenderFlags.FLAT)
+    finally:
+        # pyrender's delete() would eglTerminate the display every renderer in this process shares
+        oracle._platform.make_current()
+        oracle._renderer.delete()
+        release_context(BACKEND, oracle._platform)
+        oracle._renderer = oracle._platform = None
+    got = static.render(HEAD, view)
+    fg_a, fg_b = expected.max(axis=-1) > 30, got.max(axis=-1) > 30
+    iou = (fg_a & fg_b).sum() / (fg_a | fg_b).sum()
+    differ = (np.abs(expected.astype(int) - got.astype(int)).max(axis=-1) > 40).mean()
+    print(f"pyrender oracle: IoU {iou:.4f}, pixels differing {differ:.4%}")
+    # pyrender multisamples on EGL (4x MSAA), so its silhouette edges are blended: IoU 0.97 there, 1.0 on OSMesa
+    assert iou > 0.95 and differ < 0.01, (iou, differ)
