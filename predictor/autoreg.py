@@ -149,7 +149,12 @@ def _steps(lat_s: float, step_s: float) -> float:
     return float(round(n)) if abs(n - round(n)) < 1e-6 else n
 
 
-def _predict_windows(model: AutoRegModel, windows: np.ndarray, lats_s: list[float]) -> list[np.ndarray]:
+def _predict_windows(
+    model: AutoRegModel,
+    windows: np.ndarray,
+    lats_s: list[float],
+    cache: dict[int, tuple[np.ndarray, np.ndarray]] | None = None,
+) -> list[np.ndarray]:
     """Predictions ``lat`` ahead of windows (M, 7, lags) (oldest first) for each ``lat`` in ``lats_s``: (M, 7)
     each; a look-ahead between two step counts interpolates linearly between them."""
     steps = [_steps(lat, model.step_s) for lat in lats_s]
@@ -158,7 +163,12 @@ def _predict_windows(model: AutoRegModel, windows: np.ndarray, lats_s: list[floa
     n_max = max(int(np.ceil(n)) for n in steps)
     if n_max == 0:
         return [windows[:, :, -1].copy() for _ in steps]
-    const, weights = iterated_weights(model.params, n_max)
+    if cache is not None and n_max in cache:
+        const, weights = cache[n_max]
+    else:
+        const, weights = iterated_weights(model.params, n_max)
+        if cache is not None:
+            cache[n_max] = (const, weights)
     needed = sorted({int(np.floor(n)) for n in steps} | {int(np.ceil(n)) for n in steps} - {0})
     cols = {k: j for j, k in enumerate(needed)}
     # (M, 7, len(needed)): one small matrix product per component
@@ -210,6 +220,7 @@ class AutoRegPredictor(Predictor):
             trace = train_trace if isinstance(train_trace, Trace) else load_trace(train_trace)
             model = fit_autoreg(resample_paper(trace, step_ms, n_samples), lags)
         self.model = model
+        self._weights: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # step count -> iterated_weights()
         self.reset()
 
     def reset(self) -> None:
@@ -245,7 +256,8 @@ class AutoRegPredictor(Predictor):
         if window is None:
             z = self._values[-1]
         else:
-            z = _predict_windows(self.model, window.T[None], [float(t_s) - self._times[-1]])[0][0]
+            lat = [float(t_s) - self._times[-1]]
+            z = _predict_windows(self.model, window.T[None], lat, self._weights)[0][0]
         pos, quat = from_components(z[None, :])
         return Pose(float(t_s), pos[0], normalise(quat[0]))
 
