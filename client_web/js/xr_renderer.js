@@ -126,8 +126,9 @@ export class XRVideoRenderer {
     const du = 1 / eyeCount;
     gl.uniform4f(this.loc.uvRect, eyeIndex * du, 0, du, 1);
     const b = blockSidePx(this.videoH || 1);
-    const tagU = this.videoW ? (N_BLOCKS * b) / this.videoW : 0;
-    const tagV = this.videoH ? b / this.videoH : 0;
+    // the strip plus one block of margin: the codec smears its hard edges into the neighbouring pixels
+    const tagU = this.videoW ? ((N_BLOCKS + 1) * b) / this.videoW : 0;
+    const tagV = this.videoH ? (2 * b) / this.videoH : 0;
     gl.uniform4f(this.loc.tag, 0, 1 - tagV, tagU, 1);
     gl.uniform1i(this.loc.key, blendMode === "alpha-blend" ? 1 : 0);
     gl.drawArrays(gl.TRIANGLE_STRIP, 0, 4);
@@ -136,7 +137,8 @@ export class XRVideoRenderer {
 
   /**
    * What was drawn in each viewport (call inside the XR frame callback, after drawing): the count and centroid
-   * (x, y in px from the viewport's bottom-left) of non-black pixels, and the mean colour of those pixels.
+   * (x, y in px from the viewport's bottom-left) of non-black pixels, their mean colour, and the fraction of fully
+   * transparent pixels (alpha 0).
    */
   readBack(viewports) {
     const gl = this.gl;
@@ -144,12 +146,14 @@ export class XRVideoRenderer {
       const px = new Uint8Array(vp.width * vp.height * 4);
       gl.readPixels(vp.x, vp.y, vp.width, vp.height, gl.RGBA, gl.UNSIGNED_BYTE, px);
       let n = 0;
+      let clear = 0;
       let sx = 0;
       let sy = 0;
       const sum = [0, 0, 0];
       for (let y = 0; y < vp.height; y++) {
         for (let x = 0; x < vp.width; x++) {
           const o = (y * vp.width + x) * 4;
+          if (px[o + 3] === 0) clear++;
           if (px[o] + px[o + 1] + px[o + 2] > 60) {
             n++;
             sx += x;
@@ -164,6 +168,7 @@ export class XRVideoRenderer {
         width: vp.width,
         height: vp.height,
         litPixels: n,
+        transparentFraction: clear / (vp.width * vp.height),
         centroid: n ? [sx / n, sy / n] : null,
         meanRGB: n ? sum.map((s) => s / n) : null,
       };

@@ -45,7 +45,5 @@ def browser_ctx(playwright_instance, tmp_path):
 def node_bin() -> str:
     node = shutil.which("node")
     if node is None:
-        pytest.fail(
-            "node is missing: the web client's unit tests and npm ci need Node 20 (scripts/install.sh)"
-        )
+        pytest.fail("node is missing: the web client's unit tests and npm ci need Node 20 (scripts/install.sh)")
     return node

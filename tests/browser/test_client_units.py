@@ -54,9 +54,7 @@ def test_js_decoder_agrees_with_server_stamp(node_bin, tmp_path, width, height):
     frames.append(corrupt)
     raw = tmp_path / "frames.rgba"
     raw.write_bytes(np.stack(frames).tobytes())
-    r = _node(
-        node_bin, str(JS_DIR / "decode_frames.mjs"), str(raw), str(width), str(height), str(len(frames))
-    )
+    r = _node(node_bin, str(JS_DIR / "decode_frames.mjs"), str(raw), str(width), str(height), str(len(frames)))
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout) == [int(n) for n in numbers] + [None]
 
@@ -88,9 +86,7 @@ def test_js_trace_reader_matches_python_on_real_traces(node_bin, hololens_dir):
 def test_js_trace_writer_is_read_by_predictor_trace(node_bin, tmp_path):
     t0_unix_ms = 1_765_526_400_000.0  # 2025-12-12T08:00:00Z
     rot = Rotation.from_euler("yx", [[0.3 * i, -0.1 * i] for i in range(40)], degrees=True)
-    poses = [
-        [t0_unix_ms + 11.1 * i, [0.01 * i, 1.6, -0.02 * i], rot[i].as_quat().tolist()] for i in range(40)
-    ]
+    poses = [[t0_unix_ms + 11.1 * i, [0.01 * i, 1.6, -0.02 * i], rot[i].as_quat().tolist()] for i in range(40)]
     src = tmp_path / "poses.json"
     src.write_text(json.dumps(poses))
     r = _node(node_bin, str(JS_DIR / "trace_tool.mjs"), "record", str(src))

@@ -1,0 +1,131 @@
+"""WebXR mode under an emulated XR device in the page (iwer, client_web/node_modules): headless Chromium has no
+XR hardware. Real `vvcast serve`, real WebRTC; the page draws the stereo video into the XR layer with WebGL."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from .harness import PageLog, stats, wait_stats
+
+pytestmark = [pytest.mark.browser, pytest.mark.slow]
+
+
+def _yaw_quat(deg: float) -> list[float]:
+    h = math.radians(deg) / 2
+    return [0.0, math.sin(h), 0.0, math.cos(h)]
+
+
+def _set_head(page, position, orientation) -> None:
+    page.evaluate(
+        "([p, q]) => { const d = window.vvcast.xrDevice; d.position.set(...p); d.quaternion.set(...q); }",
+        [position, orientation],
+    )
+
+
+def _read_back(page) -> dict:
+    return page.evaluate("() => window.vvcast.xrReadBack()")
+
+
+def test_webxr_vr_and_ar_under_iwer(vv_server, browser_ctx, tmp_path):
+    page = browser_ctx.new_page()
+    log = PageLog(page)
+    page.goto(vv_server.url + "/?xr_emulator=metaQuest3&stats=1")
+    wait_stats(page, "s.connected && window.vvcast.ready", 60, log, "desktop session before XR")
+    assert page.is_visible("#enter-vr") and page.is_visible("#enter-ar"), "the emulated Quest 3 offers VR and AR"
+    desktop_session = stats(page)["session"]
+    _set_head(page, [0, 1.6, 0], [0, 0, 0, 1])
+
+    page.click("#enter-vr")  # a real click: Chromium wants user activation
+    s = wait_stats(
+        page,
+        f"s.mode === 'immersive-vr' && s.connected && s.session !== {desktop_session!r} && s.framesShown > 0",
+        60,
+        log,
+        "immersive-vr session streaming",
+    )
+    assert s["blendMode"] == "opaque"
+    shown0 = s["framesShown"]
+    s = wait_stats(page, f"s.framesShown >= {shown0 + 30}", 60, log, "30 frames drawn in XR")
+
+    # the hello carried both eye views; the server sends one side-by-side frame of that size
+    hello = page.evaluate("() => window.vvcast.app.buildHello()")
+    assert hello["convention"] == "webxr" and len(hello["views"]) == 2
+    left, right = hello["views"]
+    assert len(left["projection"]) == 16
+    ipd = right["eye_offset_m"][0] - left["eye_offset_m"][0]
+    assert ipd == pytest.approx(0.063, abs=1e-4) and left["eye_offset_m"][1:] == pytest.approx([0, 0])
+    video = page.evaluate("() => [vvcast.app.video.videoWidth, vvcast.app.video.videoHeight]")
+    assert video == [hello["width"], hello["height"]], (video, hello)
+    info = page.evaluate("() => window.vvcast.app.xrStartInfo")
+    eye_w = max(256, 2 * math.floor(480 * info["viewportWidth"] / info["viewportHeight"] / 2 + 0.5))
+    assert (hello["width"], hello["height"]) == (2 * eye_w, 480), (hello["width"], hello["height"], info)
+
+    # poses flow: the XR viewer pose, in the declared (WebXR) convention
+    _set_head(page, [0.1, 1.5, -0.2], _yaw_quat(5))
+    sent = stats(page)["posesSent"]
+    s = wait_stats(page, f"s.posesSent > {sent + 20}", 10, log, "poses from XR frames")
+    assert s["pose"]["position"] == pytest.approx([0.1, 1.5, -0.2], abs=1e-6)
+    assert s["pose"]["orientation"] == pytest.approx(_yaw_quat(5), abs=1e-6)
+
+    # both eyes drawn: the figure in each half of the XR layer, opaque black around it
+    _set_head(page, [0, 1.6, 0], [0, 0, 0, 1])
+    page.wait_for_timeout(1500)  # the server's frames catch up with the still head
+    r = _read_back(page)
+    page.screenshot(path=str(tmp_path / "vr.png"))
+    eyes = r["eyes"]
+    assert len(eyes) == 2
+    for eye in eyes:
+        frac = eye["litPixels"] / (eye["width"] * eye["height"])
+        assert 0.01 < frac < 0.6, eye
+        assert eye["transparentFraction"] == 0.0
+        assert max(eye["meanRGB"]) - min(eye["meanRGB"]) > 20, "the figure's colours"
+    # parallax: the eyes see the figure from 63 mm apart
+    assert eyes[0]["centroid"][0] != pytest.approx(eyes[1]["centroid"][0], abs=0.5)
+
+    # late-stage reprojection: freeze the video frame, turn the head after rendering
+    page.evaluate("() => window.vvcast.setFreezeVideo(true)")
+    still = _read_back(page)
+    assert still["reprojection"] is True
+    turn_deg = 8.0
+    _set_head(page, [0, 1.6, 0], _yaw_quat(turn_deg))  # +yaw about +y: the head turns left
+    page.wait_for_timeout(100)
+    turned = _read_back(page)
+    page.evaluate("() => window.vvcast.setReprojection(false)")
+    off = _read_back(page)
+    page.evaluate("() => { window.vvcast.setReprojection(true); window.vvcast.setFreezeVideo(false); }")
+    assert still["frame"] == turned["frame"] == off["frame"], "the video frame stayed frozen"
+    p0 = left["projection"][0]  # x focal length in NDC units
+    w = eyes[0]["width"]
+    expected_px = p0 * math.tan(math.radians(turn_deg)) * w / 2
+    moved = turned["eyes"][0]["centroid"][0] - still["eyes"][0]["centroid"][0]
+    assert moved == pytest.approx(expected_px, rel=0.25), (moved, expected_px)  # the picture moves right
+    assert off["eyes"][0]["centroid"][0] == pytest.approx(still["eyes"][0]["centroid"][0], abs=3), (
+        "with reprojection off the quad stays where it was"
+    )
+    corners = np.array(turned["corners"])
+    assert corners[:, 0].min() > -1 + 0.5 * p0 * math.tan(math.radians(turn_deg)), corners
+    assert off["corners"] == [[-1, -1], [1, -1], [-1, 1], [1, 1]]
+
+    # registration error estimate: the head moved away from the frozen frame's pose
+    assert stats(page)["registrationErrorDeg"] is not None
+
+    # AR on a passthrough display (alpha-blend): the black background is keyed out
+    page.evaluate("() => window.vvcast.exitXR()")
+    wait_stats(page, "s.mode === 'desktop'", 10, log, "back to desktop")
+    _set_head(page, [0, 1.6, 0], [0, 0, 0, 1])
+    page.click("#enter-ar")
+    s = wait_stats(page, "s.mode === 'immersive-ar' && s.connected", 60, log, "immersive-ar session")
+    assert s["blendMode"] == "alpha-blend"
+    shown0 = s["framesShown"]
+    wait_stats(page, f"s.framesShown >= {shown0 + 15}", 60, log, "frames drawn in AR")
+    page.wait_for_timeout(1000)
+    ar = _read_back(page)
+    page.screenshot(path=str(tmp_path / "ar.png"))
+    for eye in ar["eyes"]:
+        assert eye["transparentFraction"] > 0.4, eye  # the background
+        assert eye["litPixels"] / (eye["width"] * eye["height"]) > 0.01, eye  # the figure stays
+    page.evaluate("() => window.vvcast.exitXR()")
+    assert not [line for line in log.lines if line.startswith("pageerror")], str(log)
