@@ -145,6 +145,7 @@ class FrameRecord:
     lookahead_ms: float | None = None
     target_t_ms: float | None = None
     m2p_ms: float | None = None
+    encoder_in_ms: float | None = None  # when the server handed the frame to its encoder (client clock)
     rendered_position_m: list[float] | None = None
     rendered_orientation_xyzw: list[float] | None = None
     true_position_m: list[float] | None = None
@@ -185,11 +186,13 @@ def build_records(
     true_poses: TruePoses,
     trace_span_s: tuple[float, float],
     warmup_end_ms: float,
+    clock_offset_ms: float | None = None,
 ) -> list[FrameRecord]:
     """Join shown frames with the server's ``frame`` metadata and the trace's true pose.
 
     ``true_poses`` is asked once, only for trace times inside ``trace_span_s``. Frames without a decodable
-    tag, and repeats of a tag already seen, are left out.
+    tag, and repeats of a tag already seen, are left out. ``clock_offset_ms`` (client minus server clock, as
+    the server's ``stats`` report it) maps the metadata's ``server_ms`` to ``encoder_in_ms``.
     """
     rows: list[dict[str, Any]] = []
     wanted: list[tuple[int, float, np.ndarray, np.ndarray]] = []  # (row, trace time, rendered pos, quat)
@@ -207,6 +210,8 @@ def build_records(
                     rec[key] = int(meta[key]) if key == "pose_seq" else float(meta[key])
             if "pose_t_ms" in rec:
                 rec["m2p_ms"] = s.shown_ms - rec["pose_t_ms"]
+            if clock_offset_ms is not None and _finite_number(meta.get("server_ms")):
+                rec["encoder_in_ms"] = float(meta["server_ms"]) + clock_offset_ms
             rendered = _meta_pose(meta)
             trace_t = clock.trace_s(s.shown_ms)
             if rendered is not None and t_lo <= trace_t <= t_hi:
@@ -250,6 +255,9 @@ def summarize(
     m2p = [r.m2p_ms for r in measured if r.m2p_ms is not None]
     angles = [r.angle_error_deg for r in measured if r.angle_error_deg is not None]
     dists = [r.position_error_m for r in measured if r.position_error_m is not None]
+    split = [r for r in measured if r.m2p_ms is not None and r.encoder_in_ms is not None]
+    to_encoder = [r.encoder_in_ms - r.pose_t_ms for r in split]  # type: ignore[operator]
+    to_shown = [r.shown_ms - r.encoder_in_ms for r in split]  # type: ignore[operator]
     summary: dict[str, Any] = {
         "frames": len(in_window),
         "fps": len(in_window) / span_s if span_s > 0 else None,
@@ -260,6 +268,10 @@ def summarize(
             "p95": _percentile(m2p, 95),
             "mean": float(np.mean(m2p)) if m2p else None,
             "n": len(m2p),
+        },
+        "m2p_split_ms": {  # where the M2P goes: pose -> encoder input (tick wait, render), then -> shown
+            "pose_to_encoder": {"p50": _percentile(to_encoder, 50), "p95": _percentile(to_encoder, 95)},
+            "encoder_to_shown": {"p50": _percentile(to_shown, 50), "p95": _percentile(to_shown, 95)},
         },
         "registration_error": {
             "angle_deg": ErrorSummary.of(angles).as_dict(),
@@ -284,6 +296,7 @@ def _fmt(value: float | None, spec: str) -> str:
 def format_summary(summary: dict[str, Any]) -> str:
     """A one-screen text summary of :func:`summarize`'s output."""
     m2p = summary["m2p_ms"]
+    split = summary["m2p_split_ms"]
     ang = summary["registration_error"]["angle_deg"]
     pos = summary["registration_error"]["position_m"]
     lines = [
@@ -298,7 +311,8 @@ def format_summary(summary: dict[str, Any]) -> str:
         f"{summary['frames_measured']}, tag unreadable {summary['frames_untagged']}, without metadata "
         f"{summary['frames_without_metadata']}; out of order {summary['frames_out_of_order']}",
         f"  M2P ms: p50 {_fmt(m2p['p50'], '.1f')}  p95 {_fmt(m2p['p95'], '.1f')}  "
-        f"mean {_fmt(m2p['mean'], '.1f')}",
+        f"mean {_fmt(m2p['mean'], '.1f')}  (p50 pose->encoder {_fmt(split['pose_to_encoder']['p50'], '.1f')}, "
+        f"encoder->shown {_fmt(split['encoder_to_shown']['p50'], '.1f')})",
         f"  registration error: angle deg mean {_fmt(ang['mean'], '.3f')} p95 {_fmt(ang['p95'], '.3f')}; "
         f"position m mean {_fmt(pos['mean'], '.4f')} p95 {_fmt(pos['p95'], '.4f')}",
     ]
@@ -350,9 +364,7 @@ class ReplayResult:
 
     def as_json(self) -> dict[str, Any]:
         """JSON-ready (non-finite numbers become ``None``: JSON has no NaN)."""
-        return _finite_only(
-            {"frames": [asdict(r) for r in self.frames], "summary": self.summary, "stats": self.stats}
-        )
+        return _finite_only({"frames": [asdict(r) for r in self.frames], "summary": self.summary, "stats": self.stats})
 
 
 def _finite_only(value: Any) -> Any:
@@ -507,9 +519,7 @@ class ReplaySession:
             self._stop.set()
         for fut in (self._welcome, self._answer):
             if fut is not None and not fut.done():
-                fut.set_exception(
-                    ReplayError(f"the server closed the WebSocket (code {self._ws.close_code})")
-                )
+                fut.set_exception(ReplayError(f"the server closed the WebSocket (code {self._ws.close_code})"))
 
     # ----- poses -----
     async def _send_poses(self) -> None:
@@ -586,9 +596,7 @@ class ReplaySession:
             except aiohttp.WSServerHandshakeError as exc:
                 if exc.status in (401, 403):
                     raise ReplayError(f"{url}: the server refused the token (HTTP {exc.status})") from None
-                raise ReplayError(
-                    f"{url}: WebSocket upgrade refused (HTTP {exc.status} {exc.message})"
-                ) from None
+                raise ReplayError(f"{url}: WebSocket upgrade refused (HTTP {exc.status} {exc.message})") from None
             except (TimeoutError, aiohttp.ClientError, OSError) as exc:
                 raise ReplayError(f"{url}: cannot reach the server ({exc or type(exc).__name__})") from None
             try:
@@ -633,15 +641,11 @@ class ReplaySession:
                 video_tasks.append(asyncio.ensure_future(self._receive_video(track)))
                 await self._wait_connected(pc, self._now() + cfg.connect_timeout_s * 1000.0)
                 start_ms = self._now() + 20.0  # the first pose is measured 20 ms from now
-                self._clock = TraceClock(
-                    trace_start_s=float(self._t_s[self._schedule[0]]), client_start_ms=start_ms
-                )
+                self._clock = TraceClock(trace_start_s=float(self._t_s[self._schedule[0]]), client_start_ms=start_ms)
                 end_ms = self._clock.client_ms(float(self._t_s[self._schedule[-1]]))
                 video_tasks.append(asyncio.ensure_future(self._send_poses()))
                 with contextlib.suppress(asyncio.TimeoutError):
-                    await asyncio.wait_for(
-                        self._stop.wait(), max(end_ms - self._now(), 0.0) / 1000.0 + cfg.drain_s
-                    )
+                    await asyncio.wait_for(self._stop.wait(), max(end_ms - self._now(), 0.0) / 1000.0 + cfg.drain_s)
                 self._stop.set()
                 predictor = welcome.get("predictor")
                 if self._stats and self._stats[-1].get("predictor"):
@@ -678,14 +682,21 @@ class ReplaySession:
                 raise ReplayError(self._aborted)
             await asyncio.sleep(0.02)
 
-    def _result(
-        self, welcome: dict[str, Any], predictor: Any, start_ms: float, end_ms: float
-    ) -> ReplayResult:
+    def _result(self, welcome: dict[str, Any], predictor: Any, start_ms: float, end_ms: float) -> ReplayResult:
         assert self._clock is not None
         cfg = self._cfg
         warmup_end_ms = start_ms + cfg.warmup_s * 1000.0
         span = (float(self._t_s[self._schedule[0]]), float(self._t_s[self._schedule[-1]]))
-        records = build_records(self._shown, self._metas, self._clock, self._true_poses, span, warmup_end_ms)
+        offsets = [m["clock_offset_ms"] for m in self._stats if _finite_number(m.get("clock_offset_ms"))]
+        records = build_records(
+            self._shown,
+            self._metas,
+            self._clock,
+            self._true_poses,
+            span,
+            warmup_end_ms,
+            clock_offset_ms=offsets[-1] if offsets else None,
+        )
         extra = {
             "predictor": predictor,
             "trace": getattr(self._trace, "name", None),

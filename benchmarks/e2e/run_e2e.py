@@ -119,9 +119,7 @@ class Server:
         self._log.close()
 
 
-def _replays(
-    server: Server, jobs: list[tuple[str, Path, str]], args: argparse.Namespace, out: Path
-) -> list[Run]:
+def _replays(server: Server, jobs: list[tuple[str, Path, str]], args: argparse.Namespace, out: Path) -> list[Run]:
     """Run the replays in ``jobs`` ((label, trace, predictor)) at the same time; their outcomes."""
     procs = []
     server_cpu0 = _cpu_s(server.proc.pid)
@@ -196,7 +194,9 @@ def _num(v: float | None, spec: str = ".1f") -> str:
 def _row(r: Run) -> list[str]:
     s = r.summary
     reg = s["registration_error"]
+    split = s.get("m2p_split_ms") or {}
     stats = s.get("last_stats") or {}
+    pos_mean = reg["position_m"]["mean"]
     return [
         r.label,
         r.predictor,
@@ -204,9 +204,11 @@ def _row(r: Run) -> list[str]:
         _num(s["fps"]),
         _num(s["m2p_ms"]["p50"]),
         _num(s["m2p_ms"]["p95"]),
+        _num((split.get("pose_to_encoder") or {}).get("p50")),
+        _num((split.get("encoder_to_shown") or {}).get("p50")),
         _num(reg["angle_deg"]["mean"], ".3f"),
         _num(reg["angle_deg"]["p95"], ".3f"),
-        _num(reg["position_m"]["mean"] and reg["position_m"]["mean"] * 1000, ".2f"),
+        _num(None if pos_mean is None else pos_mean * 1000, ".2f"),
         _num((stats.get("render_ms") or {}).get("p50")),
         _num((stats.get("encode_ms") or {}).get("p50")),
         _num(stats.get("lookahead_ms")),
@@ -222,6 +224,8 @@ HEADER = [
     "fps",
     "m2p p50",
     "m2p p95",
+    "->enc p50",
+    "enc->shown p50",
     "ang mean",
     "ang p95",
     "pos mean mm",
@@ -260,6 +264,8 @@ def _median_row(label: str, predictor: str, runs: list[Run]) -> tuple[list[str],
         "fps": pick(["fps"]),
         "m2p_p50": pick(["m2p_ms", "p50"]),
         "m2p_p95": pick(["m2p_ms", "p95"]),
+        "to_encoder_p50": pick(["m2p_split_ms", "pose_to_encoder", "p50"]),
+        "to_shown_p50": pick(["m2p_split_ms", "encoder_to_shown", "p50"]),
         "angle_mean": pick(["registration_error", "angle_deg", "mean"]),
         "angle_p95": pick(["registration_error", "angle_deg", "p95"]),
         "pos_mean": pick(["registration_error", "position_m", "mean"]),
@@ -276,9 +282,11 @@ def _median_row(label: str, predictor: str, runs: list[Run]) -> tuple[list[str],
         _num(med["fps"]),
         _num(med["m2p_p50"]),
         _num(med["m2p_p95"]),
+        _num(med["to_encoder_p50"]),
+        _num(med["to_shown_p50"]),
         _num(med["angle_mean"], ".3f"),
         _num(med["angle_p95"], ".3f"),
-        _num(med["pos_mean"] and med["pos_mean"] * 1000, ".2f"),
+        _num(None if med["pos_mean"] is None else med["pos_mean"] * 1000, ".2f"),
         _num(med["render"]),
         _num(med["encode"]),
         _num(med["lookahead"]),
@@ -298,22 +306,14 @@ def main(argv: list[str] | None = None) -> int:
         "traces", nargs="*", type=Path, help=f"trace files (default: 1.csv 2.csv 3.csv in {DEFAULT_TRACES})"
     )
     parser.add_argument("--duration", type=float, default=60.0, help="seconds per replay (default 60)")
-    parser.add_argument(
-        "--start", type=float, default=0.0, help="seconds into each trace to start (default 0)"
-    )
-    parser.add_argument(
-        "--predictors", default="kalman,baseline", help="comma-separated (default %(default)s)"
-    )
-    parser.add_argument(
-        "--concurrent", type=int, default=2, help="sessions at once in the last step (0: skip)"
-    )
+    parser.add_argument("--start", type=float, default=0.0, help="seconds into each trace to start (default 0)")
+    parser.add_argument("--predictors", default="kalman,baseline", help="comma-separated (default %(default)s)")
+    parser.add_argument("--concurrent", type=int, default=2, help="sessions at once in the last step (0: skip)")
     parser.add_argument("--fps", type=float, default=30.0)
     parser.add_argument("--codec", choices=("vp8", "h264"), default="vp8")
     parser.add_argument("--width", type=int, default=640)
     parser.add_argument("--height", type=int, default=480)
-    parser.add_argument(
-        "--asset", type=Path, default=None, help="asset for the server (default: the demo asset)"
-    )
+    parser.add_argument("--asset", type=Path, default=None, help="asset for the server (default: the demo asset)")
     parser.add_argument("--port", type=int, default=8093)
     parser.add_argument(
         "--serve-arg",
@@ -323,9 +323,7 @@ def main(argv: list[str] | None = None) -> int:
         help="extra argument for `vvcast serve` (repeatable), e.g. --serve-arg=--bitrate-kbps=1500",
     )
     parser.add_argument("--server-timeout", type=float, default=60.0, help="seconds to wait for /healthz")
-    parser.add_argument(
-        "--out", type=Path, default=None, help="folder for the JSON results (default: a temp dir)"
-    )
+    parser.add_argument("--out", type=Path, default=None, help="folder for the JSON results (default: a temp dir)")
     parser.add_argument("--no-netns", action="store_true", help="run on the host's loopback, no namespace")
     args = parser.parse_args(argv)
 
@@ -410,8 +408,7 @@ def main(argv: list[str] | None = None) -> int:
             ratio = k / b if k is not None and b else None
             ok = None if ratio is None else ratio <= TARGET_RATIO
             print(
-                f"  registration error {name}, kalman/baseline <= {TARGET_RATIO}: {_num(ratio, '.3f')} "
-                f"{_verdict(ok)}"
+                f"  registration error {name}, kalman/baseline <= {TARGET_RATIO}: {_num(ratio, '.3f')} {_verdict(ok)}"
             )
     if concurrent:
         p95 = max((r.summary["m2p_ms"]["p95"] or float("inf")) for r in concurrent)

@@ -149,29 +149,31 @@ def test_build_records_joins_metadata_and_measures_m2p_and_error() -> None:
         ShownFrame(frame=3, shown_ms=clock.client_ms(1.2), index=4),  # no metadata
         ShownFrame(frame=4, shown_ms=clock.client_ms(2.5), index=5),  # shown after the trace's end
     ]
-    recs = build_records(shown, metas, clock, _turning_head, (0.0, 2.0), warmup_end_ms=clock.client_ms(0.5))
+    # the metadata's server_ms is 0.0 on the server clock: with this offset, 10 ms after frame 1's pose
+    offset = clock.client_ms(1.01)
+    recs = build_records(
+        shown, metas, clock, _turning_head, (0.0, 2.0), warmup_end_ms=clock.client_ms(0.5), clock_offset_ms=offset
+    )
     assert [r.frame for r in recs] == [1, 2, 3, 4]
     r1, r2, r3, r4 = recs
     assert r1.m2p_ms == pytest.approx(50.0) and r1.pose_seq == 60 and not r1.warmup
     assert r1.angle_error_deg == pytest.approx(4.5, abs=1e-6)
     assert r1.position_error_m == pytest.approx(0.05, abs=1e-9)
+    assert r1.encoder_in_ms == pytest.approx(r1.pose_t_ms + 10.0)
     assert r2.m2p_ms == pytest.approx(50.0) and r2.lookahead_ms == 50.0
-    assert r2.angle_error_deg == pytest.approx(0.0, abs=1e-5) and r2.position_error_m == pytest.approx(
-        0, abs=1e-9
-    )
+    assert r2.angle_error_deg == pytest.approx(0.0, abs=1e-5) and r2.position_error_m == pytest.approx(0, abs=1e-9)
     assert r3.m2p_ms is None and r3.angle_error_deg is None
     assert r4.m2p_ms == pytest.approx(600.0) and r4.angle_error_deg is None  # no true pose past the trace
 
 
-def _record(
-    frame: int, shown_ms: float, m2p: float, angle: float, dist: float, warmup: bool = False
-) -> FrameRecord:
+def _record(frame: int, shown_ms: float, m2p: float, angle: float, dist: float, warmup: bool = False) -> FrameRecord:
     return FrameRecord(
         frame=frame,
         shown_ms=shown_ms,
         warmup=warmup,
         pose_t_ms=shown_ms - m2p,
         m2p_ms=m2p,
+        encoder_in_ms=shown_ms - m2p + 12.0,
         angle_error_deg=angle,
         position_error_m=dist,
     )
@@ -198,10 +200,10 @@ def test_summary_counts_only_the_window_and_is_strict_json() -> None:
     m2p = np.arange(21, 41, dtype=float)
     assert summary["m2p_ms"]["p50"] == pytest.approx(np.percentile(m2p, 50))
     assert summary["m2p_ms"]["p95"] == pytest.approx(np.percentile(m2p, 95))
+    assert summary["m2p_split_ms"]["pose_to_encoder"]["p95"] == pytest.approx(12.0)
+    assert summary["m2p_split_ms"]["encoder_to_shown"]["p50"] == pytest.approx(np.percentile(m2p, 50) - 12.0)
     assert summary["registration_error"]["angle_deg"]["mean"] == pytest.approx(1.05)
-    assert summary["registration_error"]["position_m"]["p95"] == pytest.approx(
-        np.percentile(m2p - 20, 95) / 100
-    )
+    assert summary["registration_error"]["position_m"]["p95"] == pytest.approx(np.percentile(m2p - 20, 95) / 100)
     assert summary["predictor"] == "kalman"
     text = json.dumps(ReplayResult(frames=recs, summary=summary).as_json(), allow_nan=False)
     back = json.loads(text)
@@ -224,9 +226,7 @@ def test_ws_url() -> None:
 def test_tags_decode_from_a_pyav_frame(number: int) -> None:
     rgb = np.full((480, 640, 3), 90, dtype=np.uint8)
     frametag.stamp(rgb, number)
-    frame = av.VideoFrame.from_ndarray(rgb, format="rgb24").reformat(
-        format="yuv420p"
-    )  # as a decoder yields it
+    frame = av.VideoFrame.from_ndarray(rgb, format="rgb24").reformat(format="yuv420p")  # as a decoder yields it
     assert ReplaySession._decode_tag(frame) == number
     white = av.VideoFrame.from_ndarray(np.full((480, 640, 3), 255, np.uint8), format="rgb24")
     assert ReplaySession._decode_tag(white) is None  # no valid tag (all ones fails the CRC)
@@ -238,9 +238,7 @@ def _packets(n_frames: int, rng: np.random.Generator) -> list[RtpPacket]:
     for f in range(n_frames):
         n = int(rng.integers(1, 6))
         for i in range(n):
-            pkt = RtpPacket(
-                payload_type=96, marker=int(i == n - 1), sequence_number=seq % 65536, timestamp=f * 3000
-            )
+            pkt = RtpPacket(payload_type=96, marker=int(i == n - 1), sequence_number=seq % 65536, timestamp=f * 3000)
             pkt._data = bytes([f % 256, i])  # type: ignore[attr-defined]
             out.append(pkt)
             seq += 1
