@@ -186,3 +186,31 @@ def test_same_image_as_pyrender_flat(static: Renderer) -> None:
     print(f"pyrender oracle: IoU {iou:.4f}, pixels differing {differ:.4%}")
     # pyrender multisamples on EGL (4x MSAA), so its silhouette edges are blended: IoU 0.97 there, 1.0 on OSMesa
     assert iou > 0.95 and differ < 0.01, (iou, differ)
+
+
+@pytest.mark.parametrize(("codec", "bit_rate"), [("libvpx", 300_000), ("libx264", 1_000_000)])
+def test_rendered_tags_survive_video_coding(video: Renderer, codec: str, bit_rate: int) -> None:
+    import fractions
+
+    import av
+
+    view = View.mono(640, 480)
+    frames = [video.render(HEAD, view, t_s=i / 30, frame_number=1000 + 37 * i) for i in range(30)]
+    enc = av.CodecContext.create(codec, "w")
+    enc.width, enc.height, enc.pix_fmt = 640, 480, "yuv420p"
+    enc.time_base, enc.framerate = fractions.Fraction(1, 30), fractions.Fraction(30, 1)
+    enc.bit_rate = bit_rate
+    enc.options = (
+        {"preset": "ultrafast", "tune": "zerolatency"}
+        if codec == "libx264"
+        else {"deadline": "realtime", "cpu-used": "8", "lag-in-frames": "0"}
+    )
+    packets = []
+    for i, arr in enumerate(frames):
+        vf = av.VideoFrame.from_ndarray(arr, format="rgb24")
+        vf.pts = i
+        packets += enc.encode(vf)
+    packets += enc.encode(None)
+    dec = av.CodecContext.create("h264" if codec == "libx264" else "vp8", "r")
+    decoded = [f.to_ndarray(format="rgb24") for p in [*packets, None] for f in dec.decode(p)]
+    assert [frametag.decode(f) for f in decoded] == [1000 + 37 * i for i in range(30)]
