@@ -1,0 +1,154 @@
+"""`vvcast serve` as a process: listens, serves, TLS, clear errors; and loopback-only network namespaces."""
+
+from __future__ import annotations
+
+import datetime
+import os
+import re
+import shutil
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import pytest
+
+pytestmark = pytest.mark.timeout(180)
+REPO = Path(__file__).resolve().parents[2]
+VVCAST = [sys.executable, "-m", "server.cli"]
+
+
+def start_serve(*args: str, env: dict | None = None) -> tuple[subprocess.Popen, str]:
+    proc = subprocess.Popen(
+        [*VVCAST, "serve", "--port", "0", *args],
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env={**os.environ, **(env or {})},
+    )
+    deadline = time.monotonic() + 60
+    lines = []
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        if not line:
+            break
+        lines.append(line)
+        match = re.search(r"listening on (\S+?)/ ", line)
+        if match:
+            return proc, match.group(1)
+    proc.kill()
+    raise AssertionError("vvcast serve did not start:\n" + "".join(lines))
+
+
+def stop(proc: subprocess.Popen) -> str:
+    proc.terminate()
+    out, _ = proc.communicate(timeout=20)
+    assert proc.returncode == 0, out
+    return out
+
+
+def test_serve_listens_and_shuts_down_cleanly():
+    proc, url = start_serve("--token", "abc", env={"VVCAST_FPS": "24"})
+    try:
+        assert url.startswith("http://127.0.0.1:")
+        with urllib.request.urlopen(url + "/healthz", timeout=10) as r:
+            assert b'"status": "ok"' in r.read()
+        req = urllib.request.Request(url + "/metrics")
+        with pytest.raises(urllib.error.HTTPError) as info:
+            urllib.request.urlopen(req, timeout=10)
+        assert info.value.code == 401
+        req.add_header("Authorization", "Bearer abc")
+        with urllib.request.urlopen(req, timeout=10) as r:
+            assert b"vvcast_hardware_info" in r.read()
+    finally:
+        out = stop(proc)
+    assert "shutting down" in out
+
+
+def test_serve_over_tls(tmp_path):
+    from cryptography import x509
+    from cryptography.hazmat.primitives import hashes, serialization
+    from cryptography.hazmat.primitives.asymmetric import ec
+    from cryptography.x509.oid import NameOID
+
+    key = ec.generate_private_key(ec.SECP256R1())
+    name = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, "127.0.0.1")])
+    now = datetime.datetime.now(datetime.UTC)
+    cert = (
+        x509.CertificateBuilder()
+        .subject_name(name)
+        .issuer_name(name)
+        .public_key(key.public_key())
+        .serial_number(1)
+        .not_valid_before(now)
+        .not_valid_after(now + datetime.timedelta(days=1))
+        .sign(key, hashes.SHA256())
+    )
+    (tmp_path / "cert.pem").write_bytes(cert.public_bytes(serialization.Encoding.PEM))
+    (tmp_path / "key.pem").write_bytes(
+        key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8, serialization.NoEncryption())
+    )
+    proc, url = start_serve("--cert", str(tmp_path / "cert.pem"), "--key", str(tmp_path / "key.pem"))
+    try:
+        assert url.startswith("https://")
+        import ssl
+
+        ctx = ssl.create_default_context(cafile=str(tmp_path / "cert.pem"))
+        ctx.check_hostname = False
+        with urllib.request.urlopen(url + "/healthz", timeout=10, context=ctx) as r:
+            assert r.status == 200
+    finally:
+        stop(proc)
+
+
+@pytest.mark.parametrize(
+    ("args", "env", "words"),
+    [
+        (["--fps", "0"], {}, "fps: 0.0 is not in 1..240"),
+        ([], {"VVCAST_PORT": "x"}, "VVCAST_PORT: 'x' is not a valid int"),
+        (["--cert", "/nonexistent.pem", "--key", "/nonexistent.key"], {}, "--cert: /nonexistent.pem does not exist"),
+        (["--ice-server", "ftp://x"], {}, "not a stun:"),
+    ],
+)
+def test_bad_configuration_is_one_clear_line(args, env, words):
+    out = subprocess.run(
+        [*VVCAST, "serve", *args], cwd=REPO, capture_output=True, text=True, timeout=60, env={**os.environ, **env}
+    )
+    assert out.returncode == 2
+    assert words in out.stderr and "Traceback" not in out.stderr, out.stderr
+
+
+NETNS_CLIENT = """
+import asyncio, sys
+sys.path.insert(0, "tests/server")
+from server_testkit import Peer
+async def main(url):
+    peer = Peer(url)
+    await peer.connect()
+    await peer.hello(width=320, height=240)
+    await peer.start_video()
+    frames = await peer.wait_frames(15, timeout_s=60)
+    await peer.close()
+    numbers = [f.number for f in frames if f.number is not None]
+    assert numbers == sorted(numbers) and len(numbers) >= 14, numbers
+    print("FRAMES", len(frames))
+asyncio.run(main(sys.argv[1]))
+"""
+
+
+def test_serve_and_client_connect_in_a_namespace_with_only_loopback(tmp_path):
+    if os.geteuid() != 0 or shutil.which("unshare") is None or shutil.which("ip") is None:
+        pytest.skip("needs root, unshare and ip to create a network namespace with only lo")
+    log = tmp_path / "serve.log"
+    script = (
+        "ip link set lo up && "
+        f"{sys.executable} -m server.cli serve --port 18777 > {log} 2>&1 & spid=$!; "
+        f"for i in $(seq 150); do grep -q listening {log} && break; sleep 0.2; done; "
+        f"{sys.executable} -c '{NETNS_CLIENT}' http://127.0.0.1:18777; rc=$?; kill $spid; wait $spid; exit $rc"
+    )
+    out = subprocess.run(["unshare", "-n", "sh", "-c", script], cwd=REPO, capture_output=True, text=True, timeout=150)
+    if out.returncode != 0 and "unshare failed" in out.stderr:
+        pytest.skip(f"cannot create a network namespace here: {out.stderr.strip()}")
+    assert out.returncode == 0 and "FRAMES" in out.stdout, out.stdout + out.stderr + log.read_text()
