@@ -95,6 +95,8 @@ def collect_trace_paths(paths: Iterable[Path | str]) -> list[Path]:
 
 def load_traces(paths_or_traces: Iterable[Path | str | Trace]) -> dict[str, Trace]:
     """Traces by name (file stem), in the order given. Raises TraceFormatError for a bad file."""
+    if isinstance(paths_or_traces, str | Path | Trace):
+        paths_or_traces = [paths_or_traces]
     traces: dict[str, Trace] = {}
     for item in paths_or_traces:
         batch = [item] if isinstance(item, Trace) else [load_trace(p) for p in collect_trace_paths([item])]
