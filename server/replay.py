@@ -152,6 +152,9 @@ class FrameRecord:
     true_orientation_xyzw: list[float] | None = None
     angle_error_deg: float | None = None
     position_error_m: float | None = None
+    # the predictor's own error: rendered pose against the true pose at target_t_ms (the time it aimed for)
+    prediction_angle_error_deg: float | None = None
+    prediction_position_error_m: float | None = None
 
 
 def _percentile(values: list[float], q: float) -> float | None:
@@ -190,12 +193,14 @@ def build_records(
 ) -> list[FrameRecord]:
     """Join shown frames with the server's ``frame`` metadata and the trace's true pose.
 
-    ``true_poses`` is asked once, only for trace times inside ``trace_span_s``. Frames without a decodable
+    ``true_poses`` is asked once, only for trace times inside ``trace_span_s``: at the shown time (the
+    registration error) and at the metadata's target time (the prediction error). Frames without a decodable
     tag, and repeats of a tag already seen, are left out. ``clock_offset_ms`` (client minus server clock, as
     the server's ``stats`` report it) maps the metadata's ``server_ms`` to ``encoder_in_ms``.
     """
     rows: list[dict[str, Any]] = []
     wanted: list[tuple[int, float, np.ndarray, np.ndarray]] = []  # (row, trace time, rendered pos, quat)
+    aimed: list[tuple[int, float, np.ndarray, np.ndarray]] = []  # the same at the target time
     seen: set[int] = set()
     t_lo, t_hi = trace_span_s
     for s in shown:
@@ -216,9 +221,21 @@ def build_records(
             trace_t = clock.trace_s(s.shown_ms)
             if rendered is not None and t_lo <= trace_t <= t_hi:
                 wanted.append((len(rows), trace_t, rendered[0], rendered[1]))
+            target_t = clock.trace_s(rec["target_t_ms"]) if "target_t_ms" in rec else math.nan
+            if rendered is not None and t_lo <= target_t <= t_hi:
+                aimed.append((len(rows), target_t, rendered[0], rendered[1]))
         rows.append(rec)
+    true_all = true_poses(np.array([w[1] for w in wanted + aimed])) if wanted or aimed else None
+    if aimed:
+        assert true_all is not None
+        for (row, _, r_pos, r_quat), t_pos, t_quat in zip(
+            aimed, true_all[0][len(wanted) :], true_all[1][len(wanted) :], strict=True
+        ):
+            err = registration_error(r_pos, r_quat, t_pos, t_quat)
+            rows[row].update(prediction_angle_error_deg=err.angle_deg, prediction_position_error_m=err.position_m)
     if wanted:
-        true_pos, true_quat = true_poses(np.array([w[1] for w in wanted]))
+        assert true_all is not None
+        true_pos, true_quat = true_all[0][: len(wanted)], true_all[1][: len(wanted)]
         for (row, _, r_pos, r_quat), t_pos, t_quat in zip(wanted, true_pos, true_quat, strict=True):
             err = registration_error(r_pos, r_quat, t_pos, t_quat)
             rows[row].update(
@@ -255,6 +272,8 @@ def summarize(
     m2p = [r.m2p_ms for r in measured if r.m2p_ms is not None]
     angles = [r.angle_error_deg for r in measured if r.angle_error_deg is not None]
     dists = [r.position_error_m for r in measured if r.position_error_m is not None]
+    pred_angles = [r.prediction_angle_error_deg for r in measured if r.prediction_angle_error_deg is not None]
+    pred_dists = [r.prediction_position_error_m for r in measured if r.prediction_position_error_m is not None]
     split = [r for r in measured if r.m2p_ms is not None and r.encoder_in_ms is not None]
     to_encoder = [r.encoder_in_ms - r.pose_t_ms for r in split]  # type: ignore[operator]
     to_shown = [r.shown_ms - r.encoder_in_ms for r in split]  # type: ignore[operator]
@@ -277,6 +296,10 @@ def summarize(
             "angle_deg": ErrorSummary.of(angles).as_dict(),
             "position_m": ErrorSummary.of(dists).as_dict(),
         },
+        "prediction_error": {  # rendered pose against the true pose at the time the server aimed for
+            "angle_deg": ErrorSummary.of(pred_angles).as_dict(),
+            "position_m": ErrorSummary.of(pred_dists).as_dict(),
+        },
         "frames_measured": len(measured),
         "frames_untagged": sum(1 for s in in_window if s.frame is None),
         "frames_without_metadata": sum(1 for r in measured if r.pose_t_ms is None),
@@ -297,6 +320,7 @@ def format_summary(summary: dict[str, Any]) -> str:
     """A one-screen text summary of :func:`summarize`'s output."""
     m2p = summary["m2p_ms"]
     split = summary["m2p_split_ms"]
+    pred = summary["prediction_error"]
     ang = summary["registration_error"]["angle_deg"]
     pos = summary["registration_error"]["position_m"]
     lines = [
@@ -315,6 +339,8 @@ def format_summary(summary: dict[str, Any]) -> str:
         f"encoder->shown {_fmt(split['encoder_to_shown']['p50'], '.1f')})",
         f"  registration error: angle deg mean {_fmt(ang['mean'], '.3f')} p95 {_fmt(ang['p95'], '.3f')}; "
         f"position m mean {_fmt(pos['mean'], '.4f')} p95 {_fmt(pos['p95'], '.4f')}",
+        f"  prediction error at the target time: angle deg mean {_fmt(pred['angle_deg']['mean'], '.3f')}; "
+        f"position m mean {_fmt(pred['position_m']['mean'], '.4f')}",
     ]
     errors = summary.get("server_errors") or {}
     if errors:

@@ -135,10 +135,10 @@ def _meta(frame: int, pose_seq: int, pose_t_ms: float, lookahead_ms: float, rend
 def test_build_records_joins_metadata_and_measures_m2p_and_error() -> None:
     clock = TraceClock(trace_start_s=0.0, client_start_ms=5000.0)
     # frame 1: rendered for the pose at trace 1.0 s (no prediction), shown 50 ms later -> 4.5 deg, 0.05 m
-    # frame 2: rendered for the pose predicted to exactly when it is shown -> zero error
+    # frame 2: predicted 50 ms ahead, to 1.15 s, when it is shown, but 20 ms too far -> 1.8 deg, 0.02 m
     metas = {
         1: _meta(1, 60, clock.client_ms(1.0), 0.0, rendered_t_s=1.0),
-        2: _meta(2, 62, clock.client_ms(1.1), 50.0, rendered_t_s=1.15),
+        2: _meta(2, 62, clock.client_ms(1.1), 50.0, rendered_t_s=1.17),  # aimed at 1.15 s, overshot by 20 ms
         4: _meta(4, 70, clock.client_ms(1.9), 0.0, rendered_t_s=1.9),
     }
     shown = [
@@ -160,8 +160,12 @@ def test_build_records_joins_metadata_and_measures_m2p_and_error() -> None:
     assert r1.angle_error_deg == pytest.approx(4.5, abs=1e-6)
     assert r1.position_error_m == pytest.approx(0.05, abs=1e-9)
     assert r1.encoder_in_ms == pytest.approx(r1.pose_t_ms + 10.0)
+    # frame 1 hit the time it aimed for (no look-ahead): all its error is latency the prediction did not cover
+    assert r1.prediction_angle_error_deg == pytest.approx(0.0, abs=1e-5)
+    assert r1.prediction_position_error_m == pytest.approx(0.0, abs=1e-9)
     assert r2.m2p_ms == pytest.approx(50.0) and r2.lookahead_ms == 50.0
-    assert r2.angle_error_deg == pytest.approx(0.0, abs=1e-5) and r2.position_error_m == pytest.approx(0, abs=1e-9)
+    assert r2.angle_error_deg == pytest.approx(1.8) and r2.position_error_m == pytest.approx(0.02)
+    assert r2.prediction_angle_error_deg == pytest.approx(1.8)  # shown exactly when it aimed for
     assert r3.m2p_ms is None and r3.angle_error_deg is None
     assert r4.m2p_ms == pytest.approx(600.0) and r4.angle_error_deg is None  # no true pose past the trace
 
