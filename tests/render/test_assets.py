@@ -51,14 +51,12 @@ def small(tmp_path: Path) -> Path:
 
 
 def test_demo_build_is_deterministic(tmp_path: Path, demo: Path) -> None:
-    files = build(tmp_path / "a")
-    again = build(tmp_path / "b")
-    for f, g in zip(files, again, strict=True):
-        assert f.name == g.name and f.read_bytes() == g.read_bytes(), f.name
-    # and the installed demo is the same build
-    for f in files:
-        assert (
-            hashlib.sha256(f.read_bytes()).digest() == hashlib.sha256((demo / f.name).read_bytes()).digest()
+    # a fresh build here must be byte-identical to the installed demo, built by another process
+    # (scripts/install.sh or default_asset_path()); after changing the generator, run 'vvcast assets build'
+    for f in build(tmp_path):
+        installed = demo / f.name
+        assert hashlib.sha256(f.read_bytes()).digest() == hashlib.sha256(installed.read_bytes()).digest(), (
+            f"{f.name} differs from {installed}: the build is not deterministic, or the installed demo is stale"
         )
 
 
@@ -72,9 +70,7 @@ def test_demo_video_shape(wave: VolumetricVideo) -> None:
     assert 1.6 < extent[1] < 1.9 and abs(mesh.positions_m[:, 1].min()) < 0.01
 
 
-@pytest.mark.parametrize(
-    ("t_s", "index"), [(0.0, 0), (1 / 30, 1), (0.999, 29), (2.0, 0), (2.5, 15), (-1 / 30, 59)]
-)
+@pytest.mark.parametrize(("t_s", "index"), [(0.0, 0), (1 / 30, 1), (0.999, 29), (2.0, 0), (2.5, 15), (-1 / 30, 59)])
 def test_index_at_loops_at_the_video_rate(wave: VolumetricVideo, t_s: float, index: int) -> None:
     assert wave.index_at(t_s) == index
 
@@ -98,9 +94,7 @@ def test_static_drc_and_glb_hold_the_same_figure(demo: Path) -> None:
     drc, glb = load(demo / "figure.drc"), load(demo / "figure.glb")
     assert isinstance(drc, TexturedMesh) and isinstance(glb, TexturedMesh)
     assert len(drc.mesh.faces) == len(glb.mesh.faces)
-    assert np.allclose(
-        np.sort(drc.mesh.positions_m, axis=0), np.sort(glb.mesh.positions_m, axis=0), atol=2e-3
-    )
+    assert np.allclose(np.sort(drc.mesh.positions_m, axis=0), np.sort(glb.mesh.positions_m, axis=0), atol=2e-3)
     assert np.array_equal(drc.texture, glb.texture)
     data = (demo / "figure.glb").read_bytes()
     glb_json = json.loads(data[20 : 20 + struct.unpack("<I", data[12:16])[0]])
@@ -264,9 +258,7 @@ def test_glb_without_texture(tmp_path: Path) -> None:
 
     m = posed_mesh(0.0)
     (tmp_path / "plain.glb").write_bytes(
-        trimesh.exchange.gltf.export_glb(
-            trimesh.Scene(trimesh.Trimesh(m.positions_m, m.faces, process=False))
-        )
+        trimesh.exchange.gltf.export_glb(trimesh.Scene(trimesh.Trimesh(m.positions_m, m.faces, process=False)))
     )
     _expect(tmp_path / "plain.glb", "plain.glb", "no texture coordinates or no base-colour texture")
 
