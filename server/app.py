@@ -2,8 +2,10 @@
 WebSocket at ``/ws`` (signalling included, docs/protocol.md), ``/healthz`` and ``/metrics``.
 
 Each app owns its state (sessions, metrics registry); nothing is global, so tests may run several apps in one
-process. :func:`create_app` does no process-wide set-up: ``vvcast serve`` (server/serve_cli.py) picks
-encoders, bitrate, DTLS and loopback ICE first (:func:`configure_process`)."""
+process. :func:`create_app` applies the process-wide media set-up of :func:`configure_process` (DTLS cap,
+loopback ICE, bitrate, VP8 settings; idempotent, the last app's bitrate wins) so every app serves as ``vvcast
+serve`` does; ``vvcast serve`` also picks the GPU/encoders first (server/hwaccel.py).
+"""
 
 from __future__ import annotations
 
@@ -57,10 +59,13 @@ def create_app(
     *,
     renderer_factory: Callable[[], RendererLike] | None = None,
     hardware: Any = None,
+    configure: bool = True,
 ) -> web.Application:
     """The server app for ``config``. ``renderer_factory`` defaults to the real Renderer with the configured
     asset and backend; ``hardware`` (server.hwaccel.HardwareInfo) is exported in /metrics when given."""
     config = config or ServerConfig()
+    if configure:
+        configure_process(config, hardware=False)
     metrics = ServerMetrics()
     make_predictor, predictor_names = _predictor_registry()
     context = SessionContext(

@@ -100,6 +100,7 @@ class Session:
         self.predictor_name = self.config.predictor
         self.predictor: Predictor | None = None
         self.predictor_updates = 0
+        self.prediction_failures = 0
         self.lookahead = LookaheadEstimator(
             min_ms=self.config.lat_min_ms,
             max_ms=self.config.lat_max_ms,
@@ -450,14 +451,26 @@ class Session:
             seq, pose_t_ms, position, orientation = self.newest
             target_t_ms = pose_t_ms + lookahead_ms
             if self.predictor is not None and self.predictor_updates > 0:
-                predicted = self.predictor.predict(target_t_ms / 1000.0)
-                position = tuple(float(v) for v in predicted.position_m)  # type: ignore[assignment]
-                orientation = tuple(float(v) for v in predicted.orientation_xyzw)  # type: ignore[assignment]
+                try:
+                    predicted = self.predictor.predict(target_t_ms / 1000.0)
+                    position = tuple(float(v) for v in predicted.position_m)  # type: ignore[assignment]
+                    orientation = tuple(float(v) for v in predicted.orientation_xyzw)  # type: ignore[assignment]
+                except Exception:  # a predictor bug must not stop the video: render the newest pose
+                    self.prediction_failures += 1
+                    if self.prediction_failures == 1:
+                        LOG.exception("session %s: predictor %s failed; rendering unpredicted poses",
+                                      self.id, self.predictor_name)
         pose = Pose(
             0.0 if target_t_ms is None else target_t_ms / 1000.0, np.array(position), np.array(orientation)
         )
         job = RenderJob(pose, self.view, t_s=tick_s - self.started_ms / 1000.0, frame_number=number)
-        result = await self.worker.render(job)
+        try:
+            result = await self.worker.render(job)
+        except Exception as exc:
+            LOG.exception("session %s: rendering failed", self.id)
+            self.send_error(m.ProtocolError("unavailable", f"rendering failed: {exc}; closing the session"))
+            self.request_close(WSCloseCode.INTERNAL_ERROR, "rendering failed")
+            raise
         self.metrics.frames_rendered.inc()
         render_s = result.render_s + result.convert_s
         self.metrics.render_seconds.observe(render_s)

@@ -433,3 +433,30 @@ def test_protocol_doc_lists_every_error_code(repo_root):
     ):
         assert f"`{code}`" in text, code
     assert json.loads("{}") == {}
+
+
+def test_h264_and_two_concurrent_sessions_with_their_own_frames():
+    async def main():
+        async with running_server(ServerConfig(fps=20, max_sessions=2)) as (url, state):
+            a, b = Peer(url), Peer(url)
+            await a.connect()
+            await b.connect()
+            assert (await a.hello(**TAGGED, codec="h264"))["codec"] == "h264"
+            assert (await b.hello(**TAGGED))["codec"] == "vp8"
+            async with aiohttp.ClientSession() as http:  # a third one is refused: busy
+                with pytest.raises(aiohttp.WSServerHandshakeError) as info:
+                    await http.ws_connect(url + "/ws")
+            assert info.value.status == 503
+            await a.start_video(codec="h264")
+            await b.start_video(codec="vp8")
+            await a.wait_frames(30)
+            await b.wait_frames(30)
+            assert len(state.sessions) == 2
+            for peer in (a, b):
+                numbers = [f.number for f in peer.frames if f.number is not None]
+                assert len(numbers) >= 0.95 * len(peer.frames) and numbers == sorted(numbers)
+                assert numbers[0] <= 3  # each session numbers its own frames from 1
+            await a.close()
+            await b.close()
+
+    run(main())
