@@ -47,32 +47,41 @@ def _cli_run(traces: Path) -> tuple[float, float]:
     return wall, cpu
 
 
-def _stages(traces: Path) -> dict[str, float]:
+class _Clock:
+    """Wall and CPU seconds of a block, recorded under ``name``."""
+
+    def __init__(self, times: dict[str, tuple[float, float]], name: str) -> None:
+        self.times, self.name = times, name
+
+    def __enter__(self) -> None:
+        self.wall, self.cpu = time.perf_counter(), time.process_time()
+
+    def __exit__(self, *exc: object) -> None:
+        self.times[self.name] = (time.perf_counter() - self.wall, time.process_time() - self.cpu)
+
+
+def _stages(traces: Path) -> dict[str, tuple[float, float]]:
     from predictor.autoreg import fit_autoreg
     from predictor.evaluate import _options, _predict_all, _score, load_traces
     from predictor.registry import make_predictor
     from predictor.resample import resample_paper
 
-    times: dict[str, float] = {}
-    t0 = time.perf_counter()
-    raw = load_traces([traces])
-    prepared = {k: resample_paper(v) for k, v in raw.items()}
-    times["load + resample (10 traces)"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    model = fit_autoreg(prepared["3"])
-    times["autoreg fit (7 components)"] = time.perf_counter() - t0
+    times: dict[str, tuple[float, float]] = {}
+    with _Clock(times, "load + resample (10 traces)"):
+        raw = load_traces([traces])
+        prepared = {k: resample_paper(v) for k, v in raw.items()}
+    with _Clock(times, "autoreg fit (7 components)"):
+        model = fit_autoreg(prepared["3"])
     preds = {}
     for method in METHODS:
-        t0 = time.perf_counter()
-        for name, trace in prepared.items():
-            p = make_predictor(method, **_options(method, "resampled", 5.0, model))
-            preds[method, name] = _predict_all(p, trace, [x / 1e3 for x in LATS])
-        times[f"predict {method} (10 traces x 5 LATs)"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    for (_method, name), per_lat in preds.items():
-        for lat, pred in zip(LATS, per_lat, strict=True):
-            _score("resampled", prepared[name], lat, 5.0, pred, "geodesic", 0.1)
-    times["metrics (150 runs)"] = time.perf_counter() - t0
+        with _Clock(times, f"predict {method} (10 traces x 5 LATs)"):
+            for name, trace in prepared.items():
+                p = make_predictor(method, **_options(method, "resampled", 5.0, model))
+                preds[method, name] = _predict_all(p, trace, [x / 1e3 for x in LATS])
+    with _Clock(times, "metrics (150 runs)"):
+        for (_method, name), per_lat in preds.items():
+            for lat, pred in zip(LATS, per_lat, strict=True):
+                _score("resampled", prepared[name], lat, 5.0, pred, "geodesic", 0.1)
     return times
 
 
@@ -119,11 +128,13 @@ def main() -> int:
 
     load = os.getloadavg()[0]
     print(f"machine: {os.cpu_count()} cores, load average {load:.1f}; medians of {args.repeats} runs")
-    print(f"{'stage':<48}{'median s':>10}")
-    print(f"{'vvcast eval --no-figures, wall (fresh process)':<48}{np.median([c[0] for c in cli]):>10.3f}")
-    print(f"{'vvcast eval --no-figures, CPU user+sys':<48}{np.median([c[1] for c in cli]):>10.3f}")
+    print(f"{'stage':<48}{'wall s':>10}{'CPU s':>10}")
+    wall, cpu = np.median([c[0] for c in cli]), np.median([c[1] for c in cli])
+    print(f"{'vvcast eval --no-figures (fresh process)':<48}{wall:>10.3f}{cpu:>10.3f}")
     for key in stages[0]:
-        print(f"{'  ' + key:<48}{np.median([s[key] for s in stages]):>10.3f}")
+        wall = np.median([s[key][0] for s in stages])
+        cpu = np.median([s[key][1] for s in stages])
+        print(f"{'  ' + key:<48}{wall:>10.3f}{cpu:>10.3f}")
     print()
     print(f"{'online update + predict (trace 1, 60 Hz)':<48}{'median us':>10}{'p99 us':>10}")
     for name, (med, p99) in online.items():
