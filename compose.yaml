@@ -1,0 +1,68 @@
+# vvcast: `docker compose up` (or Debian's `docker-compose up`) runs the render server with the demo content
+# and a TURN relay on this machine, with no configuration. On an NVIDIA machine add the GPU file:
+#   docker compose -f compose.yaml -f compose.gpu.yaml up
+# Then open https://localhost:8443/?token=TOKEN (TOKEN is logged on first start; `docker compose exec vvcast
+# cat /data/token` shows it later). docs/docker.md has every variable.
+#
+# Both services use the host's network: WebRTC media goes over UDP ports that aiortc picks at run time, which
+# a port mapping cannot publish, and coturn relays on a port range. So there is no `ports:` here: the server
+# listens on VVCAST_PORT (8443) and coturn on VVCAST_TURN_PORT (3478) of the host itself.
+
+services:
+  vvcast:
+    build:
+      context: .
+      dockerfile: docker/Dockerfile
+    image: vvcast:local
+    network_mode: host
+    restart: unless-stopped
+    depends_on:
+      - turn
+    volumes:
+      - vvcast-data:/data
+    environment:
+      VVCAST_HOST: ${VVCAST_HOST:-0.0.0.0}
+      VVCAST_PORT: ${VVCAST_PORT:-8443}
+      VVCAST_TLS: ${VVCAST_TLS:-auto}
+      # extra names (DNS or IP, comma separated) for the self-signed certificate: your host's public name
+      VVCAST_TLS_NAMES: ${VVCAST_PUBLIC_HOST:-}
+      # TURN for clients behind NAT: the URL clients are given must reach this host from outside
+      VVCAST_TURN_URLS: turn:${VVCAST_PUBLIC_HOST:-localhost}:${VVCAST_TURN_PORT:-3478}?transport=udp,turn:${VVCAST_PUBLIC_HOST:-localhost}:${VVCAST_TURN_PORT:-3478}?transport=tcp
+      VVCAST_TURN_USER: ${VVCAST_TURN_USER:-vvcast}
+      # Set in your shell (or an .env file) to override; unset, they keep their defaults (docs/server.md).
+      VVCAST_TOKEN:
+      VVCAST_TURN_PASSWORD:
+      VVCAST_ICE_SERVERS:
+      VVCAST_CERT:
+      VVCAST_KEY:
+      VVCAST_ASSET:
+      VVCAST_PREDICTOR:
+      VVCAST_FPS:
+      VVCAST_CODEC:
+      VVCAST_WIDTH:
+      VVCAST_HEIGHT:
+      VVCAST_LAT_MS:
+      VVCAST_BITRATE_KBPS:
+      VVCAST_BACKEND:
+      VVCAST_MAX_SESSIONS:
+      VVCAST_LOG_LEVEL:
+
+  turn:
+    build:
+      context: .
+      dockerfile: docker/turn/Dockerfile
+    image: vvcast-turn:local
+    network_mode: host
+    restart: unless-stopped
+    volumes:
+      - vvcast-data:/data
+    environment:
+      VVCAST_TURN_PORT: ${VVCAST_TURN_PORT:-3478}
+      VVCAST_TURN_MIN_PORT: ${VVCAST_TURN_MIN_PORT:-49160}
+      VVCAST_TURN_MAX_PORT: ${VVCAST_TURN_MAX_PORT:-49200}
+      VVCAST_TURN_USER: ${VVCAST_TURN_USER:-vvcast}
+      VVCAST_TURN_PASSWORD:
+      VVCAST_TURN_EXTERNAL_IP:
+
+volumes:
+  vvcast-data:

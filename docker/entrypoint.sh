@@ -1,0 +1,108 @@
+#!/bin/sh
+# vvcast image entrypoint: set up TLS, the access token and the TURN credentials in the data volume, then
+# exec `vvcast serve` (every option also comes from its VVCAST_<OPTION> environment variable).
+#
+#   (no arguments) or options     -> vvcast serve [options]
+#   serve [options]               -> vvcast serve [options]
+#   any other command             -> run it as is (e.g. `vvcast replay ...`, `python3 -m server.hwaccel`)
+#
+# Environment (docs/docker.md):
+#   VVCAST_DATA_DIR      the volume (default /data): tls/, token, turn/credentials, assets/, traces/
+#   VVCAST_TLS           auto (default: use VVCAST_CERT/VVCAST_KEY if given, else a self-signed certificate
+#                        made on first start in $VVCAST_DATA_DIR/tls) | off (plain http, e.g. behind a proxy)
+#   VVCAST_TLS_NAMES     extra names for the self-signed certificate, comma separated (DNS names or IPs)
+#   VVCAST_TOKEN         the access token; when unset, one is generated on first start, logged once and kept in
+#                        $VVCAST_DATA_DIR/token
+#   VVCAST_TURN_URLS     TURN URLs for clients behind NAT, comma separated (empty: no TURN)
+#   VVCAST_TURN_USER, VVCAST_TURN_PASSWORD   TURN credentials; when the password is unset it is shared with the
+#                        turn service through $VVCAST_DATA_DIR/turn/credentials (made by whichever starts first)
+#   VVCAST_ICE_SERVERS   when set, passed to the server unchanged (the TURN variables above are then ignored)
+set -eu
+
+log() { echo "vvcast-entrypoint: $*" >&2; }
+die() { echo "vvcast-entrypoint: ERROR: $*" >&2; exit 2; }
+
+case "${1:-}" in
+  "" | -*) ;;
+  serve) shift ;;
+  *) exec "$@" ;;
+esac
+
+DATA=${VVCAST_DATA_DIR:-/data}
+[ -d "$DATA" ] && [ -w "$DATA" ] || die "data dir $DATA is missing or not writable by uid $(id -u) (mount a volume there)"
+umask 077
+
+# ------------------------------------------------------------------ TLS
+scheme=https
+case "${VVCAST_TLS:-auto}" in
+  off)
+    scheme=http
+    unset VVCAST_CERT VVCAST_KEY ;;
+  auto)
+    if [ -n "${VVCAST_CERT:-}" ] || [ -n "${VVCAST_KEY:-}" ]; then
+      [ -n "${VVCAST_CERT:-}" ] && [ -n "${VVCAST_KEY:-}" ] || die "set both VVCAST_CERT and VVCAST_KEY, or neither"
+      [ -r "$VVCAST_CERT" ] || die "VVCAST_CERT=$VVCAST_CERT: no such readable file (is it mounted?)"
+      [ -r "$VVCAST_KEY" ] || die "VVCAST_KEY=$VVCAST_KEY: no such readable file (is it mounted?)"
+      log "TLS: using the mounted certificate $VVCAST_CERT"
+    else
+      VVCAST_CERT=$DATA/tls/cert.pem VVCAST_KEY=$DATA/tls/key.pem
+      if [ ! -s "$VVCAST_CERT" ] || [ ! -s "$VVCAST_KEY" ]; then
+        mkdir -p "$DATA/tls"
+        san="DNS:localhost,IP:127.0.0.1,IP:::1,DNS:$(hostname)"
+        old_ifs=$IFS; IFS=,
+        for name in ${VVCAST_TLS_NAMES:-}; do
+          [ -n "$name" ] || continue
+          if printf '%s' "$name" | grep -Eq '^[0-9.]+$|:'; then san="$san,IP:$name"; else san="$san,DNS:$name"; fi
+        done
+        IFS=$old_ifs
+        openssl req -x509 -newkey ec -pkeyopt ec_paramgen_curve:prime256v1 -nodes -days 825 \
+          -subj "/CN=vvcast self-signed" -addext "subjectAltName=$san" \
+          -keyout "$VVCAST_KEY.tmp" -out "$VVCAST_CERT.tmp" 2>/dev/null || die "openssl could not make a certificate"
+        mv "$VVCAST_KEY.tmp" "$VVCAST_KEY"; mv "$VVCAST_CERT.tmp" "$VVCAST_CERT"
+        log "TLS: generated a self-signed certificate for $san in $DATA/tls (mount your own with VVCAST_CERT/VVCAST_KEY)"
+      else
+        log "TLS: using the certificate made earlier in $DATA/tls"
+      fi
+      export VVCAST_CERT VVCAST_KEY
+    fi ;;
+  *) die "VVCAST_TLS=${VVCAST_TLS}: expected auto or off" ;;
+esac
+
+# ------------------------------------------------------------------ token
+# Read-or-create a secret file atomically: `ln` fails when another process made it first, and then we use theirs.
+make_secret() {  # $1 = file; prints its content
+  if [ ! -s "$1" ]; then
+    mkdir -p "$(dirname "$1")"
+    python3 -c 'import secrets; print(secrets.token_urlsafe(24))' > "$1.$$"
+    ln "$1.$$" "$1" 2>/dev/null || true
+    rm -f "$1.$$"
+  fi
+  cat "$1"
+}
+if [ -z "${VVCAST_TOKEN:-}" ]; then
+  if [ -s "$DATA/token" ]; then
+    VVCAST_TOKEN=$(cat "$DATA/token")
+    log "token: using the one generated on first start (kept in $DATA/token)"
+  else
+    VVCAST_TOKEN=$(make_secret "$DATA/token")
+    log "token: generated $VVCAST_TOKEN (kept in $DATA/token; set VVCAST_TOKEN to choose your own)"
+    log "open $scheme://localhost:${VVCAST_PORT:-8443}/?token=$VVCAST_TOKEN"
+  fi
+fi
+export VVCAST_TOKEN
+
+# ------------------------------------------------------------------ TURN -> ICE servers
+if [ -z "${VVCAST_ICE_SERVERS:-}" ] && [ -n "${VVCAST_TURN_URLS:-}" ]; then
+  user=${VVCAST_TURN_USER:-vvcast}
+  password=${VVCAST_TURN_PASSWORD:-}
+  [ -n "$password" ] || password=$(make_secret "$DATA/turn/credentials")
+  VVCAST_ICE_SERVERS=$(python3 -c 'import json, sys
+urls = [u.strip() for u in sys.argv[1].split(",") if u.strip()]
+print(json.dumps([{"urls": urls, "username": sys.argv[2], "credential": sys.argv[3]}]))' \
+    "$VVCAST_TURN_URLS" "$user" "$password")
+  export VVCAST_ICE_SERVERS
+  log "ICE: TURN $VVCAST_TURN_URLS as user $user"
+fi
+
+echo "$scheme://127.0.0.1:${VVCAST_PORT:-8443}/healthz" > /tmp/vvcast-healthz-url
+exec vvcast serve "$@"
