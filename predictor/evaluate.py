@@ -146,7 +146,7 @@ def online_targets(trace: Trace, lat_s: float, gap_s: float = GAP_S) -> tuple[np
     target = t + lat_s
     inside = target <= t[-1]
     i = np.clip(np.searchsorted(t, target, side="right") - 1, 0, len(t) - 2)
-    at_sample = t[i] == target
+    at_sample = (t[i] == target) | (t[i + 1] == target)
     in_gap = inside & ~at_sample & ((t[i + 1] - t[i]) > gap_s)
     return inside & ~in_gap, target, int(np.count_nonzero(in_gap))
 

@@ -60,6 +60,8 @@ def test_targets_in_gaps_are_skipped_and_counted_targets_past_end_not_scored():
     scored, _, skipped = online_targets(trace, 0.016)
     assert skipped == 1  # 0.064 from 0.048
     assert scored.tolist() == [True, True, True, False, True, True, False]
+    scored, _, skipped = online_targets(trace, 0.252)  # from 0.048 exactly onto the sample after the gap
+    assert skipped == 3 and scored[3]
 
 
 def test_online_scores_against_interpolated_ground_truth(raw8):
