@@ -298,14 +298,6 @@ def configure_encoders(info: HardwareInfo) -> str:
     return info.h264_encoder
 
 
-def hardware_metric(info: HardwareInfo, registry: object) -> None:
-    """Register ``vvcast_hardware_info`` (a Prometheus Info with ``info.as_labels()``) in ``registry``."""
-    from prometheus_client import Info
-
-    Info("vvcast_hardware", "GPU, render backend and H.264 encoder chosen at start-up", registry=registry
-         ).info(info.as_labels())
-
-
 def main() -> int:
     info = detect_hardware()
     print(json.dumps(dataclasses.asdict(info), indent=2))

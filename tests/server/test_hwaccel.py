@@ -216,14 +216,3 @@ def _depayload(payload: bytes) -> bytes:
     from aiortc.codecs.h264 import h264_depayload
 
     return h264_depayload(payload)
-
-
-def test_hardware_metric_is_exported() -> None:
-    from prometheus_client import CollectorRegistry, generate_latest
-
-    registry = CollectorRegistry()
-    info = hwaccel.HardwareInfo(gpu=None, render_backend="osmesa", egl_vendor="mesa", h264_encoder="libx264")
-    hwaccel.hardware_metric(info, registry)
-    text = generate_latest(registry).decode()
-    labels = 'egl_vendor="mesa",gpu="none",h264_encoder="libx264",render_backend="osmesa"'
-    assert f"vvcast_hardware_info{{{labels}}} 1.0" in text
