@@ -99,8 +99,10 @@ export class Connection {
     }
     this.ws = ws;
     this._lastMessageMs = nowMs();
+    let opened = false;
     ws.onopen = () => {
       if (gen !== this._generation) return;
+      opened = true;
       this.send(Object.assign({ type: "hello", version: PROTOCOL_VERSION }, this.helloBuilder()));
     };
     ws.onmessage = (ev) => {
@@ -119,7 +121,8 @@ export class Connection {
     };
     ws.onclose = (ev) => {
       if (gen !== this._generation) return;
-      const why = ev.code === 1006 ? "connection lost" : `closed (${ev.code}${ev.reason ? ": " + ev.reason : ""})`;
+      let why = ev.code === 1006 ? "connection lost" : `closed (${ev.code}${ev.reason ? ": " + ev.reason : ""})`;
+      if (!opened) why = "refused (is the server up? a token missing or wrong in ?token=?)";
       this._scheduleReconnect(`WebSocket ${why}`);
     };
     ws.onerror = () => {}; // onclose follows and reports it

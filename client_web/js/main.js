@@ -187,6 +187,7 @@ class App {
 
   onTrack(stream) {
     this.video.srcObject = stream;
+    this.video.onresize = () => this.overlay.placeTagMask();
     this.watcher.resetCounters();
     this.video.play().catch((e) => this.onError({ code: "client_video", reason: e.message }));
   }
@@ -222,7 +223,7 @@ class App {
   onVideoFrame(info) {
     this.stats.videoCallbacks++;
     const d = info.presentedFrames - this._lastPresented;
-    if (d > 0) this.windows.presented.push(nowMs(), d);
+    if (d > 0 && !this.xr.session) this.windows.presented.push(nowMs(), d);
     this._lastPresented = info.presentedFrames;
     this.stats.framesPresented = info.presentedFrames;
     if (info.frame === null) {
@@ -244,6 +245,7 @@ class App {
     if (this.lastShownFrame !== null && frame <= this.lastShownFrame) this.stats.framesOutOfOrder++;
     this.lastShownFrame = frame;
     this.stats.framesShown++;
+    if (this.xr.session) this.windows.presented.push(nowMs(), 1); // XR: frames drawn into the layer
     this.stats.lastFrame = frame;
     this.shownLog.push({ frame, tMs, session: this.stats.session });
     if (this.shownLog.length > SHOWN_LOG_LIMIT) this.shownLog.splice(0, this.shownLog.length - SHOWN_LOG_LIMIT);

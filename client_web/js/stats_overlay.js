@@ -1,6 +1,8 @@
 // The page's controls and stats overlay (toggle with the Stats button or the ` key). The same figures are in
 // window.vvcast.stats; this module only shows them and forwards the controls to the app (main.js).
 
+import { blockSidePx, N_BLOCKS } from "./frametag.js";
+
 function fmt(v, digits = 1, unit = "") {
   return v === null || v === undefined || !Number.isFinite(v) ? "–" : `${v.toFixed(digits)}${unit}`;
 }
@@ -14,6 +16,27 @@ export function createOverlay(app, visible) {
   const recordBtn = $("record");
   const downloadBtn = $("download");
   panel.hidden = !visible;
+  const tagMask = $("tag-mask");
+  const video = app.video;
+
+  /** Cover the frame tag strip (docs/frametag.md) where the letterboxed video shows it. */
+  const placeTagMask = () => {
+    const vw = video.videoWidth;
+    const vh = video.videoHeight;
+    if (!vw || !vh) {
+      tagMask.hidden = true;
+      return;
+    }
+    const r = video.getBoundingClientRect();
+    const scale = Math.min(r.width / vw, r.height / vh);
+    const b = blockSidePx(vh);
+    tagMask.style.left = `${r.left + (r.width - vw * scale) / 2}px`;
+    tagMask.style.top = `${r.top + (r.height - vh * scale) / 2}px`;
+    tagMask.style.width = `${Math.min(vw, (N_BLOCKS + 1) * b) * scale}px`;
+    tagMask.style.height = `${2 * b * scale}px`;
+    tagMask.hidden = false;
+  };
+  window.addEventListener("resize", placeTagMask);
 
   const toggle = () => {
     panel.hidden = !panel.hidden;
@@ -50,6 +73,7 @@ export function createOverlay(app, visible) {
   $("enter-ar").addEventListener("click", () => enter("immersive-ar"));
 
   return {
+    placeTagMask,
     xrButtons(modes) {
       $("enter-vr").hidden = !modes.includes("immersive-vr");
       $("enter-ar").hidden = !modes.includes("immersive-ar");
