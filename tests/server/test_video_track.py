@@ -1,0 +1,94 @@
+"""The steady-rate track: frames on the tick, the newest one handed over, stale and late frames dropped.
+
+The frame source here is a small real one (numpy frames with a frame number, a chosen render time), standing in
+for the session, which the end-to-end tests in test_server.py use with the real renderer."""
+
+from __future__ import annotations
+
+import asyncio
+import time
+
+import av
+import numpy as np
+import pytest
+
+from server.video_track import VIDEO_CLOCK_HZ, RenderedFrame, SteadyRateVideoTrack
+
+pytestmark = pytest.mark.timeout(60)
+
+
+class TimedSource:
+    def __init__(self, render_s: float) -> None:
+        self.render_s = render_s
+        self.rendered: list[int] = []
+        self.sent: list[int] = []
+        self.dropped: dict[str, int] = {"stale": 0, "late": 0}
+        self.ticks: list[float] = []
+
+    async def render_frame(self, number: int, tick_s: float) -> RenderedFrame:
+        self.ticks.append(tick_s)
+        await asyncio.sleep(self.render_s)
+        rgb = np.full((16, 16, 3), number % 256, np.uint8)
+        self.rendered.append(number)
+        return RenderedFrame(number, av.VideoFrame.from_ndarray(rgb, format="rgb24"), tick_s, self.render_s)
+
+    def frame_sent(self, frame: RenderedFrame, encode_s: float | None) -> None:
+        self.sent.append(frame.number)
+
+    def frame_dropped(self, frame: RenderedFrame | None, reason: str, count: int = 1) -> None:
+        self.dropped[reason] += count
+
+
+def test_steady_rate_when_everything_keeps_up():
+    async def main():
+        source = TimedSource(render_s=0.005)
+        track = SteadyRateVideoTrack(source, fps=25)
+        t0 = time.monotonic()
+        frames = [await track.recv() for _ in range(25)]
+        elapsed = time.monotonic() - t0
+        await track.wait_stopped()
+        late = source.dropped["late"]  # a busy shared machine may oversleep a tick now and then
+        assert late <= 3 and source.dropped["stale"] == 0
+        assert 0.9 <= elapsed <= 1.1 + late * 0.04
+        assert source.sent == list(range(1, 26))
+        period = VIDEO_CLOCK_HZ / 25
+        assert all(abs(f.pts / period - round(f.pts / period)) < 0.01 for f in frames)  # pts on the tick grid
+        assert sum(np.isclose(np.diff(source.ticks), 0.04)) >= 24 - 2 * late
+
+    asyncio.run(main())
+
+
+def test_slow_consumer_gets_the_newest_frame_and_stale_ones_are_dropped():
+    async def main():
+        source = TimedSource(render_s=0.002)
+        track = SteadyRateVideoTrack(source, fps=50)
+        got = []
+        for _ in range(8):
+            frame = await track.recv()
+            got.append(source.sent[-1])
+            await asyncio.sleep(0.1)  # an encoder five times slower than the frame rate
+        await track.wait_stopped()
+        assert source.dropped["stale"] >= 20
+        assert all(b - a >= 3 for a, b in zip(got[1:], got[2:], strict=False)), got  # skipped ahead
+        # every frame handed over was the newest rendered at that moment: no queue
+        assert len(source.sent) + source.dropped["stale"] + 1 >= len(source.rendered) >= len(source.sent)
+        assert frame.pts > 0
+
+    asyncio.run(main())
+
+
+def test_slow_renderer_skips_ticks_and_renders_at_once():
+    async def main():
+        source = TimedSource(render_s=0.05)  # 50 ms per frame at 50 fps (20 ms ticks)
+        track = SteadyRateVideoTrack(source, fps=50)
+        t0 = time.monotonic()
+        for _ in range(10):
+            await track.recv()
+        elapsed = time.monotonic() - t0
+        await track.wait_stopped()
+        assert source.dropped["late"] >= 10
+        assert elapsed < 0.75  # back to back renders (~20 fps), not one per tick after the backlog
+        gaps = np.diff(source.ticks)
+        assert np.all(gaps >= 0.04 - 1e-6) and 0.04 - 1e-6 <= np.median(gaps) <= 0.08  # on the grid, no waits
+
+    asyncio.run(main())
