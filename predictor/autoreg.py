@@ -229,8 +229,14 @@ class AutoRegPredictor(Predictor):
 
     def update(self, t_s: float, position_m: np.ndarray, orientation_xyzw: np.ndarray) -> None:
         t = float(t_s)
+        z = to_components(position_m, orientation_xyzw)[0]
+        if self._times and t <= self._times[-1]:
+            if t < self._times[-1]:
+                raise ValueError(f"autoreg: measurement at {t} s is older than the last one ({self._times[-1]} s)")
+            self._values[-1] = z  # a second measurement at the same time replaces the first
+            return
         self._times.append(t)
-        self._values.append(to_components(position_m, orientation_xyzw)[0])
+        self._values.append(z)
         span = (self.model.lags - 1) * self.model.step_s
         # keep the newest sample at or before the window's start, and everything after it
         while len(self._times) > 2 and self._times[1] <= t - span:
@@ -256,7 +262,7 @@ class AutoRegPredictor(Predictor):
         if window is None:
             z = self._values[-1]
         else:
-            lat = [float(t_s) - self._times[-1]]
+            lat = [max(0.0, float(t_s) - self._times[-1])]  # no look-back: the last window value
             z = _predict_windows(self.model, window.T[None], lat, self._weights)[0][0]
         pos, quat = from_components(z[None, :])
         return Pose(float(t_s), pos[0], normalise(quat[0]))

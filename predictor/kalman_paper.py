@@ -232,6 +232,10 @@ class KalmanPaperPredictor(Predictor):
 
     def update(self, t_s: float, position_m: np.ndarray, orientation_xyzw: np.ndarray) -> None:
         z = to_components(position_m, orientation_xyzw)[0]
+        if self._t_last is not None and float(t_s) < self._t_last:
+            raise ValueError(
+                f"kalman-paper: measurement at {float(t_s)} s is older than the last one ({self._t_last} s)"
+            )
         if np.all(-np.sign(self._z_prev[3:]) * np.sign(z[3:]) == 1):
             self._x = np.zeros(7)
             self._v = np.zeros(7)

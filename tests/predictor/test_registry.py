@@ -33,3 +33,15 @@ def test_every_predictor_is_online_and_returns_unit_quaternions(name):
     pred.reset()
     with pytest.raises(RuntimeError):
         pred.predict(1.0)
+
+
+def test_out_of_order_measurements_are_refused_and_repeats_tolerated(hololens_dir):
+    q = np.array([0.0, 0.0, 0.0, 1.0])
+    for pred in (make_predictor("kalman-paper"), make_predictor("autoreg", train_trace=hololens_dir / "3.csv")):
+        for k in range(20):
+            pred.update(k * 0.016, np.array([k * 0.01, 0, 0]), q)
+        pred.update(19 * 0.016, np.array([0.2, 0, 0]), q)  # the same time again
+        assert np.all(np.isfinite(pred.predict(19 * 0.016 + 0.05).position_m))
+        assert np.all(np.isfinite(pred.predict(19 * 0.016 - 0.001).position_m))
+        with pytest.raises(ValueError, match="older than the last one"):
+            pred.update(0.1, np.zeros(3), q)
