@@ -69,6 +69,7 @@ def probe_egl(libs: Libraries = Libraries()) -> str | None:
         get_display = ctypes.CFUNCTYPE(ctypes.c_void_p, ctypes.c_uint, ctypes.c_void_p, ctypes.c_void_p)(
             display_ptr
         )
+        # probing one device (EGL_DEVICE_ID, default 0) tells whether EGL works at all here
         display = get_display(_EGL_PLATFORM_DEVICE_EXT, devices[device_id], None)
     else:
         lib.eglGetDisplay.restype = ctypes.c_void_p
@@ -129,14 +130,30 @@ def select_backend(requested: str = "auto", libs: Libraries = Libraries()) -> st
     raise RendererUnavailable("no off-screen OpenGL backend works here: " + "; ".join(problems))
 
 
+_EGL_EXTENSIONS = 0x3055
+
+
+def _pick_egl_device(egl):  # egl: pyrender.platforms.egl
+    """EGL_DEVICE_ID when set; else the first hardware device (an NVIDIA GPU), else Mesa's software device."""
+    if "EGL_DEVICE_ID" in os.environ:
+        return egl.get_device_by_index(int(os.environ["EGL_DEVICE_ID"]))
+    if egl._eglQueryDevicesEXT is None:
+        return egl.get_default_device()
+    devices = egl.query_devices()
+    for device in devices:
+        extensions = egl._eglQueryDeviceStringEXT(device._display, _EGL_EXTENSIONS) or b""
+        if b"EGL_MESA_device_software" not in extensions:
+            return device
+    return devices[0]
+
+
 def create_context(backend: str, width: int, height: int):  # -> pyrender.platforms.base.Platform
     """Create and make current an OpenGL >= 3.3 core context on ``backend`` (via pyrender's platforms)."""
     try:
         if backend == "egl":
             from pyrender.platforms import egl
 
-            device = egl.get_device_by_index(int(os.environ.get("EGL_DEVICE_ID", "0")))
-            platform = egl.EGLPlatform(width, height, device=device)
+            platform = egl.EGLPlatform(width, height, device=_pick_egl_device(egl))
         else:
             from pyrender.platforms.osmesa import OSMesaPlatform
 
