@@ -26,7 +26,7 @@ from predictor.pose import Pose
 from server import messages as m
 from server.clock import ClockOffsetEstimator
 from server.config import ServerConfig
-from server.lookahead import LookaheadEstimator
+from server.lookahead import LookaheadEstimator, sorted_quantile
 from server.metrics import ServerMetrics
 from server.pose_history import PoseHistory, angle_between_deg, distance_m
 from server.rate_limit import RateLimiter, Verdict
@@ -87,9 +87,7 @@ class Session:
         self.ws = ws
         self.id = secrets.token_hex(4)
         self.started_ms = server_ms()
-        self.limits = m.MessageLimits(
-            self.config.max_message_bytes, self.config.max_width, self.config.max_height
-        )
+        self.limits = m.MessageLimits(self.config.max_message_bytes, self.config.max_width, self.config.max_height)
         self.rate = RateLimiter(self.config.max_messages_per_s, self.config.flood_close_per_s)
         self.hello: m.Hello | None = None
         self.convention = "unity"
@@ -112,9 +110,7 @@ class Session:
         self.clock = ClockOffsetEstimator()
         self.history = PoseHistory()
         self.last_seq: int | None = None
-        self.newest: (
-            tuple[int, float, tuple[float, float, float], tuple[float, float, float, float]] | None
-        ) = None
+        self.newest: tuple[int, float, tuple[float, float, float], tuple[float, float, float, float]] | None = None
         self.frames: OrderedDict[int, FrameRecord] = OrderedDict()
         self.pending_registration: deque[tuple[float, FrameRecord]] = deque(maxlen=PENDING_REGISTRATION)
         self.worker: RenderWorker | None = None
@@ -127,6 +123,7 @@ class Session:
         self._pings: OrderedDict[int, float] = OrderedDict()
         self._ping_id = 0
         self._render_ms: deque[float] = deque(maxlen=90)
+        self._registration: deque[tuple[float, float]] = deque(maxlen=90)
         self._encode_ms: deque[float] = deque(maxlen=90)
         self._sent_times: deque[float] = deque(maxlen=400)
         self._bytes_sent: tuple[float, int] | None = None
@@ -174,8 +171,7 @@ class Session:
                 self.send(
                     m.ProtocolError(
                         "rate_limited",
-                        f"more than {self.config.max_messages_per_s} messages a second; messages "
-                        "are being dropped",
+                        f"more than {self.config.max_messages_per_s} messages a second; messages are being dropped",
                     ).to_json()
                 )
             elif verdict is Verdict.FLOOD:
@@ -193,9 +189,7 @@ class Session:
             await self._dispatch(msg)
         except m.ProtocolError as err:
             self.send_error(err)
-            if err.code in ("version", "unauthorized") or (
-                self.hello is None and isinstance(err, _HelloFailed)
-            ):
+            if err.code in ("version", "unauthorized") or (self.hello is None and isinstance(err, _HelloFailed)):
                 self.request_close(WSCloseCode.POLICY_VIOLATION, err.code)
 
     async def _dispatch(self, msg: m.Message) -> None:
@@ -343,18 +337,14 @@ class Session:
             answer = await pc.createAnswer()
             await pc.setLocalDescription(answer)
         except Exception as exc:
-            raise m.ProtocolError(
-                "bad_field", f"offer.sdp: cannot answer with {self.codec}: {exc}", "sdp"
-            ) from None
+            raise m.ProtocolError("bad_field", f"offer.sdp: cannot answer with {self.codec}: {exc}", "sdp") from None
         self.send({"type": "answer", "sdp": pc.localDescription.sdp})
 
     def _on_pose(self, msg: m.PoseMessage) -> None:
         self._need_hello("pose")
         if self.last_seq is not None and msg.seq <= self.last_seq:
             what = "duplicate" if msg.seq == self.last_seq else "out of order"
-            raise m.ProtocolError(
-                "stale_pose", f"pose.seq {msg.seq} is {what} (last accepted {self.last_seq})", "seq"
-            )
+            raise m.ProtocolError("stale_pose", f"pose.seq {msg.seq} is {what} (last accepted {self.last_seq})", "seq")
         if self.newest is not None and msg.t_ms <= self.newest[1]:
             raise m.ProtocolError(
                 "stale_pose", f"pose.t_ms {msg.t_ms} is not after the last pose's {self.newest[1]}", "t_ms"
@@ -401,10 +391,11 @@ class Session:
             truth = self.history.at(t_ms)
             if truth is None:
                 continue
-            self.metrics.registration_error_degrees.observe(
-                angle_between_deg(record.orientation_xyzw, truth[1])
-            )
-            self.metrics.registration_error_meters.observe(distance_m(record.position_m, truth[0]))
+            angle_deg = angle_between_deg(record.orientation_xyzw, truth[1])
+            dist_m = distance_m(record.position_m, truth[0])
+            self.metrics.registration_error_degrees.observe(angle_deg)
+            self.metrics.registration_error_meters.observe(dist_m)
+            self._registration.append((angle_deg, dist_m))
 
     def _on_pong(self, msg: m.Pong) -> None:
         sent = self._pings.pop(msg.id, None)
@@ -458,11 +449,10 @@ class Session:
                 except Exception:  # a predictor bug must not stop the video: render the newest pose
                     self.prediction_failures += 1
                     if self.prediction_failures == 1:
-                        LOG.exception("session %s: predictor %s failed; rendering unpredicted poses",
-                                      self.id, self.predictor_name)
-        pose = Pose(
-            0.0 if target_t_ms is None else target_t_ms / 1000.0, np.array(position), np.array(orientation)
-        )
+                        LOG.exception(
+                            "session %s: predictor %s failed; rendering unpredicted poses", self.id, self.predictor_name
+                        )
+        pose = Pose(0.0 if target_t_ms is None else target_t_ms / 1000.0, np.array(position), np.array(orientation))
         job = RenderJob(pose, self.view, t_s=tick_s - self.started_ms / 1000.0, frame_number=number)
         try:
             result = await self.worker.render(job)
@@ -553,6 +543,8 @@ class Session:
             "frames_rendered": track.frames_rendered if track else 0,
             "frames_sent": track.frames_sent if track else 0,
             "frames_dropped": (track.frames_stale + track.ticks_late) if track else 0,
+            "frames_dropped_stale": track.frames_stale if track else 0,
+            "frames_dropped_late": track.ticks_late if track else 0,
             "m2p_ms": self.lookahead.summary().to_json(),
             "lookahead_ms": round(self.lookahead.value_ms, 2),
             "lat_ms_fixed": self.lookahead.fixed_ms,
@@ -562,8 +554,23 @@ class Session:
             "render_ms": {"p50": _median(self._render_ms)},
             "encode_ms": {"p50": _median(self._encode_ms)},
             "bitrate_kbps": None if self.bitrate_kbps is None else round(self.bitrate_kbps, 1),
+            "registration_error": self._registration_summary(),
             "server_ms": now,
         }
+
+    def _registration_summary(self) -> dict[str, Any]:
+        if not self._registration:
+            return {"angle_deg": {"mean": None, "p95": None}, "position_m": {"mean": None, "p95": None}, "n": 0}
+        angles = sorted(a for a, _ in self._registration)
+        dists = sorted(d for _, d in self._registration)
+
+        def summary(values: list[float], digits: int) -> dict[str, float]:
+            return {
+                "mean": round(sum(values) / len(values), digits),
+                "p95": round(sorted_quantile(values, 0.95), digits),
+            }
+
+        return {"angle_deg": summary(angles, 3), "position_m": summary(dists, 5), "n": len(angles)}
 
     # ---- closing ----------------------------------------------------------------------------------------
 

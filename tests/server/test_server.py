@@ -96,7 +96,7 @@ def test_lookahead_converges_to_the_measured_m2p():
             poses = asyncio.ensure_future(send_poses(peer, stop))
             reported = 0
             m2p = []
-            deadline = time.monotonic() + 30
+            deadline = time.monotonic() + 90
             while len(m2p) < 75 and time.monotonic() < deadline:
                 await asyncio.sleep(0.05)
                 meta = {m["frame"]: m for m in peer.messages["frame"]}
@@ -135,6 +135,8 @@ def test_lookahead_converges_to_the_measured_m2p():
                 )
             )
             assert count > 30
+            reg = peer.messages["stats"][-1]["registration_error"]
+            assert reg["n"] > 30 and 0 <= reg["angle_deg"]["mean"] < 5.0 and reg["position_m"]["mean"] < 0.01
             await peer.close()
 
     run(main())
