@@ -53,7 +53,6 @@ def probe_egl(libs: Libraries = Libraries()) -> str | None:
     query_ptr = get_proc(b"eglQueryDevicesEXT")
     display_ptr = get_proc(b"eglGetPlatformDisplayEXT")
     lib.eglInitialize.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
-    lib.eglTerminate.argtypes = [ctypes.c_void_p]
     if query_ptr and display_ptr:
         query = ctypes.CFUNCTYPE(ctypes.c_uint, ctypes.c_int, ctypes.c_void_p, ctypes.POINTER(ctypes.c_int))(
             query_ptr
@@ -80,7 +79,8 @@ def probe_egl(libs: Libraries = Libraries()) -> str | None:
     major, minor = ctypes.c_int(), ctypes.c_int()
     if not lib.eglInitialize(display, ctypes.byref(major), ctypes.byref(minor)):
         return "EGL: eglInitialize failed on the display (no usable driver?)"
-    lib.eglTerminate(display)
+    # no eglTerminate: the display is per device and process-wide, and terminating it would break every live
+    # context on it (another Renderer's); pyrender initialises the same display again, which is a no-op
     return None
 
 
