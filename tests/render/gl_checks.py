@@ -214,3 +214,30 @@ def test_rendered_tags_survive_video_coding(video: Renderer, codec: str, bit_rat
     dec = av.CodecContext.create("h264" if codec == "libx264" else "vp8", "r")
     decoded = [f.to_ndarray(format="rgb24") for p in [*packets, None] for f in dec.decode(p)]
     assert [frametag.decode(f) for f in decoded] == [1000 + 37 * i for i in range(30)]
+
+
+def test_renderers_on_separate_threads_render_concurrently(static: Renderer) -> None:
+    """The server runs one Renderer per session, each on its own thread."""
+    import threading
+
+    expected = static.render(HEAD, View.mono(640, 480), frame_number=3)
+    results: dict[int, list[bool]] = {}
+    errors: list[BaseException] = []
+
+    def session(k: int) -> None:
+        try:
+            with Renderer(assets.static_asset_path("drc"), backend=BACKEND) as r:
+                results[k] = [
+                    np.array_equal(r.render(HEAD, View.mono(640, 480), frame_number=3), expected) for _ in range(10)
+                ]
+        except BaseException as exc:  # reported below, with the thread's own error
+            errors.append(exc)
+
+    threads = [threading.Thread(target=session, args=(k,)) for k in range(3)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=120)
+    assert not errors, errors
+    assert results == {k: [True] * 10 for k in range(3)}
+    assert np.array_equal(static.render(HEAD, View.mono(640, 480), frame_number=3), expected)
