@@ -32,12 +32,11 @@ from pathlib import Path
 
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
-from scipy.spatial.transform import Rotation, Slerp
 
 from predictor.base import Predictor
 from predictor.kalman_paper import from_components, to_components
 from predictor.pose import Pose
-from predictor.quaternion import normalise
+from predictor.quaternion import normalise, slerp
 from predictor.trace import Trace
 
 LAGS = 40
@@ -313,14 +312,14 @@ class AutoRegPredictor(Predictor):
 
 
 def _interp_components(times: np.ndarray, z: np.ndarray, grid: np.ndarray) -> np.ndarray:
-    """Components (len(grid), 7) at ``grid`` times: positions linearly, the quaternion by SLERP (scipy),
-    written
-    back in the ``qw, qx, qy, qz`` order. Uses only samples up to ``grid.max()``'s bracketing sample."""
+    """Components (len(grid), 7) at ``grid`` times: positions linearly, the quaternion by SLERP
+    (:func:`predictor.quaternion.slerp`, scipy's computation), written back in the ``qw, qx, qy, qz`` order. A
+    time between two samples uses only those two."""
     out = np.empty((len(grid), 7))
     for i in range(3):
         out[:, i] = np.interp(grid, times, z[:, i])
     q_xyzw = np.hstack([z[:, 4:7], z[:, 3:4]])
-    q = Slerp(times, Rotation.from_quat(q_xyzw))(grid).as_quat()
+    q = slerp(times, q_xyzw, grid)
     out[:, 3] = q[:, 3]
     out[:, 4:7] = q[:, 0:3]
     return out

@@ -106,3 +106,46 @@ def sign_continuous(q_xyzw: np.ndarray) -> np.ndarray:
     flips = np.concatenate([[False], dots < 0])
     sign = np.where(np.cumsum(flips) % 2 == 1, -1.0, 1.0)
     return q * sign[:, None]
+
+
+def _rotvec_of(q: np.ndarray) -> np.ndarray:
+    """Rotation vectors (radians) of unit quaternions, taking the short way round (as scipy's ``as_rotvec``)."""
+    q = np.where(q[..., 3:4] < 0, -q, q)
+    v_norm = np.linalg.norm(q[..., :3], axis=-1)
+    angle = 2.0 * np.arctan2(v_norm, q[..., 3])
+    small = angle <= 1e-3
+    with np.errstate(divide="ignore", invalid="ignore"):
+        scale = np.where(small, 2.0 + angle**2 / 12 + 7 * angle**4 / 2880, angle / np.sin(angle / 2))
+    return q[..., :3] * scale[..., None]
+
+
+def _quat_of(rotvec: np.ndarray) -> np.ndarray:
+    """Unit quaternions (scalar last) of rotation vectors (radians), as scipy's ``from_rotvec``."""
+    angle = np.linalg.norm(rotvec, axis=-1)
+    small = angle <= 1e-3
+    with np.errstate(divide="ignore", invalid="ignore"):
+        scale = np.where(small, 0.5 - angle**2 / 48 + angle**4 / 3840, np.sin(angle / 2) / angle)
+    return np.concatenate([rotvec * scale[..., None], np.cos(angle / 2)[..., None]], axis=-1)
+
+
+def slerp(t_knots: np.ndarray, q_knots_xyzw: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Spherical linear interpolation of (K, 4) scalar-last quaternions at times ``t`` (within the knots).
+
+    The same computation as ``scipy.spatial.transform.Slerp(t_knots, Rotation.from_quat(q))(t).as_quat()``
+    (the short way between neighbours, the result's sign following the earlier knot, a time equal to a knot
+    taken from the segment before it) without building Rotation objects, which costs most of the time for
+    many small interpolations. scipy is the test oracle (tests/predictor/test_quaternion_metrics.py).
+    """
+    tk = np.asarray(t_knots, dtype=float)
+    q = normalise(q_knots_xyzw)
+    t = np.asarray(t, dtype=float)
+    if len(tk) < 2:
+        raise ValueError("slerp needs at least 2 knots")
+    if t.size and (t.min() < tk[0] or t.max() > tk[-1]):
+        raise ValueError(f"interpolation times must be within [{tk[0]}, {tk[-1]}]")
+    ind = np.searchsorted(tk, t) - 1
+    ind[t == tk[0]] = 0
+    alpha = (t - tk[ind]) / (tk[ind + 1] - tk[ind])
+    q0 = q[ind]
+    rel = multiply(conjugate(q0), q[ind + 1])
+    return multiply(q0, _quat_of(_rotvec_of(rel) * alpha[..., None]))

@@ -21,7 +21,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial.transform import Rotation, Slerp
+
+from predictor.quaternion import slerp
 
 HOLOLENS_COLUMNS = ("timestamp", "x", "y", "z", "qx", "qy", "qz", "qw")
 VVCAST_COLUMNS = ("t_s", "x_m", "y_m", "z_m", "qx", "qy", "qz", "qw")
@@ -250,7 +251,8 @@ def find_gaps(trace: Trace, threshold_s: float) -> list[tuple[float, float]]:
 
 
 def interpolate(trace: Trace, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The pose at times ``t_s`` (within the trace): position linearly, orientation by SLERP (scipy).
+    """The pose at times ``t_s`` (within the trace): position linearly, orientation by SLERP (scipy's computation,
+    :func:`predictor.quaternion.slerp`).
 
     Returns ``(position_m (M, 3), orientation_xyzw (M, 4))``; the quaternions are unit, scalar last.
     """
@@ -261,5 +263,4 @@ def interpolate(trace: Trace, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             f"(asked for {t.min()}..{t.max()} s)"
         )
     pos = np.column_stack([np.interp(t, trace.t_s, trace.position_m[:, i]) for i in range(3)])
-    slerp = Slerp(trace.t_s, Rotation.from_quat(trace.orientation_xyzw))
-    return pos, slerp(t).as_quat()
+    return pos, slerp(trace.t_s, trace.orientation_xyzw, t)

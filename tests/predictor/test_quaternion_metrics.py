@@ -56,3 +56,20 @@ def test_summary_counts_and_percentile():
     assert s["rmse_pos_m"] == pytest.approx(0.002)
     with pytest.raises(ValueError, match="unknown angle metric"):
         angle_error_deg(ang[:1, None] * [0, 0, 0, 1], ang[:1, None] * [0, 0, 0, 1], "euler")
+
+
+def test_slerp_equals_scipy():
+    from scipy.spatial.transform import Rotation, Slerp
+
+    from predictor.quaternion import slerp
+
+    rng = np.random.default_rng(4)
+    t = np.cumsum(rng.uniform(0.01, 0.02, 300))
+    q = normalise(np.cumsum(rng.normal(0, 0.05, (300, 4)), axis=0) + [0, 0, 0, 1])
+    q[100:] *= -1  # a HoloLens-style sign flip
+    q[200] = q[199] * [1, 1, 1, 1]  # two equal knots: the small-angle branch
+    query = np.concatenate([rng.uniform(t[0], t[-1], 2000), t])
+    ref = Slerp(t, Rotation.from_quat(q))(query).as_quat()
+    np.testing.assert_allclose(slerp(t, q, query), ref, rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="within"):
+        slerp(t, q, np.array([t[-1] + 1]))
