@@ -8,6 +8,9 @@ Each backend runs in its own process (PYOPENGL_PLATFORM is read once at import).
   read back), called back to back and paced at the video's 30 fps (decode of the next frame overlaps);
 - the volumetric frame's parts measured one after another on one thread (no overlap);
 - pyrender's OffscreenRenderer as shipped (default flags, and RenderFlags.FLAT) on the same mesh, for reference.
+Columns: median wall-clock ms per frame, and median CPU ms per frame of the whole process (all threads, so
+llvmpipe's rasteriser threads and the decode worker count): on a machine shared with other jobs the CPU time
+is the steadier measure of the work a frame takes; wall time is what a session sees.
 Targets (issue 3, on a 2-core CPU): <= 12 ms at 640x480, <= 25 ms at 1280x720, whole volumetric frame <= 20 ms.
 """
 
@@ -31,15 +34,17 @@ def _median_ms(samples: list[float]) -> float:
     return float(np.median(samples) * 1000.0)
 
 
-def _time(fn, n: int, warmup: int = 5) -> float:
+def _time(fn, n: int, warmup: int = 5) -> tuple[float, float]:
+    """(median wall ms, median CPU ms of this process, all threads) per call."""
     for _ in range(warmup):
         fn()
-    out = []
+    wall, cpu = [], []
     for _ in range(n):
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         fn()
-        out.append(time.perf_counter() - t0)
-    return _median_ms(out)
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return _median_ms(wall), _median_ms(cpu)
 
 
 def child(backend: str, frames: int, with_pyrender: bool) -> list[dict]:
@@ -55,8 +60,8 @@ def child(backend: str, frames: int, with_pyrender: bool) -> list[dict]:
         gl_renderer = r.gl_renderer
         for w, h in sizes:
             for kind, view in (("mono", View.mono(w, h)), ("stereo", View.stereo(w, h))):
-                ms = _time(lambda v=view: r.render(head, v, frame_number=1), frames)
-                rows.append({"what": f"static mesh {kind}", "size": f"{w}x{h}", "ms": ms})
+                ms, cpu = _time(lambda v=view: r.render(head, v, frame_number=1), frames)
+                rows.append({"what": f"static mesh {kind}", "size": f"{w}x{h}", "ms": ms, "cpu": cpu})
     with Renderer(None, backend=backend) as r:
         video = r.asset
         for w, h in sizes:
@@ -68,7 +73,8 @@ def child(backend: str, frames: int, with_pyrender: bool) -> list[dict]:
                 i += 1
                 r.render(head, v, t_s=i / video.fps, frame_number=i)
 
-            rows.append({"what": "volumetric frame, back to back", "size": f"{w}x{h}", "ms": _time(step, frames)})
+            ms, cpu = _time(step, frames)
+            rows.append({"what": "volumetric frame, back to back", "size": f"{w}x{h}", "ms": ms, "cpu": cpu})
             paced = []
             period = 1.0 / video.fps
             next_t = time.perf_counter()
@@ -84,9 +90,9 @@ def child(backend: str, frames: int, with_pyrender: bool) -> list[dict]:
 
         reader = video.reader()
         idx = iter(range(10**9))
-        mesh_ms = _time(lambda: reader.mesh(next(idx) % video.frame_count), frames)
+        mesh_ms, mesh_cpu = _time(lambda: reader.mesh(next(idx) % video.frame_count), frames)
         tex_idx = iter(range(10**9))
-        tex_ms = _time(lambda: reader._texture(next(tex_idx) % video.frame_count), frames)
+        tex_ms, tex_cpu = _time(lambda: reader._texture(next(tex_idx) % video.frame_count), frames)
         frame = reader.frame(3)
         reader.close()
         r._platform.make_current()
@@ -96,12 +102,12 @@ def child(backend: str, frames: int, with_pyrender: bool) -> list[dict]:
             r._mesh.set_texture(frame.texture)
             GL.glFinish()
 
-        up_ms = _time(upload, frames)
+        up_ms, up_cpu = _time(upload, frames)
         r._shown_index = None
         rows += [
-            {"what": "  part: Draco mesh decode", "size": "33k tris", "ms": mesh_ms},
-            {"what": "  part: H.264 atlas decode + RGB", "size": "512x512", "ms": tex_ms},
-            {"what": "  part: upload mesh + texture", "size": "in place", "ms": up_ms},
+            {"what": "  part: Draco mesh decode", "size": "33k tris", "ms": mesh_ms, "cpu": mesh_cpu},
+            {"what": "  part: H.264 atlas decode + RGB", "size": "512x512", "ms": tex_ms, "cpu": tex_cpu},
+            {"what": "  part: upload mesh + texture", "size": "in place", "ms": up_ms, "cpu": up_cpu},
         ]
     if with_pyrender:
         rows += _pyrender_rows(backend, frames)
@@ -135,8 +141,8 @@ def _pyrender_rows(backend: str, frames: int) -> list[dict]:
     osr = pyrender.OffscreenRenderer(640, 480)
     cases = (("pyrender as shipped (PBR)", pyrender.RenderFlags.NONE), ("pyrender FLAT", pyrender.RenderFlags.FLAT))
     for name, flags in cases:
-        ms = _time(lambda f=flags: osr.render(scene, flags=f), max(10, frames // 3), warmup=3)
-        rows.append({"what": name, "size": "640x480", "ms": ms})
+        ms, cpu = _time(lambda f=flags: osr.render(scene, flags=f), max(10, frames // 3), warmup=3)
+        rows.append({"what": name, "size": "640x480", "ms": ms, "cpu": cpu})
     osr.delete()
     return rows
 
@@ -167,9 +173,10 @@ def main() -> int:
         return 1
     load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
     print(f"machine: {os.cpu_count()} CPUs, load average {load}; GL: {rows[0]['gl']}; medians of {args.frames} frames")
-    print(f"{'backend':8} {'what':36} {'size':10} {'median ms':>9}")
+    print(f"{'backend':8} {'what':36} {'size':10} {'wall ms':>8} {'CPU ms':>7}")
     for row in rows:
-        print(f"{row['backend']:8} {row['what']:36} {row['size']:10} {row['ms']:9.1f}")
+        cpu = f"{row['cpu']:7.1f}" if "cpu" in row else f"{'':7}"
+        print(f"{row['backend']:8} {row['what']:36} {row['size']:10} {row['ms']:8.1f} {cpu}")
     return 0
 
 
