@@ -16,13 +16,12 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from predictor import figures as fig
 from predictor.evaluate import summary_rows
-from predictor.kinematics import SG_POLYORDER, SG_WINDOW, Speeds, speeds
 from predictor.ttest import BASELINE, TTestRow, significance_mark, ttests_against_baseline, write_ttests_csv
 
 if TYPE_CHECKING:
     from predictor.evaluate import EvalResult
+    from predictor.kinematics import Speeds
 
 RESULT_COLUMNS = ["method", "trace", "lat_ms", "mae_pos_m", "mae_ang_deg", "rmse_pos_m", "rmse_ang_deg",
                   "p99_ang_deg", "max_ang_deg", "n_gt10", "n_gt45"]
@@ -79,6 +78,8 @@ def choose_box_lat(lat_ms: Sequence[int], wanted_ms: int) -> int:
 
 def trace_speeds(traces: Mapping[str, object]) -> dict[str, Speeds]:
     """Savitzky-Golay smoothed speeds of each trace (``t_s``, ``position_m``, ``orientation_xyzw``)."""
+    from predictor.kinematics import speeds  # scipy.signal: only loaded when figures are asked for
+
     return {name: speeds(tr.t_s, tr.position_m, tr.orientation_xyzw) for name, tr in traces.items()}
 
 
@@ -89,6 +90,8 @@ def _angle_label(metric: str, what: str) -> str:
 def write_figures(result: EvalResult, fig_dir: Path, box_lat_ms: int,
                   speeds_by_trace: Mapping[str, Speeds]) -> FigureSet:
     """Write the five figures of ``result`` into ``fig_dir``."""
+    from predictor import figures as fig  # matplotlib: only loaded when figures are asked for
+
     fig_dir = Path(fig_dir)
     fig_dir.mkdir(parents=True, exist_ok=True)
     names = list(result.prepared)
@@ -196,6 +199,8 @@ def render_html(
     requested_box_lat_ms: int,
 ) -> str:
     """The report page for ``result`` (figures already written under ``out_dir``)."""
+    from predictor.kinematics import SG_POLYORDER, SG_WINDOW
+
     metric = str(result.metric)
     methods = list(result.methods)
     summary = summary_rows(result)
