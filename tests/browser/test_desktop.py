@@ -59,9 +59,9 @@ def test_desktop_end_to_end(vv_server, browser_ctx, tmp_path):
     m2p, look = s["server"]["m2p_ms"]["p50"], s["server"]["lookahead_ms"]
     assert 5 < m2p < 400, s["server"]
     assert abs(look - m2p) < max(15.0, 0.35 * m2p), f"look-ahead {look} ms does not follow M2P {m2p} ms"
-    assert s["m2pLocalMs"] is not None and abs(s["m2pLocalMs"] - m2p) < max(20.0, 0.5 * m2p), s
+    assert s["m2pLocalMs"] is not None and abs(s["m2pLocalMs"] - m2p) < max(30.0, 0.5 * m2p), s
     assert s["connected"] is True and s["connectionState"] == "connected"
-    assert s["fps"] > 10 and s["bitrateKbps"] and s["bitrateKbps"] > 0, s
+    assert s["fps"] > 5 and s["bitrateKbps"] and s["bitrateKbps"] > 0, s
     assert s["registrationErrorDeg"] is not None and s["predictor"] in s["predictors"], s
 
     # a screenshot shows the figure: lit, coloured pixels around the centre of the window

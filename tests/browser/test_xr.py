@@ -82,6 +82,9 @@ def test_webxr_vr_and_ar_under_iwer(vv_server, browser_ctx, tmp_path):
         assert 0.01 < frac < 0.6, eye
         assert eye["transparentFraction"] == 0.0
         assert max(eye["meanRGB"]) - min(eye["meanRGB"]) > 20, "the figure's colours"
+    # registration error estimate over the last second of drawn frames: the head has been still
+    s = stats(page)
+    assert s["registrationErrorDeg"] is not None and s["registrationErrorDeg"] < 3.0, s
     # parallax: the eyes see the figure from 63 mm apart
     assert eyes[0]["centroid"][0] != pytest.approx(eyes[1]["centroid"][0], abs=0.5)
 
@@ -108,9 +111,6 @@ def test_webxr_vr_and_ar_under_iwer(vv_server, browser_ctx, tmp_path):
     corners = np.array(turned["corners"])
     assert corners[:, 0].min() > -1 + 0.5 * p0 * math.tan(math.radians(turn_deg)), corners
     assert off["corners"] == [[-1, -1], [1, -1], [-1, 1], [1, 1]]
-
-    # registration error estimate: the head moved away from the frozen frame's pose
-    assert stats(page)["registrationErrorDeg"] is not None
 
     # AR on a passthrough display (alpha-blend): the black background is keyed out
     page.evaluate("() => window.vvcast.exitXR()")
