@@ -734,6 +734,7 @@ class ReplaySession:
             "server_fps": welcome.get("fps"),
             "lat_ms": cfg.lat_ms,
             "start_s": cfg.start_s,
+            "clock": asdict(self._clock),  # trace time (s) <-> client time (ms), TraceClock
             "duration_s": (end_ms - start_ms) / 1000.0,
             "warmup_s": cfg.warmup_s,
             "poses_sent": self._poses_sent,

@@ -53,6 +53,8 @@ class Run:
     summary: dict
     replay_cpu_pct: float
     server_cpu_pct: float
+    server_cpu_ms_per_frame: float | None  # server CPU time per frame it rendered (all sessions of the step)
+    load_1min: float  # the box's 1-minute load average at the end (other jobs show here)
 
 
 def _cpu_s(pid: int) -> float:
@@ -167,13 +169,17 @@ def _replays(server: Server, jobs: list[tuple[str, Path, str]], args: argparse.N
                 cpu_by_pid[p.pid] = _cpu_s(p.pid)
         time.sleep(0.5)
     wall_s = time.monotonic() - t0
-    server_cpu_pct = 100.0 * (_cpu_s(server.proc.pid) - server_cpu0) / wall_s
-    for label, trace, predictor, json_path, log, p in procs:
+    server_cpu_s = _cpu_s(server.proc.pid) - server_cpu0
+    load = os.getloadavg()[0]
+    summaries = []
+    for label, _, _, json_path, log, p in procs:
         log.close()
         if p.returncode != 0 or not json_path.exists():
             tail = (out / f"{label}.log").read_text()[-2000:]
             raise SystemExit(f"e2e: replay {label} failed with code {p.returncode}:\n{tail}")
-        summary = json.loads(json_path.read_text())["summary"]
+        summaries.append(json.loads(json_path.read_text())["summary"])
+    rendered = sum(s.get("frames_rendered_total") or 0 for s in summaries)
+    for (label, trace, predictor, _, _, p), summary in zip(procs, summaries, strict=True):
         runs.append(
             Run(
                 label,
@@ -181,7 +187,9 @@ def _replays(server: Server, jobs: list[tuple[str, Path, str]], args: argparse.N
                 predictor,
                 summary,
                 100.0 * cpu_by_pid.get(p.pid, 0.0) / wall_s,
-                server_cpu_pct,
+                100.0 * server_cpu_s / wall_s,
+                1000.0 * server_cpu_s / rendered if rendered else None,
+                load,
             )
         )
     return runs
@@ -214,7 +222,9 @@ def _row(r: Run) -> list[str]:
         _num((stats.get("encode_ms") or {}).get("p50")),
         _num(stats.get("lookahead_ms")),
         _num(r.server_cpu_pct, ".0f"),
+        _num(r.server_cpu_ms_per_frame),
         _num(r.replay_cpu_pct, ".0f"),
+        _num(r.load_1min),
     ]
 
 
@@ -235,7 +245,9 @@ HEADER = [
     "encode p50",
     "lookahead",
     "srv cpu%",
+    "srv ms/frame",
     "rep cpu%",
+    "load",
 ]
 
 
@@ -276,7 +288,9 @@ def _median_row(label: str, predictor: str, runs: list[Run]) -> tuple[list[str],
         "encode": pick(["last_stats", "encode_ms", "p50"]),
         "lookahead": pick(["last_stats", "lookahead_ms"]),
         "srv": _median([r.server_cpu_pct for r in runs]),
+        "srv_ms_per_frame": _median([r.server_cpu_ms_per_frame for r in runs]),
         "rep": _median([r.replay_cpu_pct for r in runs]),
+        "load": _median([r.load_1min for r in runs]),
     }
     row = [
         label,
@@ -295,7 +309,9 @@ def _median_row(label: str, predictor: str, runs: list[Run]) -> tuple[list[str],
         _num(med["encode"]),
         _num(med["lookahead"]),
         _num(med["srv"], ".0f"),
+        _num(med["srv_ms_per_frame"]),
         _num(med["rep"], ".0f"),
+        _num(med["load"]),
     ]
     return row, med
 
