@@ -338,9 +338,18 @@ class App {
     return this.stats.trace;
   }
 
+  /** Stop a trace replay; the mouse and keys take over from the trace's last pose. */
   stopTrace() {
+    const p = this.stats.pose;
+    if (this.player && p) {
+      this.control.position = p.position.slice();
+      const [x, y, z, w] = p.orientation; // yaw and pitch (YX order) of the last pose
+      this.control.yawDeg = (Math.atan2(2 * (w * y + x * z), 1 - 2 * (x * x + y * y)) * 180) / Math.PI;
+      this.control.pitchDeg = (Math.asin(Math.max(-1, Math.min(1, 2 * (w * x - y * z)))) * 180) / Math.PI;
+    }
     this.player = null;
     this.stats.trace = null;
+    this.overlay.update();
   }
 
   async enterXR(mode) {

@@ -44,6 +44,7 @@ export function createOverlay(app, visible) {
   $("toggle-stats").addEventListener("click", toggle);
   window.addEventListener("keydown", (e) => {
     if (e.key === "`") toggle();
+    if (e.key === "Escape" && app.player) app.stopTrace(); // back to mouse and keys, from where the trace ended
   });
   select.addEventListener("change", () => app.setPredictor(select.value));
   reproject.addEventListener("change", () => app.setReprojection(reproject.checked));

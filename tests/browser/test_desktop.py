@@ -85,6 +85,9 @@ def test_desktop_controls_and_predictor_switch(vv_server, browser_ctx):
     page.goto(vv_server.url + "/?stats=1")
     s = wait_stats(page, "s.connected && s.predictors.length > 1 && s.posesSent > 10", 60, log, "connected")
     assert s["pose"]["position"] == pytest.approx([0, 1.6, 0]), "the head stands at the demo's eye height"
+    # headless Chromium has no XR hardware: no Enter VR/AR buttons
+    assert page.evaluate("() => window.vvcast.ready") is True
+    assert not page.is_visible("#enter-vr") and not page.is_visible("#enter-ar")
     assert s["pose"]["orientation"] == pytest.approx([0, 0, 0, 1])
 
     # drag right: turn right (negative yaw about +y in WebXR)
@@ -115,3 +118,21 @@ def test_desktop_controls_and_predictor_switch(vv_server, browser_ctx):
     s = wait_stats(page, "s.lastError !== null", 5, log, "bad trace refused")
     assert s["lastError"].startswith("bad_trace: bad.csv: line 1: expected the header"), s["lastError"]
     assert "bad.csv: line 1" in page.inner_text("#status")
+
+    # a good trace plays at its timing; Esc hands the head back to the mouse and keys where the trace ended
+    t0 = 637231069485244909  # 6 poses 10 ms apart, turning 4 deg each about Unity's +y
+    rows = [
+        f"{t0 + i * 100_000}, 0, 0.1, {0.05 * i}, 0, {np.sin(np.radians(2 * i))}, 0, {np.cos(np.radians(2 * i))}"
+        for i in range(6)
+    ]
+    csv = "timestamp,x,y,z,qx,qy,qz,qw\n" + "\n".join(rows) + "\n"
+    page.set_input_files("#trace-file", files=[{"name": "turn.csv", "mimeType": "text/csv", "buffer": csv.encode()}])
+    s = wait_stats(page, "s.trace !== null && s.trace.done", 5, log, "short trace played")
+    assert s["trace"]["poses"] == 6 and s["trace"]["durationMs"] == pytest.approx(50.0)
+    end_pose = s["pose"]
+    page.keyboard.press("Escape")
+    s = wait_stats(page, "s.trace === null", 5, log, "trace stopped")
+    page.wait_for_timeout(200)
+    s = stats(page)
+    assert s["pose"]["position"] == pytest.approx(end_pose["position"], abs=1e-9)
+    assert s["pose"]["orientation"] == pytest.approx(end_pose["orientation"], abs=1e-6)
