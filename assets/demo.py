@@ -2,7 +2,7 @@
 
 Writes into ``out`` (default: the package's ``assets/demo/``):
 - ``wave.json`` + ``wave.meshes.bin`` + ``wave.texture.mp4``: the volumetric video, a waving humanoid,
-  60 frames at 30 fps (2 s, loops seamlessly), about 33k triangles per frame, 512 x 512 atlas;
+  60 frames at 30 fps (2 s, loops seamlessly), about 23k triangles per frame, 512 x 512 atlas;
 - ``figure.drc`` + ``figure.png``: the rest pose as a static textured Draco mesh;
 - ``figure.glb``: the same as GLB with KHR_draco_mesh_compression.
 Coordinates: the Unity frame, figure facing -z, soles on y = 0, body centred on x = z = 0 (asset-local). The
@@ -18,6 +18,7 @@ from PIL import Image
 
 from assets.atlas import atlas_for_frame, base_atlas
 from assets.humanoid import posed_mesh, rest_parts
+from server.asset import atomic
 from server.asset.draco import encode_mesh
 from server.asset.glb import write_glb
 from server.asset.types import MeshFrame
@@ -44,7 +45,8 @@ def build(out: Path) -> list[Path]:
     video: VolumetricVideo = write_volumetric(out / VIDEO_NAME, meshes, textures, fps=FPS)
     rest = meshes[0]
     still = atlas_for_frame(0, FRAME_COUNT, base)
-    (out / "figure.drc").write_bytes(encode_mesh(rest))
-    Image.fromarray(still).save(out / "figure.png", optimize=False)
+    # every file is replaced atomically: a running server keeps reading the old one while this rebuilds
+    atomic.write_bytes(out / "figure.drc", encode_mesh(rest))
+    atomic.replace_with(out / "figure.png", lambda tmp: Image.fromarray(still).save(tmp, format="PNG"))
     write_glb(out / "figure.glb", rest, still)
     return [out / VIDEO_NAME, video.mesh_file, video.texture_file, *(out / n for n in STATIC_NAMES)]

@@ -3,7 +3,7 @@
     .venv/bin/python benchmarks/bench_render.py [--frames 60] [--backends egl osmesa] [--no-pyrender]
 
 Each backend runs in its own process (PYOPENGL_PLATFORM is read once at import). Rows:
-- static demo mesh (figure.drc, 33k triangles): render + read back, 640x480 and 1280x720, mono and stereo;
+- static demo mesh (figure.drc, 23k triangles): render + read back, 640x480 and 1280x720, mono and stereo;
 - volumetric demo (wave.json): a whole new frame per call (mesh decode + texture decode + upload + render +
   read back), called back to back and paced at the video's 30 fps (decode of the next frame overlaps);
 - the volumetric frame's parts measured one after another on one thread (no overlap);
@@ -105,7 +105,7 @@ def child(backend: str, frames: int, with_pyrender: bool) -> list[dict]:
         up_ms, up_cpu = _time(upload, frames)
         r._shown_index = None
         rows += [
-            {"what": "  part: Draco mesh decode", "size": "33k tris", "ms": mesh_ms, "cpu": mesh_cpu},
+            {"what": "  part: Draco mesh decode", "size": "23k tris", "ms": mesh_ms, "cpu": mesh_cpu},
             {"what": "  part: H.264 atlas decode + RGB", "size": "512x512", "ms": tex_ms, "cpu": tex_cpu},
             {"what": "  part: upload mesh + texture", "size": "in place", "ms": up_ms, "cpu": up_cpu},
         ]

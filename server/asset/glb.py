@@ -13,6 +13,7 @@ import numpy as np
 import trimesh
 from PIL import Image
 
+from server.asset import atomic
 from server.asset.errors import AssetError
 from server.asset.types import MeshFrame, TexturedMesh, check_mesh
 
@@ -69,4 +70,4 @@ def write_glb(path: Path, mesh: MeshFrame, texture: np.ndarray, draco: bool = Tr
         process=False,
     )
     data = trimesh.exchange.gltf.export_glb(trimesh.Scene(tm), extension_draco=draco)
-    path.write_bytes(data)
+    atomic.write_bytes(path, data)

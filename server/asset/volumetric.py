@@ -17,6 +17,7 @@ from pathlib import Path
 import av
 import numpy as np
 
+from server.asset import atomic
 from server.asset.draco import decode_mesh, encode_mesh
 from server.asset.errors import AssetError
 from server.asset.types import MeshFrame
@@ -86,9 +87,7 @@ class VolumetricReader:
             try:
                 frame = next(self._frames)
             except (StopIteration, av.FFmpegError) as exc:
-                raise AssetError(
-                    self.video.texture_file, f"texture frame {self._next} unreadable: {exc}"
-                ) from None
+                raise AssetError(self.video.texture_file, f"texture frame {self._next} unreadable: {exc}") from None
             i = self._next
             self._next += 1
             if i == index:
@@ -134,9 +133,7 @@ def load_volumetric(path: Path, validate: bool = True) -> VolumetricVideo:
     try:
         manifest = json.loads(mpath.read_text(encoding="utf-8"))
     except json.JSONDecodeError as exc:
-        raise AssetError(
-            mpath, f"not valid JSON: {exc.msg} at line {exc.lineno}, column {exc.colno}"
-        ) from None
+        raise AssetError(mpath, f"not valid JSON: {exc.msg} at line {exc.lineno}, column {exc.colno}") from None
     except UnicodeDecodeError as exc:
         raise AssetError(mpath, f"not UTF-8 text: {exc}") from None
     if not isinstance(manifest, dict):
@@ -144,9 +141,7 @@ def load_volumetric(path: Path, validate: bool = True) -> VolumetricVideo:
     if manifest.get("format") != FORMAT_NAME:
         raise AssetError(mpath, f"format is {manifest.get('format')!r}, expected {FORMAT_NAME!r}")
     if manifest.get("version") != FORMAT_VERSION:
-        raise AssetError(
-            mpath, f"version {manifest.get('version')!r} is not supported (only {FORMAT_VERSION})"
-        )
+        raise AssetError(mpath, f"version {manifest.get('version')!r} is not supported (only {FORMAT_VERSION})")
     fps = float(_field(manifest, "fps", (int, float), mpath))  # type: ignore[arg-type]
     count = int(_field(manifest, "frame_count", int, mpath))  # type: ignore[arg-type]
     if fps <= 0 or count <= 0:
@@ -158,9 +153,7 @@ def load_volumetric(path: Path, validate: bool = True) -> VolumetricVideo:
     sizes = _field(meshes, "sizes", list, mpath)
     assert isinstance(sizes, list)
     if len(sizes) != count or not all(isinstance(s, int) and s > 0 for s in sizes):
-        raise AssetError(
-            mpath, f"meshes.sizes must list {count} positive byte counts, has {len(sizes)} entries"
-        )
+        raise AssetError(mpath, f"meshes.sizes must list {count} positive byte counts, has {len(sizes)} entries")
     offsets = tuple(int(x) for x in np.concatenate([[0], np.cumsum(sizes)[:-1]]))
     tex_file = directory / str(_field(texture, "file", str, mpath))
     width = int(_field(texture, "width", int, mpath))  # type: ignore[arg-type]
@@ -257,25 +250,29 @@ def write_volumetric(
     directory.mkdir(parents=True, exist_ok=True)
     blobs = [encode_mesh(m) for m in meshes]
     mesh_bytes = b"".join(blobs)
-    (directory / mesh_name).write_bytes(mesh_bytes)
+    atomic.write_bytes(directory / mesh_name, mesh_bytes)
     tex_path = directory / tex_name
     rate = fractions.Fraction(fps).limit_denominator(1001)
-    # no encoder/creation-time metadata and one x264 thread, so the same input gives the same bytes
-    with av.open(str(tex_path), "w", format="mp4", options={"fflags": "+bitexact"}) as out:
-        stream = out.add_stream("libx264", rate=rate)
-        stream.width, stream.height, stream.pix_fmt = w, h, "yuv420p"
-        stream.options = {
-            "crf": str(crf),
-            "preset": "medium",
-            "x264-params": f"keyint={gop}:bframes=0:threads=1",
-        }
-        for i, tex in enumerate(textures):
-            if tex.shape != (h, w, 3) or tex.dtype != np.uint8:
-                raise ValueError(f"texture {i} is {tex.shape} {tex.dtype}, need ({h}, {w}, 3) uint8")
-            frame = av.VideoFrame.from_ndarray(tex, format="rgb24")
-            frame.pts = i
-            out.mux(stream.encode(frame))
-        out.mux(stream.encode(None))
+
+    def encode(tmp: Path) -> None:
+        # no encoder/creation-time metadata and one x264 thread, so the same input gives the same bytes
+        with av.open(str(tmp), "w", format="mp4", options={"fflags": "+bitexact"}) as out:
+            stream = out.add_stream("libx264", rate=rate)
+            stream.width, stream.height, stream.pix_fmt = w, h, "yuv420p"
+            stream.options = {
+                "crf": str(crf),
+                "preset": "medium",
+                "x264-params": f"keyint={gop}:bframes=0:threads=1",
+            }
+            for i, tex in enumerate(textures):
+                if tex.shape != (h, w, 3) or tex.dtype != np.uint8:
+                    raise ValueError(f"texture {i} is {tex.shape} {tex.dtype}, need ({h}, {w}, 3) uint8")
+                frame = av.VideoFrame.from_ndarray(tex, format="rgb24")
+                frame.pts = i
+                out.mux(stream.encode(frame))
+            out.mux(stream.encode(None))
+
+    atomic.replace_with(tex_path, encode)
     all_pos = np.concatenate([m.positions_m for m in meshes])
     manifest = {
         "format": FORMAT_NAME,
@@ -292,5 +289,5 @@ def write_volumetric(
         },
         "texture": {"file": tex_name, "codec": "h264", "width": w, "height": h},
     }
-    mpath.write_text(json.dumps(manifest, indent=1) + "\n", encoding="utf-8")
+    atomic.write_bytes(mpath, (json.dumps(manifest, indent=1) + "\n").encode("utf-8"))
     return load_volumetric(mpath)
