@@ -1,0 +1,402 @@
+"""Fit the ``kalman`` predictor's motion parameters on the HoloLens traces, with leave-one-trace-out cross-validation.
+
+    .venv/bin/python benchmarks/tune_kalman.py [TRACE_DIR] [--quick]
+
+What is fitted, per group of axes (position x/z, position y, orientation about x/z, orientation about y; see
+predictor/kalman.py): the rate damping time constant ``velocity_tau_s``, the acceleration time constant
+``accel_tau_s`` and the jerk noise density ``jerk_psd`` (relative to a fixed measurement noise: only their ratio
+matters to the gains). The reset, jump and horizon thresholds are physical limits, not fitted.
+
+How: every candidate of a fixed grid is run on every trace, in both protocols (online on the raw samples,
+resampled to 5 ms as the paper does), at LAT 20-100 ms; a candidate's score on a set of traces is the mean over
+protocols and LATs of its MAE divided by ``cv``'s MAE on the same traces. Grid search makes leave-one-trace-out
+exact and cheap: for each held-out trace the grid point that scores best on the other nine is chosen and scored on
+the held-out one. Groups are fitted one after another (coordinate descent, two rounds), each fold on its own.
+The table printed at the end is what docs/predictors.md reports. The candidates run through a numpy filter
+vectorised over candidates that mirrors predictor/kalman.py step for step (checked against it on one trace first).
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import math
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from predictor.cv import ConstantVelocityPredictor  # noqa: E402
+from predictor.evaluate import online_targets  # noqa: E402
+from predictor.kalman import VERTICAL_AXIS, AxisModel, KalmanParams, KalmanPredictor  # noqa: E402
+from predictor.resample import resample_paper  # noqa: E402
+from predictor.trace import Trace, interpolate, load_trace  # noqa: E402
+
+LATS_S = (0.02, 0.04, 0.06, 0.08, 0.10)
+PROTOCOLS = ("online", "resampled")
+GROUPS = ("pos_horizontal", "pos_vertical", "rot_horizontal", "rot_vertical")
+
+
+# ---------------------------------------------------------------------------------------------------- data
+class Case:
+    """One trace in one protocol: the samples and, per LAT, which predictions are scored and against what."""
+
+    def __init__(self, trace: Trace, protocol: str) -> None:
+        self.protocol = protocol
+        self.trace = trace if protocol == "online" else resample_paper(trace)
+        tr = self.trace
+        self.targets = []
+        for lat in LATS_S:
+            if protocol == "online":
+                scored, target, _ = online_targets(tr, lat)
+                k = np.flatnonzero(scored)
+                p, q = interpolate(tr, target[k])
+            else:
+                n = int(round(lat / 0.005))
+                k = np.arange(len(tr) - n)
+                p, q = tr.position_m[k + n], tr.orientation_xyzw[k + n]
+            self.targets.append((k, p, q / np.linalg.norm(q, axis=1, keepdims=True)))
+
+
+def mae_of(case: Case, preds: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+    """(LAT, 2) MAE of position (m) and geodesic angle (deg) of per-LAT predictions (N, 3) / (N, 4)."""
+    out = np.zeros((len(LATS_S), 2))
+    for j, (k, p, q) in enumerate(case.targets):
+        pp, pq = preds[j]
+        out[j, 0] = np.linalg.norm(pp[k] - p, axis=1).mean()
+        out[j, 1] = np.degrees(2 * np.arccos(np.minimum(1.0, np.abs(np.sum(pq[k] * q, axis=1))))).mean()
+    return out
+
+
+# ---------------------------------------------------------------------------------------------------- batch filter
+def _qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    ax, ay, az, aw = np.moveaxis(a, -1, 0)
+    bx, by, bz, bw = np.moveaxis(b, -1, 0)
+    return np.stack(
+        [
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz,
+        ],
+        -1,
+    )
+
+
+def _qexp(rv: np.ndarray) -> np.ndarray:
+    angle = np.linalg.norm(rv, axis=-1, keepdims=True)
+    small = angle < 1e-6
+    k = np.where(small, 0.5 - angle * angle / 48.0, np.sin(0.5 * angle) / np.where(small, 1.0, angle))
+    return np.concatenate([k * rv, np.cos(0.5 * angle)], -1)
+
+
+def _qlog(q: np.ndarray) -> np.ndarray:
+    q = np.where(q[..., 3:4] < 0, -q, q)
+    s = np.linalg.norm(q[..., :3], axis=-1, keepdims=True)
+    big = s > 1e-12
+    k = np.where(big, 2.0 * np.arctan2(s, q[..., 3:4]) / np.where(big, s, 1.0), 2.0)
+    return q[..., :3] * k
+
+
+class BatchFilter:
+    """KalmanPredictor's position or orientation filter for B candidate parameter sets at once.
+
+    ``axis_models[b]`` is the (horizontal, vertical) AxisModel pair of candidate b."""
+
+    def __init__(self, axis_models: list[tuple[AxisModel, AxisModel]], params: KalmanParams, manifold: bool):
+        self.pairs = axis_models
+        self.params = params
+        self.manifold = manifold
+        b = len(axis_models)
+        self.models = [(h.model(), v.model()) for h, v in axis_models]
+        # per candidate, per axis: measurement variance and priors
+        def per_axis(attr):
+            a = np.array([[getattr(h, attr), getattr(v, attr)] for h, v in axis_models])
+            return a[:, [0, 1, 0]] if VERTICAL_AXIS == 1 else np.repeat(a[:, :1], 3, 1)
+
+        self.rvar = per_axis("measurement_std") ** 2
+        self.v0 = per_axis("rate_var0")
+        self.a0 = per_axis("accel_var0")
+        self.B = b
+        self._f: dict[float, np.ndarray] = {}
+        self._q: dict[float, np.ndarray] = {}
+
+    def _axes(self, pair_values: list[tuple[tuple, tuple]]) -> np.ndarray:
+        a = np.array(pair_values)  # B, 2, n
+        return a[:, [0, 1, 0], :] if VERTICAL_AXIS == 1 else a[:, [0, 0, 0], :]
+
+    def _fq(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        f = self._f.get(dt)
+        if f is None:
+            f = self._f[dt] = self._axes([(h.transition(dt), v.transition(dt)) for h, v in self.models])
+        key = round(dt, 5)
+        q = self._q.get(key)
+        if q is None:
+            q = self._q[key] = self._axes([(h.process_noise(key), v.process_noise(key)) for h, v in self.models])
+        return f, q
+
+    def run(self, t: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """States after each sample: (N, B, 3 axes, 3 [value, rate, accel]) and, for orientation, q (N, B, 4)."""
+        n, B = len(t), self.B
+        x = np.zeros((B, 3, 3))
+        P = np.zeros((B, 3, 6))
+        q = np.zeros((B, 4))
+        xs = np.zeros((n, B, 3, 3))
+        qs = np.zeros((n, B, 4))
+        tp = None
+        jump2 = (self.params.jump_rad if self.manifold else self.params.jump_m) ** 2
+        for k in range(n):
+            zk = z[k]
+            if tp is None or t[k] - tp > self.params.gap_reset_s:
+                x[:] = 0.0
+                P[:] = 0.0
+                P[:, :, 0] = self.rvar
+                P[:, :, 3] = self.v0
+                P[:, :, 5] = self.a0
+                if self.manifold:
+                    q[:] = zk / np.linalg.norm(zk)
+                else:
+                    x[:, :, 0] = zk
+            else:
+                dt = t[k] - tp
+                f, qn = self._fq(dt)
+                f01, f02, f11, f12, f22 = (f[:, :, i] for i in range(5))
+                p00, p01, p02, p11, p12, p22 = (P[:, :, i] for i in range(6))
+                a00 = p00 + f01 * p01 + f02 * p02
+                a01 = p01 + f01 * p11 + f02 * p12
+                a02 = p02 + f01 * p12 + f02 * p22
+                a11 = f11 * p11 + f12 * p12
+                a12 = f11 * p12 + f12 * p22
+                a22 = f22 * p22
+                Pn = np.stack(
+                    [
+                        a00 + f01 * a01 + f02 * a02,
+                        f11 * a01 + f12 * a02,
+                        f22 * a02,
+                        f11 * a11 + f12 * a12,
+                        f22 * a12,
+                        f22 * a22,
+                    ],
+                    -1,
+                ) + qn
+                s, r_, a = x[:, :, 0], x[:, :, 1], x[:, :, 2]
+                moved = f01 * r_ + f02 * a
+                rate = f11 * r_ + f12 * a
+                acc = f22 * a
+                if self.manifold:
+                    q_pred = _qmul(_qexp(moved), q)
+                    resid = _qlog(_qmul(np.broadcast_to(zk, (B, 4)), q_pred * np.array([-1.0, -1.0, -1.0, 1.0])))
+                    value = np.zeros_like(s)
+                else:
+                    value = s + moved
+                    resid = zk - value
+                jump = np.sum(resid * resid, axis=1) > jump2
+                S = Pn[:, :, 0] + self.rvar
+                k0, k1, k2 = Pn[:, :, 0] / S, Pn[:, :, 1] / S, Pn[:, :, 2] / S
+                upd = np.stack(
+                    [
+                        Pn[:, :, 0] - k0 * Pn[:, :, 0],
+                        Pn[:, :, 1] - k0 * Pn[:, :, 1],
+                        Pn[:, :, 2] - k0 * Pn[:, :, 2],
+                        Pn[:, :, 3] - k1 * Pn[:, :, 1],
+                        Pn[:, :, 4] - k1 * Pn[:, :, 2],
+                        Pn[:, :, 5] - k2 * Pn[:, :, 2],
+                    ],
+                    -1,
+                )
+                jb = jump[:, None]
+                P = np.where(jb[:, :, None], Pn, upd)
+                x[:, :, 1] = np.where(jb, rate, rate + k1 * resid)
+                x[:, :, 2] = np.where(jb, acc, acc + k2 * resid)
+                if self.manifold:
+                    qc = _qmul(_qexp(k0 * resid), q_pred)
+                    qc /= np.linalg.norm(qc, axis=1, keepdims=True)
+                    q = np.where(jb, zk / np.linalg.norm(zk), qc)
+                else:
+                    x[:, :, 0] = np.where(jb, zk, value + k0 * resid)
+            tp = t[k]
+            xs[k] = x
+            qs[k] = q
+        return xs, qs
+
+    def predictions(self, xs: np.ndarray, qs: np.ndarray, lat: float) -> np.ndarray:
+        """(N, B, 3) positions or (N, B, 4) quaternions predicted ``lat`` s ahead."""
+        h = min(lat, self.params.max_horizon_s)
+        w = self._axes([(hm.displacement_weights(h), vm.displacement_weights(h)) for hm, vm in self.models])
+        d = w[None, :, :, 0] * xs[..., 1] + w[None, :, :, 1] * xs[..., 2]
+        if self.manifold:
+            out = _qmul(_qexp(d), qs)
+            return out / np.linalg.norm(out, axis=-1, keepdims=True)
+        return xs[..., 0] + d
+
+
+def candidate_maes(cases: list[Case], pairs, params: KalmanParams, manifold: bool) -> np.ndarray:
+    """(len(cases), LAT, B) MAE (position m or angle deg) of every candidate pair on every case."""
+    bf = BatchFilter(pairs, params, manifold)
+    out = np.zeros((len(cases), len(LATS_S), len(pairs)))
+    for c, case in enumerate(cases):
+        tr = case.trace
+        xs, qs = bf.run(tr.t_s, tr.orientation_xyzw if manifold else tr.position_m)
+        for j, (k, p, q) in enumerate(case.targets):
+            pred = bf.predictions(xs, qs, LATS_S[j])[k]
+            if manifold:
+                dot = np.abs(np.sum(pred * q[:, None, :], axis=-1))
+                out[c, j] = np.degrees(2 * np.arccos(np.minimum(1.0, dot))).mean(0)
+            else:
+                out[c, j] = np.linalg.norm(pred - p[:, None, :], axis=-1).mean(0)
+    return out
+
+
+# ---------------------------------------------------------------------------------------------------- search
+def grid_for(group: str, quick: bool) -> list[tuple[float, float, float]]:
+    """(velocity_tau_s, accel_tau_s, jerk_psd) candidates of one group; jerk_psd is given through the stationary
+    acceleration level it implies, sqrt(jerk_psd * accel_tau_s / 2) (units/s^2), which is comparable across
+    accel_tau_s."""
+    rot = group.startswith("rot")
+    vtaus = [0.1, 0.2, 0.5, 1.0, math.inf] if not quick else [0.15, 1.0, math.inf]
+    ataus = [0.01, 0.03, 0.1] if not quick else [0.01, 0.03]
+    levels = ([20.0, 60.0, 200.0, 600.0] if rot else [2.0, 6.0, 20.0, 60.0]) if not quick else (
+        [60.0, 200.0] if rot else [6.0, 20.0]
+    )
+    out = []
+    for vt, at, lv in itertools.product(vtaus, ataus, levels):
+        out.append((vt, at, 2.0 * lv * lv / at))
+    return out
+
+
+def with_group(params: KalmanParams, group: str, vt: float, at: float, psd: float) -> KalmanParams:
+    old: AxisModel = getattr(params, group)
+    return replace(params, **{group: replace(old, velocity_tau_s=vt, accel_tau_s=at, jerk_psd=psd)})
+
+
+def relative_score(maes: np.ndarray, cv: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """Mean over LATs of (mean MAE over the traces idx) / (cv's), per candidate: maes (trace, LAT, B)."""
+    return (maes[idx].mean(0) / cv[idx].mean(0)[:, None]).mean(0)
+
+
+def fit(traces: list[Trace], quick: bool, rounds: int) -> tuple[list[KalmanParams], KalmanParams]:
+    """Leave-one-trace-out: one KalmanParams per held-out trace (fitted on the others), and one fitted on all.
+
+    Coordinate descent over the four groups. While one group's grid is searched the other groups are held at
+    their all-trace fit of the previous step; every candidate's MAE is computed on every trace once, and each fold
+    picks its own best candidate from the other traces' MAEs. (The position and orientation filters are
+    independent; the two groups of one filter interact only through the error norm.)"""
+    cases = {proto: [Case(tr, proto) for tr in traces] for proto in PROTOCOLS}
+    cv = {
+        proto: np.stack(
+            [mae_of(c, ConstantVelocityPredictor().predict_trace_lats(c.trace, LATS_S)) for c in cases[proto]]
+        )
+        for proto in PROTOCOLS
+    }
+    n = len(traces)
+    folds = [np.array([j for j in range(n) if j != i]) for i in range(n)] + [np.arange(n)]
+    fitted = [KalmanParams() for _ in folds]
+    for rnd in range(rounds):
+        for group in GROUPS:
+            t0 = time.time()
+            manifold = group.startswith("rot")
+            col = 1 if manifold else 0
+            grid = grid_for(group, quick)
+            base = fitted[-1]
+            pairs = []
+            for vt, at, psd in grid:
+                cand = with_group(base, group, vt, at, psd)
+                pairs.append((cand.rot_horizontal, cand.rot_vertical) if manifold else
+                             (cand.pos_horizontal, cand.pos_vertical))
+            maes = {proto: candidate_maes(cases[proto], pairs, base, manifold) for proto in PROTOCOLS}
+            for f, idx in enumerate(folds):
+                score = sum(relative_score(maes[proto], cv[proto][:, :, col], idx) for proto in PROTOCOLS)
+                fitted[f] = with_group(fitted[f], group, *grid[int(np.argmin(score))])
+            print(f"round {rnd + 1}: {group} ({len(grid)} candidates, {time.time() - t0:.0f} s): all traces -> "
+                  f"{describe(getattr(fitted[-1], group))}", flush=True)
+    return fitted[:-1], fitted[-1]
+
+
+def describe(m: AxisModel) -> str:
+    level = math.sqrt(m.jerk_psd * m.accel_tau_s / 2.0)
+    return (f"velocity_tau_s={m.velocity_tau_s:g} accel_tau_s={m.accel_tau_s:g} jerk_psd={m.jerk_psd:.4g} "
+            f"(accel level {level:.3g}/s^2)")
+
+
+def evaluate_params(trace: Trace, params: KalmanParams) -> dict[str, np.ndarray]:
+    """(LAT, 2) MAE of the production KalmanPredictor with ``params`` on one trace, per protocol."""
+    out = {}
+    for proto in PROTOCOLS:
+        case = Case(trace, proto)
+        out[proto] = mae_of(case, KalmanPredictor(params).predict_trace_lats(case.trace, LATS_S))
+    return out
+
+
+def self_check(trace: Trace) -> None:
+    """The batch filter must give the production filter's numbers (on a 20 s piece of a real trace)."""
+    piece = trace.slice(0, 1200)
+    params = KalmanParams()
+    for manifold in (False, True):
+        pairs = [(params.rot_horizontal, params.rot_vertical) if manifold else
+                 (params.pos_horizontal, params.pos_vertical)]
+        bf = BatchFilter(pairs, params, manifold)
+        xs, qs = bf.run(piece.t_s, piece.orientation_xyzw if manifold else piece.position_m)
+        ref = KalmanPredictor(params).predict_trace_lats(piece, [0.06])[0][1 if manifold else 0]
+        got = bf.predictions(xs, qs, 0.06)[:, 0]
+        err = np.max(np.abs(got - ref))
+        if err > 1e-9:
+            raise SystemExit(f"self-check failed: the batch filter differs from KalmanPredictor by {err:g}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("trace_dir", nargs="?", default=str(Path(__file__).resolve().parents[2] / "shared/traces/hololens"))
+    ap.add_argument("--quick", action="store_true", help="a coarse grid and one round (a smoke run)")
+    args = ap.parse_args(argv)
+    paths = sorted(Path(args.trace_dir).glob("*.csv"), key=lambda p: (len(p.stem), p.stem))
+    if not paths:
+        print(f"no *.csv traces in {args.trace_dir}", file=sys.stderr)
+        return 2
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        traces = [load_trace(p) for p in paths]
+    self_check(traces[0])
+    t0 = time.time()
+    per_fold, final = fit(traces, args.quick, 1 if args.quick else 2)
+    print(f"fitted in {time.time() - t0:.0f} s\n\nfitted on all traces:")
+    for group in GROUPS:
+        print(f"  {group}: {describe(getattr(final, group))}")
+    print("\nleave-one-trace-out (each trace scored with the parameters fitted on the other traces):")
+    head = " ".join(f"{int(lat * 1000):>3}ms mm/deg (cv)".rjust(26) for lat in LATS_S)
+    print(f"{'trace':>6} {'protocol':>9} {head}")
+    sums = {proto: np.zeros((len(LATS_S), 2)) for proto in PROTOCOLS}
+    cv_sums = {proto: np.zeros((len(LATS_S), 2)) for proto in PROTOCOLS}
+    changed = 0
+    for tr, params in zip(traces, per_fold, strict=True):
+        changed += params != final
+        res = evaluate_params(tr, params)
+        for proto in PROTOCOLS:
+            case = Case(tr, proto)
+            cvm = mae_of(case, ConstantVelocityPredictor().predict_trace_lats(case.trace, LATS_S))
+            sums[proto] += res[proto]
+            cv_sums[proto] += cvm
+            cells = " ".join(
+                f"{res[proto][j, 0] * 1e3:6.2f}/{res[proto][j, 1]:.3f} ({cvm[j, 0] * 1e3:5.2f}/{cvm[j, 1]:.3f})"
+                for j in range(len(LATS_S))
+            )
+            print(f"{tr.name:>6} {proto:>9} {cells}")
+    for proto in PROTOCOLS:
+        m, c = sums[proto] / len(traces), cv_sums[proto] / len(traces)
+        cells = " ".join(
+            f"{m[j, 0] * 1e3:6.2f}/{m[j, 1]:.3f} ({c[j, 0] * 1e3:5.2f}/{c[j, 1]:.3f})" for j in range(len(LATS_S))
+        )
+        print(f"{'mean':>6} {proto:>9} {cells}")
+        ratio = " ".join(f"{m[j, 0] / c[j, 0]:.3f}/{m[j, 1] / c[j, 1]:.3f}".rjust(26) for j in range(len(LATS_S)))
+        print(f"{'/cv':>6} {proto:>9} {ratio}")
+    print(f"\n{changed} of {len(traces)} folds chose parameters different from the all-trace fit")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
