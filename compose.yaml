@@ -14,6 +14,7 @@ services:
       context: .
       dockerfile: docker/Dockerfile
     image: vvcast:local
+    pull_policy: build  # a local image: never look for it in a registry
     network_mode: host
     restart: unless-stopped
     depends_on:
@@ -52,6 +53,7 @@ services:
       context: .
       dockerfile: docker/turn/Dockerfile
     image: vvcast-turn:local
+    pull_policy: build
     network_mode: host
     restart: unless-stopped
     volumes:

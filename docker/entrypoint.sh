@@ -104,5 +104,6 @@ print(json.dumps([{"urls": urls, "username": sys.argv[2], "credential": sys.argv
   log "ICE: TURN $VVCAST_TURN_URLS as user $user"
 fi
 
-echo "$scheme://127.0.0.1:${VVCAST_PORT:-8443}/healthz" > /tmp/vvcast-healthz-url
+# for docker/healthcheck.py (HEALTHCHECK runs with the image's environment, not this script's)
+echo "$scheme://127.0.0.1:${VVCAST_PORT:-8443}/healthz" > "${VVCAST_HEALTHZ_URL_FILE:-/tmp/vvcast-healthz-url}"
 exec vvcast serve "$@"

@@ -1,0 +1,256 @@
+"""`docker compose up` proven for real: build the image without a registry, bring compose.yaml up with
+Debian's docker-compose 1.29, wait for /healthz over the self-signed TLS, replay a recorded HoloLens trace
+against the containerised server with `vvcast replay` and check that rendered frames arrived; validate the
+compose files.
+
+The build and compose run go through ../shared/recipes/docker-build-check.sh (a private dockerd, a Debian base
+image bootstrapped from the apt mirror, host networking). While the script keeps the services up
+(DBC_COMPOSE_WAIT seconds), this test talks to them through the script's docker socket. The trace is read in
+place from ../shared/traces/hololens by the replay client on the host: it never goes into an image or a mount.
+
+Set DBC_WORKDIR to keep the script's work dir (base image and build cache) between runs.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import socket
+import ssl
+import subprocess
+import sys
+import threading
+import time
+import urllib.error
+import urllib.request
+from pathlib import Path
+
+import pytest
+
+pytestmark = [pytest.mark.docker, pytest.mark.slow]
+
+REPO = Path(__file__).resolve().parents[2]
+SCRIPT = REPO.parent / "shared" / "recipes" / "docker-build-check.sh"
+DOCKER = "/usr/bin/docker"  # Debian's CLI, as the script uses
+VVCAST = Path(sys.executable).with_name("vvcast")
+COMPOSE_WAIT_S = 120  # how long the script keeps the services up for us (used: about 40 s here)
+BUILD_TIMEOUT_S = 900  # from start until the services are up (fresh machine: apt, debootstrap, two builds)
+SMOKE = "python3 -m server.hwaccel && vvcast assets check"
+
+
+def _require_root() -> None:
+    if os.geteuid() != 0:
+        pytest.skip("the Docker test needs root (it starts its own dockerd and runs debootstrap)")
+
+
+def _require_script() -> None:
+    if not SCRIPT.is_file():
+        pytest.skip(f"{SCRIPT} is absent (../shared is not on this machine)")
+
+
+def _free_port(kind: int = socket.SOCK_STREAM) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("0.0.0.0", 0))
+        return s.getsockname()[1]
+
+
+def _docker_compose() -> str:
+    found = shutil.which("docker-compose")
+    if found:
+        return found
+    _require_root()
+    subprocess.run(["apt-get", "update", "-qq"], check=True, timeout=300)
+    subprocess.run(["apt-get", "install", "-y", "-qq", "--no-install-recommends", "docker-compose"],
+                   check=True, timeout=600, env={**os.environ, "DEBIAN_FRONTEND": "noninteractive"},
+                   stdout=subprocess.DEVNULL)
+    return shutil.which("docker-compose") or pytest.fail("docker-compose did not install")
+
+
+# ------------------------------------------------------------------------------------- compose validation
+@pytest.mark.parametrize("files", [["compose.yaml"], ["compose.yaml", "compose.gpu.yaml"]])
+def test_compose_files_validate_with_docker_compose_1_29(files: list[str]) -> None:
+    compose = _docker_compose()
+    args = [a for f in files for a in ("-f", str(REPO / f))]
+    out = subprocess.run([compose, *args, "config"], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    for key in ("name:", "develop:", "gpus:"):  # v2-only keys that 1.29 rejects
+        assert not re.search(rf"(?m)^\s*{key}", "".join((REPO / f).read_text() for f in files)), key
+    resolved = out.stdout
+    assert "network_mode: host" in resolved and "vvcast-data:/data" in resolved
+    if "compose.gpu.yaml" in files:
+        assert "driver: nvidia" in resolved and "NVIDIA_DRIVER_CAPABILITIES: all" in resolved
+
+
+def test_compose_files_validate_against_the_compose_spec() -> None:
+    checker = Path(sys.executable).with_name("check-jsonschema")
+    out = subprocess.run([str(checker), "--builtin-schema", "vendor.compose-spec",
+                          str(REPO / "compose.yaml"), str(REPO / "compose.gpu.yaml")],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stdout + out.stderr
+
+
+# -------------------------------------------------------------------------------------- build, up, replay
+class ScriptRun:
+    """docker-build-check.sh in the background, its output collected line by line."""
+
+    def __init__(self, args: list[str], env: dict[str, str], log_path: Path) -> None:
+        self.lines: list[str] = []
+        self.log = log_path.open("w")
+        self.proc = subprocess.Popen(args, cwd=REPO, env=env, stdout=subprocess.PIPE,
+                                     stderr=subprocess.STDOUT, text=True, errors="replace")
+        self.reader = threading.Thread(target=self._read, daemon=True)
+        self.reader.start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self.lines.append(line)
+            self.log.write(line)
+            self.log.flush()
+
+    def wait_for(self, pattern: str, timeout_s: float) -> None:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if any(re.search(pattern, line) for line in self.lines):
+                return
+            if self.proc.poll() is not None:
+                self.reader.join(5)
+                pytest.fail(f"docker-build-check.sh ended (exit {self.proc.returncode}) before {pattern!r}:\n"
+                            + "".join(self.lines[-60:]))
+            time.sleep(1)
+        pytest.fail(f"no {pattern!r} from docker-build-check.sh within {timeout_s:.0f} s:\n"
+                    + "".join(self.lines[-60:]))
+
+    def finish(self, timeout_s: float) -> int:
+        try:
+            rc = self.proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            self.proc.terminate()  # the script's trap stops its dockerd and removes what it made
+            rc = self.proc.wait(120)
+        self.reader.join(10)
+        self.log.close()
+        return rc
+
+    def text(self) -> str:
+        return "".join(self.lines)
+
+
+def _docker(sock: Path, *args: str, timeout_s: float = 60) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([DOCKER, "-H", f"unix://{sock}", *args], capture_output=True, text=True,
+                          timeout=timeout_s)
+
+
+def _container(sock: Path, service: str, timeout_s: float = 60) -> str:
+    """The running container of compose ``service`` (the script logs its marker just before `up -d`)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        out = _docker(sock, "ps", "-q", "--filter", f"label=com.docker.compose.service={service}")
+        ids = out.stdout.split()
+        if len(ids) == 1:
+            return ids[0]
+        if time.monotonic() > deadline:
+            pytest.fail(f"expected one running {service} container, got {ids!r} ({out.stderr})")
+        time.sleep(1)
+
+
+def _wait_healthy(sock: Path, cid: str, timeout_s: float) -> str:
+    deadline, status = time.monotonic() + timeout_s, ""
+    while time.monotonic() < deadline:
+        status = _docker(sock, "inspect", "-f", "{{.State.Health.Status}}", cid).stdout.strip()
+        if status == "healthy":
+            return status
+        time.sleep(2)
+    logs = _docker(sock, "logs", "--tail", "40", cid)
+    pytest.fail(f"vvcast container not healthy after {timeout_s:.0f} s (status {status!r}):\n"
+                f"{logs.stdout}{logs.stderr}")
+
+
+def _get(url: str, context: ssl.SSLContext, token: str | None = None) -> tuple[int, bytes]:
+    request = urllib.request.Request(url, headers={"Authorization": f"Bearer {token}"} if token else {})
+    with urllib.request.urlopen(request, timeout=10, context=context) as response:
+        return response.status, response.read()
+
+
+def test_compose_up_serves_a_replayed_trace(hololens_dir: Path, tmp_path: Path) -> None:
+    _require_root()
+    _require_script()
+    traces = sorted(hololens_dir.glob("*.csv"))
+    assert traces, f"no CSV traces in {hololens_dir}"
+    keep = "DBC_WORKDIR" in os.environ
+    work = Path(os.environ.get("DBC_WORKDIR") or f"/var/tmp/vvcast-docker-test.{os.getpid()}")
+    sock = work / "docker.sock"
+    port, turn_port = _free_port(), _free_port(socket.SOCK_DGRAM)
+    env = {
+        **os.environ,
+        "DBC_WORKDIR": str(work),
+        "DBC_COMPOSE_WAIT": str(COMPOSE_WAIT_S),
+        # compose.yaml's only knobs used here: ports that are free on this machine (host networking)
+        "VVCAST_PORT": str(port),
+        "VVCAST_TURN_PORT": str(turn_port),
+    }
+    for var in ("VVCAST_TOKEN", "VVCAST_TURN_PASSWORD", "VVCAST_ICE_SERVERS", "VVCAST_FPS", "VVCAST_CODEC"):
+        env.pop(var, None)  # "no configuration": the token and TURN password must be generated
+    args = ["bash", str(SCRIPT), *(["--keep"] if keep else []), "-f", "docker/Dockerfile", "-t", "vvcast:ci",
+            "-c", "compose.yaml", str(REPO), "--", "sh", "-c", SMOKE]
+    run = ScriptRun(args, env, tmp_path / "docker-build-check.log")
+    try:
+        run.wait_for(r"docker-compose up -d \(watching", BUILD_TIMEOUT_S)
+        started = time.monotonic()
+        text = run.text()
+        # the smoke run: hardware detection and the demo assets inside the image
+        assert '"h264_encoder": "libx264"' in text and '"gpu": null' in text, text[-3000:]
+        assert re.search(r"ok +/app/assets/demo/wave\.json: volumetric", text), text[-3000:]
+
+        cid = _container(sock, "vvcast")
+        _container(sock, "turn")
+        _wait_healthy(sock, cid, 90)
+        cert = tmp_path / "cert.pem"
+        cert.write_text(_docker(sock, "exec", cid, "cat", "/data/tls/cert.pem").stdout)
+        token = _docker(sock, "exec", cid, "cat", "/data/token").stdout.strip()
+        assert len(token) >= 24, "no generated token in the volume"
+        logs = _docker(sock, "logs", cid)
+        logs_text = logs.stdout + logs.stderr
+        assert f"token: generated {token}" in logs_text
+        assert "TLS: generated a self-signed certificate" in logs_text
+        env_in = _docker(sock, "exec", cid, "env").stdout
+        assert "VVCAST_FPS=" not in env_in, "an unset compose variable reached the container as an empty one"
+        assert "VVCAST_ICE_SERVERS=" not in env_in  # set by the entrypoint for `vvcast serve` only
+
+        # TLS verifies against the generated certificate (SAN 127.0.0.1); /metrics needs the token
+        context = ssl.create_default_context(cafile=str(cert))
+        base = f"https://127.0.0.1:{port}"
+        status, body = _get(f"{base}/healthz", context)
+        health = json.loads(body)
+        assert status == 200 and health["status"] == "ok"
+        assert health["hardware"]["h264_encoder"] == "libx264" and health["hardware"]["gpu"] == "none"
+        with pytest.raises(urllib.error.HTTPError, match="401"):
+            _get(f"{base}/metrics", context)
+        status, body = _get(f"{base}/metrics", context, token)
+        assert status == 200 and b'h264_encoder="libx264"' in body and b"vvcast_hardware_info" in body
+
+        # a recorded HoloLens trace, replayed from this machine against the container (TURN in the loop)
+        out = tmp_path / "replay.json"
+        replay = subprocess.run(
+            [str(VVCAST), "replay", str(traces[0]), "--url", base, "--token", token, "--duration", "8",
+             "--codec", "h264", "--json", str(out)],
+            capture_output=True, text=True,
+            timeout=max(30.0, COMPOSE_WAIT_S - 15 - (time.monotonic() - started)),
+            env={**os.environ, "SSL_CERT_FILE": str(cert)},
+        )
+        assert replay.returncode == 0, replay.stdout + replay.stderr
+        result = json.loads(out.read_text())
+        summary = result["summary"]
+        print(replay.stdout)
+        received = summary["frames_received_total"]
+        assert received >= 60, summary  # 8 s at 30 fps, less start-up, on a busy 2-core machine
+        assert summary["frames_measured"] >= 30, summary  # tag decoded and M2P measured
+        assert summary["frames_untagged"] <= received // 10, summary
+        assert len(result["frames"]) >= 30
+    finally:
+        rc = run.finish(COMPOSE_WAIT_S + 300)
+    assert rc == 0, run.text()[-4000:]
+    assert re.search(r"service container /\S+_vvcast_1: running", run.text())
+    assert re.search(r"service container /\S+_turn_1: running", run.text())
+    assert not sock.exists() or keep, "the script left its docker socket behind"

@@ -1,0 +1,179 @@
+"""The images' entrypoints (docker/entrypoint.sh, docker/turn/entrypoint.sh), run here without Docker.
+
+Real sh, openssl and python3; only `vvcast` and `turnserver` at the end of the chain are replaced by small
+scripts on PATH that print what they were given, since these tests are about what the entrypoints hand over.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import ssl
+import stat
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from server.config import parse_ice_servers
+
+REPO = Path(__file__).resolve().parents[2]
+ENTRYPOINT = REPO / "docker" / "entrypoint.sh"
+TURN_ENTRYPOINT = REPO / "docker" / "turn" / "entrypoint.sh"
+pytestmark = pytest.mark.skipif(shutil.which("openssl") is None, reason="openssl is not installed here")
+
+ECHO_ENV = """#!/bin/sh
+echo "ARGS=$*"
+env | grep -E '^(VVCAST_[A-Z_]+)=' | sort
+"""
+
+
+def _tool(bin_dir: Path, name: str, text: str) -> None:
+    path = bin_dir / name
+    path.write_text(text)
+    path.chmod(path.stat().st_mode | stat.S_IXUSR)
+
+
+@pytest.fixture
+def box(tmp_path: Path):
+    """A data dir, and a PATH whose `vvcast`/`turnserver` print their arguments and VVCAST_* environment."""
+    data = tmp_path / "data"
+    data.mkdir()
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    _tool(bin_dir, "vvcast", ECHO_ENV)
+    _tool(bin_dir, "turnserver", ECHO_ENV)
+    base = {k: v for k, v in os.environ.items() if not k.startswith("VVCAST_")}
+    base.update(PATH=f"{bin_dir}:{os.environ['PATH']}", VVCAST_DATA_DIR=str(data), VVCAST_PORT="18443",
+                VVCAST_HEALTHZ_URL_FILE=str(tmp_path / "healthz-url"))
+
+    def run(script: Path, *args: str, **env: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run(["sh", str(script), *args], env={**base, **env}, capture_output=True, text=True,
+                              timeout=60)
+
+    return data, run
+
+
+def _env(stdout: str) -> dict[str, str]:
+    return dict(line.split("=", 1) for line in stdout.splitlines() if "=" in line)
+
+
+def test_first_start_makes_a_certificate_and_a_token_and_logs_the_token_once(box) -> None:
+    data, run = box
+    first = run(ENTRYPOINT)
+    assert first.returncode == 0, first.stderr
+    env = _env(first.stdout)
+    assert env["ARGS"] == "serve"
+    token = env["VVCAST_TOKEN"]
+    assert len(token) >= 24 and (data / "token").read_text().strip() == token
+    assert f"token: generated {token}" in first.stderr
+    assert f"https://localhost:18443/?token={token}" in first.stderr
+    assert env["VVCAST_CERT"] == str(data / "tls" / "cert.pem") and env["VVCAST_KEY"] == str(data / "tls/key.pem")
+    assert oct((data / "tls" / "key.pem").stat().st_mode & 0o777) == "0o600"
+    # a certificate Python's TLS accepts as a trust anchor for 127.0.0.1 and localhost
+    context = ssl.create_default_context(cafile=env["VVCAST_CERT"])
+    context.load_cert_chain(env["VVCAST_CERT"], env["VVCAST_KEY"])
+    text = subprocess.run(["openssl", "x509", "-in", env["VVCAST_CERT"], "-noout", "-text"],
+                          capture_output=True, text=True, check=True).stdout
+    assert "DNS:localhost" in text and "IP Address:127.0.0.1" in text
+    assert (data.parent / "healthz-url").read_text().strip() == "https://127.0.0.1:18443/healthz"
+
+    cert_pem = (data / "tls" / "cert.pem").read_text()
+    second = run(ENTRYPOINT, "--fps", "60")
+    assert second.returncode == 0, second.stderr
+    assert _env(second.stdout)["VVCAST_TOKEN"] == token
+    assert _env(second.stdout)["ARGS"] == "serve --fps 60"
+    assert token not in second.stderr and "using the one generated on first start" in second.stderr
+    assert "using the certificate made earlier" in second.stderr
+    assert (data / "tls" / "cert.pem").read_text() == cert_pem
+
+
+def test_extra_certificate_names(box) -> None:
+    data, run = box
+    out = run(ENTRYPOINT, VVCAST_TLS_NAMES="vr.example.org,203.0.113.7,,2001:db8::1")
+    assert out.returncode == 0, out.stderr
+    text = subprocess.run(["openssl", "x509", "-in", str(data / "tls" / "cert.pem"), "-noout", "-text"],
+                          capture_output=True, text=True, check=True).stdout
+    assert "DNS:vr.example.org" in text and "IP Address:203.0.113.7" in text and "2001:DB8" in text.upper()
+
+
+def test_a_given_token_and_mounted_certificate_are_used_as_they_are(box, tmp_path: Path) -> None:
+    data, run = box
+    cert, key = tmp_path / "c.pem", tmp_path / "k.pem"
+    subprocess.run(["openssl", "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-days", "1", "-subj", "/CN=x",
+                    "-keyout", str(key), "-out", str(cert)], capture_output=True, check=True)
+    out = run(ENTRYPOINT, VVCAST_TOKEN="my-token", VVCAST_CERT=str(cert), VVCAST_KEY=str(key))
+    assert out.returncode == 0, out.stderr
+    env = _env(out.stdout)
+    assert (env["VVCAST_TOKEN"], env["VVCAST_CERT"], env["VVCAST_KEY"]) == ("my-token", str(cert), str(key))
+    assert not (data / "token").exists() and not (data / "tls").exists()
+    assert "my-token" not in out.stderr
+
+
+@pytest.mark.parametrize(
+    ("env", "message"),
+    [
+        ({"VVCAST_CERT": "/nonexistent/cert.pem", "VVCAST_KEY": "/nonexistent/key.pem"},
+         "VVCAST_CERT=/nonexistent/cert.pem: no such readable file"),
+        ({"VVCAST_CERT": "/etc/hostname"}, "set both VVCAST_CERT and VVCAST_KEY, or neither"),
+        ({"VVCAST_TLS": "maybe"}, "VVCAST_TLS=maybe: expected auto or off"),
+        ({"VVCAST_DATA_DIR": "/nonexistent/data"}, "data dir /nonexistent/data is missing or not writable"),
+    ],
+)
+def test_bad_configuration_is_refused_with_the_reason(box, env: dict[str, str], message: str) -> None:
+    _, run = box
+    out = run(ENTRYPOINT, **env)
+    assert out.returncode == 2 and message in out.stderr, out.stderr
+    assert "ARGS=" not in out.stdout
+
+
+def test_tls_off_serves_plain_http(box) -> None:
+    data, run = box
+    out = run(ENTRYPOINT, VVCAST_TLS="off", VVCAST_CERT="/x", VVCAST_KEY="/y")
+    assert out.returncode == 0, out.stderr
+    env = _env(out.stdout)
+    assert "VVCAST_CERT" not in env and "VVCAST_KEY" not in env and not (data / "tls").exists()
+    assert "http://localhost:18443/?token=" in out.stderr
+
+
+def test_other_commands_run_as_they_are(box) -> None:
+    data, run = box
+    out = run(ENTRYPOINT, "sh", "-c", "echo hello")
+    assert out.returncode == 0 and out.stdout.strip() == "hello"
+    assert not (data / "token").exists()
+
+
+def test_turn_credentials_are_shared_through_the_volume(box) -> None:
+    data, run = box
+    turn = run(TURN_ENTRYPOINT, VVCAST_TURN_PORT="13478", VVCAST_TURN_MIN_PORT="49160",
+               VVCAST_TURN_MAX_PORT="49200", VVCAST_TURN_REALM="vvcast")
+    assert turn.returncode == 0, turn.stderr
+    password = (data / "turn" / "credentials").read_text().strip()
+    args = _env(turn.stdout)["ARGS"]
+    assert f"--user=vvcast:{password}" in args and "--listening-port=13478" in args
+    assert "--min-port=49160 --max-port=49200" in args and "--lt-cred-mech" in args and "-c /dev/null" in args
+    assert "--external-ip" not in args
+
+    urls = "turn:vr.example.org:13478?transport=udp,turn:vr.example.org:13478?transport=tcp"
+    server = run(ENTRYPOINT, VVCAST_TURN_URLS=urls)
+    assert server.returncode == 0, server.stderr
+    ice = _env(server.stdout)["VVCAST_ICE_SERVERS"]
+    assert json.loads(ice) == [{"urls": urls.split(","), "username": "vvcast", "credential": password}]
+    (parsed,) = parse_ice_servers(ice)  # what `vvcast serve` will make of it
+    assert parsed.username == "vvcast" and parsed.credential == password and len(parsed.urls) == 2
+
+    given = run(ENTRYPOINT, VVCAST_TURN_URLS=urls, VVCAST_ICE_SERVERS="stun:stun.example.org:3478")
+    assert _env(given.stdout)["VVCAST_ICE_SERVERS"] == "stun:stun.example.org:3478"
+
+
+def test_turn_entrypoint_refuses_bad_settings(box) -> None:
+    _, run = box
+    base = {"VVCAST_TURN_PORT": "3478", "VVCAST_TURN_MIN_PORT": "49160", "VVCAST_TURN_MAX_PORT": "49200",
+            "VVCAST_TURN_REALM": "vvcast"}
+    out = run(TURN_ENTRYPOINT, **{**base, "VVCAST_TURN_PORT": "34x78"})
+    assert out.returncode == 2 and "VVCAST_TURN_PORT='34x78': expected a port number" in out.stderr
+    out = run(TURN_ENTRYPOINT, **{**base, "VVCAST_TURN_USER": "a:b"})
+    assert out.returncode == 2 and "must be non-empty and have no ':'" in out.stderr
+    out = run(TURN_ENTRYPOINT, **{**base, "VVCAST_TURN_PASSWORD": "pw", "VVCAST_TURN_EXTERNAL_IP": "203.0.113.7"})
+    assert out.returncode == 0 and "--user=vvcast:pw" in out.stdout and "--external-ip=203.0.113.7" in out.stdout
