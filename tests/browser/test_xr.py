@@ -69,6 +69,12 @@ def test_webxr_vr_and_ar_under_iwer(vv_server, browser_ctx, tmp_path):
     s = wait_stats(page, f"s.posesSent > {sent + 20}", 10, log, "poses from XR frames")
     assert s["pose"]["position"] == pytest.approx([0.1, 1.5, -0.2], abs=1e-6)
     assert s["pose"]["orientation"] == pytest.approx(_yaw_quat(5), abs=1e-6)
+    # one pose per XR frame
+    before = page.evaluate("() => [window.vvcast.xr.xrFrames, window.vvcast.stats.posesSent]")
+    page.wait_for_timeout(1000)
+    after = page.evaluate("() => [window.vvcast.xr.xrFrames, window.vvcast.stats.posesSent]")
+    frames_n, poses_n = after[0] - before[0], after[1] - before[1]
+    assert frames_n > 20 and abs(poses_n - frames_n) <= 2, (frames_n, poses_n)
 
     # both eyes drawn: the figure in each half of the XR layer, opaque black around it
     _set_head(page, [0, 1.6, 0], [0, 0, 0, 1])
@@ -129,3 +135,21 @@ def test_webxr_vr_and_ar_under_iwer(vv_server, browser_ctx, tmp_path):
         assert eye["litPixels"] / (eye["width"] * eye["height"]) > 0.01, eye  # the figure stays
     page.evaluate("() => window.vvcast.exitXR()")
     assert not [line for line in log.lines if line.startswith("pageerror")], str(log)
+
+
+def test_webxr_additive_display_draws_black_as_black(vv_server, browser_ctx):
+    """An additive display (HoloLens 2) shows black as see-through by itself: the page draws black, opaque."""
+    page = browser_ctx.new_page()
+    log = PageLog(page)
+    page.goto(vv_server.url + "/?xr_emulator=metaQuest3&xr_blend=additive")
+    wait_stats(page, "s.connected && window.vvcast.ready", 60, log, "desktop session before XR")
+    _set_head(page, [0, 1.6, 0], [0, 0, 0, 1])
+    page.click("#enter-ar")
+    s = wait_stats(page, "s.mode === 'immersive-ar' && s.connected && s.framesShown > 0", 60, log, "additive AR")
+    assert s["blendMode"] == "additive"
+    shown0 = s["framesShown"]
+    wait_stats(page, f"s.framesShown >= {shown0 + 15}", 60, log, "frames drawn in additive AR")
+    for eye in _read_back(page)["eyes"]:
+        assert eye["transparentFraction"] == 0.0, eye
+        assert eye["litPixels"] / (eye["width"] * eye["height"]) > 0.01, eye
+    page.evaluate("() => window.vvcast.exitXR()")
