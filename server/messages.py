@@ -61,6 +61,8 @@ class Hello:
     views: tuple[ViewSpec, ...] | None
     predictor: str | None
     codec: str | None
+    #: where the client's tracking origin is in the content's space (m, client convention): added to every pose
+    origin_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -297,7 +299,13 @@ def _hello(obj: dict[str, Any], limits: MessageLimits) -> Hello:
         codec = codec.lower()
         if codec not in CODECS:
             raise _bad("hello", "codec", f"{codec!r} is not one of {', '.join(CODECS)}")
-    return Hello(version, client, convention, width, height, views, predictor, codec)
+    origin = (0.0, 0.0, 0.0)
+    if obj.get("origin_m") is not None:
+        ox, oy, oz = _vector(obj, "hello", "origin_m", 3)
+        if max(abs(ox), abs(oy), abs(oz)) > 1000.0:
+            raise _bad("hello", "origin_m", "more than 1 km from the content")
+        origin = (ox, oy, oz)
+    return Hello(version, client, convention, width, height, views, predictor, codec, origin)
 
 
 def _view(raw: Any, i: int) -> ViewSpec:

@@ -91,6 +91,7 @@ class Session:
         self.rate = RateLimiter(self.config.max_messages_per_s, self.config.flood_close_per_s)
         self.hello: m.Hello | None = None
         self.convention = "unity"
+        self.origin_m = (0.0, 0.0, 0.0)  # the client's tracking origin in the content's space, Unity frame
         self.codec = self.config.codec
         self.width = self.config.width
         self.height = self.config.height
@@ -229,6 +230,8 @@ class Session:
                 "unknown_predictor", f"unknown predictor {name!r}; available: {', '.join(names)}", "predictor"
             )
         self.convention = msg.convention
+        ox, oy, oz = msg.origin_m
+        self.origin_m = (ox, oy, -oz) if msg.convention == "webxr" else (ox, oy, oz)
         self.codec = msg.codec or self.config.codec
         if msg.width is not None and msg.height is not None:
             self.width, self.height = msg.width, msg.height
@@ -353,6 +356,8 @@ class Session:
             position, orientation = mirror_z(msg.position_m, msg.orientation_xyzw)
         else:
             position, orientation = msg.position_m, msg.orientation_xyzw
+        o = self.origin_m
+        position = (position[0] + o[0], position[1] + o[1], position[2] + o[2])
         self.last_seq = msg.seq
         self.newest = (msg.seq, msg.t_ms, position, orientation)
         self.history.add(msg.t_ms, position, orientation)
@@ -469,10 +474,12 @@ class Session:
         self.frames[number] = record
         while len(self.frames) > FRAME_RECORDS:
             self.frames.popitem(last=False)
+        o = self.origin_m
+        client_p = (position[0] - o[0], position[1] - o[1], position[2] - o[2])
         if self.convention == "webxr":
-            out_p, out_q = mirror_z(position, orientation)  # type: ignore[arg-type]
+            out_p, out_q = mirror_z(client_p, orientation)  # type: ignore[arg-type]
         else:
-            out_p, out_q = position, orientation
+            out_p, out_q = client_p, orientation
         meta = {
             "type": "frame",
             "frame": number,

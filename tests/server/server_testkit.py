@@ -47,6 +47,7 @@ class Peer:
     frames: list[ReceivedFrame] = field(default_factory=list)
     closed_code: int | None = None
     answer_pongs: bool = True
+    last_rgb: Any = None  # the newest decoded picture, (H, W, 3) uint8
     _tasks: list[asyncio.Task[Any]] = field(default_factory=list)
     _events: dict[str, asyncio.Event] = field(default_factory=lambda: defaultdict(asyncio.Event))
 
@@ -142,6 +143,7 @@ class Peer:
             while True:
                 frame = await track.recv()
                 rgb = frame.to_ndarray(format="rgb24")
+                self.last_rgb = rgb
                 self.frames.append(ReceivedFrame(frametag.decode(rgb), client_ms(), rgb.shape))
 
     async def wait_frames(self, count: int, timeout_s: float = 30.0) -> list[ReceivedFrame]:

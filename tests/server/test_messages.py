@@ -74,6 +74,7 @@ def test_valid_pose_is_parsed_and_quaternion_renormalised():
         ('{"type": "hello", "version": 1, "views": []}', "bad_field", "one or two"),
         ('{"type": "hello", "version": 1, "views": [{"eye_offset_m": [0, 0, 0]}]}', "bad_field", "vfov_deg"),
         ('{"type": "hello", "version": 1, "codec": "av1"}', "bad_field", "codec"),
+        ('{"type": "hello", "version": 1, "origin_m": [0, 1.6]}', "bad_field", "hello.origin_m"),
     ],
 )
 def test_bad_input_gets_its_code_and_a_reason(data, code, words):

@@ -462,3 +462,44 @@ def test_h264_and_two_concurrent_sessions_with_their_own_frames():
             await b.close()
 
     run(main())
+
+
+def test_origin_moves_the_client_into_the_content_and_frames_report_client_coordinates():
+    """A HoloLens-style client (origin at its start pose) with origin_m [0, 1.6, 0] at (0, 0, 0) sees the same
+    picture as a floor-origin client at (0, 1.6, 0); each gets the predicted pose back in its own coordinates."""
+    import numpy as np
+
+    async def picture(origin, position):
+        async with running_server(ServerConfig(fps=15, lat_ms=0.0)) as (url, state):
+            peer = Peer(url)
+            await peer.connect()
+            extra = {"origin_m": origin} if origin is not None else {}
+            await peer.hello(**TAGGED, **extra)
+            await peer.start_video()
+            await peer.send({"type": "pose", "seq": 1, "t_ms": client_ms(), "position": position,
+                             "orientation": [0, 0, 0, 1]})
+            await peer.wait_frames(5)
+            deadline = time.monotonic() + 20
+            while time.monotonic() < deadline:  # a frame rendered from the pose has been decoded
+                meta = {m["frame"]: m for m in peer.messages["frame"]}
+                done = [f for f in peer.frames if f.number in meta and meta[f.number]["pose_seq"] == 1]
+                if len(done) >= 3:
+                    break
+                await asyncio.sleep(0.05)
+            rgb = peer.last_rgb.astype(float)
+            reported = [m for m in peer.messages["frame"] if m["pose_seq"] == 1][-1]["position"]
+            await peer.close()
+            return rgb, reported
+
+    async def main():
+        hololens, reported = await picture([0, 1.6, 0], [0, 0, 0])
+        assert reported == pytest.approx([0, 0, 0], abs=1e-9)
+        floor, reported = await picture(None, [0, 1.6, 0])
+        assert reported == pytest.approx([0, 1.6, 0], abs=1e-9)
+        low, _ = await picture(None, [0, 0, 0])
+        body = slice(16, None)  # below the frame tag
+        assert (floor[body] > 40).mean() > 0.02, "the figure is in view"
+        assert np.abs(hololens[body] - floor[body]).mean() < 3.0
+        assert np.abs(low[body] - floor[body]).mean() > 3 * np.abs(hololens[body] - floor[body]).mean() + 1.0
+
+    run(main())
