@@ -328,7 +328,8 @@ def format_summary(summary: dict[str, Any]) -> str:
         f"  predictor {summary.get('predictor', '?')}, codec {summary.get('codec', '?')}, "
         f"{summary.get('width', '?')}x{summary.get('height', '?')}, look-ahead "
         f"{'measured M2P' if summary.get('lat_ms') is None else str(summary['lat_ms']) + ' ms fixed'}",
-        f"  poses sent {summary.get('poses_sent', 0)} over {_fmt(summary.get('duration_s'), '.1f')} s "
+        f"  poses sent {summary.get('poses_sent', 0)} over {_fmt(summary.get('duration_s'), '.1f')} s, late "
+        f"p95 {_fmt((summary.get('pose_send_late_ms') or {}).get('p95'), '.1f')} ms "
         f"(measured window {summary['window_s']:.1f} s, after {_fmt(summary.get('warmup_s'), '.1f')} s "
         "warm-up)",
         f"  frames shown {summary['frames']} ({_fmt(summary['fps'], '.1f')} fps), measured "
@@ -484,6 +485,7 @@ class ReplaySession:
         self._stop = asyncio.Event()
         self._aborted: str | None = None
         self._poses_sent = 0
+        self._pose_late_ms: list[float] = []
         self._clock: TraceClock | None = None
         self._decoder = ThreadPoolExecutor(max_workers=1, thread_name_prefix="replay-tag")
         self._tasks: list[asyncio.Task[Any]] = []
@@ -562,6 +564,7 @@ class ReplaySession:
                     await asyncio.wait_for(self._stop.wait(), delay_s)
                 if self._stop.is_set():
                     return
+            self._pose_late_ms.append(self._now() - t_ms)  # this client's own scheduling delay
             await self._send(
                 {
                     "type": "pose",
@@ -738,6 +741,11 @@ class ReplaySession:
             "duration_s": (end_ms - start_ms) / 1000.0,
             "warmup_s": cfg.warmup_s,
             "poses_sent": self._poses_sent,
+            "pose_send_late_ms": {  # how late this client sent poses after their measured time
+                "p50": _percentile(self._pose_late_ms, 50),
+                "p95": _percentile(self._pose_late_ms, 95),
+                "max": max(self._pose_late_ms) if self._pose_late_ms else None,
+            },
             "jitter_buffer": "marker" if self._marker_jb else "aiortc",
             "server_errors": dict(self._server_errors),
             "aborted": self._aborted,
