@@ -29,8 +29,9 @@ class Renderer:
     """Renders one asset. Not thread-safe: create, use and close it on ONE thread (it owns the GL context).
 
     Args:
-        asset: a path ``server.asset.load`` accepts, or None for the demo (``assets.default_asset_path()``,
-            built on first use if missing).
+        asset: a path ``server.asset.load`` accepts, an already loaded asset (a TexturedMesh or
+            VolumetricVideo: immutable, so many renderers may share one and skip re-validating it), or None for
+            the demo (``assets.default_asset_path()``, built on first use if missing).
         backend: "auto" (EGL first, then OSMesa), "egl" or "osmesa".
         tag: stamp the in-band frame tag (docs/frametag.md) when ``render`` gets a frame_number.
         anchor_m: where the asset's local origin goes in the Unity world (m); default assets.DEMO_ANCHOR_M.
@@ -41,7 +42,7 @@ class Renderer:
 
     def __init__(
         self,
-        asset: str | Path | None = None,
+        asset: str | Path | Asset | None = None,
         backend: str = "auto",
         tag: bool = True,
         anchor_m: np.ndarray | None = None,
@@ -50,7 +51,10 @@ class Renderer:
         import assets
 
         self.backend_name = select_backend(backend)
-        self.asset: Asset = load(assets.default_asset_path() if asset is None else asset)
+        if isinstance(asset, TexturedMesh | VolumetricVideo):
+            self.asset: Asset = asset
+        else:
+            self.asset = load(assets.default_asset_path() if asset is None else asset)
         self.tag = tag
         self.cull_back_faces = cull_back_faces
         self._model = model_matrix_gl(assets.DEMO_ANCHOR_M if anchor_m is None else anchor_m)

@@ -245,3 +245,10 @@ def test_renderers_on_separate_threads_render_concurrently(static: Renderer) -> 
     assert not errors, errors
     assert results == {k: [True] * 10 for k in range(3)}
     assert np.array_equal(static.render(HEAD, View.mono(640, 480), frame_number=3), expected)
+
+
+def test_a_loaded_asset_can_be_shared(video: Renderer) -> None:
+    with Renderer(video.asset, backend=BACKEND) as other:
+        assert other.asset is video.asset
+        a = other.render(HEAD, View.mono(640, 480), t_s=0.5)
+    assert np.array_equal(a, video.render(HEAD, View.mono(640, 480), t_s=0.5))
