@@ -15,9 +15,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     b.add_argument("--out", type=Path, default=DEMO_DIR, help=f"output directory (default: {DEMO_DIR})")
     c = sub.add_parser("check", help="load and validate assets (default: the demo files)")
     c.add_argument("paths", nargs="*", type=Path, help="asset files or volumetric manifests/directories")
-    c.add_argument(
-        "--dir", type=Path, default=DEMO_DIR, help="demo directory to check when no paths are given"
-    )
+    c.add_argument("--dir", type=Path, default=DEMO_DIR, help="demo directory to check when no paths are given")
 
 
 def _check(paths: list[Path]) -> int:

@@ -54,9 +54,7 @@ def probe_egl(libs: Libraries = Libraries()) -> str | None:
     display_ptr = get_proc(b"eglGetPlatformDisplayEXT")
     lib.eglInitialize.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
     if query_ptr and display_ptr:
-        query = ctypes.CFUNCTYPE(ctypes.c_uint, ctypes.c_int, ctypes.c_void_p, ctypes.POINTER(ctypes.c_int))(
-            query_ptr
-        )
+        query = ctypes.CFUNCTYPE(ctypes.c_uint, ctypes.c_int, ctypes.c_void_p, ctypes.POINTER(ctypes.c_int))(query_ptr)
         n = ctypes.c_int(0)
         if not query(0, None, ctypes.byref(n)) or n.value < 1:
             return f"EGL: {libs.egl[0]} loads but reports no EGL device ({_APT_HINT['egl']})"
@@ -65,9 +63,7 @@ def probe_egl(libs: Libraries = Libraries()) -> str | None:
         device_id = int(os.environ.get("EGL_DEVICE_ID", "0"))
         if device_id >= n.value:
             return f"EGL: EGL_DEVICE_ID={device_id} but only {n.value} EGL devices exist"
-        get_display = ctypes.CFUNCTYPE(ctypes.c_void_p, ctypes.c_uint, ctypes.c_void_p, ctypes.c_void_p)(
-            display_ptr
-        )
+        get_display = ctypes.CFUNCTYPE(ctypes.c_void_p, ctypes.c_uint, ctypes.c_void_p, ctypes.c_void_p)(display_ptr)
         # probing one device (EGL_DEVICE_ID, default 0) tells whether EGL works at all here
         display = get_display(_EGL_PLATFORM_DEVICE_EXT, devices[device_id], None)
     else:
@@ -90,9 +86,7 @@ def probe_osmesa(libs: Libraries = Libraries()) -> str | None:
     if lib is None:
         return f"OSMesa: none of {', '.join(libs.osmesa)} could be loaded ({_APT_HINT['osmesa']})"
     if not hasattr(lib, "OSMesaCreateContextAttribs"):
-        return (
-            "OSMesa: the library lacks OSMesaCreateContextAttribs (Mesa too old for a core-profile context)"
-        )
+        return "OSMesa: the library lacks OSMesaCreateContextAttribs (Mesa too old for a core-profile context)"
     return None
 
 
@@ -162,8 +156,7 @@ def create_context(backend: str, width: int, height: int):  # -> pyrender.platfo
         platform.make_current()
     except Exception as exc:  # context creation failures come as AssertionError, GLError, ImportError, ...
         raise RendererUnavailable(
-            f"{backend}: creating an OpenGL context failed ({type(exc).__name__}: {exc}); "
-            f"{_APT_HINT[backend]}"
+            f"{backend}: creating an OpenGL context failed ({type(exc).__name__}: {exc}); {_APT_HINT[backend]}"
         ) from None
     return platform
 

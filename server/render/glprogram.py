@@ -49,9 +49,7 @@ class UnlitProgram:
         GL.glAttachShader(self.id, fs)
         GL.glLinkProgram(self.id)
         if not GL.glGetProgramiv(self.id, GL.GL_LINK_STATUS):
-            raise RuntimeError(
-                f"program link failed: {GL.glGetProgramInfoLog(self.id).decode(errors='replace')}"
-            )
+            raise RuntimeError(f"program link failed: {GL.glGetProgramInfoLog(self.id).decode(errors='replace')}")
         GL.glDeleteShader(vs)
         GL.glDeleteShader(fs)
         self.mvp = GL.glGetUniformLocation(self.id, "mvp")

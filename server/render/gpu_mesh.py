@@ -49,9 +49,7 @@ class GpuMesh:
 
     def set_mesh(self, mesh: MeshFrame) -> None:
         GL.glBindVertexArray(self.vao)
-        self._buffer(
-            GL.GL_ARRAY_BUFFER, "pos", self.vbo_pos, np.ascontiguousarray(mesh.positions_m, np.float32)
-        )
+        self._buffer(GL.GL_ARRAY_BUFFER, "pos", self.vbo_pos, np.ascontiguousarray(mesh.positions_m, np.float32))
         self._buffer(GL.GL_ARRAY_BUFFER, "uv", self.vbo_uv, np.ascontiguousarray(mesh.uv, np.float32))
         self._buffer(GL.GL_ELEMENT_ARRAY_BUFFER, "idx", self.ebo, np.ascontiguousarray(mesh.faces, np.uint32))
         GL.glBindVertexArray(0)

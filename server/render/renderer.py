@@ -107,9 +107,7 @@ class Renderer:
             fb = self._framebuffer = Framebuffer(width, height)
         return fb
 
-    def render(
-        self, pose: Pose, view: View, t_s: float | None = None, frame_number: int | None = None
-    ) -> np.ndarray:
+    def render(self, pose: Pose, view: View, t_s: float | None = None, frame_number: int | None = None) -> np.ndarray:
         """The frame for ``pose`` (Unity frame, quaternion x, y, z, w): (view.height, view.width, 3) uint8.
 
         ``t_s``: volumetric playback time in seconds (loops at the video's own frame rate; None -> frame 0).

@@ -68,11 +68,7 @@ class View:
     eyes: tuple[EyeView, ...]
 
     def __post_init__(self) -> None:
-        if (
-            not (isinstance(self.width, int) and isinstance(self.height, int))
-            or self.width < 2
-            or self.height < 2
-        ):
+        if not (isinstance(self.width, int) and isinstance(self.height, int)) or self.width < 2 or self.height < 2:
             raise ValueError(f"View size must be integers >= 2, got {self.width}x{self.height}")
         if len(self.eyes) not in (1, 2):
             raise ValueError(f"a View has 1 or 2 eyes, got {len(self.eyes)}")

@@ -33,9 +33,7 @@ GREEN = np.array([0, 255, 0])
 def marker_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
     d = tmp_path_factory.mktemp("marker")
     box = trimesh.creation.box(extents=(0.04, 0.04, 0.04))
-    mesh = MeshFrame(
-        np.asarray(box.vertices, np.float32), np.full((len(box.vertices), 2), 0.5, np.float32), box.faces
-    )
+    mesh = MeshFrame(np.asarray(box.vertices, np.float32), np.full((len(box.vertices), 2), 0.5, np.float32), box.faces)
     (d / "marker.drc").write_bytes(encode_mesh(mesh))
     Image.fromarray(np.full((4, 4, 3), GREEN, np.uint8)).save(d / "marker.png")
     return d / "marker.drc"
