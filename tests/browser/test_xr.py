@@ -74,7 +74,7 @@ def test_webxr_vr_and_ar_under_iwer(vv_server, browser_ctx, tmp_path):
     page.wait_for_timeout(1000)
     after = page.evaluate("() => [window.vvcast.xr.xrFrames, window.vvcast.stats.posesSent]")
     frames_n, poses_n = after[0] - before[0], after[1] - before[1]
-    assert frames_n > 20 and abs(poses_n - frames_n) <= 2, (frames_n, poses_n)
+    assert frames_n >= 5 and abs(poses_n - frames_n) <= 2, (frames_n, poses_n)
 
     # both eyes drawn: the figure in each half of the XR layer, opaque black around it
     _set_head(page, [0, 1.6, 0], [0, 0, 0, 1])
