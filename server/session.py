@@ -129,6 +129,7 @@ class Session:
         self._sent_times: deque[float] = deque(maxlen=400)
         self._bytes_sent: tuple[float, int] | None = None
         self.bitrate_kbps: float | None = None
+        self._first_tick_s: float | None = None
         self.frames_dropped = 0
         self.outgoing_dropped = 0
         self.closed = False
@@ -458,7 +459,10 @@ class Session:
                             "session %s: predictor %s failed; rendering unpredicted poses", self.id, self.predictor_name
                         )
         pose = Pose(0.0 if target_t_ms is None else target_t_ms / 1000.0, np.array(position), np.array(orientation))
-        job = RenderJob(pose, self.view, t_s=tick_s - self.started_ms / 1000.0, frame_number=number)
+        if self._first_tick_s is None:
+            self._first_tick_s = tick_s
+        # volumetric playback time: from the stream's first frame, so every session starts the content at 0
+        job = RenderJob(pose, self.view, t_s=tick_s - self._first_tick_s, frame_number=number)
         try:
             result = await self.worker.render(job)
         except Exception as exc:

@@ -48,6 +48,8 @@ class Peer:
     closed_code: int | None = None
     answer_pongs: bool = True
     last_rgb: Any = None  # the newest decoded picture, (H, W, 3) uint8
+    keep_pictures: bool = False  # keep every decoded picture by its tag number in `pictures`
+    pictures: dict[int, Any] = field(default_factory=dict)
     _tasks: list[asyncio.Task[Any]] = field(default_factory=list)
     _events: dict[str, asyncio.Event] = field(default_factory=lambda: defaultdict(asyncio.Event))
 
@@ -144,7 +146,10 @@ class Peer:
                 frame = await track.recv()
                 rgb = frame.to_ndarray(format="rgb24")
                 self.last_rgb = rgb
-                self.frames.append(ReceivedFrame(frametag.decode(rgb), client_ms(), rgb.shape))
+                number = frametag.decode(rgb)
+                if self.keep_pictures and number is not None:
+                    self.pictures[number] = rgb
+                self.frames.append(ReceivedFrame(number, client_ms(), rgb.shape))
 
     async def wait_frames(self, count: int, timeout_s: float = 30.0) -> list[ReceivedFrame]:
         deadline = time.monotonic() + timeout_s

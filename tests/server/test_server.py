@@ -470,26 +470,23 @@ def test_origin_moves_the_client_into_the_content_and_frames_report_client_coord
     import numpy as np
 
     async def picture(origin, position):
-        async with running_server(ServerConfig(fps=15, lat_ms=0.0)) as (url, state):
-            peer = Peer(url)
+        from assets import static_asset_path
+
+        # the static figure: the animated one would make the pictures depend on playback timing
+        config = ServerConfig(fps=10, lat_ms=0.0, asset=static_asset_path("drc"))
+        async with running_server(config) as (url, state):
+            peer = Peer(url, keep_pictures=True)
             await peer.connect()
             extra = {"origin_m": origin} if origin is not None else {}
             await peer.hello(**TAGGED, **extra)
             await peer.start_video()
             await peer.send({"type": "pose", "seq": 1, "t_ms": client_ms(), "position": position,
                              "orientation": [0, 0, 0, 1]})
-            await peer.wait_frames(5)
-            deadline = time.monotonic() + 20
-            while time.monotonic() < deadline:  # a frame rendered from the pose has been decoded
-                meta = {m["frame"]: m for m in peer.messages["frame"]}
-                done = [f for f in peer.frames if f.number in meta and meta[f.number]["pose_seq"] == 1]
-                if len(done) >= 3:
-                    break
-                await asyncio.sleep(0.05)
-            rgb = peer.last_rgb.astype(float)
-            reported = [m for m in peer.messages["frame"] if m["pose_seq"] == 1][-1]["position"]
+            await peer.wait_frames(22)  # frame 20 is rendered from the pose
+            meta = {m["frame"]: m for m in peer.messages["frame"]}
+            assert meta[20]["pose_seq"] == 1 and 20 in peer.pictures
             await peer.close()
-            return rgb, reported
+            return peer.pictures[20].astype(float), meta[20]["position"]
 
     async def main():
         hololens, reported = await picture([0, 1.6, 0], [0, 0, 0])
@@ -499,7 +496,7 @@ def test_origin_moves_the_client_into_the_content_and_frames_report_client_coord
         low, _ = await picture(None, [0, 0, 0])
         body = slice(16, None)  # below the frame tag
         assert (floor[body] > 40).mean() > 0.02, "the figure is in view"
-        assert np.abs(hololens[body] - floor[body]).mean() < 3.0
+        assert np.abs(hololens[body] - floor[body]).mean() < 0.5
         assert np.abs(low[body] - floor[body]).mean() > 3 * np.abs(hololens[body] - floor[body]).mean() + 1.0
 
     run(main())
