@@ -50,14 +50,14 @@ PARTS: dict[str, Part] = {
         Part("pelvis", 0.16, (0.165, 0.105), "capsule", 12, 60, (256, 208, 512, 256)),
         Part("upper_arm_l", 0.29, (0.05, 0.05), "capsule", 18, 30, (320, 16, 384, 112)),
         Part("upper_arm_r", 0.29, (0.05, 0.05), "capsule", 18, 30, (384, 16, 448, 112)),
-        Part("forearm_l", 0.26, (0.042, 0.042), "capsule", 16, 28, (320, 112, 384, 208)),
-        Part("forearm_r", 0.26, (0.042, 0.042), "capsule", 16, 28, (384, 112, 448, 208)),
-        Part("hand_l", 0.17, (0.045, 0.025), "capsule", 12, 24, (448, 16, 480, 112)),
-        Part("hand_r", 0.17, (0.045, 0.025), "capsule", 12, 24, (480, 16, 512, 112)),
+        Part("forearm_l", 0.30, (0.042, 0.042), "capsule", 16, 28, (320, 112, 384, 208)),
+        Part("forearm_r", 0.30, (0.042, 0.042), "capsule", 16, 28, (384, 112, 448, 208)),
+        Part("hand_l", 0.20, (0.045, 0.025), "capsule", 12, 24, (448, 16, 480, 112)),
+        Part("hand_r", 0.20, (0.045, 0.025), "capsule", 12, 24, (480, 16, 512, 112)),
         Part("thigh_l", 0.43, (0.08, 0.08), "capsule", 24, 36, (256, 256, 320, 400)),
         Part("thigh_r", 0.43, (0.08, 0.08), "capsule", 24, 36, (320, 256, 384, 400)),
-        Part("shin_l", 0.42, (0.058, 0.058), "capsule", 24, 32, (384, 256, 448, 400)),
-        Part("shin_r", 0.42, (0.058, 0.058), "capsule", 24, 32, (448, 256, 512, 400)),
+        Part("shin_l", 0.47, (0.058, 0.058), "capsule", 24, 32, (384, 256, 448, 400)),
+        Part("shin_r", 0.47, (0.058, 0.058), "capsule", 24, 32, (448, 256, 512, 400)),
         Part("foot_l", 0.25, (0.05, 0.045), "capsule", 12, 28, (0, 400, 128, 512)),
         Part("foot_r", 0.25, (0.05, 0.045), "capsule", 12, 28, (128, 400, 256, 512)),
     )
@@ -113,6 +113,10 @@ def _rot(axis: str, deg: float) -> np.ndarray:
     return Rotation.from_euler(axis, deg, degrees=True).as_matrix()
 
 
+# how far a part reaches back into its parent, m (its PARTS length includes this)
+_OVERLAP_M = {"shin": 0.05, "forearm": 0.04, "hand": 0.03}
+
+
 def _pose(phase: float) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """World (rotation, joint position) for every part at cycle phase in [0, 1) (a wave with the right arm).
 
@@ -125,7 +129,8 @@ def _pose(phase: float) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     out: dict[str, tuple[np.ndarray, np.ndarray]] = {}
 
     def put(name: str, rot: np.ndarray, joint: np.ndarray) -> None:
-        out[name] = (rot, joint)
+        # lower limbs start a little inside their parent (their parts are longer by as much), closing the joint
+        out[name] = (rot, joint + rot @ np.array([0.0, _OVERLAP_M.get(name.rsplit("_", 1)[0], 0.0), 0.0]))
 
     # legs stay planted: only the pelvis and above sway (about the hip centre)
     for side, sx in (("l", 1.0), ("r", -1.0)):
