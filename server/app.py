@@ -41,15 +41,29 @@ STATE = web.AppKey("vvcast_state", AppState)
 
 
 def _predictor_registry() -> tuple[Callable[[str], Any], Callable[[], list[str]]]:
+    """The registry's predictors that can run live, i.e. be built with no options (found once, on first use;
+    e.g. ``autoreg`` needs a training trace and is left out, with the reason logged)."""
+    usable: list[str] = []
+
     def make(name: str) -> Any:
         from predictor.registry import make_predictor
 
         return make_predictor(name)
 
     def names() -> list[str]:
-        from predictor.registry import available_predictors
+        if not usable:
+            from predictor.registry import available_predictors
 
-        return list(available_predictors())
+            for name in available_predictors():
+                try:
+                    make(name)
+                except Exception as exc:  # any failure means "not usable live"
+                    LOG.warning("predictor %s cannot run live: %s", name, exc)
+                else:
+                    usable.append(name)
+            if not usable:
+                raise RuntimeError("no predictor of predictor.registry can be built without options")
+        return list(usable)
 
     return make, names
 

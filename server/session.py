@@ -193,6 +193,9 @@ class Session:
             self.send_error(err)
             if err.code in ("version", "unauthorized") or (self.hello is None and isinstance(err, _HelloFailed)):
                 self.request_close(WSCloseCode.POLICY_VIOLATION, err.code)
+        except Exception as exc:  # a bug must cost one message, not the session or the server
+            LOG.exception("session %s: failed to handle a message", self.id)
+            self.send_error(m.ProtocolError("unavailable", f"internal error handling this message: {exc}"))
 
     async def _dispatch(self, msg: m.Message) -> None:
         kind = type(msg)
@@ -228,7 +231,9 @@ class Session:
             raise _HelloFailed("unavailable", f"no predictors: {exc}", "predictor") from None
         if name not in names:
             raise _HelloFailed(
-                "unknown_predictor", f"unknown predictor {name!r}; available: {', '.join(names)}", "predictor"
+                "unknown_predictor",
+                f"predictor {name!r} is unknown or cannot run live; available: {', '.join(names)}",
+                "predictor",
             )
         self.convention = msg.convention
         ox, oy, oz = msg.origin_m
@@ -240,7 +245,10 @@ class Session:
             self.view = self._build_view(msg)
         except ValueError as exc:
             raise _HelloFailed("bad_field", f"hello.views: {exc}", "views") from None
-        self.predictor = self.ctx.make_predictor(name)
+        try:
+            self.predictor = self.ctx.make_predictor(name)
+        except Exception as exc:
+            raise _HelloFailed("unavailable", f"predictor {name!r} cannot start: {exc}", "predictor") from None
         self.predictor_name = name
         worker = RenderWorker(self.ctx.renderer_factory, name=f"vvcast-render-{self.id}")
         self.worker = worker
@@ -423,9 +431,15 @@ class Session:
         names = self.ctx.predictor_names()
         if msg.name not in names:
             raise m.ProtocolError(
-                "unknown_predictor", f"unknown predictor {msg.name!r}; available: {', '.join(names)}", "name"
+                "unknown_predictor",
+                f"predictor {msg.name!r} is unknown or cannot run live; available: {', '.join(names)}",
+                "name",
             )
-        self.predictor = self.ctx.make_predictor(msg.name)
+        try:
+            predictor = self.ctx.make_predictor(msg.name)
+        except Exception as exc:
+            raise m.ProtocolError("unavailable", f"predictor {msg.name!r} cannot start: {exc}", "name") from None
+        self.predictor = predictor
         self.predictor_name = msg.name
         self.predictor_updates = 0
         LOG.info("session %s: predictor -> %s", self.id, msg.name)

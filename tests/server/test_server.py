@@ -55,6 +55,7 @@ def test_frames_arrive_with_tags_in_order_and_metadata():
             welcome = await peer.hello(**TAGGED)
             assert welcome["version"] == 1 and welcome["fps"] == 30 and welcome["codec"] == "vp8"
             assert welcome["predictor"] == "kalman" and "baseline" in welcome["predictors"]
+            assert "autoreg" not in welcome["predictors"]  # needs a training trace: cannot run live
             assert welcome["width"] == 320 and welcome["ice_servers"] == []
             await peer.start_video()
             stop = asyncio.Event()
@@ -172,6 +173,7 @@ BAD_INPUTS = [
     ({"type": "shown", "frame": 99999, "t_ms": 1.0}, "bad_field"),
     ({"type": "pong", "id": 4242, "client_ms": 1.0}, "bad_field"),
     ({"type": "set_predictor", "name": "oracle"}, "unknown_predictor"),
+    ({"type": "set_predictor", "name": "autoreg"}, "unknown_predictor"),
     ({"type": "hello", "version": 1}, "bad_state"),
     ('{"type": "pose", "pad": "' + "x" * 70000 + '"}', "too_large"),
 ]
