@@ -10,6 +10,9 @@ import { identityMatrix, projectedCorners, reprojectionMatrix } from "./reprojec
 /** Eye height (m) assumed where the device has no floor-level space (the demo figure is centred at 1.6 m). */
 const EYE_HEIGHT_M = 1.6;
 
+/** After this long (ms) without a requestVideoFrameCallback, the XR loop reads the tag on every XR frame. */
+const RVFC_SILENT_MS = 250;
+
 /** Which immersive modes this browser offers: a subset of ["immersive-vr", "immersive-ar"]. */
 export async function supportedModes() {
   if (!navigator.xr) return [];
@@ -70,6 +73,8 @@ export class XRMode {
     this.lastCorners = null;
     this.lastReproject = null;
     this._readbacks = [];
+    this._lastCallbacks = -1;
+    this._lastCallbackMs = -Infinity;
     this._tagCanvas = document.createElement("canvas");
     this._tagCtx = this._tagCanvas.getContext("2d", { willReadFrequently: true });
   }
@@ -140,9 +145,19 @@ export class XRMode {
     }
     app.sendPose(timeMs, position, orientation);
 
-    // Which video frame is current: decode its tag; upload it when it changed.
+    // Which video frame is current: decode its tag; upload it when it changed. While requestVideoFrameCallback
+    // reports new frames, read only after one (the XR loop runs at 60-90 Hz, the video at 30); where it goes
+    // silent in immersive mode (some browsers pause it), read on every XR frame.
     const video = app.video;
-    if (!app.freezeVideo && video.readyState >= 2) {
+    const callbacks = app.watcher.callbacks;
+    let newVideoFrame = callbacks !== this._lastCallbacks;
+    if (newVideoFrame) {
+      this._lastCallbacks = callbacks;
+      this._lastCallbackMs = timeMs;
+    } else if (!(timeMs - this._lastCallbackMs < RVFC_SILENT_MS)) {
+      newVideoFrame = true;
+    }
+    if (newVideoFrame && !app.freezeVideo && video.readyState >= 2) {
       const n = this._readTag(video);
       if (n !== null && (this.currentFrame === null || n > this.currentFrame)) {
         this.renderer.upload(video);
