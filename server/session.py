@@ -125,6 +125,7 @@ class Session:
         self._ping_id = 0
         self._render_ms: deque[float] = deque(maxlen=90)
         self._registration: deque[tuple[float, float]] = deque(maxlen=90)
+        self._pose_age_ms: deque[float] = deque(maxlen=90)
         self._encode_ms: deque[float] = deque(maxlen=90)
         self._sent_times: deque[float] = deque(maxlen=400)
         self._bytes_sent: tuple[float, int] | None = None
@@ -461,6 +462,9 @@ class Session:
         else:
             seq, pose_t_ms, position, orientation = self.newest
             target_t_ms = pose_t_ms + lookahead_ms
+            now_client_ms = self.clock.to_client_ms(server_ms())
+            if now_client_ms is not None:
+                self._pose_age_ms.append(now_client_ms - pose_t_ms)
             if self.predictor is not None and self.predictor_updates > 0:
                 try:
                     predicted = self.predictor.predict(target_t_ms / 1000.0)
@@ -576,6 +580,7 @@ class Session:
             "predictor": self.predictor_name,
             "clock_offset_ms": None if offset is None else round(offset, 3),
             "rtt_ms": None if self.clock.rtt_ms is None else round(self.clock.rtt_ms, 3),
+            "pose_age_ms": {"p50": _median(self._pose_age_ms)},
             "render_ms": {"p50": _median(self._render_ms)},
             "encode_ms": {"p50": _median(self._encode_ms)},
             "bitrate_kbps": None if self.bitrate_kbps is None else round(self.bitrate_kbps, 1),

@@ -77,6 +77,7 @@ def test_frames_arrive_with_tags_in_order_and_metadata():
             stats = (await peer.wait_for("stats"))[-1]
             assert stats["frames_sent"] > 0 and stats["predictor"] == "kalman"
             assert stats["clock_offset_ms"] == pytest.approx(50_000.0, abs=5.0)
+            assert 0 <= stats["pose_age_ms"]["p50"] < 200  # poses every 16.7 ms, frames every 33 ms
             await peer.close()
 
     run(main())
