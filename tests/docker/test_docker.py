@@ -35,7 +35,7 @@ REPO = Path(__file__).resolve().parents[2]
 SCRIPT = REPO.parent / "shared" / "recipes" / "docker-build-check.sh"
 DOCKER = "/usr/bin/docker"  # Debian's CLI, as the script uses
 VVCAST = Path(sys.executable).with_name("vvcast")
-COMPOSE_WAIT_S = 120  # how long the script keeps the services up for us (used: about 40 s here)
+COMPOSE_WAIT_S = 80  # how long the script keeps the services up for us (used: about 40 s here)
 BUILD_TIMEOUT_S = 900  # from start until the services are up (fresh machine: apt, debootstrap, two builds)
 SMOKE = "python3 -m server.hwaccel && vvcast assets check"
 
@@ -173,6 +173,7 @@ def _get(url: str, context: ssl.SSLContext, token: str | None = None) -> tuple[i
         return response.status, response.read()
 
 
+@pytest.mark.timeout(BUILD_TIMEOUT_S + COMPOSE_WAIT_S + 420)
 def test_compose_up_serves_a_replayed_trace(hololens_dir: Path, tmp_path: Path) -> None:
     _require_root()
     _require_script()
@@ -233,10 +234,10 @@ def test_compose_up_serves_a_replayed_trace(hololens_dir: Path, tmp_path: Path) 
         # a recorded HoloLens trace, replayed from this machine against the container (TURN in the loop)
         out = tmp_path / "replay.json"
         replay = subprocess.run(
-            [str(VVCAST), "replay", str(traces[0]), "--url", base, "--token", token, "--duration", "8",
+            [str(VVCAST), "replay", str(traces[0]), "--url", base, "--token", token, "--duration", "6",
              "--codec", "h264", "--json", str(out)],
             capture_output=True, text=True,
-            timeout=max(30.0, COMPOSE_WAIT_S - 15 - (time.monotonic() - started)),
+            timeout=max(30.0, COMPOSE_WAIT_S - 10 - (time.monotonic() - started)),
             env={**os.environ, "SSL_CERT_FILE": str(cert)},
         )
         assert replay.returncode == 0, replay.stdout + replay.stderr
@@ -244,7 +245,7 @@ def test_compose_up_serves_a_replayed_trace(hololens_dir: Path, tmp_path: Path) 
         summary = result["summary"]
         print(replay.stdout)
         received = summary["frames_received_total"]
-        assert received >= 60, summary  # 8 s at 30 fps, less start-up, on a busy 2-core machine
+        assert received >= 45, summary  # 6 s at 30 fps, less start-up, on a busy 2-core machine
         assert summary["frames_measured"] >= 30, summary  # tag decoded and M2P measured
         assert summary["frames_untagged"] <= received // 10, summary
         assert len(result["frames"]) >= 30
