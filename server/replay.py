@@ -694,6 +694,10 @@ class ReplaySession:
                         await reader
                 for task in self._tasks:
                     task.cancel()
+                for fut in (self._welcome, self._answer):  # mark failures seen: no "never retrieved" noise
+                    if fut.done() and not fut.cancelled():
+                        fut.exception()
+                    fut.cancel()
                 self._decoder.shutdown(wait=True)
         return result
 

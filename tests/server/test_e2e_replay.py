@@ -83,9 +83,7 @@ def test_recorded_trace_round_trip_frames_in_order_with_m2p(
     )
     s = result.summary
     assert s["aborted"] is None and s["server_errors"] == {}
-    assert (
-        s["predictor"] == "kalman-paper" and s["codec"] == "vp8" and (s["width"], s["height"]) == (640, 480)
-    )
+    assert s["predictor"] == "kalman-paper" and s["codec"] == "vp8" and (s["width"], s["height"]) == (640, 480)
     assert s["poses_sent"] == len(segment)
     # frames keep coming at a usable rate even on a busy 2-core box, and their tags decode in order
     assert s["fps"] > 10, s
@@ -211,3 +209,8 @@ def test_cli_replays_a_hololens_file_and_writes_json(
     assert bad.returncode == 3
     assert "refused the token" in bad.stderr and "Traceback" not in bad.stderr
     assert len(bad.stderr.strip().splitlines()) == 1
+
+    refused = subprocess.run([*cmd[:-2], "--predictor", "nosuch"], capture_output=True, text=True, timeout=60)
+    assert refused.returncode == 3
+    assert "unknown_predictor" in refused.stderr and "nosuch" in refused.stderr
+    assert len(refused.stderr.strip().splitlines()) == 1, refused.stderr  # no asyncio noise either
