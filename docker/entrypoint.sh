@@ -30,6 +30,9 @@ esac
 
 DATA=${VVCAST_DATA_DIR:-/data}
 [ -d "$DATA" ] && [ -w "$DATA" ] || die "data dir $DATA is missing or not writable by uid $(id -u) (mount a volume there)"
+# a named volume is filled from the image of whichever service mounts it first (turn starts first): make sure
+# the directories docs/docker.md names are there
+mkdir -p "$DATA/assets" "$DATA/traces"
 umask 077
 
 # ------------------------------------------------------------------ TLS

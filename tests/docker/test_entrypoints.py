@@ -65,6 +65,7 @@ def test_first_start_makes_a_certificate_and_a_token_and_logs_the_token_once(box
     assert first.returncode == 0, first.stderr
     env = _env(first.stdout)
     assert env["ARGS"] == "serve"
+    assert (data / "assets").is_dir() and (data / "traces").is_dir()
     token = env["VVCAST_TOKEN"]
     assert len(token) >= 24 and (data / "token").read_text().strip() == token
     assert f"token: generated {token}" in first.stderr
