@@ -53,13 +53,19 @@ def test_desktop_end_to_end(vv_server, browser_ctx, tmp_path):
     assert _metric(metrics, "vvcast_messages_total", type="shown") >= 50
     assert _metric(metrics, "vvcast_m2p_seconds_count") >= 50
 
-    # the look-ahead follows the measured M2P (default: no fixed --lat-ms), and the page's own M2P agrees
-    page.wait_for_timeout(3000)
-    s = stats(page)
-    m2p, look = s["server"]["m2p_ms"]["p50"], s["server"]["lookahead_ms"]
-    assert 5 < m2p < 400, s["server"]
-    assert abs(look - m2p) < max(15.0, 0.35 * m2p), f"look-ahead {look} ms does not follow M2P {m2p} ms"
-    assert s["m2pLocalMs"] is not None and abs(s["m2pLocalMs"] - m2p) < max(30.0, 0.5 * m2p), s
+    # the look-ahead follows the measured M2P (default: no fixed --lat-ms), and the page's own M2P agrees;
+    # medians over a few seconds of the server's stats, as a loaded box makes single seconds jumpy
+    samples = []
+    for _ in range(5):
+        page.wait_for_timeout(1000)
+        s = stats(page)
+        samples.append((s["server"]["m2p_ms"]["p50"], s["server"]["lookahead_ms"], s["m2pLocalMs"]))
+    m2p = float(np.median([x[0] for x in samples]))
+    look_err = float(np.median([abs(x[1] - x[0]) for x in samples]))
+    assert 5 < m2p < 400, samples
+    assert look_err < max(15.0, 0.35 * m2p), f"look-ahead does not follow M2P: (m2p, look, local) {samples}"
+    local = [x[2] for x in samples if x[2] is not None]
+    assert local and abs(float(np.median(local)) - m2p) < max(30.0, 0.5 * m2p), samples
     assert s["connected"] is True and s["connectionState"] == "connected"
     assert s["fps"] > 5 and s["bitrateKbps"] and s["bitrateKbps"] > 0, s
     assert s["registrationErrorDeg"] is not None and s["predictor"] in s["predictors"], s
