@@ -252,20 +252,24 @@ def candidate_maes(cases: list[Case], pairs, params: KalmanParams, manifold: boo
 
 
 # ---------------------------------------------------------------------------------------------------- search
+#: per group: velocity_tau_s, accel_tau_s and the stationary acceleration level (units/s^2) candidates, around the
+#: region a coarser exploration found (docs/predictors.md)
+GRIDS = {
+    "pos_horizontal": ([2.0, 3.0, 6.0, math.inf], [0.035, 0.05, 0.07, 0.1], [2.0, 3.0, 4.0, 6.0]),
+    "pos_vertical": ([0.1, 0.15, 0.2], [0.01, 0.02, 0.03], [6.0, 9.0, 13.0, 20.0]),
+    "rot_horizontal": ([0.08, 0.1, 0.12], [0.005, 0.01, 0.02], [5.0, 8.0, 12.0, 18.0]),
+    "rot_vertical": ([0.5, 1.0, 2.0, math.inf], [0.0025, 0.005, 0.01], [5.0, 8.0, 12.0]),
+}
+
+
 def grid_for(group: str, quick: bool) -> list[tuple[float, float, float]]:
-    """(velocity_tau_s, accel_tau_s, jerk_psd) candidates of one group; jerk_psd is given through the stationary
-    acceleration level it implies, sqrt(jerk_psd * accel_tau_s / 2) (units/s^2), which is comparable across
-    accel_tau_s."""
-    rot = group.startswith("rot")
-    vtaus = [0.1, 0.2, 0.5, 1.0, math.inf] if not quick else [0.15, 1.0, math.inf]
-    ataus = [0.01, 0.03, 0.1] if not quick else [0.01, 0.03]
-    levels = ([20.0, 60.0, 200.0, 600.0] if rot else [2.0, 6.0, 20.0, 60.0]) if not quick else (
-        [60.0, 200.0] if rot else [6.0, 20.0]
-    )
-    out = []
-    for vt, at, lv in itertools.product(vtaus, ataus, levels):
-        out.append((vt, at, 2.0 * lv * lv / at))
-    return out
+    """(velocity_tau_s, accel_tau_s, jerk_psd) candidates of one group. jerk_psd is set through the stationary
+    acceleration level it implies, sqrt(jerk_psd * accel_tau_s / 2) (units/s^2), comparable across accel_tau_s.
+    ``quick``: the middle of each axis of the grid and its neighbours in level only (a smoke run)."""
+    vtaus, ataus, levels = GRIDS[group]
+    if quick:
+        vtaus, ataus = vtaus[1:2], ataus[1:2]
+    return [(vt, at, 2.0 * lv * lv / at) for vt, at, lv in itertools.product(vtaus, ataus, levels)]
 
 
 def with_group(params: KalmanParams, group: str, vt: float, at: float, psd: float) -> KalmanParams:
@@ -347,10 +351,51 @@ def self_check(trace: Trace) -> None:
             raise SystemExit(f"self-check failed: the batch filter differs from KalmanPredictor by {err:g}")
 
 
+def linear_bound(traces: list[Trace], protocol: str, lat_s: float, history_s: float = 0.2) -> tuple[float, float]:
+    """How far any linear predictor of the orientation from its own recent history can get (a reference point for
+    the targets): least squares of the rotation over ``lat_s`` (rotation vector, world frame) on the rotation
+    vectors from each of the samples of the last ``history_s`` to the current one, one coefficient vector for the
+    vertical axis and one for the horizontal ones, fitted leave-one-trace-out. Nominal sample spacing is assumed
+    (the online protocol's jitter is ignored) and windows that contain a gap over 50 ms are left out.
+
+    Returns (its mean geodesic error in degrees, cv's on the same predictions)."""
+    feats, targets, cvs, owner = [], [], [], []
+    for i, tr in enumerate(traces):
+        case = Case(tr, protocol)
+        t, q = case.trace.t_s, case.trace.orientation_xyzw
+        lags = int(round(history_s / (0.005 if protocol == "resampled" else 1 / 60)))
+        k, _, q_true = case.targets[LATS_S.index(lat_s)]
+        ok = (k >= lags) & np.array([np.diff(t[max(j - lags, 0) : j + 1]).max(initial=0) < 0.05 for j in k])
+        k, q_true = k[ok], q_true[ok]
+        qk = q[k]
+        conj = qk * np.array([-1.0, -1.0, -1.0, 1.0])
+        f = np.stack([_qlog(_qmul(q[k - j], conj)) for j in range(1, lags + 1)], axis=1)  # (n, lags, 3)
+        feats.append(f)
+        targets.append(_qlog(_qmul(q_true, conj)))
+        cv_pred = ConstantVelocityPredictor().predict_trace_lats(case.trace, [lat_s])[0][1][k]
+        cvs.append(_qlog(_qmul(cv_pred, conj)))
+        owner.append(np.full(len(k), i))
+    f, y, c, who = np.concatenate(feats), np.concatenate(targets), np.concatenate(cvs), np.concatenate(owner)
+    pred = np.zeros_like(y)
+    for i in range(len(traces)):
+        test = who == i
+        for axes in ([VERTICAL_AXIS], [a for a in range(3) if a != VERTICAL_AXIS]):
+            x_train = f[~test][:, :, axes].transpose(0, 2, 1).reshape(-1, f.shape[1])
+            coef = np.linalg.lstsq(x_train, y[~test][:, axes].reshape(-1), rcond=None)[0]
+            pred[np.ix_(test, axes)] = (f[test][:, :, axes].transpose(0, 2, 1) @ coef).reshape(-1, len(axes))
+
+    def err(a: np.ndarray) -> float:
+        rel = _qmul(_qexp(a), _qexp(-y))
+        return float(np.degrees(2 * np.arctan2(np.linalg.norm(rel[:, :3], axis=1), np.abs(rel[:, 3]))).mean())
+
+    return err(pred), err(c)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("trace_dir", nargs="?", default=str(Path(__file__).resolve().parents[2] / "shared/traces/hololens"))
     ap.add_argument("--quick", action="store_true", help="a coarse grid and one round (a smoke run)")
+    ap.add_argument("--linear-bound", action="store_true", help="only the linear-predictor reference at 60 ms")
     args = ap.parse_args(argv)
     paths = sorted(Path(args.trace_dir).glob("*.csv"), key=lambda p: (len(p.stem), p.stem))
     if not paths:
@@ -361,6 +406,12 @@ def main(argv: list[str] | None = None) -> int:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         traces = [load_trace(p) for p in paths]
+    if args.linear_bound:
+        for proto in PROTOCOLS:
+            lin, cvm = linear_bound(traces, proto, 0.06)
+            print(f"{proto}: LAT 60 ms, best linear predictor of orientation from 200 ms of its own history "
+                  f"(leave-one-trace-out): {lin:.3f} deg; cv on the same predictions {cvm:.3f} deg ({lin / cvm:.3f}x)")
+        return 0
     self_check(traces[0])
     t0 = time.time()
     per_fold, final = fit(traces, args.quick, 1 if args.quick else 2)
