@@ -216,3 +216,71 @@ def _depayload(payload: bytes) -> bytes:
     from aiortc.codecs.h264 import h264_depayload
 
     return h264_depayload(payload)
+
+
+@no_real_gpu
+@pytest.mark.timeout(120)
+def test_real_aiortc_peers_get_h264_video_through_the_nvenc_path(restore_aiortc_encoders) -> None:
+    """Two real aiortc peers in this process: with NVENC chosen, the sender's encoder is NvencH264Encoder; its
+    NVENC open fails here, it falls back to libx264, and the receiver decodes the video."""
+    import asyncio
+
+    import aiortc.rtcrtpsender
+    from aiortc import RTCPeerConnection, RTCRtpSender, VideoStreamTrack
+
+    from server.ice import enable_loopback_candidates, rtc_configuration
+
+    enable_loopback_candidates()
+    hwaccel.configure_encoders(hwaccel.HardwareInfo(gpu="fake", render_backend="egl", egl_vendor="nvidia",
+                                                    h264_encoder="h264_nvenc"))
+    made: list[object] = []
+    chosen = aiortc.rtcrtpsender.get_encoder
+
+    def recording_get_encoder(codec: RTCRtpCodecParameters):
+        encoder = chosen(codec)
+        made.append(encoder)
+        return encoder
+
+    aiortc.rtcrtpsender.get_encoder = recording_get_encoder
+
+    class Gradient(VideoStreamTrack):
+        async def recv(self) -> av.VideoFrame:
+            pts, time_base = await self.next_timestamp()
+            image = np.zeros((240, 320, 3), np.uint8)
+            image[:, :, 1] = (pts // 3000) % 256
+            frame = av.VideoFrame.from_ndarray(image, format="rgb24")
+            frame.pts, frame.time_base = pts, time_base
+            return frame
+
+    async def run() -> list[av.VideoFrame]:
+        sender_pc, receiver_pc = RTCPeerConnection(rtc_configuration()), RTCPeerConnection(rtc_configuration())
+        received: list[av.VideoFrame] = []
+        done = asyncio.Event()
+
+        @receiver_pc.on("track")
+        def on_track(track) -> None:
+            async def pull() -> None:
+                while len(received) < 10:
+                    received.append(await track.recv())
+                done.set()
+
+            asyncio.ensure_future(pull())
+
+        transceiver = sender_pc.addTransceiver(Gradient(), direction="sendonly")
+        h264 = [c for c in RTCRtpSender.getCapabilities("video").codecs if c.mimeType == "video/H264"]
+        transceiver.setCodecPreferences(h264)
+        try:
+            await sender_pc.setLocalDescription(await sender_pc.createOffer())
+            await receiver_pc.setRemoteDescription(sender_pc.localDescription)
+            await receiver_pc.setLocalDescription(await receiver_pc.createAnswer())
+            await sender_pc.setRemoteDescription(receiver_pc.localDescription)
+            await asyncio.wait_for(done.wait(), 60)
+        finally:
+            await sender_pc.close()
+            await receiver_pc.close()
+        return received
+
+    frames = asyncio.run(run())
+    assert len(frames) >= 10 and (frames[-1].width, frames[-1].height) == (320, 240)
+    assert [type(e).__name__ for e in made] == ["NvencH264Encoder"]
+    assert made[0].codec_name == "libx264"  # NVENC did not open here: the stream went on with libx264
