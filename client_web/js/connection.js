@@ -185,7 +185,8 @@ export class Connection {
     const pc = new RTCPeerConnection({ iceServers: welcome.ice_servers ?? [] });
     this.pc = pc;
     this.pcState = pc.connectionState;
-    pc.addTransceiver("video", { direction: "recvonly" });
+    const transceiver = pc.addTransceiver("video", { direction: "recvonly" });
+    preferCodec(transceiver, welcome.codec);
     pc.ontrack = (ev) => {
       if (gen !== this._generation) return;
       this.on.track?.(ev.streams[0] ?? new MediaStream([ev.track]));
@@ -258,6 +259,21 @@ export class Connection {
     this._setState("reconnecting", `${reason}; retrying in ${delay} ms`);
     this._timer = setTimeout(() => this._open(), delay);
   }
+}
+
+/**
+ * Put the session's codec (`welcome.codec`: "vp8" or "h264") first in our offer, so that the answer picks it
+ * (aiortc takes the first codec of the offer it also has). Browsers without setCodecPreferences keep their order.
+ */
+export function preferCodec(transceiver, codec) {
+  if (!codec || typeof transceiver.setCodecPreferences !== "function" || !RTCRtpReceiver.getCapabilities) return;
+  const caps = RTCRtpReceiver.getCapabilities("video");
+  if (!caps) return;
+  const want = `video/${codec}`.toLowerCase();
+  const first = caps.codecs.filter((c) => c.mimeType.toLowerCase() === want);
+  if (first.length === 0) return;
+  const rest = caps.codecs.filter((c) => c.mimeType.toLowerCase() !== want);
+  transceiver.setCodecPreferences([...first, ...rest]);
 }
 
 /** Resolve once ICE gathering is complete (aiortc does no trickle ICE) or after `limitMs`. */

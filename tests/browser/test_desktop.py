@@ -142,3 +142,22 @@ def test_desktop_controls_and_predictor_switch(vv_server, browser_ctx):
     s = stats(page)
     assert s["pose"]["position"] == pytest.approx(end_pose["position"], abs=1e-9)
     assert s["pose"]["orientation"] == pytest.approx(end_pose["orientation"], abs=1e-6)
+
+
+def _negotiated_codec(page) -> str | None:
+    return page.evaluate(
+        """async () => { const r = await window.vvcast.connection.pc.getStats(); let c = null;
+           r.forEach((s) => { if (s.type === "codec") c = s.mimeType; }); return c; }"""
+    )
+
+
+@pytest.mark.parametrize("codec,mime", [("vp8", "video/VP8"), ("h264", "video/H264")])
+def test_codec_from_the_url_is_negotiated(vv_server, browser_ctx, codec, mime):
+    page = browser_ctx.new_page()
+    log = PageLog(page)
+    page.goto(vv_server.url + f"/?codec={codec}")
+    s = wait_stats(page, "s.connected && s.framesShown >= 30", 60, log, f"{codec} frames shown")
+    assert page.evaluate("() => window.vvcast.connection.welcome.codec") == codec
+    assert _negotiated_codec(page) == mime
+    frames = [x["frame"] for x in page.evaluate("() => window.vvcast.shownLog") if x["session"] == s["session"]]
+    assert all(b > a for a, b in zip(frames, frames[1:], strict=False)), frames
