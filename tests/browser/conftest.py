@@ -17,8 +17,10 @@ def _require_browser_parts() -> None:
         pytest.fail("client_web/node_modules is missing: run scripts/install.sh (npm ci in client_web)")
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def playwright_instance():
+    # module scope, not session: Playwright's sync API keeps an asyncio loop running on the main thread while
+    # it is open, and every later test that calls asyncio.run() (tests/server, ...) would fail behind it.
     _require_browser_parts()
     from playwright.sync_api import sync_playwright
 
