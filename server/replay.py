@@ -105,6 +105,11 @@ def pose_schedule(t_s: np.ndarray, start_s: float = 0.0, duration_s: float | Non
     return np.asarray(keep, dtype=int)
 
 
+#: where a HoloLens trace's tracking origin (the head's start pose) is put in the content, Unity frame, m: standing
+#: eye height, so that the demo figure (docs/assets.md) is in view as it would be for a person wearing the headset.
+STANDING_ORIGIN_M: tuple[float, float, float] = (0.0, 1.6, 0.0)
+
+
 @dataclass(frozen=True)
 class ReplayConfig:
     """What to replay and how (units in the names)."""
@@ -122,6 +127,7 @@ class ReplayConfig:
     connect_timeout_s: float = 20.0
     drain_s: float = 0.3
     marker_jitter_buffer: bool = True  # complete frames on the RTP marker bit (MarkerJitterBuffer)
+    origin_m: tuple[float, float, float] = STANDING_ORIGIN_M  # hello.origin_m (docs/protocol.md)
 
 
 @dataclass
@@ -638,6 +644,7 @@ class ReplaySession:
                     "width": cfg.width,
                     "height": cfg.height,
                     "codec": cfg.codec,
+                    "origin_m": list(cfg.origin_m),
                 }
                 if cfg.predictor:
                     hello["predictor"] = cfg.predictor

@@ -107,6 +107,15 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="keep aiortc's own jitter buffer, which holds each frame until the next one starts (+1 frame "
         "interval of M2P); default: complete frames on the RTP marker bit, as browsers do",
     )
+    parser.add_argument(
+        "--origin",
+        type=float,
+        nargs=3,
+        default=None,
+        metavar=("X", "Y", "Z"),
+        help="where the trace's tracking origin sits in the content, Unity frame, m (default 0 1.6 0: a HoloLens "
+        "trace starts at the head, so this puts it at standing eye height in front of the demo figure)",
+    )
     parser.add_argument("--quiet", action="store_true", help="no text summary")
 
 
@@ -142,6 +151,7 @@ def run(args: argparse.Namespace) -> int:
         warmup_s=args.warmup,
         connect_timeout_s=args.connect_timeout,
         marker_jitter_buffer=not args.aiortc_jitter_buffer,
+        **({"origin_m": tuple(args.origin)} if args.origin is not None else {}),
     )
     try:
         session = ReplaySession(trace, config, lambda t_s: interpolate(trace, t_s))
