@@ -1,9 +1,17 @@
-"""The closed-loop look-ahead: a robust sliding estimate of the measured motion-to-photon latency (M2P).
+"""The closed-loop look-ahead: robust sliding estimates of when a frame will be shown.
 
 M2P(frame) = client time the frame was shown - client time of the pose it was rendered from (both ms on the
-client's clock, so no clock sync is involved). Each frame is predicted to pose time + the estimate, a quantile
-(default the median) of the last ``window`` M2P samples, clamped to ``[min_ms, max_ms]``. ``fixed_ms``
-overrides the estimate (``--lat-ms`` / ``set_lookahead``)."""
+client's clock, so no clock sync is involved). It is measured and reported as such, but it is not the best aim:
+the newest pose is 0-17 ms old when a render starts (60 Hz poses, 30 fps ticks), so ``pose time + median(M2P)``
+misses the shown time by that jitter. Each frame is instead aimed at
+
+    target = tick (client clock) + estimate of (shown - tick)
+
+where tick is the server time (ms) the frame's render started, moved to the client's clock with the ping/pong
+clock offset (client - server, :mod:`server.clock`), and the estimate is a quantile (default the median) of the
+last ``window`` (shown - tick) samples. The look-ahead ``target - pose time`` is clamped to ``[min_ms, max_ms]``.
+Before a clock offset and a (shown - tick) sample exist, the frame is aimed at pose time + the M2P estimate
+(itself clamped). ``fixed_ms`` (``--lat-ms`` / ``set_lookahead``) fixes the look-ahead from the pose time."""
 
 from __future__ import annotations
 
@@ -14,6 +22,18 @@ from dataclasses import dataclass
 
 #: M2P samples outside this range (ms) are refused as implausible (client clock jumps, wrong frame numbers)
 PLAUSIBLE_M2P_MS = (0.0, 5000.0)
+#: (shown - tick) samples outside this range (ms) are left out of the estimate; slightly negative values are
+#: possible when the clock offset is off by up to half a round trip
+PLAUSIBLE_TICK_TO_SHOWN_MS = (-500.0, 5000.0)
+
+
+def tick_to_client_ms(tick_server_ms: float, clock_offset_ms: float) -> float:
+    """A server time (ms) on the client's clock; ``clock_offset_ms`` = client clock - server clock."""
+    return tick_server_ms + clock_offset_ms
+
+
+def clamp(value: float, lo: float, hi: float) -> float:
+    return min(hi, max(lo, value))
 
 
 def sorted_quantile(values: list[float], q: float) -> float:
@@ -89,7 +109,9 @@ class LookaheadEstimator:
         self.quantile = quantile
         self.fixed_ms = fixed_ms
         self._samples = SlidingQuantile(window)
+        self._tick_to_shown = SlidingQuantile(window)
         self.refused = 0
+        self.tick_samples_refused = 0
 
     def add(self, m2p_ms: float) -> bool:
         """Take one measured M2P; False (and counted in ``refused``) when it is implausible."""
@@ -98,6 +120,15 @@ class LookaheadEstimator:
             self.refused += 1
             return False
         self._samples.add(m2p_ms)
+        return True
+
+    def add_tick_to_shown(self, tick_to_shown_ms: float) -> bool:
+        """Take one (shown - tick) sample (ms, client clock); False (counted) when outside the plausible range."""
+        lo, hi = PLAUSIBLE_TICK_TO_SHOWN_MS
+        if not (math.isfinite(tick_to_shown_ms) and lo <= tick_to_shown_ms <= hi):
+            self.tick_samples_refused += 1
+            return False
+        self._tick_to_shown.add(tick_to_shown_ms)
         return True
 
     def fix(self, lat_ms: float | None) -> None:
@@ -110,12 +141,35 @@ class LookaheadEstimator:
         return self._samples.quantile(self.quantile)
 
     @property
+    def tick_to_shown_ms(self) -> float | None:
+        """The sliding quantile of (shown - tick), unclamped; None before any sample."""
+        return self._tick_to_shown.quantile(self.quantile)
+
+    @property
     def value_ms(self) -> float:
+        """The look-ahead from the pose time when there is no tick to aim from: fixed, else the clamped M2P
+        estimate, else ``init_ms``."""
         if self.fixed_ms is not None:
             return self.fixed_ms
         measured = self.measured_ms
         base = self.init_ms if measured is None else measured
-        return min(self.max_ms, max(self.min_ms, base))
+        return clamp(base, self.min_ms, self.max_ms)
+
+    def for_frame(self, pose_t_ms: float, tick_client_ms: float | None) -> float:
+        """The look-ahead (ms) for a frame rendered from the pose at ``pose_t_ms`` (client clock) at the tick
+        ``tick_client_ms`` (client clock; None while the clock offset is unknown): ``target - pose_t_ms`` with
+        target = tick + the (shown - tick) estimate, clamped to ``[min_ms, max_ms]``. Fixed, or without a tick or
+        a (shown - tick) sample: :attr:`value_ms`."""
+        if self.fixed_ms is not None:
+            return self.fixed_ms
+        delivery = self.tick_to_shown_ms
+        if tick_client_ms is None or delivery is None:
+            return self.value_ms
+        return clamp(tick_client_ms + delivery - pose_t_ms, self.min_ms, self.max_ms)
 
     def summary(self) -> M2PSummary:
         return M2PSummary(self._samples.quantile(0.5), self._samples.quantile(0.95), len(self._samples))
+
+    def tick_to_shown_summary(self) -> M2PSummary:
+        q = self._tick_to_shown
+        return M2PSummary(q.quantile(0.5), q.quantile(0.95), len(q))

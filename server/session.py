@@ -26,7 +26,7 @@ from predictor.pose import Pose
 from server import messages as m
 from server.clock import ClockOffsetEstimator
 from server.config import ServerConfig
-from server.lookahead import LookaheadEstimator, sorted_quantile
+from server.lookahead import LookaheadEstimator, sorted_quantile, tick_to_client_ms
 from server.metrics import ServerMetrics
 from server.pose_history import PoseHistory, angle_between_deg, distance_m
 from server.rate_limit import RateLimiter, Verdict
@@ -77,6 +77,7 @@ class FrameRecord:
     lookahead_ms: float
     position_m: tuple[float, float, float]
     orientation_xyzw: tuple[float, float, float, float]
+    tick_server_ms: float  # server clock (ms) when the frame's render started: what its look-ahead aims from
 
 
 class Session:
@@ -126,6 +127,7 @@ class Session:
         self._render_ms: deque[float] = deque(maxlen=90)
         self._registration: deque[tuple[float, float]] = deque(maxlen=90)
         self._pose_age_ms: deque[float] = deque(maxlen=90)
+        self._lookahead_used_ms: deque[float] = deque(maxlen=30)  # the look-aheads of the last frames rendered
         self._encode_ms: deque[float] = deque(maxlen=90)
         self._sent_times: deque[float] = deque(maxlen=400)
         self._bytes_sent: tuple[float, int] | None = None
@@ -385,15 +387,19 @@ class Session:
                 f"shown.frame {msg.frame} was not sent in this session, was reported already, or is too old",
                 "frame",
             )
+        if record.pose_t_ms is not None:
+            m2p_ms = msg.t_ms - record.pose_t_ms
+            if not self.lookahead.add(m2p_ms):
+                raise m.ProtocolError(
+                    "bad_field",
+                    f"shown.t_ms {msg.t_ms} gives an implausible M2P of {m2p_ms:.1f} ms for frame {msg.frame}",
+                    "t_ms",
+                )
+        offset = self.clock.offset_ms
+        if offset is not None:  # the current offset, the one the next targets are computed with
+            self.lookahead.add_tick_to_shown(msg.t_ms - tick_to_client_ms(record.tick_server_ms, offset))
         if record.pose_t_ms is None:
-            return  # rendered before the first pose: nothing to measure
-        m2p_ms = msg.t_ms - record.pose_t_ms
-        if not self.lookahead.add(m2p_ms):
-            raise m.ProtocolError(
-                "bad_field",
-                f"shown.t_ms {msg.t_ms} gives an implausible M2P of {m2p_ms:.1f} ms for frame {msg.frame}",
-                "t_ms",
-            )
+            return  # rendered before the first pose: no M2P, no registration error
         self.metrics.m2p_seconds.observe(m2p_ms / 1000.0)
         self.pending_registration.append((msg.t_ms, record))
         self._score_pending()
@@ -448,23 +454,28 @@ class Session:
     def _on_set_lookahead(self, msg: m.SetLookahead) -> None:
         self._need_hello("set_lookahead")
         self.lookahead.fix(msg.lat_ms)
+        self._lookahead_used_ms.clear()  # stats report the new mode's look-ahead only
 
     # ---- frames (called by the video track) ---------------------------------------------------------------
 
     async def render_frame(self, number: int, tick_s: float) -> RenderedFrame | None:
         if self.worker is None or self.closed:
             return None
-        lookahead_ms = self.lookahead.value_ms
+        tick_ms = server_ms()  # the tick, or later when the producer runs behind: what the frame's delay counts from
+        offset = self.clock.offset_ms
+        tick_client_ms = None if offset is None else tick_to_client_ms(tick_ms, offset)
         if self.newest is None:
             seq, pose_t_ms = None, None
             position, orientation = DEFAULT_POSITION_M, DEFAULT_ORIENTATION_XYZW
             target_t_ms = None
+            lookahead_ms = self.lookahead.value_ms
         else:
             seq, pose_t_ms, position, orientation = self.newest
+            lookahead_ms = self.lookahead.for_frame(pose_t_ms, tick_client_ms)
             target_t_ms = pose_t_ms + lookahead_ms
-            now_client_ms = self.clock.to_client_ms(server_ms())
-            if now_client_ms is not None:
-                self._pose_age_ms.append(now_client_ms - pose_t_ms)
+            self._lookahead_used_ms.append(lookahead_ms)
+            if tick_client_ms is not None:
+                self._pose_age_ms.append(tick_client_ms - pose_t_ms)
             if self.predictor is not None and self.predictor_updates > 0:
                 try:
                     predicted = self.predictor.predict(target_t_ms / 1000.0)
@@ -492,7 +503,7 @@ class Session:
         render_s = result.render_s + result.convert_s
         self.metrics.render_seconds.observe(render_s)
         self._render_ms.append(render_s * 1000.0)
-        record = FrameRecord(seq, pose_t_ms, lookahead_ms, position, orientation)  # type: ignore[arg-type]
+        record = FrameRecord(seq, pose_t_ms, lookahead_ms, position, orientation, tick_ms)  # type: ignore[arg-type]
         self.frames[number] = record
         while len(self.frames) > FRAME_RECORDS:
             self.frames.popitem(last=False)
@@ -575,8 +586,9 @@ class Session:
             "frames_dropped_stale": track.frames_stale if track else 0,
             "frames_dropped_late": track.ticks_late if track else 0,
             "m2p_ms": self.lookahead.summary().to_json(),
-            "lookahead_ms": round(self.lookahead.value_ms, 2),
+            "lookahead_ms": round(self._lookahead_p50_ms(), 2),
             "lat_ms_fixed": self.lookahead.fixed_ms,
+            "tick_to_shown_ms": self.lookahead.tick_to_shown_summary().to_json(),
             "predictor": self.predictor_name,
             "clock_offset_ms": None if offset is None else round(offset, 3),
             "rtt_ms": None if self.clock.rtt_ms is None else round(self.clock.rtt_ms, 3),
@@ -587,6 +599,13 @@ class Session:
             "registration_error": self._registration_summary(),
             "server_ms": now,
         }
+
+    def _lookahead_p50_ms(self) -> float:
+        """The median look-ahead of the last frames rendered (it varies per frame with the pose's age at the tick);
+        the fixed one, or the fallback, before any."""
+        if self.lookahead.fixed_ms is not None or not self._lookahead_used_ms:
+            return self.lookahead.value_ms
+        return statistics.median(self._lookahead_used_ms)
 
     def _registration_summary(self) -> dict[str, Any]:
         if not self._registration:
