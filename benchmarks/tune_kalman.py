@@ -255,10 +255,10 @@ def candidate_maes(cases: list[Case], pairs, params: KalmanParams, manifold: boo
 #: per group: velocity_tau_s, accel_tau_s and the stationary acceleration level (units/s^2) candidates, around the
 #: region a coarser exploration found (docs/predictors.md)
 GRIDS = {
-    "pos_horizontal": ([2.0, 3.0, 6.0, math.inf], [0.035, 0.05, 0.07, 0.1], [2.0, 3.0, 4.0, 6.0]),
-    "pos_vertical": ([0.1, 0.15, 0.2], [0.01, 0.02, 0.03], [6.0, 9.0, 13.0, 20.0]),
-    "rot_horizontal": ([0.08, 0.1, 0.12], [0.005, 0.01, 0.02], [5.0, 8.0, 12.0, 18.0]),
-    "rot_vertical": ([0.5, 1.0, 2.0, math.inf], [0.0025, 0.005, 0.01], [5.0, 8.0, 12.0]),
+    "pos_horizontal": ([1.0, 2.0, 3.0], [0.07, 0.1, 0.15, 0.2], [1.0, 1.5, 2.0, 3.0]),
+    "pos_vertical": ([0.15, 0.2, 0.3], [0.0025, 0.005], [32.0, 45.0, 63.0, 89.0]),
+    "rot_horizontal": ([0.1, 0.12, 0.15], [0.0025, 0.005, 0.01], [12.0, 18.0, 27.0, 40.0]),
+    "rot_vertical": ([0.5, 0.7, 1.0], [0.00125, 0.0025], [20.0, 28.0, 40.0, 57.0]),
 }
 
 

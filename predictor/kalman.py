@@ -93,10 +93,10 @@ class KalmanParams:
         max_horizon_s: predictions further than this past the last measurement are held at this horizon (s).
     """
 
-    pos_horizontal: AxisModel = AxisModel(3.0, 0.05, 640.0, 1.0e-3, 1.0, 100.0)
-    pos_vertical: AxisModel = AxisModel(0.15, 0.02, 8100.0, 1.0e-3, 1.0, 100.0)
-    rot_horizontal: AxisModel = AxisModel(0.1, 0.01, 12800.0, 1.0e-4, 10.0, 1000.0)
-    rot_vertical: AxisModel = AxisModel(1.0, 0.005, 25600.0, 1.0e-4, 10.0, 1000.0)
+    pos_horizontal: AxisModel = AxisModel(2.0, 0.1, 80.0, 1.0e-3, 1.0, 100.0)
+    pos_vertical: AxisModel = AxisModel(0.2, 0.0025, 6.337e6, 1.0e-3, 1.0, 100.0)
+    rot_horizontal: AxisModel = AxisModel(0.12, 0.005, 1.296e5, 1.0e-4, 10.0, 1000.0)
+    rot_vertical: AxisModel = AxisModel(0.7, 0.0025, 1.28e6, 1.0e-4, 10.0, 1000.0)
     gap_reset_s: float = 0.25
     jump_m: float = 0.5
     jump_rad: float = 0.5

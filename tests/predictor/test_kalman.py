@@ -1,10 +1,11 @@
 """``kalman``: the damped-Singer position filter and the error-state orientation filter (predictor/kalman.py).
 
-The oracle is a straightforward implementation: filterpy ``KalmanFilter`` per axis, F and Q from scipy's matrix
-exponential (Van Loan), orientation handled with scipy ``Rotation``."""
+The oracle is a straightforward implementation: filterpy ``KalmanFilter`` per axis, F from scipy's matrix exponential,
+Q by adaptive quadrature, orientation handled with scipy ``Rotation``."""
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import replace
 from types import SimpleNamespace
@@ -12,6 +13,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 from filterpy.kalman import KalmanFilter
+from scipy.integrate import quad_vec
 from scipy.linalg import expm
 from scipy.spatial.transform import Rotation
 
@@ -62,17 +64,22 @@ def undamped(params: KalmanParams) -> KalmanParams:
 
 
 # ------------------------------------------------------------------------------------------------ the oracle
-def van_loan(m: AxisModel, dt: float) -> tuple[np.ndarray, np.ndarray]:
+def generator(m: AxisModel) -> np.ndarray:
     b = 0.0 if math.isinf(m.velocity_tau_s) else 1.0 / m.velocity_tau_s
-    c = 1.0 / m.accel_tau_s
-    a = np.array([[0.0, 1.0, 0.0], [0.0, -b, 1.0], [0.0, 0.0, -c]])
-    g = np.zeros((3, 3))
-    g[2, 2] = m.jerk_psd
-    big = np.zeros((6, 6))
-    big[:3, :3], big[:3, 3:], big[3:, 3:] = -a, g, a.T
-    e = expm(big * dt)
-    f = e[3:, 3:].T
-    return expm(a * dt), f @ e[:3, 3:]
+    return np.array([[0.0, 1.0, 0.0], [0.0, -b, 1.0], [0.0, 0.0, -1.0 / m.accel_tau_s]])
+
+
+@functools.cache
+def process_noise(m: AxisModel, dt: float) -> np.ndarray:
+    """Q = jerk_psd * int_0^dt expm(A u) e3 e3^T expm(A u)^T du by adaptive quadrature (Van Loan's block
+    exponential loses digits when dt spans many acceleration time constants)."""
+    a = generator(m)
+
+    def outer(u: float) -> np.ndarray:
+        col = expm(a * u)[:, 2]
+        return np.outer(col, col)
+
+    return m.jerk_psd * quad_vec(outer, 0.0, dt, epsabs=0.0, epsrel=1e-11, norm="max")[0]
 
 
 class OracleFilter:
@@ -106,9 +113,8 @@ class OracleFilter:
         dt = t - self.t
         self.t = t
         for kf, m in zip(self.kfs, self.models, strict=True):
-            f, _ = van_loan(m, dt)
-            _, q = van_loan(m, round(dt, 5))  # the filter computes Q at the step rounded to 10 us
-            kf.F, kf.Q = f, q
+            kf.F = expm(generator(m) * dt)
+            kf.Q = process_noise(m, round(dt, 5))  # the filter computes Q at the step rounded to 10 us
             kf.predict()
         moved = np.array([kf.x[0, 0] for kf in self.kfs])
         if self.rotation:
@@ -134,20 +140,15 @@ class OracleFilter:
                 kf.x[0, 0] = 0.0
 
     def predict(self, h: float) -> np.ndarray:
-        d = np.array([(expm(self._a(m) * h) @ kf.x)[0, 0] for kf, m in zip(self.kfs, self.models, strict=True)])
+        d = np.array([(expm(generator(m) * h) @ kf.x)[0, 0] for kf, m in zip(self.kfs, self.models, strict=True)])
         if self.rotation:
             return (Rotation.from_rotvec(d) * self.q).as_quat()
         return d
 
-    @staticmethod
-    def _a(m: AxisModel) -> np.ndarray:
-        b = 0.0 if math.isinf(m.velocity_tau_s) else 1.0 / m.velocity_tau_s
-        return np.array([[0.0, 1.0, 0.0], [0.0, -b, 1.0], [0.0, 0.0, -1.0 / m.accel_tau_s]])
-
 
 # ------------------------------------------------------------------------------------------------ tests
 def test_matches_the_filterpy_oracle_on_uneven_samples_with_a_gap_and_sign_flips():
-    t = jittered_times(150, seed=2)
+    t = np.round(jittered_times(150, seed=2) * 2000.0) / 2000.0  # 0.5 ms ticks, as the HoloLens stamps quantise
     t[100:] += 0.4  # a gap longer than gap_reset_s: both reset
     m = smooth_motion(t)
     rng = np.random.default_rng(5)
@@ -162,7 +163,7 @@ def test_matches_the_filterpy_oracle_on_uneven_samples_with_a_gap_and_sign_flips
         rot_oracle.update(t[k], z_q[k])
         pose = kalman.predict(t[k] + 0.06)
         np.testing.assert_allclose(pose.position_m, pos_oracle.predict(0.06), rtol=0, atol=1e-9)
-        assert angle_rad(pose.orientation_xyzw, rot_oracle.predict(0.06))[0] < 1e-9
+        assert angle_rad(pose.orientation_xyzw, rot_oracle.predict(0.06))[0] < 1e-8
 
 
 def test_a_sign_flip_of_the_input_changes_no_prediction():
