@@ -69,8 +69,8 @@ def test_beats_cv_online_and_kalman_paper_resampled_at_every_lat(results):
 @pytest.mark.xfail(
     strict=True,
     reason="target missed narrowly: online position MAE at 60 ms is 3.06 mm = 0.855x cv's 3.58 mm (target 0.85x); "
-    "fitted on the online protocol alone it reaches 0.845x, but one set of defaults serves both protocols "
-    "(docs/predictors.md)",
+    "a less smooth position model reaches 0.845x online but 0.92x kalman-paper resampled, and one set of "
+    "defaults serves both protocols (docs/predictors.md)",
 )
 def test_position_target_online_at_60ms(results):
     assert mean(results, "online", "kalman", 60, "mae_pos_m") <= 0.85 * mean(results, "online", "cv", 60, "mae_pos_m")
