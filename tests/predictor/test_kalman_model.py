@@ -32,7 +32,7 @@ def reference(velocity_tau_s: float, accel_tau_s: float, psd: float, dt: float) 
 
 
 @pytest.mark.parametrize("velocity_tau_s", [math.inf, 0.1, 0.0300001])
-@pytest.mark.parametrize("accel_tau_s", [0.01, 0.3, math.inf])
+@pytest.mark.parametrize("accel_tau_s", [0.01, 0.03, 0.3, math.inf])
 @pytest.mark.parametrize("dt", [0.001, 0.0165, 0.2])
 def test_discretisation_matches_the_matrix_exponential(velocity_tau_s, accel_tau_s, dt):
     model = SingerModel(accel_tau_s, 7.0, velocity_tau_s)
