@@ -117,15 +117,20 @@ def test_lookahead_converges_to_the_measured_m2p():
             assert stats["m2p_ms"]["n"] == 30
             assert stats["lookahead_ms"] == pytest.approx(expected, abs=8.0), (stats, expected)
             assert stats["lookahead_ms"] > 60.0  # moved away from the 50 ms start
-            late = [m for m in peer.messages["frame"] if m["pose_t_ms"] is not None][-1]
-            assert late["lookahead_ms"] == pytest.approx(stats["lookahead_ms"], abs=8.0)
-            # fixing it overrides the estimate; null returns to it
+            # each frame's look-ahead is its own (aimed from its render start, so it carries the pose's age at
+            # that moment); their median over the recent frames is what stats reports
+            late = [m["lookahead_ms"] for m in peer.messages["frame"] if m["pose_t_ms"] is not None][-30:]
+            assert sorted(late)[len(late) // 2] == pytest.approx(stats["lookahead_ms"], abs=8.0), (late, stats)
+            # fixing it overrides the estimate; null returns to it. A stats message already queued may overtake
+            # set_lookahead, so wait (bounded) for the first one that reflects it.
             await peer.send({"type": "set_lookahead", "lat_ms": 20})
-            await peer.wait_for("stats", len(peer.messages["stats"]) + 1)
-            assert (
-                peer.messages["stats"][-1]["lookahead_ms"] == 20
-                and peer.messages["stats"][-1]["lat_ms_fixed"] == 20
-            )
+            fixed = None
+            for _ in range(5):
+                await peer.wait_for("stats", len(peer.messages["stats"]) + 1)
+                if peer.messages["stats"][-1]["lat_ms_fixed"] == 20:
+                    fixed = peer.messages["stats"][-1]
+                    break
+            assert fixed is not None and fixed["lookahead_ms"] == 20, peer.messages["stats"][-3:]
             assert not peer.messages["error"], peer.messages["error"]
             metrics = await (await peer.http.get(url + "/metrics")).text()
             assert "vvcast_m2p_seconds_count" in metrics
