@@ -3,11 +3,12 @@
 Takes `vvcast replay --json` outputs (with the trace they replayed) and re-runs the predictor offline on the
 same poses, at the same client times, for every measured frame, predicting to:
 
-- ``server``: the time the server aimed for (``target_t_ms`` = pose time + estimated M2P). This reproduces the
-  live run (the "check" column: angle between this offline prediction and the pose the server rendered);
+- ``server``: the time the server aimed for (``target_t_ms``: the render start on the client clock + the
+  session's estimate of render start -> shown; pose time + estimated M2P in runs made before that). This
+  reproduces the live run (the "check" column: angle between this offline prediction and the pose the server rendered);
 - ``per-frame``: the frame's encoder-input time plus a causal running median (last 60 frames) of
   encoder-input -> shown. It removes the pose's age at the render tick (0-17 ms with 60 Hz poses) from the
-  look-ahead's error, which the pose-time-based estimate cannot;
+  look-ahead's error, as the server's own aim now does (from its render start, known before the render);
 - ``oracle``: the exact shown time (a perfect latency estimate): the floor for this predictor.
 
 and prints the mean registration error (deg, mm) of each, with ``baseline`` (the newest pose unchanged), and the
