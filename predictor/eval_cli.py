@@ -21,19 +21,6 @@ from pathlib import Path
 # loads.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-RESULT_COLUMNS = (
-    "method",
-    "trace",
-    "lat_ms",
-    "mae_pos_m",
-    "mae_ang_deg",
-    "rmse_pos_m",
-    "rmse_ang_deg",
-    "p99_ang_deg",
-    "max_ang_deg",
-    "n_gt10",
-    "n_gt45",
-)
 DEFAULT_METHODS = ["baseline", "kalman-paper", "autoreg"]
 DEFAULT_LATS = [20, 40, 60, 80, 100]
 PROG = "vvcast eval"
@@ -101,6 +88,7 @@ def _show_warning(message, category, filename, lineno, file=None, line=None) -> 
 
 def run(args: argparse.Namespace) -> int:
     from predictor.evaluate import evaluate, summary_rows
+    from predictor.metrics import RESULT_COLUMNS, SUMMARY_COLUMNS
     from predictor.registry import PREDICTORS
     from predictor.trace import TraceFormatError
 
@@ -136,7 +124,7 @@ def run(args: argparse.Namespace) -> int:
         return _error(f"{out}: cannot create the output directory ({exc.strerror})")
     written = [_write_csv(out / "results.csv", RESULT_COLUMNS, result.rows)]
     summary = summary_rows(result)
-    summary_columns = ["method", "lat_ms", "n_traces", *RESULT_COLUMNS[3:], "n_scored", "n_skipped_gap"]
+    summary_columns = ["method", "lat_ms", "n_traces", *SUMMARY_COLUMNS, "n_scored", "n_skipped_gap"]
     written.append(_write_csv(out / "summary.csv", summary_columns, summary))
     if result.protocol == "online":
         skipped = [

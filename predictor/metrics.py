@@ -31,6 +31,9 @@ SUMMARY_COLUMNS = (
     "n_gt45",
 )
 
+#: results.csv's columns, exactly (issue 2): which run, then its summary
+RESULT_COLUMNS = ("method", "trace", "lat_ms", *SUMMARY_COLUMNS)
+
 
 def position_error_m(true_m: np.ndarray, pred_m: np.ndarray) -> np.ndarray:
     """Euclidean distance per row, metres."""

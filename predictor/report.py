@@ -17,14 +17,13 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from predictor.evaluate import summary_rows
+from predictor.metrics import RESULT_COLUMNS, SUMMARY_COLUMNS
 from predictor.ttest import BASELINE, TTestRow, significance_mark, ttests_against_baseline, write_ttests_csv
 
 if TYPE_CHECKING:
     from predictor.evaluate import EvalResult
     from predictor.kinematics import Speeds
 
-RESULT_COLUMNS = ["method", "trace", "lat_ms", "mae_pos_m", "mae_ang_deg", "rmse_pos_m", "rmse_ang_deg",
-                  "p99_ang_deg", "max_ang_deg", "n_gt10", "n_gt45"]
 _KEY_COLUMNS = ("method", "trace", "lat_ms")
 
 METRIC_NOTE = {
@@ -222,8 +221,8 @@ def render_html(
         f'<p class="note">{METRIC_NOTE.get(metric, "")} {_METRIC_BOTH}</p>',
         "<h2>Mean over traces</h2>",
         "<p>Mean of the per-trace figures, per method and LAT (as in summary.csv).</p>",
-        _table("summary", ["method", "lat_ms", "n_traces"] + RESULT_COLUMNS[3:] + extra,
-               ([r["method"], r["lat_ms"], r["n_traces"]] + [r[c] for c in RESULT_COLUMNS[3:] + extra]
+        _table("summary", ["method", "lat_ms", "n_traces", *SUMMARY_COLUMNS, *extra],
+               ([r["method"], r["lat_ms"], r["n_traces"]] + [r[c] for c in (*SUMMARY_COLUMNS, *extra)]
                 for r in summary)),
         _img(figure_set.mae_vs_lat, out_dir,
              "Figure 5: MAE against look-ahead time per method, mean over traces"),
