@@ -100,6 +100,20 @@ def history_features(tr, q_state: np.ndarray, c: np.ndarray, s: np.ndarray) -> n
     return np.concatenate(out, axis=1)
 
 
+def position_history(tr, p_state: np.ndarray, c: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Mean linear velocity (m/s, heading frame) from the measured position ``d`` seconds ago (linear
+    interpolation between past samples: causal; held at the last reset) to the filter's, for each HISTORY_S."""
+    t = tr.t_s
+    reset = np.concatenate([[True], np.diff(t) > 0.25])
+    t_reset = t[np.maximum.accumulate(np.where(reset, np.arange(len(t)), 0))]
+    out = []
+    for d in HISTORY_S:
+        tq = np.maximum(t - d, t_reset)
+        p_then = np.column_stack([np.interp(tq, t, tr.position_m[:, i]) for i in range(3)])
+        out.append(to_heading(p_state - p_then, c, s) / d)
+    return np.concatenate(out, axis=1)
+
+
 class Block:
     """One trace in one protocol: features and residual targets (heading frame) at every LAT."""
 
@@ -109,6 +123,8 @@ class Block:
         states = kp.filter_states(tr)
         rot_f, pos_f, c, s = base_features(states)
         hist = history_features(tr, states["q_xyzw"], c, s)
+        lin_hist = position_history(tr, states["pos"], c, s)
+        self.xh = []
         self.xr, self.yr, self.xp, self.yp, self.q_true, self.q_pred, self.c, self.s = ([] for _ in range(8))
         self.xm = []
         for lat in LATS_S:
@@ -125,6 +141,7 @@ class Block:
             r_world = (Rotation.from_quat(q_true) * Rotation.from_quat(q_pred).inv()).as_rotvec()
             ck, sk = c[k], s[k]
             self.xr.append(with_h(rot_f[k], lat))
+            self.xh.append(with_h(np.concatenate([rot_f[k], hist[k], lin_hist[k]], axis=1), lat))
             self.xm.append(np.concatenate([rot_f[k][:, :15], hist[k], np.full((len(k), 1), lat / 0.1)], axis=1))
             self.yr.append(to_heading(r_world, ck, sk))
             self.xp.append(with_h(pos_f[k], lat))
@@ -136,6 +153,10 @@ class Block:
         w = 1.0 / sum(len(x) for x in self.xr)
         self.grams = {
             "rot": (w * sum(x.T @ x for x in self.xr), w * sum(x.T @ y for x, y in zip(self.xr, self.yr, strict=True))),
+            "rothist": (
+                w * sum(x.T @ x for x in self.xh),
+                w * sum(x.T @ y for x, y in zip(self.xh, self.yr, strict=True)),
+            ),
             "pos": (w * sum(x.T @ x for x in self.xp), w * sum(x.T @ y for x, y in zip(self.xp, self.yp, strict=True))),
         }
 
@@ -143,8 +164,9 @@ class Block:
         """MAE per LAT (deg for rot, mm for pos) with the correction ``coef`` (None: plain kalman)."""
         out = []
         for j in range(len(LATS_S)):
-            if kind == "rot":
-                corr = np.zeros_like(self.yr[j]) if coef is None else self.xr[j] @ coef
+            if kind in ("rot", "rothist"):
+                x = self.xr[j] if kind == "rot" else self.xh[j]
+                corr = np.zeros_like(self.yr[j]) if coef is None else x @ coef
                 cw = from_heading(corr, self.c[j], self.s[j])
                 q = (Rotation.from_rotvec(cw) * Rotation.from_quat(self.q_pred[j])).as_quat()
                 dot = np.abs(np.sum(q * self.q_true[j], axis=1))
@@ -307,7 +329,7 @@ def main(argv: list[str] | None = None) -> int:
             run_mlp(blocks, decay, args.hidden, args.per_block)
         print(f"total: {time.perf_counter() - start:.1f} s")
         return 0
-    for kind, unit in (("rot", "deg"), ("pos", "mm")):
+    for kind, unit in (("rot", "deg"), ("rothist", "deg"), ("pos", "mm")):
         rows = {p: ([], []) for p in PROTOCOLS}
         for held in blocks:
             train = {n: b for n, b in blocks.items() if n != held}
