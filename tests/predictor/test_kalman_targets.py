@@ -68,7 +68,7 @@ def test_beats_cv_online_and_kalman_paper_resampled_at_every_lat(results):
 
 @pytest.mark.xfail(
     strict=True,
-    reason="target missed narrowly: online position MAE at 60 ms is 3.06 mm = 0.855x cv's 3.58 mm (target 0.85x); "
+    reason="target missed narrowly: online position MAE at 60 ms is 3.05 mm = 0.852x cv's 3.58 mm (target 0.85x); "
     "a less smooth position model reaches 0.845x online but 0.92x kalman-paper resampled, and one set of "
     "defaults serves both protocols (docs/predictors.md)",
 )
@@ -78,7 +78,7 @@ def test_position_target_online_at_60ms(results):
 
 @pytest.mark.xfail(
     strict=True,
-    reason="target missed: resampled position MAE at 60 ms is 3.45 mm = 0.81x kalman-paper's 4.28 mm (target 0.80x, "
+    reason="target missed: resampled position MAE at 60 ms is 3.44 mm = 0.804x kalman-paper's 4.28 mm (target 0.80x, "
     "3.42 mm); the paper's 5 ms bins misplace each raw sample by up to 5 ms, noise the raw samples do not have "
     "(docs/predictors.md)",
 )
@@ -89,7 +89,7 @@ def test_position_target_resampled_at_60ms(results):
 
 @pytest.mark.xfail(
     strict=True,
-    reason="target not reached: online angle MAE at 60 ms is 0.893 deg = 0.93x cv's 0.961 deg (target 0.85x); the "
+    reason="target not reached: online angle MAE at 60 ms is 0.892 deg = 0.929x cv's 0.961 deg (target 0.85x); the "
     "best linear predictor of the orientation from its own last 200 ms reaches only 0.90x (benchmarks/"
     "tune_kalman.py --linear-bound, docs/predictors.md)",
 )
@@ -100,7 +100,7 @@ def test_angle_target_online_at_60ms(results):
 
 @pytest.mark.xfail(
     strict=True,
-    reason="target not reached: resampled angle MAE at 60 ms is 0.777 deg = 0.90x kalman-paper's 0.866 deg (target "
+    reason="target not reached: resampled angle MAE at 60 ms is 0.775 deg = 0.895x kalman-paper's 0.866 deg (target "
     "0.80x); the best linear predictor of the orientation from its own last 200 ms reaches 0.754 deg = 0.87x "
     "(benchmarks/tune_kalman.py --linear-bound, docs/predictors.md)",
 )
