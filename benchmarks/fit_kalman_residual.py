@@ -33,11 +33,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from scipy.optimize import minimize  # noqa: E402
 
-from predictor.evaluate import online_targets  # noqa: E402
+from predictor.evaluate import scored_truth  # noqa: E402
 from predictor.kalman import KalmanPredictor  # noqa: E402
 from predictor.quaternion import slerp  # noqa: E402
 from predictor.resample import resample_paper  # noqa: E402
-from predictor.trace import interpolate, load_trace  # noqa: E402
+from predictor.trace import load_trace  # noqa: E402
 
 LATS_S = (0.02, 0.04, 0.06, 0.08, 0.10)
 PROTOCOLS = ("online", "resampled")
@@ -128,14 +128,7 @@ class Block:
         self.xr, self.yr, self.xp, self.yp, self.q_true, self.q_pred, self.c, self.s = ([] for _ in range(8))
         self.xm = []
         for lat in LATS_S:
-            if protocol == "online":
-                scored, target, _ = online_targets(tr, lat)
-                k = np.flatnonzero(scored)
-                p_true, q_true = interpolate(tr, target[k])
-            else:
-                n = int(round(lat / 0.005))
-                k = np.arange(len(tr) - n)
-                p_true, q_true = tr.position_m[k + n], tr.orientation_xyzw[k + n]
+            k, p_true, q_true, _ = scored_truth(protocol, tr, lat)
             p_pred, q_pred = kp.predict_from_states(states, lat)
             p_pred, q_pred = p_pred[k], q_pred[k]
             r_world = (Rotation.from_quat(q_true) * Rotation.from_quat(q_pred).inv()).as_rotvec()

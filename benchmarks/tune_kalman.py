@@ -31,10 +31,10 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from predictor.cv import ConstantVelocityPredictor  # noqa: E402
-from predictor.evaluate import online_targets  # noqa: E402
+from predictor.evaluate import scored_truth  # noqa: E402
 from predictor.kalman import VERTICAL_AXIS, AxisModel, KalmanParams, KalmanPredictor  # noqa: E402
 from predictor.resample import resample_paper  # noqa: E402
-from predictor.trace import Trace, interpolate, load_trace  # noqa: E402
+from predictor.trace import Trace, load_trace  # noqa: E402
 
 LATS_S = (0.02, 0.04, 0.06, 0.08, 0.10)
 PROTOCOLS = ("online", "resampled")
@@ -51,14 +51,7 @@ class Case:
         tr = self.trace
         self.targets = []
         for lat in LATS_S:
-            if protocol == "online":
-                scored, target, _ = online_targets(tr, lat)
-                k = np.flatnonzero(scored)
-                p, q = interpolate(tr, target[k])
-            else:
-                n = int(round(lat / 0.005))
-                k = np.arange(len(tr) - n)
-                p, q = tr.position_m[k + n], tr.orientation_xyzw[k + n]
+            k, p, q, _ = scored_truth(protocol, tr, lat)
             self.targets.append((k, p, q / np.linalg.norm(q, axis=1, keepdims=True)))
 
 

@@ -151,6 +151,26 @@ def online_targets(trace: Trace, lat_s: float, gap_s: float = GAP_S) -> tuple[np
     return inside & ~in_gap, target, int(np.count_nonzero(in_gap))
 
 
+def scored_truth(
+    protocol: str, trace: Trace, lat_s: float, step_s: float = 0.005, gap_s: float = GAP_S
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """The ground truth for the predictions made at the samples of ``trace``, ``lat_s`` seconds ahead.
+
+    Returns ``(k, true_pos_m (K,3), true_q_xyzw (K,4), skipped)``: the indices of the samples whose prediction is
+    scored, their true poses, and how many targets were skipped in gaps. ``resampled``: sample k is scored against
+    sample ``k + round(lat_s / step_s)`` of the same (resampled) trace. ``online``: against the raw trace
+    interpolated at ``t_k + lat_s`` (linear / SLERP), skipping targets past the end or in a gap over ``gap_s``.
+    """
+    if protocol == "resampled":
+        n_ahead = int(round(lat_s / step_s))
+        k = np.arange(max(len(trace) - n_ahead, 0))
+        return k, trace.position_m[k + n_ahead], trace.orientation_xyzw[k + n_ahead], 0
+    scored, target, skipped = online_targets(trace, lat_s, gap_s)
+    k = np.flatnonzero(scored)
+    true_pos, true_q = interpolate(trace, target[k])
+    return k, true_pos, true_q, skipped
+
+
 def _score(
     protocol: str,
     trace: Trace,
@@ -161,18 +181,9 @@ def _score(
     gap_s: float,
 ) -> tuple[np.ndarray, np.ndarray, int]:
     pos, quat = pred
-    finite = np.isfinite(pos).all(axis=1) & np.isfinite(quat).all(axis=1)
-    if protocol == "resampled":
-        n_ahead = int(round(lat_ms / step_ms))
-        n = len(trace)
-        k = np.flatnonzero(finite[: max(n - n_ahead, 0)])
-        true_pos = trace.position_m[k + n_ahead]
-        true_q = trace.orientation_xyzw[k + n_ahead]
-        skipped = 0
-    else:
-        scored, target, skipped = online_targets(trace, lat_ms / 1e3, gap_s)
-        k = np.flatnonzero(scored & finite)
-        true_pos, true_q = interpolate(trace, target[k])
+    k, true_pos, true_q, skipped = scored_truth(protocol, trace, lat_ms / 1e3, step_ms / 1e3, gap_s)
+    finite = np.isfinite(pos[k]).all(axis=1) & np.isfinite(quat[k]).all(axis=1)
+    k, true_pos, true_q = k[finite], true_pos[finite], true_q[finite]
     return position_error_m(true_pos, pos[k]), angle_error_deg(true_q, quat[k], metric), skipped
 
 
