@@ -84,16 +84,21 @@ def with_h(f: np.ndarray, h: float) -> np.ndarray:
     return np.concatenate([h * f, h * h * f / 0.1], axis=1)
 
 
+def history_times(t: np.ndarray) -> list[tuple[float, np.ndarray]]:
+    """For each look-back ``d`` in HISTORY_S (s): the times ``t - d`` (s), held at the last reset (a time step
+    over 0.25 s, as the filter's gap reset) so that no history reaches across a gap."""
+    reset = np.concatenate([[True], np.diff(t) > 0.25])
+    t_reset = t[np.maximum.accumulate(np.where(reset, np.arange(len(t)), 0))]
+    return [(d, np.maximum(t - d, t_reset)) for d in HISTORY_S]
+
+
 def history_features(tr, q_state: np.ndarray, c: np.ndarray, s: np.ndarray) -> np.ndarray:
     """Mean angular velocity (rad/s, heading frame) from the measured orientation ``d`` seconds ago (SLERP
     between the two past samples around it: causal; held at the last reset) to the filter's orientation, for each
     ``d`` in HISTORY_S."""
     t = tr.t_s
-    reset = np.concatenate([[True], np.diff(t) > 0.25])
-    t_reset = t[np.maximum.accumulate(np.where(reset, np.arange(len(t)), 0))]
     out = []
-    for d in HISTORY_S:
-        tq = np.maximum(t - d, t_reset)
+    for d, tq in history_times(t):
         q_then = slerp(t, tr.orientation_xyzw, tq)
         rv = (Rotation.from_quat(q_state) * Rotation.from_quat(q_then).inv()).as_rotvec()
         out.append(to_heading(rv, c, s) / d)
@@ -104,11 +109,8 @@ def position_history(tr, p_state: np.ndarray, c: np.ndarray, s: np.ndarray) -> n
     """Mean linear velocity (m/s, heading frame) from the measured position ``d`` seconds ago (linear
     interpolation between past samples: causal; held at the last reset) to the filter's, for each HISTORY_S."""
     t = tr.t_s
-    reset = np.concatenate([[True], np.diff(t) > 0.25])
-    t_reset = t[np.maximum.accumulate(np.where(reset, np.arange(len(t)), 0))]
     out = []
-    for d in HISTORY_S:
-        tq = np.maximum(t - d, t_reset)
+    for d, tq in history_times(t):
         p_then = np.column_stack([np.interp(tq, t, tr.position_m[:, i]) for i in range(3)])
         out.append(to_heading(p_state - p_then, c, s) / d)
     return np.concatenate(out, axis=1)
