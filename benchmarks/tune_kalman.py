@@ -2,10 +2,12 @@
 
     .venv/bin/python benchmarks/tune_kalman.py [TRACE_DIR] [--quick]
 
-What is fitted, per group of axes (position x/z, position y, orientation about x/z, orientation about y; see
-predictor/kalman.py): the rate damping time constant ``velocity_tau_s``, the acceleration time constant
-``accel_tau_s`` and the jerk noise density ``jerk_psd`` (relative to a fixed measurement noise: only their ratio
-matters to the gains). The reset, jump and horizon thresholds are physical limits, not fitted.
+What is fitted: the lever from the head's pivot to the headset, ``pivot_to_device_m`` (its forward and up
+components; the position filter tracks the pivot), and per group of axes (position x/z, position y, orientation
+about x/z, orientation about y; see predictor/kalman.py): the rate damping time constant ``velocity_tau_s``, the
+acceleration time constant ``accel_tau_s`` and the jerk noise density ``jerk_psd`` (relative to a fixed
+measurement noise: only their ratio matters to the gains). The reset, jump and horizon thresholds are physical
+limits, not fitted.
 
 How: every candidate of a fixed grid is run on every trace, in both protocols (online on the raw samples,
 resampled to 5 ms as the paper does), at LAT 20-100 ms; a candidate's score on a set of traces is the mean over
@@ -38,7 +40,10 @@ from predictor.trace import Trace, load_trace  # noqa: E402
 
 LATS_S = (0.02, 0.04, 0.06, 0.08, 0.10)
 PROTOCOLS = ("online", "resampled")
-GROUPS = ("pos_horizontal", "pos_vertical", "rot_horizontal", "rot_vertical")
+LEVER = "pivot_to_device_m"
+GROUPS = (LEVER, "pos_horizontal", "pos_vertical", "rot_horizontal", "rot_vertical")
+#: candidate levers (m, head frame: x right, y up, z forward): forward x up components
+LEVER_GRID = [(0.0, up, fw) for fw in (0.0, 0.04, 0.06, 0.08, 0.1, 0.12) for up in (-0.03, -0.015, 0.0, 0.015)]
 
 
 # ---------------------------------------------------------------------------------------------------- data
@@ -227,15 +232,32 @@ class BatchFilter:
         return xs[..., 0] + d
 
 
+def _rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Vector v (3,) rotated by unit quaternions q (N, 4) scalar last."""
+    u, w = q[:, :3], q[:, 3:]
+    c = 2.0 * np.cross(u, v)
+    return v + w * c + np.cross(u, c)
+
+
 def candidate_maes(cases: list[Case], pairs, params: KalmanParams, manifold: bool) -> np.ndarray:
-    """(len(cases), LAT, B) MAE (position m or angle deg) of every candidate pair on every case."""
+    """(len(cases), LAT, B) MAE (position m or angle deg) of every candidate pair on every case. Position: the
+    filters track the pivot (``params.pivot_to_device_m``) and the lever is swung by ``params``' predicted
+    orientation, as in KalmanPredictor."""
     bf = BatchFilter(pairs, params, manifold)
+    lever = np.array(params.pivot_to_device_m)
     out = np.zeros((len(cases), len(LATS_S), len(pairs)))
     for c, case in enumerate(cases):
         tr = case.trace
-        xs, qs = bf.run(tr.t_s, tr.orientation_xyzw if manifold else tr.position_m)
+        if manifold:
+            xs, qs = bf.run(tr.t_s, tr.orientation_xyzw)
+        else:
+            q_meas = tr.orientation_xyzw / np.linalg.norm(tr.orientation_xyzw, axis=1, keepdims=True)
+            xs, qs = bf.run(tr.t_s, tr.position_m - _rotate(q_meas, lever))
+            q_pred = [q for _, q in KalmanPredictor(params).predict_trace_lats(tr, LATS_S)]
         for j, (k, p, q) in enumerate(case.targets):
             pred = bf.predictions(xs, qs, LATS_S[j])[k]
+            if not manifold:
+                pred = pred + _rotate(q_pred[j][k], lever)[:, None, :]
             if manifold:
                 dot = np.abs(np.sum(pred * q[:, None, :], axis=-1))
                 out[c, j] = np.degrees(2 * np.arccos(np.minimum(1.0, dot))).mean(0)
@@ -248,11 +270,21 @@ def candidate_maes(cases: list[Case], pairs, params: KalmanParams, manifold: boo
 #: per group: velocity_tau_s, accel_tau_s and the stationary acceleration level (units/s^2) candidates, around the
 #: region a coarser exploration found (docs/predictors.md)
 GRIDS = {
-    "pos_horizontal": ([1.0, 2.0, 3.0], [0.07, 0.1, 0.15, 0.2], [1.0, 1.5, 2.0, 3.0]),
+    "pos_horizontal": ([0.5, 0.7, 1.0, 1.5, 2.0], [0.1, 0.2, 0.3, 0.5], [1.0, 1.5, 2.0, 3.0]),
     "pos_vertical": ([0.15, 0.2, 0.3], [0.0025, 0.005], [32.0, 45.0, 63.0, 89.0]),
     "rot_horizontal": ([0.1, 0.12, 0.15], [0.0025, 0.005, 0.01], [12.0, 18.0, 27.0, 40.0]),
     "rot_vertical": ([0.5, 0.7, 1.0], [0.00125, 0.0025], [20.0, 28.0, 40.0, 57.0]),
 }
+
+
+def lever_maes(cases: list[Case], params: KalmanParams, levers: list[tuple[float, float, float]]) -> np.ndarray:
+    """(len(cases), LAT, len(levers)) position MAE (m) of the production KalmanPredictor with each lever."""
+    out = np.zeros((len(cases), len(LATS_S), len(levers)))
+    for b, lever in enumerate(levers):
+        kp = KalmanPredictor(replace(params, pivot_to_device_m=lever))
+        for c, case in enumerate(cases):
+            out[c, :, b] = mae_of(case, kp.predict_trace_lats(case.trace, LATS_S))[:, 0]
+    return out
 
 
 def grid_for(group: str, quick: bool) -> list[tuple[float, float, float]]:
@@ -297,23 +329,33 @@ def fit(traces: list[Trace], quick: bool, rounds: int) -> tuple[list[KalmanParam
             t0 = time.time()
             manifold = group.startswith("rot")
             col = 1 if manifold else 0
-            grid = grid_for(group, quick)
             base = fitted[-1]
-            pairs = []
-            for vt, at, psd in grid:
-                cand = with_group(base, group, vt, at, psd)
-                pairs.append((cand.rot_horizontal, cand.rot_vertical) if manifold else
-                             (cand.pos_horizontal, cand.pos_vertical))
-            maes = {proto: candidate_maes(cases[proto], pairs, base, manifold) for proto in PROTOCOLS}
+            if group == LEVER:
+                grid = LEVER_GRID[::5] if quick else LEVER_GRID
+                maes = {proto: lever_maes(cases[proto], base, grid) for proto in PROTOCOLS}
+            else:
+                grid = grid_for(group, quick)
+                pairs = []
+                for vt, at, psd in grid:
+                    cand = with_group(base, group, vt, at, psd)
+                    pairs.append((cand.rot_horizontal, cand.rot_vertical) if manifold else
+                                 (cand.pos_horizontal, cand.pos_vertical))
+                maes = {proto: candidate_maes(cases[proto], pairs, base, manifold) for proto in PROTOCOLS}
             for f, idx in enumerate(folds):
                 score = sum(relative_score(maes[proto], cv[proto][:, :, col], idx) for proto in PROTOCOLS)
-                fitted[f] = with_group(fitted[f], group, *grid[int(np.argmin(score))])
+                best = grid[int(np.argmin(score))]
+                if group == LEVER:
+                    fitted[f] = replace(fitted[f], **{LEVER: best})
+                else:
+                    fitted[f] = with_group(fitted[f], group, *best)
             print(f"round {rnd + 1}: {group} ({len(grid)} candidates, {time.time() - t0:.0f} s): all traces -> "
                   f"{describe(getattr(fitted[-1], group))}", flush=True)
     return fitted[:-1], fitted[-1]
 
 
-def describe(m: AxisModel) -> str:
+def describe(m: AxisModel | tuple[float, float, float]) -> str:
+    if isinstance(m, tuple):
+        return f"({m[0]:g}, {m[1]:g}, {m[2]:g}) m"
     level = math.sqrt(m.jerk_psd * m.accel_tau_s / 2.0)
     return (f"velocity_tau_s={m.velocity_tau_s:g} accel_tau_s={m.accel_tau_s:g} jerk_psd={m.jerk_psd:.4g} "
             f"(accel level {level:.3g}/s^2)")
@@ -331,7 +373,7 @@ def evaluate_params(trace: Trace, params: KalmanParams) -> dict[str, np.ndarray]
 def self_check(trace: Trace) -> None:
     """The batch filter must give the production filter's numbers (on a 20 s piece of a real trace)."""
     piece = trace.slice(0, 1200)
-    params = KalmanParams()
+    params = replace(KalmanParams(), pivot_to_device_m=(0.0, 0.0, 0.0))  # the lever is the same in both
     for manifold in (False, True):
         pairs = [(params.rot_horizontal, params.rot_vertical) if manifold else
                  (params.pos_horizontal, params.pos_vertical)]

@@ -4,7 +4,10 @@ axes have their own motion parameters.
 
 Position (metres), per axis: state ``[p, v, a]`` under the damped Singer model (:mod:`predictor.singer_model`):
 velocity relaxes with ``velocity_tau_s`` and integrates an Ornstein-Uhlenbeck acceleration (``accel_tau_s``, white
-jerk of density ``jerk_psd``). Each measurement is ``z = p + N(0, measurement_std^2)``.
+jerk of density ``jerk_psd``). The filtered point is the head's pivot (a neck model), not the headset: each
+measurement is ``z = p_headset - R(q) l = p + N(0, measurement_std^2)`` with ``l = pivot_to_device_m`` (head frame,
+m) and ``q`` the measured orientation, and the prediction is ``p_pred + R(q_pred) l``. A head turn swings the headset
+on the lever ``l``; the pivot moves with the walk, which is smoother.
 
 Orientation: the nominal state is a unit quaternion ``q`` (scalar last) plus a world-frame angular velocity ``w``
 (rad/s) and angular acceleration (rad/s^2) following the same kind of model per world axis. The filter works on the
@@ -91,9 +94,14 @@ class KalmanParams:
         jump_m: a position innovation longer than this is a tracking relocalisation (m).
         jump_rad: an orientation innovation larger than this is a relocalisation (rad).
         max_horizon_s: predictions further than this past the last measurement are held at this horizon (s).
+        pivot_to_device_m: where the tracked point (the headset) sits relative to the point the head turns about
+            (the neck pivot), in the head frame (m; HoloLens/Unity axes: +x right, +y up, +z forward). The
+            position filter tracks the pivot, ``pivot = p - R(q) pivot_to_device_m``, and the predicted position
+            is ``pivot_pred + R(q_pred) pivot_to_device_m``: turning the head swings the headset on this lever.
+            ``(0, 0, 0)`` filters the headset position itself.
     """
 
-    pos_horizontal: AxisModel = AxisModel(2.0, 0.1, 80.0, 1.0e-3, 1.0, 100.0)
+    pos_horizontal: AxisModel = AxisModel(1.5, 0.2, 40.0, 1.0e-3, 1.0, 100.0)
     pos_vertical: AxisModel = AxisModel(0.2, 0.0025, 6.337e6, 1.0e-3, 1.0, 100.0)
     rot_horizontal: AxisModel = AxisModel(0.12, 0.005, 1.296e5, 1.0e-4, 10.0, 1000.0)
     rot_vertical: AxisModel = AxisModel(0.7, 0.0025, 1.28e6, 1.0e-4, 10.0, 1000.0)
@@ -101,12 +109,20 @@ class KalmanParams:
     jump_m: float = 0.5
     jump_rad: float = 0.5
     max_horizon_s: float = 0.5
+    pivot_to_device_m: tuple[float, float, float] = (0.0, -0.015, 0.08)
 
     def __post_init__(self) -> None:
         for name in ("gap_reset_s", "jump_m", "jump_rad", "max_horizon_s"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and value > 0 and math.isfinite(value)):
                 raise ValueError(f"KalmanParams.{name} must be a finite number > 0, got {value!r}")
+        lever = self.pivot_to_device_m
+        if not (
+            isinstance(lever, tuple)
+            and len(lever) == 3
+            and all(isinstance(c, int | float) and math.isfinite(c) for c in lever)
+        ):
+            raise ValueError(f"KalmanParams.pivot_to_device_m must be a tuple of 3 finite numbers (m), got {lever!r}")
 
 
 def _qmul(a: tuple[float, float, float, float], b: tuple[float, float, float, float]):
@@ -126,6 +142,21 @@ def _qexp(x: float, y: float, z: float) -> tuple[float, float, float, float]:
     angle = math.sqrt(x * x + y * y + z * z)
     k = 0.5 - angle * angle / 48.0 if angle < 1e-6 else math.sin(0.5 * angle) / angle
     return (k * x, k * y, k * z, math.cos(0.5 * angle))
+
+
+def _qrotate(q: tuple[float, float, float, float], v: tuple[float, float, float]) -> list[float]:
+    """The vector ``v`` rotated by the unit quaternion ``q`` (scalar last): ``q v q^-1``."""
+    x, y, z, w = q
+    vx, vy, vz = v
+    cx, cy, cz = 2.0 * (y * vz - z * vy), 2.0 * (z * vx - x * vz), 2.0 * (x * vy - y * vx)
+    return [vx + w * cx + y * cz - z * cy, vy + w * cy + z * cx - x * cz, vz + w * cz + x * cy - y * cx]
+
+
+def _qrotate_arrays(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """:func:`_qrotate` for unit quaternions (N, 4) scalar last and one vector (3,): (N, 3)."""
+    u, w = q[:, :3], q[:, 3:]
+    c = 2.0 * np.cross(u, v)
+    return v + w * c + np.cross(u, c)
 
 
 def _qlog_shortest(q: tuple[float, float, float, float]) -> tuple[float, float, float]:
@@ -203,15 +234,17 @@ class KalmanPredictor(Predictor):
                 f"KalmanPredictor.update: measurement at t_s={t_s} is older than the last one ({self._t_s}); "
                 "measurements must come in time order"
             )
+        lever = _qrotate(z_q, self.params.pivot_to_device_m)
+        z_pivot = [z_p[0] - lever[0], z_p[1] - lever[1], z_p[2] - lever[2]]
         if self._t_s is None or t_s - self._t_s > self.params.gap_reset_s:
             self.reset()
             self._t_s = t_s
-            self._p = z_p
+            self._p = z_pivot
             self._q = z_q
             return
         dt = t_s - self._t_s
         self._t_s = t_s
-        self._step_position(dt, z_p)
+        self._step_position(dt, z_pivot)
         self._step_orientation(dt, z_q)
 
     def predict(self, t_s: float) -> Pose:
@@ -222,14 +255,17 @@ class KalmanPredictor(Predictor):
         hv, ha = m[0].displacement_weights(h)
         vv, va = m[1].displacement_weights(h)
         p, r, a = self._p, self._pos.rate, self._pos.accel
-        pos = np.array((p[0] + hv * r[0] + ha * a[0], p[1] + vv * r[1] + va * a[1], p[2] + hv * r[2] + ha * a[2]))
+        pivot = (p[0] + hv * r[0] + ha * a[0], p[1] + vv * r[1] + va * a[1], p[2] + hv * r[2] + ha * a[2])
         hv, ha = m[2].displacement_weights(h)
         vv, va = m[3].displacement_weights(h)
         r, a = self._rot.rate, self._rot.accel
         dq = _qexp(hv * r[0] + ha * a[0], vv * r[1] + va * a[1], hv * r[2] + ha * a[2])
         q = _qmul(dq, self._q)
         n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-        return Pose(t_s, pos, np.array((q[0] / n, q[1] / n, q[2] / n, q[3] / n)))
+        q = (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
+        lever = _qrotate(q, self.params.pivot_to_device_m)
+        pos = np.array((pivot[0] + lever[0], pivot[1] + lever[1], pivot[2] + lever[2]))
+        return Pose(t_s, pos, np.array(q))
 
     # ------------------------------------------------------------------ filter steps
     def _step_position(self, dt: float, z: list[float]) -> None:
@@ -298,7 +334,8 @@ class KalmanPredictor(Predictor):
         return [self.predict_from_states(states, lat) for lat in lats_s]
 
     def filter_states(self, trace) -> dict[str, np.ndarray]:
-        """The filter's state after each sample of ``trace`` (from a reset): ``pos``, ``vel``, ``acc`` (N, 3),
+        """The filter's state after each sample of ``trace`` (from a reset): ``pos`` (the pivot's, see
+        ``KalmanParams.pivot_to_device_m``), ``vel``, ``acc`` (N, 3),
         ``q_xyzw`` (N, 4), ``w`` and ``alpha`` (N, 3), for :meth:`predict_from_states`."""
         t = np.asarray(trace.t_s, dtype=float)
         p = np.asarray(trace.position_m, dtype=float)
@@ -356,4 +393,4 @@ class KalmanPredictor(Predictor):
             axis=1,
         )
         q /= np.linalg.norm(q, axis=1, keepdims=True)
-        return pos, q
+        return pos + _qrotate_arrays(q, np.array(self.params.pivot_to_device_m)), q

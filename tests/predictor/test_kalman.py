@@ -36,17 +36,19 @@ def smooth_motion(t: np.ndarray) -> SimpleNamespace:
     return SimpleNamespace(t_s=t, position_m=p, orientation_xyzw=Rotation.from_rotvec(rv).as_quat())
 
 
-def constant_motion(t: np.ndarray) -> SimpleNamespace:
-    """Linear motion and a constant world-frame angular velocity from a tilted start."""
+def constant_motion(t: np.ndarray, lever_m: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> SimpleNamespace:
+    """A constant world-frame angular velocity from a tilted start, and a head pivot in linear motion; the
+    headset sits ``lever_m`` from the pivot in the head frame (zero: the headset itself moves linearly)."""
     v = np.array([0.4, -0.1, 0.25])
     w = np.array([0.3, 1.2, -0.5])
     q0 = Rotation.from_euler("xyz", [10, -30, 5], degrees=True)
-    return SimpleNamespace(
-        t_s=t,
-        position_m=np.array([0.1, 1.6, -0.2]) + t[:, None] * v,
-        orientation_xyzw=(Rotation.from_rotvec(t[:, None] * w) * q0).as_quat(),
-        at=lambda s: (np.array([0.1, 1.6, -0.2]) + s * v, (Rotation.from_rotvec(s * w) * q0).as_quat()),
-    )
+
+    def at(s):
+        rot = Rotation.from_rotvec(np.multiply.outer(s, w)) * q0
+        return np.array([0.1, 1.6, -0.2]) + np.multiply.outer(s, v) + rot.apply(lever_m), rot.as_quat()
+
+    p, q = at(t)
+    return SimpleNamespace(t_s=t, position_m=p, orientation_xyzw=q, at=at)
 
 
 def jittered_times(n: int, seed: int = 0, period_s: float = 1 / 60) -> np.ndarray:
@@ -55,6 +57,11 @@ def jittered_times(n: int, seed: int = 0, period_s: float = 1 / 60) -> np.ndarra
     dt = period_s + rng.uniform(-0.001, 0.001, n)
     dt[rng.random(n) < 0.03] += period_s
     return np.cumsum(dt)
+
+
+def without_lever(params: KalmanParams) -> KalmanParams:
+    """The same filter on the headset position itself (no pivot lever)."""
+    return replace(params, pivot_to_device_m=(0.0, 0.0, 0.0))
 
 
 def undamped(params: KalmanParams) -> KalmanParams:
@@ -155,15 +162,19 @@ def test_matches_the_filterpy_oracle_on_uneven_samples_with_a_gap_and_sign_flips
     z_p = m.position_m + rng.normal(0, 0.001, m.position_m.shape)
     z_q = m.orientation_xyzw * np.where(rng.random(len(t)) < 0.1, -1.0, 1.0)[:, None]
     params = KalmanParams()
+    lever = np.array(params.pivot_to_device_m)
+    assert np.linalg.norm(lever) > 0.01  # the default filters the head pivot: the oracle must too
     kalman = KalmanPredictor(params)
     pos_oracle, rot_oracle = OracleFilter(params, False), OracleFilter(params, True)
     for k in range(len(t)):
         kalman.update(t[k], z_p[k], z_q[k])
-        pos_oracle.update(t[k], z_p[k])
+        pos_oracle.update(t[k], z_p[k] - Rotation.from_quat(z_q[k]).apply(lever))
         rot_oracle.update(t[k], z_q[k])
         pose = kalman.predict(t[k] + 0.06)
-        np.testing.assert_allclose(pose.position_m, pos_oracle.predict(0.06), rtol=0, atol=1e-9)
-        assert angle_rad(pose.orientation_xyzw, rot_oracle.predict(0.06))[0] < 1e-8
+        q_pred = rot_oracle.predict(0.06)
+        p_pred = pos_oracle.predict(0.06) + Rotation.from_quat(q_pred).apply(lever)
+        np.testing.assert_allclose(pose.position_m, p_pred, rtol=0, atol=1e-9)
+        assert angle_rad(pose.orientation_xyzw, q_pred)[0] < 1e-8
 
 
 def test_a_sign_flip_of_the_input_changes_no_prediction():
@@ -182,10 +193,14 @@ def test_a_sign_flip_of_the_input_changes_no_prediction():
         assert angle_rad(pa.orientation_xyzw, pb.orientation_xyzw)[0] < 1e-12
 
 
-def test_constant_velocity_motion_is_predicted_exactly_by_the_undamped_filter_at_any_sampling():
+@pytest.mark.parametrize("lever", ["none", "default"])
+def test_constant_velocity_motion_is_predicted_exactly_by_the_undamped_filter_at_any_sampling(lever):
+    """With no lever, a headset in linear motion; with the default lever, a head pivot in linear motion while the
+    head turns steadily (the headset then swings on the lever): both predicted exactly."""
+    params = undamped(KalmanParams() if lever == "default" else without_lever(KalmanParams()))
     for t in (np.arange(120) / 60.0, jittered_times(120, seed=7)):
-        m = constant_motion(t)
-        kalman = KalmanPredictor(undamped(KalmanParams()))
+        m = constant_motion(t, params.pivot_to_device_m)
+        kalman = KalmanPredictor(params)
         for k in range(len(t)):
             kalman.update(t[k], m.position_m[k], m.orientation_xyzw[k])
             if t[k] < 1.0:  # warm-up: the filter's velocity converges from its prior
@@ -199,8 +214,9 @@ def test_constant_velocity_motion_is_predicted_exactly_by_the_undamped_filter_at
 
 def test_the_default_damps_a_steady_motion_as_its_model_says():
     """The fitted default lets the rate of the damped axes relax (velocity_tau_s): on a steady motion it predicts
-    v * tau * (1 - exp(-h / tau)) ahead rather than v * h, whatever the sampling."""
-    params = KalmanParams()
+    v * tau * (1 - exp(-h / tau)) ahead rather than v * h, whatever the sampling (the position check on the
+    headset without the pivot lever, whose swing would add the turn's)."""
+    params = without_lever(KalmanParams())
     ends = []
     for t in (np.arange(180) / 60.0, jittered_times(180, seed=8)):
         m = constant_motion(t)

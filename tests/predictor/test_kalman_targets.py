@@ -1,7 +1,8 @@
 """The issue's targets for ``kalman`` on the real HoloLens traces 1-10 (../shared), both protocols, LAT 20-100 ms,
 geodesic angle, scored by predictor.evaluate (the same code as ``vvcast eval``).
 
-Targets that the predictor does not reach are marked xfail (strict) with the numbers measured when it was fitted,
+The position targets are met (the neck-pivot lever, KalmanParams.pivot_to_device_m). Targets that the predictor does
+not reach are marked xfail (strict) with the numbers measured when it was fitted,
 so that the shortfall shows in every test run and a future predictor that reaches them turns the mark red.
 docs/predictors.md explains the shortfall (no linear predictor of the orientation from its own history reaches the
 angle targets either: benchmarks/tune_kalman.py --linear-bound)."""
@@ -66,22 +67,10 @@ def test_beats_cv_online_and_kalman_paper_resampled_at_every_lat(results):
             ), (lat, col)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="target missed narrowly: online position MAE at 60 ms is 3.05 mm = 0.852x cv's 3.58 mm (target 0.85x); "
-    "a less smooth position model reaches 0.845x online but 0.92x kalman-paper resampled, and one set of "
-    "defaults serves both protocols (docs/predictors.md)",
-)
 def test_position_target_online_at_60ms(results):
     assert mean(results, "online", "kalman", 60, "mae_pos_m") <= 0.85 * mean(results, "online", "cv", 60, "mae_pos_m")
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="target missed: resampled position MAE at 60 ms is 3.44 mm = 0.804x kalman-paper's 4.28 mm (target 0.80x, "
-    "3.42 mm); the paper's 5 ms bins misplace each raw sample by up to 5 ms, noise the raw samples do not have "
-    "(docs/predictors.md)",
-)
 def test_position_target_resampled_at_60ms(results):
     k = mean(results, "resampled", "kalman", 60, "mae_pos_m")
     assert k <= 0.80 * mean(results, "resampled", "kalman-paper", 60, "mae_pos_m")
