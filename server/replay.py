@@ -32,8 +32,6 @@ from urllib.parse import urlsplit, urlunsplit
 
 import aiohttp
 import numpy as np
-from aiortc.jitterbuffer import JitterBuffer, JitterFrame
-from aiortc.rtp import RtpPacket
 
 from server import frametag
 from server.registration import ErrorSummary, registration_error
@@ -126,7 +124,6 @@ class ReplayConfig:
     warmup_s: float = 1.0
     connect_timeout_s: float = 20.0
     drain_s: float = 0.3
-    marker_jitter_buffer: bool = True  # complete frames on the RTP marker bit (MarkerJitterBuffer)
     origin_m: tuple[float, float, float] = STANDING_ORIGIN_M  # hello.origin_m (docs/protocol.md)
 
 
@@ -410,55 +407,6 @@ def _finite_only(value: Any) -> Any:
     return value
 
 
-class MarkerJitterBuffer(JitterBuffer):
-    """aiortc's video jitter buffer, but a frame is complete once all its packets up to the one with the RTP
-    marker bit (the frame's last) are in.
-
-    aiortc's own buffer only knows a frame is complete when the first packet of the *next* frame arrives (a
-    new RTP timestamp), so an aiortc receiver holds every frame for one frame interval (33 ms at 30 fps)
-    before decoding it. Browsers and headsets complete a frame on its marker bit; so does this buffer, and it
-    otherwise behaves exactly like aiortc's (same frames, same order; tests/server/test_replay_units.py keeps
-    aiortc's buffer as the oracle). Frames whose marker packet was lost still come out the old way.
-    """
-
-    def add(self, packet: RtpPacket) -> tuple[bool, JitterFrame | None]:
-        pli_flag, frame = super().add(packet)
-        if frame is None and self._origin is not None:
-            frame = self._complete_by_marker()
-        return pli_flag, frame
-
-    def _complete_by_marker(self) -> JitterFrame | None:
-        """The frame at the head of the buffer when its packets up to one with the marker bit are all in."""
-        assert self._origin is not None
-        first = self._packets[self._origin % self._capacity]
-        if first is None:
-            return None
-        parts: list[bytes] = []
-        for count in range(self._capacity):
-            pkt = self._packets[(self._origin + count) % self._capacity]
-            if pkt is None or pkt.timestamp != first.timestamp:
-                return None
-            parts.append(pkt._data)  # type: ignore[attr-defined]  (set by aiortc's depayloader)
-            if pkt.marker:
-                self.remove(count + 1)
-                return JitterFrame(data=b"".join(parts), timestamp=first.timestamp)
-        return None
-
-
-def use_marker_jitter_buffer(receiver: Any) -> bool:
-    """Give an aiortc video ``RTCRtpReceiver`` a :class:`MarkerJitterBuffer` (before any packet arrives).
-
-    Returns False, leaving aiortc's buffer, when this aiortc keeps its buffer elsewhere (a newer version).
-    """
-    attr = "_RTCRtpReceiver__jitter_buffer"
-    old = getattr(receiver, attr, None)
-    if not isinstance(old, JitterBuffer):
-        log.warning("aiortc's RTCRtpReceiver has no %s: frames complete one frame late", attr)
-        return False
-    setattr(receiver, attr, MarkerJitterBuffer(capacity=old.capacity, is_video=True))
-    return True
-
-
 class ReplaySession:
     """One replay of one trace against one server (build it, then ``await run()`` once).
 
@@ -495,7 +443,6 @@ class ReplaySession:
         self._clock: TraceClock | None = None
         self._decoder = ThreadPoolExecutor(max_workers=1, thread_name_prefix="replay-tag")
         self._tasks: list[asyncio.Task[Any]] = []
-        self._marker_jb = False
 
     # ----- WebSocket -----
     async def _send(self, message: dict[str, Any]) -> None:
@@ -655,8 +602,6 @@ class ReplaySession:
 
                 pc = RTCPeerConnection(rtc_configuration(_ice_servers(welcome)))
                 transceiver = pc.addTransceiver("video", direction="recvonly")
-                if cfg.marker_jitter_buffer:
-                    self._marker_jb = use_marker_jitter_buffer(transceiver.receiver)
                 codecs = [
                     c
                     for c in RTCRtpReceiver.getCapabilities("video").codecs
@@ -757,7 +702,6 @@ class ReplaySession:
                 "p95": _percentile(self._pose_late_ms, 95),
                 "max": max(self._pose_late_ms) if self._pose_late_ms else None,
             },
-            "jitter_buffer": "marker" if self._marker_jb else "aiortc",
             "server_errors": dict(self._server_errors),
             "aborted": self._aborted,
             "last_stats": self._stats[-1] if self._stats else None,

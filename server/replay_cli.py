@@ -102,12 +102,6 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="write per-frame records and the summary as JSON to OUT",
     )
     parser.add_argument(
-        "--aiortc-jitter-buffer",
-        action="store_true",
-        help="keep aiortc's own jitter buffer, which holds each frame until the next one starts (+1 frame "
-        "interval of M2P); default: complete frames on the RTP marker bit, as browsers do",
-    )
-    parser.add_argument(
         "--origin",
         type=float,
         nargs=3,
@@ -150,7 +144,6 @@ def run(args: argparse.Namespace) -> int:
         height=args.height,
         warmup_s=args.warmup,
         connect_timeout_s=args.connect_timeout,
-        marker_jitter_buffer=not args.aiortc_jitter_buffer,
         **({"origin_m": tuple(args.origin)} if args.origin is not None else {}),
     )
     try:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import asyncio
 import json
 import math
 
@@ -18,7 +17,6 @@ from server import frametag
 from server.registration import ErrorSummary, geodesic_angle_deg, position_distance_m, registration_error
 from server.replay import (
     FrameRecord,
-    MarkerJitterBuffer,
     ReplayResult,
     ReplaySession,
     ShownFrame,
@@ -27,7 +25,6 @@ from server.replay import (
     format_summary,
     pose_schedule,
     summarize,
-    use_marker_jitter_buffer,
     ws_url,
 )
 
@@ -253,41 +250,32 @@ def _run(buffer: JitterBuffer, packets: list[RtpPacket]) -> list[tuple[int, int,
     """(packet index at which it came out, RTP timestamp, data) of every frame the buffer puts out."""
     frames = []
     for k, pkt in enumerate(packets):
-        _, frame = buffer.add(pkt)
-        if frame is not None:
-            frames.append((k, frame.timestamp, frame.data))
+        _, released = buffer.add(pkt)
+        frames += [(k, frame.timestamp, frame.data) for frame in released]
     return frames
 
 
 @pytest.mark.parametrize("reorder", [False, True])
-def test_marker_jitter_buffer_gives_aiortcs_frames_without_waiting_for_the_next(reorder: bool) -> None:
+def test_aiortcs_video_jitter_buffer_releases_a_frame_on_its_marker_bit(reorder: bool) -> None:
+    """The replay takes a frame's shown time when aiortc hands it over. That matches a browser or headset only if
+    aiortc's video buffer releases a frame as soon as its packets up to the RTP marker bit are in, as aiortc does
+    since 1.17 (pyproject.toml's floor); older versions held every frame until the next one started (one frame
+    interval more, docs/replay.md)."""
     rng = np.random.default_rng(3)
     packets = _packets(300, rng)
-    if reorder:  # swap neighbours now and then, as a network may
-        for k in range(0, len(packets) - 1, 7):
+    if reorder:  # swap neighbours now and then, as a network may (after the first: it sets the buffer's origin)
+        for k in range(1, len(packets) - 1, 7):
             packets[k], packets[k + 1] = packets[k + 1], packets[k]
-    oracle = _run(JitterBuffer(capacity=512, is_video=True), packets)
-    ours = _run(MarkerJitterBuffer(capacity=512, is_video=True), packets)
-    # the same frames in the same order; aiortc's never puts out the last one (no next frame starts)
-    assert [f[1:] for f in ours[: len(oracle)]] == [f[1:] for f in oracle]
-    assert len(ours) == len(oracle) + 1 == 300
-    assert all(a[0] <= b[0] for a, b in zip(ours, oracle, strict=False))  # never later
-    if not reorder:  # in order: each frame comes out with its marker packet
-        last_packet = [k for k, p in enumerate(packets) if p.marker]
-        assert [f[0] for f in ours] == last_packet
-
-
-def test_marker_jitter_buffer_goes_into_a_real_aiortc_receiver() -> None:
-    """Fails loudly when a new aiortc keeps its receiver's jitter buffer elsewhere."""
-    from aiortc import RTCPeerConnection
-
-    async def check() -> None:
-        pc = RTCPeerConnection()
-        try:
-            transceiver = pc.addTransceiver("video", direction="recvonly")
-            assert use_marker_jitter_buffer(transceiver.receiver)
-            assert isinstance(transceiver.receiver._RTCRtpReceiver__jitter_buffer, MarkerJitterBuffer)
-        finally:
-            await pc.close()
-
-    asyncio.run(check())
+    frames = _run(JitterBuffer(capacity=512, is_video=True), packets)
+    by_frame: dict[int, list[tuple[int, RtpPacket]]] = {}
+    for k, pkt in enumerate(packets):
+        by_frame.setdefault(pkt.timestamp, []).append((k, pkt))
+    expected = [
+        (ts, b"".join(p._data for _, p in sorted(parts, key=lambda kp: (kp[1].sequence_number - 65500) % 65536)))
+        for ts, parts in sorted(by_frame.items())
+    ]
+    assert [f[1:] for f in frames] == expected  # every frame, whole, in order, the last one too
+    for (k, ts, _), (_, parts) in zip(frames, sorted(by_frame.items()), strict=True):
+        complete_at = max(i for i, _ in parts)  # the packet that completed the frame
+        # in order: out with its marker packet; reordered: at the latest when the frame before it completes too
+        assert k == complete_at if not reorder else complete_at <= k <= complete_at + 1, ts
