@@ -26,10 +26,10 @@ RUN python3 -m venv /opt/venv && /opt/venv/bin/pip install -q --upgrade pip
 # editable, so that every path the code finds relative to its own files is the same as in a checkout.
 WORKDIR /app
 # Dependencies first (their layer survives edits to the code), then the project itself.
-COPY pyproject.toml README.md ./
+COPY pyproject.toml README.md constraints.txt ./
 RUN python3 -c "import tomllib; d = tomllib.load(open('pyproject.toml', 'rb'));\
  print('\n'.join(d['project']['dependencies']))" > /tmp/requirements.txt \
- && /opt/venv/bin/pip install -q -r /tmp/requirements.txt
+ && /opt/venv/bin/pip install -q -r /tmp/requirements.txt -c constraints.txt
 COPY predictor ./predictor
 COPY server ./server
 COPY assets ./assets

@@ -22,7 +22,7 @@ fi
 PYTHON=${PYTHON:-python3}
 [ -x .venv/bin/python ] || "$PYTHON" -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip
-.venv/bin/python -m pip install -q -e '.[test]'
+.venv/bin/python -m pip install -q -e '.[test]' -c constraints.txt
 
 if [ -f client_web/package-lock.json ]; then
   (cd client_web && npm ci --no-audit --no-fund --silent)
