@@ -332,3 +332,6 @@ def test_bad_input_is_refused_clearly():
         KalmanParams(gap_reset_s=0.0)
     with pytest.raises(ValueError, match="velocity_tau_s"):
         AxisModel(-1.0, 0.01, 1.0, 1.0, 1.0, 1.0)
+    for lever in ((0.0, 0.08), (0.0, math.nan, 0.08), [0.0, 0.0, 0.08]):
+        with pytest.raises(ValueError, match="pivot_to_device_m must be a tuple of 3 finite numbers"):
+            KalmanParams(pivot_to_device_m=lever)
