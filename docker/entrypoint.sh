@@ -73,10 +73,11 @@ esac
 
 # ------------------------------------------------------------------ token
 # Read-or-create a secret file atomically: `ln` fails when another process made it first, and then we use theirs.
+# Hex (192 bits): a secret that starts with '-' would be read as an option by `vvcast replay --token ...`.
 make_secret() {  # $1 = file; prints its content
   if [ ! -s "$1" ]; then
     mkdir -p "$(dirname "$1")"
-    python3 -c 'import secrets; print(secrets.token_urlsafe(24))' > "$1.$$"
+    python3 -c 'import secrets; print(secrets.token_hex(24))' > "$1.$$"
     ln "$1.$$" "$1" 2>/dev/null || true
     rm -f "$1.$$"
   fi

@@ -21,7 +21,7 @@ if [ -z "$password" ]; then
   umask 077
   mkdir -p "$DATA/turn"
   if [ ! -s "$file" ]; then  # atomic create: `ln` fails when the vvcast service made it first
-    python3 -c 'import secrets; print(secrets.token_urlsafe(24))' > "$file.$$"
+    python3 -c 'import secrets; print(secrets.token_hex(24))' > "$file.$$"
     ln "$file.$$" "$file" 2>/dev/null || true
     rm -f "$file.$$"
     log "generated a TURN password in $file (shared with the vvcast service)"
