@@ -40,7 +40,7 @@ import numpy as np
 
 from predictor.base import Predictor
 from predictor.pose import Pose
-from predictor.singer_covariance import SingerCovariance
+from predictor.singer_covariance import SingerCovariance, q_key
 from predictor.singer_model import SingerModel
 
 #: which axis is vertical in the HoloLens/Unity frame (+y up); the others are horizontal
@@ -244,8 +244,9 @@ class KalmanPredictor(Predictor):
             return
         dt = t_s - self._t_s
         self._t_s = t_s
-        self._step_position(dt, z_pivot)
-        self._step_orientation(dt, z_q)
+        key = q_key(dt)
+        self._step_position(dt, key, z_pivot)
+        self._step_orientation(dt, key, z_q)
 
     def predict(self, t_s: float) -> Pose:
         if self._t_s is None:
@@ -268,10 +269,10 @@ class KalmanPredictor(Predictor):
         return Pose(t_s, pos, np.array(q))
 
     # ------------------------------------------------------------------ filter steps
-    def _step_position(self, dt: float, z: list[float]) -> None:
+    def _step_position(self, dt: float, key: float, z: list[float]) -> None:
         ch, cv = self._covs[0], self._covs[1]
-        fh = ch.predict(dt)
-        fv = cv.predict(dt)
+        fh = ch.predict(dt, key)
+        fv = cv.predict(dt, key)
         p, rate, acc = self._p, self._pos.rate, self._pos.accel
         r = [0.0, 0.0, 0.0]
         for i in range(3):
@@ -291,10 +292,10 @@ class KalmanPredictor(Predictor):
             rate[i] += k1 * r[i]
             acc[i] += k2 * r[i]
 
-    def _step_orientation(self, dt: float, z: tuple[float, float, float, float]) -> None:
+    def _step_orientation(self, dt: float, key: float, z: tuple[float, float, float, float]) -> None:
         ch, cv = self._covs[2], self._covs[3]
-        fh = ch.predict(dt)
-        fv = cv.predict(dt)
+        fh = ch.predict(dt, key)
+        fv = cv.predict(dt, key)
         rate, acc = self._rot.rate, self._rot.accel
         turn = [0.0, 0.0, 0.0]
         for i in range(3):

@@ -20,6 +20,11 @@ _MEMO_SIZE = 4096
 _Q_KEY_DIGITS = 5
 
 
+def q_key(dt_s: float) -> float:
+    """The time step (s) at which Q is computed and memoised for a step of ``dt_s``: rounded to 10 us."""
+    return round(dt_s, _Q_KEY_DIGITS)
+
+
 @dataclass
 class SingerCovariance:
     """Error covariance of one axis (all three share it) and the recursion that moves it.
@@ -53,16 +58,18 @@ class SingerCovariance:
         self.p12 = 0.0
         self.p22 = self.accel_var0
 
-    def predict(self, dt_s: float) -> tuple[float, float, float, float, float]:
+    def predict(self, dt_s: float, dt_key: float | None = None) -> tuple[float, float, float, float, float]:
         """Propagate P by ``dt_s`` seconds (P <- F P F^T + Q).
 
-        Returns F's entries ``(F01, F02, F11, F12, F22)`` for moving the mean."""
+        ``dt_key``: ``dt_s`` rounded as :func:`q_key` does, where the caller has it already (several recursions
+        step by the same dt). Returns F's entries ``(F01, F02, F11, F12, F22)`` for moving the mean."""
         f = self._transitions.get(dt_s)
         if f is None:
             if len(self._transitions) >= _MEMO_SIZE:
                 self._transitions.clear()
             f = self._transitions[dt_s] = self.model.transition(dt_s)
-        dt_key = round(dt_s, _Q_KEY_DIGITS)
+        if dt_key is None:
+            dt_key = q_key(dt_s)
         q = self._noises.get(dt_key)
         if q is None:
             if len(self._noises) >= _MEMO_SIZE:

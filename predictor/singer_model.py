@@ -141,6 +141,11 @@ class SingerModel:
         return s * q00, s * q01, s * q02, s * q11, s * q12, s * q22
 
     def displacement_weights(self, horizon_s: float) -> tuple[float, float]:
-        """``(w_v, w_a)``: the expected change of the value after ``horizon_s`` is ``w_v * rate + w_a * accel``."""
-        f01, f02, _f11, _f12, _f22 = self.transition(horizon_s)
-        return f01, f02
+        """``(w_v, w_a)``: the expected change of the value after ``horizon_s`` is ``w_v * rate + w_a * accel``
+        (F01 and F02 of :meth:`transition`, by the same arithmetic, without the entries a prediction needs not)."""
+        b, c, t = self._b, self._c, horizon_s
+        f01 = t * _phi1(b * t)
+        if abs((c - b) * t) > 1e-4:
+            return f01, t * t * (c * _phi2(c * t) - b * _phi2(b * t)) / (c - b)
+        m = 0.5 * (b + c)
+        return f01, t * t * (_phi2(m * t) + m * t * _phi2_prime(m * t))
