@@ -35,6 +35,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from predictor.cv import ConstantVelocityPredictor  # noqa: E402
 from predictor.evaluate import scored_truth  # noqa: E402
 from predictor.kalman import VERTICAL_AXIS, AxisModel, KalmanParams, KalmanPredictor  # noqa: E402
+from predictor.quaternion import rotate  # noqa: E402
 from predictor.resample import resample_paper  # noqa: E402
 from predictor.trace import Trace, load_trace  # noqa: E402
 
@@ -232,32 +233,28 @@ class BatchFilter:
         return xs[..., 0] + d
 
 
-def _rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Vector v (3,) rotated by unit quaternions q (N, 4) scalar last."""
-    u, w = q[:, :3], q[:, 3:]
-    c = 2.0 * np.cross(u, v)
-    return v + w * c + np.cross(u, c)
+def batch_predictions(bf: BatchFilter, trace: Trace, params: KalmanParams) -> list[np.ndarray]:
+    """Per LAT, every candidate's predictions on ``trace``: (N, B, 4) quaternions or (N, B, 3) positions. Position:
+    the filters track the pivot (``params.pivot_to_device_m``) and the lever is swung by ``params``' predicted
+    orientation, as in KalmanPredictor."""
+    if bf.manifold:
+        xs, qs = bf.run(trace.t_s, trace.orientation_xyzw)
+        return [bf.predictions(xs, qs, lat) for lat in LATS_S]
+    lever = np.array(params.pivot_to_device_m)
+    q_meas = trace.orientation_xyzw / np.linalg.norm(trace.orientation_xyzw, axis=1, keepdims=True)
+    xs, qs = bf.run(trace.t_s, trace.position_m - rotate(q_meas, lever))
+    q_pred = [q for _, q in KalmanPredictor(params).predict_trace_lats(trace, LATS_S)]
+    return [bf.predictions(xs, qs, lat) + rotate(q, lever)[:, None, :] for lat, q in zip(LATS_S, q_pred, strict=True)]
 
 
 def candidate_maes(cases: list[Case], pairs, params: KalmanParams, manifold: bool) -> np.ndarray:
-    """(len(cases), LAT, B) MAE (position m or angle deg) of every candidate pair on every case. Position: the
-    filters track the pivot (``params.pivot_to_device_m``) and the lever is swung by ``params``' predicted
-    orientation, as in KalmanPredictor."""
+    """(len(cases), LAT, B) MAE (position m or angle deg) of every candidate pair on every case."""
     bf = BatchFilter(pairs, params, manifold)
-    lever = np.array(params.pivot_to_device_m)
     out = np.zeros((len(cases), len(LATS_S), len(pairs)))
     for c, case in enumerate(cases):
-        tr = case.trace
-        if manifold:
-            xs, qs = bf.run(tr.t_s, tr.orientation_xyzw)
-        else:
-            q_meas = tr.orientation_xyzw / np.linalg.norm(tr.orientation_xyzw, axis=1, keepdims=True)
-            xs, qs = bf.run(tr.t_s, tr.position_m - _rotate(q_meas, lever))
-            q_pred = [q for _, q in KalmanPredictor(params).predict_trace_lats(tr, LATS_S)]
+        preds = batch_predictions(bf, case.trace, params)
         for j, (k, p, q) in enumerate(case.targets):
-            pred = bf.predictions(xs, qs, LATS_S[j])[k]
-            if not manifold:
-                pred = pred + _rotate(q_pred[j][k], lever)[:, None, :]
+            pred = preds[j][k]
             if manifold:
                 dot = np.abs(np.sum(pred * q[:, None, :], axis=-1))
                 out[c, j] = np.degrees(2 * np.arccos(np.minimum(1.0, dot))).mean(0)
@@ -371,17 +368,16 @@ def evaluate_params(trace: Trace, params: KalmanParams) -> dict[str, np.ndarray]
 
 
 def self_check(trace: Trace) -> None:
-    """The batch filter must give the production filter's numbers (on a 20 s piece of a real trace)."""
+    """The batch filter, pivot lever included, must give the production filter's numbers (on a 20 s piece of a
+    real trace, at every LAT)."""
     piece = trace.slice(0, 1200)
-    params = replace(KalmanParams(), pivot_to_device_m=(0.0, 0.0, 0.0))  # the lever is the same in both
+    params = KalmanParams()
+    ref = KalmanPredictor(params).predict_trace_lats(piece, LATS_S)
     for manifold in (False, True):
         pairs = [(params.rot_horizontal, params.rot_vertical) if manifold else
                  (params.pos_horizontal, params.pos_vertical)]
-        bf = BatchFilter(pairs, params, manifold)
-        xs, qs = bf.run(piece.t_s, piece.orientation_xyzw if manifold else piece.position_m)
-        ref = KalmanPredictor(params).predict_trace_lats(piece, [0.06])[0][1 if manifold else 0]
-        got = bf.predictions(xs, qs, 0.06)[:, 0]
-        err = np.max(np.abs(got - ref))
+        got = batch_predictions(BatchFilter(pairs, params, manifold), piece, params)
+        err = max(np.max(np.abs(g[:, 0] - r[1 if manifold else 0])) for g, r in zip(got, ref, strict=True))
         if err > 1e-9:
             raise SystemExit(f"self-check failed: the batch filter differs from KalmanPredictor by {err:g}")
 

@@ -40,6 +40,7 @@ import numpy as np
 
 from predictor.base import Predictor
 from predictor.pose import Pose
+from predictor.quaternion import rotate
 from predictor.singer_covariance import SingerCovariance, q_key
 from predictor.singer_model import SingerModel
 
@@ -145,18 +146,12 @@ def _qexp(x: float, y: float, z: float) -> tuple[float, float, float, float]:
 
 
 def _qrotate(q: tuple[float, float, float, float], v: tuple[float, float, float]) -> list[float]:
-    """The vector ``v`` rotated by the unit quaternion ``q`` (scalar last): ``q v q^-1``."""
+    """The vector ``v`` rotated by the unit quaternion ``q`` (scalar last): ``q v q^-1`` (plain floats for the
+    online path; :func:`predictor.quaternion.rotate` on arrays)."""
     x, y, z, w = q
     vx, vy, vz = v
     cx, cy, cz = 2.0 * (y * vz - z * vy), 2.0 * (z * vx - x * vz), 2.0 * (x * vy - y * vx)
     return [vx + w * cx + y * cz - z * cy, vy + w * cy + z * cx - x * cz, vz + w * cz + x * cy - y * cx]
-
-
-def _qrotate_arrays(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """:func:`_qrotate` for unit quaternions (N, 4) scalar last and one vector (3,): (N, 3)."""
-    u, w = q[:, :3], q[:, 3:]
-    c = 2.0 * np.cross(u, v)
-    return v + w * c + np.cross(u, c)
 
 
 def _qlog_shortest(q: tuple[float, float, float, float]) -> tuple[float, float, float]:
@@ -394,4 +389,4 @@ class KalmanPredictor(Predictor):
             axis=1,
         )
         q /= np.linalg.norm(q, axis=1, keepdims=True)
-        return pos + _qrotate_arrays(q, np.array(self.params.pivot_to_device_m)), q
+        return pos + rotate(q, np.array(self.params.pivot_to_device_m)), q

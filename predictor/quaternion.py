@@ -59,6 +59,15 @@ def multiply(a_xyzw: np.ndarray, b_xyzw: np.ndarray) -> np.ndarray:
     )
 
 
+def rotate(q_xyzw: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """The vectors ``v`` rotated by the unit quaternions ``q`` (scalar last), ``q v q^-1``, broadcasting over
+    leading axes (for example (N, 4) quaternions and one (3,) vector give (N, 3))."""
+    q = np.asarray(q_xyzw, dtype=float)
+    u, w = q[..., :3], q[..., 3:]
+    c = 2.0 * np.cross(u, v)
+    return v + w * c + np.cross(u, c)
+
+
 def geodesic_angle_rad(q1_xyzw: np.ndarray, q2_xyzw: np.ndarray) -> np.ndarray:
     """The rotation angle between two orientations, ``2 acos(min(1, |<q1, q2>|))`` after normalising both.
 

@@ -104,16 +104,12 @@ class SingerModel:
         b, c, t = self._b, self._c, dt_s
         eb = math.exp(-b * t)
         ec = math.exp(-c * t)
-        f01 = t * _phi1(b * t)
-        d = (c - b) * t
-        if abs(d) > 1e-4:
+        f01, f02 = self.displacement_weights(t)
+        if abs((c - b) * t) > 1e-4:
             f12 = (eb - ec) / (c - b)
-            # F02 = t^2 (c phi2(c t) - b phi2(b t)) / (c - b)
-            f02 = t * t * (c * _phi2(c * t) - b * _phi2(b * t)) / (c - b)
         else:
             m = 0.5 * (b + c)
             f12 = t * math.exp(-m * t)
-            f02 = t * t * (_phi2(m * t) + m * t * _phi2_prime(m * t))
         return f01, f02, eb, f12, ec
 
     def _column(self, u: float) -> tuple[float, float, float]:
@@ -142,10 +138,11 @@ class SingerModel:
 
     def displacement_weights(self, horizon_s: float) -> tuple[float, float]:
         """``(w_v, w_a)``: the expected change of the value after ``horizon_s`` is ``w_v * rate + w_a * accel``
-        (F01 and F02 of :meth:`transition`, by the same arithmetic, without the entries a prediction needs not)."""
+        (F01 and F02 of :meth:`transition`, which builds on this)."""
         b, c, t = self._b, self._c, horizon_s
         f01 = t * _phi1(b * t)
         if abs((c - b) * t) > 1e-4:
+            # F02 = t^2 (c phi2(c t) - b phi2(b t)) / (c - b)
             return f01, t * t * (c * _phi2(c * t) - b * _phi2(b * t)) / (c - b)
         m = 0.5 * (b + c)
         return f01, t * t * (_phi2(m * t) + m * t * _phi2_prime(m * t))

@@ -7,7 +7,7 @@ import pytest
 from pyquaternion import Quaternion
 
 from predictor.metrics import angle_error_deg, summarise
-from predictor.quaternion import geodesic_angle_rad, multiply, normalise, paper_angle_rad, sign_continuous
+from predictor.quaternion import geodesic_angle_rad, multiply, normalise, paper_angle_rad, rotate, sign_continuous
 
 
 def _random_unit(rng, n):
@@ -73,3 +73,16 @@ def test_slerp_equals_scipy():
     np.testing.assert_allclose(slerp(t, q, query), ref, rtol=0, atol=1e-12)
     with pytest.raises(ValueError, match="within"):
         slerp(t, q, np.array([t[-1] + 1]))
+
+
+def test_rotate_matches_scipy_for_either_sign():
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(4)
+    q = _random_unit(rng, 100)
+    v = np.array([0.0, -0.015, 0.08])
+    expected = Rotation.from_quat(q).apply(v)
+    np.testing.assert_allclose(rotate(q, v), expected, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(rotate(-q, v), expected, rtol=0, atol=1e-15)
+    vs = rng.normal(size=(100, 3))
+    np.testing.assert_allclose(rotate(q, vs), Rotation.from_quat(q).apply(vs), rtol=0, atol=1e-13)
