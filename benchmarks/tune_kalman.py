@@ -35,6 +35,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from predictor.cv import ConstantVelocityPredictor  # noqa: E402
 from predictor.evaluate import scored_truth  # noqa: E402
 from predictor.kalman import VERTICAL_AXIS, AxisModel, KalmanParams, KalmanPredictor  # noqa: E402
+from predictor.quaternion import multiply as _qmul  # noqa: E402
 from predictor.quaternion import rotate  # noqa: E402
 from predictor.resample import resample_paper  # noqa: E402
 from predictor.trace import Trace, load_trace  # noqa: E402
@@ -72,20 +73,8 @@ def mae_of(case: Case, preds: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray
 
 
 # ---------------------------------------------------------------------------------------------------- batch filter
-def _qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    ax, ay, az, aw = np.moveaxis(a, -1, 0)
-    bx, by, bz, bw = np.moveaxis(b, -1, 0)
-    return np.stack(
-        [
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-            aw * bw - ax * bx - ay * by - az * bz,
-        ],
-        -1,
-    )
-
-
+# _qexp and _qlog use KalmanPredictor's own small-angle branches (not predictor.quaternion's), so that the batch
+# filter gives its numbers bit for bit
 def _qexp(rv: np.ndarray) -> np.ndarray:
     angle = np.linalg.norm(rv, axis=-1, keepdims=True)
     small = angle < 1e-6
