@@ -17,6 +17,7 @@ export class FrameWatcher {
     this.presentedFrames = 0; // presented since this watcher started (from metadata.presentedFrames)
     this.tagErrors = 0;
     this._basePresented = null;
+    this._lastDisplayMs = -Infinity;
     this._handle = null;
     this._running = false;
   }
@@ -39,6 +40,7 @@ export class FrameWatcher {
   /** A new stream was attached: presentedFrames starts again from 0. */
   resetCounters() {
     this._basePresented = null;
+    this._lastDisplayMs = -Infinity;
   }
 
   _onVideoFrame(_now, md) {
@@ -64,9 +66,14 @@ export class FrameWatcher {
       frame = decodeTag(px, strip.width, strip.height, h, w);
     }
     if (frame === null) this.tagErrors++;
+    // expectedDisplayTime is Chromium's estimate of the next refresh; on a busy machine a late callback's
+    // estimate can fall before the previous frame's. A frame presented after another is not displayed before
+    // it, so the display time never goes back (seen once in a headless test on a loaded 2-core box).
+    const displayMs = Math.max(md.expectedDisplayTime ?? md.presentationTime, this._lastDisplayMs);
+    this._lastDisplayMs = displayMs;
     this.onFrame({
       frame,
-      displayMs: md.expectedDisplayTime ?? md.presentationTime,
+      displayMs,
       presentationMs: md.presentationTime,
       presentedFrames: this.presentedFrames,
       width: w,
