@@ -69,12 +69,13 @@ def test_webxr_vr_and_ar_under_iwer(vv_server, browser_ctx, tmp_path):
     s = wait_stats(page, f"s.posesSent > {sent + 20}", 10, log, "poses from XR frames")
     assert s["pose"]["position"] == pytest.approx([0.1, 1.5, -0.2], abs=1e-6)
     assert s["pose"]["orientation"] == pytest.approx(_yaw_quat(5), abs=1e-6)
-    # one pose per XR frame
+    # one pose per XR frame, over 10 XR frames (however fast the loaded box runs the emulated device: it has been
+    # seen at 4 frames/s with the server rendering on the same two cores)
     before = page.evaluate("() => [window.vvcast.xr.xrFrames, window.vvcast.stats.posesSent]")
-    page.wait_for_timeout(1000)
+    wait_stats(page, f"window.vvcast.xr.xrFrames >= {before[0] + 10}", 30, log, "10 more XR frames")
     after = page.evaluate("() => [window.vvcast.xr.xrFrames, window.vvcast.stats.posesSent]")
     frames_n, poses_n = after[0] - before[0], after[1] - before[1]
-    assert frames_n >= 5 and abs(poses_n - frames_n) <= 2, (frames_n, poses_n)
+    assert frames_n >= 10 and abs(poses_n - frames_n) <= 2, (frames_n, poses_n)
 
     # both eyes drawn: the figure in each half of the XR layer, opaque black around it
     _set_head(page, [0, 1.6, 0], [0, 0, 0, 1])
@@ -88,9 +89,16 @@ def test_webxr_vr_and_ar_under_iwer(vv_server, browser_ctx, tmp_path):
         assert 0.01 < frac < 0.6, eye
         assert eye["transparentFraction"] == 0.0
         assert max(eye["meanRGB"]) - min(eye["meanRGB"]) > 20, "the figure's colours"
-    # registration error estimate over the last second of drawn frames: the head has been still
-    s = stats(page)
-    assert s["registrationErrorDeg"] is not None and s["registrationErrorDeg"] < 3.0, s
+    # registration error estimate over the last second of drawn frames: the head has been still, so once the
+    # frames rendered for it are drawn the estimate is small (on the loaded 2-core box the XR loop can draw no new
+    # video frame for over a second, when the estimate has no frames to go on: null; so wait for it)
+    wait_stats(
+        page,
+        "s.registrationErrorDeg !== null && s.registrationErrorDeg < 3.0",
+        30,
+        log,
+        "registration error under 3 deg with the head still",
+    )
     # parallax: the eyes see the figure from 63 mm apart
     assert eyes[0]["centroid"][0] != pytest.approx(eyes[1]["centroid"][0], abs=0.5)
 
