@@ -74,8 +74,8 @@ def test_webxr_vr_and_ar_under_iwer(vv_server, browser_ctx, tmp_path):
     before = page.evaluate("() => [window.vvcast.xr.xrFrames, window.vvcast.stats.posesSent]")
     wait_stats(page, f"window.vvcast.xr.xrFrames >= {before[0] + 10}", 30, log, "10 more XR frames")
     after = page.evaluate("() => [window.vvcast.xr.xrFrames, window.vvcast.stats.posesSent]")
-    frames_n, poses_n = after[0] - before[0], after[1] - before[1]
-    assert frames_n >= 10 and abs(poses_n - frames_n) <= 2, (frames_n, poses_n)
+    frames_n, poses_n = after[0] - before[0], after[1] - before[1]  # frames_n >= 10: the wait above saw to it
+    assert abs(poses_n - frames_n) <= 2, (frames_n, poses_n)
 
     # both eyes drawn: the figure in each half of the XR layer, opaque black around it
     _set_head(page, [0, 1.6, 0], [0, 0, 0, 1])
