@@ -60,6 +60,17 @@ class Case:
         for lat in LATS_S:
             k, p, q, _ = scored_truth(protocol, tr, lat)
             self.targets.append((k, p, q / np.linalg.norm(q, axis=1, keepdims=True)))
+        self._orientations: dict[tuple, list[np.ndarray]] = {}
+
+    def predicted_orientations(self, params: KalmanParams) -> list[np.ndarray]:
+        """Per LAT, the production KalmanPredictor's predicted quaternions (N, 4) on this case's samples. They
+        depend only on the orientation groups and the limits, not on the position groups or the lever, so they are
+        computed once per distinct orientation model (the position groups' searches swing the lever with them)."""
+        key = (params.rot_horizontal, params.rot_vertical, params.gap_reset_s, params.jump_rad, params.max_horizon_s)
+        if key not in self._orientations:
+            preds = KalmanPredictor(params).predict_trace_lats(self.trace, LATS_S)
+            self._orientations = {key: [q for _, q in preds]}  # the previous model is not needed again
+        return self._orientations[key]
 
 
 def mae_of(case: Case, preds: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
@@ -222,17 +233,20 @@ class BatchFilter:
         return xs[..., 0] + d
 
 
-def batch_predictions(bf: BatchFilter, trace: Trace, params: KalmanParams) -> list[np.ndarray]:
+def batch_predictions(
+    bf: BatchFilter, trace: Trace, params: KalmanParams, q_pred: list[np.ndarray] | None = None
+) -> list[np.ndarray]:
     """Per LAT, every candidate's predictions on ``trace``: (N, B, 4) quaternions or (N, B, 3) positions. Position:
     the filters track the pivot (``params.pivot_to_device_m``) and the lever is swung by ``params``' predicted
-    orientation, as in KalmanPredictor."""
+    orientation, as in KalmanPredictor (``q_pred``: those per-LAT predictions where the caller has them)."""
     if bf.manifold:
         xs, qs = bf.run(trace.t_s, trace.orientation_xyzw)
         return [bf.predictions(xs, qs, lat) for lat in LATS_S]
     lever = np.array(params.pivot_to_device_m)
     q_meas = trace.orientation_xyzw / np.linalg.norm(trace.orientation_xyzw, axis=1, keepdims=True)
     xs, qs = bf.run(trace.t_s, trace.position_m - rotate(q_meas, lever))
-    q_pred = [q for _, q in KalmanPredictor(params).predict_trace_lats(trace, LATS_S)]
+    if q_pred is None:
+        q_pred = [q for _, q in KalmanPredictor(params).predict_trace_lats(trace, LATS_S)]
     return [bf.predictions(xs, qs, lat) + rotate(q, lever)[:, None, :] for lat, q in zip(LATS_S, q_pred, strict=True)]
 
 
@@ -241,7 +255,7 @@ def candidate_maes(cases: list[Case], pairs, params: KalmanParams, manifold: boo
     bf = BatchFilter(pairs, params, manifold)
     out = np.zeros((len(cases), len(LATS_S), len(pairs)))
     for c, case in enumerate(cases):
-        preds = batch_predictions(bf, case.trace, params)
+        preds = batch_predictions(bf, case.trace, params, None if manifold else case.predicted_orientations(params))
         for j, (k, p, q) in enumerate(case.targets):
             pred = preds[j][k]
             if manifold:
