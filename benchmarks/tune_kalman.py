@@ -38,6 +38,7 @@ from predictor.kalman import VERTICAL_AXIS, AxisModel, KalmanParams, KalmanPredi
 from predictor.quaternion import multiply as _qmul  # noqa: E402
 from predictor.quaternion import rotate  # noqa: E402
 from predictor.resample import resample_paper  # noqa: E402
+from predictor.singer_covariance import q_key  # noqa: E402
 from predictor.trace import Trace, load_trace  # noqa: E402
 
 LATS_S = (0.02, 0.04, 0.06, 0.08, 0.10)
@@ -132,7 +133,7 @@ class BatchFilter:
         f = self._f.get(dt)
         if f is None:
             f = self._f[dt] = self._axes([(h.transition(dt), v.transition(dt)) for h, v in self.models])
-        key = round(dt, 5)
+        key = q_key(dt)
         q = self._q.get(key)
         if q is None:
             q = self._q[key] = self._axes([(h.process_noise(key), v.process_noise(key)) for h, v in self.models])
@@ -234,19 +235,18 @@ class BatchFilter:
 
 
 def batch_predictions(
-    bf: BatchFilter, trace: Trace, params: KalmanParams, q_pred: list[np.ndarray] | None = None
+    bf: BatchFilter, trace: Trace, params: KalmanParams, q_pred: list[np.ndarray] | None
 ) -> list[np.ndarray]:
     """Per LAT, every candidate's predictions on ``trace``: (N, B, 4) quaternions or (N, B, 3) positions. Position:
-    the filters track the pivot (``params.pivot_to_device_m``) and the lever is swung by ``params``' predicted
-    orientation, as in KalmanPredictor (``q_pred``: those per-LAT predictions where the caller has them)."""
+    the filters track the pivot (``params.pivot_to_device_m``) and the lever is swung by ``q_pred``, the production
+    KalmanPredictor's per-LAT predicted orientations (N, 4) with ``params``, as in KalmanPredictor (None for the
+    orientation filter, which does not use them)."""
     if bf.manifold:
         xs, qs = bf.run(trace.t_s, trace.orientation_xyzw)
         return [bf.predictions(xs, qs, lat) for lat in LATS_S]
     lever = np.array(params.pivot_to_device_m)
     q_meas = trace.orientation_xyzw / np.linalg.norm(trace.orientation_xyzw, axis=1, keepdims=True)
     xs, qs = bf.run(trace.t_s, trace.position_m - rotate(q_meas, lever))
-    if q_pred is None:
-        q_pred = [q for _, q in KalmanPredictor(params).predict_trace_lats(trace, LATS_S)]
     return [bf.predictions(xs, qs, lat) + rotate(q, lever)[:, None, :] for lat, q in zip(LATS_S, q_pred, strict=True)]
 
 
@@ -379,7 +379,8 @@ def self_check(trace: Trace) -> None:
     for manifold in (False, True):
         pairs = [(params.rot_horizontal, params.rot_vertical) if manifold else
                  (params.pos_horizontal, params.pos_vertical)]
-        got = batch_predictions(BatchFilter(pairs, params, manifold), piece, params)
+        q_pred = None if manifold else [q for _, q in ref]
+        got = batch_predictions(BatchFilter(pairs, params, manifold), piece, params, q_pred)
         err = max(np.max(np.abs(g[:, 0] - r[1 if manifold else 0])) for g, r in zip(got, ref, strict=True))
         if err > 1e-9:
             raise SystemExit(f"self-check failed: the batch filter differs from KalmanPredictor by {err:g}")
