@@ -5,7 +5,8 @@ The position targets are met (the neck-pivot lever, KalmanParams.pivot_to_device
 not reach are marked xfail (strict) with the numbers measured when it was fitted,
 so that the shortfall shows in every test run and a future predictor that reaches them turns the mark red.
 docs/predictors.md explains the shortfall (no linear predictor of the orientation from its own history reaches the
-angle targets either: benchmarks/tune_kalman.py --linear-bound)."""
+angle targets either: benchmarks/tune_kalman.py --linear-bound; nor does the best causal predictor found, a
+linear correction from orientation and position history: benchmarks/fit_head_frame_linear.py)."""
 
 from __future__ import annotations
 
@@ -80,7 +81,8 @@ def test_position_target_resampled_at_60ms(results):
     strict=True,
     reason="target not reached: online angle MAE at 60 ms is 0.892 deg = 0.929x cv's 0.961 deg (target 0.85x); the "
     "best linear predictor of the orientation from its own last 200 ms reaches only 0.90x (benchmarks/"
-    "tune_kalman.py --linear-bound, docs/predictors.md)",
+    "tune_kalman.py --linear-bound), the best causal predictor found 0.863x (benchmarks/fit_head_frame_linear.py "
+    "--history samples; docs/predictors.md)",
 )
 def test_angle_target_online_at_60ms(results):
     k = mean(results, "online", "kalman", 60, "mae_ang_deg")
@@ -91,7 +93,8 @@ def test_angle_target_online_at_60ms(results):
     strict=True,
     reason="target not reached: resampled angle MAE at 60 ms is 0.775 deg = 0.895x kalman-paper's 0.866 deg (target "
     "0.80x); the best linear predictor of the orientation from its own last 200 ms reaches 0.754 deg = 0.87x "
-    "(benchmarks/tune_kalman.py --linear-bound, docs/predictors.md)",
+    "(benchmarks/tune_kalman.py --linear-bound), the best causal predictor found 0.844x (benchmarks/"
+    "fit_head_frame_linear.py --history samples; docs/predictors.md)",
 )
 def test_angle_target_resampled_at_60ms(results):
     k = mean(results, "resampled", "kalman", 60, "mae_ang_deg")
