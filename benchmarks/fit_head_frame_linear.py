@@ -37,13 +37,14 @@ from predictor.cv import ConstantVelocityPredictor  # noqa: E402
 from predictor.evaluate import scored_truth  # noqa: E402
 from predictor.kalman import KalmanPredictor  # noqa: E402
 from predictor.kalman_paper import KalmanPaperPredictor  # noqa: E402
-from predictor.quaternion import rotate, slerp  # noqa: E402
+from predictor.quaternion import rotate  # noqa: E402
 from predictor.resample import resample_paper  # noqa: E402
-from predictor.trace import Trace, load_trace  # noqa: E402
+from predictor.trace import Trace, interpolate, load_trace  # noqa: E402
 
 PROTOCOLS = ("online", "resampled")
 BAR = {"online": ("cv", 0.85), "resampled": ("kalman-paper", 0.80)}  # issue 7's angle targets at 60 ms
-HISTORY_STEP_S = 1 / 60
+PAPER_STEP_MS = 5.0  # the resampled protocol's step
+HISTORY_STEP_S = 1 / 60  # also the online samples' nominal spacing (--history samples)
 HISTORY_N = 12  # 200 ms
 MAX_STEP_S = 0.05
 MAX_JUMP_M = 0.05
@@ -69,14 +70,15 @@ def head_rotvec(q_inv: Rotation, q_xyzw: np.ndarray) -> np.ndarray:
 
 
 def block(trace: Trace, protocol: str, lat_s: float, history: str) -> Block:
-    tr = trace if protocol == "online" else resample_paper(trace)
+    tr = trace if protocol == "online" else resample_paper(trace, PAPER_STEP_MS)
+    step_s = HISTORY_STEP_S if protocol == "online" else PAPER_STEP_MS / 1e3
     t, q, p = tr.t_s, tr.orientation_xyzw, tr.position_m
     k, _, q_true, _ = scored_truth(protocol, tr, lat_s)
     if history == "times":
         lags = [t[k] - j * HISTORY_STEP_S for j in range(1, HISTORY_N + 1)]
         first = np.searchsorted(t, t[k] - HISTORY_N * HISTORY_STEP_S, side="right") - 1
     else:
-        n = int(round(HISTORY_N * HISTORY_STEP_S / (0.005 if protocol == "resampled" else HISTORY_STEP_S)))
+        n = int(round(HISTORY_N * HISTORY_STEP_S / step_s))
         lags = [k - j for j in range(1, n + 1)]
         first = k - n
     bad = (np.diff(t) > MAX_STEP_S) | (np.linalg.norm(np.diff(p, axis=0), axis=1) > MAX_JUMP_M)
@@ -88,11 +90,7 @@ def block(trace: Trace, protocol: str, lat_s: float, history: str) -> Block:
     q_inv_xyzw = q_inv.as_quat()
     feats = [head_rotvec(q_inv, KalmanPredictor().predict_trace_lats(tr, [lat_s])[0][1][k])]
     for lag in lags:
-        if history == "times":
-            q_then = slerp(t, q, lag)
-            p_then = np.column_stack([np.interp(lag, t, p[:, i]) for i in range(3)])
-        else:
-            q_then, p_then = q[lag], p[lag]
+        p_then, q_then = interpolate(tr, lag) if history == "times" else (p[lag], q[lag])
         feats.append(head_rotvec(q_inv, q_then))
         feats.append(POSITION_SCALE * rotate(q_inv_xyzw, p_then - p[k]))
     feats.append(rotate(q_inv_xyzw, np.tile([0.0, 1.0, 0.0], (len(k), 1))))
@@ -100,7 +98,7 @@ def block(trace: Trace, protocol: str, lat_s: float, history: str) -> Block:
     if protocol == "online":
         bar = cv
     else:
-        bar = head_rotvec(q_inv, KalmanPaperPredictor(dt_s=0.005).predict_trace_lats(tr, [lat_s])[0][1][k])
+        bar = head_rotvec(q_inv, KalmanPaperPredictor(dt_s=step_s).predict_trace_lats(tr, [lat_s])[0][1][k])
     return Block(np.concatenate(feats, axis=1), head_rotvec(q_inv, q_true), feats[0], cv, bar)
 
 
