@@ -36,8 +36,7 @@ def _cli_run(traces: Path) -> tuple[float, float]:
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.perf_counter()
         subprocess.run(
-            [sys.executable, "-m", "server.cli", "eval", str(traces)]
-            + ["--out", out, "--no-figures", "--quiet"],
+            [sys.executable, "-m", "server.cli", "eval", str(traces)] + ["--out", out, "--no-figures", "--quiet"],
             check=True,
             cwd=REPO,
         )

@@ -134,8 +134,10 @@ def main(argv: list[str] | None = None) -> int:
         warnings.simplefilter("ignore")
         traces = [load_trace(p) for p in paths]
     data = {pr: [block(tr, pr, args.lat_ms / 1000, args.history) for tr in traces] for pr in PROTOCOLS}
-    print(f"LAT {args.lat_ms:g} ms, history {args.history}, {len(traces)} traces, features built in "
-          f"{time.time() - t0:.0f} s")
+    print(
+        f"LAT {args.lat_ms:g} ms, history {args.history}, {len(traces)} traces, features built in "
+        f"{time.time() - t0:.0f} s"
+    )
     ref = {}
     for pr in PROTOCOLS:
         cv = np.mean([angle_mae_deg(b.cv, b.y) for b in data[pr]])
@@ -145,8 +147,10 @@ def main(argv: list[str] | None = None) -> int:
         ref[pr] = (cv, kal, bar)
         n = sum(len(b.y) for b in data[pr])
         other = "" if name == "cv" else f"{name} {bar:.4f} deg, "
-        print(f"{pr:>9}: cv {cv:.4f} deg, kalman {np.mean(kal):.4f} deg ({np.mean(kal) / cv:.3f}x cv), {other}"
-              f"target {factor:.2f}x {name} = {factor * bar:.4f} deg, {n} predictions")
+        print(
+            f"{pr:>9}: cv {cv:.4f} deg, kalman {np.mean(kal):.4f} deg ({np.mean(kal) / cv:.3f}x cv), {other}"
+            f"target {factor:.2f}x {name} = {factor * bar:.4f} deg, {n} predictions"
+        )
     print("\nangle MAE (deg), each trace scored with the model fitted on the other traces; per trace / kalman:")
     width = {pr: data[pr][0].x.shape[1] for pr in PROTOCOLS}
     for fit_on in (("online",), ("resampled",), PROTOCOLS):
@@ -165,8 +169,10 @@ def main(argv: list[str] | None = None) -> int:
             cv, kal, bar = ref[pr]
             m = float(np.mean(scores[pr]))
             per = " ".join(f"{s / k:.3f}" for s, k in zip(scores[pr], kal, strict=True))
-            print(f"fitted on {'+'.join(fit_on):>16}, scored {pr:>9}: {m:.4f} deg = {m / bar:.3f}x {BAR[pr][0]}, "
-                  f"{m / np.mean(kal):.3f}x kalman | {per}")
+            print(
+                f"fitted on {'+'.join(fit_on):>16}, scored {pr:>9}: {m:.4f} deg = {m / bar:.3f}x {BAR[pr][0]}, "
+                f"{m / np.mean(kal):.3f}x kalman | {per}"
+            )
     print(f"\n{time.time() - t0:.0f} s in all")
     return 0
 

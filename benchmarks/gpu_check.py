@@ -43,8 +43,9 @@ def _poses(n: int, fps: float):
     for i in range(n):
         t = i / fps
         yaw = np.radians(20.0) * np.sin(2 * np.pi * 0.25 * t)
-        out.append(Pose(t, [0.0, 1.6 + 0.05 * np.sin(2 * np.pi * 0.5 * t), 0.0],
-                        [0.0, np.sin(yaw / 2), 0.0, np.cos(yaw / 2)]))
+        out.append(
+            Pose(t, [0.0, 1.6 + 0.05 * np.sin(2 * np.pi * 0.5 * t), 0.0], [0.0, np.sin(yaw / 2), 0.0, np.cos(yaw / 2)])
+        )
     return out
 
 
@@ -78,8 +79,11 @@ def main() -> int:
         print(f"  {reason}")
     gpu_path = (info.render_backend, info.egl_vendor, info.h264_encoder) == ("egl", "nvidia", "h264_nvenc")
     if not gpu_path and not args.allow_cpu:
-        print("gpu_check: FAIL: this machine does not get the NVIDIA path (see the lines above); "
-              "--allow-cpu measures anyway", file=sys.stderr)
+        print(
+            "gpu_check: FAIL: this machine does not get the NVIDIA path (see the lines above); "
+            "--allow-cpu measures anyway",
+            file=sys.stderr,
+        )
         return 1
 
     # --- render: the product's Renderer on the chosen backend (EGL -> NVIDIA through libglvnd)
@@ -118,17 +122,22 @@ def main() -> int:
         encoder = aiortc.rtcrtpsender.get_encoder(h264)
         times, total = _encode_all(encoder, frames, args.fps)
         used = getattr(encoder, "codec_name", "libx264")
-        results[name] = {"used": used, "p50_ms": statistics.median(times[1:]),
-                         "p95_ms": _percentile(times[1:], 0.95),
-                         "kbps": total * 8 / (len(frames) / args.fps) / 1e3}
+        results[name] = {
+            "used": used,
+            "p50_ms": statistics.median(times[1:]),
+            "p95_ms": _percentile(times[1:], 0.95),
+            "kbps": total * 8 / (len(frames) / args.fps) / 1e3,
+        }
     aiortc.rtcrtpsender.get_encoder = aiortc.codecs.get_encoder
 
     rows = [
         ("render (frame + draw + read back)", statistics.median(render_ms), _percentile(render_ms, 0.95)),
         ("  draw", statistics.median(draw_ms), _percentile(draw_ms, 0.95)),
         ("  read back", statistics.median(read_ms), _percentile(read_ms, 0.95)),
-    ] + [(f"encode {name} (used: {r['used']}, {r['kbps']:.0f} kbit/s)", r["p50_ms"], r["p95_ms"])
-         for name, r in results.items()]
+    ] + [
+        (f"encode {name} (used: {r['used']}, {r['kbps']:.0f} kbit/s)", r["p50_ms"], r["p95_ms"])
+        for name, r in results.items()
+    ]
     print(f"\n{args.frames} frames, {args.width}x{args.height} stereo, {args.fps:g} fps; ms per frame")
     print(f"{'step':<58} {'median':>8} {'p95':>8}")
     for label, p50, p95 in rows:
@@ -147,8 +156,12 @@ def main() -> int:
         print("gpu_check: FAIL: the rendered frames are black", file=sys.stderr)
         ok = False
     if args.json is not None:
-        args.json.write_text(json.dumps({"hardware": info.as_labels(), "gl_renderer": renderer.gl_renderer,
-                                         "rows": rows, "encoders": results}, indent=1))
+        args.json.write_text(
+            json.dumps(
+                {"hardware": info.as_labels(), "gl_renderer": renderer.gl_renderer, "rows": rows, "encoders": results},
+                indent=1,
+            )
+        )
     print("gpu_check: OK" if ok else "gpu_check: FAILED")
     return 0 if ok else 1
 

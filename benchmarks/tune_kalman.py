@@ -113,6 +113,7 @@ class BatchFilter:
         self.manifold = manifold
         b = len(axis_models)
         self.models = [(h.model(), v.model()) for h, v in axis_models]
+
         # per candidate, per axis: measurement variance and priors
         def per_axis(attr):
             a = np.array([[getattr(h, attr), getattr(v, attr)] for h, v in axis_models])
@@ -172,17 +173,20 @@ class BatchFilter:
                 a11 = f11 * p11 + f12 * p12
                 a12 = f11 * p12 + f12 * p22
                 a22 = f22 * p22
-                Pn = np.stack(
-                    [
-                        a00 + f01 * a01 + f02 * a02,
-                        f11 * a01 + f12 * a02,
-                        f22 * a02,
-                        f11 * a11 + f12 * a12,
-                        f22 * a12,
-                        f22 * a22,
-                    ],
-                    -1,
-                ) + qn
+                Pn = (
+                    np.stack(
+                        [
+                            a00 + f01 * a01 + f02 * a02,
+                            f11 * a01 + f12 * a02,
+                            f22 * a02,
+                            f11 * a11 + f12 * a12,
+                            f22 * a12,
+                            f22 * a22,
+                        ],
+                        -1,
+                    )
+                    + qn
+                )
                 s, r_, a = x[:, :, 0], x[:, :, 1], x[:, :, 2]
                 moved = f01 * r_ + f02 * a
                 rate = f11 * r_ + f12 * a
@@ -338,8 +342,11 @@ def fit(traces: list[Trace], quick: bool, rounds: int) -> tuple[list[KalmanParam
                 pairs = []
                 for vt, at, psd in grid:
                     cand = with_group(base, group, vt, at, psd)
-                    pairs.append((cand.rot_horizontal, cand.rot_vertical) if manifold else
-                                 (cand.pos_horizontal, cand.pos_vertical))
+                    pairs.append(
+                        (cand.rot_horizontal, cand.rot_vertical)
+                        if manifold
+                        else (cand.pos_horizontal, cand.pos_vertical)
+                    )
                 maes = {proto: candidate_maes(cases[proto], pairs, base, manifold) for proto in PROTOCOLS}
             for f, idx in enumerate(folds):
                 score = sum(relative_score(maes[proto], cv[proto][:, :, col], idx) for proto in PROTOCOLS)
@@ -348,8 +355,11 @@ def fit(traces: list[Trace], quick: bool, rounds: int) -> tuple[list[KalmanParam
                     fitted[f] = replace(fitted[f], **{LEVER: best})
                 else:
                     fitted[f] = with_group(fitted[f], group, *best)
-            print(f"round {rnd + 1}: {group} ({len(grid)} candidates, {time.time() - t0:.0f} s): all traces -> "
-                  f"{describe(getattr(fitted[-1], group))}", flush=True)
+            print(
+                f"round {rnd + 1}: {group} ({len(grid)} candidates, {time.time() - t0:.0f} s): all traces -> "
+                f"{describe(getattr(fitted[-1], group))}",
+                flush=True,
+            )
     return fitted[:-1], fitted[-1]
 
 
@@ -357,8 +367,10 @@ def describe(m: AxisModel | tuple[float, float, float]) -> str:
     if isinstance(m, tuple):
         return f"({m[0]:g}, {m[1]:g}, {m[2]:g}) m"
     level = math.sqrt(m.jerk_psd * m.accel_tau_s / 2.0)
-    return (f"velocity_tau_s={m.velocity_tau_s:g} accel_tau_s={m.accel_tau_s:g} jerk_psd={m.jerk_psd:.4g} "
-            f"(accel level {level:.3g}/s^2)")
+    return (
+        f"velocity_tau_s={m.velocity_tau_s:g} accel_tau_s={m.accel_tau_s:g} jerk_psd={m.jerk_psd:.4g} "
+        f"(accel level {level:.3g}/s^2)"
+    )
 
 
 def evaluate_params(trace: Trace, params: KalmanParams) -> dict[str, np.ndarray]:
@@ -377,8 +389,9 @@ def self_check(trace: Trace) -> None:
     params = KalmanParams()
     ref = KalmanPredictor(params).predict_trace_lats(piece, LATS_S)
     for manifold in (False, True):
-        pairs = [(params.rot_horizontal, params.rot_vertical) if manifold else
-                 (params.pos_horizontal, params.pos_vertical)]
+        pairs = [
+            (params.rot_horizontal, params.rot_vertical) if manifold else (params.pos_horizontal, params.pos_vertical)
+        ]
         q_pred = None if manifold else [q for _, q in ref]
         got = batch_predictions(BatchFilter(pairs, params, manifold), piece, params, q_pred)
         err = max(np.max(np.abs(g[:, 0] - r[1 if manifold else 0])) for g, r in zip(got, ref, strict=True))
@@ -444,8 +457,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.linear_bound:
         for proto in PROTOCOLS:
             lin, cvm = linear_bound(traces, proto, 0.06)
-            print(f"{proto}: LAT 60 ms, best linear predictor of orientation from 200 ms of its own history "
-                  f"(leave-one-trace-out): {lin:.3f} deg; cv on the same predictions {cvm:.3f} deg ({lin / cvm:.3f}x)")
+            print(
+                f"{proto}: LAT 60 ms, best linear predictor of orientation from 200 ms of its own history "
+                f"(leave-one-trace-out): {lin:.3f} deg; cv on the same predictions {cvm:.3f} deg ({lin / cvm:.3f}x)"
+            )
         return 0
     self_check(traces[0])
     t0 = time.time()

@@ -71,8 +71,7 @@ def check_even(trace: Trace, step_s: float | None = None, tol_s: float = 1e-6) -
     step = float(np.median(steps)) if step_s is None else float(step_s)
     if steps.size == 0 or np.max(np.abs(steps - step)) > tol_s:
         raise ValueError(
-            f"trace {trace.name!r} is not evenly spaced at {step * 1e3:g} ms; resample it first "
-            "(predictor.resample)"
+            f"trace {trace.name!r} is not evenly spaced at {step * 1e3:g} ms; resample it first (predictor.resample)"
         )
     return step
 

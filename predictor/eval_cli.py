@@ -37,9 +37,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
         metavar="NAME",
         help="predictors to evaluate (baseline kalman-paper autoreg cv kalman; default: %(default)s)",
     )
-    parser.add_argument(
-        "--lat", nargs="+", type=int, default=DEFAULT_LATS, metavar="MS", help="look-ahead times in ms"
-    )
+    parser.add_argument("--lat", nargs="+", type=int, default=DEFAULT_LATS, metavar="MS", help="look-ahead times in ms")
     parser.add_argument(
         "--metric",
         choices=["geodesic", "paper"],
@@ -154,8 +152,7 @@ def run(args: argparse.Namespace) -> int:
 def _print_summary(result, summary: list[dict]) -> None:
     trained = f", autoreg fitted on {result.autoreg_trained_on!r}" if result.autoreg_trained_on else ""
     print(
-        f"{len(result.traces)} traces, protocol {result.protocol}, metric {result.metric}{trained}; "
-        "mean over traces:"
+        f"{len(result.traces)} traces, protocol {result.protocol}, metric {result.metric}{trained}; mean over traces:"
     )
     print(f"{'method':<14}{'LAT ms':>7}{'MAE pos mm':>12}{'MAE ang deg':>13}{'max ang deg':>13}{'n>45':>7}")
     for row in summary:

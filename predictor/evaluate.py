@@ -117,9 +117,7 @@ def _options(method: str, protocol: str, step_ms: float, autoreg_model: Any) -> 
     return {}
 
 
-def _predict_all(
-    predictor: Any, trace: Trace, lats_s: Sequence[float]
-) -> list[tuple[np.ndarray, np.ndarray]]:
+def _predict_all(predictor: Any, trace: Trace, lats_s: Sequence[float]) -> list[tuple[np.ndarray, np.ndarray]]:
     if hasattr(predictor, "predict_trace_lats"):
         return list(predictor.predict_trace_lats(trace, list(lats_s)))
     if hasattr(predictor, "predict_trace"):
@@ -239,9 +237,7 @@ def evaluate(
     if protocol == "resampled":
         bad = [x for x in lats if abs(x / step_ms - round(x / step_ms)) > 1e-9 or x <= 0]
         if bad:
-            raise ValueError(
-                f"look-ahead times {bad} ms are not positive whole multiples of the {step_ms:g} ms step"
-            )
+            raise ValueError(f"look-ahead times {bad} ms are not positive whole multiples of the {step_ms:g} ms step")
     traces = load_traces(paths_or_traces)
     if not traces:
         raise ValueError("no traces to evaluate")

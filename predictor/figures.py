@@ -57,9 +57,7 @@ def _save(fig: Figure, path: Path) -> Path:
     return path
 
 
-def plot_trace(
-    name: str, t_s: np.ndarray, position_m: np.ndarray, orientation_xyzw: np.ndarray, path: Path
-) -> Path:
+def plot_trace(name: str, t_s: np.ndarray, position_m: np.ndarray, orientation_xyzw: np.ndarray, path: Path) -> Path:
     """Figure 1: position (m) and yaw/pitch/roll (deg, unwrapped) of one trace over time (s)."""
     t_s = np.asarray(t_s, dtype=float)
     t_rel_s = t_s - t_s[0]
@@ -93,8 +91,10 @@ def plot_speed_cdfs(speeds_by_trace: Mapping[str, Speeds], path: Path) -> Path:
     """Figure 2: CDFs of linear (m/s) and angular (deg/s) speed, per trace (thin) and pooled (thick)."""
     fig = Figure(figsize=(10, 4.5), layout="constrained")
     ax_lin, ax_ang = fig.subplots(1, 2, sharey=True)
-    for ax, attr, unit in ((ax_lin, "linear_m_s", "linear speed (m/s)"), (ax_ang, "angular_deg_s",
-                                                                           "angular speed (deg/s)")):
+    for ax, attr, unit in (
+        (ax_lin, "linear_m_s", "linear speed (m/s)"),
+        (ax_ang, "angular_deg_s", "angular speed (deg/s)"),
+    ):
         names = list(speeds_by_trace)
         series = [np.asarray(getattr(speeds_by_trace[n], attr)) for n in names]
         for values in series:
@@ -109,8 +109,7 @@ def plot_speed_cdfs(speeds_by_trace: Mapping[str, Speeds], path: Path) -> Path:
         peak = float(np.max(pooled))
         if peak > top > 0:
             peak_trace = names[int(np.argmax([np.max(v) for v in series]))]
-            ax.set_xlabel(f"{unit}; axis cut at {CDF_AXIS_PERCENTILE:g}th pct, "
-                          f"max {peak:.3g} (trace {peak_trace})")
+            ax.set_xlabel(f"{unit}; axis cut at {CDF_AXIS_PERCENTILE:g}th pct, max {peak:.3g} (trace {peak_trace})")
         else:
             top = peak if peak > 0 else 1.0
             ax.set_xlabel(unit)
@@ -129,14 +128,24 @@ def plot_mean_speeds(speeds_by_trace: Mapping[str, Speeds], path: Path) -> Path:
     x = np.arange(len(names))
     fig = Figure(figsize=(max(8.0, 0.6 * len(names) + 4.0), 4.5), layout="constrained")
     ax_lin, ax_ang = fig.subplots(1, 2)
-    for ax, attr, unit, colour in ((ax_lin, "linear_m_s", "m/s", _COLOURS[0]),
-                                   (ax_ang, "angular_deg_s", "deg/s", _COLOURS[1])):
+    for ax, attr, unit, colour in (
+        (ax_lin, "linear_m_s", "m/s", _COLOURS[0]),
+        (ax_ang, "angular_deg_s", "deg/s", _COLOURS[1]),
+    ):
         values = [np.asarray(getattr(speeds_by_trace[n], attr)) for n in names]
         means = np.array([v.mean() for v in values])
         p95 = np.array([np.percentile(v, 95) for v in values])
         ax.bar(x, means, width=0.6, color=colour, label="mean")
-        ax.plot(x, p95, linestyle="none", marker="_", markersize=18, markeredgewidth=2.5, color="black",
-                label="95th percentile")
+        ax.plot(
+            x,
+            p95,
+            linestyle="none",
+            marker="_",
+            markersize=18,
+            markeredgewidth=2.5,
+            color="black",
+            label="95th percentile",
+        )
         ax.vlines(x, means, p95, color="black", linewidth=0.8, alpha=0.5)
         ax.set_xticks(x, names)
         ax.set_xlabel("trace")
@@ -214,9 +223,16 @@ def plot_error_boxes(
         for ax, stats in ((ax_pos, pos_stats), (ax_ang, ang_stats)):
             if not stats:
                 continue
-            ax.bxp(stats, positions=positions, widths=width * 0.85, patch_artist=True, flierprops=flierprops,
-                   boxprops={"facecolor": colour, "alpha": 0.8}, medianprops={"color": "black"},
-                   manage_ticks=False)
+            ax.bxp(
+                stats,
+                positions=positions,
+                widths=width * 0.85,
+                patch_artist=True,
+                flierprops=flierprops,
+                boxprops={"facecolor": colour, "alpha": 0.8},
+                medianprops={"color": "black"},
+                manage_ticks=False,
+            )
     for ax, stats in ((ax_pos, all_pos), (ax_ang, all_ang)):
         ax.set_yscale("log", nonpositive="clip")
         limits = _log_limits(stats)
@@ -228,8 +244,11 @@ def plot_error_boxes(
     ax_ang.set_xticks(np.arange(len(traces)), list(traces))
     ax_ang.set_xlim(-0.6, len(traces) - 0.4)
     ax_ang.set_xlabel("trace")
-    ax_pos.legend(handles=[Patch(facecolor=method_colour(j), label=m) for j, m in enumerate(methods)],
-                  loc="upper left", ncols=max(1, n_m))
+    ax_pos.legend(
+        handles=[Patch(facecolor=method_colour(j), label=m) for j, m in enumerate(methods)],
+        loc="upper left",
+        ncols=max(1, n_m),
+    )
     fig.suptitle(f"Errors per trace at LAT {lat_ms} ms (whiskers: 1st and 99th percentiles)")
     return _save(fig, path)
 
@@ -254,8 +273,13 @@ def plot_mae_vs_lat(
         lats = np.array([int(r["lat_ms"]) for r in rows])
         all_lats.update(lats.tolist())
         for ax, key in ((ax_pos, "mae_pos_m"), (ax_ang, "mae_ang_deg")):
-            ax.plot(lats, [float(r[key]) for r in rows], marker=_MARKERS[j % len(_MARKERS)],
-                    color=method_colour(j), label=method)
+            ax.plot(
+                lats,
+                [float(r[key]) for r in rows],
+                marker=_MARKERS[j % len(_MARKERS)],
+                color=method_colour(j),
+                label=method,
+            )
     ticks = sorted(all_lats)
     for ax in (ax_pos, ax_ang):
         ax.set_xlabel("look-ahead time (ms)")

@@ -40,9 +40,7 @@ def predictor_class(name: str) -> type[Predictor]:
     except ModuleNotFoundError as exc:
         if exc.name != module_name:
             raise
-        raise ValueError(
-            f"predictor {name!r} is not available: its module {module_name} does not exist"
-        ) from None
+        raise ValueError(f"predictor {name!r} is not available: its module {module_name} does not exist") from None
     try:
         cls = getattr(module, class_name)
     except AttributeError:

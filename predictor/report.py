@@ -86,8 +86,9 @@ def _angle_label(metric: str, what: str) -> str:
     return f"{what} (deg, {metric} metric)"
 
 
-def write_figures(result: EvalResult, fig_dir: Path, box_lat_ms: int,
-                  speeds_by_trace: Mapping[str, Speeds]) -> FigureSet:
+def write_figures(
+    result: EvalResult, fig_dir: Path, box_lat_ms: int, speeds_by_trace: Mapping[str, Speeds]
+) -> FigureSet:
     """Write the five figures of ``result`` into ``fig_dir``."""
     from predictor import figures as fig  # matplotlib: only loaded when figures are asked for
 
@@ -98,21 +99,26 @@ def write_figures(result: EvalResult, fig_dir: Path, box_lat_ms: int,
         raise ValueError("the evaluation has no traces to plot")
     first = result.prepared[names[0]]
     lat = choose_box_lat(result.lat_ms, box_lat_ms)
-    at_lat = {
-        (e.method, e.trace): (e.pos_err_m, e.ang_err_deg) for e in result.errors if int(e.lat_ms) == lat
-    }
+    at_lat = {(e.method, e.trace): (e.pos_err_m, e.ang_err_deg) for e in result.errors if int(e.lat_ms) == lat}
     metric = str(result.metric)
     return FigureSet(
-        trace=fig.plot_trace(names[0], first.t_s, first.position_m, first.orientation_xyzw,
-                             fig_dir / "fig1_trace.png"),
+        trace=fig.plot_trace(names[0], first.t_s, first.position_m, first.orientation_xyzw, fig_dir / "fig1_trace.png"),
         speed_cdf=fig.plot_speed_cdfs(speeds_by_trace, fig_dir / "fig2_speed_cdf.png"),
         mean_speed=fig.plot_mean_speeds(speeds_by_trace, fig_dir / "fig3_mean_speed.png"),
-        error_boxes=fig.plot_error_boxes(at_lat, list(result.methods), names, lat,
-                                         fig_dir / f"fig4_error_boxes_lat{lat}ms.png",
-                                         angle_label=_angle_label(metric, "angular error")),
-        mae_vs_lat=fig.plot_mae_vs_lat(summary_rows(result), list(result.methods),
-                                       fig_dir / "fig5_mae_vs_lat.png",
-                                       angle_label=_angle_label(metric, "MAE angle")),
+        error_boxes=fig.plot_error_boxes(
+            at_lat,
+            list(result.methods),
+            names,
+            lat,
+            fig_dir / f"fig4_error_boxes_lat{lat}ms.png",
+            angle_label=_angle_label(metric, "angular error"),
+        ),
+        mae_vs_lat=fig.plot_mae_vs_lat(
+            summary_rows(result),
+            list(result.methods),
+            fig_dir / "fig5_mae_vs_lat.png",
+            angle_label=_angle_label(metric, "MAE angle"),
+        ),
         box_lat_ms=lat,
     )
 
@@ -139,17 +145,15 @@ def _fmt(value: object) -> str:
     return html.escape(str(value))
 
 
-def _table(
-    table_id: str, columns: Sequence[str], rows: Iterable[Sequence[object]], numeric_from: int = 1
-) -> str:
+def _table(table_id: str, columns: Sequence[str], rows: Iterable[Sequence[object]], numeric_from: int = 1) -> str:
     head = "".join(f"<th>{html.escape(c)}</th>" for c in columns)
     body = []
     for row in rows:
-        cells = "".join(f'<td class="{"num" if i >= numeric_from else "txt"}">{_fmt(v)}</td>'
-                        for i, v in enumerate(row))
+        cells = "".join(
+            f'<td class="{"num" if i >= numeric_from else "txt"}">{_fmt(v)}</td>' for i, v in enumerate(row)
+        )
         body.append(f"<tr>{cells}</tr>")
-    return (f'<table id="{table_id}"><thead><tr>{head}</tr></thead>\n<tbody>\n' + "\n".join(body)
-            + "\n</tbody></table>")
+    return f'<table id="{table_id}"><thead><tr>{head}</tr></thead>\n<tbody>\n' + "\n".join(body) + "\n</tbody></table>"
 
 
 def _describe(value: object) -> str:
@@ -166,14 +170,18 @@ def _sampling_summary(traces: Mapping[str, object]) -> str:
     if steps_ms.size == 0:
         return f"{len(n)} traces"
     counts = f"{min(n)}" if min(n) == max(n) else f"{min(n)}&ndash;{max(n)}"
-    return (f"{len(n)} traces, {counts} samples each, step median "
-            f"{np.median(steps_ms):.3g} ms (min {steps_ms.min():.3g}, max {steps_ms.max():.3g} ms)")
+    return (
+        f"{len(n)} traces, {counts} samples each, step median "
+        f"{np.median(steps_ms):.3g} ms (min {steps_ms.min():.3g}, max {steps_ms.max():.3g} ms)"
+    )
 
 
 def _img(path: Path, out_dir: Path, alt: str) -> str:
     rel = path.relative_to(out_dir).as_posix()
-    return (f'<figure><img src="{html.escape(rel)}" alt="{html.escape(alt)}">'
-            f"<figcaption>{html.escape(alt)}</figcaption></figure>")
+    return (
+        f'<figure><img src="{html.escape(rel)}" alt="{html.escape(alt)}">'
+        f"<figcaption>{html.escape(alt)}</figcaption></figure>"
+    )
 
 
 _STYLE = """
@@ -215,29 +223,41 @@ def render_html(
         f"<li>Protocol: <b>{html.escape(_describe(result.protocol))}</b></li>",
         f"<li>Evaluated traces: {_sampling_summary(result.prepared)}</li>",
         f"<li>Methods: {html.escape(', '.join(methods))}"
-        + (f" (autoreg fitted on trace {html.escape(str(trained_on))})" if trained_on else "") + "</li>",
+        + (f" (autoreg fitted on trace {html.escape(str(trained_on))})" if trained_on else "")
+        + "</li>",
         f"<li>Look-ahead times (LAT): {html.escape(', '.join(str(x) for x in result.lat_ms))} ms</li>",
         f"<li>Angle metric: <b>{html.escape(metric)}</b></li></ul>",
         f'<p class="note">{METRIC_NOTE.get(metric, "")} {_METRIC_BOTH}</p>',
         "<h2>Mean over traces</h2>",
         "<p>Mean of the per-trace figures, per method and LAT (as in summary.csv).</p>",
-        _table("summary", ["method", "lat_ms", "n_traces", *SUMMARY_COLUMNS, *extra],
-               ([r["method"], r["lat_ms"], r["n_traces"]] + [r[c] for c in (*SUMMARY_COLUMNS, *extra)]
-                for r in summary)),
-        _img(figure_set.mae_vs_lat, out_dir,
-             "Figure 5: MAE against look-ahead time per method, mean over traces"),
+        _table(
+            "summary",
+            ["method", "lat_ms", "n_traces", *SUMMARY_COLUMNS, *extra],
+            ([r["method"], r["lat_ms"], r["n_traces"]] + [r[c] for c in (*SUMMARY_COLUMNS, *extra)] for r in summary),
+        ),
+        _img(figure_set.mae_vs_lat, out_dir, "Figure 5: MAE against look-ahead time per method, mean over traces"),
         "<h2>Errors per trace</h2>",
     ]
-    box_note = "" if figure_set.box_lat_ms == requested_box_lat_ms else (
-        f" ({requested_box_lat_ms} ms was not evaluated; the nearest evaluated LAT is shown)")
-    parts.append(_img(figure_set.error_boxes, out_dir,
-                      f"Figure 4: errors per trace at LAT {figure_set.box_lat_ms} ms{box_note}; "
-                      "boxes: quartiles, whiskers: 1st and 99th percentiles, log scale"))
+    box_note = (
+        ""
+        if figure_set.box_lat_ms == requested_box_lat_ms
+        else (f" ({requested_box_lat_ms} ms was not evaluated; the nearest evaluated LAT is shown)")
+    )
+    parts.append(
+        _img(
+            figure_set.error_boxes,
+            out_dir,
+            f"Figure 4: errors per trace at LAT {figure_set.box_lat_ms} ms{box_note}; "
+            "boxes: quartiles, whiskers: 1st and 99th percentiles, log scale",
+        )
+    )
     parts.append("<h2>Welch t-tests against the baseline</h2>")
     if BASELINE not in methods:
-        parts.append(f'<p class="note" id="no-ttests">No t-tests: the method <code>{BASELINE}</code> was not '
-                     "evaluated, so there is nothing to test the predictors against (ttests.csv has its "
-                     f"header only). Add <code>--method {BASELINE}</code> to get them.</p>")
+        parts.append(
+            f'<p class="note" id="no-ttests">No t-tests: the method <code>{BASELINE}</code> was not '
+            "evaluated, so there is nothing to test the predictors against (ttests.csv has its "
+            f"header only). Add <code>--method {BASELINE}</code> to get them.</p>"
+        )
     else:
         parts.append(
             "<p>Welch's two-sample t-test (unequal variances, "
@@ -246,31 +266,81 @@ def render_html(
             "t &lt; 0: the method's mean error is lower. Marks: *** p &lt; 0.001, ** p &lt; 0.01, "
             "* p &lt; 0.05, n.s. otherwise. Successive errors of one run are strongly "
             "autocorrelated, which the test's independence assumption ignores, so these p-values overstate "
-            "the evidence; read them as a ranking aid, not as exact error rates.</p>")
-        parts.append(_table(
-            "ttests",
-            ["method", "trace", "lat_ms", "quantity", "mean_method", "mean_baseline", "t", "p", "sig.",
-             "n_method", "n_baseline"],
-            ([r.method, r.trace, r.lat_ms, r.quantity, r.mean_method, r.mean_baseline, r.t, _PValue(r.p),
-              significance_mark(r.p), r.n_method, r.n_baseline] for r in ttest_rows),
-            numeric_from=4))
+            "the evidence; read them as a ranking aid, not as exact error rates.</p>"
+        )
+        parts.append(
+            _table(
+                "ttests",
+                [
+                    "method",
+                    "trace",
+                    "lat_ms",
+                    "quantity",
+                    "mean_method",
+                    "mean_baseline",
+                    "t",
+                    "p",
+                    "sig.",
+                    "n_method",
+                    "n_baseline",
+                ],
+                (
+                    [
+                        r.method,
+                        r.trace,
+                        r.lat_ms,
+                        r.quantity,
+                        r.mean_method,
+                        r.mean_baseline,
+                        r.t,
+                        _PValue(r.p),
+                        significance_mark(r.p),
+                        r.n_method,
+                        r.n_baseline,
+                    ]
+                    for r in ttest_rows
+                ),
+                numeric_from=4,
+            )
+        )
     parts += [
         "<h2>Head motion</h2>",
-        _img(figure_set.trace, out_dir, f"Figure 1: trace {first_trace}, position and Euler angles "
-                                        "(yaw, pitch, roll; unwrapped) over time"),
+        _img(
+            figure_set.trace,
+            out_dir,
+            f"Figure 1: trace {first_trace}, position and Euler angles (yaw, pitch, roll; unwrapped) over time",
+        ),
         f"<p>Speeds from Savitzky-Golay smoothed differences (window {SG_WINDOW} samples, order "
         f"{SG_POLYORDER}); angular speed is the rotation rate of the relative rotation between successive "
         "orientations.</p>",
         _img(figure_set.speed_cdf, out_dir, "Figure 2: CDFs of linear and angular speed"),
         _img(figure_set.mean_speed, out_dir, "Figure 3: mean speed per trace with the 95th percentile"),
-        _table("speeds", ["trace", "mean_linear_m_s", "p95_linear_m_s", "max_linear_m_s",
-                          "mean_angular_deg_s", "p95_angular_deg_s", "max_angular_deg_s"],
-               ([name, s.linear_m_s.mean(), np.percentile(s.linear_m_s, 95), s.linear_m_s.max(),
-                 s.angular_deg_s.mean(), np.percentile(s.angular_deg_s, 95), s.angular_deg_s.max()]
-                for name, s in speeds_by_trace.items())),
+        _table(
+            "speeds",
+            [
+                "trace",
+                "mean_linear_m_s",
+                "p95_linear_m_s",
+                "max_linear_m_s",
+                "mean_angular_deg_s",
+                "p95_angular_deg_s",
+                "max_angular_deg_s",
+            ],
+            (
+                [
+                    name,
+                    s.linear_m_s.mean(),
+                    np.percentile(s.linear_m_s, 95),
+                    s.linear_m_s.max(),
+                    s.angular_deg_s.mean(),
+                    np.percentile(s.angular_deg_s, 95),
+                    s.angular_deg_s.max(),
+                ]
+                for name, s in speeds_by_trace.items()
+            ),
+        ),
         "<h2>All results</h2><p>One row per method, trace and LAT (as in results.csv).</p>",
-        _table("results", RESULT_COLUMNS, ([r[c] for c in RESULT_COLUMNS] for r in result.rows),
-               numeric_from=2),
+        _table("results", RESULT_COLUMNS, ([r[c] for c in RESULT_COLUMNS] for r in result.rows), numeric_from=2),
         "</body></html>",
     ]
     return "\n".join(parts) + "\n"
@@ -292,8 +362,6 @@ def write_all(result: EvalResult, out_dir: Path, figures: bool, box_lat_ms: int 
     figure_set = write_figures(result, out_dir / "figures", box_lat_ms, speeds_by_trace)
     written += figure_set.paths()
     report = out_dir / "report.html"
-    report.write_text(render_html(result, out_dir, figure_set, rows, speeds_by_trace, box_lat_ms),
-                      encoding="utf-8")
+    report.write_text(render_html(result, out_dir, figure_set, rows, speeds_by_trace, box_lat_ms), encoding="utf-8")
     written.append(report)
     return written
-

@@ -33,16 +33,12 @@ def resample_paper(trace: Trace, step_ms: float = 5.0, n_samples: int | None = 1
     """
     _check_step(step_ms)
     if len(trace) < 3:
-        raise ValueError(
-            f"trace {trace.name!r}: the paper's procedure needs at least 3 samples, has {len(trace)}"
-        )
+        raise ValueError(f"trace {trace.name!r}: the paper's procedure needs at least 3 samples, has {len(trace)}")
     raw = trace.slice(0, len(trace) - 1)  # the reference always drops the file's last line
     t_ns = np.rint((raw.t_s - raw.t_s[0]) * 1e9).astype(np.int64)
     step_ns = int(round(step_ms * 1e6))
     if abs(step_ns - step_ms * 1e6) > 1e-6:
-        raise ValueError(
-            f"the paper's procedure needs a whole number of nanoseconds per step, got {step_ms} ms"
-        )
+        raise ValueError(f"the paper's procedure needs a whole number of nanoseconds per step, got {step_ms} ms")
     bins = t_ns // step_ns
     n_bins = int(bins[-1]) + 1
     counts = np.bincount(bins, minlength=n_bins)
@@ -104,9 +100,7 @@ class GapReport:
 
     def describe(self) -> str:
         if not self.gaps:
-            return (
-                f"no gaps over {self.threshold_s * 1e3:g} ms (median step {self.median_step_s * 1e3:.2f} ms)"
-            )
+            return f"no gaps over {self.threshold_s * 1e3:g} ms (median step {self.median_step_s * 1e3:.2f} ms)"
         return (
             f"{len(self.gaps)} gap(s) over {self.threshold_s * 1e3:g} ms, "
             f"longest {self.longest_s * 1e3:.1f} ms, "
@@ -117,6 +111,4 @@ class GapReport:
 def gap_report(trace: Trace, threshold_s: float = 0.1) -> GapReport:
     """Report the gaps in ``trace`` longer than ``threshold_s`` seconds."""
     steps = np.diff(trace.t_s)
-    return GapReport(
-        threshold_s, find_gaps(trace, threshold_s), float(np.median(steps)) if steps.size else 0.0
-    )
+    return GapReport(threshold_s, find_gaps(trace, threshold_s), float(np.median(steps)) if steps.size else 0.0)

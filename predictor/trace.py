@@ -204,8 +204,7 @@ def load_trace(path: Path | str) -> Trace:
         raise TraceFormatError(
             path,
             rows[k][0],
-            f"time {t_s[k]:.7f} s is not after the previous sample's {t_s[k - 1]:.7f} s "
-            "(times must increase)",
+            f"time {t_s[k]:.7f} s is not after the previous sample's {t_s[k - 1]:.7f} s (times must increase)",
         )
     q = values[:, 3:7]
     norms = np.linalg.norm(q, axis=1)

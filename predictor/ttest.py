@@ -99,8 +99,9 @@ def ttests_against_baseline(errors: Sequence[RunErrors], baseline: str = BASELIN
         for quantity, attr in QUANTITIES.items():
             x, y = getattr(e, attr), getattr(b, attr)
             t, p, n_x, n_y = welch(x, y)
-            rows.append(TTestRow(e.method, e.trace, int(e.lat_ms), quantity, _finite_mean(x), _finite_mean(y),
-                                 t, p, n_x, n_y))
+            rows.append(
+                TTestRow(e.method, e.trace, int(e.lat_ms), quantity, _finite_mean(x), _finite_mean(y), t, p, n_x, n_y)
+            )
     return rows
 
 

@@ -30,9 +30,7 @@ def current_bounds(codec: str) -> BitrateBounds:
     return BitrateBounds(module.MIN_BITRATE, module.DEFAULT_BITRATE, module.MAX_BITRATE)
 
 
-def configure_bitrate(
-    target_kbps: int, min_kbps: int | None = None, max_kbps: int | None = None
-) -> BitrateBounds:
+def configure_bitrate(target_kbps: int, min_kbps: int | None = None, max_kbps: int | None = None) -> BitrateBounds:
     """Set VP8's and H.264's start/min/max bitrates (kbit/s); returns the bounds in bit/s."""
     lo = target_kbps if min_kbps is None else min_kbps
     hi = target_kbps if max_kbps is None else max_kbps

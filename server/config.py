@@ -63,13 +63,9 @@ class ServerConfig:
     cert: Path | None = None
     key: Path | None = None
     ice_servers: tuple[IceServer, ...] = ()
-    loopback_ice: bool | None = (
-        None  # None: offer 127.0.0.1 candidates when bound to loopback or no other address
-    )
+    loopback_ice: bool | None = None  # None: offer 127.0.0.1 candidates when bound to loopback or no other address
     bitrate_kbps: int = 2500  # encoder target (and start) bitrate
-    bitrate_min_kbps: int | None = (
-        None  # lower bound for receiver-driven (REMB) adaptation; None: = bitrate_kbps
-    )
+    bitrate_min_kbps: int | None = None  # lower bound for receiver-driven (REMB) adaptation; None: = bitrate_kbps
     bitrate_max_kbps: int | None = None  # upper bound; None: = bitrate_kbps
     max_message_bytes: int = 65536
     max_messages_per_s: int = 1000
@@ -118,8 +114,7 @@ class ServerConfig:
         lo, hi = self.bitrate_bounds_kbps
         if not lo <= self.bitrate_kbps <= hi:
             raise ConfigError(
-                f"bitrate: need bitrate_min_kbps {lo} <= bitrate_kbps {self.bitrate_kbps} <= "
-                f"bitrate_max_kbps {hi}"
+                f"bitrate: need bitrate_min_kbps {lo} <= bitrate_kbps {self.bitrate_kbps} <= bitrate_max_kbps {hi}"
             )
         for name in ("max_message_bytes", "max_messages_per_s", "flood_close_per_s", "max_sessions"):
             if getattr(self, name) < 1:
@@ -162,9 +157,7 @@ def parse_ice_servers(text: str, where: str = "ice_servers") -> tuple[IceServer,
         try:
             data = json.loads(text)
         except json.JSONDecodeError as exc:
-            raise ConfigError(
-                f"{where}: not valid JSON ({exc.msg} at line {exc.lineno} column {exc.colno})"
-            ) from None
+            raise ConfigError(f"{where}: not valid JSON ({exc.msg} at line {exc.lineno} column {exc.colno})") from None
         if isinstance(data, dict):
             data = [data]
         servers = []

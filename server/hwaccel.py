@@ -135,7 +135,10 @@ def nvidia_gpu_name(
         try:
             out = subprocess.run(
                 [smi, "--query-gpu=name", "--format=csv,noheader"],
-                capture_output=True, text=True, timeout=timeout_s, check=False,
+                capture_output=True,
+                text=True,
+                timeout=timeout_s,
+                check=False,
             )
             names = [line.strip() for line in out.stdout.splitlines() if line.strip()]
             if out.returncode == 0 and names:
@@ -212,8 +215,9 @@ def detect_hardware(
             reasons.append(f"encode: libx264, because {failure}")
     else:
         reasons.append("encode: libx264 (no NVIDIA GPU, NVENC not probed)")
-    return HardwareInfo(gpu=gpu, render_backend=backend, egl_vendor=vendor, h264_encoder=encoder,
-                        reasons=tuple(reasons))
+    return HardwareInfo(
+        gpu=gpu, render_backend=backend, egl_vendor=vendor, h264_encoder=encoder, reasons=tuple(reasons)
+    )
 
 
 # ---------------------------------------------------------------------------------------------- aiortc
@@ -243,9 +247,7 @@ def _nvenc_h264_encoder_class() -> type:
             if self.codec_name == X264:
                 yield from super()._encode_frame(frame, force_keyframe)
                 return
-            frame.pict_type = (
-                av.video.frame.PictureType.I if force_keyframe else av.video.frame.PictureType.NONE
-            )
+            frame.pict_type = av.video.frame.PictureType.I if force_keyframe else av.video.frame.PictureType.NONE
             try:
                 if self.codec is None:
                     codec = av.CodecContext.create(NVENC, "w")

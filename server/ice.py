@@ -93,7 +93,5 @@ def loopback_ice(host: str, force: bool | None = None) -> Iterator[bool]:
 
 
 def rtc_configuration(ice_servers: Iterable[IceServer] = ()) -> RTCConfiguration:
-    servers = [
-        RTCIceServer(urls=list(s.urls), username=s.username, credential=s.credential) for s in ice_servers
-    ]
+    servers = [RTCIceServer(urls=list(s.urls), username=s.username, credential=s.credential) for s in ice_servers]
     return RTCConfiguration(iceServers=servers)

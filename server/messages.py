@@ -124,9 +124,7 @@ def decode_json(data: str | bytes, limits: MessageLimits) -> dict[str, Any]:
     try:
         obj = json.loads(data)
     except json.JSONDecodeError as exc:
-        raise ProtocolError(
-            "not_json", f"malformed JSON: {exc.msg} at line {exc.lineno} column {exc.colno}"
-        ) from None
+        raise ProtocolError("not_json", f"malformed JSON: {exc.msg} at line {exc.lineno} column {exc.colno}") from None
     except RecursionError:
         raise ProtocolError("not_json", "JSON nested too deeply") from None
     if not isinstance(obj, dict):
@@ -194,9 +192,7 @@ def _required_number(obj: dict[str, Any], kind: str, field: str) -> float:
     return value
 
 
-def _integer(
-    obj: dict[str, Any], kind: str, field: str, *, optional: bool = False, minimum: int = 0
-) -> int | None:
+def _integer(obj: dict[str, Any], kind: str, field: str, *, optional: bool = False, minimum: int = 0) -> int | None:
     if field not in obj or (optional and obj[field] is None):
         if optional:
             return None
@@ -211,9 +207,7 @@ def _integer(
     return value
 
 
-def _string(
-    obj: dict[str, Any], kind: str, field: str, *, optional: bool = False, max_len: int = 200
-) -> str | None:
+def _string(obj: dict[str, Any], kind: str, field: str, *, optional: bool = False, max_len: int = 200) -> str | None:
     if field not in obj or (optional and obj[field] is None):
         if optional:
             return None
@@ -250,8 +244,7 @@ def unit_quaternion(q: tuple[float, ...], where: str) -> tuple[float, float, flo
     if abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE:
         raise ProtocolError(
             "bad_quaternion",
-            f"{where}: norm {norm:.6g} is not within {QUATERNION_NORM_TOLERANCE:g} of 1 (scalar-last [x, y, "
-            f"z, w])",
+            f"{where}: norm {norm:.6g} is not within {QUATERNION_NORM_TOLERANCE:g} of 1 (scalar-last [x, y, z, w])",
             where.rpartition(".")[2],
         )
     x, y, z, w = (c / norm for c in q)
@@ -290,9 +283,7 @@ def _hello(obj: dict[str, Any], limits: MessageLimits) -> Hello:
             raise _bad("hello", "views", "expected an array of one or two views")
         views = tuple(_view(v, i) for i, v in enumerate(raw))
         if len(views) == 2 and width is not None and width % 4:
-            raise _bad(
-                "hello", "width", f"{width}: with two views each eye gets half, so it must be a multiple of 4"
-            )
+            raise _bad("hello", "width", f"{width}: with two views each eye gets half, so it must be a multiple of 4")
     predictor = _string(obj, "hello", "predictor", optional=True, max_len=64)
     codec = _string(obj, "hello", "codec", optional=True, max_len=16)
     if codec is not None:
@@ -364,9 +355,7 @@ def _shown(obj: dict[str, Any], limits: MessageLimits) -> Shown:
 def _pong(obj: dict[str, Any], limits: MessageLimits) -> Pong:
     ident = _integer(obj, "pong", "id", minimum=0)
     assert ident is not None
-    return Pong(
-        ident, _number(obj, "pong", "server_ms", optional=True), _required_number(obj, "pong", "client_ms")
-    )
+    return Pong(ident, _number(obj, "pong", "server_ms", optional=True), _required_number(obj, "pong", "client_ms"))
 
 
 def _ping(obj: dict[str, Any], limits: MessageLimits) -> Ping:

@@ -24,9 +24,7 @@ class ServerMetrics:
         r = self.registry
         self.sessions = Gauge("vvcast_sessions_open", "Sessions open now", registry=r)
         self.sessions_total = Counter("vvcast_sessions_opened", "Sessions opened since start", registry=r)
-        self.render_workers = Gauge(
-            "vvcast_render_workers", "Render worker threads (GL contexts) alive", registry=r
-        )
+        self.render_workers = Gauge("vvcast_render_workers", "Render worker threads (GL contexts) alive", registry=r)
         self.frames_rendered = Counter("vvcast_frames_rendered", "Frames rendered", registry=r)
         self.frames_sent = Counter("vvcast_frames_sent", "Frames handed to the encoder and sent", registry=r)
         self.frames_dropped = Counter(
@@ -74,12 +72,8 @@ class ServerMetrics:
             registry=r,
         )
         self.messages = Counter("vvcast_messages", "Client messages accepted, by type", ["type"], registry=r)
-        self.bad_input = Counter(
-            "vvcast_bad_input", "Client messages refused, by error code", ["code"], registry=r
-        )
-        self.hardware = Info(
-            "vvcast_hardware", "GPU, render backend and H.264 encoder picked at start-up", registry=r
-        )
+        self.bad_input = Counter("vvcast_bad_input", "Client messages refused, by error code", ["code"], registry=r)
+        self.hardware = Info("vvcast_hardware", "GPU, render backend and H.264 encoder picked at start-up", registry=r)
 
     def set_hardware(self, info: Any) -> None:
         """Export a HardwareInfo (dataclass or mapping) as the Info metric; values become strings."""

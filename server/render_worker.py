@@ -94,9 +94,7 @@ class RenderWorker:
         t0 = time.perf_counter()
         rgb = self._renderer.render(job.pose, job.view, t_s=job.t_s, frame_number=job.frame_number)
         t1 = time.perf_counter()
-        frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(rgb), format="rgb24").reformat(
-            format="yuv420p"
-        )
+        frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(rgb), format="rgb24").reformat(format="yuv420p")
         t2 = time.perf_counter()
         return RenderResult(frame, t1 - t0, t2 - t1)
 

@@ -41,9 +41,7 @@ def _non_negative(text: str) -> float:
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "trace", type=Path, help="recorded trace: HoloLens raw CSV or the project's trace format"
-    )
+    parser.add_argument("trace", type=Path, help="recorded trace: HoloLens raw CSV or the project's trace format")
     parser.add_argument("--url", default="http://127.0.0.1:8080", help="server URL (default %(default)s)")
     parser.add_argument(
         "--token", default=None, help="access token (default: the VVCAST_TOKEN environment variable, if set)"
@@ -77,9 +75,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="fix the look-ahead at MS instead of the measured M2P",
     )
     parser.add_argument("--width", type=_positive(int, "--width"), default=640, help="frame width px (640)")
-    parser.add_argument(
-        "--height", type=_positive(int, "--height"), default=480, help="frame height px (480)"
-    )
+    parser.add_argument("--height", type=_positive(int, "--height"), default=480, help="frame height px (480)")
     parser.add_argument(
         "--warmup",
         type=_non_negative,

@@ -29,8 +29,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     a(
         "--asset",
         type=Path,
-        help="the content to render: a volumetric video directory, .drc(+.png) or .glb "
-        "(default: the demo asset)",
+        help="the content to render: a volumetric video directory, .drc(+.png) or .glb (default: the demo asset)",
     )
     a("--predictor", help=f"default pose predictor (default {d.predictor}); clients may pick another")
     a("--fps", type=float, help=f"frames rendered and sent per second (default {d.fps:g})")
@@ -171,9 +170,7 @@ def run(args: argparse.Namespace) -> int:
     except ConfigError as exc:
         print(f"vvcast serve: error: {exc}", file=sys.stderr)
         return 2
-    logging.basicConfig(
-        level=config.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s"
-    )
+    logging.basicConfig(level=config.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     logging.getLogger("aioice").setLevel(logging.WARNING)
     logging.getLogger("aiortc").setLevel(logging.WARNING)
     try:

@@ -62,9 +62,13 @@ def _docker_compose() -> str:
         return found
     _require_root()
     subprocess.run(["apt-get", "update", "-qq"], check=True, timeout=300)
-    subprocess.run(["apt-get", "install", "-y", "-qq", "--no-install-recommends", "docker-compose"],
-                   check=True, timeout=600, env={**os.environ, "DEBIAN_FRONTEND": "noninteractive"},
-                   stdout=subprocess.DEVNULL)
+    subprocess.run(
+        ["apt-get", "install", "-y", "-qq", "--no-install-recommends", "docker-compose"],
+        check=True,
+        timeout=600,
+        env={**os.environ, "DEBIAN_FRONTEND": "noninteractive"},
+        stdout=subprocess.DEVNULL,
+    )
     return shutil.which("docker-compose") or pytest.fail("docker-compose did not install")
 
 
@@ -85,9 +89,18 @@ def test_compose_files_validate_with_docker_compose_1_29(files: list[str]) -> No
 
 def test_compose_files_validate_against_the_compose_spec() -> None:
     checker = Path(sys.executable).with_name("check-jsonschema")
-    out = subprocess.run([str(checker), "--builtin-schema", "vendor.compose-spec",
-                          str(REPO / "compose.yaml"), str(REPO / "compose.gpu.yaml")],
-                         capture_output=True, text=True, timeout=120)
+    out = subprocess.run(
+        [
+            str(checker),
+            "--builtin-schema",
+            "vendor.compose-spec",
+            str(REPO / "compose.yaml"),
+            str(REPO / "compose.gpu.yaml"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert out.returncode == 0, out.stdout + out.stderr
 
 
@@ -98,8 +111,9 @@ class ScriptRun:
     def __init__(self, args: list[str], env: dict[str, str], log_path: Path) -> None:
         self.lines: list[str] = []
         self.log = log_path.open("w")
-        self.proc = subprocess.Popen(args, cwd=REPO, env=env, stdout=subprocess.PIPE,
-                                     stderr=subprocess.STDOUT, text=True, errors="replace")
+        self.proc = subprocess.Popen(
+            args, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, errors="replace"
+        )
         self.reader = threading.Thread(target=self._read, daemon=True)
         self.reader.start()
 
@@ -117,11 +131,14 @@ class ScriptRun:
                 return
             if self.proc.poll() is not None:
                 self.reader.join(5)
-                pytest.fail(f"docker-build-check.sh ended (exit {self.proc.returncode}) before {pattern!r}:\n"
-                            + "".join(self.lines[-60:]))
+                pytest.fail(
+                    f"docker-build-check.sh ended (exit {self.proc.returncode}) before {pattern!r}:\n"
+                    + "".join(self.lines[-60:])
+                )
             time.sleep(1)
-        pytest.fail(f"no {pattern!r} from docker-build-check.sh within {timeout_s:.0f} s:\n"
-                    + "".join(self.lines[-60:]))
+        pytest.fail(
+            f"no {pattern!r} from docker-build-check.sh within {timeout_s:.0f} s:\n" + "".join(self.lines[-60:])
+        )
 
     def finish(self, timeout_s: float) -> int:
         try:
@@ -138,8 +155,7 @@ class ScriptRun:
 
 
 def _docker(sock: Path, *args: str, timeout_s: float = 60) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([DOCKER, "-H", f"unix://{sock}", *args], capture_output=True, text=True,
-                          timeout=timeout_s)
+    return subprocess.run([DOCKER, "-H", f"unix://{sock}", *args], capture_output=True, text=True, timeout=timeout_s)
 
 
 def _container(sock: Path, service: str, timeout_s: float = 60) -> str:
@@ -163,8 +179,9 @@ def _wait_healthy(sock: Path, cid: str, timeout_s: float) -> str:
             return status
         time.sleep(2)
     logs = _docker(sock, "logs", "--tail", "40", cid)
-    pytest.fail(f"vvcast container not healthy after {timeout_s:.0f} s (status {status!r}):\n"
-                f"{logs.stdout}{logs.stderr}")
+    pytest.fail(
+        f"vvcast container not healthy after {timeout_s:.0f} s (status {status!r}):\n{logs.stdout}{logs.stderr}"
+    )
 
 
 def _get(url: str, context: ssl.SSLContext, token: str | None = None) -> tuple[int, bytes]:
@@ -193,8 +210,22 @@ def test_compose_up_serves_a_replayed_trace(hololens_dir: Path, tmp_path: Path) 
     }
     for var in ("VVCAST_TOKEN", "VVCAST_TURN_PASSWORD", "VVCAST_ICE_SERVERS", "VVCAST_FPS", "VVCAST_CODEC"):
         env.pop(var, None)  # "no configuration": the token and TURN password must be generated
-    args = ["bash", str(SCRIPT), *(["--keep"] if keep else []), "-f", "docker/Dockerfile", "-t", "vvcast:ci",
-            "-c", "compose.yaml", str(REPO), "--", "sh", "-c", SMOKE]
+    args = [
+        "bash",
+        str(SCRIPT),
+        *(["--keep"] if keep else []),
+        "-f",
+        "docker/Dockerfile",
+        "-t",
+        "vvcast:ci",
+        "-c",
+        "compose.yaml",
+        str(REPO),
+        "--",
+        "sh",
+        "-c",
+        SMOKE,
+    ]
     run = ScriptRun(args, env, tmp_path / "docker-build-check.log")
     try:
         run.wait_for(r"docker-compose up -d \(watching", BUILD_TIMEOUT_S)
@@ -234,9 +265,23 @@ def test_compose_up_serves_a_replayed_trace(hololens_dir: Path, tmp_path: Path) 
         # a recorded HoloLens trace, replayed from this machine against the container (TURN in the loop)
         out = tmp_path / "replay.json"
         replay = subprocess.run(
-            [str(VVCAST), "replay", str(traces[0]), "--url", base, "--token", token, "--duration", "6",
-             "--codec", "h264", "--json", str(out)],
-            capture_output=True, text=True,
+            [
+                str(VVCAST),
+                "replay",
+                str(traces[0]),
+                "--url",
+                base,
+                "--token",
+                token,
+                "--duration",
+                "6",
+                "--codec",
+                "h264",
+                "--json",
+                str(out),
+            ],
+            capture_output=True,
+            text=True,
             timeout=max(30.0, COMPOSE_WAIT_S - 10 - (time.monotonic() - started)),
             env={**os.environ, "SSL_CERT_FILE": str(cert)},
         )

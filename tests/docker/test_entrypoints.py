@@ -45,12 +45,17 @@ def box(tmp_path: Path):
     _tool(bin_dir, "vvcast", ECHO_ENV)
     _tool(bin_dir, "turnserver", ECHO_ENV)
     base = {k: v for k, v in os.environ.items() if not k.startswith("VVCAST_")}
-    base.update(PATH=f"{bin_dir}:{os.environ['PATH']}", VVCAST_DATA_DIR=str(data), VVCAST_PORT="18443",
-                VVCAST_HEALTHZ_URL_FILE=str(tmp_path / "healthz-url"))
+    base.update(
+        PATH=f"{bin_dir}:{os.environ['PATH']}",
+        VVCAST_DATA_DIR=str(data),
+        VVCAST_PORT="18443",
+        VVCAST_HEALTHZ_URL_FILE=str(tmp_path / "healthz-url"),
+    )
 
     def run(script: Path, *args: str, **env: str) -> subprocess.CompletedProcess[str]:
-        return subprocess.run(["sh", str(script), *args], env={**base, **env}, capture_output=True, text=True,
-                              timeout=60)
+        return subprocess.run(
+            ["sh", str(script), *args], env={**base, **env}, capture_output=True, text=True, timeout=60
+        )
 
     return data, run
 
@@ -75,8 +80,9 @@ def test_first_start_makes_a_certificate_and_a_token_and_logs_the_token_once(box
     # a certificate Python's TLS accepts as a trust anchor for 127.0.0.1 and localhost
     context = ssl.create_default_context(cafile=env["VVCAST_CERT"])
     context.load_cert_chain(env["VVCAST_CERT"], env["VVCAST_KEY"])
-    text = subprocess.run(["openssl", "x509", "-in", env["VVCAST_CERT"], "-noout", "-text"],
-                          capture_output=True, text=True, check=True).stdout
+    text = subprocess.run(
+        ["openssl", "x509", "-in", env["VVCAST_CERT"], "-noout", "-text"], capture_output=True, text=True, check=True
+    ).stdout
     assert "DNS:localhost" in text and "IP Address:127.0.0.1" in text
     assert (data.parent / "healthz-url").read_text().strip() == "https://127.0.0.1:18443/healthz"
 
@@ -94,16 +100,38 @@ def test_extra_certificate_names(box) -> None:
     data, run = box
     out = run(ENTRYPOINT, VVCAST_TLS_NAMES="vr.example.org,203.0.113.7,,2001:db8::1")
     assert out.returncode == 0, out.stderr
-    text = subprocess.run(["openssl", "x509", "-in", str(data / "tls" / "cert.pem"), "-noout", "-text"],
-                          capture_output=True, text=True, check=True).stdout
+    text = subprocess.run(
+        ["openssl", "x509", "-in", str(data / "tls" / "cert.pem"), "-noout", "-text"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
     assert "DNS:vr.example.org" in text and "IP Address:203.0.113.7" in text and "2001:DB8" in text.upper()
 
 
 def test_a_given_token_and_mounted_certificate_are_used_as_they_are(box, tmp_path: Path) -> None:
     data, run = box
     cert, key = tmp_path / "c.pem", tmp_path / "k.pem"
-    subprocess.run(["openssl", "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-days", "1", "-subj", "/CN=x",
-                    "-keyout", str(key), "-out", str(cert)], capture_output=True, check=True)
+    subprocess.run(
+        [
+            "openssl",
+            "req",
+            "-x509",
+            "-newkey",
+            "rsa:2048",
+            "-nodes",
+            "-days",
+            "1",
+            "-subj",
+            "/CN=x",
+            "-keyout",
+            str(key),
+            "-out",
+            str(cert),
+        ],
+        capture_output=True,
+        check=True,
+    )
     out = run(ENTRYPOINT, VVCAST_TOKEN="my-token", VVCAST_CERT=str(cert), VVCAST_KEY=str(key))
     assert out.returncode == 0, out.stderr
     env = _env(out.stdout)
@@ -115,8 +143,10 @@ def test_a_given_token_and_mounted_certificate_are_used_as_they_are(box, tmp_pat
 @pytest.mark.parametrize(
     ("env", "message"),
     [
-        ({"VVCAST_CERT": "/nonexistent/cert.pem", "VVCAST_KEY": "/nonexistent/key.pem"},
-         "VVCAST_CERT=/nonexistent/cert.pem: no such readable file"),
+        (
+            {"VVCAST_CERT": "/nonexistent/cert.pem", "VVCAST_KEY": "/nonexistent/key.pem"},
+            "VVCAST_CERT=/nonexistent/cert.pem: no such readable file",
+        ),
         ({"VVCAST_CERT": "/etc/hostname"}, "set both VVCAST_CERT and VVCAST_KEY, or neither"),
         ({"VVCAST_TLS": "maybe"}, "VVCAST_TLS=maybe: expected auto or off"),
         ({"VVCAST_DATA_DIR": "/nonexistent/data"}, "data dir /nonexistent/data is missing or not writable"),
@@ -147,8 +177,13 @@ def test_other_commands_run_as_they_are(box) -> None:
 
 def test_turn_credentials_are_shared_through_the_volume(box) -> None:
     data, run = box
-    turn = run(TURN_ENTRYPOINT, VVCAST_TURN_PORT="13478", VVCAST_TURN_MIN_PORT="49160",
-               VVCAST_TURN_MAX_PORT="49200", VVCAST_TURN_REALM="vvcast")
+    turn = run(
+        TURN_ENTRYPOINT,
+        VVCAST_TURN_PORT="13478",
+        VVCAST_TURN_MIN_PORT="49160",
+        VVCAST_TURN_MAX_PORT="49200",
+        VVCAST_TURN_REALM="vvcast",
+    )
     assert turn.returncode == 0, turn.stderr
     password = (data / "turn" / "credentials").read_text().strip()
     args = _env(turn.stdout)["ARGS"]
@@ -170,8 +205,12 @@ def test_turn_credentials_are_shared_through_the_volume(box) -> None:
 
 def test_turn_entrypoint_refuses_bad_settings(box) -> None:
     _, run = box
-    base = {"VVCAST_TURN_PORT": "3478", "VVCAST_TURN_MIN_PORT": "49160", "VVCAST_TURN_MAX_PORT": "49200",
-            "VVCAST_TURN_REALM": "vvcast"}
+    base = {
+        "VVCAST_TURN_PORT": "3478",
+        "VVCAST_TURN_MIN_PORT": "49160",
+        "VVCAST_TURN_MAX_PORT": "49200",
+        "VVCAST_TURN_REALM": "vvcast",
+    }
     out = run(TURN_ENTRYPOINT, **{**base, "VVCAST_TURN_PORT": "34x78"})
     assert out.returncode == 2 and "VVCAST_TURN_PORT='34x78': expected a port number" in out.stderr
     out = run(TURN_ENTRYPOINT, **{**base, "VVCAST_TURN_USER": "a:b"})

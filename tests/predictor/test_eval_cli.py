@@ -143,7 +143,4 @@ def test_real_entry_point_no_traceback(tmp_path, repo_root):
     )
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr
-    assert (
-        proc.stderr.strip()
-        == f"vvcast eval: error: {path}:3: column 'z': expected a finite number, found 'zz'"
-    )
+    assert proc.stderr.strip() == f"vvcast eval: error: {path}:3: column 'z': expected a finite number, found 'zz'"

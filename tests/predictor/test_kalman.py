@@ -295,8 +295,9 @@ def test_a_tracking_relocalisation_re_anchors_and_keeps_the_motion():
             step_a = a.predict(t[k] + 0.06).position_m - a.predict(t[k]).position_m
             step_b = b.predict(t[k] + 0.06).position_m - b.predict(t[k]).position_m
             np.testing.assert_allclose(step_b, step_a, atol=0.002)
-            np.testing.assert_allclose(b.predict(t[k]).position_m - shifted[k], a.predict(t[k]).position_m
-                                       - m.position_m[k], atol=0.002)
+            np.testing.assert_allclose(
+                b.predict(t[k]).position_m - shifted[k], a.predict(t[k]).position_m - m.position_m[k], atol=0.002
+            )
 
 
 def test_batch_path_gives_the_online_numbers():

@@ -150,5 +150,4 @@ def test_real_hololens_sign_flips_make_no_speed_spikes(hololens_dir: Path) -> No
     assert s.angular_deg_s.max() < 1000.0
     # and every step's speed equals that of the sign-continuous sequence
     continuous = q * np.where(np.cumsum(np.r_[0, np.sum(q[1:] * q[:-1], axis=1) < 0]) % 2, -1.0, 1.0)[:, None]
-    np.testing.assert_allclose(speeds(raw.t_s, raw.position_m, continuous).angular_deg_s, s.angular_deg_s,
-                               atol=1e-9)
+    np.testing.assert_allclose(speeds(raw.t_s, raw.position_m, continuous).angular_deg_s, s.angular_deg_s, atol=1e-9)

@@ -80,11 +80,9 @@ def _rgb(path: Path) -> np.ndarray:
         return np.asarray(im.convert("RGB"), dtype=int)
 
 
-def _has_colour(
-    img: np.ndarray, hex_colour: str, alpha: float = 1.0, tol: int = 3, min_pixels: int = 30
-) -> bool:
+def _has_colour(img: np.ndarray, hex_colour: str, alpha: float = 1.0, tol: int = 3, min_pixels: int = 30) -> bool:
     """Whether at least ``min_pixels`` pixels show ``hex_colour`` (drawn with ``alpha`` over white)."""
-    rgb = np.array([int(hex_colour[i:i + 2], 16) for i in (1, 3, 5)], dtype=float)
+    rgb = np.array([int(hex_colour[i : i + 2], 16) for i in (1, 3, 5)], dtype=float)
     shown = alpha * rgb + (1.0 - alpha) * 255.0
     return int(np.sum(np.all(np.abs(img - shown) <= tol, axis=2))) >= min_pixels
 
@@ -92,10 +90,17 @@ def _has_colour(
 def test_write_all_writes_ttests_figures_and_report(written: tuple[Path, list[Path]]) -> None:
     out, paths = written
     names = sorted(p.relative_to(out).as_posix() for p in paths)
-    assert names == sorted([
-        "ttests.csv", "report.html", "figures/fig1_trace.png", "figures/fig2_speed_cdf.png",
-        "figures/fig3_mean_speed.png", "figures/fig4_error_boxes_lat60ms.png", "figures/fig5_mae_vs_lat.png",
-    ])
+    assert names == sorted(
+        [
+            "ttests.csv",
+            "report.html",
+            "figures/fig1_trace.png",
+            "figures/fig2_speed_cdf.png",
+            "figures/fig3_mean_speed.png",
+            "figures/fig4_error_boxes_lat60ms.png",
+            "figures/fig5_mae_vs_lat.png",
+        ]
+    )
     assert all(p.is_file() and p.stat().st_size > 0 for p in paths)
 
 
@@ -123,8 +128,9 @@ def test_ttests_csv_has_a_row_per_method_trace_lat_and_quantity(written: tuple[P
         ("fig5_mae_vs_lat.png", (1200, 480), [method_colour(i) for i in range(len(METHODS))]),
     ],
 )
-def test_figures_are_real_images(written: tuple[Path, list[Path]], name: str, size: tuple[int, int],
-                                 colours: list[str]) -> None:
+def test_figures_are_real_images(
+    written: tuple[Path, list[Path]], name: str, size: tuple[int, int], colours: list[str]
+) -> None:
     out, _ = written
     path = out / "figures" / name
     with Image.open(path) as im:
@@ -174,8 +180,7 @@ def test_no_figures_writes_only_the_ttests(result: EvalResult, tmp_path: Path) -
 
 
 def test_without_baseline_the_report_says_why_there_are_no_ttests(hololens_dir: Path, tmp_path: Path) -> None:
-    res = evaluate([hololens_dir / "2.csv"], ["kalman-paper"], [40], metric="paper", n_samples=2001,
-                   progress=False)
+    res = evaluate([hololens_dir / "2.csv"], ["kalman-paper"], [40], metric="paper", n_samples=2001, progress=False)
     write_all(res, tmp_path, figures=True, box_lat_ms=60)
     assert (tmp_path / "ttests.csv").read_text().splitlines() == [",".join(COLUMNS)]
     page = _page(tmp_path / "report.html")
@@ -203,8 +208,7 @@ def test_a_result_without_traces_is_a_clear_error(result: EvalResult, tmp_path: 
 
 
 def test_online_protocol_report_on_a_raw_trace_with_a_gap(hololens_dir: Path, tmp_path: Path) -> None:
-    res = evaluate([hololens_dir / "8.csv"], ["baseline", "kalman-paper"], [60], protocol="online",
-                   progress=False)
+    res = evaluate([hololens_dir / "8.csv"], ["baseline", "kalman-paper"], [60], protocol="online", progress=False)
     paths = write_all(res, tmp_path, figures=True, box_lat_ms=60)
     assert len(paths) == 7
     page = _page(tmp_path / "report.html")

@@ -119,19 +119,28 @@ def test_csv_keeps_every_digit(tmp_path: Path) -> None:
     path = write_ttests_csv(rows, tmp_path / "ttests.csv")
     with path.open() as f:
         back = list(csv.DictReader(f))
-    assert list(back[0]) == COLUMNS == [
-        "method", "trace", "lat_ms", "quantity", "mean_method", "mean_baseline",
-        "t", "p", "n_method", "n_baseline",
-    ]
+    assert (
+        list(back[0])
+        == COLUMNS
+        == [
+            "method",
+            "trace",
+            "lat_ms",
+            "quantity",
+            "mean_method",
+            "mean_baseline",
+            "t",
+            "p",
+            "n_method",
+            "n_baseline",
+        ]
+    )
     for r, b in zip(rows, back, strict=True):
-        assert (b["method"], b["trace"], int(b["lat_ms"]), b["quantity"]) == (r.method, r.trace, r.lat_ms,
-                                                                              r.quantity)
+        assert (b["method"], b["trace"], int(b["lat_ms"]), b["quantity"]) == (r.method, r.trace, r.lat_ms, r.quantity)
         assert (float(b["t"]), float(b["p"]), float(b["mean_method"])) == (r.t, r.p, r.mean_method)
         assert (int(b["n_method"]), int(b["n_baseline"])) == (30, 30)
 
 
-@pytest.mark.parametrize(
-    ("p", "mark"), [(1e-5, "***"), (0.005, "**"), (0.02, "*"), (0.2, "n.s."), (float("nan"), "-")]
-)
+@pytest.mark.parametrize(("p", "mark"), [(1e-5, "***"), (0.005, "**"), (0.02, "*"), (0.2, "n.s."), (float("nan"), "-")])
 def test_significance_marks(p: float, mark: str) -> None:
     assert significance_mark(p) == mark

@@ -124,11 +124,7 @@ class Peer:
         self.pc = RTCPeerConnection(RTCConfiguration(iceServers=[]))
         transceiver = self.pc.addTransceiver("video", direction="recvonly")
         transceiver.setCodecPreferences(
-            [
-                c
-                for c in RTCRtpReceiver.getCapabilities("video").codecs
-                if c.mimeType.lower() == f"video/{codec}"
-            ]
+            [c for c in RTCRtpReceiver.getCapabilities("video").codecs if c.mimeType.lower() == f"video/{codec}"]
         )
         tracks: asyncio.Queue[Any] = asyncio.Queue()
         self.pc.on("track", lambda track: tracks.put_nowait(track))
@@ -174,9 +170,7 @@ class Peer:
 
 
 @contextlib.asynccontextmanager
-async def running_server(
-    config: ServerConfig | None = None, **app_kwargs: Any
-) -> AsyncIterator[tuple[str, Any]]:
+async def running_server(config: ServerConfig | None = None, **app_kwargs: Any) -> AsyncIterator[tuple[str, Any]]:
     """Serve ``config`` on 127.0.0.1 (a free port); yields (base URL, the app's state)."""
     config = (config or ServerConfig()).replace(host="127.0.0.1", port=0)
     configure_process(config, hardware=False)

@@ -24,16 +24,23 @@ def test_defaults_bind_loopback():
 
 
 def test_environment_then_command_line():
-    env = {"VVCAST_TOKEN": "s3cret", "VVCAST_PORT": "9000", "VVCAST_FPS": "24",
-           "VVCAST_CODEC": "h264",
-           "VVCAST_LAT_MS": "60", "VVCAST_ASSET": "/data/a.glb", "VVCAST_LOOPBACK_ICE": "false",
-           "VVCAST_ICE_SERVERS": "stun:stun.example.org:3478, "
-           "turn:alice:pw@turn.example.org:3478?transport=udp"}
+    env = {
+        "VVCAST_TOKEN": "s3cret",
+        "VVCAST_PORT": "9000",
+        "VVCAST_FPS": "24",
+        "VVCAST_CODEC": "h264",
+        "VVCAST_LAT_MS": "60",
+        "VVCAST_ASSET": "/data/a.glb",
+        "VVCAST_LOOPBACK_ICE": "false",
+        "VVCAST_ICE_SERVERS": "stun:stun.example.org:3478, turn:alice:pw@turn.example.org:3478?transport=udp",
+    }
     c = from_env(env)
     assert c.token == "s3cret" and c.port == 9000 and c.fps == 24 and c.codec == "h264" and c.lat_ms == 60
     assert c.asset == Path("/data/a.glb") and c.loopback_ice is False
-    assert c.ice_servers == (IceServer(("stun:stun.example.org:3478",)),
-                             IceServer(("turn:turn.example.org:3478?transport=udp",), "alice", "pw"))
+    assert c.ice_servers == (
+        IceServer(("stun:stun.example.org:3478",)),
+        IceServer(("turn:turn.example.org:3478?transport=udp",), "alice", "pw"),
+    )
     c = parse(["--port", "9100", "--ice-server", "stun:other:1"], env)
     assert c.port == 9100 and c.token == "s3cret" and c.ice_servers == (IceServer(("stun:other:1",)),)
     assert c.ice_servers[0].to_json() == {"urls": ["stun:other:1"]}

@@ -24,8 +24,11 @@ from aiortc.rtcrtpparameters import RTCRtpCodecParameters
 from server import hwaccel
 
 HAS_NVIDIA = any(Path("/dev").glob("nvidia[0-9]*"))
-no_real_gpu = pytest.mark.skipif(HAS_NVIDIA, reason="this machine has a real NVIDIA GPU: the CPU fallback "
-                                 "cannot be observed here (benchmarks/gpu_check.py checks the GPU path)")
+no_real_gpu = pytest.mark.skipif(
+    HAS_NVIDIA,
+    reason="this machine has a real NVIDIA GPU: the CPU fallback "
+    "cannot be observed here (benchmarks/gpu_check.py checks the GPU path)",
+)
 
 
 def fake_gpu_machine(tmp_path: Path, *, vendor_file: bool = True, model: str = "NVIDIA H100 80GB HBM3"):
@@ -43,8 +46,7 @@ def fake_gpu_machine(tmp_path: Path, *, vendor_file: bool = True, model: str = "
         (vendor_dir / "10_nvidia.json").write_text(
             json.dumps({"file_format_version": "1.0.0", "ICD": {"library_path": "libEGL_nvidia.so.0"}})
         )
-    return {"dev_dir": dev, "proc_dir": tmp_path / "proc", "egl_vendor_dirs": [vendor_dir],
-            "nvidia_smi": None}
+    return {"dev_dir": dev, "proc_dir": tmp_path / "proc", "egl_vendor_dirs": [vendor_dir], "nvidia_smi": None}
 
 
 def nvidia_libs_load(name: str) -> bool:
@@ -96,8 +98,12 @@ def test_fake_gpu_with_working_nvenc_selects_nvidia_egl_and_nvenc(tmp_path: Path
     assert probed == ["h264_nvenc"]
     assert info.gpu == "NVIDIA H100 80GB HBM3"
     assert (info.render_backend, info.egl_vendor, info.h264_encoder) == ("egl", "nvidia", "h264_nvenc")
-    assert info.as_labels() == {"gpu": "NVIDIA H100 80GB HBM3", "render_backend": "egl",
-                                "egl_vendor": "nvidia", "h264_encoder": "h264_nvenc"}
+    assert info.as_labels() == {
+        "gpu": "NVIDIA H100 80GB HBM3",
+        "render_backend": "egl",
+        "egl_vendor": "nvidia",
+        "h264_encoder": "h264_nvenc",
+    }
 
 
 @no_real_gpu
@@ -110,9 +116,11 @@ def test_fake_gpu_with_the_real_nvenc_probe_falls_back_to_libx264(tmp_path: Path
 
 
 def test_fake_gpu_whose_egl_library_does_not_load_renders_on_the_cpu(tmp_path: Path) -> None:
-    info = hwaccel.detect_hardware(**fake_gpu_machine(tmp_path), probe=lambda name: None,
-                                   can_load=lambda name: name != "libEGL_nvidia.so.0"
-                                   and hwaccel.can_load_library(name))
+    info = hwaccel.detect_hardware(
+        **fake_gpu_machine(tmp_path),
+        probe=lambda name: None,
+        can_load=lambda name: name != "libEGL_nvidia.so.0" and hwaccel.can_load_library(name),
+    )
     assert (info.render_backend, info.egl_vendor) == ("egl", "mesa")
     assert info.h264_encoder == "h264_nvenc"
     assert any("NVIDIA_DRIVER_CAPABILITIES" in r for r in info.reasons)
@@ -120,16 +128,18 @@ def test_fake_gpu_whose_egl_library_does_not_load_renders_on_the_cpu(tmp_path: P
 
 def test_without_egl_the_cpu_path_uses_osmesa(tmp_path: Path) -> None:
     machine = fake_gpu_machine(tmp_path, vendor_file=False)
-    info = hwaccel.detect_hardware(**machine, probe=lambda name: None,
-                                   can_load=lambda name: "EGL" not in name and hwaccel.can_load_library(name))
+    info = hwaccel.detect_hardware(
+        **machine, probe=lambda name: None, can_load=lambda name: "EGL" not in name and hwaccel.can_load_library(name)
+    )
     assert (info.render_backend, info.egl_vendor) == ("osmesa", "none")
     info = hwaccel.detect_hardware(**machine, probe=lambda name: None, can_load=lambda name: False)
     assert info.render_backend == "egl" and any("install Mesa" in r for r in info.reasons)
 
 
 def test_fake_gpu_without_the_vendor_file_renders_on_the_cpu(tmp_path: Path) -> None:
-    info = hwaccel.detect_hardware(**fake_gpu_machine(tmp_path, vendor_file=False), probe=lambda name: "no",
-                                   can_load=nvidia_libs_load)
+    info = hwaccel.detect_hardware(
+        **fake_gpu_machine(tmp_path, vendor_file=False), probe=lambda name: "no", can_load=nvidia_libs_load
+    )
     assert info.gpu is not None
     assert (info.render_backend, info.egl_vendor, info.h264_encoder) == ("egl", "mesa", "libx264")
     assert any("no NVIDIA EGL vendor file" in r for r in info.reasons)
@@ -168,8 +178,7 @@ def test_configure_encoders_switches_aiortcs_h264_path(restore_aiortc_encoders) 
     import aiortc.rtcrtpsender
 
     cpu = hwaccel.HardwareInfo(gpu=None, render_backend="osmesa", egl_vendor="mesa", h264_encoder="libx264")
-    gpu = hwaccel.HardwareInfo(gpu="NVIDIA L4", render_backend="egl", egl_vendor="nvidia",
-                               h264_encoder="h264_nvenc")
+    gpu = hwaccel.HardwareInfo(gpu="NVIDIA L4", render_backend="egl", egl_vendor="nvidia", h264_encoder="h264_nvenc")
     assert hwaccel.configure_encoders(gpu) == "h264_nvenc"
     encoder = aiortc.rtcrtpsender.get_encoder(codec("video/H264"))
     assert type(encoder).__name__ == "NvencH264Encoder" and isinstance(encoder, H264Encoder)
@@ -193,8 +202,9 @@ def test_nvenc_encoder_falls_back_to_libx264_mid_stream_and_still_decodes(restor
     """The real NVENC open fails here: the stream must continue with libx264, and decode."""
     import aiortc.rtcrtpsender
 
-    hwaccel.configure_encoders(hwaccel.HardwareInfo(gpu="fake", render_backend="egl", egl_vendor="nvidia",
-                                                    h264_encoder="h264_nvenc"))
+    hwaccel.configure_encoders(
+        hwaccel.HardwareInfo(gpu="fake", render_backend="egl", egl_vendor="nvidia", h264_encoder="h264_nvenc")
+    )
     encoder = aiortc.rtcrtpsender.get_encoder(codec("video/H264"))
     decoder = H264Decoder()
     decoded = []
@@ -231,8 +241,9 @@ def test_real_aiortc_peers_get_h264_video_through_the_nvenc_path(restore_aiortc_
     from server.ice import enable_loopback_candidates, rtc_configuration
 
     enable_loopback_candidates()
-    hwaccel.configure_encoders(hwaccel.HardwareInfo(gpu="fake", render_backend="egl", egl_vendor="nvidia",
-                                                    h264_encoder="h264_nvenc"))
+    hwaccel.configure_encoders(
+        hwaccel.HardwareInfo(gpu="fake", render_backend="egl", egl_vendor="nvidia", h264_encoder="h264_nvenc")
+    )
     made: list[object] = []
     chosen = aiortc.rtcrtpsender.get_encoder
 

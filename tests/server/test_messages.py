@@ -19,8 +19,7 @@ from server.messages import (
 
 
 def pose(**changes):
-    msg = {"type": "pose", "seq": 3, "t_ms": 1000.5, "position": [0.1, 1.6, -0.3],
-           "orientation": [0, 0, 0, 1]}
+    msg = {"type": "pose", "seq": 3, "t_ms": 1000.5, "position": [0.1, 1.6, -0.3], "orientation": [0, 0, 0, 1]}
     msg.update(changes)
     return json.dumps(msg)
 
@@ -86,11 +85,13 @@ def test_bad_input_gets_its_code_and_a_reason(data, code, words):
 
 @pytest.mark.parametrize("literal", ["NaN", "Infinity", "-Infinity"])
 def test_nan_and_infinity_are_refused(literal):
-    err = refused(f'{{"type": "pose", "seq": 1, "t_ms": {literal}, "position": [0, 0, 0], '
-                  '"orientation": [0, 0, 0, 1]}')
+    err = refused(
+        f'{{"type": "pose", "seq": 1, "t_ms": {literal}, "position": [0, 0, 0], "orientation": [0, 0, 0, 1]}}'
+    )
     assert err.code == "bad_field" and "finite" in err.reason and err.ref == "t_ms"
-    err = refused(f'{{"type": "pose", "seq": 1, "t_ms": 1, "position": [0, {literal}, 0], '
-                  '"orientation": [0, 0, 0, 1]}')
+    err = refused(
+        f'{{"type": "pose", "seq": 1, "t_ms": 1, "position": [0, {literal}, 0], "orientation": [0, 0, 0, 1]}}'
+    )
     assert err.code == "bad_field" and "position[1]" in err.reason
 
 
@@ -105,12 +106,24 @@ def test_oversized_message_is_refused_before_parsing():
 
 def test_hello_with_webxr_views():
     proj = [1.0, 0, 0, 0, 0, 1.5, 0, 0, 0.1, 0, -1.0, -1, 0, 0, -0.1, 0]  # column-major
-    msg = parse_message(json.dumps({
-        "type": "hello", "version": 1, "client": "webxr", "convention": "webxr", "width": 1280, "height": 480,
-        "views": [{"projection": proj, "eye_offset_m": [-0.032, 0, 0]},
-                  {"vfov_deg": 90, "eye_offset_m": [0.032, 0, 0]}],
-        "predictor": "baseline", "codec": "H264",
-    }))
+    msg = parse_message(
+        json.dumps(
+            {
+                "type": "hello",
+                "version": 1,
+                "client": "webxr",
+                "convention": "webxr",
+                "width": 1280,
+                "height": 480,
+                "views": [
+                    {"projection": proj, "eye_offset_m": [-0.032, 0, 0]},
+                    {"vfov_deg": 90, "eye_offset_m": [0.032, 0, 0]},
+                ],
+                "predictor": "baseline",
+                "codec": "H264",
+            }
+        )
+    )
     assert isinstance(msg, Hello)
     assert msg.convention == "webxr" and msg.codec == "h264" and msg.predictor == "baseline"
     first = msg.views[0]

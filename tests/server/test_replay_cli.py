@@ -48,9 +48,7 @@ def test_bad_url(hololens_dir: Path, capsys: pytest.CaptureFixture[str]) -> None
 
 def test_server_unreachable(hololens_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
     port = _free_port()
-    code = main(
-        ["replay", str(hololens_dir / "1.csv"), "--url", f"http://127.0.0.1:{port}", "--duration", "1"]
-    )
+    code = main(["replay", str(hololens_dir / "1.csv"), "--url", f"http://127.0.0.1:{port}", "--duration", "1"])
     assert code == 3
     err = _one_line_error(capsys)
     assert f"127.0.0.1:{port}" in err and "cannot reach the server" in err

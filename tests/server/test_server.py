@@ -211,9 +211,7 @@ def test_each_bad_input_is_answered_counted_and_survived():
                 assert err["reason"]
             for seq, code in ((10, "stale_pose"), (9, "stale_pose")):
                 err = await peer.error_after({**good, "seq": seq, "t_ms": t + 5})
-                assert err["code"] == code and (
-                    "duplicate" in err["reason"] or "out of order" in err["reason"]
-                )
+                assert err["code"] == code and ("duplicate" in err["reason"] or "out of order" in err["reason"])
             err = await peer.error_after({**good, "seq": 11, "t_ms": t - 1})
             assert err["code"] == "stale_pose" and "t_ms" in err["reason"]
             # binary frame
@@ -297,9 +295,7 @@ def test_token_is_enforced_on_ws_and_metrics():
                     assert info.value.status == 401
                 assert (await http.get(url + "/metrics")).status == 401
                 ok = await http.get(url + "/metrics", headers={"Authorization": "Bearer tok3n"})
-                assert (
-                    ok.status == 200 and 'vvcast_bad_input_total{code="unauthorized"} 2.0' in await ok.text()
-                )
+                assert ok.status == 200 and 'vvcast_bad_input_total{code="unauthorized"} 2.0' in await ok.text()
                 assert (await http.get(url + "/healthz")).status == 200
             peer = Peer(url, token="tok3n")
             await peer.connect()
@@ -407,9 +403,7 @@ def test_stereo_webxr_hello_renders_side_by_side():
             import math
 
             q = [0, math.sin(math.radians(10)), 0, math.cos(math.radians(10))]
-            await peer.send(
-                {"type": "pose", "seq": 1, "t_ms": t, "position": [0, 1.6, 0.1], "orientation": q}
-            )
+            await peer.send({"type": "pose", "seq": 1, "t_ms": t, "position": [0, 1.6, 0.1], "orientation": q})
             await peer.send({"type": "set_lookahead", "lat_ms": 0})
             await peer.wait_frames(10)
             meta = [m for m in peer.messages["frame"] if m["pose_seq"] == 1]
@@ -488,8 +482,9 @@ def test_origin_moves_the_client_into_the_content_and_frames_report_client_coord
             extra = {"origin_m": origin} if origin is not None else {}
             await peer.hello(**TAGGED, **extra)
             await peer.start_video()
-            await peer.send({"type": "pose", "seq": 1, "t_ms": client_ms(), "position": position,
-                             "orientation": [0, 0, 0, 1]})
+            await peer.send(
+                {"type": "pose", "seq": 1, "t_ms": client_ms(), "position": position, "orientation": [0, 0, 0, 1]}
+            )
             await peer.wait_frames(22)  # frame 20 is rendered from the pose
             meta = {m["frame"]: m for m in peer.messages["frame"]}
             assert meta[20]["pose_seq"] == 1 and 20 in peer.pictures
