@@ -1,6 +1,6 @@
 """The demo figure's painted texture atlas (512 x 512 RGB), one image per frame.
 
-The atlas rows 0..7 carry the frame's own number as a frame tag (server/frametag.py, value = index + 1), on
+The atlas rows 0..7 carry the frame's own number as a frame tag (server/protocol/frametag.py, value = index + 1), on
 no part of the mesh, so playback tests can check that mesh and texture stay in step. The eyes blink on a few
 frames so the texture track really changes over time.
 """
@@ -11,7 +11,7 @@ import numpy as np
 from PIL import Image, ImageDraw
 
 from assets.humanoid import ATLAS_PX, PARTS
-from server import frametag
+from server.protocol import frametag
 
 # Named colours (RGB), also used by the render tests to find the figure's parts in a frame.
 SHIRT = (200, 30, 40)

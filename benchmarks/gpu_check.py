@@ -1,8 +1,8 @@
 """GPU check for an NVIDIA machine: render the demo asset with NVIDIA's EGL and encode it with NVENC.
 
-One short, prepared run (about a minute). It uses the product's own parts: server.hwaccel picks the hardware,
+One short, prepared run (about a minute). It uses the product's own parts: server.stream.hwaccel picks the hardware,
 server.render.Renderer renders the demo asset (PYOPENGL_PLATFORM=egl, so libglvnd dispatches to NVIDIA's EGL),
-and aiortc's H.264 path (configured by server.hwaccel.configure_encoders) encodes with h264_nvenc. libx264 on
+and aiortc's H.264 path (configured by server.stream.hwaccel.configure_encoders) encodes with h264_nvenc. libx264 on
 the same frames is the baseline. It prints a table of medians and exits 1 unless the GPU path was really used
 (GL_RENDERER names NVIDIA and NVENC encoded every frame), so a silent fallback to the CPU cannot pass.
 
@@ -71,7 +71,7 @@ def main() -> int:
     parser.add_argument("--json", type=Path, default=None, help="also write the numbers as JSON here")
     args = parser.parse_args()
 
-    from server import hwaccel
+    from server.stream import hwaccel
 
     info = hwaccel.detect_hardware()
     print(f"machine: {platform.node()} ({os.cpu_count()} CPUs)")

@@ -4,7 +4,7 @@
 #
 #   (no arguments) or options     -> vvcast serve [options]
 #   serve [options]               -> vvcast serve [options]
-#   any other command             -> run it as is (e.g. `vvcast replay ...`, `python3 -m server.hwaccel`)
+#   any other command             -> run it as is (e.g. `vvcast replay ...`, `python3 -m server.stream.hwaccel`)
 #
 # Environment (docs/docker.md):
 #   VVCAST_DATA_DIR      the volume (default /data): tls/, token, turn/credentials, assets/, traces/

@@ -13,8 +13,8 @@ import sys
 #: subcommand -> (module, one-line description)
 COMMANDS: dict[str, tuple[str, str]] = {
     "eval": ("predictor.eval_cli", "evaluate pose predictors offline on recorded traces"),
-    "serve": ("server.serve_cli", "run the render server (WebSocket + WebRTC)"),
-    "replay": ("server.replay_cli", "replay a recorded trace as a fake headset against a server"),
+    "serve": ("server.web.serve_cli", "run the render server (WebSocket + WebRTC)"),
+    "replay": ("server.headset.cli", "replay a recorded trace as a fake headset against a server"),
     "assets": ("assets.cli", "build or check the demo assets"),
 }
 

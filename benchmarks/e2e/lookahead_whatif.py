@@ -33,7 +33,7 @@ sys.path.insert(0, str(REPO))
 
 from predictor.registry import make_predictor  # noqa: E402
 from predictor.trace import interpolate, load_trace  # noqa: E402
-from server.registration import geodesic_angle_deg, position_distance_m  # noqa: E402
+from server.headset.registration import geodesic_angle_deg, position_distance_m  # noqa: E402
 
 
 def whatif(result_path: Path, trace_path: Path, predictor_name: str | None) -> dict[str, tuple[float, float]]:

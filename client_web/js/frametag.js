@@ -1,5 +1,5 @@
 // In-band frame tag decoder (spec: docs/frametag.md, v1). Pure functions, no DOM: the same code runs in the page
-// and under node's test runner. The Python reference is server/frametag.py (stamp/decode).
+// and under node's test runner. The Python reference is server/protocol/frametag.py (stamp/decode).
 
 export const N_BLOCKS = 32;
 const NUMBER_BITS = 24;

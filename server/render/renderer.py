@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 
 from predictor.pose import Pose
-from server import frametag
 from server.asset import Asset, TexturedMesh, VolumetricVideo, load
+from server.protocol import frametag
 from server.render.backend import RendererUnavailable, create_context, release_context, select_backend
 from server.render.camera import model_matrix_gl, view_matrix_gl
 from server.render.view import View

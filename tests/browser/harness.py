@@ -1,7 +1,7 @@
 """Real parts for the browser tests: `vvcast serve` (a subprocess on 127.0.0.1) and Debian's Chromium.
 
 Chromium flags follow ../shared/recipes/README.md (loopback ICE needs --allow-loopback-in-peer-connection; the
-server offers 127.0.0.1 candidates itself when bound to loopback, server/ice.py).
+server offers 127.0.0.1 candidates itself when bound to loopback, server/stream/ice.py).
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """The web client's pure JavaScript parts: node's own unit tests, and cross-checks against the Python side.
 
-The JS frame-tag decoder must agree with server/frametag.py on frames the server's stamp wrote; the JS trace
+The JS frame-tag decoder must agree with server/protocol/frametag.py on frames the server's stamp wrote; the JS trace
 reader and writer must agree with predictor/trace.py on the real HoloLens traces (read in place).
 """
 
@@ -14,7 +14,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from predictor.trace import load_trace
-from server import frametag
+from server.protocol import frametag
 
 from .harness import REPO_ROOT
 

@@ -37,7 +37,7 @@ DOCKER = "/usr/bin/docker"  # Debian's CLI, as the script uses
 VVCAST = Path(sys.executable).with_name("vvcast")
 COMPOSE_WAIT_S = 80  # how long the script keeps the services up for us (used: about 40 s here)
 BUILD_TIMEOUT_S = 900  # from start until the services are up (fresh machine: apt, debootstrap, two builds)
-SMOKE = "python3 -m server.hwaccel && vvcast assets check"
+SMOKE = "python3 -m server.stream.hwaccel && vvcast assets check"
 
 
 def _require_root() -> None:

@@ -11,7 +11,7 @@ import pytest
 import assets
 from assets import atlas
 from predictor.pose import Pose
-from server import frametag
+from server.protocol import frametag
 from server.render.renderer import Renderer, RendererUnavailable
 from server.render.view import View
 

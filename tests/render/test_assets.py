@@ -15,11 +15,11 @@ from PIL import Image
 import assets
 from assets.demo import FRAME_COUNT, build
 from assets.humanoid import posed_mesh
-from server import frametag
 from server.asset import AssetError, TexturedMesh, VolumetricVideo, load
 from server.asset.draco import encode_mesh
 from server.asset.types import MeshFrame
 from server.asset.volumetric import write_volumetric
+from server.protocol import frametag
 
 
 @pytest.fixture(scope="module")

@@ -8,7 +8,7 @@ import av
 import numpy as np
 import pytest
 
-from server import frametag
+from server.protocol import frametag
 
 
 def _busy_frames(width: int, height: int, n: int, seed: int = 7) -> list[np.ndarray]:

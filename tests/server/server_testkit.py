@@ -1,5 +1,5 @@
 """A real aiortc client peer for the server tests: WebSocket + RTCPeerConnection, frames' tags decoded as they
-arrive, messages collected by type. Written here (not server/replay.py) so tests can send anything, bad input
+arrive, messages collected by type. Written here (not server/headset/replay.py) so tests can send anything, bad input
 included, and report `shown` exactly as they choose."""
 
 from __future__ import annotations
@@ -18,9 +18,9 @@ from aiohttp import web
 from aiortc import RTCConfiguration, RTCPeerConnection, RTCRtpReceiver, RTCSessionDescription
 from aiortc.mediastreams import MediaStreamError
 
-from server import frametag
-from server.app import STATE, configure_process, create_app
 from server.config import ServerConfig
+from server.protocol import frametag
+from server.web.app import STATE, configure_process, create_app
 
 CLIENT_CLOCK_OFFSET_MS = 50_000.0  # the test client's clock runs this far ahead of time.monotonic()
 
@@ -119,7 +119,7 @@ class Peer:
         return (await self.wait_for("welcome"))[0]
 
     async def start_video(self, codec: str = "vp8", timeout_s: float = 20.0) -> None:
-        from server.ice import loopback_ice
+        from server.stream.ice import loopback_ice
 
         self.pc = RTCPeerConnection(RTCConfiguration(iceServers=[]))
         transceiver = self.pc.addTransceiver("video", direction="recvonly")

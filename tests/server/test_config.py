@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from server import serve_cli
 from server.config import ConfigError, IceServer, ServerConfig, from_env, parse_ice_servers
+from server.web import serve_cli
 
 
 def parse(argv, environ=None):

@@ -1,5 +1,5 @@
 """DTLS between two real aiortc peers must complete: fails loudly if the cryptography/OpenSSL in use produces a
-handshake aiortc cannot carry (cryptography 51 did: ICE connected, DTLS timed out; see server/dtls.py)."""
+handshake aiortc cannot carry (cryptography 51 did: ICE connected, DTLS timed out; see server/stream/dtls.py)."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import cryptography
 import pytest
 from aiortc import RTCConfiguration, RTCPeerConnection
 
-from server.dtls import cap_dtls_at_1_2, dtls_capped
-from server.ice import loopback_ice
+from server.stream.dtls import cap_dtls_at_1_2, dtls_capped
+from server.stream.ice import loopback_ice
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -40,7 +40,7 @@ def test_dtls_handshake_completes_between_two_aiortc_peers():
         except TimeoutError:
             pytest.fail(
                 f"DTLS did not complete between two aiortc peers (states {a.connectionState}/{b.connectionState},"
-                f" cryptography {cryptography.__version__}); see server/dtls.py and the recipe on DTLS 1.3"
+                f" cryptography {cryptography.__version__}); see server/stream/dtls.py and the recipe on DTLS 1.3"
             )
         finally:
             await a.close()

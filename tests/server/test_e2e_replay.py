@@ -1,4 +1,4 @@
-"""The fake headset against the real server: `server.app` on a real 127.0.0.1 port, real aiortc peers, real
+"""The fake headset against the real server: `server.web.app` on a real 127.0.0.1 port, real aiortc peers, real
 renders (Mesa), real HoloLens trace segments from ../shared, replayed at their recorded timing."""
 
 from __future__ import annotations
@@ -21,9 +21,9 @@ from aiohttp import web
 from scipy.spatial.transform import Rotation
 
 from predictor.trace import Trace, interpolate, load_trace, write_trace
-from server.app import create_app
 from server.config import ServerConfig
-from server.replay import ReplayConfig, ReplayError, ReplayResult, ReplaySession
+from server.headset.replay import ReplayConfig, ReplayError, ReplayResult, ReplaySession
+from server.web.app import create_app
 
 pytestmark = pytest.mark.slow
 
@@ -41,7 +41,7 @@ def _fastest_segment(trace: Trace, length_s: float) -> float:
 
 
 async def _with_server(config: ServerConfig, body: Callable[[str], Awaitable[Any]]) -> Any:
-    """Run ``body(url)`` against a real server (server.app) on a free 127.0.0.1 port."""
+    """Run ``body(url)`` against a real server (server.web.app) on a free 127.0.0.1 port."""
     runner = web.AppRunner(create_app(config))
     await runner.setup()
     site = web.TCPSite(runner, "127.0.0.1", 0)

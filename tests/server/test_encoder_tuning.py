@@ -7,8 +7,8 @@ import fractions
 import av
 import pytest
 
-from server import frametag
-from server.encoder_tuning import open_vp8_codec
+from server.protocol import frametag
+from server.stream.encoder_tuning import open_vp8_codec
 
 pytestmark = pytest.mark.timeout(120)
 

@@ -1,4 +1,4 @@
-"""GPU / NVENC selection (server/hwaccel.py).
+"""GPU / NVENC selection (server/stream/hwaccel.py).
 
 Only the NVIDIA GPU is mocked (a fake /dev, /proc and glvnd vendor directory, a stub NVENC probe): everything
 else is real, including PyAV's h264_nvenc failing to open on a machine without a GPU and aiortc's H.264 path.
@@ -21,7 +21,7 @@ from aiortc.codecs.vpx import Vp8Encoder
 from aiortc.jitterbuffer import JitterFrame
 from aiortc.rtcrtpparameters import RTCRtpCodecParameters
 
-from server import hwaccel
+from server.stream import hwaccel
 
 HAS_NVIDIA = any(Path("/dev").glob("nvidia[0-9]*"))
 no_real_gpu = pytest.mark.skipif(
@@ -238,7 +238,7 @@ def test_real_aiortc_peers_get_h264_video_through_the_nvenc_path(restore_aiortc_
     import aiortc.rtcrtpsender
     from aiortc import RTCPeerConnection, RTCRtpSender, VideoStreamTrack
 
-    from server.ice import enable_loopback_candidates, rtc_configuration
+    from server.stream.ice import enable_loopback_candidates, rtc_configuration
 
     enable_loopback_candidates()
     hwaccel.configure_encoders(

@@ -1,4 +1,4 @@
-"""Loopback ICE in the product (server/ice.py): 127.0.0.1 host candidates when bound to loopback."""
+"""Loopback ICE in the product (server/stream/ice.py): 127.0.0.1 host candidates when bound to loopback."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import aioice.ice
 from aiortc import RTCPeerConnection
 
 from server.config import IceServer
-from server.ice import (
+from server.stream.ice import (
     enable_loopback_candidates,
     loopback_candidates_enabled,
     loopback_wanted,

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from server.clock import ClockOffsetEstimator
-from server.lookahead import LookaheadEstimator, SlidingQuantile, tick_to_client_ms
+from server.session.clock import ClockOffsetEstimator
+from server.session.lookahead import LookaheadEstimator, SlidingQuantile, tick_to_client_ms
 
 
 def test_sliding_quantile_matches_numpy_over_a_window():

@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from server.messages import (
+from server.protocol.messages import (
     Hello,
     MessageLimits,
     PoseMessage,

@@ -1,6 +1,6 @@
 from __future__ import annotations
 
-from server.rate_limit import RateLimiter, Verdict
+from server.session.rate_limit import RateLimiter, Verdict
 
 
 def test_token_bucket_refuses_answers_once_and_flags_a_flood():

@@ -13,9 +13,8 @@ from aiortc.rtp import RtpPacket
 from pyquaternion import Quaternion
 from scipy.spatial.transform import Rotation
 
-from server import frametag
-from server.registration import ErrorSummary, geodesic_angle_deg, position_distance_m, registration_error
-from server.replay import (
+from server.headset.registration import ErrorSummary, geodesic_angle_deg, position_distance_m, registration_error
+from server.headset.replay import (
     FrameRecord,
     ReplayResult,
     ReplaySession,
@@ -27,6 +26,7 @@ from server.replay import (
     summarize,
     ws_url,
 )
+from server.protocol import frametag
 
 
 def _xyzw(q: Quaternion) -> np.ndarray:

@@ -338,7 +338,7 @@ def test_healthz_metrics_and_static_client(tmp_path):
 
 
 def test_twenty_sessions_leave_nothing_behind():
-    from server.render_worker import default_renderer_factory
+    from server.render.worker import default_renderer_factory
 
     opened = []
     closed = []

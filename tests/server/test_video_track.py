@@ -12,7 +12,7 @@ import av
 import numpy as np
 import pytest
 
-from server.video_track import VIDEO_CLOCK_HZ, RenderedFrame, SteadyRateVideoTrack
+from server.stream.video_track import VIDEO_CLOCK_HZ, RenderedFrame, SteadyRateVideoTrack
 
 pytestmark = pytest.mark.timeout(60)
 

@@ -118,7 +118,7 @@ def _ssl_context(config: ServerConfig) -> ssl.SSLContext | None:
 
 async def _check_renderer(config: ServerConfig) -> str:
     """Start one renderer (loads the asset, opens GL) and close it: fail at start-up, not later."""
-    from server.render_worker import RenderWorker, default_renderer_factory
+    from server.render.worker import RenderWorker, default_renderer_factory
 
     worker = RenderWorker(default_renderer_factory(config.asset, config.backend), name="vvcast-render-check")
     try:
@@ -131,7 +131,7 @@ async def _check_renderer(config: ServerConfig) -> str:
 async def serve(config: ServerConfig, stop: asyncio.Event | None = None, ready: Any = None) -> None:
     from aiohttp import web
 
-    from server.app import configure_process, create_app
+    from server.web.app import configure_process, create_app
 
     ssl_ctx = _ssl_context(config)
     hardware = configure_process(config)

@@ -8,7 +8,7 @@ misses the shown time by that jitter. Each frame is instead aimed at
     target = tick (client clock) + estimate of (shown - tick)
 
 where tick is the server time (ms) the frame's render started, moved to the client's clock with the ping/pong
-clock offset (client - server, :mod:`server.clock`), and the estimate is a quantile (default the median) of the
+clock offset (client - server, :mod:`server.session.clock`), and the estimate is a quantile (default the median) of the
 last ``window`` (shown - tick) samples. The look-ahead ``target - pose time`` is clamped to ``[min_ms, max_ms]``.
 Before a clock offset and a (shown - tick) sample exist, the frame is aimed at pose time + the M2P estimate
 (itself clamped). ``fixed_ms`` (``--lat-ms`` / ``set_lookahead``) fixes the look-ahead from the pose time."""

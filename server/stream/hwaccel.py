@@ -10,7 +10,7 @@ encoder in place).
 Every probe is a parameter, so that tests can point the detector at a fake ``/dev`` and a stub codec probe:
 that is the only thing mocked (there is no NVIDIA GPU on the CI machines).
 
-Run ``python -m server.hwaccel`` to print what this machine would get, as JSON.
+Run ``python -m server.stream.hwaccel`` to print what this machine would get, as JSON.
 """
 
 from __future__ import annotations

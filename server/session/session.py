@@ -23,15 +23,15 @@ from aiohttp import WSCloseCode, web
 
 from predictor.base import Predictor
 from predictor.pose import Pose
-from server import messages as m
-from server.clock import ClockOffsetEstimator
 from server.config import ServerConfig
-from server.lookahead import LookaheadEstimator, sorted_quantile, tick_to_client_ms
-from server.metrics import ServerMetrics
-from server.pose_history import PoseHistory, angle_between_deg, distance_m
-from server.rate_limit import RateLimiter, Verdict
-from server.render_worker import RendererLike, RenderJob, RenderWorker
-from server.video_track import RenderedFrame, SteadyRateVideoTrack
+from server.protocol import messages as m
+from server.render.worker import RendererLike, RenderJob, RenderWorker
+from server.session.clock import ClockOffsetEstimator
+from server.session.lookahead import LookaheadEstimator, sorted_quantile, tick_to_client_ms
+from server.session.pose_history import PoseHistory, angle_between_deg, distance_m
+from server.session.rate_limit import RateLimiter, Verdict
+from server.stream.video_track import RenderedFrame, SteadyRateVideoTrack
+from server.web.metrics import ServerMetrics
 
 LOG = logging.getLogger("vvcast.session")
 
@@ -324,7 +324,7 @@ class Session:
             )
         from aiortc import RTCPeerConnection, RTCRtpSender, RTCSessionDescription
 
-        from server.ice import rtc_configuration
+        from server.stream.ice import rtc_configuration
 
         pc = RTCPeerConnection(rtc_configuration(self.config.ice_servers))
         self.pc = pc

@@ -8,7 +8,7 @@ aiortc's encoder with the same options except the denoiser off (0 failures in th
 tests/server/test_encoder_tuning.py keeps aiortc's own settings as the failing reference).
 
 :func:`install_vp8_encoder` routes aiortc's ``get_encoder`` (the name ``aiortc.rtcrtpsender`` calls) for
-video/VP8 to it and leaves every other codec to whatever was installed before (server/hwaccel.py's NVENC
+video/VP8 to it and leaves every other codec to whatever was installed before (server/stream/hwaccel.py's NVENC
 choice included), so call it after ``hwaccel.configure_encoders``. Process-wide start-up configuration,
 idempotent."""
 

@@ -4,7 +4,7 @@ WebSocket at ``/ws`` (signalling included, docs/protocol.md), ``/healthz`` and `
 Each app owns its state (sessions, metrics registry); nothing is global, so tests may run several apps in one
 process. :func:`create_app` applies the process-wide media set-up of :func:`configure_process` (DTLS cap,
 loopback ICE, bitrate, VP8 settings; idempotent, the last app's bitrate wins) so every app serves as ``vvcast
-serve`` does; ``vvcast serve`` also picks the GPU/encoders first (server/hwaccel.py).
+serve`` does; ``vvcast serve`` also picks the GPU/encoders first (server/stream/hwaccel.py).
 """
 
 from __future__ import annotations
@@ -19,12 +19,12 @@ from typing import Any
 from aiohttp import WSCloseCode, WSMsgType, web
 
 from server.config import ServerConfig
-from server.metrics import ServerMetrics
-from server.render_worker import RendererLike, default_renderer_factory
-from server.session import Session, SessionContext, server_ms
+from server.render.worker import RendererLike, default_renderer_factory
+from server.session.session import Session, SessionContext, server_ms
+from server.web.metrics import ServerMetrics
 
 LOG = logging.getLogger("vvcast.app")
-REPO_ROOT = Path(__file__).resolve().parent.parent
+REPO_ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_STATIC_DIR = REPO_ROOT / "client_web"
 
 
@@ -76,7 +76,7 @@ def create_app(
     configure: bool = True,
 ) -> web.Application:
     """The server app for ``config``. ``renderer_factory`` defaults to the real Renderer with the configured
-    asset and backend; ``hardware`` (server.hwaccel.HardwareInfo) is exported in /metrics when given."""
+    asset and backend; ``hardware`` (server.stream.hwaccel.HardwareInfo) is exported in /metrics when given."""
     config = config or ServerConfig()
     if configure:
         configure_process(config, hardware=False)
@@ -196,11 +196,11 @@ async def _close_sessions(app: web.Application) -> None:
 
 
 def detect_hardware() -> Any:
-    """server.hwaccel's HardwareInfo with its encoders configured, or None without that module."""
+    """server.stream.hwaccel's HardwareInfo with its encoders configured, or None without that module."""
     try:
-        from server import hwaccel
+        from server.stream import hwaccel
     except ImportError as exc:
-        LOG.warning("hardware detection unavailable (server.hwaccel: %s); using aiortc's own encoders", exc)
+        LOG.warning("hardware detection unavailable (server.stream.hwaccel: %s); using aiortc's own encoders", exc)
         return None
     info = hwaccel.detect_hardware()
     hwaccel.configure_encoders(info)
@@ -215,10 +215,10 @@ def configure_process(config: ServerConfig, *, hardware: bool = True) -> Any:
     bound to loopback (or forced by ``loopback_ice``), encoder bitrates, VP8 without the denoiser, and
     (``hardware``) the GPU/encoder choice. Returns the HardwareInfo (or None). Idempotent; call before the
     first session."""
-    from server.bitrate import configure_bitrate
-    from server.dtls import cap_dtls_at_1_2
-    from server.encoder_tuning import install_vp8_encoder
-    from server.ice import prepare_loopback_ice
+    from server.stream.bitrate import configure_bitrate
+    from server.stream.dtls import cap_dtls_at_1_2
+    from server.stream.encoder_tuning import install_vp8_encoder
+    from server.stream.ice import prepare_loopback_ice
 
     cap_dtls_at_1_2()
     if prepare_loopback_ice(config.host, config.loopback_ice):

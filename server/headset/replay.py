@@ -2,8 +2,8 @@
 
 It speaks docs/protocol.md like any headset: a WebSocket client (aiohttp) for the control channel and an
 aiortc peer that receives the video. Poses go out at the trace's recorded timing; each received frame's tag
-(server.frametag) is decoded and reported back as ``shown``; per frame it measures the motion-to-photon
-latency (M2P) and the registration error (server.registration) between the pose the frame was rendered for
+(server.protocol.frametag) is decoded and reported back as ``shown``; per frame it measures the motion-to-photon
+latency (M2P) and the registration error (server.headset.registration) between the pose the frame was rendered for
 and the trace's true pose at the moment the frame was shown.
 
 Clocks: the client clock is ``time.monotonic()`` in milliseconds. :class:`TraceClock` aligns the trace to
@@ -33,8 +33,8 @@ from urllib.parse import urlsplit, urlunsplit
 import aiohttp
 import numpy as np
 
-from server import frametag
-from server.registration import ErrorSummary, registration_error
+from server.headset.registration import ErrorSummary, registration_error
+from server.protocol import frametag
 
 log = logging.getLogger(__name__)
 
@@ -556,10 +556,10 @@ class ReplaySession:
         """Connect, replay, disconnect; the measurements. Raises :class:`ReplayError` when it cannot run."""
         from aiortc import RTCPeerConnection, RTCRtpReceiver, RTCSessionDescription
 
-        from server.dtls import cap_dtls_at_1_2
-        from server.ice import prepare_loopback_ice_for_url, rtc_configuration
+        from server.stream.dtls import cap_dtls_at_1_2
+        from server.stream.ice import prepare_loopback_ice_for_url, rtc_configuration
 
-        cap_dtls_at_1_2()  # process-wide start-up configuration, idempotent (server/dtls.py)
+        cap_dtls_at_1_2()  # process-wide start-up configuration, idempotent (server/stream/dtls.py)
         prepare_loopback_ice_for_url(self._cfg.url)  # 127.0.0.1 host candidates for a loopback server
 
         cfg = self._cfg
