@@ -10,14 +10,16 @@ from pathlib import Path
 
 import numpy as np
 
+from server.protocol.constants import DEFAULT_HEAD_POSITION_M
+from server.render.camera import CONTENT_ANCHOR_M
+
 DEMO_DIR = Path(__file__).resolve().parent / "demo"
 
-#: Where the renderer puts an asset's local origin (the demo figure's soles, between its feet), in the Unity
-#: world frame, metres: 2 m in front of the origin, soles 0.75 m up, so the figure's centre (0.85 m above its
-#: soles) is at eye height 1.6 m and a head at (0, 1.6, 0) with identity orientation sees it centred.
-DEMO_ANCHOR_M = np.array([0.0, 0.75, 2.0])
+#: Where the renderer puts the demo figure's local origin (its soles, between its feet), Unity frame, m
+#: (server.render.camera.CONTENT_ANCHOR_M: the figure's centre at the standing eye height, 2 m ahead).
+DEMO_ANCHOR_M = CONTENT_ANCHOR_M
 #: A standing viewer's head (Unity frame, m) from which the demo figure is centred: the server's initial pose.
-DEFAULT_HEAD_M = np.array([0.0, 1.6, 0.0])
+DEFAULT_HEAD_M = np.array(DEFAULT_HEAD_POSITION_M)
 
 
 def default_asset_path(build_if_missing: bool = True) -> Path:

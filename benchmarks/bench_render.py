@@ -62,7 +62,7 @@ def child(backend: str, frames: int, with_pyrender: bool) -> list[dict]:
             for kind, view in (("mono", View.mono(w, h)), ("stereo", View.stereo(w, h))):
                 ms, cpu = _time(lambda v=view: r.render(head, v, frame_number=1), frames)
                 rows.append({"what": f"static mesh {kind}", "size": f"{w}x{h}", "ms": ms, "cpu": cpu})
-    with Renderer(None, backend=backend) as r:
+    with Renderer(assets.default_asset_path(), backend=backend) as r:
         video = r.asset
         for w, h in sizes:
             view = View.mono(w, h)

@@ -89,11 +89,12 @@ def main() -> int:
     # --- render: the product's Renderer on the chosen backend (EGL -> NVIDIA through libglvnd)
     import av
 
+    from server.asset.default import default_asset_path
     from server.render.renderer import Renderer
     from server.render.view import View
 
     view = View.stereo(args.width, args.height)
-    renderer = Renderer(asset=None, backend=info.render_backend, tag=True)
+    renderer = Renderer(asset=default_asset_path(), backend=info.render_backend, tag=True)
     print(f"render: {renderer.backend_name}, GL_RENDERER {renderer.gl_renderer!r}, {renderer.gl_version}")
     poses = _poses(args.frames, args.fps)
     render_ms, draw_ms, read_ms, frames, brightness = [], [], [], [], []

@@ -13,30 +13,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-CODECS = ("vp8", "h264")
+from server.protocol.constants import CODECS
+from server.protocol.ice_server import IceServer
+
 BACKENDS = ("auto", "egl", "osmesa")
-CONVENTIONS = ("unity", "webxr")
 
 
 class ConfigError(ValueError):
     """A configuration value is invalid; the message names the option (and the variable it came from)."""
-
-
-@dataclass(frozen=True)
-class IceServer:
-    """One STUN or TURN server, handed to the server's own peer connections and to clients in ``welcome``."""
-
-    urls: tuple[str, ...]
-    username: str | None = None
-    credential: str | None = None
-
-    def to_json(self) -> dict[str, Any]:
-        out: dict[str, Any] = {"urls": list(self.urls)}
-        if self.username is not None:
-            out["username"] = self.username
-        if self.credential is not None:
-            out["credential"] = self.credential
-        return out
 
 
 @dataclass(frozen=True)

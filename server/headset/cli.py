@@ -1,4 +1,4 @@
-"""``vvcast replay TRACE --url URL``: the fake headset (server/headset/replay.py) on the command line.
+"""``vvcast replay TRACE --url URL``: the fake headset (server/headset/) on the command line.
 
 Exit codes: 0 done; 1 the replay ran but the server ended it early; 2 bad arguments or a bad trace file; 3 the
 server could not be reached, refused the session or the video never connected.
@@ -112,7 +112,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     # Imported here so that `vvcast replay --help` stays fast.
     from predictor.trace import TraceFormatError, interpolate, load_trace
-    from server.headset.replay import ReplayConfig, ReplayError, ReplaySession, format_summary, ws_url
+    from server.headset import ReplayConfig, ReplayError, ReplaySession, format_summary, ws_url
 
     try:
         ws_url(args.url)

@@ -12,6 +12,12 @@ from scipy.spatial.transform import Rotation
 
 from predictor.pose import Pose
 
+#: Where the renderer puts an asset's local origin (a standing figure's soles), in the Unity world frame, m: 2 m in
+#: front of the origin, soles 0.75 m up, so that a 1.7 m figure's centre (0.85 m above its soles) is at the standing
+#: eye height (server.protocol.EYE_HEIGHT_M, 1.6 m) and a head at the default pose sees it centred (docs/assets.md).
+CONTENT_ANCHOR_M = np.array([0.0, 0.75, 2.0])
+
+
 _S = np.diag([1.0, 1.0, -1.0])
 S4 = np.diag([1.0, 1.0, -1.0, 1.0])
 

@@ -16,7 +16,7 @@ from predictor.pose import Pose
 from server.asset import Asset, TexturedMesh, VolumetricVideo, load
 from server.protocol import frametag
 from server.render.backend import RendererUnavailable, create_context, release_context, select_backend
-from server.render.camera import model_matrix_gl, view_matrix_gl
+from server.render.camera import CONTENT_ANCHOR_M, model_matrix_gl, view_matrix_gl
 from server.render.view import View
 
 __all__ = ["Renderer", "RendererUnavailable"]
@@ -29,12 +29,12 @@ class Renderer:
     """Renders one asset. Not thread-safe: create, use and close it on ONE thread (it owns the GL context).
 
     Args:
-        asset: a path ``server.asset.load`` accepts, an already loaded asset (a TexturedMesh or
-            VolumetricVideo: immutable, so many renderers may share one and skip re-validating it), or None for
-            the demo (``assets.default_asset_path()``, built on first use if missing).
+        asset: a path ``server.asset.load`` accepts, or an already loaded asset (a TexturedMesh or
+            VolumetricVideo: immutable, so many renderers may share one and skip re-validating it). The server
+            hands in the default asset (server.asset.default) when none is configured.
         backend: "auto" (EGL first, then OSMesa), "egl" or "osmesa".
         tag: stamp the in-band frame tag (docs/frametag.md) when ``render`` gets a frame_number.
-        anchor_m: where the asset's local origin goes in the Unity world (m); default assets.DEMO_ANCHOR_M.
+        anchor_m: where the asset's local origin goes in the Unity world (m); default CONTENT_ANCHOR_M.
         cull_back_faces: skip triangles facing away (half the cost on llvmpipe). Needs the winding rule of
             docs/assets.md (counter-clockwise seen from outside, on the coordinates as stored); off for
             meshes that break it.
@@ -42,22 +42,20 @@ class Renderer:
 
     def __init__(
         self,
-        asset: str | Path | Asset | None = None,
+        asset: str | Path | Asset,
         backend: str = "auto",
         tag: bool = True,
         anchor_m: np.ndarray | None = None,
         cull_back_faces: bool = True,
     ) -> None:
-        import assets
-
         self.backend_name = select_backend(backend)
         if isinstance(asset, TexturedMesh | VolumetricVideo):
             self.asset: Asset = asset
         else:
-            self.asset = load(assets.default_asset_path() if asset is None else asset)
+            self.asset = load(asset)
         self.tag = tag
         self.cull_back_faces = cull_back_faces
-        self._model = model_matrix_gl(assets.DEMO_ANCHOR_M if anchor_m is None else anchor_m)
+        self._model = model_matrix_gl(CONTENT_ANCHOR_M if anchor_m is None else anchor_m)
         self._platform = create_context(self.backend_name, 64, 64)
         from OpenGL import GL
 

@@ -49,8 +49,9 @@ class RenderResult:
     convert_s: float  # RGB -> yuv420p (s)
 
 
-def default_renderer_factory(asset: Any = None, backend: str = "auto") -> Callable[[], RendererLike]:
-    """A factory for the real Renderer (server/render), imported only when a session starts."""
+def default_renderer_factory(asset: Any, backend: str = "auto") -> Callable[[], RendererLike]:
+    """A factory for the real Renderer (server/render) of ``asset`` (a path or a loaded asset), imported only when a
+    session starts."""
 
     def make() -> RendererLike:
         from server.render.renderer import Renderer

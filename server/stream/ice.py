@@ -25,7 +25,8 @@ import aioice.ice
 import ifaddr
 from aiortc import RTCConfiguration, RTCIceServer
 
-from server.config import IceServer, is_loopback_host
+from server.config import is_loopback_host
+from server.protocol.ice_server import IceServer
 
 LOG = logging.getLogger("vvcast.ice")
 LOOPBACK_IPV4 = "127.0.0.1"

@@ -118,9 +118,12 @@ def _ssl_context(config: ServerConfig) -> ssl.SSLContext | None:
 
 async def _check_renderer(config: ServerConfig) -> str:
     """Start one renderer (loads the asset, opens GL) and close it: fail at start-up, not later."""
+    from server.asset.default import default_asset_path
     from server.render.worker import RenderWorker, default_renderer_factory
 
-    worker = RenderWorker(default_renderer_factory(config.asset, config.backend), name="vvcast-render-check")
+    worker = RenderWorker(
+        default_renderer_factory(config.asset or default_asset_path(), config.backend), name="vvcast-render-check"
+    )
     try:
         await worker.start()
         return f"{worker.backend_name} [{worker.gl_renderer}]"
@@ -131,7 +134,8 @@ async def _check_renderer(config: ServerConfig) -> str:
 async def serve(config: ServerConfig, stop: asyncio.Event | None = None, ready: Any = None) -> None:
     from aiohttp import web
 
-    from server.web.app import configure_process, create_app
+    from server.stream.process_setup import configure_process
+    from server.web.app import create_app
 
     ssl_ctx = _ssl_context(config)
     hardware = configure_process(config)

@@ -33,7 +33,7 @@ def static() -> Renderer:
 
 @pytest.fixture(scope="module")
 def video() -> Renderer:
-    r = Renderer(None, backend=BACKEND)
+    r = Renderer(assets.default_asset_path(), backend=BACKEND)
     yield r
     r.close()
 

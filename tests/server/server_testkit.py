@@ -1,5 +1,5 @@
 """A real aiortc client peer for the server tests: WebSocket + RTCPeerConnection, frames' tags decoded as they
-arrive, messages collected by type. Written here (not server/headset/replay.py) so tests can send anything, bad input
+arrive, messages collected by type. Written here (not server/headset/) so tests can send anything, bad input
 included, and report `shown` exactly as they choose."""
 
 from __future__ import annotations
@@ -20,7 +20,8 @@ from aiortc.mediastreams import MediaStreamError
 
 from server.config import ServerConfig
 from server.protocol import frametag
-from server.web.app import STATE, configure_process, create_app
+from server.stream.process_setup import configure_process
+from server.web.app import STATE, create_app
 
 CLIENT_CLOCK_OFFSET_MS = 50_000.0  # the test client's clock runs this far ahead of time.monotonic()
 

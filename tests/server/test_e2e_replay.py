@@ -22,7 +22,7 @@ from scipy.spatial.transform import Rotation
 
 from predictor.trace import Trace, interpolate, load_trace, write_trace
 from server.config import ServerConfig
-from server.headset.replay import ReplayConfig, ReplayError, ReplayResult, ReplaySession
+from server.headset import ReplayConfig, ReplayError, ReplayResult, ReplaySession
 from server.web.app import create_app
 
 pytestmark = pytest.mark.slow

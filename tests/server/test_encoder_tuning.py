@@ -7,6 +7,7 @@ import fractions
 import av
 import pytest
 
+import assets
 from server.protocol import frametag
 from server.stream.encoder_tuning import open_vp8_codec
 
@@ -19,7 +20,7 @@ def rendered_frames():
     from server.render.renderer import Renderer
     from server.render.view import View
 
-    renderer = Renderer()
+    renderer = Renderer(assets.default_asset_path())
     try:
         view = View.mono(640, 480)
         return [

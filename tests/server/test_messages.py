@@ -7,14 +7,14 @@ import math
 
 import pytest
 
-from server.protocol.messages import (
+from server.protocol import (
     Hello,
     MessageLimits,
     PoseMessage,
     ProtocolError,
     SetLookahead,
     Shown,
-    parse_message,
+    parse_client_message,
 )
 
 
@@ -26,12 +26,12 @@ def pose(**changes):
 
 def refused(data, limits=None) -> ProtocolError:
     with pytest.raises(ProtocolError) as info:
-        parse_message(data, limits)
+        parse_client_message(data, limits)
     return info.value
 
 
 def test_valid_pose_is_parsed_and_quaternion_renormalised():
-    msg = parse_message(pose(orientation=[0, 0, 0.0005, 1.0002]))
+    msg = parse_client_message(pose(orientation=[0, 0, 0.0005, 1.0002]))
     assert isinstance(msg, PoseMessage)
     assert msg.seq == 3 and msg.t_ms == 1000.5 and msg.position_m == (0.1, 1.6, -0.3)
     assert math.isclose(math.hypot(*msg.orientation_xyzw), 1.0, rel_tol=1e-12)
@@ -106,7 +106,7 @@ def test_oversized_message_is_refused_before_parsing():
 
 def test_hello_with_webxr_views():
     proj = [1.0, 0, 0, 0, 0, 1.5, 0, 0, 0.1, 0, -1.0, -1, 0, 0, -0.1, 0]  # column-major
-    msg = parse_message(
+    msg = parse_client_message(
         json.dumps(
             {
                 "type": "hello",
@@ -133,6 +133,6 @@ def test_hello_with_webxr_views():
 
 
 def test_other_messages():
-    assert parse_message('{"type": "shown", "frame": 812, "t_ms": 51290.1}') == Shown(812, 51290.1)
-    assert parse_message('{"type": "set_lookahead", "lat_ms": null}') == SetLookahead(None)
-    assert parse_message('{"type": "set_lookahead", "lat_ms": 60}') == SetLookahead(60.0)
+    assert parse_client_message('{"type": "shown", "frame": 812, "t_ms": 51290.1}') == Shown(812, 51290.1)
+    assert parse_client_message('{"type": "set_lookahead", "lat_ms": null}') == SetLookahead(None)
+    assert parse_client_message('{"type": "set_lookahead", "lat_ms": 60}') == SetLookahead(60.0)

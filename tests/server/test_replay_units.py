@@ -13,8 +13,7 @@ from aiortc.rtp import RtpPacket
 from pyquaternion import Quaternion
 from scipy.spatial.transform import Rotation
 
-from server.headset.registration import ErrorSummary, geodesic_angle_deg, position_distance_m, registration_error
-from server.headset.replay import (
+from server.headset import (
     FrameRecord,
     ReplayResult,
     ReplaySession,
@@ -26,7 +25,8 @@ from server.headset.replay import (
     summarize,
     ws_url,
 )
-from server.protocol import frametag
+from server.headset.registration import ErrorSummary, geodesic_angle_deg, position_distance_m, registration_error
+from server.protocol import FrameMessage, frametag
 
 
 def _xyzw(q: Quaternion) -> np.ndarray:
@@ -114,19 +114,21 @@ def _turning_head(t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.column_stack([t, np.full_like(t, 1.6), np.zeros_like(t)]), quat
 
 
-def _meta(frame: int, pose_seq: int, pose_t_ms: float, lookahead_ms: float, rendered_t_s: float) -> dict:
+def _meta(frame: int, pose_seq: int, pose_t_ms: float, lookahead_ms: float, rendered_t_s: float) -> FrameMessage:
     pos, quat = (a[0] for a in _turning_head(np.array([rendered_t_s])))
-    return {
-        "type": "frame",
-        "frame": frame,
-        "pose_seq": pose_seq,
-        "pose_t_ms": pose_t_ms,
-        "lookahead_ms": lookahead_ms,
-        "target_t_ms": pose_t_ms + lookahead_ms,
-        "position": pos.tolist(),
-        "orientation": quat.tolist(),
-        "server_ms": 0.0,
-    }
+    return FrameMessage.parse(
+        {
+            "type": "frame",
+            "frame": frame,
+            "pose_seq": pose_seq,
+            "pose_t_ms": pose_t_ms,
+            "lookahead_ms": lookahead_ms,
+            "target_t_ms": pose_t_ms + lookahead_ms,
+            "position": pos.tolist(),
+            "orientation": quat.tolist(),
+            "server_ms": 0.0,
+        }
+    )
 
 
 def test_build_records_joins_metadata_and_measures_m2p_and_error() -> None:

@@ -1,0 +1,126 @@
+"""What the fake headset measured per shown frame: the server's ``frame`` metadata joined with the frame's shown
+time and the trace's true pose (times on the client clock in ms; poses Unity, quaternions scalar last x, y, z, w)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from server.headset.registration import registration_error
+from server.headset.trace_clock import TraceClock
+from server.protocol import FrameMessage
+
+
+@dataclass
+class ShownFrame:
+    """One received video frame, as the replay saw it (client clock, ms)."""
+
+    frame: int | None  # the tag's number, None when the tag did not decode
+    shown_ms: float
+    index: int  # order of arrival, from 0
+
+
+@dataclass(frozen=True)
+class FrameRecord:
+    """Everything measured about one shown frame (times on the client clock in ms; poses Unity, xyzw)."""
+
+    frame: int
+    shown_ms: float
+    warmup: bool
+    pose_seq: int | None = None
+    pose_t_ms: float | None = None
+    lookahead_ms: float | None = None
+    target_t_ms: float | None = None
+    m2p_ms: float | None = None
+    encoder_in_ms: float | None = None  # when the server handed the frame to its encoder (client clock)
+    rendered_position_m: list[float] | None = None
+    rendered_orientation_xyzw: list[float] | None = None
+    true_position_m: list[float] | None = None
+    true_orientation_xyzw: list[float] | None = None
+    angle_error_deg: float | None = None
+    position_error_m: float | None = None
+    # the predictor's own error: rendered pose against the true pose at target_t_ms (the time it aimed for)
+    prediction_angle_error_deg: float | None = None
+    prediction_position_error_m: float | None = None
+
+
+def percentile(values: list[float], q: float) -> float | None:
+    """The ``q``-th percentile of ``values`` (None for none)."""
+    return float(np.percentile(np.asarray(values, dtype=float), q)) if values else None
+
+
+#: ``true_poses(t_s (M,)) -> (position_m (M, 3), orientation_xyzw (M, 4))``: the trace interpolated at trace
+#: times (s), as ``predictor.trace.interpolate`` with the trace bound.
+TruePoses = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
+
+
+def build_records(
+    shown: list[ShownFrame],
+    metas: dict[int, FrameMessage],
+    clock: TraceClock,
+    true_poses: TruePoses,
+    trace_span_s: tuple[float, float],
+    warmup_end_ms: float,
+    clock_offset_ms: float | None = None,
+) -> list[FrameRecord]:
+    """Join shown frames with the server's ``frame`` metadata and the trace's true pose.
+
+    ``true_poses`` is asked once, only for trace times inside ``trace_span_s``: at the shown time (the
+    registration error) and at the metadata's target time (the prediction error). Frames without a decodable
+    tag, and repeats of a tag already seen, are left out. ``clock_offset_ms`` (client minus server clock, as
+    the server's ``stats`` report it) maps the metadata's ``server_ms`` to ``encoder_in_ms``.
+    """
+    rows: list[dict[str, Any]] = []
+    wanted: list[tuple[int, float, np.ndarray, np.ndarray]] = []  # (row, trace time, rendered pos, quat)
+    aimed: list[tuple[int, float, np.ndarray, np.ndarray]] = []  # the same at the target time
+    seen: set[int] = set()
+    t_lo, t_hi = trace_span_s
+    for s in shown:
+        if s.frame is None or s.frame in seen:
+            continue
+        seen.add(s.frame)
+        meta = metas.get(s.frame)
+        rec: dict[str, Any] = {"frame": s.frame, "shown_ms": s.shown_ms, "warmup": s.shown_ms < warmup_end_ms}
+        if meta is not None:
+            for key in ("pose_seq", "pose_t_ms", "lookahead_ms", "target_t_ms"):
+                value = getattr(meta, key)
+                if value is not None:
+                    rec[key] = value
+            if "pose_t_ms" in rec:
+                rec["m2p_ms"] = s.shown_ms - rec["pose_t_ms"]
+            if clock_offset_ms is not None and meta.server_ms is not None:
+                rec["encoder_in_ms"] = meta.server_ms + clock_offset_ms
+            rendered = (np.asarray(meta.position_m, dtype=float), np.asarray(meta.orientation_xyzw, dtype=float))
+            trace_t = clock.trace_s(s.shown_ms)
+            if t_lo <= trace_t <= t_hi:
+                wanted.append((len(rows), trace_t, rendered[0], rendered[1]))
+            target_t = clock.trace_s(rec["target_t_ms"]) if "target_t_ms" in rec else math.nan
+            if t_lo <= target_t <= t_hi:
+                aimed.append((len(rows), target_t, rendered[0], rendered[1]))
+        rows.append(rec)
+    true_all = true_poses(np.array([w[1] for w in wanted + aimed])) if wanted or aimed else None
+    if aimed:
+        assert true_all is not None
+        for (row, _, r_pos, r_quat), t_pos, t_quat in zip(
+            aimed, true_all[0][len(wanted) :], true_all[1][len(wanted) :], strict=True
+        ):
+            err = registration_error(r_pos, r_quat, t_pos, t_quat)
+            rows[row].update(prediction_angle_error_deg=err.angle_deg, prediction_position_error_m=err.position_m)
+    if wanted:
+        assert true_all is not None
+        true_pos, true_quat = true_all[0][: len(wanted)], true_all[1][: len(wanted)]
+        for (row, _, r_pos, r_quat), t_pos, t_quat in zip(wanted, true_pos, true_quat, strict=True):
+            err = registration_error(r_pos, r_quat, t_pos, t_quat)
+            rows[row].update(
+                rendered_position_m=r_pos.tolist(),
+                rendered_orientation_xyzw=r_quat.tolist(),
+                true_position_m=np.asarray(t_pos, dtype=float).tolist(),
+                true_orientation_xyzw=np.asarray(t_quat, dtype=float).tolist(),
+                angle_error_deg=err.angle_deg,
+                position_error_m=err.position_m,
+            )
+    return [FrameRecord(**rec) for rec in rows]

@@ -1,0 +1,113 @@
+"""A replay's summary (docs/replay.md): frames and fps in the measurement window, M2P and where it goes, the
+registration and prediction errors; and its one-screen text form."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from server.headset.records import FrameRecord, ShownFrame, percentile
+from server.headset.registration import ErrorSummary
+
+
+def summarize(
+    records: list[FrameRecord],
+    shown: list[ShownFrame],
+    window_ms: tuple[float, float],
+    *,
+    frames_rendered: int,
+    extra: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """The run's summary (docs/replay.md): frames and fps in the measurement window, M2P, registration error.
+
+    ``window_ms`` is the measurement window on the client clock (after warm-up, up to the last pose); frames
+    shown outside it are in ``records`` but not in these numbers. ``frames``/``fps`` count every frame
+    received in the window, tag or not (a headset displays them all); M2P and registration error are over the
+    ``frames_measured`` ones, whose tag decoded.
+    """
+    lo, hi = window_ms
+    measured = [r for r in records if not r.warmup and lo <= r.shown_ms <= hi]
+    in_window = [s for s in shown if lo <= s.shown_ms <= hi]
+    numbers = [s.frame for s in shown if s.frame is not None]
+    span_s = max(hi - lo, 0.0) / 1000.0
+    m2p = [r.m2p_ms for r in measured if r.m2p_ms is not None]
+    angles = [r.angle_error_deg for r in measured if r.angle_error_deg is not None]
+    dists = [r.position_error_m for r in measured if r.position_error_m is not None]
+    pred_angles = [r.prediction_angle_error_deg for r in measured if r.prediction_angle_error_deg is not None]
+    pred_dists = [r.prediction_position_error_m for r in measured if r.prediction_position_error_m is not None]
+    split = [r for r in measured if r.m2p_ms is not None and r.encoder_in_ms is not None]
+    to_encoder = [r.encoder_in_ms - r.pose_t_ms for r in split]  # type: ignore[operator]
+    to_shown = [r.shown_ms - r.encoder_in_ms for r in split]  # type: ignore[operator]
+    summary: dict[str, Any] = {
+        "frames": len(in_window),
+        "fps": len(in_window) / span_s if span_s > 0 else None,
+        "window_s": span_s,
+        "window_ms": [lo, hi],
+        "m2p_ms": {
+            "p50": percentile(m2p, 50),
+            "p95": percentile(m2p, 95),
+            "mean": float(np.mean(m2p)) if m2p else None,
+            "n": len(m2p),
+        },
+        "m2p_split_ms": {  # where the M2P goes: pose -> encoder input (tick wait, render), then -> shown
+            "pose_to_encoder": {"p50": percentile(to_encoder, 50), "p95": percentile(to_encoder, 95)},
+            "encoder_to_shown": {"p50": percentile(to_shown, 50), "p95": percentile(to_shown, 95)},
+        },
+        "registration_error": {
+            "angle_deg": ErrorSummary.of(angles).as_dict(),
+            "position_m": ErrorSummary.of(dists).as_dict(),
+        },
+        "prediction_error": {  # rendered pose against the true pose at the time the server aimed for
+            "angle_deg": ErrorSummary.of(pred_angles).as_dict(),
+            "position_m": ErrorSummary.of(pred_dists).as_dict(),
+        },
+        "frames_measured": len(measured),
+        "frames_untagged": sum(1 for s in in_window if s.frame is None),
+        "frames_without_metadata": sum(1 for r in measured if r.pose_t_ms is None),
+        "frames_received_total": len(shown),
+        "frames_rendered_total": frames_rendered,
+        "frames_out_of_order": sum(1 for a, b in zip(numbers, numbers[1:], strict=False) if b <= a),
+    }
+    if extra:
+        summary.update(extra)
+    return summary
+
+
+def _fmt(value: float | None, spec: str) -> str:
+    return "-" if value is None else format(value, spec)
+
+
+def format_summary(summary: dict[str, Any]) -> str:
+    """A one-screen text summary of :func:`summarize`'s output."""
+    m2p = summary["m2p_ms"]
+    split = summary["m2p_split_ms"]
+    pred = summary["prediction_error"]
+    ang = summary["registration_error"]["angle_deg"]
+    pos = summary["registration_error"]["position_m"]
+    lines = [
+        f"vvcast replay: {summary.get('trace', '?')} against {summary.get('url', '?')}",
+        f"  predictor {summary.get('predictor', '?')}, codec {summary.get('codec', '?')}, "
+        f"{summary.get('width', '?')}x{summary.get('height', '?')}, look-ahead "
+        f"{'measured M2P' if summary.get('lat_ms') is None else str(summary['lat_ms']) + ' ms fixed'}",
+        f"  poses sent {summary.get('poses_sent', 0)} over {_fmt(summary.get('duration_s'), '.1f')} s, late "
+        f"p95 {_fmt((summary.get('pose_send_late_ms') or {}).get('p95'), '.1f')} ms "
+        f"(measured window {summary['window_s']:.1f} s, after {_fmt(summary.get('warmup_s'), '.1f')} s "
+        "warm-up)",
+        f"  frames shown {summary['frames']} ({_fmt(summary['fps'], '.1f')} fps), measured "
+        f"{summary['frames_measured']}, tag unreadable {summary['frames_untagged']}, without metadata "
+        f"{summary['frames_without_metadata']}; out of order {summary['frames_out_of_order']}",
+        f"  M2P ms: p50 {_fmt(m2p['p50'], '.1f')}  p95 {_fmt(m2p['p95'], '.1f')}  "
+        f"mean {_fmt(m2p['mean'], '.1f')}  (p50 pose->encoder {_fmt(split['pose_to_encoder']['p50'], '.1f')}, "
+        f"encoder->shown {_fmt(split['encoder_to_shown']['p50'], '.1f')})",
+        f"  registration error: angle deg mean {_fmt(ang['mean'], '.3f')} p95 {_fmt(ang['p95'], '.3f')}; "
+        f"position m mean {_fmt(pos['mean'], '.4f')} p95 {_fmt(pos['p95'], '.4f')}",
+        f"  prediction error at the target time: angle deg mean {_fmt(pred['angle_deg']['mean'], '.3f')}; "
+        f"position m mean {_fmt(pred['position_m']['mean'], '.4f')}",
+    ]
+    errors = summary.get("server_errors") or {}
+    if errors:
+        lines.append("  server errors: " + ", ".join(f"{k} x{v}" for k, v in sorted(errors.items())))
+    if summary.get("aborted"):
+        lines.append(f"  ABORTED: {summary['aborted']}")
+    return "\n".join(lines)

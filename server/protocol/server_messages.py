@@ -1,0 +1,314 @@
+"""Every message the server sends (docs/protocol.md, "Server -> client") as a typed value with ``to_json`` (the
+server's side) and ``parse`` (a client's side: the fake headset and the tests check the server with it).
+
+Quaternions are scalar last ``(x, y, z, w)``, positions in metres, in the client's convention; times are in ms, on
+the clock their name says (``server_ms``: the server's monotonic clock; ``*_t_ms``: the client's)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+from server.protocol import fields as f
+from server.protocol.constants import PROTOCOL_VERSION
+from server.protocol.errors import ProtocolError
+from server.protocol.fields import MessageLimits
+from server.protocol.ice_server import IceServer
+
+#: the server's messages are not size-checked by their readers beyond this (a full ``stats`` is about 1 KB)
+_SERVER_LIMITS = MessageLimits(max_message_bytes=1 << 20)
+
+
+@dataclass(frozen=True)
+class Welcome:
+    """The answer to an accepted ``hello``: the session and the stream it will get."""
+
+    TYPE: ClassVar[str] = "welcome"
+    session: str
+    predictor: str
+    predictors: tuple[str, ...]
+    fps: float
+    codec: str
+    width: int
+    height: int
+    lat_ms_fixed: float | None
+    ice_servers: tuple[IceServer, ...]
+    max_message_bytes: int
+    max_messages_per_s: int
+    server_ms: float
+    version: int = PROTOCOL_VERSION
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "type": self.TYPE,
+            "version": self.version,
+            "session": self.session,
+            "predictor": self.predictor,
+            "predictors": list(self.predictors),
+            "fps": self.fps,
+            "codec": self.codec,
+            "width": self.width,
+            "height": self.height,
+            "lat_ms_fixed": self.lat_ms_fixed,
+            "ice_servers": [s.to_json() for s in self.ice_servers],
+            "limits": {"max_message_bytes": self.max_message_bytes, "max_messages_per_s": self.max_messages_per_s},
+            "server_ms": self.server_ms,
+        }
+
+    @classmethod
+    def parse(cls, obj: dict[str, Any]) -> Welcome:
+        k = cls.TYPE
+        predictors = obj.get("predictors")
+        if not isinstance(predictors, list) or not all(isinstance(p, str) for p in predictors):
+            raise f.bad(k, "predictors", "expected an array of strings")
+        ice = obj.get("ice_servers") or []
+        if not isinstance(ice, list):
+            raise f.bad(k, "ice_servers", f"expected an array, got a {f.json_kind(ice)}")
+        limits = obj.get("limits") or {}
+        if not isinstance(limits, dict):
+            raise f.bad(k, "limits", f"expected an object, got a {f.json_kind(limits)}")
+        return cls(
+            session=f.required_string(obj, k, "session"),
+            predictor=f.required_string(obj, k, "predictor"),
+            predictors=tuple(predictors),
+            fps=f.required_number(obj, k, "fps"),
+            codec=f.required_string(obj, k, "codec"),
+            width=f.required_integer(obj, k, "width", minimum=1),
+            height=f.required_integer(obj, k, "height", minimum=1),
+            lat_ms_fixed=f.number(obj, k, "lat_ms_fixed", optional=True),
+            ice_servers=tuple(s for s in (IceServer.from_json(e) for e in ice) if s is not None),
+            max_message_bytes=f.integer(limits, "welcome.limits", "max_message_bytes", optional=True) or 0,
+            max_messages_per_s=f.integer(limits, "welcome.limits", "max_messages_per_s", optional=True) or 0,
+            server_ms=f.required_number(obj, k, "server_ms"),
+            version=f.required_integer(obj, k, "version"),
+        )
+
+
+@dataclass(frozen=True)
+class Answer:
+    """The server's complete SDP answer (all its candidates included)."""
+
+    TYPE: ClassVar[str] = "answer"
+    sdp: str
+
+    def to_json(self) -> dict[str, Any]:
+        return {"type": self.TYPE, "sdp": self.sdp}
+
+    @classmethod
+    def parse(cls, obj: dict[str, Any]) -> Answer:
+        sdp = f.required_string(obj, cls.TYPE, "sdp", max_len=_SERVER_LIMITS.max_message_bytes)
+        if not sdp.startswith("v=0"):
+            raise f.bad(cls.TYPE, "sdp", "not an SDP description (must start with 'v=0')")
+        return cls(sdp)
+
+
+@dataclass(frozen=True)
+class FrameMessage:
+    """What one video frame was rendered for: sent just before the frame goes to the encoder.
+
+    ``position_m``/``orientation_xyzw`` (scalar last) are the predicted pose in the client's convention at client
+    time ``target_t_ms`` = ``pose_t_ms`` + ``lookahead_ms``; before the first pose ``pose_seq``, ``pose_t_ms`` and
+    ``target_t_ms`` are None. ``server_ms`` is the server's clock when the encoder took the frame (None until then).
+    """
+
+    TYPE: ClassVar[str] = "frame"
+    frame: int
+    pose_seq: int | None
+    pose_t_ms: float | None
+    lookahead_ms: float
+    target_t_ms: float | None
+    position_m: tuple[float, float, float]
+    orientation_xyzw: tuple[float, float, float, float]
+    server_ms: float | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            "type": self.TYPE,
+            "frame": self.frame,
+            "pose_seq": self.pose_seq,
+            "pose_t_ms": self.pose_t_ms,
+            "lookahead_ms": self.lookahead_ms,
+            "target_t_ms": self.target_t_ms,
+            "position": list(self.position_m),
+            "orientation": list(self.orientation_xyzw),
+        }
+        if self.server_ms is not None:
+            out["server_ms"] = self.server_ms
+        return out
+
+    @classmethod
+    def parse(cls, obj: dict[str, Any]) -> FrameMessage:
+        k = cls.TYPE
+        position = f.vector(obj, k, "position", 3)
+        orientation = f.vector(obj, k, "orientation", 4)
+        if math.sqrt(sum(c * c for c in orientation)) < 1e-9:
+            raise ProtocolError("bad_quaternion", "frame.orientation: a zero quaternion", "orientation")
+        return cls(
+            frame=f.required_integer(obj, k, "frame"),
+            pose_seq=f.integer(obj, k, "pose_seq", optional=True),
+            pose_t_ms=f.number(obj, k, "pose_t_ms", optional=True),
+            lookahead_ms=f.required_number(obj, k, "lookahead_ms"),
+            target_t_ms=f.number(obj, k, "target_t_ms", optional=True),
+            position_m=position,  # type: ignore[arg-type]
+            orientation_xyzw=orientation,  # type: ignore[arg-type]
+            server_ms=f.number(obj, k, "server_ms", optional=True),
+        )
+
+
+@dataclass(frozen=True)
+class Stats:
+    """About once a second: what the session measured (docs/protocol.md, ``stats``, says what each field means).
+
+    Scalars are typed; the summaries (``m2p_ms``, ``tick_to_shown_ms``, ``pose_age_ms``, ``render_ms``,
+    ``encode_ms``, ``registration_error``) are the JSON objects docs/protocol.md describes. Values not known yet are
+    None."""
+
+    TYPE: ClassVar[str] = "stats"
+    fps: float
+    frames_rendered: int
+    frames_sent: int
+    frames_dropped: int
+    frames_dropped_stale: int
+    frames_dropped_late: int
+    m2p_ms: dict[str, Any]
+    lookahead_ms: float
+    lat_ms_fixed: float | None
+    tick_to_shown_ms: dict[str, Any]
+    predictor: str
+    clock_offset_ms: float | None
+    rtt_ms: float | None
+    pose_age_ms: dict[str, Any]
+    render_ms: dict[str, Any]
+    encode_ms: dict[str, Any]
+    bitrate_kbps: float | None
+    registration_error: dict[str, Any]
+    server_ms: float
+    #: fields of a newer server that this version does not know, kept so that nothing is lost
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    _INTS: ClassVar[tuple[str, ...]] = (
+        "frames_rendered",
+        "frames_sent",
+        "frames_dropped",
+        "frames_dropped_stale",
+        "frames_dropped_late",
+    )
+    _OBJECTS: ClassVar[tuple[str, ...]] = (
+        "m2p_ms",
+        "tick_to_shown_ms",
+        "pose_age_ms",
+        "render_ms",
+        "encode_ms",
+        "registration_error",
+    )
+    _OPTIONAL_NUMBERS: ClassVar[tuple[str, ...]] = ("lat_ms_fixed", "clock_offset_ms", "rtt_ms", "bitrate_kbps")
+
+    def to_json(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"type": self.TYPE}
+        for name in self.__dataclass_fields__:
+            if name != "extra":
+                out[name] = getattr(self, name)
+        out.update(self.extra)
+        return out
+
+    @classmethod
+    def parse(cls, obj: dict[str, Any]) -> Stats:
+        k = cls.TYPE
+        values: dict[str, Any] = {}
+        for name in cls._INTS:
+            values[name] = f.required_integer(obj, k, name)
+        for name in cls._OBJECTS:
+            value = obj.get(name)
+            if not isinstance(value, dict):
+                raise f.bad(k, name, f"expected an object, got a {f.json_kind(value)}")
+            values[name] = value
+        for name in cls._OPTIONAL_NUMBERS:
+            values[name] = f.number(obj, k, name, optional=True)
+        values["fps"] = f.required_number(obj, k, "fps")
+        values["lookahead_ms"] = f.required_number(obj, k, "lookahead_ms")
+        values["predictor"] = f.required_string(obj, k, "predictor")
+        values["server_ms"] = f.required_number(obj, k, "server_ms")
+        known = set(cls.__dataclass_fields__) | {"type"}
+        return cls(**values, extra={key: v for key, v in obj.items() if key not in known})
+
+
+@dataclass(frozen=True)
+class ServerPing:
+    """The server's ping ``id`` at its clock ``server_ms``; the client answers with a ``pong``."""
+
+    TYPE: ClassVar[str] = "ping"
+    id: int
+    server_ms: float
+
+    def to_json(self) -> dict[str, Any]:
+        return {"type": self.TYPE, "id": self.id, "server_ms": self.server_ms}
+
+    @classmethod
+    def parse(cls, obj: dict[str, Any]) -> ServerPing:
+        return cls(f.required_integer(obj, cls.TYPE, "id"), f.required_number(obj, cls.TYPE, "server_ms"))
+
+
+@dataclass(frozen=True)
+class ServerPong:
+    """The server's answer to a client's ``ping``: ``client_ms`` echoed (when given), ``server_ms`` at receipt."""
+
+    TYPE: ClassVar[str] = "pong"
+    id: int
+    server_ms: float
+    client_ms: float | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"type": self.TYPE, "id": self.id, "server_ms": self.server_ms}
+        if self.client_ms is not None:
+            out["client_ms"] = self.client_ms
+        return out
+
+    @classmethod
+    def parse(cls, obj: dict[str, Any]) -> ServerPong:
+        k = cls.TYPE
+        return cls(
+            f.required_integer(obj, k, "id"),
+            f.required_number(obj, k, "server_ms"),
+            f.number(obj, k, "client_ms", optional=True),
+        )
+
+
+@dataclass(frozen=True)
+class ErrorMessage:
+    """A refused message: ``code`` (docs/protocol.md's list), ``reason``, ``ref`` (the type or field concerned)."""
+
+    TYPE: ClassVar[str] = "error"
+    code: str
+    reason: str
+    ref: str | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"type": self.TYPE, "code": self.code, "reason": self.reason}
+        if self.ref is not None:
+            out["ref"] = self.ref
+        return out
+
+    @classmethod
+    def parse(cls, obj: dict[str, Any]) -> ErrorMessage:
+        k = cls.TYPE
+        return cls(
+            f.required_string(obj, k, "code", max_len=64),
+            f.required_string(obj, k, "reason", max_len=4096),
+            f.string(obj, k, "ref", optional=True, max_len=200),
+        )
+
+
+ServerMessage = Welcome | Answer | FrameMessage | Stats | ServerPing | ServerPong | ErrorMessage
+SERVER_MESSAGES: dict[str, type[ServerMessage]] = {
+    cls.TYPE: cls for cls in (Welcome, Answer, FrameMessage, Stats, ServerPing, ServerPong, ErrorMessage)
+}
+
+
+def parse_server_message(data: str | bytes) -> ServerMessage:
+    """One server message from its WebSocket text, or ProtocolError saying what was wrong and where."""
+    obj = f.decode_json(data, _SERVER_LIMITS)
+    cls = SERVER_MESSAGES.get(obj["type"])
+    if cls is None:
+        raise ProtocolError("unknown_type", f"unknown server message type {obj['type'][:40]!r}", "type")
+    return cls.parse(obj)
