@@ -30,6 +30,7 @@ from server.session.outbox import Outbox
 from server.session.planner import FramePlanner
 from server.session.rate_limit import RateLimiter, Verdict
 from server.session.statistics import SessionStatistics
+from server.stream.peer import answer_offer
 from server.stream.video_track import RenderedFrame, SteadyRateVideoTrack
 from server.web.metrics import ServerMetrics
 
@@ -250,41 +251,23 @@ class Session:
 
     async def _on_offer(self, msg: p.Offer) -> None:
         self._need_planner("offer")
-        if self.pc is not None:
+        if self.pc is not None or self.track is not None:
             raise p.ProtocolError(
                 "bad_state", "this session already has a peer connection (one offer per session)", "offer"
             )
-        from aiortc import RTCPeerConnection, RTCRtpSender, RTCSessionDescription
-
-        from server.stream.ice import rtc_configuration
-
-        pc = RTCPeerConnection(rtc_configuration(self.config.ice_servers))
-        self.pc = pc
-
-        @pc.on("connectionstatechange")
-        async def _state() -> None:
-            LOG.info("session %s: peer connection %s", self.id, pc.connectionState)
-            if pc.connectionState in ("failed", "closed") and not self.closed:
-                self.request_close(WSCloseCode.GOING_AWAY, f"peer connection {pc.connectionState}")
-
+        track = SteadyRateVideoTrack(self, self.config.fps)
         try:
-            await pc.setRemoteDescription(RTCSessionDescription(sdp=msg.sdp, type="offer"))
-        except Exception as exc:
-            raise p.ProtocolError("bad_field", f"offer.sdp: not a usable offer: {exc}", "sdp") from None
-        if not any(t.kind == "video" for t in pc.getTransceivers()):
-            raise p.ProtocolError("bad_field", "offer.sdp: no video m-line to send the stream on", "sdp")
-        self.track = SteadyRateVideoTrack(self, self.config.fps)
-        self.sender = pc.addTrack(self.track)
-        transceiver = next(t for t in pc.getTransceivers() if t.sender is self.sender)
-        mime = f"video/{self.codec}"
-        transceiver.setCodecPreferences(
-            [c for c in RTCRtpSender.getCapabilities("video").codecs if c.mimeType.lower() == mime]
-        )
-        try:
-            await pc.setLocalDescription(await pc.createAnswer())
-        except Exception as exc:
-            raise p.ProtocolError("bad_field", f"offer.sdp: cannot answer with {self.codec}: {exc}", "sdp") from None
-        self.send(p.Answer(pc.localDescription.sdp))
+            peer = await answer_offer(msg.sdp, track, self.codec, self.config.ice_servers, self._peer_state)
+        except p.ProtocolError:
+            track.stop()
+            raise
+        self.track, self.pc, self.sender = track, peer.pc, peer.sender
+        self.send(p.Answer(peer.answer_sdp))
+
+    def _peer_state(self, state: str) -> None:
+        LOG.info("session %s: peer connection %s", self.id, state)
+        if state in ("failed", "closed") and not self.closed:
+            self.request_close(WSCloseCode.GOING_AWAY, f"peer connection {state}")
 
     async def _on_pose(self, msg: p.PoseMessage) -> None:
         self._need_planner("pose").on_pose(msg)

@@ -1,0 +1,65 @@
+"""The server's side of one WebRTC peer connection: answer a client's complete offer with one video track in the
+session's codec (no trickle ICE: the answer carries every candidate)."""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from server.protocol import IceServer, ProtocolError
+
+LOG = logging.getLogger("vvcast.session")
+
+
+@dataclass
+class AnsweredPeer:
+    """A peer connection that has answered: the connection, the video track's RTP sender, the answer's SDP."""
+
+    pc: Any
+    sender: Any
+    answer_sdp: str
+
+
+async def answer_offer(
+    offer_sdp: str,
+    track: Any,
+    codec: str,
+    ice_servers: tuple[IceServer, ...],
+    on_state: Callable[[str], None],
+) -> AnsweredPeer:
+    """Answer ``offer_sdp`` sending ``track`` with ``codec`` (``vp8`` or ``h264``); ``on_state(state)`` hears the
+    connection's state changes. ProtocolError ``bad_field`` (ref ``sdp``) for an offer that cannot be answered; the
+    peer connection is closed then."""
+    from aiortc import RTCPeerConnection, RTCRtpSender, RTCSessionDescription
+
+    from server.stream.ice import rtc_configuration
+
+    pc = RTCPeerConnection(rtc_configuration(ice_servers))
+
+    @pc.on("connectionstatechange")
+    async def _state() -> None:
+        on_state(pc.connectionState)
+
+    try:
+        try:
+            await pc.setRemoteDescription(RTCSessionDescription(sdp=offer_sdp, type="offer"))
+        except Exception as exc:
+            raise ProtocolError("bad_field", f"offer.sdp: not a usable offer: {exc}", "sdp") from None
+        if not any(t.kind == "video" for t in pc.getTransceivers()):
+            raise ProtocolError("bad_field", "offer.sdp: no video m-line to send the stream on", "sdp")
+        sender = pc.addTrack(track)
+        transceiver = next(t for t in pc.getTransceivers() if t.sender is sender)
+        mime = f"video/{codec}"
+        transceiver.setCodecPreferences(
+            [c for c in RTCRtpSender.getCapabilities("video").codecs if c.mimeType.lower() == mime]
+        )
+        try:
+            await pc.setLocalDescription(await pc.createAnswer())
+        except Exception as exc:
+            raise ProtocolError("bad_field", f"offer.sdp: cannot answer with {codec}: {exc}", "sdp") from None
+    except ProtocolError:
+        await pc.close()
+        raise
+    return AnsweredPeer(pc, sender, pc.localDescription.sdp)
