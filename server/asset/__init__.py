@@ -2,7 +2,7 @@
 
 - ``NAME.drc`` + ``NAME.png``: a static textured Draco mesh (server/asset/draco.py)
 - ``.glb`` / ``.gltf``: glTF with KHR_draco_mesh_compression or plain buffers (server/asset/glb.py)
-- a directory with ``manifest.json``, or a manifest ``NAME.json``: a volumetric video (asset/volumetric.py)
+- a directory with ``manifest.json``, or a manifest ``NAME.json``: a volumetric video (server/asset/volumetric.py)
 
 Every loader validates what it reads and raises :class:`AssetError` naming the file and the fault.
 """

@@ -2,7 +2,8 @@
 
 Own minimal GL path (one unlit textured draw per eye into a single-sampled framebuffer, buffers and texture
 updated in place) on a context made by pyrender's EGL/OSMesa platforms. pyrender's own OffscreenRenderer with
-RenderFlags.FLAT is the test oracle (tests/render/test_oracle.py): same camera, same image.
+RenderFlags.FLAT is the test oracle (tests/render/gl_checks.py, run by tests/render/test_render_backends.py):
+same camera, same image.
 """
 
 from __future__ import annotations

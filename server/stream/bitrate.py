@@ -25,11 +25,6 @@ class BitrateBounds:
     max_bps: int
 
 
-def current_bounds(codec: str) -> BitrateBounds:
-    module = _module(codec)
-    return BitrateBounds(module.MIN_BITRATE, module.DEFAULT_BITRATE, module.MAX_BITRATE)
-
-
 def configure_bitrate(target_kbps: int, min_kbps: int | None = None, max_kbps: int | None = None) -> BitrateBounds:
     """Set VP8's and H.264's start/min/max bitrates (kbit/s); returns the bounds in bit/s."""
     lo = target_kbps if min_kbps is None else min_kbps
@@ -43,11 +38,3 @@ def configure_bitrate(target_kbps: int, min_kbps: int | None = None, max_kbps: i
         module.MAX_BITRATE = bounds.max_bps
     LOG.info("video bitrate: start %d kbit/s, REMB range %d-%d kbit/s", target_kbps, lo, hi)
     return bounds
-
-
-def _module(codec: str):  # noqa: ANN202 - a module
-    if codec == "vp8":
-        return vpx
-    if codec == "h264":
-        return h264
-    raise ValueError(f"unknown codec {codec!r}")
