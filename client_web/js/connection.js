@@ -3,8 +3,8 @@
 // peer connection fails, or the server goes silent (it sends `ping` and `stats` about once a second).
 
 import { nowMs } from "./clock.js";
+import { PROTOCOL_VERSION } from "./protocol_constants.js";
 
-const PROTOCOL_VERSION = 1;
 const SILENCE_LIMIT_MS = 4000; // no message for this long while connected: the network dropped
 const ICE_GATHER_LIMIT_MS = 5000;
 const BACKOFF_MS = [250, 500, 1000, 2000, 3000];

@@ -11,13 +11,12 @@ import { FrameMetaStore, PoseHistory } from "./pose_history.js";
 import { angleBetweenDeg, distance3 } from "./quat.js";
 import { RollingWindow } from "./rolling.js";
 import { createOverlay } from "./stats_overlay.js";
+import { EYE_HEIGHT_M } from "./protocol_constants.js";
 import { parseTrace, TracePlayer, TraceRecorder } from "./trace.js";
 import { supportedModes, XRMode } from "./xr_session.js";
 
 const params = new URLSearchParams(location.search);
 const SHOWN_LOG_LIMIT = 5000;
-/** Eye height of the default desktop head (m): the demo figure stands 2 m ahead, centred at 1.6 m (docs/assets.md). */
-const DEFAULT_HEAD_Y_M = 1.6;
 
 function numParam(name, fallback) {
   const v = params.get(name);
@@ -94,7 +93,7 @@ class App {
     this.desktopSize = [numParam("w", 640), numParam("h", 480)];
     this.eyeHeight = numParam("eye_h", 480);
     this.control = new DesktopControl(this.video, {
-      position: [numParam("x", 0), numParam("y", DEFAULT_HEAD_Y_M), numParam("z", 0)],
+      position: [numParam("x", 0), numParam("y", EYE_HEIGHT_M), numParam("z", 0)],
       yawDeg: numParam("yaw", 0),
       pitchDeg: numParam("pitch", 0),
     });

@@ -5,10 +5,8 @@
 import * as mat4 from "../node_modules/gl-matrix/esm/mat4.js";
 import * as vec3 from "../node_modules/gl-matrix/esm/vec3.js";
 import { decodeTag, stripSizePx } from "./frametag.js";
+import { EYE_HEIGHT_M } from "./protocol_constants.js"; // assumed where the device has no floor-level space
 import { identityMatrix, projectedCorners, reprojectionMatrix } from "./reprojection.js";
-
-/** Eye height (m) assumed where the device has no floor-level space (the demo figure is centred at 1.6 m). */
-const EYE_HEIGHT_M = 1.6;
 
 /** After this long (ms) without a requestVideoFrameCallback, the XR loop reads the tag on every XR frame. */
 const RVFC_SILENT_MS = 250;

@@ -16,6 +16,8 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
+from server.protocol.constants import CODECS, EYE_HEIGHT_M
+
 
 def _positive(kind: type[int] | type[float], name: str) -> Callable[[str], float]:
     def parse(text: str) -> float:
@@ -66,7 +68,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
         metavar="NAME",
         help="predictor to ask the server for (default: the server's default)",
     )
-    parser.add_argument("--codec", choices=("vp8", "h264"), default="vp8", help="video codec (default vp8)")
+    parser.add_argument("--codec", choices=CODECS, default=CODECS[0], help=f"video codec (default {CODECS[0]})")
     parser.add_argument(
         "--lat-ms",
         type=_non_negative,
@@ -103,8 +105,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
         nargs=3,
         default=None,
         metavar=("X", "Y", "Z"),
-        help="where the trace's tracking origin sits in the content, Unity frame, m (default 0 1.6 0: a HoloLens "
-        "trace starts at the head, so this puts it at standing eye height in front of the demo figure)",
+        help=f"where the trace's tracking origin sits in the content, Unity frame, m (default 0 {EYE_HEIGHT_M} 0: a "
+        "HoloLens trace starts at the head, so this puts it at standing eye height in front of the demo figure)",
     )
     parser.add_argument("--quiet", action="store_true", help="no text summary")
 

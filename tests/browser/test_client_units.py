@@ -101,3 +101,20 @@ def test_js_trace_writer_is_read_by_predictor_trace(node_bin, tmp_path):
     s = np.diag([1.0, 1.0, -1.0])
     np.testing.assert_allclose(unity.as_matrix(), s @ rot.as_matrix() @ s, atol=1e-9)
     assert tr.start_ticks == 621355968000000000 + int(t0_unix_ms) * 10000
+
+
+def test_js_protocol_constants_agree_with_the_servers(node_bin):
+    from server.protocol import constants
+
+    script = (
+        "import('./js/protocol_constants.js').then(c => console.log(JSON.stringify("
+        "{version: c.PROTOCOL_VERSION, codecs: c.CODECS, eye: c.EYE_HEIGHT_M})))"
+    )
+    r = _node(node_bin, "--input-type=module", "-e", script)
+    assert r.returncode == 0, r.stderr
+    js = json.loads(r.stdout)
+    assert js == {
+        "version": constants.PROTOCOL_VERSION,
+        "codecs": list(constants.CODECS),
+        "eye": constants.EYE_HEIGHT_M,
+    }
