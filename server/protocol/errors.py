@@ -1,8 +1,7 @@
-"""The protocol's one exception: a refused message, answered with an ``error`` message (docs/protocol.md)."""
+"""The protocol's one exception: a refused message, answered with an ``error`` message (docs/protocol.md;
+``server.protocol.ErrorMessage.of(err)``)."""
 
 from __future__ import annotations
-
-from typing import Any
 
 
 class ProtocolError(Exception):
@@ -14,9 +13,3 @@ class ProtocolError(Exception):
         self.code = code
         self.reason = reason
         self.ref = ref
-
-    def to_json(self) -> dict[str, Any]:
-        """The ``error`` message that answers it."""
-        from server.protocol.server_messages import ErrorMessage
-
-        return ErrorMessage(self.code, self.reason, self.ref).to_json()

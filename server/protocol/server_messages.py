@@ -290,6 +290,11 @@ class ErrorMessage:
         return out
 
     @classmethod
+    def of(cls, err: ProtocolError) -> ErrorMessage:
+        """The ``error`` message that answers ``err``."""
+        return cls(err.code, err.reason, err.ref)
+
+    @classmethod
     def parse(cls, obj: dict[str, Any]) -> ErrorMessage:
         k = cls.TYPE
         return cls(

@@ -110,7 +110,7 @@ class Session:
 
     def send_error(self, err: p.ProtocolError) -> None:
         self.metrics.bad_input.labels(err.code).inc()
-        self.send(p.ErrorMessage(err.code, err.reason, err.ref))
+        self.send(p.ErrorMessage.of(err))
 
     # ---- incoming ---------------------------------------------------------------------------------------
 

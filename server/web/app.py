@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import Any
 
 from aiohttp import WSCloseCode, WSMsgType, web
@@ -26,21 +25,10 @@ from server.web.auth import authorized, unauthorized
 from server.web.health import healthz, metrics_handler
 from server.web.live_predictors import live_predictors
 from server.web.metrics import ServerMetrics
+from server.web.state import STATE, AppState
 from server.web.static import add_static_routes
 
 LOG = logging.getLogger("vvcast.app")
-
-
-@dataclass
-class AppState:
-    config: ServerConfig
-    metrics: ServerMetrics
-    context: SessionContext
-    sessions: set[Session] = field(default_factory=set)
-    hardware: Any = None
-
-
-STATE = web.AppKey("vvcast_state", AppState)
 
 
 def create_app(

@@ -8,11 +8,10 @@ from aiohttp import web
 from server.session.session import server_ms
 from server.web.auth import authorized, unauthorized
 from server.web.metrics import ServerMetrics
+from server.web.state import STATE
 
 
 async def healthz(request: web.Request) -> web.Response:
-    from server.web.app import STATE
-
     state = request.app[STATE]
     hw = state.hardware
     body = {
@@ -26,8 +25,6 @@ async def healthz(request: web.Request) -> web.Response:
 
 
 async def metrics_handler(request: web.Request) -> web.Response:
-    from server.web.app import STATE
-
     state = request.app[STATE]
     if not authorized(request, state.config.token):
         raise unauthorized()

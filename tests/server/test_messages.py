@@ -8,6 +8,7 @@ import math
 import pytest
 
 from server.protocol import (
+    ErrorMessage,
     Hello,
     MessageLimits,
     PoseMessage,
@@ -80,7 +81,7 @@ def test_bad_input_gets_its_code_and_a_reason(data, code, words):
     err = refused(data)
     assert err.code == code, err.reason
     assert words in err.reason
-    assert err.to_json()["type"] == "error" and err.to_json()["code"] == code
+    assert ErrorMessage.of(err).to_json()["type"] == "error" and ErrorMessage.of(err).to_json()["code"] == code
 
 
 @pytest.mark.parametrize("literal", ["NaN", "Infinity", "-Infinity"])

@@ -126,7 +126,12 @@ def test_bad_server_messages_are_refused_with_the_field(obj, ref):
 
 def test_protocol_error_answers_with_an_error_message():
     err = p.ProtocolError("stale_pose", "pose.seq 3 is duplicate", "seq")
-    assert err.to_json() == {"type": "error", "code": "stale_pose", "reason": "pose.seq 3 is duplicate", "ref": "seq"}
+    assert p.ErrorMessage.of(err).to_json() == {
+        "type": "error",
+        "code": "stale_pose",
+        "reason": "pose.seq 3 is duplicate",
+        "ref": "seq",
+    }
 
 
 @pytest.mark.parametrize("conv", [p.UNITY, p.WEBXR], ids=lambda c: c.name)
