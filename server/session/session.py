@@ -26,13 +26,13 @@ from server.config import ServerConfig
 from server.render.worker import RendererLike, RenderJob, RenderWorker
 from server.session.clock import ClockOffsetEstimator
 from server.session.lookahead import LookaheadEstimator
+from server.session.metrics import ServerMetrics
 from server.session.outbox import Outbox
 from server.session.planner import FramePlanner
 from server.session.rate_limit import RateLimiter, Verdict
 from server.session.statistics import SessionStatistics
 from server.stream.peer import answer_offer
 from server.stream.video_track import RenderedFrame, SteadyRateVideoTrack
-from server.web.metrics import ServerMetrics
 
 LOG = logging.getLogger("vvcast.session")
 PINGS_REMEMBERED = 32

@@ -19,12 +19,12 @@ from aiohttp import WSCloseCode, WSMsgType, web
 from server.asset.default import default_asset_path
 from server.config import ServerConfig
 from server.render.worker import RendererLike, default_renderer_factory
+from server.session.metrics import ServerMetrics
 from server.session.session import Session, SessionContext
 from server.stream.process_setup import configure_process
 from server.web.auth import authorized, unauthorized
 from server.web.health import healthz, metrics_handler
 from server.web.live_predictors import live_predictors
-from server.web.metrics import ServerMetrics
 from server.web.state import STATE, AppState
 from server.web.static import add_static_routes
 

@@ -5,9 +5,9 @@ from __future__ import annotations
 
 from aiohttp import web
 
+from server.session.metrics import ServerMetrics
 from server.session.session import server_ms
 from server.web.auth import authorized, unauthorized
-from server.web.metrics import ServerMetrics
 from server.web.state import STATE
 
 

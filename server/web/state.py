@@ -8,8 +8,8 @@ from typing import Any
 from aiohttp import web
 
 from server.config import ServerConfig
+from server.session.metrics import ServerMetrics
 from server.session.session import Session, SessionContext
-from server.web.metrics import ServerMetrics
 
 
 @dataclass
