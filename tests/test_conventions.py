@@ -91,3 +91,14 @@ def test_view_validation() -> None:
 @pytest.mark.parametrize("backend", ["egl", "osmesa"])
 def test_rendered_marker_positions(backend: str) -> None:
     run_checks(GL_CHECKS, backend)
+
+
+def test_the_protocols_convention_is_the_renderers_mirror() -> None:
+    from server.protocol import UNITY, WEBXR
+
+    rng = np.random.default_rng(7)
+    for q in Rotation.random(20, random_state=3).as_quat():
+        p = rng.normal(size=3)
+        pos, quat = WEBXR.pose_to_unity(tuple(p), tuple(q))
+        assert np.allclose(pos, mirror_position(p)) and np.allclose(quat, mirror_quaternion(q))
+        assert UNITY.pose_to_unity(tuple(p), tuple(q)) == (tuple(p), tuple(q))
