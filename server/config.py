@@ -12,6 +12,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+from urllib.parse import urlsplit
 
 from server.protocol.constants import CODECS
 from server.protocol.ice_server import IceServer
@@ -52,8 +53,15 @@ class ServerConfig:
     bitrate_min_kbps: int | None = None  # lower bound for receiver-driven (REMB) adaptation; None: = bitrate_kbps
     bitrate_max_kbps: int | None = None  # upper bound; None: = bitrate_kbps
     max_message_bytes: int = 65536
-    max_messages_per_s: int = 1000
-    flood_close_per_s: int = 5000  # refused messages within one second that end the session
+    # a 120 Hz headset sends about 250 messages a second (poses, shown reports, pongs) and 40 KB/s
+    max_messages_per_s: int = 400
+    max_bytes_per_s: int = 262144
+    flood_close_per_s: int = 2000  # refused messages within one second that end the session
+    hello_timeout_s: float = 10.0  # a socket that has not said hello by then is closed
+    idle_timeout_s: float = 5.0  # a session whose client sent nothing for this long is closed (pongs come each 1 s)
+    heartbeat_s: float = 2.0  # WebSocket ping interval; a peer that does not answer within half of it is dropped
+    allowed_origins: tuple[str, ...] = ()  # browser origins allowed on /ws besides the server's own
+    metrics_token: str | None = None  # a separate token for /metrics (default: the server's token)
     max_sessions: int = 8
     max_width: int = 3840
     max_height: int = 2160
@@ -100,11 +108,25 @@ class ServerConfig:
             raise ConfigError(
                 f"bitrate: need bitrate_min_kbps {lo} <= bitrate_kbps {self.bitrate_kbps} <= bitrate_max_kbps {hi}"
             )
-        for name in ("max_message_bytes", "max_messages_per_s", "flood_close_per_s", "max_sessions"):
+        for name in ("max_message_bytes", "max_messages_per_s", "max_bytes_per_s", "flood_close_per_s", "max_sessions"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name}: {getattr(self, name)} must be >= 1")
         if self.ping_interval_s <= 0 or self.stats_interval_s <= 0:
             raise ConfigError("ping_interval_s/stats_interval_s must be > 0")
+        for name in ("hello_timeout_s", "idle_timeout_s", "heartbeat_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ConfigError(f"{name}: {value} must be a number > 0")
+        if self.idle_timeout_s <= self.ping_interval_s:
+            raise ConfigError(
+                f"idle_timeout_s: {self.idle_timeout_s} must be longer than ping_interval_s {self.ping_interval_s} "
+                "(clients answer each ping)"
+            )
+        for origin in self.allowed_origins:
+            if not _is_origin(origin):
+                raise ConfigError(f"allowed_origins: {origin!r} is not an origin (scheme://host[:port])")
+        if self.metrics_token is not None and not self.metrics_token:
+            raise ConfigError("metrics_token: empty token (leave it unset to use the server's token)")
 
     @property
     def bitrate_bounds_kbps(self) -> tuple[int, int]:
@@ -119,6 +141,11 @@ class ServerConfig:
 
     def replace(self, **changes: Any) -> ServerConfig:
         return dataclasses.replace(self, **changes)
+
+
+def _is_origin(text: str) -> bool:
+    parts = urlsplit(text)
+    return parts.scheme in ("http", "https") and bool(parts.hostname) and parts.path in ("", "/") and not parts.query
 
 
 def is_loopback_host(host: str) -> bool:
@@ -199,6 +226,8 @@ def _convert(name: str, text: str, where: str) -> Any:
     try:
         if kind.startswith("tuple[IceServer"):
             return parse_ice_servers(text, where)
+        if kind.startswith("tuple[str"):
+            return tuple(part.strip() for part in text.split(",") if part.strip())
         if kind.startswith("bool"):
             return _to_bool(text, where)
         if kind.startswith("int"):

@@ -7,7 +7,7 @@ import { PROTOCOL_VERSION } from "./protocol_constants.js";
 
 const SILENCE_LIMIT_MS = 4000; // no message for this long while connected: the network dropped
 const ICE_GATHER_LIMIT_MS = 5000;
-const BACKOFF_MS = [250, 500, 1000, 2000, 3000];
+const BACKOFF_MS = [250, 500, 1000, 2000, 4000, 8000]; // doubling, capped; each wait jittered by +-50%
 
 /** ws:// or wss:// URL of the session socket on the server that served the page, with the token if any. */
 export function socketUrl(loc, token) {
@@ -253,7 +253,9 @@ export class Connection {
   _scheduleReconnect(reason) {
     if (this._closed) return;
     this._teardown();
-    const delay = BACKOFF_MS[Math.min(this._attempt, BACKOFF_MS.length - 1)];
+    // jittered, so that the clients of a restarted server do not all come back in the same instant
+    const base = BACKOFF_MS[Math.min(this._attempt, BACKOFF_MS.length - 1)];
+    const delay = Math.round(base * (0.5 + Math.random()));
     this._attempt++;
     this.reconnects++;
     this._setState("reconnecting", `${reason}; retrying in ${delay} ms`);

@@ -16,6 +16,14 @@ import { parseTrace, TracePlayer, TraceRecorder } from "./trace.js";
 import { supportedModes, XRMode } from "./xr_session.js";
 
 const params = new URLSearchParams(location.search);
+// The token stays in `params` for the session socket, but leaves the address bar and the history at once (with
+// the server's Referrer-Policy: no-referrer, it is never sent on either).
+if (params.has("token")) {
+  const shown = new URLSearchParams(location.search);
+  shown.delete("token");
+  const query = shown.toString();
+  history.replaceState(history.state, "", `${location.pathname}${query ? `?${query}` : ""}${location.hash}`);
+}
 const SHOWN_LOG_LIMIT = 5000;
 
 function numParam(name, fallback) {

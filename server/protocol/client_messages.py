@@ -84,7 +84,7 @@ class Hello:
                 f"protocol version {version} is not supported (this server speaks version {PROTOCOL_VERSION})",
                 "version",
             )
-        client = f.string(obj, "hello", "client", optional=True) or "unknown"
+        client = f.printable(f.string(obj, "hello", "client", optional=True) or "") or "unknown"
         convention = f.string(obj, "hello", "convention", optional=True) or "unity"
         if convention not in CONVENTIONS:
             raise f.bad("hello", "convention", f"{convention!r} is not one of {', '.join(CONVENTIONS)}")

@@ -48,11 +48,15 @@ def decode_json(data: str | bytes, limits: MessageLimits) -> dict[str, Any]:
             "too_large", f"message of {size} bytes is over the limit of {limits.max_message_bytes} bytes"
         )
     try:
-        obj = json.loads(data)
+        obj = json.loads(data, parse_int=_bounded_int, parse_float=_bounded_float)
+    except ProtocolError:
+        raise
     except json.JSONDecodeError as exc:
         raise ProtocolError("not_json", f"malformed JSON: {exc.msg} at line {exc.lineno} column {exc.colno}") from None
     except RecursionError:
         raise ProtocolError("not_json", "JSON nested too deeply") from None
+    except ValueError as exc:  # e.g. Python's own limit on integer digits
+        raise ProtocolError("not_json", f"malformed JSON: {str(exc)[:120]}") from None
     if not isinstance(obj, dict):
         raise ProtocolError("not_object", f"a message must be a JSON object, not {json_kind(obj)}")
     kind = obj.get("type")
@@ -60,6 +64,27 @@ def decode_json(data: str | bytes, limits: MessageLimits) -> dict[str, Any]:
         what = "missing" if "type" not in obj else f"a {json_kind(kind)}, not a string"
         raise ProtocolError("bad_type", f"field 'type' is {what}", "type")
     return obj
+
+
+#: longest number literal read (digits, sign, point and exponent): far more than any double needs
+MAX_NUMBER_CHARS = 40
+
+
+def _bounded_int(text: str) -> int:
+    if len(text) > MAX_NUMBER_CHARS:
+        raise ProtocolError("not_json", f"a number of {len(text)} characters (at most {MAX_NUMBER_CHARS})")
+    return int(text)
+
+
+def _bounded_float(text: str) -> float:
+    if len(text) > MAX_NUMBER_CHARS:
+        raise ProtocolError("not_json", f"a number of {len(text)} characters (at most {MAX_NUMBER_CHARS})")
+    return float(text)
+
+
+def printable(text: str, max_len: int = 64) -> str:
+    """``text`` with control and other non-printing characters removed, at most ``max_len`` long: safe to log."""
+    return "".join(c for c in text if c.isprintable())[:max_len]
 
 
 def bad(kind: str, field: str, what: str) -> ProtocolError:

@@ -107,8 +107,10 @@ class RenderWorker:
         loop = asyncio.get_running_loop()
         try:
             await loop.run_in_executor(self._executor, self._close)
-        finally:
-            await asyncio.to_thread(self._executor.shutdown, True)
+        except BaseException:  # failed, or given up on (a close that hangs): do not wait for the thread
+            self._executor.shutdown(wait=False)
+            raise
+        await asyncio.to_thread(self._executor.shutdown, True)
 
     def _close(self) -> None:
         renderer, self._renderer = self._renderer, None

@@ -40,10 +40,12 @@ def distance_m(p0: Vec3, p1: Vec3) -> float:
 
 
 class PoseHistory:
-    """Received poses in time order, at most ``span_ms`` old (relative to the newest)."""
+    """Received poses in time order, at most ``span_ms`` old (relative to the newest) and at most ``max_poses`` of
+    them (a client that stamps its poses microseconds apart cannot grow the history without bound)."""
 
-    def __init__(self, span_ms: float = 5000.0) -> None:
+    def __init__(self, span_ms: float = 5000.0, max_poses: int = 2048) -> None:
         self.span_ms = span_ms
+        self.max_poses = max_poses
         self._t: deque[float] = deque()
         self._p: deque[Vec3] = deque()
         self._q: deque[Quat] = deque()
@@ -54,7 +56,7 @@ class PoseHistory:
         self._t.append(t_ms)
         self._p.append(position_m)
         self._q.append(orientation_xyzw)
-        while self._t[0] < t_ms - self.span_ms:
+        while self._t[0] < t_ms - self.span_ms or len(self._t) > self.max_poses:
             self._t.popleft()
             self._p.popleft()
             self._q.popleft()

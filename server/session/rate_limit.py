@@ -1,5 +1,6 @@
-"""Per-session message rate limit: a token bucket (``rate_per_s`` tokens a second, a burst of one second's
-worth) plus a hard limit on refused messages per second past which the session is ended as a flood."""
+"""Per-session rate limits: token buckets for messages (``rate_per_s`` a second, a burst of one second's worth) and
+for bytes (``bytes_per_s``, a burst of one second's worth or one largest message, whichever is more), plus a hard
+limit on refused messages per second past which the session is ended as a flood."""
 
 from __future__ import annotations
 
@@ -15,32 +16,58 @@ class Verdict(Enum):
     FLOOD = "flood"  # past the hard limit: end the session
 
 
+class _Bucket:
+    def __init__(self, rate_per_s: float, capacity: float, now: float) -> None:
+        self.rate_per_s = rate_per_s
+        self.capacity = capacity
+        self.tokens = capacity
+        self._last = now
+
+    def refill(self, now: float) -> None:
+        self.tokens = min(self.capacity, self.tokens + (now - self._last) * self.rate_per_s)
+        self._last = now
+
+
 class RateLimiter:
     def __init__(
-        self, rate_per_s: float, flood_refusals_per_s: int, clock: Callable[[], float] = time.monotonic
+        self,
+        rate_per_s: float,
+        flood_refusals_per_s: int,
+        clock: Callable[[], float] = time.monotonic,
+        *,
+        bytes_per_s: float | None = None,
+        max_message_bytes: int = 0,
     ) -> None:
-        if rate_per_s <= 0 or flood_refusals_per_s < 1:
-            raise ValueError("rate_per_s must be > 0 and flood_refusals_per_s >= 1")
+        if rate_per_s <= 0 or flood_refusals_per_s < 1 or (bytes_per_s is not None and bytes_per_s <= 0):
+            raise ValueError("rate_per_s and bytes_per_s must be > 0 and flood_refusals_per_s >= 1")
         self.rate_per_s = float(rate_per_s)
         self.capacity = float(rate_per_s)
         self.flood_refusals_per_s = flood_refusals_per_s
         self._clock = clock
-        self._tokens = self.capacity
-        self._last = clock()
-        self._window_start = self._last
+        now = clock()
+        self._messages = _Bucket(self.rate_per_s, self.capacity, now)
+        self._bytes = None if bytes_per_s is None else _Bucket(bytes_per_s, max(bytes_per_s, max_message_bytes), now)
+        self._window_start = now
         self._refused_in_window = 0
         self.refused_total = 0
+        self.last_refusal = ""  # "messages" or "bytes": which limit refused the last message
 
-    def check(self) -> Verdict:
+    def check(self, n_bytes: int = 0) -> Verdict:
+        """Take one message of ``n_bytes`` bytes out of the budgets."""
         now = self._clock()
-        self._tokens = min(self.capacity, self._tokens + (now - self._last) * self.rate_per_s)
-        self._last = now
+        self._messages.refill(now)
+        if self._bytes is not None:
+            self._bytes.refill(now)
         if now - self._window_start >= 1.0:
             self._window_start = now
             self._refused_in_window = 0
-        if self._tokens >= 1.0:
-            self._tokens -= 1.0
+        bytes_ok = self._bytes is None or self._bytes.tokens >= n_bytes
+        if self._messages.tokens >= 1.0 and bytes_ok:
+            self._messages.tokens -= 1.0
+            if self._bytes is not None:
+                self._bytes.tokens -= n_bytes
             return Verdict.ACCEPT
+        self.last_refusal = "bytes" if not bytes_ok else "messages"
         self._refused_in_window += 1
         self.refused_total += 1
         if self._refused_in_window > self.flood_refusals_per_s:

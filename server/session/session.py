@@ -36,6 +36,7 @@ from server.stream.video_track import RenderedFrame, SteadyRateVideoTrack
 
 LOG = logging.getLogger("vvcast.session")
 PINGS_REMEMBERED = 32
+RELEASE_TIMEOUT_S = 2.0  # each resource's close gets this long, so the slot is free within 5 s
 
 
 def server_ms() -> float:
@@ -67,7 +68,13 @@ class Session:
         self.id = secrets.token_hex(4)
         self.started_ms = server_ms()
         self.limits = p.MessageLimits(self.config.max_message_bytes, self.config.max_width, self.config.max_height)
-        self.rate = RateLimiter(self.config.max_messages_per_s, self.config.flood_close_per_s)
+        self.rate = RateLimiter(
+            self.config.max_messages_per_s,
+            self.config.flood_close_per_s,
+            bytes_per_s=self.config.max_bytes_per_s,
+            max_message_bytes=self.config.max_message_bytes,
+        )
+        self.last_message_ms = self.started_ms
         self.hello: p.Hello | None = None
         self.codec = self.config.codec
         self.width = self.config.width
@@ -96,6 +103,8 @@ class Session:
         self.frames_dropped = 0
         self.closed = False
         self._closing: asyncio.Task[None] | None = None
+        self._hello_received = False
+        self._watchdog = asyncio.ensure_future(self._watch())
 
     @property
     def predictor_name(self) -> str:
@@ -118,7 +127,8 @@ class Session:
         """Handle one WebSocket message; protocol errors are answered, never raised."""
         if self.closed or self._closing is not None:
             return  # closing: the rest is not read
-        verdict = self.rate.check()
+        self.last_message_ms = server_ms()
+        verdict = self.rate.check(len(data))
         if verdict is not Verdict.ACCEPT:
             self._refuse_rate(verdict)
             return
@@ -137,8 +147,11 @@ class Session:
     def _refuse_rate(self, verdict: Verdict) -> None:
         self.metrics.bad_input.labels("rate_limited").inc()
         if verdict is Verdict.REFUSE:
-            reason = f"more than {self.config.max_messages_per_s} messages a second; messages are being dropped"
-            self.send(p.ErrorMessage("rate_limited", reason))
+            if self.rate.last_refusal == "bytes":
+                limit = f"more than {self.config.max_bytes_per_s} bytes a second"
+            else:
+                limit = f"more than {self.config.max_messages_per_s} messages a second"
+            self.send(p.ErrorMessage("rate_limited", f"{limit}; messages are being dropped"))
         elif verdict is Verdict.FLOOD:
             reason = (
                 f"flood: more than {self.config.flood_close_per_s} messages refused in a second; closing the session"
@@ -171,6 +184,7 @@ class Session:
     async def _on_hello(self, msg: p.Hello) -> None:
         if self.hello is not None:
             raise p.ProtocolError("bad_state", "a second 'hello' in one session", "hello")
+        self._hello_received = True  # the deadline is met, though the renderer may take a while to start
         name = msg.predictor or self.config.predictor
         predictor = self._predictor(name, "predictor", _HelloFailed)
         client_convention = p.convention(msg.convention)
@@ -365,6 +379,21 @@ class Session:
         assert self.planner is not None
         return self.statistics.message(server_ms(), self.planner, self.track)
 
+    async def _watch(self) -> None:
+        """End a session whose client never says hello (``hello_timeout_s``) or goes silent (``idle_timeout_s``:
+        clients answer each ping, so silence means the client is gone or stuck)."""
+        cfg = self.config
+        while not self.closed and self._closing is None:
+            await asyncio.sleep(min(0.5, cfg.hello_timeout_s / 4, cfg.idle_timeout_s / 4))
+            now = server_ms()
+            if not self._hello_received and now - self.started_ms > cfg.hello_timeout_s * 1000.0:
+                self.metrics.bad_input.labels("timeout").inc()
+                self.send(p.ErrorMessage("timeout", f"no 'hello' within {cfg.hello_timeout_s:g} s; closing", "hello"))
+                self.request_close(WSCloseCode.POLICY_VIOLATION, "no hello")
+            elif self.hello is not None and now - self.last_message_ms > cfg.idle_timeout_s * 1000.0:
+                LOG.info("session %s: client silent for %.1f s; closing", self.id, (now - self.last_message_ms) / 1e3)
+                self.request_close(WSCloseCode.GOING_AWAY, "client silent")
+
     # ---- closing ----------------------------------------------------------------------------------------
 
     def request_close(self, code: int, reason: str) -> None:
@@ -379,31 +408,42 @@ class Session:
             await self.ws.close(code=code, message=reason.encode()[:120])
 
     async def close(self) -> None:
-        """Release everything: tasks, track, peer connection, render worker (its thread and GL context)."""
+        """Release everything: tasks, track, peer connection, render worker (its thread and GL context). Each part
+        is released on its own, with a time limit, so that one that fails or hangs never keeps the others (or the
+        session's slot); never raises."""
         if self.closed:
             return
         self.closed = True
+        self._watchdog.cancel()
         for task in self._tasks:
             task.cancel()
         if self.track is not None:
-            await self.track.wait_stopped()
+            await self._release("video track", self.track.wait_stopped())
         if self.pc is not None:
-            with contextlib.suppress(Exception):
-                await self.pc.close()
+            await self._release("peer connection", self.pc.close())
         if self.worker is not None:
             try:
-                await self.worker.close()
+                await self._release("render worker", self.worker.close())
             finally:
                 self.metrics.render_workers.dec()
-        for task in self._tasks:
+        for task in [*self._tasks, self._watchdog]:
             with contextlib.suppress(asyncio.CancelledError, Exception):
                 await task
-        await self.outbox.close()
+        await self._release("outbox", self.outbox.close())
         if self._closing is not None and not self._closing.done():
             self._closing.cancel()
             with contextlib.suppress(asyncio.CancelledError, Exception):
                 await self._closing
         LOG.info("session %s: closed", self.id)
+
+    async def _release(self, what: str, closing: Awaitable[Any]) -> None:
+        task = asyncio.ensure_future(closing)
+        done, _ = await asyncio.wait({task}, timeout=RELEASE_TIMEOUT_S)
+        if not done:  # not awaited again: a close that hangs in a thread would hold the session with it
+            task.cancel()
+            LOG.error("session %s: the %s did not close within %.0f s; left behind", self.id, what, RELEASE_TIMEOUT_S)
+        elif not task.cancelled() and task.exception() is not None:
+            LOG.error("session %s: closing the %s failed: %r", self.id, what, task.exception())
 
 
 _HANDLERS: dict[type, Callable[[Session, Any], Awaitable[None]]] = {

@@ -10,6 +10,7 @@ GPU/encoders first (server/stream/hwaccel.py).
 
 from __future__ import annotations
 
+import contextlib
 import logging
 from collections.abc import Callable
 from typing import Any
@@ -22,11 +23,11 @@ from server.render.worker import RendererLike, default_renderer_factory
 from server.session.metrics import ServerMetrics
 from server.session.session import Session, SessionContext
 from server.stream.process_setup import configure_process
-from server.web.auth import authorized, unauthorized
+from server.web.auth import authorized, forbidden_origin, origin_allowed, unauthorized
 from server.web.health import healthz, metrics_handler
 from server.web.live_predictors import live_predictors
 from server.web.state import STATE, AppState
-from server.web.static import add_static_routes
+from server.web.static import add_static_routes, security_headers
 
 LOG = logging.getLogger("vvcast.app")
 
@@ -58,7 +59,7 @@ def create_app(
     state = AppState(config, metrics, context, hardware=hardware)
     if hardware is not None:
         metrics.set_hardware(hardware)
-    app = web.Application()
+    app = web.Application(middlewares=[security_headers])
     app[STATE] = state
     app.router.add_get("/ws", ws_handler)
     app.router.add_get("/healthz", healthz)
@@ -74,11 +75,14 @@ async def ws_handler(request: web.Request) -> web.StreamResponse:
     if not authorized(request, config.token):
         state.metrics.bad_input.labels("unauthorized").inc()
         raise unauthorized()
+    if not origin_allowed(request, config.allowed_origins):
+        state.metrics.bad_input.labels("forbidden_origin").inc()
+        raise forbidden_origin(request.headers.get("Origin", ""))
     if len(state.sessions) >= config.max_sessions:
         raise web.HTTPServiceUnavailable(text=f"busy: {config.max_sessions} sessions already open\n")
     # aiohttp closes the socket on frames over max_msg_size: keep that as the hard limit far above ours, so an
     # oversized message gets a `too_large` error and the session goes on
-    ws = web.WebSocketResponse(max_msg_size=max(16 * config.max_message_bytes, 1 << 20), heartbeat=20.0)
+    ws = web.WebSocketResponse(max_msg_size=max(16 * config.max_message_bytes, 1 << 20), heartbeat=config.heartbeat_s)
     await ws.prepare(request)
     session = Session(state.context, ws)
     state.sessions.add(session)
@@ -93,11 +97,14 @@ async def ws_handler(request: web.Request) -> web.StreamResponse:
                 LOG.info("session %s: WebSocket error %s", session.id, ws.exception())
                 break
     finally:
-        await session.close()
-        state.sessions.discard(session)
-        state.metrics.sessions.dec()
-        if not ws.closed:
-            await ws.close()
+        try:
+            await session.close()  # never raises; each part has its own time limit
+        finally:
+            state.sessions.discard(session)
+            state.metrics.sessions.dec()
+            if not ws.closed:
+                with contextlib.suppress(Exception):
+                    await ws.close()
     return ws
 
 

@@ -26,6 +26,6 @@ async def healthz(request: web.Request) -> web.Response:
 
 async def metrics_handler(request: web.Request) -> web.Response:
     state = request.app[STATE]
-    if not authorized(request, state.config.token):
+    if not authorized(request, state.config.metrics_token or state.config.token):
         raise unauthorized()
     return web.Response(body=state.metrics.exposition(), headers={"Content-Type": ServerMetrics.CONTENT_TYPE})

@@ -76,6 +76,28 @@ def configure(parser: argparse.ArgumentParser) -> None:
         type=int,
         help=f"refused messages per second that end a session (default {d.flood_close_per_s})",
     )
+    a("--max-bytes-per-s", type=int, help=f"client byte rate limit (default {d.max_bytes_per_s})")
+    a(
+        "--hello-timeout-s",
+        type=float,
+        help=f"close sockets that send no hello for this long (default {d.hello_timeout_s:g})",
+    )
+    a(
+        "--idle-timeout-s",
+        type=float,
+        help=f"close sessions whose client is silent this long (default {d.idle_timeout_s:g})",
+    )
+    a(
+        "--heartbeat-s",
+        type=float,
+        help=f"WebSocket ping interval; unanswered, the peer is dropped (default {d.heartbeat_s:g})",
+    )
+    a(
+        "--allowed-origins",
+        type=lambda text: tuple(p.strip() for p in text.split(",") if p.strip()),
+        help="browser origins allowed on /ws besides the server's own, comma separated (e.g. https://app.example)",
+    )
+    a("--metrics-token", help="a separate token for /metrics (default: the server's --token)")
     a("--max-sessions", type=int, help=f"concurrent sessions (default {d.max_sessions})")
     a("--vfov-deg", type=float, help=f"default vertical field of view (default {d.vfov_deg:g})")
     a("--lat-window", type=int, help=f"M2P samples in the sliding estimate (default {d.lat_window})")

@@ -22,3 +22,7 @@ def test_token_in_the_page_url(browser_ctx, tmp_path):
         page.goto(server.url + "/?token=" + "t0k-3n_for%2Btests")
         s = wait_stats(page, "s.connected && s.framesShown >= 10", 60, log, "streaming with the token")
         assert s["sessions"] == 1
+        # the token left the address bar (and the history) once the page had read it
+        assert "token" not in page.evaluate("location.href"), page.evaluate("location.href")
+        resp = page.request.get(server.url + "/")
+        assert resp.headers.get("referrer-policy") == "no-referrer"
