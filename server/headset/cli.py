@@ -108,6 +108,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help=f"where the trace's tracking origin sits in the content, Unity frame, m (default 0 {EYE_HEIGHT_M} 0: a "
         "HoloLens trace starts at the head, so this puts it at standing eye height in front of the demo figure)",
     )
+    parser.add_argument(
+        "--reconnect",
+        action="store_true",
+        help="when the session is lost (server restart, network), open a new one with jittered exponential "
+        "backoff and go on with the trace (default: end the replay)",
+    )
     parser.add_argument("--quiet", action="store_true", help="no text summary")
 
 
@@ -142,6 +148,7 @@ def run(args: argparse.Namespace) -> int:
         height=args.height,
         warmup_s=args.warmup,
         connect_timeout_s=args.connect_timeout,
+        reconnect=args.reconnect,
         **({"origin_m": tuple(args.origin)} if args.origin is not None else {}),
     )
     try:

@@ -22,6 +22,7 @@ class ShownFrame:
     frame: int | None  # the tag's number, None when the tag did not decode
     shown_ms: float
     index: int  # order of arrival, from 0
+    session: int = 0  # which of the replay's sessions (links) it came on, from 0: frame numbers restart in each
 
 
 @dataclass(frozen=True)
@@ -31,6 +32,7 @@ class FrameRecord:
     frame: int
     shown_ms: float
     warmup: bool
+    session: int = 0  # which of the replay's sessions it came on (ShownFrame.session)
     pose_seq: int | None = None
     pose_t_ms: float | None = None
     lookahead_ms: float | None = None
@@ -60,31 +62,39 @@ TruePoses = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
 
 def build_records(
     shown: list[ShownFrame],
-    metas: dict[int, FrameMessage],
+    metas: dict[tuple[int, int], FrameMessage],
     clock: TraceClock,
     true_poses: TruePoses,
     trace_span_s: tuple[float, float],
     warmup_end_ms: float,
-    clock_offset_ms: float | None = None,
+    clock_offset_ms: dict[int, float] | float | None = None,
 ) -> list[FrameRecord]:
     """Join shown frames with the server's ``frame`` metadata and the trace's true pose.
 
     ``true_poses`` is asked once, only for trace times inside ``trace_span_s``: at the shown time (the
     registration error) and at the metadata's target time (the prediction error). Frames without a decodable
-    tag, and repeats of a tag already seen, are left out. ``clock_offset_ms`` (client minus server clock, as
-    the server's ``stats`` report it) maps the metadata's ``server_ms`` to ``encoder_in_ms``.
+    tag, and repeats of a tag already seen in the same session, are left out. ``metas`` is keyed by (session,
+    frame number). ``clock_offset_ms`` (client minus server clock, as the server's ``stats`` report it; one number,
+    or one per session) maps the metadata's ``server_ms`` to ``encoder_in_ms``.
     """
+    offsets = clock_offset_ms if isinstance(clock_offset_ms, dict) else None
     rows: list[dict[str, Any]] = []
     wanted: list[tuple[int, float, np.ndarray, np.ndarray]] = []  # (row, trace time, rendered pos, quat)
     aimed: list[tuple[int, float, np.ndarray, np.ndarray]] = []  # the same at the target time
-    seen: set[int] = set()
+    seen: set[tuple[int, int]] = set()
     t_lo, t_hi = trace_span_s
     for s in shown:
-        if s.frame is None or s.frame in seen:
+        if s.frame is None or (s.session, s.frame) in seen:
             continue
-        seen.add(s.frame)
-        meta = metas.get(s.frame)
-        rec: dict[str, Any] = {"frame": s.frame, "shown_ms": s.shown_ms, "warmup": s.shown_ms < warmup_end_ms}
+        seen.add((s.session, s.frame))
+        meta = metas.get((s.session, s.frame))
+        rec: dict[str, Any] = {
+            "frame": s.frame,
+            "shown_ms": s.shown_ms,
+            "warmup": s.shown_ms < warmup_end_ms,
+            "session": s.session,
+        }
+        offset = offsets.get(s.session) if offsets is not None else clock_offset_ms
         if meta is not None:
             for key in ("pose_seq", "pose_t_ms", "lookahead_ms", "target_t_ms"):
                 value = getattr(meta, key)
@@ -92,8 +102,8 @@ def build_records(
                     rec[key] = value
             if "pose_t_ms" in rec:
                 rec["m2p_ms"] = s.shown_ms - rec["pose_t_ms"]
-            if clock_offset_ms is not None and meta.server_ms is not None:
-                rec["encoder_in_ms"] = meta.server_ms + clock_offset_ms
+            if offset is not None and meta.server_ms is not None:
+                rec["encoder_in_ms"] = meta.server_ms + offset
             rendered = (np.asarray(meta.position_m, dtype=float), np.asarray(meta.orientation_xyzw, dtype=float))
             trace_t = clock.trace_s(s.shown_ms)
             if t_lo <= trace_t <= t_hi:

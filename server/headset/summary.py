@@ -29,7 +29,9 @@ def summarize(
     lo, hi = window_ms
     measured = [r for r in records if not r.warmup and lo <= r.shown_ms <= hi]
     in_window = [s for s in shown if lo <= s.shown_ms <= hi]
-    numbers = [s.frame for s in shown if s.frame is not None]
+    numbered = [(s.session, s.frame) for s in shown if s.frame is not None]
+    shown_in_window = sorted(s.shown_ms for s in in_window)
+    gaps = [b - a for a, b in zip(shown_in_window, shown_in_window[1:], strict=False)]
     span_s = max(hi - lo, 0.0) / 1000.0
     m2p = [r.m2p_ms for r in measured if r.m2p_ms is not None]
     angles = [r.angle_error_deg for r in measured if r.angle_error_deg is not None]
@@ -67,7 +69,12 @@ def summarize(
         "frames_without_metadata": sum(1 for r in measured if r.pose_t_ms is None),
         "frames_received_total": len(shown),
         "frames_rendered_total": frames_rendered,
-        "frames_out_of_order": sum(1 for a, b in zip(numbers, numbers[1:], strict=False) if b <= a),
+        # numbers restart in each new session (a reconnect): out of order within one session only
+        "frames_out_of_order": sum(
+            1 for a, b in zip(numbered, numbered[1:], strict=False) if a[0] == b[0] and b[1] <= a[1]
+        ),
+        # the longest time between two shown frames after warm-up (ms): a freeze, a reconnect
+        "max_gap_ms": max(gaps) if gaps else None,
     }
     if extra:
         summary.update(extra)
@@ -108,6 +115,13 @@ def format_summary(summary: dict[str, Any]) -> str:
     errors = summary.get("server_errors") or {}
     if errors:
         lines.append("  server errors: " + ", ".join(f"{k} x{v}" for k, v in sorted(errors.items())))
+    reconnects = summary.get("reconnects") or []
+    if reconnects:
+        back = [r["back_ms"] - r["lost_ms"] for r in reconnects if r.get("back_ms") is not None]
+        lines.append(
+            f"  reconnects {len(reconnects)} (back after {', '.join(f'{b:.0f}' for b in back) or '-'} ms; "
+            f"longest gap in shown frames {_fmt(summary.get('max_gap_ms'), '.0f')} ms)"
+        )
     if summary.get("aborted"):
         lines.append(f"  ABORTED: {summary['aborted']}")
     return "\n".join(lines)

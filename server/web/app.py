@@ -10,6 +10,7 @@ GPU/encoders first (server/stream/hwaccel.py).
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import logging
 from collections.abc import Callable
@@ -17,6 +18,7 @@ from typing import Any
 
 from aiohttp import WSCloseCode, WSMsgType, web
 
+from server.asset import load as load_asset
 from server.asset.default import default_asset_path
 from server.config import ServerConfig
 from server.render.worker import RendererLike, default_renderer_factory
@@ -36,19 +38,24 @@ def create_app(
     config: ServerConfig | None = None,
     *,
     renderer_factory: Callable[[], RendererLike] | None = None,
+    asset: Any = None,
     hardware: Any = None,
     configure: bool = True,
 ) -> web.Application:
-    """The server app for ``config``. ``renderer_factory`` defaults to the real Renderer with the configured
-    asset (the default asset, server.asset.default, when none is configured) and backend; ``hardware``
-    (server.stream.hwaccel.HardwareInfo) is exported in /metrics when given."""
+    """The server app for ``config``. ``renderer_factory`` defaults to the real Renderer with ``asset`` (an
+    already loaded asset), else the configured one (the default asset, server.asset.default, when none is
+    configured), loaded once here and shared by every session's renderer (it is immutable; loading it per session
+    cost 1.2 s of each session's start); ``hardware`` (server.stream.hwaccel.HardwareInfo) is exported in /metrics
+    when given."""
     config = config or ServerConfig()
     if configure:
         configure_process(config, hardware=False)
     metrics = ServerMetrics()
     make_predictor, predictor_names = live_predictors()
     if renderer_factory is None:
-        renderer_factory = default_renderer_factory(config.asset or default_asset_path(), config.backend)
+        if asset is None:
+            asset = load_asset(config.asset or default_asset_path())
+        renderer_factory = default_renderer_factory(asset, config.backend)
     context = SessionContext(
         config=config,
         metrics=metrics,
@@ -65,7 +72,7 @@ def create_app(
     app.router.add_get("/healthz", healthz)
     app.router.add_get("/metrics", metrics_handler)
     add_static_routes(app, config.static_dir)
-    app.on_shutdown.append(_close_sessions)
+    app.on_shutdown.append(close_sessions)
     return app
 
 
@@ -108,8 +115,12 @@ async def ws_handler(request: web.Request) -> web.StreamResponse:
     return ws
 
 
-async def _close_sessions(app: web.Application) -> None:
+async def close_sessions(app: web.Application) -> None:
+    """Close every session: its client hears 1001 "server shutdown" first (all at once), then each is released."""
     state = app[STATE]
-    for session in list(state.sessions):
-        await session.ws.close(code=WSCloseCode.GOING_AWAY, message=b"server shutdown")
-        await session.close()
+    sessions = list(state.sessions)
+    await asyncio.gather(
+        *(s.ws.close(code=WSCloseCode.GOING_AWAY, message=b"server shutdown") for s in sessions),
+        return_exceptions=True,
+    )
+    await asyncio.gather(*(s.close() for s in sessions), return_exceptions=True)

@@ -138,14 +138,11 @@ def _ssl_context(config: ServerConfig) -> ssl.SSLContext | None:
     return ctx
 
 
-async def _check_renderer(config: ServerConfig) -> str:
-    """Start one renderer (loads the asset, opens GL) and close it: fail at start-up, not later."""
-    from server.asset.default import default_asset_path
+async def _check_renderer(config: ServerConfig, asset: Any) -> str:
+    """Start one renderer of ``asset`` (opens GL) and close it: fail at start-up, not later."""
     from server.render.worker import RenderWorker, default_renderer_factory
 
-    worker = RenderWorker(
-        default_renderer_factory(config.asset or default_asset_path(), config.backend), name="vvcast-render-check"
-    )
+    worker = RenderWorker(default_renderer_factory(asset, config.backend), name="vvcast-render-check")
     try:
         await worker.start()
         return f"{worker.backend_name} [{worker.gl_renderer}]"
@@ -156,14 +153,17 @@ async def _check_renderer(config: ServerConfig) -> str:
 async def serve(config: ServerConfig, stop: asyncio.Event | None = None, ready: Any = None) -> None:
     from aiohttp import web
 
+    from server.asset import load as load_asset
+    from server.asset.default import default_asset_path
     from server.stream.process_setup import configure_process
-    from server.web.app import create_app
+    from server.web.app import close_sessions, create_app
 
     ssl_ctx = _ssl_context(config)
     hardware = configure_process(config)
-    LOG.info("renderer: %s", await _check_renderer(config))
-    app = create_app(config, hardware=hardware)
-    runner = web.AppRunner(app, access_log=None)
+    asset = await asyncio.to_thread(load_asset, config.asset or default_asset_path())  # once, shared by sessions
+    LOG.info("renderer: %s", await _check_renderer(config, asset))
+    app = create_app(config, asset=asset, hardware=hardware)
+    runner = web.AppRunner(app, access_log=None, shutdown_timeout=2.0)
     await runner.setup()
     site = web.TCPSite(runner, config.host, config.port, ssl_context=ssl_ctx)
     await site.start()
@@ -187,6 +187,8 @@ async def serve(config: ServerConfig, stop: asyncio.Event | None = None, ready: 
         await stop.wait()
     finally:
         print("vvcast serve: shutting down", flush=True)
+        # tell every client first (close 1001, "server shutdown"): they reconnect at once instead of timing out
+        await close_sessions(app)
         await runner.cleanup()
 
 

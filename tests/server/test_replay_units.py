@@ -16,7 +16,6 @@ from scipy.spatial.transform import Rotation
 from server.headset import (
     FrameRecord,
     ReplayResult,
-    ReplaySession,
     ShownFrame,
     TraceClock,
     build_records,
@@ -25,6 +24,7 @@ from server.headset import (
     summarize,
     ws_url,
 )
+from server.headset.link import Link
 from server.headset.registration import ErrorSummary, geodesic_angle_deg, position_distance_m, registration_error
 from server.protocol import FrameMessage, frametag
 
@@ -136,9 +136,9 @@ def test_build_records_joins_metadata_and_measures_m2p_and_error() -> None:
     # frame 1: rendered for the pose at trace 1.0 s (no prediction), shown 50 ms later -> 4.5 deg, 0.05 m
     # frame 2: predicted 50 ms ahead, to 1.15 s, when it is shown, but 20 ms too far -> 1.8 deg, 0.02 m
     metas = {
-        1: _meta(1, 60, clock.client_ms(1.0), 0.0, rendered_t_s=1.0),
-        2: _meta(2, 62, clock.client_ms(1.1), 50.0, rendered_t_s=1.17),  # aimed at 1.15 s, overshot by 20 ms
-        4: _meta(4, 70, clock.client_ms(1.9), 0.0, rendered_t_s=1.9),
+        (0, 1): _meta(1, 60, clock.client_ms(1.0), 0.0, rendered_t_s=1.0),
+        (0, 2): _meta(2, 62, clock.client_ms(1.1), 50.0, rendered_t_s=1.17),  # aimed at 1.15 s, overshot by 20 ms
+        (0, 4): _meta(4, 70, clock.client_ms(1.9), 0.0, rendered_t_s=1.9),
     }
     shown = [
         ShownFrame(frame=1, shown_ms=clock.client_ms(1.05), index=0),
@@ -230,9 +230,9 @@ def test_tags_decode_from_a_pyav_frame(number: int) -> None:
     rgb = np.full((480, 640, 3), 90, dtype=np.uint8)
     frametag.stamp(rgb, number)
     frame = av.VideoFrame.from_ndarray(rgb, format="rgb24").reformat(format="yuv420p")  # as a decoder yields it
-    assert ReplaySession._decode_tag(frame) == number
+    assert Link._decode_tag(frame) == number
     white = av.VideoFrame.from_ndarray(np.full((480, 640, 3), 255, np.uint8), format="rgb24")
-    assert ReplaySession._decode_tag(white) is None  # no valid tag (all ones fails the CRC)
+    assert Link._decode_tag(white) is None  # no valid tag (all ones fails the CRC)
 
 
 def _packets(n_frames: int, rng: np.random.Generator) -> list[RtpPacket]:

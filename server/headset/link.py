@@ -1,0 +1,212 @@
+"""One session of the fake headset with the server: its WebSocket, ``hello`` -> ``welcome``, the peer connection
+that receives the video, and the video's receive loop. A replay holds one link at a time; with ``--reconnect`` it
+opens a new one when this one is lost (``lost`` is set, ``reason`` says why)."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import logging
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any
+
+import aiohttp
+
+from server import protocol as p
+from server.protocol import frametag
+
+log = logging.getLogger(__name__)
+
+
+class ReplayError(Exception):
+    """A replay that could not run (server unreachable, refused, no video); ``str()`` is the reason."""
+
+    def __init__(self, message: str, exit_code: int = 3) -> None:
+        super().__init__(message)
+        self.exit_code = exit_code
+
+
+class Link:
+    """One session: ``await open(...)`` once, then ``send``; ``on_message(epoch, msg)`` hears the server's messages
+    (after pings are answered here) and ``on_shown(epoch, number, shown_ms)`` each received video frame (``number``
+    None when its tag did not decode). ``epoch`` numbers the replay's links from 0."""
+
+    def __init__(
+        self,
+        epoch: int,
+        now_ms: Callable[[], float],
+        on_message: Callable[[int, p.ServerMessage], None],
+        on_shown: Callable[[int, int | None, float], None],
+        decoder: ThreadPoolExecutor,
+    ) -> None:
+        self.epoch = epoch
+        self._now = now_ms
+        self._on_message = on_message
+        self._on_shown = on_shown
+        self._decoder = decoder
+        self.ws: aiohttp.ClientWebSocketResponse | None = None
+        self.pc: Any = None
+        self.welcome: p.Welcome | None = None
+        self.lost = asyncio.Event()
+        self.reason: str | None = None
+        self._welcome: asyncio.Future[p.Welcome] = asyncio.get_running_loop().create_future()
+        self._answer: asyncio.Future[p.Answer] = asyncio.get_running_loop().create_future()
+        self._tasks: list[asyncio.Task[Any]] = []
+
+    # ---- sending and receiving ------------------------------------------------------------------------------
+
+    async def send(self, message: p.ClientMessage) -> bool:
+        """Send one message; False when the link is down (the message is dropped)."""
+        ws = self.ws
+        if ws is None or ws.closed or self.lost.is_set():
+            return False
+        try:
+            await ws.send_str(json.dumps(message.to_json()))
+        except (ConnectionError, RuntimeError):
+            return False
+        return True
+
+    def _lose(self, reason: str) -> None:
+        if not self.lost.is_set():
+            self.reason = reason
+            self.lost.set()
+        for fut in (self._welcome, self._answer):
+            if not fut.done():
+                fut.set_exception(ReplayError(reason))
+
+    def _handle(self, msg: p.ServerMessage) -> None:
+        if isinstance(msg, p.ServerPing):
+            self._tasks.append(asyncio.ensure_future(self.send(p.Pong(msg.id, msg.server_ms, self._now()))))
+        elif isinstance(msg, p.Welcome):
+            if not self._welcome.done():
+                self._welcome.set_result(msg)
+        elif isinstance(msg, p.Answer):
+            if not self._answer.done():
+                self._answer.set_result(msg)
+        elif isinstance(msg, p.ErrorMessage):
+            for fut in (self._welcome, self._answer):
+                if not fut.done():
+                    fut.set_exception(ReplayError(f"server refused the session: {msg.code}: {msg.reason}"))
+        self._on_message(self.epoch, msg)
+
+    async def _read(self) -> None:
+        assert self.ws is not None
+        async for msg in self.ws:
+            if msg.type == aiohttp.WSMsgType.TEXT:
+                try:
+                    parsed = p.parse_server_message(msg.data)
+                except p.ProtocolError as exc:
+                    log.warning("the server sent a message this client cannot read: %s (%.80r)", exc.reason, msg.data)
+                    self._on_message(self.epoch, p.ErrorMessage("bad_server_message", exc.reason))
+                    continue
+                self._handle(parsed)
+            elif msg.type in (aiohttp.WSMsgType.ERROR, aiohttp.WSMsgType.CLOSE):
+                break
+        self._lose(f"the server closed the WebSocket (code {self.ws.close_code})")
+
+    @staticmethod
+    def _decode_tag(frame: Any) -> int | None:
+        return frametag.decode(frame.to_ndarray(format="rgb24"))
+
+    async def _receive_video(self, track: Any) -> None:
+        from aiortc.mediastreams import MediaStreamError
+
+        loop = asyncio.get_running_loop()
+        while not self.lost.is_set():
+            try:
+                frame = await track.recv()
+            except MediaStreamError:
+                self._lose("the video track ended")
+                return
+            shown_ms = self._now()  # the decoded frame is available to display now
+            number = await loop.run_in_executor(self._decoder, self._decode_tag, frame)
+            self._on_shown(self.epoch, number, shown_ms)
+            if number is not None:
+                await self.send(p.Shown(number, shown_ms))
+
+    # ---- opening and closing ----------------------------------------------------------------------------------
+
+    async def open(
+        self, http: aiohttp.ClientSession, url: str, token: str | None, hello: p.Hello, timeout_s: float
+    ) -> p.Welcome:
+        """Connect, say hello, set up the video; ReplayError when any step fails (the link is then lost)."""
+        from aiortc import RTCPeerConnection, RTCRtpReceiver, RTCSessionDescription
+
+        from server.stream.ice import rtc_configuration
+
+        params = {"token": token} if token else None
+        try:
+            self.ws = await http.ws_connect(url, params=params, max_msg_size=0)
+        except aiohttp.WSServerHandshakeError as exc:
+            if exc.status == 401:
+                raise ReplayError(f"{url}: the server refused the token (HTTP {exc.status})") from None
+            raise ReplayError(f"{url}: WebSocket upgrade refused (HTTP {exc.status} {exc.message})") from None
+        except (TimeoutError, aiohttp.ClientError, OSError) as exc:
+            raise ReplayError(f"{url}: cannot reach the server ({exc or type(exc).__name__})") from None
+        self._tasks.append(asyncio.ensure_future(self._read()))
+        await self.send(hello)
+        self.welcome = welcome = await asyncio.wait_for(self._welcome, timeout_s)
+        self.pc = pc = RTCPeerConnection(rtc_configuration(welcome.ice_servers))
+
+        @pc.on("connectionstatechange")
+        def _state() -> None:
+            if pc.connectionState in ("failed", "closed"):
+                self._lose(f"WebRTC connection {pc.connectionState}")
+
+        transceiver = pc.addTransceiver("video", direction="recvonly")
+        transceiver.setCodecPreferences(
+            [
+                c
+                for c in RTCRtpReceiver.getCapabilities("video").codecs
+                if c.mimeType.lower() in (f"video/{hello.codec}", "video/rtx")
+            ]
+        )
+        tracks: asyncio.Queue[Any] = asyncio.Queue()
+        pc.on("track", lambda track: tracks.put_nowait(track) if track.kind == "video" else None)
+        await pc.setLocalDescription(await pc.createOffer())
+        await self.send(p.Offer(pc.localDescription.sdp))
+        answer = await asyncio.wait_for(self._answer, timeout_s)
+        await pc.setRemoteDescription(RTCSessionDescription(sdp=answer.sdp, type="answer"))
+        try:
+            track = await asyncio.wait_for(tracks.get(), timeout_s)
+        except TimeoutError:
+            raise ReplayError("the server's answer carried no video track") from None
+        self._tasks.append(asyncio.ensure_future(self._receive_video(track)))
+        await self._wait_connected(timeout_s)
+        return welcome
+
+    async def _wait_connected(self, timeout_s: float) -> None:
+        """Wait until the peer connection is connected; ReplayError when it fails or the time passes."""
+        pc = self.pc
+        deadline_ms = self._now() + timeout_s * 1000.0
+        while pc.connectionState != "connected":
+            if pc.connectionState in ("failed", "closed"):
+                raise ReplayError(f"WebRTC connection {pc.connectionState} (ICE {pc.iceConnectionState})")
+            if self._now() > deadline_ms:
+                raise ReplayError(
+                    f"WebRTC did not connect within {timeout_s:.0f} s "
+                    f"(ICE {pc.iceConnectionState}, connection {pc.connectionState})"
+                )
+            if self.lost.is_set():
+                raise ReplayError(self.reason or "the link was lost")
+            await asyncio.sleep(0.02)
+
+    async def close(self) -> None:
+        self.lost.set()
+        for task in self._tasks:
+            task.cancel()
+        if self.pc is not None:
+            with contextlib.suppress(Exception):
+                await self.pc.close()
+        if self.ws is not None:
+            with contextlib.suppress(Exception):
+                await self.ws.close()
+        for task in self._tasks:
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await task
+        for fut in (self._welcome, self._answer):  # mark failures seen: no "never retrieved" noise
+            if fut.done() and not fut.cancelled():
+                fut.exception()
+            fut.cancel()
