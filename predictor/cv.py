@@ -9,15 +9,18 @@ exp(r * (t - t1) / (t1 - t0)) * q1``. With a single sample (or two at the same t
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
+from predictor import quaternion as quat
 from predictor.base import Predictor
 from predictor.pose import Pose
+from predictor.quaternion_floats import angular_velocity, as_floats, exp_rotvec, multiply, norm, normalise
 
-
-def _as_floats(v) -> list[float]:
-    return v.tolist() if isinstance(v, np.ndarray) else [float(x) for x in v]
+#: cv's small-angle branch of exp (rad): below it the factor sin(a/2)/a is 1/2 (exactly, in floats); kalman's 1e-6
+#: would change cv's numbers in their last bits
+_EXP_SMALL_ANGLE_RAD = 1e-12
 
 
 class ConstantVelocityPredictor(Predictor):
@@ -31,20 +34,20 @@ class ConstantVelocityPredictor(Predictor):
     def reset(self) -> None:
         self._t1: float | None = None
         self._p1: list[float] = [0.0, 0.0, 0.0]
-        self._q1: list[float] = [0.0, 0.0, 0.0, 1.0]
+        self._q1: Sequence[float] = (0.0, 0.0, 0.0, 1.0)
         self._v = (0.0, 0.0, 0.0)  # m/s
         self._w = (0.0, 0.0, 0.0)  # rad/s, world frame
 
     def update(self, t_s: float, position_m: np.ndarray, orientation_xyzw: np.ndarray) -> None:
-        p = _as_floats(position_m)
-        q = _as_floats(orientation_xyzw)
-        n = math.sqrt(sum(c * c for c in q))
+        p = as_floats(position_m)
+        q = as_floats(orientation_xyzw)
+        n = norm(q)
         if not (n > 0 and math.isfinite(n) and all(math.isfinite(c) for c in p) and math.isfinite(t_s)):
             raise ValueError(
                 f"ConstantVelocityPredictor.update: non-finite or zero measurement at t_s={t_s!r}: "
                 f"position_m={position_m!r}, orientation_xyzw={orientation_xyzw!r}"
             )
-        q = [c / n for c in q]
+        q = normalise(q)
         t_s = float(t_s)
         if self._t1 is not None:
             dt = t_s - self._t1
@@ -54,20 +57,9 @@ class ConstantVelocityPredictor(Predictor):
                     f"({self._t1}); measurements must come in time order"
                 )
             if dt > 0:
-                p0, q0 = self._p1, self._q1
+                p0 = self._p1
                 self._v = ((p[0] - p0[0]) / dt, (p[1] - p0[1]) / dt, (p[2] - p0[2]) / dt)
-                # d = q * conj(q0)
-                x0, y0, z0, w0 = -q0[0], -q0[1], -q0[2], q0[3]
-                ax, ay, az, aw = q
-                dx = aw * x0 + ax * w0 + ay * z0 - az * y0
-                dy = aw * y0 - ax * z0 + ay * w0 + az * x0
-                dz = aw * z0 + ax * y0 - ay * x0 + az * w0
-                dw = aw * w0 - ax * x0 - ay * y0 - az * z0
-                if dw < 0:
-                    dx, dy, dz, dw = -dx, -dy, -dz, -dw
-                s = math.sqrt(dx * dx + dy * dy + dz * dz)
-                k = (2.0 * math.atan2(s, dw) / s if s > 1e-12 else 2.0) / dt
-                self._w = (k * dx, k * dy, k * dz)
+                self._w = angular_velocity(self._q1, q, dt)
         self._t1, self._p1, self._q1 = t_s, p, q
 
     def predict(self, t_s: float) -> Pose:
@@ -76,20 +68,8 @@ class ConstantVelocityPredictor(Predictor):
         h = t_s - self._t1
         p, v, w = self._p1, self._v, self._w
         pos = np.array((p[0] + v[0] * h, p[1] + v[1] * h, p[2] + v[2] * h))
-        rx, ry, rz = w[0] * h, w[1] * h, w[2] * h
-        angle = math.sqrt(rx * rx + ry * ry + rz * rz)
-        k = math.sin(0.5 * angle) / angle if angle > 1e-12 else 0.5
-        ax, ay, az, aw = k * rx, k * ry, k * rz, math.cos(0.5 * angle)
-        bx, by, bz, bw = self._q1
-        q = np.array(
-            (
-                aw * bx + ax * bw + ay * bz - az * by,
-                aw * by - ax * bz + ay * bw + az * bx,
-                aw * bz + ax * by - ay * bx + az * bw,
-                aw * bw - ax * bx - ay * by - az * bz,
-            )
-        )
-        return Pose(t_s, pos, q / np.linalg.norm(q))
+        q = np.array(multiply(exp_rotvec((w[0] * h, w[1] * h, w[2] * h), _EXP_SMALL_ANGLE_RAD), self._q1))
+        return Pose(t_s, pos, q / np.linalg.norm(q))  # numpy's norm, as cv always did (the last bit may differ)
 
     def predict_trace(self, trace, lat_s: float) -> tuple[np.ndarray, np.ndarray]:
         """The predictions made at every sample ``k`` of ``trace`` (samples ``0..k`` only) for ``t_k + lat_s``:
@@ -114,14 +94,9 @@ class ConstantVelocityPredictor(Predictor):
                 k = int(np.argmax(dt < 0)) + 1
                 raise ValueError(f"ConstantVelocityPredictor: time goes backwards at sample {k} of the trace")
             moving = dt > 0
-            d = _qmul_arrays(q[1:], q[:-1] * np.array([-1.0, -1.0, -1.0, 1.0]))
-            d[d[:, 3] < 0] *= -1.0
-            s = np.linalg.norm(d[:, :3], axis=1)
             safe_dt = np.where(moving, dt, 1.0)
-            big = s > 1e-12
-            k = np.where(big, 2.0 * np.arctan2(s, d[:, 3]) / np.where(big, s, 1.0), 2.0) / safe_dt
             vk = (p[1:] - p[:-1]) / safe_dt[:, None]
-            wk = d[:, :3] * k[:, None]
+            wk = quat.angular_velocity(q[:-1], q[1:], safe_dt)
             # a zero time step keeps the previous velocity (as the online path does): for each sample k >= 1 the
             # last sample j <= k reached by a positive step (0: none yet, zero velocity)
             last = np.maximum.accumulate(np.where(moving, np.arange(1, n), 0))
@@ -129,31 +104,10 @@ class ConstantVelocityPredictor(Predictor):
             w[1:] = np.vstack([np.zeros((1, 3)), wk])[last]
         out = []
         for lat_s in lats_s:
-            rv = w * lat_s
-            angle = np.linalg.norm(rv, axis=1, keepdims=True)
-            big = angle > 1e-12
-            kk = np.where(big, np.sin(0.5 * angle) / np.where(big, angle, 1.0), 0.5)
-            dq = np.concatenate([kk * rv, np.cos(0.5 * angle)], axis=1)
-            out_q = _qmul_arrays(dq, q)
-            out_q /= np.linalg.norm(out_q, axis=1, keepdims=True)
+            out_q = quat.normalise(quat.multiply(quat.exp_rotvec(w * lat_s, _EXP_SMALL_ANGLE_RAD), q))
             out.append((p + v * lat_s, out_q))
         self.reset()
         if n:
             self._t1, self._p1, self._q1 = float(t[-1]), p[-1].tolist(), q[-1].tolist()
             self._v, self._w = tuple(v[-1].tolist()), tuple(w[-1].tolist())
         return out
-
-
-def _qmul_arrays(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise Hamilton product ``a * b`` of (N, 4) scalar-last quaternions."""
-    ax, ay, az, aw = a[:, 0], a[:, 1], a[:, 2], a[:, 3]
-    bx, by, bz, bw = b[:, 0], b[:, 1], b[:, 2], b[:, 3]
-    return np.stack(
-        [
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-            aw * bw - ax * bx - ay * by - az * bz,
-        ],
-        axis=1,
-    )

@@ -38,9 +38,20 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from predictor import quaternion as quat
 from predictor.base import Predictor
 from predictor.pose import Pose
-from predictor.quaternion import rotate
+from predictor.quaternion_floats import (
+    Quat,
+    as_floats,
+    conjugate,
+    exp_rotvec,
+    log_shortest,
+    multiply,
+    norm,
+    normalise,
+    rotate,
+)
 from predictor.singer_covariance import SingerCovariance, q_key
 from predictor.singer_model import SingerModel
 
@@ -126,48 +137,6 @@ class KalmanParams:
             raise ValueError(f"KalmanParams.pivot_to_device_m must be a tuple of 3 finite numbers (m), got {lever!r}")
 
 
-def _qmul(a: tuple[float, float, float, float], b: tuple[float, float, float, float]):
-    """Hamilton product ``a * b``, scalar last."""
-    ax, ay, az, aw = a
-    bx, by, bz, bw = b
-    return (
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-        aw * bw - ax * bx - ay * by - az * bz,
-    )
-
-
-def _qexp(x: float, y: float, z: float) -> tuple[float, float, float, float]:
-    """The unit quaternion (scalar last) of the rotation vector ``(x, y, z)`` (radians)."""
-    angle = math.sqrt(x * x + y * y + z * z)
-    k = 0.5 - angle * angle / 48.0 if angle < 1e-6 else math.sin(0.5 * angle) / angle
-    return (k * x, k * y, k * z, math.cos(0.5 * angle))
-
-
-def _qrotate(q: tuple[float, float, float, float], v: tuple[float, float, float]) -> list[float]:
-    """The vector ``v`` rotated by the unit quaternion ``q`` (scalar last): ``q v q^-1`` (plain floats for the
-    online path; :func:`predictor.quaternion.rotate` on arrays)."""
-    x, y, z, w = q
-    vx, vy, vz = v
-    cx, cy, cz = 2.0 * (y * vz - z * vy), 2.0 * (z * vx - x * vz), 2.0 * (x * vy - y * vx)
-    return [vx + w * cx + y * cz - z * cy, vy + w * cy + z * cx - x * cz, vz + w * cz + x * cy - y * cx]
-
-
-def _qlog_shortest(q: tuple[float, float, float, float]) -> tuple[float, float, float]:
-    """Rotation vector (radians, angle <= pi) of a unit quaternion; ``q`` and ``-q`` give the same vector."""
-    x, y, z, w = q
-    if w < 0.0:
-        x, y, z, w = -x, -y, -z, -w
-    s = math.sqrt(x * x + y * y + z * z)
-    k = 2.0 * math.atan2(s, w) / s if s > 1e-12 else 2.0
-    return (k * x, k * y, k * z)
-
-
-def _as_floats(v) -> list[float]:
-    return v.tolist() if isinstance(v, np.ndarray) else [float(c) for c in v]
-
-
 @dataclass
 class _Motion:
     """Rate and acceleration of three axes, as plain floats."""
@@ -208,28 +177,28 @@ class KalmanPredictor(Predictor):
         self._t_s: float | None = None
         self._p = [0.0, 0.0, 0.0]
         self._pos = _Motion()
-        self._q: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)
+        self._q: Quat = (0.0, 0.0, 0.0, 1.0)
         self._rot = _Motion()  # world-frame angular velocity (rad/s) and acceleration (rad/s^2)
         for cov in self._covs:
             cov.reset()
 
     def update(self, t_s: float, position_m: np.ndarray, orientation_xyzw: np.ndarray) -> None:
-        z_p = _as_floats(position_m)
-        q = _as_floats(orientation_xyzw)
-        n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+        z_p = as_floats(position_m)
+        q = as_floats(orientation_xyzw)
+        n = norm(q)
         if not (n > 0 and math.isfinite(n) and math.isfinite(z_p[0] + z_p[1] + z_p[2]) and math.isfinite(t_s)):
             raise ValueError(
                 f"KalmanPredictor.update: non-finite or zero measurement at t_s={t_s!r}: "
                 f"position_m={position_m!r}, orientation_xyzw={orientation_xyzw!r}"
             )
-        z_q = (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
+        z_q = normalise(q)
         t_s = float(t_s)
         if self._t_s is not None and t_s < self._t_s:
             raise ValueError(
                 f"KalmanPredictor.update: measurement at t_s={t_s} is older than the last one ({self._t_s}); "
                 "measurements must come in time order"
             )
-        lever = _qrotate(z_q, self.params.pivot_to_device_m)
+        lever = rotate(z_q, self.params.pivot_to_device_m)
         z_pivot = [z_p[0] - lever[0], z_p[1] - lever[1], z_p[2] - lever[2]]
         if self._t_s is None or t_s - self._t_s > self.params.gap_reset_s:
             self.reset()
@@ -255,11 +224,9 @@ class KalmanPredictor(Predictor):
         hv, ha = m[2].displacement_weights(h)
         vv, va = m[3].displacement_weights(h)
         r, a = self._rot.rate, self._rot.accel
-        dq = _qexp(hv * r[0] + ha * a[0], vv * r[1] + va * a[1], hv * r[2] + ha * a[2])
-        q = _qmul(dq, self._q)
-        n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-        q = (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
-        lever = _qrotate(q, self.params.pivot_to_device_m)
+        turn = (hv * r[0] + ha * a[0], vv * r[1] + va * a[1], hv * r[2] + ha * a[2])
+        q = normalise(multiply(exp_rotvec(turn), self._q))
+        lever = rotate(q, self.params.pivot_to_device_m)
         pos = np.array((pivot[0] + lever[0], pivot[1] + lever[1], pivot[2] + lever[2]))
         return Pose(t_s, pos, np.array(q))
 
@@ -287,7 +254,7 @@ class KalmanPredictor(Predictor):
             rate[i] += k1 * r[i]
             acc[i] += k2 * r[i]
 
-    def _step_orientation(self, dt: float, key: float, z: tuple[float, float, float, float]) -> None:
+    def _step_orientation(self, dt: float, key: float, z: Quat) -> None:
         ch, cv = self._covs[2], self._covs[3]
         fh = ch.predict(dt, key)
         fv = cv.predict(dt, key)
@@ -298,8 +265,8 @@ class KalmanPredictor(Predictor):
             turn[i] = f01 * rate[i] + f02 * acc[i]
             rate[i] = f11 * rate[i] + f12 * acc[i]
             acc[i] *= f22
-        q_pred = _qmul(_qexp(turn[0], turn[1], turn[2]), self._q)
-        r = _qlog_shortest(_qmul(z, (-q_pred[0], -q_pred[1], -q_pred[2], q_pred[3])))
+        q_pred = multiply(exp_rotvec(turn), self._q)
+        r = log_shortest(multiply(z, conjugate(q_pred)))
         if r[0] * r[0] + r[1] * r[1] + r[2] * r[2] > self.params.jump_rad**2:
             self._q = z
             return
@@ -311,9 +278,7 @@ class KalmanPredictor(Predictor):
             d[i] = k0 * r[i]
             rate[i] += k1 * r[i]
             acc[i] += k2 * r[i]
-        q = _qmul(_qexp(d[0], d[1], d[2]), q_pred)
-        n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-        self._q = (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
+        self._q = normalise(multiply(exp_rotvec(d), q_pred))
 
     # ------------------------------------------------------------------ batch
     def predict_trace(self, trace, lat_s: float) -> tuple[np.ndarray, np.ndarray]:
@@ -372,21 +337,6 @@ class KalmanPredictor(Predictor):
         wv, wa = self._weights(h, 0)
         pos = states["pos"] + wv * states["vel"] + wa * states["acc"]
         wv, wa = self._weights(h, 2)
-        rv = wv * states["w"] + wa * states["alpha"]
-        angle = np.linalg.norm(rv, axis=1, keepdims=True)
-        small = angle < 1e-6
-        k = np.where(small, 0.5 - angle * angle / 48.0, np.sin(0.5 * angle) / np.where(small, 1.0, angle))
-        dq = np.concatenate([k * rv, np.cos(0.5 * angle)], axis=1)
-        ax, ay, az, aw = dq.T
-        bx, by, bz, bw = states["q_xyzw"].T
-        q = np.stack(
-            [
-                aw * bx + ax * bw + ay * bz - az * by,
-                aw * by - ax * bz + ay * bw + az * bx,
-                aw * bz + ax * by - ay * bx + az * bw,
-                aw * bw - ax * bx - ay * by - az * bz,
-            ],
-            axis=1,
-        )
-        q /= np.linalg.norm(q, axis=1, keepdims=True)
-        return pos + rotate(q, np.array(self.params.pivot_to_device_m)), q
+        dq = quat.exp_rotvec(wv * states["w"] + wa * states["alpha"])
+        q = quat.normalise(quat.multiply(dq, states["q_xyzw"]))
+        return pos + quat.rotate(q, np.array(self.params.pivot_to_device_m)), q
