@@ -1,26 +1,18 @@
 """The paper's autoregressive predictor: one statsmodels ``AutoReg(lags=40, trend='c')`` per component.
 
-The model is fitted on one evenly spaced trace (the paper: its trace 3 resampled to 5 ms) for each of the
-seven
-components ``x, y, z, qw, qx, qy, qz``, and predicts ``N`` steps ahead by iterating the one-step model on its
-own
-outputs. The iteration is linear, so the ``N``-step prediction is an affine function of the 40-sample window:
-this
-module folds the iteration into one weight vector per step count (:func:`iterated_weights`) and applies it to
-every
+The model is fitted on one evenly spaced trace (the paper: its trace 3 resampled to 5 ms) for each of the seven
+components ``x, y, z, qw, qx, qy, qz``, and predicts ``N`` steps ahead by iterating the one-step model on its own
+outputs. The iteration is linear, so the ``N``-step prediction is an affine function of the 40-sample window: this
+module folds the iteration into one weight vector per step count (:func:`iterated_weights`) and applies it to every
 window at once. The step-by-step iteration (:func:`iterate_reference`) is the test oracle.
 
 On unevenly spaced samples (the online protocol and the live server) the predictor resamples the past at the
-model's step, on a grid that ends exactly at the newest sample: the window for a sample at ``t_k`` holds the
-pose
-interpolated (linear / SLERP) at ``t_k - 39 step, ..., t_k``, which uses no sample after ``t_k``. A
-look-ahead that
-is not a whole number of steps interpolates linearly between the two neighbouring step counts. Until 40 steps
-of
+model's step, on a grid that ends exactly at the newest sample: the window for a sample at ``t_k`` holds the pose
+interpolated (linear / SLERP) at ``t_k - 39 step, ..., t_k``, which uses no sample after ``t_k``. A look-ahead that
+is not a whole number of steps interpolates linearly between the two neighbouring step counts. Until 40 steps of
 history exist it predicts the last measurement.
 
-Quaternions are scalar last ``(x, y, z, w)`` at this module's boundary. Each component is modelled on its
-own, as
+Quaternions are scalar last ``(x, y, z, w)`` at this module's boundary. Each component is modelled on its own, as
 the paper did, so the predictor inherits the HoloLens's sign flips (kept unchanged to reproduce the paper).
 """
 
@@ -40,7 +32,6 @@ from predictor.quaternion import normalise, slerp
 from predictor.trace import Trace
 
 LAGS = 40
-STEP_S = 0.005
 
 
 @dataclass(frozen=True)
@@ -48,8 +39,7 @@ class AutoRegModel:
     """Fitted coefficients.
 
     Attributes:
-        params: (7, lags + 1) per component (order x, y, z, qw, qx, qy, qz): the constant, then the
-        coefficients
+        params: (7, lags + 1) per component (order x, y, z, qw, qx, qy, qz): the constant, then the coefficients
             of lag 1 (the newest sample) to lag ``lags``.
         step_s: the sample step of the training trace, seconds.
         trained_on: the training trace's name.
@@ -65,8 +55,7 @@ class AutoRegModel:
 
 
 def check_even(trace: Trace, step_s: float | None = None, tol_s: float = 1e-6) -> float:
-    """The trace's step in seconds; ValueError unless its samples are evenly spaced (at ``step_s`` if
-    given)."""
+    """The trace's step in seconds; ValueError unless its samples are evenly spaced (at ``step_s`` if given)."""
     steps = np.diff(trace.t_s)
     step = float(np.median(steps)) if step_s is None else float(step_s)
     if steps.size == 0 or np.max(np.abs(steps - step)) > tol_s:
@@ -87,8 +76,7 @@ def autoreg_design(y: np.ndarray, lags: int = LAGS) -> tuple[np.ndarray, np.ndar
 def fit_autoreg(trace: Trace, lags: int = LAGS) -> AutoRegModel:
     """Fit ``AutoReg(y, lags, trend='c')`` to each component of an evenly spaced trace.
 
-    The least-squares problem is statsmodels' own (:func:`autoreg_design`), solved with LAPACK's QR
-    (``gelsy``)
+    The least-squares problem is statsmodels' own (:func:`autoreg_design`), solved with LAPACK's QR (``gelsy``)
     instead of statsmodels' SVD pseudo-inverse, which is several times slower and costs a 1.5 s import;
     tests/predictor/test_autoreg.py checks the coefficients against ``statsmodels.tsa.ar_model.AutoReg``.
     """
@@ -189,10 +177,8 @@ class AutoRegPredictor(Predictor):
     """The paper's AutoReg predictor, online.
 
     Construct it with a fitted ``model`` or a ``train_trace`` (a :class:`Trace` or a trace file path; it is
-    resampled with the paper's procedure at ``step_ms`` and its first ``n_samples`` used, as the paper did).
-    With
-    neither it refuses with a ValueError: autoreg has no training data of its own, so the live server must be
-    told
+    resampled with the paper's procedure at ``step_ms`` and its first ``n_samples`` used, as the paper did). With
+    neither it refuses with a ValueError: autoreg has no training data of its own, so the live server must be told
     which recording to fit it on.
     """
 
@@ -271,13 +257,10 @@ class AutoRegPredictor(Predictor):
         return self.predict_trace_lats(trace, [lat_s])[0]
 
     def predict_trace_lats(self, trace: Trace, lats_s: list[float]) -> list[tuple[np.ndarray, np.ndarray]]:
-        """For each look-ahead, the predictions made at every sample for ``t_k + lat`` (raw quaternions,
-        xyzw).
+        """For each look-ahead, the predictions made at every sample for ``t_k + lat`` (raw quaternions, xyzw).
 
-        On a trace evenly spaced at the model's step this is the paper's procedure: the window of the 40
-        samples
-        ending at ``k`` predicts ``k + lat/step`` and the first 39 samples get NaN (no prediction, not
-        scored).
+        On a trace evenly spaced at the model's step this is the paper's procedure: the window of the 40 samples
+        ending at ``k`` predicts ``k + lat/step`` and the first 39 samples get NaN (no prediction, not scored).
         On any other trace it is the online procedure described in the module docstring (the same numbers as
         feeding the samples one by one to :meth:`update` and :meth:`predict`).
         """

@@ -30,6 +30,5 @@ class BaselinePredictor(Predictor):
         return Pose(float(t_s), self._last[0], normalise(self._last[1].reshape(4)))
 
     def predict_trace(self, trace: Trace, lat_s: float) -> tuple[np.ndarray, np.ndarray]:
-        """The prediction made at each sample for ``t_k + lat_s``: the sample itself (raw quaternions,
-        xyzw)."""
+        """The prediction made at each sample for ``t_k + lat_s``: the sample itself (raw quaternions, xyzw)."""
         return trace.position_m.copy(), trace.orientation_xyzw.copy()

@@ -1,5 +1,4 @@
-"""``cv``: constant-velocity extrapolation from the last two samples, as shipping runtimes do it (ALVR,
-Monado).
+"""``cv``: constant-velocity extrapolation from the last two samples, as shipping runtimes do it (ALVR, Monado).
 
 Position: ``p(t) = p1 + (p1 - p0) * (t - t1) / (t1 - t0)``. Orientation: the relative rotation between the
 last two samples, ``d = q1 * q0^-1`` (world frame, scalar last), taken as its shortest rotation vector ``r =

@@ -1,11 +1,9 @@
 """``vvcast eval``: evaluate predictors offline on recorded traces and write the results (docs/evaluation.md).
 
 Writes ``OUT/results.csv`` (one row per method, trace and look-ahead time), ``OUT/summary.csv`` (the mean over
-traces per method and LAT), ``OUT/online_skipped.csv`` (online protocol: targets skipped in gaps), then,
-through
+traces per method and LAT), ``OUT/online_skipped.csv`` (online protocol: targets skipped in gaps), then, through
 predictor.report, ``OUT/ttests.csv`` and unless ``--no-figures`` the figures and ``OUT/report.html``.
-A bad trace file ends the command with one line ``vvcast eval: error: FILE:LINE: what was expected`` and exit
-status 2.
+A bad trace file ends the command with one line ``vvcast eval: error: FILE:LINE: what was expected`` and exit status 2.
 """
 
 from __future__ import annotations
@@ -17,8 +15,7 @@ import sys
 import warnings
 from pathlib import Path
 
-# Small matrices on a shared 2-core machine: OpenBLAS's thread pool only adds contention. Set before numpy
-# loads.
+# Small matrices on a shared 2-core machine: OpenBLAS's thread pool only adds contention. Set before numpy loads.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 DEFAULT_METHODS = ["baseline", "kalman-paper", "autoreg"]

@@ -1,20 +1,14 @@
 """Offline evaluation of predictors on recorded traces, by one of two protocols (docs/evaluation.md).
 
-- ``resampled`` (the paper's): each trace is resampled with the paper's exact procedure to ``step_ms`` and
-its first
-  ``n_samples`` kept; the prediction made at sample ``k`` for ``LAT`` is scored against sample ``k +
-  LAT/step``.
+- ``resampled`` (the paper's): each trace is resampled with the paper's exact procedure to ``step_ms`` and its first
+  ``n_samples`` kept; the prediction made at sample ``k`` for ``LAT`` is scored against sample ``k + LAT/step``.
 - ``online``: the raw, unevenly spaced samples are fed one by one; at each sample time ``t_k`` the predictor
-  predicts ``t_k + LAT`` and is scored against the raw trace interpolated there (linear / SLERP). Targets
-  that fall
-  in a gap longer than ``gap_s`` (100 ms) are skipped and counted; targets after the last sample are not
-  scored.
+  predicts ``t_k + LAT`` and is scored against the raw trace interpolated there (linear / SLERP). Targets that fall
+  in a gap longer than ``gap_s`` (100 ms) are skipped and counted; targets after the last sample are not scored.
 
-A predictor class may offer batch methods that give the same numbers as feeding it sample by sample (tests
-check
+A predictor class may offer batch methods that give the same numbers as feeding it sample by sample (tests check
 this): ``predict_trace_lats(trace, lats_s)`` or ``predict_trace(trace, lat_s)``, each returning, per LAT,
-``(position_m (N, 3), quaternion_xyzw (N, 4))`` for the predictions made at each sample (NaN rows: no
-prediction).
+``(position_m (N, 3), quaternion_xyzw (N, 4))`` for the predictions made at each sample (NaN rows: no prediction).
 Otherwise the evaluation calls ``update`` and ``predict`` per sample.
 """
 
@@ -59,8 +53,7 @@ class RunErrors:
 
 @dataclass
 class EvalResult:
-    """What :func:`evaluate` computed. ``rows`` are results.csv's rows (one dict per method, trace and
-    LAT)."""
+    """What :func:`evaluate` computed. ``rows`` are results.csv's rows (one dict per method, trace and LAT)."""
 
     protocol: str
     metric: str
@@ -137,8 +130,7 @@ def _predict_all(predictor: Any, trace: Trace, lats_s: Sequence[float]) -> list[
 
 
 def online_targets(trace: Trace, lat_s: float, gap_s: float = GAP_S) -> tuple[np.ndarray, np.ndarray, int]:
-    """For predictions made at each sample of a raw trace: which are scored (bool (N,)), their target times,
-    and
+    """For predictions made at each sample of a raw trace: which are scored (bool (N,)), their target times, and
     how many were skipped because the target fell in a gap longer than ``gap_s``."""
     t = trace.t_s
     target = t + lat_s
@@ -221,11 +213,9 @@ def evaluate(
         lat_ms: look-ahead times in milliseconds (whole multiples of ``step_ms`` for the resampled protocol).
         metric: ``geodesic`` or ``paper`` (see predictor.metrics).
         protocol: ``resampled`` (the paper's) or ``online``.
-        step_ms, n_samples: the paper procedure's step and length (also how autoreg's training trace is
-        prepared).
+        step_ms, n_samples: the paper procedure's step and length (also how autoreg's training trace is prepared).
         progress: show a tqdm progress bar on stderr when stderr is a terminal.
-        autoreg_train: autoreg's training trace: a trace name among the inputs, a file, or a Trace. Default:
-        the
+        autoreg_train: autoreg's training trace: a trace name among the inputs, a file, or a Trace. Default: the
             trace named ``3`` (the paper's choice) if present, else the first trace (with a warning).
         gap_s: online protocol: targets in a gap longer than this are skipped.
     """

@@ -2,27 +2,20 @@
 
 The reference runs filterpy's ``KalmanFilter(dim_x=14, dim_z=7)`` with the state interleaved
 ``[x, x', y, y', z, z', qw, qw', qx, qx', qy, qy', qz, qz']``, a constant-velocity F with ``dt`` = 5 ms,
-``R = 1e-6 I``, ``Q = block_diag(Q_discrete_white_noise(2, dt, 1e3, block_size=3), Q_discrete_white_noise(2,
-dt,
-4e6, block_size=4))``, ``x0 = 0``, ``P0 = I``, and resets ``x = 0, P = I`` whenever all four quaternion
-components
+``R = 1e-6 I``, ``Q = block_diag(Q_discrete_white_noise(2, dt, 1e3, block_size=3), Q_discrete_white_noise(2, dt,
+4e6, block_size=4))``, ``x0 = 0``, ``P0 = I``, and resets ``x = 0, P = I`` whenever all four quaternion components
 change sign from one sample to the next. The prediction for a look-ahead ``L`` is ``x + L x'`` per component.
 
 Every matrix is block diagonal with 2x2 blocks, so the filter is seven independent 2-state filters; and the
-covariance (hence the gain) does not depend on the measured values, only on the time steps and the resets.
-This
-module therefore computes the gain sequence first (a scalar loop, converged after a few hundred steps at a
-fixed
-step), and then every state at once: each step is an affine map of the previous state, and a log-depth prefix
-scan
+covariance (hence the gain) does not depend on the measured values, only on the time steps and the resets. This
+module therefore computes the gain sequence first (a scalar loop, converged after a few hundred steps at a fixed
+step), and then every state at once: each step is an affine map of the previous state, and a log-depth prefix scan
 composes them (:func:`affine_scan`). The filterpy filter is the test oracle
 (tests/predictor/test_paper_filter.py).
 
-With uneven samples (the online protocol) F and Q are built from each sample's actual time step; everything
-else
-is unchanged. Quaternions are scalar last ``(x, y, z, w)`` at this module's boundary; the ``x, y, z, qw, qx,
-qy,
-qz`` component order stays inside.
+With uneven samples (the online protocol) F and Q are built from each sample's actual time step; everything else
+is unchanged. Quaternions are scalar last ``(x, y, z, w)`` at this module's boundary; the
+``x, y, z, qw, qx, qy, qz`` component order stays inside.
 """
 
 from __future__ import annotations
@@ -38,8 +31,7 @@ DT_S = 0.005
 VAR_R = 1e-6
 VAR_Q_POS = 1e3
 VAR_Q_QUAT = 4e6
-#: relative change of the gain below which it counts as converged (a few ulp: the quaternion gain oscillates
-# in
+#: relative change of the gain below which it counts as converged (a few ulp: the quaternion gain oscillates in
 #: its last bit at 5 ms and never settles exactly)
 _GAIN_RTOL = 4e-16
 
@@ -52,14 +44,12 @@ def to_components(position_m: np.ndarray, orientation_xyzw: np.ndarray) -> np.nd
 
 
 def from_components(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Split (N, 7) ``x, y, z, qw, qx, qy, qz`` values into positions (N, 3) and quaternions (N, 4), scalar
-    last."""
+    """Split (N, 7) ``x, y, z, qw, qx, qy, qz`` values into positions (N, 3) and quaternions (N, 4), scalar last."""
     return z[:, 0:3], np.hstack([z[:, 4:7], z[:, 3:4]])
 
 
 def sign_flip_resets(z: np.ndarray) -> np.ndarray:
-    """(N,) bool: the reference's reset rule, ``-sign(q_prev) * sign(q) == 1`` for all four quaternion
-    components
+    """(N,) bool: the reference's reset rule, ``-sign(q_prev) * sign(q) == 1`` for all four quaternion components
     (the previous sample starts as zeros, so sample 0 never triggers it)."""
     q = np.asarray(z, dtype=float)[:, 3:7]
     prev = np.vstack([np.zeros((1, 4)), q[:-1]])
@@ -67,8 +57,7 @@ def sign_flip_resets(z: np.ndarray) -> np.ndarray:
 
 
 def riccati_step(p: tuple[float, float, float, float], dt: float, var_q: float, var_r: float):
-    """One predict + update of a 2-state constant-velocity filter's covariance, in filterpy's order of
-    operations.
+    """One predict + update of a 2-state constant-velocity filter's covariance, in filterpy's order of operations.
 
     ``p`` is ``(P00, P01, P10, P11)``; returns ``(k0, k1, p_posterior)`` with the Kalman gain ``(k0, k1)``.
     """
@@ -90,8 +79,7 @@ def riccati_step(p: tuple[float, float, float, float], dt: float, var_q: float, 
 
 
 def gain_sequence(dt: float, var_q: float, var_r: float = VAR_R, max_steps: int = 100_000) -> np.ndarray:
-    """(M, 2) gains after 0, 1, ... steps from ``P = I`` at a fixed ``dt``, up to and including the converged
-    one
+    """(M, 2) gains after 0, 1, ... steps from ``P = I`` at a fixed ``dt``, up to and including the converged one
     (every later step uses the last row)."""
     p = (1.0, 0.0, 0.0, 1.0)
     gains: list[tuple[float, float]] = []
@@ -207,12 +195,10 @@ class KalmanPaperPredictor(Predictor):
     """The paper's 14-state filter as an online predictor.
 
     Args:
-        dt_s: ``None`` (default) builds F and Q from each sample's actual time step (the online protocol and
-        the
+        dt_s: ``None`` (default) builds F and Q from each sample's actual time step (the online protocol and the
             live server); a number uses that fixed step for every sample, as the paper did (5 ms).
 
-    :meth:`predict` returns a unit quaternion; :meth:`predict_trace` returns the filter's raw 4-vector, which
-    is
+    :meth:`predict` returns a unit quaternion; :meth:`predict_trace` returns the filter's raw 4-vector, which is
     what the paper scored.
     """
 
@@ -268,8 +254,7 @@ class KalmanPaperPredictor(Predictor):
         return [from_components(states[..., 0] + lat * states[..., 1]) for lat in lats_s]
 
     def predict_trace(self, trace: Trace, lat_s: float) -> tuple[np.ndarray, np.ndarray]:
-        """Predictions made at every sample of ``trace`` for ``t_k + lat_s``, from a fresh filter (the state
-        of
+        """Predictions made at every sample of ``trace`` for ``t_k + lat_s``, from a fresh filter (the state of
         this object is not touched). Returns ``(position_m (N, 3), raw quaternion xyzw (N, 4))``."""
         z = to_components(trace.position_m, trace.orientation_xyzw)
         states = filter_fixed_step(z, self.dt_s) if self.dt_s is not None else filter_uneven(trace.t_s, z)

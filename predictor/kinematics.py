@@ -6,8 +6,7 @@ position differences divided by each step's duration. Angular velocity is taken 
 between successive orientations (``R_k^-1 R_k+1`` as a rotation vector over the step's duration, in the
 head's own frame), so it is the true rotation rate: a sign flip of the quaternion (q and -q are the same
 rotation) changes nothing, and there are no Euler-angle wrap-arounds or gimbal effects (the paper
-differentiated Euler angles instead). The three components of each velocity are smoothed, then the norm is
-taken.
+differentiated Euler angles instead). The three components of each velocity are smoothed, then the norm is taken.
 
 Quaternions are scalar last ``(x, y, z, w)``. Times in seconds. Velocities have one value per step:
 ``N - 1`` for ``N`` samples; the time of each is the step's midpoint.
@@ -108,8 +107,7 @@ def euler_angles_deg(orientation_xyzw: np.ndarray) -> np.ndarray:
     """(N, 3) yaw, pitch, roll in degrees, unwrapped over time (continuous, may leave [-180, 180]).
 
     The paper's decomposition: scipy ``as_euler('ZXY')`` (intrinsic z, then x, then y) read as roll (about
-    the viewing axis z), pitch (about x) and yaw (about the up axis y) in the HoloLens/Unity frame (+y up,
-    +z forward).
+    the viewing axis z), pitch (about x) and yaw (about the up axis y) in the HoloLens/Unity frame (+y up, +z forward).
     """
     roll_pitch_yaw_rad = Rotation.from_quat(np.asarray(orientation_xyzw, dtype=float)).as_euler("ZXY")
     yaw_pitch_roll_rad = roll_pitch_yaw_rad[:, ::-1]

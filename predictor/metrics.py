@@ -4,8 +4,7 @@ Position error: Euclidean distance in metres. Angular error, in degrees, by one 
 - ``geodesic`` (default): the true rotation angle between measured and predicted orientation,
   ``2 acos(min(1, |<q, q_hat>|))`` after normalising both.
 - ``paper``: what the paper's published code scored (pyquaternion's ``Quaternion.distance``: the norm of the
-  quaternion logarithm of ``q^-1 q_hat`` on the raw 4-vectors; half the angle for small errors, about 180
-  degrees
+  quaternion logarithm of ``q^-1 q_hat`` on the raw 4-vectors; half the angle for small errors, about 180 degrees
   for a sign flip). See :func:`predictor.quaternion.paper_angle_rad`.
 
 Quaternions are scalar last ``(x, y, z, w)``.
@@ -50,8 +49,7 @@ def angle_error_deg(true_xyzw: np.ndarray, pred_xyzw: np.ndarray, metric: str = 
 
 
 def summarise(pos_err_m: np.ndarray, ang_err_deg: np.ndarray) -> dict[str, float | int]:
-    """MAE, RMSE, 99th percentile (numpy's default linear interpolation), maximum, and the number of
-    predictions
+    """MAE, RMSE, 99th percentile (numpy's default linear interpolation), maximum, and the number of predictions
     off by more than 10 and 45 degrees. NaN everywhere (counts 0) when nothing was scored."""
     pos = np.asarray(pos_err_m, dtype=float)
     ang = np.asarray(ang_err_deg, dtype=float)

@@ -1,5 +1,4 @@
-"""Predictor names -> classes, imported lazily so that naming one predictor never loads another's
-dependencies.
+"""Predictor names -> classes, imported lazily so that naming one predictor never loads another's dependencies.
 
 ``make_predictor(name, **options)`` is what the server and ``vvcast eval`` use. The live server's default is
 ``kalman``. ``autoreg`` needs training data (``train_trace=PATH`` or ``model=``) and refuses without it.
@@ -30,8 +29,7 @@ def available_predictors() -> list[str]:
 
 
 def predictor_class(name: str) -> type[Predictor]:
-    """The class registered as ``name``; ValueError naming the valid names, or saying what failed to
-    import."""
+    """The class registered as ``name``; ValueError naming the valid names, or saying what failed to import."""
     if name not in PREDICTORS:
         raise ValueError(f"unknown predictor {name!r}; choose from {', '.join(PREDICTORS)}")
     module_name, class_name = PREDICTORS[name].split(":")

@@ -24,8 +24,6 @@ if TYPE_CHECKING:
     from predictor.evaluate import EvalResult
     from predictor.kinematics import Speeds
 
-_KEY_COLUMNS = ("method", "trace", "lat_ms")
-
 METRIC_NOTE = {
     "geodesic": (
         "Angular errors are geodesic: the true rotation angle between measured and predicted orientation, "

@@ -1,15 +1,12 @@
 """Head-motion traces: the value type, readers and writers for the two file formats, gaps and interpolation.
 
 Formats (docs/traces.md):
-- HoloLens raw: header ``timestamp,x,y,z,qx,qy,qz,qw``; ``timestamp`` in .NET ticks (100 ns), not evenly
-spaced;
+- HoloLens raw: header ``timestamp,x,y,z,qx,qy,qz,qw``; ``timestamp`` in .NET ticks (100 ns), not evenly spaced;
   position in metres; quaternion scalar last. ``t_s = (ticks - first ticks) / 1e7``.
-- vvcast: optional ``#`` comment lines, then header ``t_s,x_m,y_m,z_m,qx,qy,qz,qw``: time in seconds,
-position in
+- vvcast: optional ``#`` comment lines, then header ``t_s,x_m,y_m,z_m,qx,qy,qz,qw``: time in seconds, position in
   metres, unit quaternion scalar last (the header names the order).
 
-The reader detects the format from the header. Bad files raise :class:`TraceFormatError` naming the file, the
-line
+The reader detects the format from the header. Bad files raise :class:`TraceFormatError` naming the file, the line
 and what was expected. A last line with too few columns (a recording cut off mid-write) is dropped with a
 :class:`TraceWarning`.
 """
@@ -242,8 +239,7 @@ def write_trace(trace: Trace, path: Path | str, fmt: str = "vvcast") -> Path:
 
 
 def find_gaps(trace: Trace, threshold_s: float) -> list[tuple[float, float]]:
-    """The intervals ``(start_s, end_s)`` between consecutive samples that are more than ``threshold_s``
-    apart."""
+    """The intervals ``(start_s, end_s)`` between consecutive samples that are more than ``threshold_s`` apart."""
     steps = np.diff(trace.t_s)
     idx = np.flatnonzero(steps > threshold_s)
     return [(float(trace.t_s[i]), float(trace.t_s[i + 1])) for i in idx]
