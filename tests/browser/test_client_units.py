@@ -1,7 +1,9 @@
 """The web client's pure JavaScript parts: node's own unit tests, and cross-checks against the Python side.
 
 The JS frame-tag decoder must agree with server/frametag.py on frames the server's stamp wrote; the JS trace
-reader and writer must agree with predictor/trace.py on the real HoloLens traces (read in place).
+reader and writer must agree with predictor/trace.py on the real HoloLens traces (read in place); the JS quaternion
+helpers (quat.js, and convention.js's mirror) must agree with the Python quaternion toolkit (predictor.quaternion,
+predictor.quaternion_floats) on random quaternions.
 """
 
 from __future__ import annotations
@@ -13,6 +15,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from predictor import quaternion as qa
+from predictor import quaternion_floats as qf
 from predictor.trace import load_trace
 from server import frametag
 
@@ -101,3 +105,59 @@ def test_js_trace_writer_is_read_by_predictor_trace(node_bin, tmp_path):
     s = np.diag([1.0, 1.0, -1.0])
     np.testing.assert_allclose(unity.as_matrix(), s @ rot.as_matrix() @ s, atol=1e-9)
     assert tr.start_ticks == 621355968000000000 + int(t0_unix_ms) * 10000
+
+
+def test_js_quaternions_agree_with_the_python_toolkit(node_bin, tmp_path):
+    """quat.js on random quaternions (scalar last, as on the wire) against predictor.quaternion(_floats)."""
+    rng = np.random.default_rng(7)
+    n = 400
+    a = qa.normalise(rng.normal(size=(n, 4)))
+    b = qa.normalise(rng.normal(size=(n, 4)))
+    # a quarter of the pairs close together (slerp.js's linear branch, dot > 0.9995), some of them sign-flipped
+    close = slice(0, n // 4)
+    b[close] = qa.multiply(qa.exp_rotvec(rng.normal(0, 0.01, (n // 4, 3))), a[close]) * rng.choice([-1, 1], (n // 4, 1))
+    v = rng.normal(size=(n, 3))
+    u = rng.uniform(0, 1, n)
+    raw = rng.normal(size=(n, 4)) * 10.0 ** rng.uniform(-3, 3, (n, 1))
+    axis = rng.normal(size=(n, 3))
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    angle = rng.uniform(-2 * np.pi, 2 * np.pi, n)
+    data = {"a": a, "b": b, "v": v, "u": u, "raw": raw, "axis": axis, "angle": angle}
+    src = tmp_path / "quats.json"
+    src.write_text(json.dumps({k: x.tolist() for k, x in data.items()}))
+    r = _node(node_bin, str(JS_DIR / "quat_tool.mjs"), str(src))
+    assert r.returncode == 0, r.stderr
+    js = json.loads(r.stdout)
+    rows = [(tuple(x), tuple(y)) for x, y in zip(a.tolist(), b.tolist(), strict=True)]
+
+    # the same expressions in the same order: the same doubles
+    np.testing.assert_array_equal(js["multiply"], [qf.multiply(x, y) for x, y in rows])
+    np.testing.assert_array_equal(js["multiply"], qa.multiply(a, b))
+    np.testing.assert_array_equal(js["conjugate"], qa.conjugate(a))
+    np.testing.assert_array_equal(js["webxrToUnity"], qa.mirror_z(a))  # convention.js: WebXR <-> Unity
+
+    np.testing.assert_allclose(js["normalize"], [qf.normalise(q) for q in raw.tolist()], rtol=0, atol=1e-15)
+    assert "no direction" in js["normalizeZero"]  # the JS throws where normalise() returns the identity
+    np.testing.assert_allclose(js["rotate"], qa.rotate(a, v), rtol=0, atol=1e-14)
+    np.testing.assert_allclose(js["fromAxisAngle"], qa.exp_rotvec(axis * angle[:, None]), rtol=0, atol=1e-15)
+    mat4 = np.array(js["toMat4"]).reshape(n, 4, 4).transpose(0, 2, 1)  # column-major, as WebGL takes it
+    np.testing.assert_allclose(mat4[:, :3, :3], qa.to_matrix(a), rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(mat4[:, 3], np.tile([0.0, 0.0, 0.0, 1.0], (n, 1)))
+    np.testing.assert_array_equal(mat4[:, :3, 3], 0.0)
+    # an arccos of the same dot product (the JS does not normalise: unit inputs here)
+    np.testing.assert_allclose(js["angleBetweenDeg"], [qf.geodesic_angle_deg(x, y) for x, y in rows], rtol=0, atol=1e-9)
+    far = np.abs(np.sum(a * b, axis=1)) < 0.999  # away from arccos's ill-conditioned end
+    np.testing.assert_allclose(
+        np.array(js["angleBetweenDeg"])[far], qa.geodesic_angle_deg(a, b)[far], rtol=0, atol=1e-12
+    )
+
+    # slerp: the same great-circle interpolation, except that quat.js interpolates linearly (and normalises) when
+    # the two are within acos(0.9995) = 1.8 deg of each other
+    py_slerp = np.array([qf.slerp(x, y, w) for (x, y), w in zip(rows, u, strict=True)])
+    linear = np.abs(np.sum(a * b, axis=1)) > 0.9995
+    assert 50 < np.count_nonzero(linear) < n - 50
+    np.testing.assert_allclose(np.array(js["slerp"])[~linear], py_slerp[~linear], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(np.array(js["slerp"])[linear], py_slerp[linear], rtol=0, atol=1e-6)  # measured 3e-8
+
+    np.testing.assert_allclose(js["lerp3"], v + (np.roll(v, -1, axis=0) - v) * u[:, None], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(js["distance3"], np.linalg.norm(v - np.roll(v, -1, axis=0), axis=1), rtol=0, atol=1e-15)
