@@ -15,7 +15,7 @@ import numpy as np
 from predictor import quaternion as quat
 from predictor.base import Predictor
 from predictor.pose import Pose
-from predictor.quaternion_floats import angular_velocity, as_floats, exp_rotvec, multiply, norm, normalise
+from predictor.quaternion_floats import angular_velocity, as_floats, exp_rotvec, multiply, normalise_or_none
 
 #: cv's small-angle branch of exp (rad): below it the factor sin(a/2)/a is 1/2 (exactly, in floats); kalman's 1e-6
 #: would change cv's numbers in their last bits
@@ -40,13 +40,12 @@ class ConstantVelocityPredictor(Predictor):
     def update(self, t_s: float, position_m: np.ndarray, orientation_xyzw: np.ndarray) -> None:
         p = as_floats(position_m)
         q = as_floats(orientation_xyzw)
-        n = norm(q)
-        if not (n > 0 and math.isfinite(n) and all(math.isfinite(c) for c in p) and math.isfinite(t_s)):
+        q = normalise_or_none(q)
+        if q is None or not (all(math.isfinite(c) for c in p) and math.isfinite(t_s)):
             raise ValueError(
                 f"ConstantVelocityPredictor.update: non-finite or zero measurement at t_s={t_s!r}: "
                 f"position_m={position_m!r}, orientation_xyzw={orientation_xyzw!r}"
             )
-        q = normalise(q)
         t_s = float(t_s)
         if self._t1 is not None:
             dt = t_s - self._t1

@@ -48,8 +48,8 @@ from predictor.quaternion_floats import (
     exp_rotvec,
     log_shortest,
     multiply,
-    norm,
     normalise,
+    normalise_or_none,
     rotate,
 )
 from predictor.singer_covariance import SingerCovariance, q_key
@@ -185,13 +185,12 @@ class KalmanPredictor(Predictor):
     def update(self, t_s: float, position_m: np.ndarray, orientation_xyzw: np.ndarray) -> None:
         z_p = as_floats(position_m)
         q = as_floats(orientation_xyzw)
-        n = norm(q)
-        if not (n > 0 and math.isfinite(n) and math.isfinite(z_p[0] + z_p[1] + z_p[2]) and math.isfinite(t_s)):
+        z_q = normalise_or_none(q)
+        if z_q is None or not (math.isfinite(z_p[0] + z_p[1] + z_p[2]) and math.isfinite(t_s)):
             raise ValueError(
                 f"KalmanPredictor.update: non-finite or zero measurement at t_s={t_s!r}: "
                 f"position_m={position_m!r}, orientation_xyzw={orientation_xyzw!r}"
             )
-        z_q = normalise(q)
         t_s = float(t_s)
         if self._t_s is not None and t_s < self._t_s:
             raise ValueError(

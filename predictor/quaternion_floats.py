@@ -68,6 +68,16 @@ def normalise(q: Sequence[float]) -> Quat:
     return (x / n, y / n, z / n, w / n)
 
 
+def normalise_or_none(q: Sequence[float]) -> Quat | None:
+    """``q = (x, y, z, w)`` divided by its norm, or None when the norm is zero or not finite: the live filters'
+    check and normalisation of a measurement in one call (they refuse such a quaternion)."""
+    x, y, z, w = q
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    if not (n > 0.0 and math.isfinite(n)):
+        return None
+    return (x / n, y / n, z / n, w / n)
+
+
 def rotate(q: Sequence[float], v: Sequence[float]) -> Vec3:
     """The vector ``v = (vx, vy, vz)`` rotated by the unit quaternion ``q = (x, y, z, w)``: ``q v q^-1``."""
     x, y, z, w = q

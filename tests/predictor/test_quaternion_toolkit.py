@@ -65,6 +65,9 @@ def test_norm_normalise_and_the_zero_quaternion(rng):
     np.testing.assert_array_equal([qf.norm(q) for q in _rows(raw)], np.linalg.norm(raw, axis=1))
     np.testing.assert_allclose(unit, Rotation.from_quat(raw).as_quat(canonical=False), rtol=0, atol=1e-15)
     assert qf.normalise((0.0, 0.0, 0.0, 0.0)) == qf.IDENTITY == tuple(qa.normalise(np.zeros(4)))
+    assert [qf.normalise_or_none(q) for q in _rows(raw)] == [qf.normalise(q) for q in _rows(raw)]
+    for bad in ((0.0, 0.0, 0.0, 0.0), (math.nan, 0.0, 0.0, 1.0), (0.0, math.inf, 0.0, 1.0)):
+        assert qf.normalise_or_none(bad) is None
     assert qf.norm((math.inf, 0.0, 0.0, 1.0)) == math.inf
     assert qf.as_floats(np.array([1, 2, 3])) == [1.0, 2.0, 3.0] and qf.as_floats((1, 2)) == [1.0, 2.0]
 
