@@ -7,7 +7,7 @@ Prints medians over repeats of:
 3. one online ``update`` + ``predict`` call of each predictor on raw 60 Hz samples (median and p99,
    microseconds).
 
-Usage: .venv/bin/python benchmarks/bench_eval.py [--traces DIR] [--repeats 5]
+Usage (from the repository root): .venv/bin/python -m benchmarks.bench_eval [--traces DIR] [--repeats 5]
 """
 
 from __future__ import annotations
@@ -119,7 +119,6 @@ def main() -> int:
     if not args.traces.is_dir():
         print(f"no traces at {args.traces} (../shared is absent)", file=sys.stderr)
         return 2
-    sys.path.insert(0, str(REPO))
 
     cli = [_cli_run(args.traces) for _ in range(args.repeats)]
     stages = [_stages(args.traces) for _ in range(args.repeats)]

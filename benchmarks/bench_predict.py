@@ -1,7 +1,7 @@
 """Cost of one online ``update`` + ``predict`` call of the ``cv`` and ``kalman`` predictors, as the live server
 makes it (one measurement in, one pose out), on a real HoloLens trace.
 
-    .venv/bin/python benchmarks/bench_predict.py [TRACE_CSV] [--repeat 3]
+    .venv/bin/python -m benchmarks.bench_predict [TRACE_CSV] [--repeat 3]        (from the repository root)
 
 Prints a table of the median and 99th percentile per call in microseconds (each call timed on its own with
 ``time.perf_counter_ns``; every sample of the trace fed in order, the prediction 60 ms ahead), over ``--repeat``
@@ -11,17 +11,14 @@ passes after a warm-up pass. Also ``baseline`` and ``kalman-paper`` for scale.
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 import warnings
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from predictor.registry import make_predictor  # noqa: E402
-from predictor.trace import load_trace  # noqa: E402
+from predictor.registry import make_predictor
+from predictor.trace import load_trace
 
 DEFAULT_TRACE = Path(__file__).resolve().parents[2] / "shared/traces/hololens/1.csv"
 

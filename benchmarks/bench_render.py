@@ -1,8 +1,9 @@
 """Render benchmark: median ms per frame of render + read back, per backend, plus volumetric playback costs.
 
-    .venv/bin/python benchmarks/bench_render.py [--frames 60] [--backends egl osmesa] [--no-pyrender]
+    .venv/bin/python -m benchmarks.bench_render [--frames 60] [--backends egl osmesa] [--no-pyrender]    # repo root
 
-Each backend runs in its own process (PYOPENGL_PLATFORM is read once at import). Rows:
+Each backend runs in its own process (``-m benchmarks.bench_render --child``: PYOPENGL_PLATFORM is read once at
+import). Rows:
 - static demo mesh (figure.drc, 23k triangles): render + read back, 640x480 and 1280x720, mono and stereo;
 - volumetric demo (wave.json): a whole new frame per call (mesh decode + texture decode + upload + render +
   read back), called back to back and paced at the video's 30 fps (decode of the next frame overlaps);
@@ -27,7 +28,6 @@ from pathlib import Path
 import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
 
 
 def _median_ms(samples: list[float]) -> float:
@@ -161,7 +161,7 @@ def main() -> int:
     for backend in args.backends:
         env = dict(os.environ)
         env.pop("PYOPENGL_PLATFORM", None)
-        cmd = [sys.executable, __file__, "--child", backend, "--frames", str(args.frames)]
+        cmd = [sys.executable, "-m", "benchmarks.bench_render", "--child", backend, "--frames", str(args.frames)]
         if args.no_pyrender:
             cmd.append("--no-pyrender")
         proc = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=REPO)

@@ -1,6 +1,6 @@
 """Experiment: the best linear correction of ``kalman``'s orientation found (issue 7), scored by leave-one-trace-out.
 
-    .venv/bin/python benchmarks/fit_head_frame_linear.py [TRACE_DIR] [--lat-ms 60] [--history times|samples]
+    .venv/bin/python -m benchmarks.fit_head_frame_linear [TRACE_DIR] [--lat-ms 60] [--history times|samples]
 
 What is fitted: one linear map from a feature vector to the rotation over the look-ahead ``h`` (the rotation vector
 from the current sample's orientation to the true one, rad, in the current head frame), least absolute error (the
@@ -24,32 +24,25 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-import warnings
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+from benchmarks import crossval
+from benchmarks.crossval import PAPER_STEP_MS, PROTOCOLS
+from predictor.cv import ConstantVelocityPredictor
+from predictor.kalman import KalmanPredictor
+from predictor.kalman_paper import KalmanPaperPredictor
+from predictor.quaternion import rotate
+from predictor.trace import Trace, interpolate
 
-from predictor.cv import ConstantVelocityPredictor  # noqa: E402
-from predictor.evaluate import scored_truth  # noqa: E402
-from predictor.kalman import KalmanPredictor  # noqa: E402
-from predictor.kalman_paper import KalmanPaperPredictor  # noqa: E402
-from predictor.quaternion import rotate  # noqa: E402
-from predictor.resample import resample_paper  # noqa: E402
-from predictor.trace import Trace, interpolate, load_trace  # noqa: E402
-
-PROTOCOLS = ("online", "resampled")
 BAR = {"online": ("cv", 0.85), "resampled": ("kalman-paper", 0.80)}  # issue 7's angle targets at 60 ms
-PAPER_STEP_MS = 5.0  # the resampled protocol's step
 HISTORY_STEP_S = 1 / 60  # also the online samples' nominal spacing (--history samples)
 HISTORY_N = 12  # 200 ms
 MAX_STEP_S = 0.05
 MAX_JUMP_M = 0.05
 POSITION_SCALE = 10.0
-DEFAULT_DIR = Path(__file__).resolve().parents[2] / "shared/traces/hololens"
 
 
 @dataclass
@@ -70,10 +63,11 @@ def head_rotvec(q_inv: Rotation, q_xyzw: np.ndarray) -> np.ndarray:
 
 
 def block(trace: Trace, protocol: str, lat_s: float, history: str) -> Block:
-    tr = trace if protocol == "online" else resample_paper(trace, PAPER_STEP_MS)
+    case = crossval.Case(trace, protocol, (lat_s,))
+    tr = case.trace
     step_s = HISTORY_STEP_S if protocol == "online" else PAPER_STEP_MS / 1e3
     t, q, p = tr.t_s, tr.orientation_xyzw, tr.position_m
-    k, _, q_true, _ = scored_truth(protocol, tr, lat_s)
+    k, _, q_true = case.targets[0]
     if history == "times":
         lags = [t[k] - j * HISTORY_STEP_S for j in range(1, HISTORY_N + 1)]
         first = np.searchsorted(t, t[k] - HISTORY_N * HISTORY_STEP_S, side="right") - 1
@@ -121,18 +115,16 @@ def fit_l1(blocks: list[Block], iterations: int = 6) -> np.ndarray:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("trace_dir", nargs="?", default=str(DEFAULT_DIR))
+    crossval.add_trace_dir_argument(ap)
     ap.add_argument("--lat-ms", type=float, default=60.0)
     ap.add_argument("--history", choices=("times", "samples"), default="times")
     args = ap.parse_args(argv)
-    paths = sorted(Path(args.trace_dir).glob("*.csv"), key=lambda p: (len(p.stem), p.stem))
-    if not paths:
-        print(f"no *.csv traces in {args.trace_dir}", file=sys.stderr)
-        return 2
     t0 = time.time()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        traces = [load_trace(p) for p in paths]
+    try:
+        traces = crossval.load_traces(args.trace_dir)
+    except FileNotFoundError as exc:
+        print(exc, file=sys.stderr)
+        return 2
     data = {pr: [block(tr, pr, args.lat_ms / 1000, args.history) for tr in traces] for pr in PROTOCOLS}
     print(
         f"LAT {args.lat_ms:g} ms, history {args.history}, {len(traces)} traces, features built in "
@@ -160,8 +152,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"fitted on {'+'.join(fit_on):>16}: not run (the protocols' features differ: {width})")
             continue
         scores = {pr: [] for pr in scored}
-        for i in range(len(traces)):
-            coef = fit_l1([b for pr in fit_on for j, b in enumerate(data[pr]) if j != i])
+        for i, train in crossval.folds(len(traces)):
+            coef = fit_l1([data[pr][j] for pr in fit_on for j in train])
             for pr in scored:
                 b = data[pr][i]
                 scores[pr].append(angle_mae_deg(b.x @ coef, b.y))

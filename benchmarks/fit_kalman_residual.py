@@ -1,6 +1,6 @@
 """Experiment: a data-fitted residual correction on top of ``kalman`` (issue 7, step 1), scored by leave-one-trace-out.
 
-    .venv/bin/python benchmarks/fit_kalman_residual.py [TRACE_DIR]
+    .venv/bin/python -m benchmarks.fit_kalman_residual [TRACE_DIR] [--mlp]        (from the repository root)
 
 What is fitted: ridge regression (closed form, numpy) from nonlinear features of the ``kalman`` filter's state to
 the residual of its prediction ``h`` seconds ahead: the rotation vector from kalman's predicted orientation to the
@@ -23,34 +23,25 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-import warnings
-from pathlib import Path
 
 import numpy as np
+from scipy.optimize import minimize
 from scipy.spatial.transform import Rotation
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+from benchmarks import crossval
+from benchmarks.crossval import LATS_S, PROTOCOLS
+from predictor import quaternion as quat
+from predictor.kalman import KalmanPredictor
 
-from scipy.optimize import minimize  # noqa: E402
-
-from predictor.evaluate import scored_truth  # noqa: E402
-from predictor.kalman import KalmanPredictor  # noqa: E402
-from predictor.quaternion import slerp  # noqa: E402
-from predictor.resample import resample_paper  # noqa: E402
-from predictor.trace import load_trace  # noqa: E402
-
-LATS_S = (0.02, 0.04, 0.06, 0.08, 0.10)
-PROTOCOLS = ("online", "resampled")
 LAMBDAS = tuple(10.0**e for e in np.arange(-3.0, 4.01, 0.5))
 HISTORY_S = (0.025, 0.05, 0.1, 0.15, 0.2)
-DEFAULT_DIR = Path(__file__).resolve().parents[2] / "shared/traces/hololens"
 
 
 def heading_cs(q_xyzw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """cos and sin of the heading (yaw about +y) of the head's forward (+z) direction, per row."""
-    x, y, z, w = q_xyzw.T
-    fx = 2.0 * (x * z + w * y)
-    fz = 1.0 - 2.0 * (x * x + y * y)
+    """cos and sin of the heading (yaw about +y) of the head's forward (+z) direction, per row (quaternions x, y, z,
+    w)."""
+    forward = quat.to_matrix(q_xyzw)[:, :, 2]  # the head's +z in the world: the rotation matrix's third column
+    fx, fz = forward[:, 0], forward[:, 2]
     n = np.hypot(fx, fz)
     ok = n > 1e-9
     c = np.where(ok, fz / np.where(ok, n, 1.0), 1.0)
@@ -99,7 +90,7 @@ def history_features(tr, q_state: np.ndarray, c: np.ndarray, s: np.ndarray) -> n
     t = tr.t_s
     out = []
     for d, tq in history_times(t):
-        q_then = slerp(t, tr.orientation_xyzw, tq)
+        q_then = quat.slerp(t, tr.orientation_xyzw, tq)
         rv = (Rotation.from_quat(q_state) * Rotation.from_quat(q_then).inv()).as_rotvec()
         out.append(to_heading(rv, c, s) / d)
     return np.concatenate(out, axis=1)
@@ -119,8 +110,8 @@ def position_history(tr, p_state: np.ndarray, c: np.ndarray, s: np.ndarray) -> n
 class Block:
     """One trace in one protocol: features and residual targets (heading frame) at every LAT."""
 
-    def __init__(self, trace, protocol: str) -> None:
-        tr = trace if protocol == "online" else resample_paper(trace)
+    def __init__(self, case: crossval.Case) -> None:
+        tr = case.trace
         kp = KalmanPredictor()
         states = kp.filter_states(tr)
         rot_f, pos_f, c, s = base_features(states)
@@ -129,8 +120,7 @@ class Block:
         self.xh = []
         self.xr, self.yr, self.xp, self.yp, self.q_true, self.q_pred, self.c, self.s = ([] for _ in range(8))
         self.xm = []
-        for lat in LATS_S:
-            k, p_true, q_true, _ = scored_truth(protocol, tr, lat)
+        for lat, (k, p_true, q_true) in zip(LATS_S, case.targets, strict=True):
             p_pred, q_pred = kp.predict_from_states(states, lat)
             p_pred, q_pred = p_pred[k], q_pred[k]
             r_world = (Rotation.from_quat(q_true) * Rotation.from_quat(q_pred).inv()).as_rotvec()
@@ -164,8 +154,7 @@ class Block:
                 corr = np.zeros_like(self.yr[j]) if coef is None else x @ coef
                 cw = from_heading(corr, self.c[j], self.s[j])
                 q = (Rotation.from_rotvec(cw) * Rotation.from_quat(self.q_pred[j])).as_quat()
-                dot = np.abs(np.sum(q * self.q_true[j], axis=1))
-                out.append(float(np.degrees(np.mean(2.0 * np.arccos(np.minimum(dot, 1.0))))))
+                out.append(float(np.degrees(np.mean(quat.geodesic_angle_rad(q, self.q_true[j], assume_unit=True)))))
             else:
                 corr = np.zeros_like(self.yp[j]) if coef is None else self.xp[j] @ coef
                 out.append(float(1e3 * np.mean(np.linalg.norm(self.yp[j] - corr, axis=1))))
@@ -177,8 +166,7 @@ class Block:
             corr = np.zeros_like(self.yr[j]) if coef is None else self.xr[j] @ coef
             cw = from_heading(corr, self.c[j], self.s[j])
             q = (Rotation.from_rotvec(cw) * Rotation.from_quat(self.q_pred[j])).as_quat()
-            dot = np.abs(np.sum(q * self.q_true[j], axis=1))
-            out.append(float(np.degrees(np.max(2.0 * np.arccos(np.minimum(dot, 1.0))))))
+            out.append(float(np.degrees(np.max(quat.geodesic_angle_rad(q, self.q_true[j], assume_unit=True)))))
         return out
 
 
@@ -236,8 +224,10 @@ def run_mlp(blocks: dict[str, list[Block]], decay: float, n_hidden: int, per_blo
             pick = rng.choice(len(x), size=min(per_block, len(x)), replace=False)
             sample[(name, pi)] = (x[pick], y[pick])
     rows = {p: ([], []) for p in PROTOCOLS}
-    for held in blocks:
-        keys = [k for k in sample if k[0] != held]
+    names = list(blocks)
+    for held_index, train in crossval.folds(len(names)):
+        held = names[held_index]
+        keys = [(names[i], pi) for i in train for pi in range(len(PROTOCOLS))]
         x = np.concatenate([sample[k][0] for k in keys])
         y = np.concatenate([sample[k][1] for k in keys])
         scale = np.sqrt(np.mean(x * x, axis=0)) + 1e-12
@@ -253,8 +243,7 @@ def run_mlp(blocks: dict[str, list[Block]], decay: float, n_hidden: int, per_blo
                     c = np.zeros_like(b.yr[j]) if coef is None else model(b.xm[j] / scale, b.xm[j][:, -1] * 0.1)
                     cw = from_heading(c, b.c[j], b.s[j])
                     q = (Rotation.from_rotvec(cw) * Rotation.from_quat(b.q_pred[j])).as_quat()
-                    dot = np.abs(np.sum(q * b.q_true[j], axis=1))
-                    out.append(float(np.degrees(np.mean(2.0 * np.arccos(np.minimum(dot, 1.0))))))
+                    out.append(float(np.degrees(np.mean(quat.geodesic_angle_rad(q, b.q_true[j], assume_unit=True)))))
             rows[p][0].append(base)
             rows[p][1].append(corr)
             print(
@@ -295,9 +284,9 @@ def pick_lambda(train: dict[str, list[Block]], kind: str) -> float:
     best = None
     for lam in LAMBDAS:
         score = 0.0
-        for held in names:
-            inner = [b for n in names if n != held for b in train[n]]
-            score += residual_sse(train[held], kind, solve(inner, kind, lam))
+        for held, inner_traces in crossval.folds(len(names)):
+            inner = [b for i in inner_traces for b in train[names[i]]]
+            score += residual_sse(train[names[held]], kind, solve(inner, kind, lam))
         if best is None or score < best[0]:
             best = (score, lam)
     return best[1]
@@ -305,19 +294,20 @@ def pick_lambda(train: dict[str, list[Block]], kind: str) -> float:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("trace_dir", nargs="?", default=str(DEFAULT_DIR))
+    crossval.add_trace_dir_argument(ap)
     ap.add_argument("--mlp", action="store_true", help="step 2: the MLP on state + history features")
     ap.add_argument("--decay", type=float, nargs="+", default=[1e-4])
     ap.add_argument("--hidden", type=int, default=24)
     ap.add_argument("--per-block", type=int, default=6000, help="training rows drawn per (trace, protocol)")
     args = ap.parse_args(argv)
     start = time.perf_counter()
-    blocks: dict[str, list[Block]] = {}
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        for i in range(1, 11):
-            trace = load_trace(Path(args.trace_dir) / f"{i}.csv")
-            blocks[str(i)] = [Block(trace, p) for p in PROTOCOLS]
+    try:
+        traces = crossval.load_traces(args.trace_dir)
+    except FileNotFoundError as exc:
+        print(exc, file=sys.stderr)
+        return 2
+    blocks = {trace.name: [Block(crossval.Case(trace, p)) for p in PROTOCOLS] for trace in traces}
+    names = list(blocks)
     print(f"data: {time.perf_counter() - start:.1f} s")
     if args.mlp:
         for decay in args.decay:
@@ -326,8 +316,9 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     for kind, unit in (("rot", "deg"), ("rothist", "deg"), ("pos", "mm")):
         rows = {p: ([], []) for p in PROTOCOLS}
-        for held in blocks:
-            train = {n: b for n, b in blocks.items() if n != held}
+        for held_index, train_traces in crossval.folds(len(names)):
+            held = names[held_index]
+            train = {names[i]: blocks[names[i]] for i in train_traces}
             lam = pick_lambda(train, kind)
             coef = solve([b for bs in train.values() for b in bs], kind, lam)
             for pi, p in enumerate(PROTOCOLS):

@@ -6,9 +6,11 @@ and aiortc's H.264 path (configured by server.hwaccel.configure_encoders) encode
 the same frames is the baseline. It prints a table of medians and exits 1 unless the GPU path was really used
 (GL_RENDERER names NVIDIA and NVENC encoded every frame), so a silent fallback to the CPU cannot pass.
 
-    .venv/bin/python benchmarks/gpu_check.py                 # on the host (NVIDIA driver installed)
-    docker compose -f compose.yaml -f compose.gpu.yaml run --rm vvcast python3 benchmarks/gpu_check.py
-    .venv/bin/python benchmarks/gpu_check.py --allow-cpu     # same measurement on a CPU box, for comparison
+    .venv/bin/python -m benchmarks.gpu_check                 # on the host, from the repository root
+    docker compose -f compose.yaml -f compose.gpu.yaml run --rm vvcast python3 /app/benchmarks/gpu_check.py
+    .venv/bin/python -m benchmarks.gpu_check --allow-cpu     # same measurement on a CPU box, for comparison
+
+(In the image the project is installed, so the file runs on its own: it imports nothing from benchmarks/.)
 
 Written from the NVIDIA/FFmpeg/glvnd documentation; see docs/docker.md for whether it has been run.
 """
@@ -24,8 +26,6 @@ import statistics
 import sys
 import time
 from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 
 def _percentile(values: list[float], q: float) -> float:

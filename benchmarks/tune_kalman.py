@@ -1,6 +1,6 @@
 """Fit the ``kalman`` predictor's motion parameters on the HoloLens traces, with leave-one-trace-out cross-validation.
 
-    .venv/bin/python benchmarks/tune_kalman.py [TRACE_DIR] [--quick]
+    .venv/bin/python -m benchmarks.tune_kalman [TRACE_DIR] [--quick]        (from the repository root)
 
 What is fitted: the lever from the head's pivot to the headset, ``pivot_to_device_m`` (its forward and up
 components; the position filter tracks the pivot), and per group of axes (position x/z, position y, orientation
@@ -26,23 +26,17 @@ import math
 import sys
 import time
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+from benchmarks import crossval
+from benchmarks.crossval import LATS_S, PROTOCOLS
+from predictor import quaternion as quat
+from predictor.cv import ConstantVelocityPredictor
+from predictor.kalman import VERTICAL_AXIS, AxisModel, KalmanParams, KalmanPredictor
+from predictor.singer_covariance import q_key
+from predictor.trace import Trace
 
-from predictor.cv import ConstantVelocityPredictor  # noqa: E402
-from predictor.evaluate import scored_truth  # noqa: E402
-from predictor.kalman import VERTICAL_AXIS, AxisModel, KalmanParams, KalmanPredictor  # noqa: E402
-from predictor.quaternion import multiply as _qmul  # noqa: E402
-from predictor.quaternion import rotate  # noqa: E402
-from predictor.resample import resample_paper  # noqa: E402
-from predictor.singer_covariance import q_key  # noqa: E402
-from predictor.trace import Trace, load_trace  # noqa: E402
-
-LATS_S = (0.02, 0.04, 0.06, 0.08, 0.10)
-PROTOCOLS = ("online", "resampled")
 LEVER = "pivot_to_device_m"
 GROUPS = (LEVER, "pos_horizontal", "pos_vertical", "rot_horizontal", "rot_vertical")
 #: candidate levers (m, head frame: x right, y up, z forward): forward x up components
@@ -50,17 +44,13 @@ LEVER_GRID = [(0.0, up, fw) for fw in (0.0, 0.04, 0.06, 0.08, 0.1, 0.12) for up 
 
 
 # ---------------------------------------------------------------------------------------------------- data
-class Case:
-    """One trace in one protocol: the samples and, per LAT, which predictions are scored and against what."""
+class Case(crossval.Case):
+    """One trace in one protocol (benchmarks.crossval.Case: the samples and, per LAT, which predictions are scored
+    and against what), the true orientations normalised, with a cache of the production filter's orientations."""
 
     def __init__(self, trace: Trace, protocol: str) -> None:
-        self.protocol = protocol
-        self.trace = trace if protocol == "online" else resample_paper(trace)
-        tr = self.trace
-        self.targets = []
-        for lat in LATS_S:
-            k, p, q, _ = scored_truth(protocol, tr, lat)
-            self.targets.append((k, p, q / np.linalg.norm(q, axis=1, keepdims=True)))
+        super().__init__(trace, protocol, LATS_S)
+        self.targets = [(k, p, quat.normalise(q)) for k, p, q in self.targets]
         self._orientations: dict[tuple, list[np.ndarray]] = {}
 
     def predicted_orientations(self, params: KalmanParams) -> list[np.ndarray]:
@@ -80,28 +70,13 @@ def mae_of(case: Case, preds: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray
     for j, (k, p, q) in enumerate(case.targets):
         pp, pq = preds[j]
         out[j, 0] = np.linalg.norm(pp[k] - p, axis=1).mean()
-        out[j, 1] = np.degrees(2 * np.arccos(np.minimum(1.0, np.abs(np.sum(pq[k] * q, axis=1))))).mean()
+        out[j, 1] = quat.geodesic_angle_deg(pq[k], q, assume_unit=True).mean()
     return out
 
 
 # ---------------------------------------------------------------------------------------------------- batch filter
-# _qexp and _qlog use KalmanPredictor's own small-angle branches (not predictor.quaternion's), so that the batch
-# filter gives its numbers bit for bit
-def _qexp(rv: np.ndarray) -> np.ndarray:
-    angle = np.linalg.norm(rv, axis=-1, keepdims=True)
-    small = angle < 1e-6
-    k = np.where(small, 0.5 - angle * angle / 48.0, np.sin(0.5 * angle) / np.where(small, 1.0, angle))
-    return np.concatenate([k * rv, np.cos(0.5 * angle)], -1)
-
-
-def _qlog(q: np.ndarray) -> np.ndarray:
-    q = np.where(q[..., 3:4] < 0, -q, q)
-    s = np.linalg.norm(q[..., :3], axis=-1, keepdims=True)
-    big = s > 1e-12
-    k = np.where(big, 2.0 * np.arctan2(s, q[..., 3:4]) / np.where(big, s, 1.0), 2.0)
-    return q[..., :3] * k
-
-
+# quaternions scalar last (x, y, z, w); quat.exp_rotvec and quat.log_shortest take the small-angle branches of the
+# plain-float functions KalmanPredictor calls (predictor.quaternion_floats), so that the batch filter gives its numbers
 class BatchFilter:
     """KalmanPredictor's position or orientation filter for B candidate parameter sets at once.
 
@@ -159,7 +134,7 @@ class BatchFilter:
                 P[:, :, 3] = self.v0
                 P[:, :, 5] = self.a0
                 if self.manifold:
-                    q[:] = zk / np.linalg.norm(zk)
+                    q[:] = quat.normalise(zk)
                 else:
                     x[:, :, 0] = zk
             else:
@@ -192,8 +167,8 @@ class BatchFilter:
                 rate = f11 * r_ + f12 * a
                 acc = f22 * a
                 if self.manifold:
-                    q_pred = _qmul(_qexp(moved), q)
-                    resid = _qlog(_qmul(np.broadcast_to(zk, (B, 4)), q_pred * np.array([-1.0, -1.0, -1.0, 1.0])))
+                    q_pred = quat.multiply(quat.exp_rotvec(moved), q)
+                    resid = quat.log_shortest(quat.multiply(np.broadcast_to(zk, (B, 4)), quat.conjugate(q_pred)))
                     value = np.zeros_like(s)
                 else:
                     value = s + moved
@@ -217,9 +192,8 @@ class BatchFilter:
                 x[:, :, 1] = np.where(jb, rate, rate + k1 * resid)
                 x[:, :, 2] = np.where(jb, acc, acc + k2 * resid)
                 if self.manifold:
-                    qc = _qmul(_qexp(k0 * resid), q_pred)
-                    qc /= np.linalg.norm(qc, axis=1, keepdims=True)
-                    q = np.where(jb, zk / np.linalg.norm(zk), qc)
+                    qc = quat.normalise(quat.multiply(quat.exp_rotvec(k0 * resid), q_pred))
+                    q = np.where(jb, quat.normalise(zk), qc)
                 else:
                     x[:, :, 0] = np.where(jb, zk, value + k0 * resid)
             tp = t[k]
@@ -233,8 +207,7 @@ class BatchFilter:
         w = self._axes([(hm.displacement_weights(h), vm.displacement_weights(h)) for hm, vm in self.models])
         d = w[None, :, :, 0] * xs[..., 1] + w[None, :, :, 1] * xs[..., 2]
         if self.manifold:
-            out = _qmul(_qexp(d), qs)
-            return out / np.linalg.norm(out, axis=-1, keepdims=True)
+            return quat.normalise(quat.multiply(quat.exp_rotvec(d), qs))
         return xs[..., 0] + d
 
 
@@ -249,9 +222,11 @@ def batch_predictions(
         xs, qs = bf.run(trace.t_s, trace.orientation_xyzw)
         return [bf.predictions(xs, qs, lat) for lat in LATS_S]
     lever = np.array(params.pivot_to_device_m)
-    q_meas = trace.orientation_xyzw / np.linalg.norm(trace.orientation_xyzw, axis=1, keepdims=True)
-    xs, qs = bf.run(trace.t_s, trace.position_m - rotate(q_meas, lever))
-    return [bf.predictions(xs, qs, lat) + rotate(q, lever)[:, None, :] for lat, q in zip(LATS_S, q_pred, strict=True)]
+    q_meas = quat.normalise(trace.orientation_xyzw)
+    xs, qs = bf.run(trace.t_s, trace.position_m - quat.rotate(q_meas, lever))
+    return [
+        bf.predictions(xs, qs, lat) + quat.rotate(q, lever)[:, None, :] for lat, q in zip(LATS_S, q_pred, strict=True)
+    ]
 
 
 def candidate_maes(cases: list[Case], pairs, params: KalmanParams, manifold: bool) -> np.ndarray:
@@ -263,8 +238,7 @@ def candidate_maes(cases: list[Case], pairs, params: KalmanParams, manifold: boo
         for j, (k, p, q) in enumerate(case.targets):
             pred = preds[j][k]
             if manifold:
-                dot = np.abs(np.sum(pred * q[:, None, :], axis=-1))
-                out[c, j] = np.degrees(2 * np.arccos(np.minimum(1.0, dot))).mean(0)
+                out[c, j] = quat.geodesic_angle_deg(pred, q[:, None, :], assume_unit=True).mean(0)
             else:
                 out[c, j] = np.linalg.norm(pred - p[:, None, :], axis=-1).mean(0)
     return out
@@ -326,7 +300,7 @@ def fit(traces: list[Trace], quick: bool, rounds: int) -> tuple[list[KalmanParam
         for proto in PROTOCOLS
     }
     n = len(traces)
-    folds = [np.array([j for j in range(n) if j != i]) for i in range(n)] + [np.arange(n)]
+    folds = [train for _, train in crossval.folds(n)] + [np.arange(n)]
     fitted = [KalmanParams() for _ in folds]
     for rnd in range(rounds):
         for group in GROUPS:
@@ -411,17 +385,18 @@ def linear_bound(traces: list[Trace], protocol: str, lat_s: float, history_s: fl
     for i, tr in enumerate(traces):
         case = Case(tr, protocol)
         t, q = case.trace.t_s, case.trace.orientation_xyzw
-        lags = int(round(history_s / (0.005 if protocol == "resampled" else 1 / 60)))
+        lags = int(round(history_s / (crossval.PAPER_STEP_MS / 1e3 if protocol == "resampled" else 1 / 60)))
         k, _, q_true = case.targets[LATS_S.index(lat_s)]
         ok = (k >= lags) & np.array([np.diff(t[max(j - lags, 0) : j + 1]).max(initial=0) < 0.05 for j in k])
         k, q_true = k[ok], q_true[ok]
-        qk = q[k]
-        conj = qk * np.array([-1.0, -1.0, -1.0, 1.0])
-        f = np.stack([_qlog(_qmul(q[k - j], conj)) for j in range(1, lags + 1)], axis=1)  # (n, lags, 3)
+        conj = quat.conjugate(q[k])
+        f = np.stack(
+            [quat.log_shortest(quat.multiply(q[k - j], conj)) for j in range(1, lags + 1)], axis=1
+        )  # (n, lags, 3)
         feats.append(f)
-        targets.append(_qlog(_qmul(q_true, conj)))
+        targets.append(quat.log_shortest(quat.multiply(q_true, conj)))
         cv_pred = ConstantVelocityPredictor().predict_trace_lats(case.trace, [lat_s])[0][1][k]
-        cvs.append(_qlog(_qmul(cv_pred, conj)))
+        cvs.append(quat.log_shortest(quat.multiply(cv_pred, conj)))
         owner.append(np.full(len(k), i))
     f, y, c, who = np.concatenate(feats), np.concatenate(targets), np.concatenate(cvs), np.concatenate(owner)
     pred = np.zeros_like(y)
@@ -433,27 +408,22 @@ def linear_bound(traces: list[Trace], protocol: str, lat_s: float, history_s: fl
             pred[np.ix_(test, axes)] = (f[test][:, :, axes].transpose(0, 2, 1) @ coef).reshape(-1, len(axes))
 
     def err(a: np.ndarray) -> float:
-        rel = _qmul(_qexp(a), _qexp(-y))
-        return float(np.degrees(2 * np.arctan2(np.linalg.norm(rel[:, :3], axis=1), np.abs(rel[:, 3]))).mean())
+        return float(np.degrees(quat.rotation_angle_rad(quat.multiply(quat.exp_rotvec(a), quat.exp_rotvec(-y)))).mean())
 
     return err(pred), err(c)
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("trace_dir", nargs="?", default=str(Path(__file__).resolve().parents[2] / "shared/traces/hololens"))
+    crossval.add_trace_dir_argument(ap)
     ap.add_argument("--quick", action="store_true", help="a coarse grid and one round (a smoke run)")
     ap.add_argument("--linear-bound", action="store_true", help="only the linear-predictor reference at 60 ms")
     args = ap.parse_args(argv)
-    paths = sorted(Path(args.trace_dir).glob("*.csv"), key=lambda p: (len(p.stem), p.stem))
-    if not paths:
-        print(f"no *.csv traces in {args.trace_dir}", file=sys.stderr)
+    try:
+        traces = crossval.load_traces(args.trace_dir)
+    except FileNotFoundError as exc:
+        print(exc, file=sys.stderr)
         return 2
-    import warnings
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        traces = [load_trace(p) for p in paths]
     if args.linear_bound:
         for proto in PROTOCOLS:
             lin, cvm = linear_bound(traces, proto, 0.06)

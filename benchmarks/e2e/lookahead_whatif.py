@@ -14,7 +14,7 @@ same poses, at the same client times, for every measured frame, predicting to:
 and prints the mean registration error (deg, mm) of each, with ``baseline`` (the newest pose unchanged), and the
 ratios to baseline. Usage:
 
-    .venv/bin/python benchmarks/e2e/lookahead_whatif.py OUT/1-kalman.json ../shared/traces/hololens/1.csv
+    .venv/bin/python -m benchmarks.e2e.lookahead_whatif OUT/1-kalman.json ../shared/traces/hololens/1.csv
 """
 
 from __future__ import annotations
@@ -28,12 +28,9 @@ from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(REPO))
-
-from predictor.registry import make_predictor  # noqa: E402
-from predictor.trace import interpolate, load_trace  # noqa: E402
-from server.registration import geodesic_angle_deg, position_distance_m  # noqa: E402
+from predictor.registry import make_predictor
+from predictor.trace import interpolate, load_trace
+from server.registration import geodesic_angle_deg, position_distance_m
 
 
 def whatif(result_path: Path, trace_path: Path, predictor_name: str | None) -> dict[str, tuple[float, float]]:
