@@ -67,7 +67,7 @@ class ConstantVelocityPredictor(Predictor):
         p, v, w = self._p1, self._v, self._w
         pos = np.array((p[0] + v[0] * h, p[1] + v[1] * h, p[2] + v[2] * h))
         q = np.array(multiply(exp_rotvec((w[0] * h, w[1] * h, w[2] * h), _EXP_SMALL_ANGLE_RAD), self._q1))
-        return Pose(t_s, pos, q / np.linalg.norm(q))  # numpy's norm, as cv always did (the last bit may differ)
+        return Pose(t_s, pos, q / np.linalg.norm(q))  # numpy's norm, as cv always had: its numbers stay bit for bit
 
     def predict_trace(self, trace, lat_s: float) -> tuple[np.ndarray, np.ndarray]:
         """The predictions made at every sample ``k`` of ``trace`` (samples ``0..k`` only) for ``t_k + lat_s``:
