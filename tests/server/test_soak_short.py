@@ -1,6 +1,7 @@
-"""The soak's short form (the 20-minute run is `python -m benchmarks.stress soak`): four sessions come and go
-five times on one server; after two rounds of warm-up its threads, open file descriptors and render workers (GL contexts) are back
-to what they were, and its resident memory has not grown by more than 30 MB after the first round."""
+"""The soak's short form (the 20-minute run is `python -m benchmarks.stress soak`): four sessions come and
+go five times on one server; after two rounds of warm-up, its threads, open file descriptors and render workers
+(GL contexts) are back to what they were after each round, and its resident memory has grown by no more than
+30 MB over the last three rounds."""
 
 from __future__ import annotations
 
