@@ -11,7 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
+
+from predictor import quaternion
 
 
 @dataclass(frozen=True)
@@ -30,11 +31,12 @@ class RegistrationError:
 def geodesic_angle_deg(q_a_xyzw: np.ndarray, q_b_xyzw: np.ndarray) -> np.ndarray:
     """Geodesic angle in degrees between orientations ``q_a`` and ``q_b`` (each (4,) or (N, 4), scalar last).
 
-    Quaternions need not be unit length (scipy normalises them); a zero quaternion raises ``ValueError``.
+    Quaternions need not be unit length (both are normalised); a zero quaternion raises ``ValueError``.
     """
-    rot_a = Rotation.from_quat(np.asarray(q_a_xyzw, dtype=float))
-    rot_b = Rotation.from_quat(np.asarray(q_b_xyzw, dtype=float))
-    return np.degrees((rot_a.inv() * rot_b).magnitude())
+    a, b = np.asarray(q_a_xyzw, dtype=float), np.asarray(q_b_xyzw, dtype=float)
+    if np.any(np.linalg.norm(a, axis=-1) == 0) or np.any(np.linalg.norm(b, axis=-1) == 0):
+        raise ValueError("a zero quaternion is not a rotation")
+    return quaternion.geodesic_angle_deg(a, b)
 
 
 def position_distance_m(p_a_m: np.ndarray, p_b_m: np.ndarray) -> np.ndarray:

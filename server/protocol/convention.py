@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from predictor import quaternion_floats
 from server.protocol.constants import CONVENTIONS
 
 Vec3 = tuple[float, float, float]
@@ -33,7 +34,7 @@ class Convention:
 
     def orientation_to_unity(self, q_xyzw: QuatXYZW) -> QuatXYZW:
         """An orientation (scalar last) in this convention, in the Unity frame."""
-        return (-q_xyzw[0], -q_xyzw[1], q_xyzw[2], q_xyzw[3]) if self.mirror_z else q_xyzw
+        return quaternion_floats.mirror_z(q_xyzw) if self.mirror_z else q_xyzw
 
     orientation_from_unity = orientation_to_unity
 

@@ -8,6 +8,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from predictor import quaternion_floats
 from server.protocol.constants import QUATERNION_NORM_TOLERANCE
 from server.protocol.errors import ProtocolError
 
@@ -185,12 +186,11 @@ def position3(obj: dict[str, Any], kind: str, field: str, limit_m: float, what: 
 def unit_quaternion(q: tuple[float, ...], where: str) -> tuple[float, float, float, float]:
     """``q`` (scalar last x, y, z, w) re-normalised; ProtocolError ``bad_quaternion`` when its norm is not within
     1e-3 of 1."""
-    norm = math.sqrt(sum(c * c for c in q))
+    norm = quaternion_floats.norm(q)
     if abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE:
         raise ProtocolError(
             "bad_quaternion",
             f"{where}: norm {norm:.6g} is not within {QUATERNION_NORM_TOLERANCE:g} of 1 (scalar-last [x, y, z, w])",
             where.rpartition(".")[2],
         )
-    x, y, z, w = (c / norm for c in q)
-    return (x, y, z, w)
+    return quaternion_floats.normalise(q)

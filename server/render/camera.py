@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from predictor import quaternion
 from predictor.pose import Pose
 
 #: Where the renderer puts an asset's local origin (a standing figure's soles), in the Unity world frame, m: 2 m in
@@ -29,8 +30,7 @@ def mirror_position(position_m: np.ndarray) -> np.ndarray:
 
 def mirror_quaternion(orientation_xyzw: np.ndarray) -> np.ndarray:
     """Unity <-> WebXR/OpenGL orientation, quaternion scalar last: (x, y, z, w) -> (-x, -y, z, w)."""
-    q = np.asarray(orientation_xyzw, dtype=float)
-    return np.array([-q[0], -q[1], q[2], q[3]])
+    return quaternion.mirror_z(np.asarray(orientation_xyzw, dtype=float))
 
 
 def webxr_to_unity(position_m: np.ndarray, orientation_xyzw: np.ndarray, t_s: float = 0.0) -> Pose:

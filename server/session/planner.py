@@ -15,6 +15,7 @@ Quaternions scalar last ``(x, y, z, w)``."""
 from __future__ import annotations
 
 import logging
+import math
 import statistics
 from collections import OrderedDict, deque
 from collections.abc import Callable
@@ -22,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from predictor import quaternion_floats
 from predictor.base import Predictor
 from predictor.pose import Pose
 from server.protocol import (
@@ -36,7 +38,7 @@ from server.protocol import (
 )
 from server.session.clock import ClockOffsetEstimator
 from server.session.lookahead import LookaheadEstimator, tick_to_client_ms
-from server.session.pose_history import PoseHistory, angle_between_deg, distance_m
+from server.session.pose_history import PoseHistory
 
 LOG = logging.getLogger("vvcast.session")
 
@@ -177,8 +179,8 @@ class FramePlanner:
             truth = self.history.at(t_ms)
             if truth is None:
                 continue
-            angle_deg = angle_between_deg(record.orientation_xyzw, truth[1])
-            dist_m = distance_m(record.position_m, truth[0])
+            angle_deg = quaternion_floats.geodesic_angle_deg(record.orientation_xyzw, truth[1])
+            dist_m = math.dist(record.position_m, truth[0])
             self.registration.append((angle_deg, dist_m))
             if self.on_registration is not None:
                 self.on_registration(angle_deg, dist_m)

@@ -5,38 +5,12 @@ registration error of each shown frame. Unity frame, quaternions scalar last (x,
 from __future__ import annotations
 
 import bisect
-import math
 from collections import deque
+
+from predictor import quaternion_floats
 
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
-
-
-def slerp(q0: Quat, q1: Quat, u: float) -> Quat:
-    """Spherical interpolation from ``q0`` (u=0) to ``q1`` (u=1) the short way; unit, xyzw."""
-    dot = sum(a * b for a, b in zip(q0, q1, strict=True))
-    if dot < 0:
-        q1 = (-q1[0], -q1[1], -q1[2], -q1[3])
-        dot = -dot
-    if dot > 0.9995:
-        out = tuple(a + u * (b - a) for a, b in zip(q0, q1, strict=True))
-    else:
-        theta = math.acos(min(1.0, dot))
-        s0 = math.sin((1 - u) * theta) / math.sin(theta)
-        s1 = math.sin(u * theta) / math.sin(theta)
-        out = tuple(s0 * a + s1 * b for a, b in zip(q0, q1, strict=True))
-    n = math.sqrt(sum(c * c for c in out))
-    return (out[0] / n, out[1] / n, out[2] / n, out[3] / n)
-
-
-def angle_between_deg(q0: Quat, q1: Quat) -> float:
-    """Geodesic angle (deg) between two unit quaternions (q and -q are the same rotation)."""
-    dot = abs(sum(a * b for a, b in zip(q0, q1, strict=True)))
-    return math.degrees(2.0 * math.acos(min(1.0, dot)))
-
-
-def distance_m(p0: Vec3, p1: Vec3) -> float:
-    return math.dist(p0, p1)
 
 
 class PoseHistory:
@@ -76,7 +50,7 @@ class PoseHistory:
         u = (t_ms - t0) / (t1 - t0)
         p0, p1 = self._p[i - 1], self._p[i]
         p = (p0[0] + u * (p1[0] - p0[0]), p0[1] + u * (p1[1] - p0[1]), p0[2] + u * (p1[2] - p0[2]))
-        return p, slerp(self._q[i - 1], self._q[i], u)
+        return p, quaternion_floats.slerp(self._q[i - 1], self._q[i], u)
 
     def __len__(self) -> int:
         return len(self._t)
