@@ -62,6 +62,7 @@ class ServerConfig:
     heartbeat_s: float = 2.0  # WebSocket ping interval; a peer that does not answer within half of it is dropped
     allowed_origins: tuple[str, ...] = ()  # browser origins allowed on /ws besides the server's own
     metrics_token: str | None = None  # a separate token for /metrics (default: the server's token)
+    drain_s: float = 10.0  # on SIGTERM: stop taking sessions, ask clients to move, wait this long at most for them
     max_sessions: int = 8
     max_width: int = 3840
     max_height: int = 2160
@@ -113,6 +114,8 @@ class ServerConfig:
                 raise ConfigError(f"{name}: {getattr(self, name)} must be >= 1")
         if self.ping_interval_s <= 0 or self.stats_interval_s <= 0:
             raise ConfigError("ping_interval_s/stats_interval_s must be > 0")
+        if not (math.isfinite(self.drain_s) and self.drain_s >= 0):
+            raise ConfigError(f"drain_s: {self.drain_s} must be a number >= 0")
         for name in ("hello_timeout_s", "idle_timeout_s", "heartbeat_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):

@@ -26,7 +26,7 @@ from server.session.metrics import ServerMetrics
 from server.session.session import Session, SessionContext
 from server.stream.process_setup import configure_process
 from server.web.auth import authorized, forbidden_origin, origin_allowed, unauthorized
-from server.web.health import healthz, metrics_handler
+from server.web.health import healthz, metrics_handler, readyz
 from server.web.live_predictors import live_predictors
 from server.web.state import STATE, AppState
 from server.web.static import add_static_routes, security_headers
@@ -70,6 +70,7 @@ def create_app(
     app[STATE] = state
     app.router.add_get("/ws", ws_handler)
     app.router.add_get("/healthz", healthz)
+    app.router.add_get("/readyz", readyz)
     app.router.add_get("/metrics", metrics_handler)
     add_static_routes(app, config.static_dir)
     app.on_shutdown.append(close_sessions)
@@ -85,8 +86,10 @@ async def ws_handler(request: web.Request) -> web.StreamResponse:
     if not origin_allowed(request, config.allowed_origins):
         state.metrics.bad_input.labels("forbidden_origin").inc()
         raise forbidden_origin(request.headers.get("Origin", ""))
+    if state.draining:
+        raise web.HTTPServiceUnavailable(text="draining: this node takes no new sessions; connect again\n")
     if len(state.sessions) >= config.max_sessions:
-        raise web.HTTPServiceUnavailable(text=f"busy: {config.max_sessions} sessions already open\n")
+        raise web.HTTPServiceUnavailable(text=f"full: {config.max_sessions} sessions already open\n")
     # aiohttp closes the socket on frames over max_msg_size: keep that as the hard limit far above ours, so an
     # oversized message gets a `too_large` error and the session goes on
     ws = web.WebSocketResponse(max_msg_size=max(16 * config.max_message_bytes, 1 << 20), heartbeat=config.heartbeat_s)
@@ -113,6 +116,22 @@ async def ws_handler(request: web.Request) -> web.StreamResponse:
                 with contextlib.suppress(Exception):
                     await ws.close()
     return ws
+
+
+async def drain(state: AppState, grace_s: float) -> None:
+    """Stop taking sessions (``/readyz`` and ``/ws`` answer 503), ask every client to move (close 1012, "service
+    restart": clients reconnect, through the front door, to another node), and wait up to ``grace_s`` for the
+    sessions to end."""
+    state.draining = True
+    sessions = list(state.sessions)
+    LOG.info("draining: %d session(s) asked to move", len(sessions))
+    await asyncio.gather(
+        *(s.ws.close(code=WSCloseCode.SERVICE_RESTART, message=b"draining: reconnect") for s in sessions),
+        return_exceptions=True,
+    )
+    deadline = asyncio.get_running_loop().time() + grace_s
+    while state.sessions and asyncio.get_running_loop().time() < deadline:
+        await asyncio.sleep(0.05)
 
 
 async def close_sessions(app: web.Application) -> None:

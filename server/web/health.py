@@ -1,5 +1,6 @@
-"""``/healthz`` (open: for load balancers and the container's health check) and ``/metrics`` (Prometheus text,
-behind the token)."""
+"""``/healthz`` (liveness: the process serves), ``/readyz`` (readiness: it takes a new session now; 503 when full or
+draining, for a load balancer's or Kubernetes' health check), both open, and ``/metrics`` (Prometheus text, behind
+the token)."""
 
 from __future__ import annotations
 
@@ -11,17 +12,27 @@ from server.web.auth import authorized, unauthorized
 from server.web.state import STATE
 
 
-async def healthz(request: web.Request) -> web.Response:
-    state = request.app[STATE]
+def _body(state, status: str) -> dict:
     hw = state.hardware
-    body = {
-        "status": "ok",
+    return {
+        "status": status,
         "sessions": len(state.sessions),
         "max_sessions": state.config.max_sessions,
         "server_ms": server_ms(),
         "hardware": hw.as_labels() if hasattr(hw, "as_labels") else None,
+        "draining": state.draining,
     }
-    return web.json_response(body)
+
+
+async def healthz(request: web.Request) -> web.Response:
+    return web.json_response(_body(request.app[STATE], "ok"))
+
+
+async def readyz(request: web.Request) -> web.Response:
+    state = request.app[STATE]
+    if state.ready:
+        return web.json_response(_body(state, "ready"))
+    return web.json_response(_body(state, "draining" if state.draining else "full"), status=503)
 
 
 async def metrics_handler(request: web.Request) -> web.Response:

@@ -97,6 +97,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
         type=lambda text: tuple(p.strip() for p in text.split(",") if p.strip()),
         help="browser origins allowed on /ws besides the server's own, comma separated (e.g. https://app.example)",
     )
+    a("--drain-s", type=float, help=f"on SIGTERM, how long to let sessions move to other nodes (default {d.drain_s:g})")
     a("--metrics-token", help="a separate token for /metrics (default: the server's --token)")
     a("--max-sessions", type=int, help=f"concurrent sessions (default {d.max_sessions})")
     a("--vfov-deg", type=float, help=f"default vertical field of view (default {d.vfov_deg:g})")
@@ -156,7 +157,7 @@ async def serve(config: ServerConfig, stop: asyncio.Event | None = None, ready: 
     from server.asset import load as load_asset
     from server.asset.default import default_asset_path
     from server.stream.process_setup import configure_process
-    from server.web.app import close_sessions, create_app
+    from server.web.app import STATE, close_sessions, create_app, drain
 
     ssl_ctx = _ssl_context(config)
     hardware = configure_process(config)
@@ -187,7 +188,10 @@ async def serve(config: ServerConfig, stop: asyncio.Event | None = None, ready: 
         await stop.wait()
     finally:
         print("vvcast serve: shutting down", flush=True)
-        # tell every client first (close 1001, "server shutdown"): they reconnect at once instead of timing out
+        # drain: no new sessions, every client asked to move (close 1012) and given drain_s to go; then the rest
+        # hear 1001 "server shutdown" at once instead of timing out
+        if config.drain_s > 0:
+            await drain(app[STATE], config.drain_s)
         await close_sessions(app)
         await runner.cleanup()
 

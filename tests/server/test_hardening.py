@@ -313,3 +313,30 @@ def test_the_defaults_admit_a_120_hz_headset():
     per_s = 120 * 2 + 1  # a pose and a shown report per display frame, a pong
     assert config.max_messages_per_s >= 1.5 * per_s
     assert config.max_bytes_per_s >= 1.5 * per_s * len(pose)
+
+
+def test_readiness_follows_capacity_and_drain():
+    from server.web.app import drain
+
+    async def main():
+        async with running_server(ServerConfig(max_sessions=1)) as (url, state):
+            async with aiohttp.ClientSession() as http:
+
+                async def ready() -> tuple[int, str]:
+                    async with http.get(url + "/readyz") as r:
+                        return r.status, (await r.json())["status"]
+
+                assert await ready() == (200, "ready")
+                peer = Peer(url)
+                await peer.connect()
+                await peer.hello(**SMALL)
+                assert await ready() == (503, "full")
+                await drain(state, 5.0)
+                assert peer.ws.close_code == 1012  # asked to move
+                assert not state.sessions and await ready() == (503, "draining")
+                with pytest.raises(aiohttp.WSServerHandshakeError) as refused:
+                    await http.ws_connect(url + "/ws")
+                assert refused.value.status == 503
+                await peer.close()
+
+    run(main())
