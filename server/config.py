@@ -9,7 +9,7 @@ import json
 import math
 import os
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -47,6 +47,12 @@ class ServerConfig:
     cert: Path | None = None
     key: Path | None = None
     ice_servers: tuple[IceServer, ...] = ()
+    # TURN REST: TURN entries of ice_servers without credentials get ones minted per session from this shared
+    # secret (server/stream/turn_credentials.py). From a file (preferred) or VVCAST_TURN_SECRET; never an option
+    # on a command line. turn_ttl_s: how long a minted credential is valid from the session's start.
+    turn_secret_file: Path | None = None
+    turn_secret: str | None = field(default=None, repr=False)
+    turn_ttl_s: int = 3600
     loopback_ice: bool | None = None  # None: offer 127.0.0.1 candidates when bound to loopback or no other address
     bitrate_kbps: int = 2500  # encoder target (and start) bitrate
     bitrate_min_kbps: int | None = None  # lower bound for receiver-driven (REMB) adaptation; None: = bitrate_kbps
@@ -105,6 +111,22 @@ class ServerConfig:
                 raise ConfigError(f"{name}: {getattr(self, name)} must be >= 1")
         if self.ping_interval_s <= 0 or self.stats_interval_s <= 0:
             raise ConfigError("ping_interval_s/stats_interval_s must be > 0")
+        self._validate_turn()
+
+    def _validate_turn(self) -> None:
+        if self.turn_secret is not None and self.turn_secret_file is not None:
+            raise ConfigError("turn_secret/turn_secret_file: give the TURN secret one way, not both")
+        if self.turn_secret is not None and len(self.turn_secret) < 16:
+            raise ConfigError("turn_secret: the TURN secret must be at least 16 characters")
+        if self.turn_secret_file is not None:
+            try:
+                text = self.turn_secret_file.read_text()
+            except OSError as exc:
+                raise ConfigError(f"turn_secret_file: cannot read {self.turn_secret_file}: {exc.strerror}") from None
+            if len(text.strip()) < 16:
+                raise ConfigError(f"turn_secret_file: {self.turn_secret_file} holds no secret of 16+ characters")
+        if not 60 <= self.turn_ttl_s <= 7 * 86400:
+            raise ConfigError(f"turn_ttl_s: {self.turn_ttl_s} is not in 60..604800 (1 minute to 7 days)")
 
     @property
     def bitrate_bounds_kbps(self) -> tuple[int, int]:

@@ -32,6 +32,7 @@ from server.session.planner import FramePlanner
 from server.session.rate_limit import RateLimiter, Verdict
 from server.session.statistics import SessionStatistics
 from server.stream.peer import answer_offer
+from server.stream.turn_credentials import session_ice_servers
 from server.stream.video_track import RenderedFrame, SteadyRateVideoTrack
 
 LOG = logging.getLogger("vvcast.session")
@@ -65,6 +66,7 @@ class Session:
         self.metrics = ctx.metrics
         self.ws = ws
         self.id = secrets.token_hex(4)
+        self.ice_servers = session_ice_servers(self.config, self.id)  # TURN credentials minted for this session
         self.started_ms = server_ms()
         self.limits = p.MessageLimits(self.config.max_message_bytes, self.config.max_width, self.config.max_height)
         self.rate = RateLimiter(self.config.max_messages_per_s, self.config.flood_close_per_s)
@@ -223,7 +225,7 @@ class Session:
                 width=self.width,
                 height=self.height,
                 lat_ms_fixed=self.lookahead.fixed_ms,
-                ice_servers=self.config.ice_servers,
+                ice_servers=self.ice_servers,
                 max_message_bytes=self.config.max_message_bytes,
                 max_messages_per_s=self.config.max_messages_per_s,
                 server_ms=server_ms(),
@@ -257,7 +259,7 @@ class Session:
             )
         track = SteadyRateVideoTrack(self, self.config.fps)
         try:
-            peer = await answer_offer(msg.sdp, track, self.codec, self.config.ice_servers, self._peer_state)
+            peer = await answer_offer(msg.sdp, track, self.codec, self.ice_servers, self._peer_state)
         except p.ProtocolError:
             track.stop()
             raise

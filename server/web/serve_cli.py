@@ -57,6 +57,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "or a JSON list of RTCIceServer objects",
     )
     a(
+        "--turn-secret-file",
+        type=Path,
+        help="file with the TURN relay's shared secret (coturn static-auth-secret): TURN servers given without "
+        "credentials get time-limited ones minted per session (or VVCAST_TURN_SECRET; never the secret itself here)",
+    )
+    a("--turn-ttl-s", type=int, help=f"how long a minted TURN credential stays valid, s (default {d.turn_ttl_s})")
+    a(
         "--loopback-ice",
         choices=("auto", "on", "off"),
         help="offer 127.0.0.1 ICE candidates (default auto: when "
