@@ -108,6 +108,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help=f"where the trace's tracking origin sits in the content, Unity frame, m (default 0 {EYE_HEIGHT_M} 0: a "
         "HoloLens trace starts at the head, so this puts it at standing eye height in front of the demo figure)",
     )
+    parser.add_argument(
+        "--relay-only",
+        action="store_true",
+        help="connect the video only through the TURN relay that the server hands out in welcome "
+        "(ICE transport policy 'relay'): checks that the relay works",
+    )
     parser.add_argument("--quiet", action="store_true", help="no text summary")
 
 
@@ -142,6 +148,7 @@ def run(args: argparse.Namespace) -> int:
         height=args.height,
         warmup_s=args.warmup,
         connect_timeout_s=args.connect_timeout,
+        relay_only=args.relay_only,
         **({"origin_m": tuple(args.origin)} if args.origin is not None else {}),
     )
     try:

@@ -67,6 +67,7 @@ class ReplayConfig:
     connect_timeout_s: float = 20.0
     drain_s: float = 0.3
     origin_m: tuple[float, float, float] = STANDING_ORIGIN_M  # hello.origin_m (docs/protocol.md)
+    relay_only: bool = False  # ICE through welcome's TURN relay only (iceTransportPolicy "relay")
 
 
 def ws_url(url: str) -> str:
@@ -281,7 +282,9 @@ class ReplaySession:
                 if cfg.lat_ms is not None:
                     await self._send(p.SetLookahead(cfg.lat_ms))
 
-                pc = RTCPeerConnection(rtc_configuration(welcome.ice_servers))
+                if cfg.relay_only and not any(u.startswith("turn") for s in welcome.ice_servers for u in s.urls):
+                    raise ReplayError("relay only: the server's welcome names no TURN server")
+                pc = RTCPeerConnection(rtc_configuration(welcome.ice_servers, relay_only=cfg.relay_only))
                 transceiver = pc.addTransceiver("video", direction="recvonly")
                 codecs = [
                     c

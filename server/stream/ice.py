@@ -23,7 +23,7 @@ from urllib.parse import urlparse
 
 import aioice.ice
 import ifaddr
-from aiortc import RTCConfiguration, RTCIceServer
+from aiortc import RTCConfiguration, RTCIceServer, RTCIceTransportPolicy
 
 from server.config import is_loopback_host
 from server.protocol.ice_server import IceServer
@@ -46,8 +46,16 @@ def loopback_candidates_enabled() -> bool:
     return bool(getattr(aioice.ice.get_host_addresses, _MARK, False))
 
 
-def enable_loopback_candidates() -> None:
-    """Make aioice offer a 127.0.0.1 host candidate too (idempotent, process-wide)."""
+#: the loopback addresses aioice is made to offer (127.0.0.1, and a server's own 127.x bind address)
+_LOOPBACK_ADDRESSES: list[str] = []
+
+
+def enable_loopback_candidates(address: str = LOOPBACK_IPV4) -> None:
+    """Make aioice offer a host candidate on the IPv4 loopback ``address`` too (default 127.0.0.1; idempotent,
+    process-wide)."""
+    if address not in _LOOPBACK_ADDRESSES:
+        _LOOPBACK_ADDRESSES.append(address)
+        LOG.info("ICE: offering loopback (%s) host candidates", address)
     if loopback_candidates_enabled():
         return
     original: Callable[[bool, bool], list[str]] = aioice.ice.get_host_addresses
@@ -55,13 +63,23 @@ def enable_loopback_candidates() -> None:
     @functools.wraps(original)
     def get_host_addresses(use_ipv4: bool, use_ipv6: bool) -> list[str]:
         addresses = list(original(use_ipv4, use_ipv6))
-        if use_ipv4 and LOOPBACK_IPV4 not in addresses:
-            addresses.append(LOOPBACK_IPV4)
+        if use_ipv4:
+            addresses += [a for a in _LOOPBACK_ADDRESSES if a not in addresses]
         return addresses
 
     setattr(get_host_addresses, _MARK, True)
     aioice.ice.get_host_addresses = get_host_addresses
-    LOG.info("ICE: offering loopback (127.0.0.1) host candidates")
+
+
+def _loopback_address(host: str) -> str:
+    """The loopback address to offer for a peer at ``host``: ``host`` itself when it is an IPv4 loopback address
+    (a server bound to 127.0.0.2 is reached there, e.g. through a TURN relay that may reach only it), else
+    127.0.0.1."""
+    try:
+        addr = ipaddress.ip_address(host)
+    except ValueError:
+        return LOOPBACK_IPV4
+    return str(addr) if addr.version == 4 and addr.is_loopback else LOOPBACK_IPV4
 
 
 def loopback_wanted(host: str) -> bool:
@@ -76,7 +94,7 @@ def prepare_loopback_ice(host: str, force: bool | None = None) -> bool:
     """
     want = loopback_wanted(host) if force is None else force
     if want:
-        enable_loopback_candidates()
+        enable_loopback_candidates(_loopback_address(host))
     return loopback_candidates_enabled()
 
 
@@ -93,6 +111,8 @@ def loopback_ice(host: str, force: bool | None = None) -> Iterator[bool]:
     yield prepare_loopback_ice(host, force)
 
 
-def rtc_configuration(ice_servers: Iterable[IceServer] = ()) -> RTCConfiguration:
+def rtc_configuration(ice_servers: Iterable[IceServer] = (), relay_only: bool = False) -> RTCConfiguration:
+    """``relay_only``: offer and use only relayed (TURN) candidates, as WebRTC's ``iceTransportPolicy: "relay"``."""
     servers = [RTCIceServer(urls=list(s.urls), username=s.username, credential=s.credential) for s in ice_servers]
-    return RTCConfiguration(iceServers=servers)
+    policy = RTCIceTransportPolicy.RELAY if relay_only else RTCIceTransportPolicy.ALL
+    return RTCConfiguration(iceServers=servers, iceTransportPolicy=policy)
