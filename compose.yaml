@@ -1,12 +1,16 @@
 # vvcast: `docker compose up` (or Debian's `docker-compose up`) runs the render server with the demo content
 # and a TURN relay on this machine, with no configuration. On an NVIDIA machine add the GPU file:
 #   docker compose -f compose.yaml -f compose.gpu.yaml up
-# Then open https://localhost:8443/?token=TOKEN (TOKEN is logged on first start; `docker compose exec vvcast
-# cat /data/token` shows it later). docs/docker.md has every variable.
+# Then open https://localhost:8443/?token=TOKEN, where TOKEN is in the data volume (generated on first start;
+# the log says where, never the token itself): `docker compose exec vvcast cat /data/token`.
+# docs/docker.md has every variable, docs/security-relay.md what is protected how.
 #
 # Both services use the host's network: WebRTC media goes over UDP ports that aiortc picks at run time, which
 # a port mapping cannot publish, and coturn relays on a port range. So there is no `ports:` here: the server
 # listens on VVCAST_PORT (8443) and coturn on VVCAST_TURN_PORT (3478) of the host itself.
+#
+# The turn service sees only the TURN secret's volume, never the token, the TLS key or anything else of
+# vvcast-data.
 
 services:
   vvcast:
@@ -20,19 +24,21 @@ services:
     depends_on:
       - turn
     volumes:
-      - vvcast-data:/data
+      - vvcast-data:/data  # token, TLS certificate and key, your assets and traces ($HOME: Mesa's shader cache)
+      - vvcast-turn-secret:/turn-secret  # the TURN secret only, shared with turn
     environment:
       VVCAST_HOST: ${VVCAST_HOST:-0.0.0.0}
       VVCAST_PORT: ${VVCAST_PORT:-8443}
       VVCAST_TLS: ${VVCAST_TLS:-auto}
       # extra names (DNS or IP, comma separated) for the self-signed certificate: your host's public name
       VVCAST_TLS_NAMES: ${VVCAST_PUBLIC_HOST:-}
-      # TURN for clients behind NAT: the URL clients are given must reach this host from outside
+      # TURN for clients behind NAT: the URL clients are given must reach this host from outside. Each session
+      # gets its own credential for it, valid VVCAST_TURN_TTL_S (default 3600 s), minted from the shared secret.
       VVCAST_TURN_URLS: turn:${VVCAST_PUBLIC_HOST:-localhost}:${VVCAST_TURN_PORT:-3478}?transport=udp,turn:${VVCAST_PUBLIC_HOST:-localhost}:${VVCAST_TURN_PORT:-3478}?transport=tcp
-      VVCAST_TURN_USER: ${VVCAST_TURN_USER:-vvcast}
+      VVCAST_TURN_SECRET_FILE: /turn-secret/secret
       # Set in your shell (or an .env file) to override; unset, they keep their defaults (docs/server.md).
       VVCAST_TOKEN:
-      VVCAST_TURN_PASSWORD:
+      VVCAST_TURN_TTL_S:
       VVCAST_ICE_SERVERS:
       VVCAST_CERT:
       VVCAST_KEY:
@@ -57,14 +63,20 @@ services:
     network_mode: host
     restart: unless-stopped
     volumes:
-      - vvcast-data:/data
+      - vvcast-turn-secret:/turn-secret  # its only volume: no token, no TLS key
     environment:
+      VVCAST_TURN_SECRET_FILE: /turn-secret/secret
       VVCAST_TURN_PORT: ${VVCAST_TURN_PORT:-3478}
       VVCAST_TURN_MIN_PORT: ${VVCAST_TURN_MIN_PORT:-49160}
       VVCAST_TURN_MAX_PORT: ${VVCAST_TURN_MAX_PORT:-49200}
-      VVCAST_TURN_USER: ${VVCAST_TURN_USER:-vvcast}
-      VVCAST_TURN_PASSWORD:
+      # unset, these keep turnserver_conf.py's defaults (docs/docker.md)
       VVCAST_TURN_EXTERNAL_IP:
+      VVCAST_TURN_PEERS:
+      VVCAST_TURN_ALLOWED_PEER_IPS:
+      VVCAST_TURN_USER_QUOTA:
+      VVCAST_TURN_TOTAL_QUOTA:
+      VVCAST_TURN_MAX_BPS:
 
 volumes:
   vvcast-data:
+  vvcast-turn-secret:

@@ -68,11 +68,13 @@ ENV PATH=/opt/venv/bin:$PATH PYTHONUNBUFFERED=1
 # assets and recorded traces).
 RUN vvcast assets build
 
+# /data: the volume (token, TLS, assets, traces; also $HOME, for Mesa's shader cache). /turn-secret: the TURN
+# secret's own volume, shared with the turn service and holding nothing else.
 RUN groupadd --system --gid 10001 vvcast \
  && useradd --system --uid 10001 --gid vvcast --home-dir /data --shell /usr/sbin/nologin vvcast \
- && mkdir -p /data/assets /data/traces /data/tls \
- && chown -R vvcast:vvcast /data
-VOLUME /data
+ && mkdir -p /data/assets /data/traces /data/tls /turn-secret \
+ && chown -R vvcast:vvcast /data /turn-secret && chmod 0700 /turn-secret
+VOLUME /data /turn-secret
 WORKDIR /data
 USER vvcast
 

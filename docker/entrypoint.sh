@@ -7,15 +7,16 @@
 #   any other command             -> run it as is (e.g. `vvcast replay ...`, `python3 -m server.stream.hwaccel`)
 #
 # Environment (docs/docker.md):
-#   VVCAST_DATA_DIR      the volume (default /data): tls/, token, turn/credentials, assets/, traces/
+#   VVCAST_DATA_DIR      the volume (default /data): tls/, token, assets/, traces/
 #   VVCAST_TLS           auto (default: use VVCAST_CERT/VVCAST_KEY if given, else a self-signed certificate
 #                        made on first start in $VVCAST_DATA_DIR/tls) | off (plain http, e.g. behind a proxy)
 #   VVCAST_TLS_NAMES     extra names for the self-signed certificate, comma separated (DNS names or IPs)
-#   VVCAST_TOKEN         the access token; when unset, one is generated on first start, logged once and kept in
-#                        $VVCAST_DATA_DIR/token
-#   VVCAST_TURN_URLS     TURN URLs for clients behind NAT, comma separated (empty: no TURN)
-#   VVCAST_TURN_USER, VVCAST_TURN_PASSWORD   TURN credentials; when the password is unset it is shared with the
-#                        turn service through $VVCAST_DATA_DIR/turn/credentials (made by whichever starts first)
+#   VVCAST_TOKEN         the access token; when unset, one is generated on first start and kept in
+#                        $VVCAST_DATA_DIR/token (the log says where, never the token itself)
+#   VVCAST_TURN_URLS     TURN URLs for clients behind NAT, comma separated (empty: no TURN); each session gets a
+#                        time-limited credential for them, minted by the server from the TURN secret
+#   VVCAST_TURN_SECRET_FILE  the secret shared with the turn service (default /turn-secret/secret, its own
+#                        volume; made by whichever service starts first); VVCAST_TURN_SECRET instead of a file
 #   VVCAST_ICE_SERVERS   when set, passed to the server unchanged (the TURN variables above are then ignored)
 set -eu
 
@@ -74,38 +75,55 @@ esac
 # ------------------------------------------------------------------ token
 # Read-or-create a secret file atomically: `ln` fails when another process made it first, and then we use theirs.
 # Hex (192 bits): a secret that starts with '-' would be read as an option by `vvcast replay --token ...`.
+# The temporary file has a random name: the turn service's process, in another container, may have our pid.
 make_secret() {  # $1 = file; prints its content
   if [ ! -s "$1" ]; then
     mkdir -p "$(dirname "$1")"
-    python3 -c 'import secrets; print(secrets.token_hex(24))' > "$1.$$"
-    ln "$1.$$" "$1" 2>/dev/null || true
-    rm -f "$1.$$"
+    tmp=$(mktemp "$(dirname "$1")/.$(basename "$1").XXXXXXXX")
+    python3 -c 'import secrets; print(secrets.token_hex(24))' > "$tmp"
+    ln "$tmp" "$1" 2>/dev/null || true
+    rm -f "$tmp"
   fi
   cat "$1"
 }
 if [ -z "${VVCAST_TOKEN:-}" ]; then
+  # The token itself is never logged (logs are shipped and kept): only where to read it.
   if [ -s "$DATA/token" ]; then
     VVCAST_TOKEN=$(cat "$DATA/token")
-    log "token: using the one generated on first start (kept in $DATA/token)"
+    log "token: using the one generated on first start, kept in $DATA/token"
   else
     VVCAST_TOKEN=$(make_secret "$DATA/token")
-    log "token: generated $VVCAST_TOKEN (kept in $DATA/token; set VVCAST_TOKEN to choose your own)"
-    log "open $scheme://localhost:${VVCAST_PORT:-8443}/?token=$VVCAST_TOKEN"
+    log "token: generated one, kept in $DATA/token (set VVCAST_TOKEN to choose your own)"
   fi
+  log "read it with: docker compose exec vvcast cat $DATA/token"
+  log "open $scheme://localhost:${VVCAST_PORT:-8443}/?token=TOKEN (TOKEN: the content of $DATA/token)"
 fi
 export VVCAST_TOKEN
 
 # ------------------------------------------------------------------ TURN -> ICE servers
+# The URLs go to the server without credentials; the server mints a time-limited one per session from the shared
+# secret (server/stream/turn_credentials.py). The secret is never in the environment of `vvcast serve` when it
+# comes from the file, and never on a command line.
 if [ -z "${VVCAST_ICE_SERVERS:-}" ] && [ -n "${VVCAST_TURN_URLS:-}" ]; then
-  user=${VVCAST_TURN_USER:-vvcast}
-  password=${VVCAST_TURN_PASSWORD:-}
-  [ -n "$password" ] || password=$(make_secret "$DATA/turn/credentials")
+  [ -z "${VVCAST_TURN_PASSWORD:-}" ] && [ -z "${VVCAST_TURN_USER:-}" ] \
+    || die "VVCAST_TURN_USER/VVCAST_TURN_PASSWORD are gone: TURN credentials are minted per session from the shared secret (docs/docker.md)"
+  if [ -z "${VVCAST_TURN_SECRET:-}" ]; then
+    VVCAST_TURN_SECRET_FILE=${VVCAST_TURN_SECRET_FILE:-/turn-secret/secret}
+    dir=$(dirname "$VVCAST_TURN_SECRET_FILE")
+    { [ -d "$dir" ] && [ -w "$dir" ]; } || [ -s "$VVCAST_TURN_SECRET_FILE" ] \
+      || die "TURN secret dir $dir is missing or not writable by uid $(id -u) (mount the turn secret's volume there)"
+    make_secret "$VVCAST_TURN_SECRET_FILE" > /dev/null
+    export VVCAST_TURN_SECRET_FILE
+    where="the secret in $VVCAST_TURN_SECRET_FILE"
+  else
+    unset VVCAST_TURN_SECRET_FILE
+    where="VVCAST_TURN_SECRET"
+  fi
   VVCAST_ICE_SERVERS=$(python3 -c 'import json, sys
 urls = [u.strip() for u in sys.argv[1].split(",") if u.strip()]
-print(json.dumps([{"urls": urls, "username": sys.argv[2], "credential": sys.argv[3]}]))' \
-    "$VVCAST_TURN_URLS" "$user" "$password")
+print(json.dumps([{"urls": urls}]))' "$VVCAST_TURN_URLS")
   export VVCAST_ICE_SERVERS
-  log "ICE: TURN $VVCAST_TURN_URLS as user $user"
+  log "ICE: TURN $VVCAST_TURN_URLS, a credential per session valid ${VVCAST_TURN_TTL_S:-3600} s, minted from $where"
 fi
 
 # for docker/healthcheck.py (HEALTHCHECK runs with the image's environment, not this script's)

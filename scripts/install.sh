@@ -1,18 +1,23 @@
 #!/usr/bin/env bash
 # Installs everything vvcast and its tests need on a fresh Debian 12 machine (run as root for the apt step):
 # Mesa EGL/OSMesa (and the X client libraries that pyrender's pyglet import loads even headless), Debian's
-# Chromium, iproute2 (network namespaces), openssl (the Docker entrypoint's certificate), a Python venv with
-# the project, the web client's npm packages (pinned in client_web/package-lock.json), and the demo assets.
+# Chromium, iproute2 (network namespaces), openssl (the Docker entrypoint's certificate), coturn (the TURN relay
+# that tests/turn run on loopback with the TURN image's configuration; its system service is left off), a
+# Python venv with the project, the web client's npm packages (pinned in client_web/package-lock.json), and the
+# demo assets.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-APT_PACKAGES=(libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 libosmesa6 libx11-6 libxext6 libxrender1 chromium iproute2 openssl)
+APT_PACKAGES=(libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 libosmesa6 libx11-6 libxext6 libxrender1 chromium iproute2 openssl coturn)
 missing=()
 for p in "${APT_PACKAGES[@]}"; do dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p"); done
 if [ ${#missing[@]} -gt 0 ]; then
   if [ "$(id -u)" = 0 ]; then
     apt-get update -qq
     DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+    if [[ " ${missing[*]} " == *" coturn "* ]] && command -v systemctl >/dev/null && [ -d /run/systemd/system ]; then
+      systemctl disable --now coturn >/dev/null 2>&1 || true  # the tests start their own; no relay on 3478 here
+    fi
   else
     echo "install.sh: missing Debian packages: ${missing[*]} (run as root, or apt-get install them)" >&2
     exit 1

@@ -6,13 +6,15 @@ ENV DEBIAN_FRONTEND=noninteractive
 RUN apt-get update \
  && apt-get install -y --no-install-recommends coturn python3 \
  && rm -rf /var/lib/apt/lists/*
-# Same uid as the vvcast image: both share the data volume (turn/credentials), whichever mounts it first.
+# Same uid as the vvcast image: both share the TURN secret's volume (/turn-secret, nothing else in it), whichever
+# mounts it first. The entrypoint writes coturn's configuration (with the secret, mode 0600) to /tmp, a tmpfs in
+# compose.yaml; the rest of the file system can be read-only.
 RUN groupadd --system --gid 10001 vvcast \
- && useradd --system --uid 10001 --gid vvcast --home-dir /data --shell /usr/sbin/nologin vvcast \
- && mkdir -p /data/turn && chown -R vvcast:vvcast /data
-COPY docker/turn/entrypoint.sh /usr/local/bin/turn-entrypoint
-VOLUME /data
+ && useradd --system --uid 10001 --gid vvcast --no-create-home --home-dir /nonexistent --shell /usr/sbin/nologin vvcast \
+ && mkdir -p /turn-secret && chown vvcast:vvcast /turn-secret && chmod 0700 /turn-secret
+COPY docker/turn/entrypoint.sh docker/turn/turnserver_conf.py /usr/local/lib/vvcast-turn/
+VOLUME /turn-secret
 USER vvcast
-ENV VVCAST_TURN_PORT=3478 VVCAST_TURN_MIN_PORT=49160 VVCAST_TURN_MAX_PORT=49200 VVCAST_TURN_REALM=vvcast
+ENV VVCAST_TURN_SECRET_FILE=/turn-secret/secret VVCAST_TURN_CONFIG_FILE=/tmp/turnserver.conf
 EXPOSE 3478/udp 3478/tcp
-ENTRYPOINT ["/usr/local/bin/turn-entrypoint"]
+ENTRYPOINT ["/bin/sh", "/usr/local/lib/vvcast-turn/entrypoint.sh"]

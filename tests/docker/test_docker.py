@@ -28,14 +28,17 @@ import urllib.request
 from pathlib import Path
 
 import pytest
+from ruamel.yaml import YAML
 
 pytestmark = [pytest.mark.docker, pytest.mark.slow]
 
 REPO = Path(__file__).resolve().parents[2]
 SCRIPT = REPO.parent / "shared" / "recipes" / "docker-build-check.sh"
 DOCKER = "/usr/bin/docker"  # Debian's CLI, as the script uses
-VVCAST = Path(sys.executable).with_name("vvcast")
-COMPOSE_WAIT_S = 80  # how long the script keeps the services up for us (used: about 40 s here)
+# `python -m server.cli` from the repository: this checkout's client (an installed `vvcast` script may be
+# another checkout's)
+REPLAY = [sys.executable, "-m", "server.cli", "replay"]
+COMPOSE_WAIT_S = 120  # how long the script keeps the services up for us (used: about 60 s here)
 BUILD_TIMEOUT_S = 900  # from start until the services are up (fresh machine: apt, debootstrap, two builds)
 SMOKE = "python3 -m server.stream.hwaccel && vvcast assets check"
 
@@ -83,6 +86,11 @@ def test_compose_files_validate_with_docker_compose_1_29(files: list[str]) -> No
         assert not re.search(rf"(?m)^\s*{key}", "".join((REPO / f).read_text() for f in files)), key
     resolved = out.stdout
     assert "network_mode: host" in resolved and "vvcast-data:/data" in resolved
+    services = YAML(typ="safe").load(resolved)["services"]
+    # the relay sees its own volume, holding only the TURN secret: not the token, the TLS key or anything else
+    assert services["turn"]["volumes"] == ["vvcast-turn-secret:/turn-secret:rw"]
+    assert sorted(services["vvcast"]["volumes"]) == ["vvcast-data:/data:rw", "vvcast-turn-secret:/turn-secret:rw"]
+    assert "VVCAST_TURN_PASSWORD" not in resolved and "VVCAST_TURN_USER:" not in resolved  # static users are gone
     if "compose.gpu.yaml" in files:
         assert "driver: nvidia" in resolved and "NVIDIA_DRIVER_CAPABILITIES: all" in resolved
 
@@ -184,6 +192,42 @@ def _wait_healthy(sock: Path, cid: str, timeout_s: float) -> str:
     )
 
 
+def _logs(sock: Path, cid: str) -> str:
+    out = _docker(sock, "logs", cid)
+    return out.stdout + out.stderr
+
+
+def _check_isolation(sock: Path, cid: str, tid: str, token: str, secret: str) -> None:
+    """What each container can see: the relay has no data volume and reads coturn's configuration from a 0600
+    file, not its command line; no secret in what `docker inspect` shows (arguments, environment)."""
+    for container in (cid, tid):
+        info = json.loads(_docker(sock, "inspect", container).stdout)[0]
+        shown = json.dumps([info["Args"], info["Path"], info["Config"]["Env"], info["Config"]["Cmd"]])
+        assert token not in shown and secret not in shown, shown
+    assert _docker(sock, "exec", tid, "test", "-e", "/data/token").returncode != 0
+    assert _docker(sock, "exec", tid, "sh", "-c", "ls /data 2>/dev/null | wc -l").stdout.strip() == "0"
+    cmdline = _docker(sock, "exec", tid, "sh", "-c", "tr '\\0' ' ' < /proc/1/cmdline").stdout
+    assert cmdline.split() == ["turnserver", "-c", "/tmp/turnserver.conf"], cmdline
+    mode = _docker(sock, "exec", tid, "stat", "-c", "%a %u", "/tmp/turnserver.conf").stdout.split()
+    assert mode == ["600", "10001"], mode
+    lines = _docker(sock, "exec", tid, "grep", "-c", "^static-auth-secret=", "/tmp/turnserver.conf").stdout
+    assert lines.strip() == "1"
+    assert _docker(sock, "exec", cid, "ls", "-A", "/turn-secret").stdout.split() == ["secret"]
+
+
+def _check_relayed(sock: Path, tid: str, session: str) -> None:
+    """coturn relayed the session's video, under the username the server minted for that session."""
+    pattern = re.compile(r"peer usage: realm=<vvcast>, username=<\d+:" + re.escape(session) + r">, rp=\d+, rb=(\d+)")
+    deadline = time.monotonic() + 15  # coturn logs an allocation's usage when the client has deleted it
+    while time.monotonic() < deadline:
+        received = [int(b) for b in pattern.findall(_logs(sock, tid))]
+        if received:
+            break
+        time.sleep(0.5)
+    print(f"relayed from the render server for session {session}: {received} bytes")
+    assert received and max(received) > 100_000, _logs(sock, tid)[-3000:]
+
+
 def _get(url: str, context: ssl.SSLContext, token: str | None = None) -> tuple[int, bytes]:
     request = urllib.request.Request(url, headers={"Authorization": f"Bearer {token}"} if token else {})
     with urllib.request.urlopen(request, timeout=10, context=context) as response:
@@ -208,8 +252,8 @@ def test_compose_up_serves_a_replayed_trace(hololens_dir: Path, tmp_path: Path) 
         "VVCAST_PORT": str(port),
         "VVCAST_TURN_PORT": str(turn_port),
     }
-    for var in ("VVCAST_TOKEN", "VVCAST_TURN_PASSWORD", "VVCAST_ICE_SERVERS", "VVCAST_FPS", "VVCAST_CODEC"):
-        env.pop(var, None)  # "no configuration": the token and TURN password must be generated
+    for var in ("VVCAST_TOKEN", "VVCAST_TURN_SECRET", "VVCAST_ICE_SERVERS", "VVCAST_FPS", "VVCAST_CODEC"):
+        env.pop(var, None)  # "no configuration": the token and TURN secret must be generated
     args = [
         "bash",
         str(SCRIPT),
@@ -236,20 +280,23 @@ def test_compose_up_serves_a_replayed_trace(hololens_dir: Path, tmp_path: Path) 
         assert re.search(r"ok +/app/assets/demo/wave\.json: volumetric", text), text[-3000:]
 
         cid = _container(sock, "vvcast")
-        _container(sock, "turn")
+        tid = _container(sock, "turn")
         _wait_healthy(sock, cid, 90)
+        print(f"healthy {time.monotonic() - started:.0f} s after up")
         cert = tmp_path / "cert.pem"
         cert.write_text(_docker(sock, "exec", cid, "cat", "/data/tls/cert.pem").stdout)
+        # the token is read from the volume (as docs/docker.md says: docker compose exec vvcast cat /data/token)
         token = _docker(sock, "exec", cid, "cat", "/data/token").stdout.strip()
         assert len(token) >= 24, "no generated token in the volume"
-        logs = _docker(sock, "logs", cid)
-        logs_text = logs.stdout + logs.stderr
-        assert f"token: generated {token}" in logs_text
+        secret = _docker(sock, "exec", tid, "cat", "/turn-secret/secret").stdout.strip()
+        assert len(secret) == 48 and _docker(sock, "exec", cid, "cat", "/turn-secret/secret").stdout.strip() == secret
+        logs_text = _logs(sock, cid)
+        assert "token: generated one, kept in /data/token" in logs_text
+        assert "docker compose exec vvcast cat /data/token" in logs_text
         assert "TLS: generated a self-signed certificate" in logs_text
         env_in = _docker(sock, "exec", cid, "env").stdout
         assert "VVCAST_FPS=" not in env_in, "an unset compose variable reached the container as an empty one"
         assert "VVCAST_ICE_SERVERS=" not in env_in  # set by the entrypoint for `vvcast serve` only
-
         # TLS verifies against the generated certificate (SAN 127.0.0.1); /metrics needs the token
         context = ssl.create_default_context(cafile=str(cert))
         base = f"https://127.0.0.1:{port}"
@@ -262,12 +309,12 @@ def test_compose_up_serves_a_replayed_trace(hololens_dir: Path, tmp_path: Path) 
         status, body = _get(f"{base}/metrics", context, token)
         assert status == 200 and b'h264_encoder="libx264"' in body and b"vvcast_hardware_info" in body
 
-        # a recorded HoloLens trace, replayed from this machine against the container (TURN in the loop)
+        # a recorded HoloLens trace, replayed from this machine against the container, the video through the
+        # TURN relay only, with the credential the server minted for the session
         out = tmp_path / "replay.json"
         replay = subprocess.run(
             [
-                str(VVCAST),
-                "replay",
+                *REPLAY,
                 str(traces[0]),
                 "--url",
                 base,
@@ -277,6 +324,7 @@ def test_compose_up_serves_a_replayed_trace(hololens_dir: Path, tmp_path: Path) 
                 "6",
                 "--codec",
                 "h264",
+                "--relay-only",
                 "--json",
                 str(out),
             ],
@@ -284,6 +332,7 @@ def test_compose_up_serves_a_replayed_trace(hololens_dir: Path, tmp_path: Path) 
             text=True,
             timeout=max(30.0, COMPOSE_WAIT_S - 10 - (time.monotonic() - started)),
             env={**os.environ, "SSL_CERT_FILE": str(cert)},
+            cwd=REPO,
         )
         assert replay.returncode == 0, replay.stdout + replay.stderr
         result = json.loads(out.read_text())
@@ -294,6 +343,14 @@ def test_compose_up_serves_a_replayed_trace(hololens_dir: Path, tmp_path: Path) 
         assert summary["frames_measured"] >= 30, summary  # tag decoded and M2P measured
         assert summary["frames_untagged"] <= received // 10, summary
         assert len(result["frames"]) >= 30
+        print(f"replay done {time.monotonic() - started:.0f} s after up")
+        _check_relayed(sock, tid, summary["session"])
+        _check_isolation(sock, cid, tid, token, secret)
+        print(f"checks done {time.monotonic() - started:.0f} s after up")
+        stats = _docker(sock, "stats", "--no-stream", "--format", "{{.Name}} {{.MemUsage}} {{.PIDs}}", cid, tid)
+        print(stats.stdout)
+        for cid_ in (cid, tid):  # nothing secret in either container's log
+            assert token not in _logs(sock, cid_) and secret not in _logs(sock, cid_), cid_
     finally:
         rc = run.finish(COMPOSE_WAIT_S + 300)
     assert rc == 0, run.text()[-4000:]

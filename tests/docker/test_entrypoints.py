@@ -16,7 +16,8 @@ from pathlib import Path
 
 import pytest
 
-from server.config import parse_ice_servers
+from server.config import from_env
+from server.stream.turn_credentials import session_ice_servers, turn_password
 
 REPO = Path(__file__).resolve().parents[2]
 ENTRYPOINT = REPO / "docker" / "entrypoint.sh"
@@ -73,8 +74,12 @@ def test_first_start_makes_a_certificate_and_a_token_and_logs_the_token_once(box
     assert (data / "assets").is_dir() and (data / "traces").is_dir()
     token = env["VVCAST_TOKEN"]
     assert len(token) >= 24 and (data / "token").read_text().strip() == token
-    assert f"token: generated {token}" in first.stderr
-    assert f"https://localhost:18443/?token={token}" in first.stderr
+    assert oct((data / "token").stat().st_mode & 0o777) == "0o600"
+    # the log says where the token is, never the token itself (logs are shipped and kept)
+    assert token not in first.stderr and token not in first.stdout.replace(f"VVCAST_TOKEN={token}", "")
+    assert f"token: generated one, kept in {data}/token" in first.stderr
+    assert f"docker compose exec vvcast cat {data}/token" in first.stderr
+    assert "https://localhost:18443/?token=TOKEN" in first.stderr
     assert env["VVCAST_CERT"] == str(data / "tls" / "cert.pem") and env["VVCAST_KEY"] == str(data / "tls/key.pem")
     assert oct((data / "tls" / "key.pem").stat().st_mode & 0o777) == "0o600"
     # a certificate Python's TLS accepts as a trust anchor for 127.0.0.1 and localhost
@@ -92,6 +97,7 @@ def test_first_start_makes_a_certificate_and_a_token_and_logs_the_token_once(box
     assert _env(second.stdout)["VVCAST_TOKEN"] == token
     assert _env(second.stdout)["ARGS"] == "serve --fps 60"
     assert token not in second.stderr and "using the one generated on first start" in second.stderr
+    assert f"docker compose exec vvcast cat {data}/token" in second.stderr
     assert "using the certificate made earlier" in second.stderr
     assert (data / "tls" / "cert.pem").read_text() == cert_pem
 
@@ -175,45 +181,98 @@ def test_other_commands_run_as_they_are(box) -> None:
     assert not (data / "token").exists()
 
 
-def test_turn_credentials_are_shared_through_the_volume(box) -> None:
+def _turn_env(tmp: Path, **extra: str) -> dict[str, str]:
+    return {
+        "VVCAST_TURN_SECRET_FILE": str(tmp / "turn-secret" / "secret"),
+        "VVCAST_TURN_CONFIG_FILE": str(tmp / "turnserver.conf"),
+        "VVCAST_TURN_PORT": "13478",
+        **extra,
+    }
+
+
+def _conf(path: Path) -> dict[str, list[str]]:
+    out: dict[str, list[str]] = {}
+    for line in path.read_text().splitlines():
+        if line and not line.startswith("#"):
+            key, _, value = line.partition("=")
+            out.setdefault(key, []).append(value)
+    return out
+
+
+@pytest.mark.parametrize("first", ["turn", "vvcast"])
+def test_the_turn_secret_is_shared_through_its_own_volume_and_never_on_a_command_line(
+    box, tmp_path: Path, first: str
+) -> None:
+    """Whichever service starts first makes the secret; the other uses it. coturn gets it in a 0600 config file
+    (`turnserver -c FILE`), the server as a file to mint per-session credentials from: never as an argument."""
+    (tmp_path / "turn-secret").mkdir()
     data, run = box
-    turn = run(
-        TURN_ENTRYPOINT,
-        VVCAST_TURN_PORT="13478",
-        VVCAST_TURN_MIN_PORT="49160",
-        VVCAST_TURN_MAX_PORT="49200",
-        VVCAST_TURN_REALM="vvcast",
-    )
-    assert turn.returncode == 0, turn.stderr
-    password = (data / "turn" / "credentials").read_text().strip()
-    args = _env(turn.stdout)["ARGS"]
-    assert f"--user=vvcast:{password}" in args and "--listening-port=13478" in args
-    assert "--min-port=49160 --max-port=49200" in args and "--lt-cred-mech" in args and "-c /dev/null" in args
-    assert "--external-ip" not in args
-
+    env = _turn_env(tmp_path)
     urls = "turn:vr.example.org:13478?transport=udp,turn:vr.example.org:13478?transport=tcp"
-    server = run(ENTRYPOINT, VVCAST_TURN_URLS=urls)
-    assert server.returncode == 0, server.stderr
-    ice = _env(server.stdout)["VVCAST_ICE_SERVERS"]
-    assert json.loads(ice) == [{"urls": urls.split(","), "username": "vvcast", "credential": password}]
-    (parsed,) = parse_ice_servers(ice)  # what `vvcast serve` will make of it
-    assert parsed.username == "vvcast" and parsed.credential == password and len(parsed.urls) == 2
+    order = [("turn", TURN_ENTRYPOINT, env), ("vvcast", ENTRYPOINT, {**env, "VVCAST_TURN_URLS": urls})]
+    if first == "vvcast":
+        order.reverse()
+    out = {name: run(script, **e) for name, script, e in order}
+    for name, result in out.items():
+        assert result.returncode == 0, f"{name}: {result.stderr}"
+    secret_file = tmp_path / "turn-secret" / "secret"
+    secret = secret_file.read_text().strip()
+    assert len(secret) == 48 and oct(secret_file.stat().st_mode & 0o777) == "0o600"
+    assert list((tmp_path / "turn-secret").iterdir()) == [secret_file]  # the volume holds the secret only
 
-    given = run(ENTRYPOINT, VVCAST_TURN_URLS=urls, VVCAST_ICE_SERVERS="stun:stun.example.org:3478")
+    # coturn: `-c FILE` and nothing else; the file is 0600 and holds the secret and the hardening
+    conf_file = tmp_path / "turnserver.conf"
+    assert _env(out["turn"].stdout)["ARGS"] == f"-c {conf_file}"
+    assert oct(conf_file.stat().st_mode & 0o777) == "0o600"
+    conf = _conf(conf_file)
+    assert conf["static-auth-secret"] == [secret] and "use-auth-secret" in conf and "lt-cred-mech" not in conf
+    for flag in ("no-cli", "no-tcp-relay", "no-multicast-peers", "fingerprint", "no-software-attribute"):
+        assert flag in conf, flag
+    assert conf["listening-port"] == ["13478"] and conf["stale-nonce"] == ["600"]
+    assert conf["user-quota"] == ["10"] and conf["total-quota"] == ["100"] and "allow-loopback-peers" not in conf
+    denied = conf["denied-peer-ip"]
+    assert "0.0.0.0-255.255.255.255" in denied and "169.254.0.0-169.254.255.255" in denied
+    assert "::ffff:0:0-::ffff:ffff:ffff" in denied and "external-ip" not in conf
+
+    # the server: the URLs without credentials, and the file to mint them from
+    server_env = _env(out["vvcast"].stdout)
+    assert json.loads(server_env["VVCAST_ICE_SERVERS"]) == [{"urls": urls.split(",")}]
+    assert server_env["VVCAST_TURN_SECRET_FILE"] == str(secret_file)
+    for result in out.values():
+        assert secret not in result.stdout.replace(f"static-auth-secret={secret}", "") + result.stderr
+    config = from_env(server_env)  # what `vvcast serve` will make of it
+    (server,) = session_ice_servers(config, "0123abcd", now_s=1_700_000_000)
+    assert server.urls == tuple(urls.split(",")) and server.username == "1700003600:0123abcd"
+    assert server.credential == turn_password(secret.encode(), "1700003600:0123abcd")
+
+    given = run(ENTRYPOINT, **{**env, "VVCAST_TURN_URLS": urls, "VVCAST_ICE_SERVERS": "stun:stun.example.org:3478"})
     assert _env(given.stdout)["VVCAST_ICE_SERVERS"] == "stun:stun.example.org:3478"
 
 
-def test_turn_entrypoint_refuses_bad_settings(box) -> None:
+def test_the_server_entrypoint_refuses_a_turn_secret_dir_it_cannot_write(box, tmp_path: Path) -> None:
     _, run = box
-    base = {
-        "VVCAST_TURN_PORT": "3478",
-        "VVCAST_TURN_MIN_PORT": "49160",
-        "VVCAST_TURN_MAX_PORT": "49200",
-        "VVCAST_TURN_REALM": "vvcast",
-    }
-    out = run(TURN_ENTRYPOINT, **{**base, "VVCAST_TURN_PORT": "34x78"})
-    assert out.returncode == 2 and "VVCAST_TURN_PORT='34x78': expected a port number" in out.stderr
-    out = run(TURN_ENTRYPOINT, **{**base, "VVCAST_TURN_USER": "a:b"})
-    assert out.returncode == 2 and "must be non-empty and have no ':'" in out.stderr
-    out = run(TURN_ENTRYPOINT, **{**base, "VVCAST_TURN_PASSWORD": "pw", "VVCAST_TURN_EXTERNAL_IP": "203.0.113.7"})
-    assert out.returncode == 0 and "--user=vvcast:pw" in out.stdout and "--external-ip=203.0.113.7" in out.stdout
+    env = _turn_env(tmp_path, VVCAST_TURN_URLS="turn:h:3478")
+    out = run(ENTRYPOINT, **env)
+    assert out.returncode == 2 and f"TURN secret dir {tmp_path}/turn-secret is missing" in out.stderr
+
+
+def test_turn_entrypoint_refuses_bad_settings(box, tmp_path: Path) -> None:
+    _, run = box
+    env = _turn_env(tmp_path)
+    out = run(TURN_ENTRYPOINT, **{**env, "VVCAST_TURN_PORT": "34x78"})
+    assert out.returncode == 2 and "VVCAST_TURN_PORT='34x78': expected a whole number" in out.stderr
+    assert not (tmp_path / "turnserver.conf").exists()
+    out = run(TURN_ENTRYPOINT, **{**env, "VVCAST_TURN_PASSWORD": "pw"})
+    assert out.returncode == 2 and "VVCAST_TURN_USER/VVCAST_TURN_PASSWORD are gone" in out.stderr
+    out = run(TURN_ENTRYPOINT, **{**env, "VVCAST_TURN_PEERS": "everyone"})
+    assert out.returncode == 2 and "VVCAST_TURN_PEERS='everyone'" in out.stderr
+    out = run(TURN_ENTRYPOINT, **{**env, "VVCAST_TURN_ALLOWED_PEER_IPS": "10.0.0.5, nope"})
+    assert out.returncode == 2 and "VVCAST_TURN_ALLOWED_PEER_IPS: 'nope' is not an IP address" in out.stderr
+    out = run(
+        TURN_ENTRYPOINT,
+        **{**env, "VVCAST_TURN_EXTERNAL_IP": "203.0.113.7", "VVCAST_TURN_ALLOWED_PEER_IPS": "10.0.0.5,fd00::/64"},
+    )
+    assert out.returncode == 0, out.stderr
+    conf = _conf(tmp_path / "turnserver.conf")
+    assert conf["external-ip"] == ["203.0.113.7"]
+    assert conf["allowed-peer-ip"] == ["10.0.0.5", "fd00::-fd00::ffff:ffff:ffff:ffff"]
