@@ -27,6 +27,9 @@ Environment (defaults in brackets; docs/docker.md):
   VVCAST_TURN_USER_QUOTA      concurrent allocations per username, i.e. per session [10]
   VVCAST_TURN_TOTAL_QUOTA     concurrent allocations in all [100]
   VVCAST_TURN_MAX_BPS         bytes/s per allocation and direction [12500000, 100 Mbit/s]; 0 = no limit
+  VVCAST_TURN_PIDFILE, VVCAST_TURN_USERDB   coturn's pid file and (empty) SQLite database [/tmp/turnserver.pid,
+                              /tmp/turndb]: on the container's tmpfs, its root file system is read-only
+(the entrypoint's VVCAST_TURN_CONFIG_FILE, default /tmp/turnserver.conf, is the --out file.)
 """
 
 from __future__ import annotations
@@ -213,6 +216,7 @@ class TurnSettings:
     total_quota: int = 100
     max_bps: int = 12_500_000
     pidfile: str = "/tmp/turnserver.pid"
+    userdb: str = "/tmp/turndb"  # coturn's SQLite database, empty: no users, credentials are TURN REST only
 
     @classmethod
     def from_env(cls, secret: str, env: Mapping[str, str], proc: Path = Path("/proc/net")) -> TurnSettings:
@@ -245,6 +249,7 @@ class TurnSettings:
             total_quota=integer("VVCAST_TURN_TOTAL_QUOTA", 100, 1, 1000000),
             max_bps=integer("VVCAST_TURN_MAX_BPS", 12_500_000, 0, 10**12),
             pidfile=env.get("VVCAST_TURN_PIDFILE", "").strip() or "/tmp/turnserver.pid",
+            userdb=env.get("VVCAST_TURN_USERDB", "").strip() or "/tmp/turndb",
         )
         if s.min_port > s.max_port:
             raise ConfError(f"VVCAST_TURN_MIN_PORT {s.min_port} > VVCAST_TURN_MAX_PORT {s.max_port}")
@@ -309,6 +314,8 @@ class TurnSettings:
             "log-file=stdout",
             "simple-log",
             f"pidfile={self.pidfile}",
+            "# coturn opens a SQLite user database in any case: an empty one on the tmpfs, not the package's",
+            f"userdb={self.userdb}",
         ]
         lines += [f"listening-ip={ip}" for ip in self.listen_ips]
         lines += [f"relay-ip={ip}" for ip in self.relay_ips]

@@ -91,6 +91,7 @@ def running_coturn(work: Path) -> Iterator[Coturn]:
         "VVCAST_TURN_SECRET_FILE": str(work / "turn-secret" / "secret"),
         "VVCAST_TURN_CONFIG_FILE": str(work / "turnserver.conf"),
         "VVCAST_TURN_PIDFILE": str(work / "turnserver.pid"),
+        "VVCAST_TURN_USERDB": str(work / "turndb"),
         "VVCAST_TURN_PORT": str(port),
         "VVCAST_TURN_MIN_PORT": str(low),
         "VVCAST_TURN_MAX_PORT": str(low + 99),
