@@ -9,8 +9,10 @@
 # a port mapping cannot publish, and coturn relays on a port range. So there is no `ports:` here: the server
 # listens on VVCAST_PORT (8443) and coturn on VVCAST_TURN_PORT (3478) of the host itself.
 #
-# The turn service sees only the TURN secret's volume, never the token, the TLS key or anything else of
-# vvcast-data.
+# Both run as uid 10001 with no capabilities at all (ports above 1024, nothing privileged), no way to gain
+# privileges (no-new-privileges: setuid binaries do not elevate), a read-only root file system with a small
+# tmpfs at /tmp, and memory and process limits. The turn service sees only the TURN secret's volume, never the
+# token, the TLS key or anything else of vvcast-data.
 
 services:
   vvcast:
@@ -26,6 +28,17 @@ services:
     volumes:
       - vvcast-data:/data  # token, TLS certificate and key, your assets and traces ($HOME: Mesa's shader cache)
       - vvcast-turn-secret:/turn-secret  # the TURN secret only, shared with turn
+    read_only: true
+    tmpfs:
+      - /tmp:size=64m  # the health check's URL file; nothing else writes outside the volumes
+    cap_drop:
+      - ALL  # nothing is added back: port 8443, a non-root user, no raw sockets
+    security_opt:
+      - no-new-privileges:true
+    # Limits against a runaway, not a sizing: each session is a render thread with its GL context (llvmpipe
+    # starts a thread per core) and an encoder (libx264 too); raise both for many sessions or large frames.
+    mem_limit: ${VVCAST_MEM_LIMIT:-4g}
+    pids_limit: 4096  # a literal: docker-compose 1.29 passes an interpolated one on as a string, which fails
     environment:
       VVCAST_HOST: ${VVCAST_HOST:-0.0.0.0}
       VVCAST_PORT: ${VVCAST_PORT:-8443}
@@ -64,6 +77,15 @@ services:
     restart: unless-stopped
     volumes:
       - vvcast-turn-secret:/turn-secret  # its only volume: no token, no TLS key
+    read_only: true
+    tmpfs:
+      - /tmp:size=16m  # turnserver.conf (mode 0600, holds the secret) and the pid file
+    cap_drop:
+      - ALL  # nothing is added back: ports 3478 and 49160-49200, a non-root user
+    security_opt:
+      - no-new-privileges:true
+    mem_limit: ${VVCAST_TURN_MEM_LIMIT:-512m}
+    pids_limit: 256  # coturn runs a relay thread per CPU core
     environment:
       VVCAST_TURN_SECRET_FILE: /turn-secret/secret
       VVCAST_TURN_PORT: ${VVCAST_TURN_PORT:-3478}

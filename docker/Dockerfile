@@ -52,6 +52,10 @@ RUN apt-get update \
 # NVIDIA EGL through libglvnd: the vendor file names libEGL_nvidia.so.0, which the NVIDIA container runtime
 # mounts from the host driver (NVIDIA_DRIVER_CAPABILITIES graphics). Without it glvnd skips this vendor and
 # uses Mesa (50_mesa.json), so the same image runs on CPU and GPU hosts.
+# What the NVIDIA runtime mounts, and no more (not `all`: no display, ngx or 32-bit compat libraries):
+# graphics = libEGL_nvidia and the GL core (rendering); video = libnvidia-encode (NVENC); compute = libcuda, which
+# FFmpeg's h264_nvenc loads first to give the encoder its CUDA context; utility = nvidia-smi and NVML (the GPU's
+# name in /healthz and start-up log, diagnosis).
 COPY docker/10_nvidia.json /usr/share/glvnd/egl_vendor.d/10_nvidia.json
 ENV NVIDIA_VISIBLE_DEVICES=all NVIDIA_DRIVER_CAPABILITIES=graphics,video,compute,utility
 
@@ -69,7 +73,8 @@ ENV PATH=/opt/venv/bin:$PATH PYTHONUNBUFFERED=1
 RUN vvcast assets build
 
 # /data: the volume (token, TLS, assets, traces; also $HOME, for Mesa's shader cache). /turn-secret: the TURN
-# secret's own volume, shared with the turn service and holding nothing else.
+# secret's own volume, shared with the turn service and holding nothing else. compose.yaml runs the container
+# with a read-only root file system and a tmpfs at /tmp.
 RUN groupadd --system --gid 10001 vvcast \
  && useradd --system --uid 10001 --gid vvcast --home-dir /data --shell /usr/sbin/nologin vvcast \
  && mkdir -p /data/assets /data/traces /data/tls /turn-secret \

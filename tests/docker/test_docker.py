@@ -87,12 +87,20 @@ def test_compose_files_validate_with_docker_compose_1_29(files: list[str]) -> No
     resolved = out.stdout
     assert "network_mode: host" in resolved and "vvcast-data:/data" in resolved
     services = YAML(typ="safe").load(resolved)["services"]
+    for name, service in services.items():  # the hardening (docs/security-relay.md)
+        assert service["cap_drop"] == ["ALL"] and "cap_add" not in service, name
+        assert service["security_opt"] == ["no-new-privileges:true"] and service["read_only"] is True, name
+        assert [t.split(":")[0] for t in service["tmpfs"]] == ["/tmp"], name
+        assert isinstance(service["pids_limit"], int) and service["mem_limit"], name
+        assert "privileged" not in service and "devices" not in service, name
     # the relay sees its own volume, holding only the TURN secret: not the token, the TLS key or anything else
     assert services["turn"]["volumes"] == ["vvcast-turn-secret:/turn-secret:rw"]
     assert sorted(services["vvcast"]["volumes"]) == ["vvcast-data:/data:rw", "vvcast-turn-secret:/turn-secret:rw"]
     assert "VVCAST_TURN_PASSWORD" not in resolved and "VVCAST_TURN_USER:" not in resolved  # static users are gone
     if "compose.gpu.yaml" in files:
-        assert "driver: nvidia" in resolved and "NVIDIA_DRIVER_CAPABILITIES: all" in resolved
+        environment = services["vvcast"]["environment"]
+        assert "driver: nvidia" in resolved
+        assert environment["NVIDIA_DRIVER_CAPABILITIES"] == "graphics,video,compute,utility"  # not `all`
 
 
 def test_compose_files_validate_against_the_compose_spec() -> None:
@@ -213,6 +221,20 @@ def _check_isolation(sock: Path, cid: str, tid: str, token: str, secret: str) ->
     lines = _docker(sock, "exec", tid, "grep", "-c", "^static-auth-secret=", "/tmp/turnserver.conf").stdout
     assert lines.strip() == "1"
     assert _docker(sock, "exec", cid, "ls", "-A", "/turn-secret").stdout.split() == ["secret"]
+
+
+def _check_hardening(sock: Path, cid: str, tid: str) -> None:
+    """What compose.yaml asks for, as the engine applied it and as the containers' first process has it."""
+    for container in (cid, tid):
+        host = json.loads(_docker(sock, "inspect", container).stdout)[0]["HostConfig"]
+        assert host["CapDrop"] == ["ALL"] and not host["CapAdd"] and host["Privileged"] is False, host
+        assert host["SecurityOpt"] == ["no-new-privileges:true"] and host["ReadonlyRootfs"] is True, host
+        assert host["PidsLimit"] > 0 and host["Memory"] > 0 and "/tmp" in host["Tmpfs"], host
+        status = _docker(sock, "exec", container, "sh", "-c", "grep -E '^(Uid|CapEff|NoNewPrivs)' /proc/1/status")
+        assert "CapEff:\t0000000000000000" in status.stdout and "NoNewPrivs:\t1" in status.stdout, status.stdout
+        assert "\t10001\t" in status.stdout.splitlines()[0], status.stdout  # uid 10001, not root
+        write = _docker(sock, "exec", container, "sh", "-c", "touch /usr/x 2>&1; echo rc=$?")
+        assert "Read-only file system" in write.stdout, write.stdout
 
 
 def _check_relayed(sock: Path, tid: str, session: str) -> None:
@@ -346,6 +368,7 @@ def test_compose_up_serves_a_replayed_trace(hololens_dir: Path, tmp_path: Path) 
         print(f"replay done {time.monotonic() - started:.0f} s after up")
         _check_relayed(sock, tid, summary["session"])
         _check_isolation(sock, cid, tid, token, secret)
+        _check_hardening(sock, cid, tid)
         print(f"checks done {time.monotonic() - started:.0f} s after up")
         stats = _docker(sock, "stats", "--no-stream", "--format", "{{.Name}} {{.MemUsage}} {{.PIDs}}", cid, tid)
         print(stats.stdout)
