@@ -114,6 +114,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="when the session is lost (server restart, network), open a new one with jittered exponential "
         "backoff and go on with the trace (default: end the replay)",
     )
+    parser.add_argument(
+        "--relay-only",
+        action="store_true",
+        help="connect the video only through the TURN relay that the server hands out in welcome "
+        "(ICE transport policy 'relay'): checks that the relay works",
+    )
     parser.add_argument("--quiet", action="store_true", help="no text summary")
 
 
@@ -149,6 +155,7 @@ def run(args: argparse.Namespace) -> int:
         warmup_s=args.warmup,
         connect_timeout_s=args.connect_timeout,
         reconnect=args.reconnect,
+        relay_only=args.relay_only,
         **({"origin_m": tuple(args.origin)} if args.origin is not None else {}),
     )
     try:

@@ -61,6 +61,7 @@ class ReplayConfig:
     drain_s: float = 0.3
     reconnect: bool = False  # after a lost session, open a new one and go on (RECONNECT_BACKOFF_S)
     origin_m: tuple[float, float, float] = STANDING_ORIGIN_M  # hello.origin_m (docs/protocol.md)
+    relay_only: bool = False  # ICE through welcome's TURN relay only (iceTransportPolicy "relay")
 
 
 def ws_url(url: str) -> str:
@@ -207,7 +208,9 @@ class ReplaySession:
         link = Link(self._epochs, self._now, self._on_message, self._on_shown, self._decoder)
         self._epochs += 1
         try:
-            welcome = await link.open(http, ws_url(cfg.url), cfg.token, self._hello(), cfg.connect_timeout_s)
+            welcome = await link.open(
+                http, ws_url(cfg.url), cfg.token, self._hello(), cfg.connect_timeout_s, relay_only=cfg.relay_only
+            )
             if cfg.lat_ms is not None:
                 await link.send(p.SetLookahead(cfg.lat_ms))
         except BaseException:

@@ -129,9 +129,17 @@ class Link:
     # ---- opening and closing ----------------------------------------------------------------------------------
 
     async def open(
-        self, http: aiohttp.ClientSession, url: str, token: str | None, hello: p.Hello, timeout_s: float
+        self,
+        http: aiohttp.ClientSession,
+        url: str,
+        token: str | None,
+        hello: p.Hello,
+        timeout_s: float,
+        *,
+        relay_only: bool = False,
     ) -> p.Welcome:
-        """Connect, say hello, set up the video; ReplayError when any step fails (the link is then lost)."""
+        """Connect, say hello, set up the video; ReplayError when any step fails (the link is then lost).
+        ``relay_only``: ICE only through the TURN relay that ``welcome`` names (transport policy "relay")."""
         from aiortc import RTCPeerConnection, RTCRtpReceiver, RTCSessionDescription
 
         from server.stream.ice import rtc_configuration
@@ -148,7 +156,9 @@ class Link:
         self._tasks.append(asyncio.ensure_future(self._read()))
         await self.send(hello)
         self.welcome = welcome = await asyncio.wait_for(self._welcome, timeout_s)
-        self.pc = pc = RTCPeerConnection(rtc_configuration(welcome.ice_servers))
+        if relay_only and not any(u.startswith("turn") for s in welcome.ice_servers for u in s.urls):
+            raise ReplayError("relay only: the server's welcome names no TURN server")
+        self.pc = pc = RTCPeerConnection(rtc_configuration(welcome.ice_servers, relay_only=relay_only))
 
         @pc.on("connectionstatechange")
         def _state() -> None:
