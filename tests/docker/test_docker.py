@@ -87,7 +87,7 @@ def test_compose_files_validate_with_docker_compose_1_29(files: list[str]) -> No
     resolved = out.stdout
     assert "network_mode: host" in resolved and "vvcast-data:/data" in resolved
     services = YAML(typ="safe").load(resolved)["services"]
-    for name, service in services.items():  # the hardening (docs/security-relay.md)
+    for name, service in services.items():  # the hardening (docs/security.md)
         assert service["cap_drop"] == ["ALL"] and "cap_add" not in service, name
         assert service["security_opt"] == ["no-new-privileges:true"] and service["read_only"] is True, name
         assert [t.split(":")[0] for t in service["tmpfs"]] == ["/tmp"], name

@@ -93,7 +93,7 @@ def test_an_expired_credential_is_refused(coturn: Coturn) -> None:
 
 
 def test_an_allocation_made_in_time_outlives_its_credential(coturn: Coturn) -> None:
-    """What the TTL bounds, measured (docs/security-relay.md): coturn 4.6.1 checks the expiry when it first
+    """What the TTL bounds, measured (docs/security.md): coturn 4.6.1 checks the expiry when it first
     authenticates a client's address and port; that allocation can then be refreshed after the expiry (and
     relays on), while the same credential from any other address and port is refused."""
     username, password = _credential(coturn, "outlive1", ttl_s=2)
