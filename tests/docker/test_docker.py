@@ -38,7 +38,7 @@ DOCKER = "/usr/bin/docker"  # Debian's CLI, as the script uses
 # `python -m server.cli` from the repository: this checkout's client (an installed `vvcast` script may be
 # another checkout's)
 REPLAY = [sys.executable, "-m", "server.cli", "replay"]
-COMPOSE_WAIT_S = 120  # how long the script keeps the services up for us (used: about 60 s here)
+COMPOSE_WAIT_S = 120  # how long the script keeps the services up for us (used: 27 s of it on 2026-12-18)
 BUILD_TIMEOUT_S = 900  # from start until the services are up (fresh machine: apt, debootstrap, two builds)
 SMOKE = "python3 -m server.stream.hwaccel && vvcast assets check"
 
