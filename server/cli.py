@@ -41,7 +41,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"unknown command {argv[0]!r}; choose from {', '.join(COMMANDS)}")
     name = argv[0]
     module = importlib.import_module(COMMANDS[name][0])
-    parser = argparse.ArgumentParser(prog=f"vvcast {name}", description=COMMANDS[name][1])
+    # no abbreviations: `--turn-secret X` must not be taken as `--turn-secret-file X` (and echo X in the error)
+    parser = argparse.ArgumentParser(prog=f"vvcast {name}", description=COMMANDS[name][1], allow_abbrev=False)
     module.configure(parser)
     args = parser.parse_args(argv[1:])
     return int(module.run(args) or 0)
