@@ -1,4 +1,5 @@
-"""``vvcast assets build|check``: make the demo content, or load and validate it."""
+"""``vvcast assets build|check|import``: make the demo content, load and validate assets, or import a user's
+volumetric capture (the import machinery is server/asset/importer.py; this is its command line)."""
 
 from __future__ import annotations
 
@@ -16,10 +17,143 @@ def configure(parser: argparse.ArgumentParser) -> None:
     c = sub.add_parser("check", help="load and validate assets (default: the demo files)")
     c.add_argument("paths", nargs="*", type=Path, help="asset files or volumetric manifests/directories")
     c.add_argument("--dir", type=Path, default=DEMO_DIR, help="demo directory to check when no paths are given")
+    i = sub.add_parser(
+        "import",
+        help="import a textured-mesh, vertex-coloured-mesh or point-cloud sequence (OBJ, PLY, GLB, DRC)",
+        description="Import a capture's frames (a directory or a glob, ordered by the number in each name) into "
+        "vvcast's volumetric format (docs/assets.md).",
+    )
+    i.add_argument("src", help="a directory of frame files, or a glob such as 'cap/frame_*.ply' (quote it)")
+    i.add_argument("--out", type=Path, required=True, help="the volumetric video directory to write")
+    i.add_argument("--fps", type=float, default=30.0, help="frame rate of the sequence (default 30)")
+    i.add_argument(
+        "--frames",
+        type=_frame_range,
+        default=(None, None),
+        metavar="START:STOP",
+        help="import only these frames of the ordered sequence (0-based, STOP excluded; e.g. 0:300)",
+    )
+    i.add_argument(
+        "--position-bits",
+        type=int,
+        default=None,
+        help="Draco position quantisation in bits (default 14 for meshes, 11 for point clouds)",
+    )
+    i.add_argument("--uv-bits", type=int, default=12, help="Draco texture-coordinate quantisation (default 12)")
+    i.add_argument(
+        "--draco-level",
+        type=int,
+        default=1,
+        choices=range(0, 11),
+        metavar="0-10",
+        help="Draco compression level for meshes (default 1: fast to decode)",
+    )
+    i.add_argument(
+        "--atlas-size",
+        type=_size,
+        default=None,
+        metavar="WxH",
+        help="texture atlas size (default: the first texture's, shrunk to fit 1024x1024)",
+    )
+    i.add_argument("--scale", type=float, default=1.0, help="metres per source unit (e.g. 0.001 for millimetres)")
+    i.add_argument(
+        "--handedness",
+        choices=("right", "left"),
+        default="right",
+        help="frame of OBJ/PLY/DRC sources: right-handed (MeshLab, Blender, Open3D, trimesh; default) "
+        "or left-handed Unity (as vvcast writes); GLB is right-handed by its specification",
+    )
+    i.add_argument("--up", choices=("y", "z"), default="y", help="up axis of OBJ/PLY/DRC sources (default y)")
+    i.add_argument(
+        "--recentre",
+        action="store_true",
+        help="move the first frame so its lowest point is on y = 0 and it is centred on x = z = 0",
+    )
+    i.add_argument(
+        "--point-spacing-mm",
+        type=float,
+        default=None,
+        help="point spacing of a point cloud (default: measured on the first frame)",
+    )
+    i.add_argument(
+        "--texture-video",
+        type=Path,
+        default=None,
+        help="a Draco sequence's texture atlas video (default: the one video beside the frames)",
+    )
+    i.add_argument("--crf", type=int, default=18, help="H.264 quality of the atlas video (default 18)")
+    i.add_argument("--preset", default="veryfast", help="x264 preset of the atlas video (default veryfast)")
+    i.add_argument("--workers", type=int, default=0, help="worker processes (default: one per CPU)")
+    i.add_argument("--force", action="store_true", help="replace --out if it is a volumetric video already")
+
+
+def _frame_range(text: str) -> tuple[int | None, int | None]:
+    try:
+        a, b = text.split(":")
+        return (int(a) if a else None, int(b) if b else None)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not START:STOP (e.g. 0:300, 10:, :50)") from None
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        parts = [int(x) for x in text.lower().split("x")]
+    except ValueError:
+        parts = []
+    if len(parts) == 1:
+        parts = parts * 2
+    if len(parts) != 2 or min(parts) < 2 or parts[0] % 2 or parts[1] % 2:
+        raise argparse.ArgumentTypeError(f"{text!r} is not WxH with even sizes (e.g. 1024x1024, or 1024)")
+    return parts[0], parts[1]
+
+
+def _import(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from server.asset import AssetError
+    from server.asset.importer import ImportOptions, import_sequence
+
+    options = ImportOptions(
+        fps=args.fps,
+        frames=args.frames,
+        position_bits=args.position_bits,
+        uv_bits=args.uv_bits,
+        draco_level=args.draco_level,
+        atlas_size=args.atlas_size,
+        scale=args.scale,
+        handedness=args.handedness,
+        up=args.up,
+        recentre=args.recentre,
+        point_spacing_m=None if args.point_spacing_mm is None else args.point_spacing_mm / 1000.0,
+        texture_video=args.texture_video,
+        crf=args.crf,
+        preset=args.preset,
+        workers=args.workers,
+        force=args.force,
+    )
+    tqdm.monitor_interval = 0  # no monitor thread: the importer forks its workers
+    bar = tqdm(total=0, unit="frame", desc="import", dynamic_ncols=True)
+
+    def progress(done: int, total: int) -> None:
+        if bar.total != total:
+            bar.total = total
+            bar.refresh()
+        bar.update(done - bar.n)
+
+    try:
+        summary = import_sequence(args.src, args.out, options, progress)
+    except AssetError as exc:
+        bar.close()
+        print(f"vvcast assets import: error: {exc}")
+        return 2
+    bar.close()
+    for line in summary.lines():
+        print(line)
+    return 0
 
 
 def _check(paths: list[Path]) -> int:
-    from server.asset import AssetError, TexturedMesh, load
+    from server.asset import AssetError, TexturedMesh, VolumetricVideo, load
 
     bad = 0
     for p in paths:
@@ -33,13 +167,22 @@ def _check(paths: list[Path]) -> int:
             m = asset.mesh
             h, w = asset.texture.shape[:2]
             print(f"ok   {p}: {len(m.faces)} triangles, {len(m.positions_m)} vertices, texture {w}x{h}")
-        else:
+        elif isinstance(asset, VolumetricVideo) and asset.texture_size is not None:
             w, h = asset.texture_size
             print(f"ok   {p}: volumetric, {asset.frame_count} frames at {asset.fps:g} fps, atlas {w}x{h}")
+        elif isinstance(asset, VolumetricVideo):
+            print(f"ok   {p}: volumetric, {asset.frame_count} frames at {asset.fps:g} fps, vertex colours")
+        else:
+            print(
+                f"ok   {p}: point cloud, {asset.frame_count} frames at {asset.fps:g} fps, "
+                f"{asset.points_up_to(0, asset.levels):,} points in frame 0, {asset.levels} levels of detail"
+            )
     return 1 if bad else 0
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.action == "import":
+        return _import(args)
     if args.action == "build":
         from assets.demo import build
 

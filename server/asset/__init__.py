@@ -2,7 +2,10 @@
 
 - ``NAME.drc`` + ``NAME.png``: a static textured Draco mesh (server/asset/draco.py)
 - ``.glb`` / ``.gltf``: glTF with KHR_draco_mesh_compression or plain buffers (server/asset/glb.py)
-- a directory with ``manifest.json``, or a manifest ``NAME.json``: a volumetric video (server/asset/volumetric.py)
+- a directory with ``manifest.json``, or a manifest ``NAME.json``: a volumetric video of meshes
+  (server/asset/volumetric.py) or of point clouds (server/asset/pointcloud.py)
+
+Importing a user's capture (OBJ/PLY/GLB/DRC sequences) into these formats: server/asset/importer.py.
 
 Every loader validates what it reads and raises :class:`AssetError` naming the file and the fault.
 """
@@ -12,15 +15,20 @@ from __future__ import annotations
 from pathlib import Path
 
 from server.asset.errors import AssetError
-from server.asset.types import MeshFrame, TexturedMesh
+from server.asset.pointcloud import PointCloudFrame, PointCloudReader, PointCloudVideo
+from server.asset.types import MeshFrame, PointFrame, TexturedMesh
 from server.asset.volumetric import VolumetricFrame, VolumetricReader, VolumetricVideo
 
-Asset = TexturedMesh | VolumetricVideo
+Asset = TexturedMesh | VolumetricVideo | PointCloudVideo
 
 __all__ = [
     "Asset",
     "AssetError",
     "MeshFrame",
+    "PointCloudFrame",
+    "PointCloudReader",
+    "PointCloudVideo",
+    "PointFrame",
     "TexturedMesh",
     "VolumetricFrame",
     "VolumetricReader",

@@ -12,3 +12,6 @@ class AssetError(ValueError):
         self.path = Path(path)
         self.problem = problem
         super().__init__(f"{self.path}: {problem}")
+
+    def __reduce__(self):  # picklable with both arguments (the importer's worker processes raise it)
+        return (type(self), (self.path, self.problem))
