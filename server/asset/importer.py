@@ -293,8 +293,7 @@ def import_sequence(
     with staging(out, replace=options.force) as tmp:
         pool = None
         if workers > 1 and len(chosen) >= 4:
-            method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
-            pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context(method))
+            pool = ProcessPoolExecutor(max_workers=workers, mp_context=_worker_context())
         try:
             if ctx.kind == POINTS:
                 assert ctx.spacing_m is not None
@@ -351,6 +350,16 @@ def import_sequence(
         bounds_m=bounds,
         seconds=time.perf_counter() - t0,
     )
+
+
+def _worker_context() -> multiprocessing.context.BaseContext:
+    """Workers from a fork server (a clean process with the readers imported) where there is one: forking the
+    caller itself can hang a worker on a lock that one of its threads (an encoder's, a test runner's) held."""
+    if "forkserver" in multiprocessing.get_all_start_methods():
+        ctx = multiprocessing.get_context("forkserver")
+        ctx.set_forkserver_preload(["server.asset.importer"])
+        return ctx
+    return multiprocessing.get_context("spawn")
 
 
 def _in_order(files: list[Path], ctx: _Context, pool: ProcessPoolExecutor | None, ahead: int) -> Iterator[_Converted]:

@@ -1,11 +1,11 @@
 """The vvcast point-cloud video: a directory with ``manifest.json`` (``"kind": "points"``) and ``points.bin``,
 each frame a few Draco point clouds with per-point colour, one per level of detail (docs/assets.md).
 
-A frame's points are split into levels, coarsest first: level 0 holds about one point per cube of side
-``spacing_m[0]``, each further level adds the points that make the cloud twice as dense along the surface (the
-cube side halves), and the last level holds the rest. The renderer decodes and draws only the levels that the
+A frame's points are split into levels, coarsest first: level 0 holds about one point per cell of side
+``spacing_m[0]``, each further level adds the points that make the cloud about 2.5 times as dense along the
+surface (the cell's volume shrinks 4 times: two bits of the Morton code), and the last level holds the rest. The renderer decodes and draws only the levels that the
 pixels can show (server/render/renderer.py), so a 500k-point capture costs what its size on screen needs. The
-levels come from one sort of the points in Morton (z-order) order: the first point of each Morton cube of a
+levels come from one sort of the points in Morton (z-order) order: the first point of each Morton cell of a
 level is that level's point, so the levels nest and each is in a spatially coherent order, which is what makes
 Draco's order-keeping (sequential) coding small and fast to decode.
 """
@@ -26,7 +26,9 @@ from server.asset.types import PointFrame
 POINTS_FILE = "points.bin"
 #: the coarsest level keeps at least this many points (fewer would not look like the figure at any distance)
 MIN_LEVEL_POINTS = 2000
-MAX_LEVELS = 7
+MAX_LEVELS = 10
+#: Morton bits per level (3 would halve the cell in every axis: 4x the points on a surface, too coarse a step)
+BITS_PER_LEVEL = 2
 
 
 @dataclass(frozen=True)
@@ -167,12 +169,12 @@ def plan_levels(positions_m: np.ndarray, spacing_m: float, levels: int | None = 
     codes = morton_codes(cells)
     order = np.argsort(codes)  # the order among points of one finest cube does not matter
     codes = codes[order]
-    # depth[i]: how many times coarser than the finest grid the point is a cube's first point (0: only finest)
+    # depth[i]: the coarsest level (counted from the finest) at which the point is its cell's first point
     depth = np.zeros(len(p), dtype=np.int8)
     max_depth = (levels - 1) if levels is not None else MAX_LEVELS - 1
     found = 0
     for j in range(1, max_depth + 1):
-        key = codes >> np.uint64(3 * j)
+        key = codes >> np.uint64(BITS_PER_LEVEL * j)
         first = np.empty(len(p), dtype=bool)
         first[0] = True
         np.not_equal(key[1:], key[:-1], out=first[1:])
@@ -184,7 +186,8 @@ def plan_levels(positions_m: np.ndarray, spacing_m: float, levels: int | None = 
     level = (n_levels - 1 - depth).astype(np.int8)  # 0: coarsest
     by_level = np.argsort(level, kind="stable")
     counts = np.bincount(level, minlength=n_levels)
-    spacing = tuple(float(spacing_m) * 2.0 ** (n_levels - 1 - k) for k in range(n_levels))
+    # a cell of a level is a box whose sides' geometric mean is the finest side x 2 ** (bits / 3)
+    spacing = tuple(float(spacing_m) * 2.0 ** (BITS_PER_LEVEL * (n_levels - 1 - k) / 3) for k in range(n_levels))
     return Levels(order[by_level], tuple(int(c) for c in counts), spacing)
 
 

@@ -271,8 +271,12 @@ def _validate(video: VolumetricVideo) -> None:
 
 
 class AtlasEncoder:
-    """Writes texture atlases as H.264 (yuv420p, no B-frames, a GOP of ``gop``), one frame at a time, into an
-    MP4 at ``path``. ``threads=1`` with ``fflags=+bitexact`` gives byte-identical output for the same input."""
+    """Writes texture atlases as H.264 (no B-frames, a GOP of ``gop``), one frame at a time, into an MP4 at
+    ``path``. ``threads=1`` with ``fflags=+bitexact`` gives byte-identical output for the same input.
+
+    ``pix_fmt`` "yuv420p" (the demo's) or "yuv444p": 4:2:0 alone caps a painted atlas's hard colour edges at
+    about 35 dB PSNR, so imported captures keep full-resolution chroma (High 4:4:4; decoded by the same player).
+    """
 
     def __init__(
         self,
@@ -284,6 +288,7 @@ class AtlasEncoder:
         gop: int = 30,
         preset: str = "medium",
         threads: int = 1,
+        pix_fmt: str = "yuv420p",
     ) -> None:
         if width % 2 or height % 2 or width < 2 or height < 2:
             raise ValueError(f"texture size {width}x{height} must be even for H.264 4:2:0")
@@ -291,7 +296,7 @@ class AtlasEncoder:
         self.frames = 0
         self._out = av.open(str(path), "w", format="mp4", options={"fflags": "+bitexact"})
         self._stream = self._out.add_stream("libx264", rate=fractions.Fraction(fps).limit_denominator(1001))
-        self._stream.width, self._stream.height, self._stream.pix_fmt = width, height, "yuv420p"
+        self._stream.width, self._stream.height, self._stream.pix_fmt = width, height, pix_fmt
         self._stream.options = {
             "crf": str(crf),
             "preset": preset,

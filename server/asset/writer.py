@@ -83,7 +83,9 @@ class MeshVideoWriter:
         self._atlas = None
         if atlas_size is not None:
             w, h = atlas_size
-            self._atlas = AtlasEncoder(directory / TEXTURE_FILE, w, h, fps, crf=crf, preset=preset, threads=threads)
+            self._atlas = AtlasEncoder(
+                directory / TEXTURE_FILE, w, h, fps, crf=crf, preset=preset, threads=threads, pix_fmt="yuv444p"
+            )
 
     def add(self, draco: bytes, lo: np.ndarray, hi: np.ndarray, atlas: np.ndarray | None) -> None:
         if (atlas is None) != (self._atlas is None):

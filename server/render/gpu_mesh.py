@@ -1,5 +1,5 @@
-"""A textured mesh resident on the GPU, updated IN PLACE (glBufferSubData / glTexSubImage2D) when the sizes
-match, which is what makes volumetric playback cheap (re-creating buffers and textures costs far more)."""
+"""Meshes and point clouds resident on the GPU, updated IN PLACE (glBufferSubData / glTexSubImage2D) when the
+sizes match, which is what makes volumetric playback cheap (re-creating buffers and textures costs far more)."""
 
 from __future__ import annotations
 
@@ -8,26 +8,44 @@ import ctypes
 import numpy as np
 from OpenGL import GL
 
-from server.asset.types import MeshFrame
+from server.asset.types import MeshFrame, PointFrame
 
 
-class GpuMesh:
-    """VAO + position/uv/index buffers + one RGB texture. Use on the thread that owns the GL context."""
-
+class _Buffers:
     def __init__(self) -> None:
         self.vao = GL.glGenVertexArrays(1)
-        self.vbo_pos, self.vbo_uv, self.ebo = GL.glGenBuffers(3)
+        self._sizes: dict[int, int] = {}
+
+    def upload(self, target: int, buf: int, data: np.ndarray) -> None:
+        """Into ``buf``: in place when it already has this size, else reallocated (with the VAO bound)."""
+        GL.glBindBuffer(target, buf)
+        if self._sizes.get(buf) == data.nbytes:
+            GL.glBufferSubData(target, 0, data.nbytes, data)
+        else:
+            GL.glBufferData(target, data.nbytes, data, GL.GL_DYNAMIC_DRAW)
+            self._sizes[buf] = data.nbytes
+
+
+def _attribute(location: int, buf: int, size: int, kind: int, normalised: bool) -> None:
+    GL.glBindBuffer(GL.GL_ARRAY_BUFFER, buf)
+    GL.glEnableVertexAttribArray(location)
+    GL.glVertexAttribPointer(location, size, kind, GL.GL_TRUE if normalised else GL.GL_FALSE, 0, ctypes.c_void_p(0))
+
+
+class GpuMesh(_Buffers):
+    """VAO + position/uv/colour/index buffers + one RGB texture. Use on the thread that owns the GL context.
+    Attribute locations: 0 position, 1 uv, 2 vertex colour (uint8, normalised)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.vbo_pos, self.vbo_uv, self.vbo_colour, self.ebo = GL.glGenBuffers(4)
         self.texture = GL.glGenTextures(1)
-        self._sizes: dict[str, int] = {}
         self._tex_size: tuple[int, int] | None = None
         self.n_indices = 0
         GL.glBindVertexArray(self.vao)
-        GL.glBindBuffer(GL.GL_ARRAY_BUFFER, self.vbo_pos)
-        GL.glEnableVertexAttribArray(0)
-        GL.glVertexAttribPointer(0, 3, GL.GL_FLOAT, GL.GL_FALSE, 0, ctypes.c_void_p(0))
-        GL.glBindBuffer(GL.GL_ARRAY_BUFFER, self.vbo_uv)
-        GL.glEnableVertexAttribArray(1)
-        GL.glVertexAttribPointer(1, 2, GL.GL_FLOAT, GL.GL_FALSE, 0, ctypes.c_void_p(0))
+        _attribute(0, self.vbo_pos, 3, GL.GL_FLOAT, False)
+        _attribute(1, self.vbo_uv, 2, GL.GL_FLOAT, False)
+        _attribute(2, self.vbo_colour, 3, GL.GL_UNSIGNED_BYTE, True)
         GL.glBindBuffer(GL.GL_ELEMENT_ARRAY_BUFFER, self.ebo)
         GL.glBindVertexArray(0)
         GL.glBindTexture(GL.GL_TEXTURE_2D, self.texture)
@@ -39,19 +57,14 @@ class GpuMesh:
         ):
             GL.glTexParameteri(GL.GL_TEXTURE_2D, pname, value)
 
-    def _buffer(self, target: int, name: str, buf: int, data: np.ndarray) -> None:
-        GL.glBindBuffer(target, buf)
-        if self._sizes.get(name) == data.nbytes:
-            GL.glBufferSubData(target, 0, data.nbytes, data)
-        else:
-            GL.glBufferData(target, data.nbytes, data, GL.GL_DYNAMIC_DRAW)
-            self._sizes[name] = data.nbytes
-
     def set_mesh(self, mesh: MeshFrame) -> None:
         GL.glBindVertexArray(self.vao)
-        self._buffer(GL.GL_ARRAY_BUFFER, "pos", self.vbo_pos, np.ascontiguousarray(mesh.positions_m, np.float32))
-        self._buffer(GL.GL_ARRAY_BUFFER, "uv", self.vbo_uv, np.ascontiguousarray(mesh.uv, np.float32))
-        self._buffer(GL.GL_ELEMENT_ARRAY_BUFFER, "idx", self.ebo, np.ascontiguousarray(mesh.faces, np.uint32))
+        self.upload(GL.GL_ARRAY_BUFFER, self.vbo_pos, np.ascontiguousarray(mesh.positions_m, np.float32))
+        if mesh.uv is not None:
+            self.upload(GL.GL_ARRAY_BUFFER, self.vbo_uv, np.ascontiguousarray(mesh.uv, np.float32))
+        if mesh.colours is not None:
+            self.upload(GL.GL_ARRAY_BUFFER, self.vbo_colour, np.ascontiguousarray(mesh.colours, np.uint8))
+        self.upload(GL.GL_ELEMENT_ARRAY_BUFFER, self.ebo, np.ascontiguousarray(mesh.faces, np.uint32))
         GL.glBindVertexArray(0)
         self.n_indices = int(mesh.faces.size)
 
@@ -75,6 +88,36 @@ class GpuMesh:
         GL.glBindVertexArray(0)
 
     def delete(self) -> None:
-        GL.glDeleteBuffers(3, [self.vbo_pos, self.vbo_uv, self.ebo])
+        GL.glDeleteBuffers(4, [self.vbo_pos, self.vbo_uv, self.vbo_colour, self.ebo])
         GL.glDeleteVertexArrays(1, [self.vao])
         GL.glDeleteTextures([self.texture])
+
+
+class GpuPoints(_Buffers):
+    """A coloured point cloud: VAO + position and colour buffers (locations 0 and 2), drawn as GL_POINTS."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.vbo_pos, self.vbo_colour = GL.glGenBuffers(2)
+        self.count = 0
+        GL.glBindVertexArray(self.vao)
+        _attribute(0, self.vbo_pos, 3, GL.GL_FLOAT, False)
+        _attribute(2, self.vbo_colour, 3, GL.GL_UNSIGNED_BYTE, True)
+        GL.glBindVertexArray(0)
+
+    def set_points(self, points: PointFrame) -> None:
+        GL.glBindVertexArray(self.vao)
+        self.upload(GL.GL_ARRAY_BUFFER, self.vbo_pos, np.ascontiguousarray(points.positions_m, np.float32))
+        self.upload(GL.GL_ARRAY_BUFFER, self.vbo_colour, np.ascontiguousarray(points.colours, np.uint8))
+        GL.glBindVertexArray(0)
+        self.count = len(points.positions_m)
+
+    def draw(self, count: int | None = None) -> None:
+        """The first ``count`` points (all by default): the levels of detail are stored coarsest first."""
+        GL.glBindVertexArray(self.vao)
+        GL.glDrawArrays(GL.GL_POINTS, 0, self.count if count is None else min(count, self.count))
+        GL.glBindVertexArray(0)
+
+    def delete(self) -> None:
+        GL.glDeleteBuffers(2, [self.vbo_pos, self.vbo_colour])
+        GL.glDeleteVertexArrays(1, [self.vao])

@@ -1,7 +1,8 @@
 """The off-screen renderer: an asset drawn at a head pose into an RGB frame (mono or side-by-side stereo).
 
-Own minimal GL path (one unlit textured draw per eye into a single-sampled framebuffer, buffers and texture
-updated in place) on a context made by pyrender's EGL/OSMesa platforms. pyrender's own OffscreenRenderer with
+Own minimal GL path (one unlit textured or vertex-coloured draw per eye, or point splats for a point cloud, into a
+single-sampled framebuffer, buffers and texture updated in place) on a context made by pyrender's EGL/OSMesa
+platforms. pyrender's own OffscreenRenderer with
 RenderFlags.FLAT is the test oracle (tests/render/gl_checks.py, run by tests/render/test_render_backends.py):
 same camera, same image.
 """
@@ -14,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from predictor.pose import Pose
-from server.asset import Asset, TexturedMesh, VolumetricVideo, load
+from server.asset import Asset, PointCloudVideo, TexturedMesh, VolumetricVideo, load
 from server.protocol import frametag
 from server.render.backend import RendererUnavailable, create_context, release_context, select_backend
 from server.render.camera import CONTENT_ANCHOR_M, model_matrix_gl, view_matrix_gl
@@ -24,6 +25,14 @@ __all__ = ["Renderer", "RendererUnavailable"]
 
 #: clip-space y flip, so that glReadPixels' bottom-up rows come out top-first
 _FLIP_Y = np.diag([1.0, -1.0, 1.0, 1.0])
+#: a splat's side is this many times the point spacing of the levels drawn (they overlap, so no hole shows)
+SPLAT_SCALE = 1.6
+#: the levels of detail drawn are the coarsest whose spacing looks this many pixels or less at the cloud's
+#: nearest point ...
+POINT_SPACING_PX = 2.0
+#: ... but no more points than this (llvmpipe sets up a point in about 0.3-0.4 us: this keeps a frame near 20 ms)
+MAX_POINTS = 60_000
+MAX_SPLAT_PX = 64.0
 
 
 class Renderer:
@@ -39,6 +48,9 @@ class Renderer:
         cull_back_faces: skip triangles facing away (half the cost on llvmpipe). Needs the winding rule of
             docs/assets.md (counter-clockwise seen from outside, on the coordinates as stored); off for
             meshes that break it.
+        point_spacing_px, max_points: a point cloud's level of detail (docs/rendering.md): the coarsest levels
+            whose point spacing looks ``point_spacing_px`` or less at the cloud's nearest point, within
+            ``max_points`` points (None: no limit).
     """
 
     def __init__(
@@ -48,31 +60,45 @@ class Renderer:
         tag: bool = True,
         anchor_m: np.ndarray | None = None,
         cull_back_faces: bool = True,
+        point_spacing_px: float = POINT_SPACING_PX,
+        max_points: int | None = MAX_POINTS,
     ) -> None:
         self.backend_name = select_backend(backend)
-        if isinstance(asset, TexturedMesh | VolumetricVideo):
+        if isinstance(asset, TexturedMesh | VolumetricVideo | PointCloudVideo):
             self.asset: Asset = asset
         else:
             self.asset = load(asset)
         self.tag = tag
         self.cull_back_faces = cull_back_faces
-        self._model = model_matrix_gl(CONTENT_ANCHOR_M if anchor_m is None else anchor_m)
+        self.point_spacing_px = point_spacing_px
+        self.max_points = max_points
+        self._anchor_m = np.asarray(CONTENT_ANCHOR_M if anchor_m is None else anchor_m, dtype=float)
+        self._model = model_matrix_gl(self._anchor_m)
         self._platform = create_context(self.backend_name, 64, 64)
         from OpenGL import GL
 
-        from server.render.glprogram import UnlitProgram
-        from server.render.gpu_mesh import GpuMesh
+        from server.render.glprogram import PointSplatProgram, UnlitProgram, VertexColourProgram
+        from server.render.gpu_mesh import GpuMesh, GpuPoints
 
         self._gl = GL
         self.gl_renderer: str = GL.glGetString(GL.GL_RENDERER).decode(errors="replace")
         self.gl_version: str = GL.glGetString(GL.GL_VERSION).decode(errors="replace")
-        self._program = UnlitProgram()
-        self._mesh = GpuMesh()
+        self._points = isinstance(self.asset, PointCloudVideo)
+        vertex_colour = isinstance(self.asset, VolumetricVideo) and self.asset.colour == "vertex"
+        if self._points:
+            self._program = PointSplatProgram()
+            self._mesh = GpuPoints()
+        else:
+            self._program = VertexColourProgram() if vertex_colour else UnlitProgram()
+            self._mesh = GpuMesh()
         self._framebuffer = None
         self._shown_index: int | None = None
+        self._shown_levels = 0
         self._prefetch = None
         #: seconds spent in the last render: "frame" (decode wait + upload), "draw", "read"
         self.last_timings_s: dict[str, float] = {}
+        #: a point cloud's last render: the levels and points drawn and their spacing (m)
+        self.last_points: dict[str, float] = {}
         if isinstance(self.asset, TexturedMesh):
             self._mesh.set_mesh(self.asset.mesh)
             self._mesh.set_texture(self.asset.texture)
@@ -86,15 +112,49 @@ class Renderer:
     @property
     def frame_count(self) -> int:
         """1 for a static mesh, else the volumetric video's frame count."""
-        return self.asset.frame_count if isinstance(self.asset, VolumetricVideo) else 1
+        return 1 if isinstance(self.asset, TexturedMesh) else self.asset.frame_count
 
-    def _show(self, index: int) -> None:
-        if index == self._shown_index or self._prefetch is None:
+    def _show(self, index: int, levels: int | None = None) -> None:
+        if self._prefetch is None:
             return
-        frame = self._prefetch.get(index)
-        self._mesh.set_mesh(frame.mesh)
-        self._mesh.set_texture(frame.texture)
+        if self._points:
+            if index == self._shown_index and self._shown_levels >= (levels or 1):
+                return
+            frame = self._prefetch.get(index, levels)
+            self._mesh.set_points(frame.points)
+            self._shown_levels = frame.levels
+        else:
+            if index == self._shown_index:
+                return
+            frame = self._prefetch.get(index)
+            self._mesh.set_mesh(frame.mesh)
+            if frame.texture is not None:
+                self._mesh.set_texture(frame.texture)
         self._shown_index = index
+
+    def _focal_px(self, view: View) -> float:
+        """The largest focal length in pixels of the view's eyes (vertical)."""
+        return max(abs(float(eye.projection[1, 1])) * view.height / 2.0 for eye in view.eyes)
+
+    def _point_levels(self, pose: Pose, view: View, index: int) -> int:
+        """How many levels of detail of frame ``index`` to draw for this pose and view."""
+        video = self.asset
+        assert isinstance(video, PointCloudVideo)
+        lo = np.asarray(video.bounds_m[0]) + self._anchor_m
+        hi = np.asarray(video.bounds_m[1]) + self._anchor_m
+        eye = np.asarray(pose.position_m, dtype=float)
+        nearest = float(np.linalg.norm(eye - np.clip(eye, lo, hi)))
+        nearest = max(nearest, 0.25)
+        f_px = self._focal_px(view)
+        levels = video.levels
+        for k, spacing in enumerate(video.spacing_m):
+            if spacing * f_px / nearest <= self.point_spacing_px:
+                levels = k + 1
+                break
+        if self.max_points is not None:
+            while levels > 1 and video.points_up_to(index, levels) > self.max_points:
+                levels -= 1
+        return levels
 
     def _target(self, width: int, height: int):
         from server.render.framebuffer import Framebuffer
@@ -119,15 +179,20 @@ class Renderer:
         gl = self._gl
         t0 = time.perf_counter()
         self._platform.make_current()
+        levels = 0
         if isinstance(self.asset, VolumetricVideo):
             self._show(0 if t_s is None else self.asset.index_at(t_s))
+        elif isinstance(self.asset, PointCloudVideo):
+            index = 0 if t_s is None else self.asset.index_at(t_s)
+            levels = self._point_levels(pose, view, index)
+            self._show(index, levels)
         t1 = time.perf_counter()
         fb = self._target(view.width, view.height)
         fb.bind()
         # The mirror S (Unity -> OpenGL) and the clip-space y flip each reverse the winding, so together
         # they keep it: a face counter-clockwise from outside on the stored coordinates is counter-clockwise
         # on screen.
-        if self.cull_back_faces:
+        if self.cull_back_faces and not self._points:
             gl.glEnable(gl.GL_CULL_FACE)
             gl.glCullFace(gl.GL_BACK)
             gl.glFrontFace(gl.GL_CCW)
@@ -139,11 +204,24 @@ class Renderer:
         gl.glClearColor(0.0, 0.0, 0.0, 1.0)
         gl.glClear(gl.GL_COLOR_BUFFER_BIT | gl.GL_DEPTH_BUFFER_BIT)
         gl.glUseProgram(self._program.id)
+        count = None
+        if self._points:
+            assert isinstance(self.asset, PointCloudVideo) and self._shown_index is not None
+            gl.glEnable(gl.GL_PROGRAM_POINT_SIZE)
+            count = self.asset.points_up_to(self._shown_index, levels)
+            spacing = self.asset.spacing_m[levels - 1]
+            self.last_points = {"levels": levels, "points": count, "spacing_m": spacing}
         for eye, (x, y, w, h) in zip(view.eyes, view.viewports(), strict=True):
             mvp = _FLIP_Y @ eye.projection @ view_matrix_gl(pose, eye.eye_offset_m) @ self._model
             gl.glViewport(x, y, w, h)
             gl.glUniformMatrix4fv(self._program.mvp, 1, gl.GL_TRUE, mvp.astype(np.float32))
-            self._mesh.draw()
+            if self._points:
+                f_px = abs(float(eye.projection[1, 1])) * h / 2.0
+                gl.glUniform1f(self._program.splat_px_m, SPLAT_SCALE * spacing * f_px)
+                gl.glUniform1f(self._program.max_splat_px, MAX_SPLAT_PX)
+                self._mesh.draw(count)
+            else:
+                self._mesh.draw()
         t2 = time.perf_counter()
         frame = fb.read_rgb()
         t3 = time.perf_counter()
