@@ -3,11 +3,11 @@ each frame a few Draco point clouds with per-point colour, one per level of deta
 
 A frame's points are split into levels, coarsest first: level 0 holds about one point per cell of side
 ``spacing_m[0]``, each further level adds the points that make the cloud about 2.5 times as dense along the
-surface (the cell's volume shrinks 4 times: two bits of the Morton code), and the last level holds the rest. The renderer decodes and draws only the levels that the
-pixels can show (server/render/renderer.py), so a 500k-point capture costs what its size on screen needs. The
-levels come from one sort of the points in Morton (z-order) order: the first point of each Morton cell of a
-level is that level's point, so the levels nest and each is in a spatially coherent order, which is what makes
-Draco's order-keeping (sequential) coding small and fast to decode.
+surface (the cell's volume shrinks 4 times: two bits of the Morton code), and the last level holds the rest. The
+renderer decodes and draws only the levels that the pixels can show (server/render/renderer.py), so a 500k-point
+capture costs what its size on screen needs. The levels come from one sort of the points in Morton (z-order)
+order: the first point of each Morton cell of a level is that level's point, so the levels nest and each is in a
+spatially coherent order, which is what makes Draco's order-keeping (sequential) coding small and fast to decode.
 """
 
 from __future__ import annotations
