@@ -43,16 +43,19 @@ class DemoFrame:
     texture: np.ndarray
 
 
-def demo_frames(count: int, subdivide: int = 0, texture_px: int = 512, grain: bool = False) -> list[DemoFrame]:
-    """``count`` frames of the waving figure (the demo's 60-frame cycle); ``subdivide`` midpoint subdivisions
-    (each x4 triangles: 1 gives 92k); atlases scaled to ``texture_px`` (with ``grain``, photo-like noise)."""
+def demo_frames(
+    count: int, subdivide: int = 0, texture_px: int = 512, grain: bool = False, start: int = 0
+) -> list[DemoFrame]:
+    """Frames ``start`` .. ``start + count - 1`` of the waving figure (the demo's 60-frame cycle); ``subdivide``
+    midpoint subdivisions (each x4 triangles: 1 gives 92k); atlases scaled to ``texture_px`` (with ``grain``,
+    photo-like noise)."""
     parts, base = rest_parts(), base_atlas()
     noise = None
     if grain:
         rng = np.random.default_rng(17)
         noise = rng.normal(0.0, 12.0, size=(texture_px, texture_px, 1)).astype(np.float32)
     out = []
-    for i in range(count):
+    for i in range(start, start + count):
         m = posed_mesh((i % FRAME_COUNT) / FRAME_COUNT, parts)
         pos, uv, faces = m.positions_m, m.uv, m.faces
         for _ in range(subdivide):
