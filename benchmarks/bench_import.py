@@ -92,12 +92,14 @@ def main() -> int:
         if not args.keep and args.work is None:
             shutil.rmtree(work, ignore_errors=True)
     print(f"\nmachine: {os.cpu_count()} CPUs; {args.frames} frames per kind; textures {TEXTURE_PX}^2 {args.texture}")
-    head = f"{'kind':7} {'per frame':>22} {'import s':>9} {'frames/s':>9} {'out kB/frame':>13} {'Mbit/s@30':>10}"
+    head = f"{'kind':7} {'per frame':>16} {'import s':>9} {'frames/s':>9} {'CPU ms/frame':>13} {'out kB/frame':>13}"
+    head += f" {'Mbit/s@30':>10}"
     print(head + f" {'src MB/frame':>13} {'load avg':>9}")
     for kind, s, load1, load0, _cpu, src_bytes in rows:
         what = f"{s.elements[1]:,} pts" if s.kind == "point cloud" else f"{s.triangles[1]:,} tris"
         print(
-            f"{kind:7} {what:>22} {s.seconds:9.1f} {s.frames_per_s:9.1f} {s.bytes_per_frame / 1e3:13.1f} "
+            f"{kind:7} {what:>16} {s.seconds:9.1f} {s.frames_per_s:9.1f} {s.cpu_ms_per_frame:13.0f} "
+            f"{s.bytes_per_frame / 1e3:13.1f} "
             f"{s.bitrate_mbps:10.1f} {src_bytes / 1e6:13.2f} {load0:4.1f}-{load1:.1f}"
         )
     return 0

@@ -74,6 +74,11 @@ class ImportSummary:
     spacing_m: float | None
     bounds_m: tuple[tuple[float, ...], tuple[float, ...]]
     seconds: float
+    cpu_s: float = 0.0  # CPU time of the workers' conversions and the main process together
+
+    @property
+    def cpu_ms_per_frame(self) -> float:
+        return 1000.0 * self.cpu_s / self.frames
 
     @property
     def bitrate_mbps(self) -> float:
@@ -88,7 +93,7 @@ class ImportSummary:
         lo, hi = np.asarray(self.bounds_m[0]), np.asarray(self.bounds_m[1])
         out = [
             f"imported {self.frames} frames ({self.kind}) into {self.out} in {self.seconds:.1f} s "
-            f"({self.frames_per_s:.1f} frames/s)",
+            f"({self.frames_per_s:.1f} frames/s; {self.cpu_ms_per_frame:.0f} ms CPU per frame)",
             f"  {what} per frame: {self.elements[1]:,} (min {self.elements[0]:,}, max {self.elements[2]:,})",
         ]
         if self.kind != POINTS:
@@ -137,6 +142,7 @@ class _Converted:
     triangles: int = 0
     lo: np.ndarray = field(default_factory=lambda: np.zeros(3))
     hi: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    cpu_s: float = 0.0
 
 
 def _axes(frame: SourceFrame, options: ImportOptions) -> tuple[np.ndarray, bool]:
@@ -162,6 +168,13 @@ def _read(path: Path, index: int, video_texture: bool) -> SourceFrame:
 
 def _convert(path: Path, index: int, ctx: _Context) -> _Converted:
     """Read, check and encode one frame (runs in a worker process)."""
+    c0 = time.process_time()
+    out = _convert_frame(path, index, ctx)
+    out.cpu_s = time.process_time() - c0
+    return out
+
+
+def _convert_frame(path: Path, index: int, ctx: _Context) -> _Converted:
     frame = _read(path, index, ctx.video_texture)
     if frame.kind != ctx.kind:
         hint = " (is its texture image missing?)" if frame.kind == COLOURED and ctx.kind == TEXTURED else ""
@@ -239,7 +252,7 @@ def import_sequence(
     ``progress(done, total)`` is called after each frame. Raises AssetError (naming the file and frame) for bad
     input; ``out`` is then left as it was.
     """
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     if options.fps <= 0:
         raise AssetError(out, f"--fps must be positive, got {options.fps}")
     if options.handedness not in ("right", "left") or options.up not in ("y", "z"):
@@ -290,6 +303,7 @@ def import_sequence(
     workers = max(1, min(workers, len(chosen)))
     elements, triangles, sizes = [], [], []
     texture_bytes = 0
+    worker_cpu_s = 0.0
     with staging(out, replace=options.force) as tmp:
         pool = None
         if workers > 1 and len(chosen) >= 4:
@@ -320,6 +334,8 @@ def import_sequence(
                     elements.append(conv.elements)
                     triangles.append(conv.triangles)
                     sizes.append(sum(len(b) for b in conv.payload))
+                    if pool is not None:
+                        worker_cpu_s += conv.cpu_s
                     if progress is not None:
                         progress(done, len(chosen))
                 manifest = writer.finish()
@@ -349,6 +365,7 @@ def import_sequence(
         spacing_m=ctx.spacing_m,
         bounds_m=bounds,
         seconds=time.perf_counter() - t0,
+        cpu_s=time.process_time() - c0 + worker_cpu_s,
     )
 
 
