@@ -232,8 +232,11 @@ def _fails(src, out: Path, *fragments: str, **options) -> None:
 
 @pytest.fixture()
 def copy(tmp_path: Path, sources):
+    made: list[Path] = []
+
     def make(kind: str) -> Path:
-        dst = tmp_path / f"src-{kind}"
+        dst = tmp_path / f"src-{kind}-{len(made)}"
+        made.append(dst)
         shutil.copytree(sources[kind], dst)
         return dst
 
@@ -327,3 +330,34 @@ def test_cli_error_has_no_traceback(copy, tmp_path: Path, capsys) -> None:
     assert main(["assets", "import", str(src), "--out", str(tmp_path / "out")]) == 2
     out = capsys.readouterr().out
     assert "error:" in out and "frame_0001.png" in out and "Traceback" not in out
+
+
+def test_malformed_obj_lines(copy, tmp_path: Path) -> None:
+    src = copy("obj")
+    obj = src / "frame_0002.obj"
+    obj.write_text(obj.read_text() + "f 1/1 2/x 3/3\n")
+    _fails(src, tmp_path / "out", "frame_0002.obj", "frame 2", "bad face index")
+    src = copy("obj")
+    obj = src / "frame_0001.obj"
+    obj.write_text(obj.read_text().replace("\nv ", "\nv 0.1 zero 0.3\nv ", 1))
+    _fails(src, tmp_path / "out2", "frame_0001.obj", "frame 1", "'v' line")
+
+
+def test_voxelised_ascii_point_cloud(tmp_path: Path) -> None:
+    """The 8i voxelized bodies' layout: ASCII PLY, integer voxel coordinates declared float, uchar colours."""
+    rng = np.random.default_rng(1)
+    src = tmp_path / "src"
+    src.mkdir()
+    for i in range(2):
+        q = rng.integers(0, 1024, (3000, 3))
+        c = rng.integers(0, 256, (3000, 3))
+        head = "ply\nformat ascii 1.0\nelement vertex 3000\n" + "".join(
+            f"property {t} {n}\n" for t, n in [("float", "x"), ("float", "y"), ("float", "z")]
+        )
+        head += "property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n"
+        body = ("%d %d %d %d %d %d\n" * len(q)) % tuple(np.c_[q, c].ravel().tolist())
+        (src / f"longdress_vox10_{1051 + i}.ply").write_text(head + body)
+    s = import_sequence(src, tmp_path / "out", ImportOptions(scale=0.0018, recentre=True))
+    assert s.kind == "point cloud" and s.elements[1] == 3000
+    lo, hi = np.asarray(s.bounds_m[0]), np.asarray(s.bounds_m[1])
+    assert abs(lo[1]) < 1e-3 and 1.7 < hi[1] < 1.9  # 1024 voxels of 1.8 mm, feet on y = 0

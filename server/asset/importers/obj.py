@@ -8,6 +8,7 @@ Parsing is numpy's C text reader on the lines of each kind (several times faster
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -47,7 +48,12 @@ def _corners_fast(lines: list[bytes]) -> tuple[np.ndarray, int] | None:
         k, text = token.count(b"/") + 1, b" ".join(lines)
         if k > 1:
             text = text.replace(b"/", b" ")
-    ints = np.fromstring(text.replace(b"f", b" "), dtype=np.int64, sep=" ")  # noqa: NPY201 (text mode is kept)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # older numpy warns (newer raises) when it stops at a bad token
+            ints = np.fromstring(text.replace(b"f", b" "), dtype=np.int64, sep=" ")  # noqa: NPY201 (text mode)
+    except ValueError:
+        return None
     if ints.size != len(lines) * 3 * k:
         return None
     return ints.reshape(len(lines), 3, k), k

@@ -9,6 +9,7 @@ per-face ``texcoord`` list (MeshLab's wedge coordinates) is accepted too. The te
 from __future__ import annotations
 
 import re
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -133,8 +134,10 @@ def _ascii_elements(elements: list[_Element], text: bytes, path: Path, what: str
             if el.count == 0:
                 out[el.name] = {n: np.zeros(0) for n, _, _ in el.props}
                 continue
+            arr = _integer_rows(rows, len(el.props))
             try:
-                arr = np.loadtxt(rows, dtype=np.float64, ndmin=2, comments=None, usecols=range(len(el.props)))
+                if arr is None:
+                    arr = np.loadtxt(rows, dtype=np.float64, ndmin=2, comments=None, usecols=range(len(el.props)))
             except ValueError as exc:
                 raise AssetError(path, f"{what}: malformed {el.name} line in the PLY ({exc})") from None
             out[el.name] = {n: arr[:, i] for i, (n, _, _) in enumerate(el.props)}
@@ -178,6 +181,21 @@ def _ascii_elements(elements: list[_Element], text: bytes, path: Path, what: str
                         col += 1 + n
         out[el.name] = values
     return out
+
+
+def _integer_rows(rows: list[bytes], columns: int) -> np.ndarray | None:
+    """Rows of whole numbers (voxelised captures such as the 8i bodies write ``x y z r g b`` as integers) parsed at
+    once, about 5x faster than the general float reader; None when any value is not an integer."""
+    text = b" ".join(rows)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # older numpy warns (newer raises) when it stops at a non-integer
+            values = np.fromstring(text, dtype=np.int64, sep=" ")  # noqa: NPY201 (text mode is not deprecated)
+    except ValueError:
+        return None
+    if values.size != len(rows) * columns:
+        return None
+    return values.reshape(len(rows), columns).astype(np.float64)
 
 
 def _pick(props: dict, groups: tuple[tuple[str, ...], ...]) -> tuple[str, ...] | None:
