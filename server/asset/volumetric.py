@@ -226,16 +226,19 @@ def load_volumetric(path: Path, validate: bool = True):  # -> VolumetricVideo | 
     if digest is not None and file_sha256(mesh_file) != digest:
         raise AssetError(mesh_file, "contents do not match the manifest's sha256 (corrupt or replaced)")
     if validate:
-        _validate(video)
+        _validate(video, full=digest is None)
         remember(files, video)
     return video
 
 
-def _validate(video: VolumetricVideo) -> None:
-    """Decode every mesh and every texture frame once: counts, sizes and mesh consistency."""
+def _validate(video: VolumetricVideo, full: bool = True) -> None:
+    """Decode every mesh and every texture frame once: counts, sizes and mesh consistency. Without ``full`` (the
+    mesh file matched the manifest's sha256, i.e. it holds what the writer wrote), decode the first and the last
+    mesh and the first texture frame, and count the video's frames without decoding them: a 300-frame capture of 100k
+    triangles with a 1024 x 1024 atlas would otherwise take tens of seconds to open."""
     reader = video.reader()
     try:
-        for i in range(video.frame_count):
+        for i in range(video.frame_count) if full else sorted({0, video.frame_count - 1}):
             reader.mesh(i)
     finally:
         reader.close()
@@ -250,16 +253,29 @@ def _validate(video: VolumetricVideo) -> None:
             raise AssetError(video.texture_file, "has no video stream")
         n = 0
         try:
-            for frame in container.decode(video=0):
-                if (frame.width, frame.height) != video.texture_size:
+            if not full:
+                ctx = container.streams.video[0].codec_context
+                if (ctx.width, ctx.height) != video.texture_size:
                     assert video.texture_size is not None
                     raise AssetError(
                         video.texture_file,
-                        f"frame {n} is {frame.width}x{frame.height}, the manifest says "
+                        f"frames are {ctx.width}x{ctx.height}, the manifest says "
                         f"{video.texture_size[0]}x{video.texture_size[1]}",
                     )
-                n += 1
-        except av.FFmpegError as exc:
+                n = sum(1 for packet in container.demux(video=0) if packet.size)  # no B-frames: one per frame
+                with av.open(str(video.texture_file)) as again:
+                    next(again.decode(video=0))
+            else:
+                for frame in container.decode(video=0):
+                    if (frame.width, frame.height) != video.texture_size:
+                        assert video.texture_size is not None
+                        raise AssetError(
+                            video.texture_file,
+                            f"frame {n} is {frame.width}x{frame.height}, the manifest says "
+                            f"{video.texture_size[0]}x{video.texture_size[1]}",
+                        )
+                    n += 1
+        except (av.FFmpegError, StopIteration) as exc:
             raise AssetError(video.texture_file, f"decoding failed after {n} frames: {exc}") from None
     finally:
         container.close()
