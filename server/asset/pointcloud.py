@@ -129,24 +129,27 @@ class PointCloudReader:
 # --- levels of detail -------------------------------------------------------------------------------------------
 
 
-def _spread_bits(x: np.ndarray) -> np.ndarray:
-    """Spread the low 21 bits of each value so that there are two zero bits between them (for Morton codes)."""
-    x = x.astype(np.uint64)
-    x = (x | (x << np.uint64(32))) & np.uint64(0x1F00000000FFFF)
-    x = (x | (x << np.uint64(16))) & np.uint64(0x1F0000FF0000FF)
-    x = (x | (x << np.uint64(8))) & np.uint64(0x100F00F00F00F00F)
-    x = (x | (x << np.uint64(4))) & np.uint64(0x10C30C30C30C30C3)
-    x = (x | (x << np.uint64(2))) & np.uint64(0x1249249249249249)
-    return x
+def _spread_table() -> np.ndarray:
+    """SPREAD[v] for v < 2048: v's bits with two zero bits between them (bit i of v at bit 3 i)."""
+    v = np.arange(2048, dtype=np.uint64)
+    out = np.zeros(2048, dtype=np.uint64)
+    for bit in range(11):
+        out |= ((v >> np.uint64(bit)) & np.uint64(1)) << np.uint64(3 * bit)
+    return out
+
+
+_SPREAD = _spread_table()
+_SPREAD32 = _SPREAD[:1024].astype(np.uint32)
 
 
 def morton_codes(cells: np.ndarray) -> np.ndarray:
-    """(N,) uint64 Morton codes of (N, 3) integer cell coordinates in [0, 2**21)."""
-    return (
-        _spread_bits(cells[:, 0])
-        | (_spread_bits(cells[:, 1]) << np.uint64(1))
-        | (_spread_bits(cells[:, 2]) << np.uint64(2))
-    )
+    """(N,) Morton codes of (N, 3) integer cell coordinates in [0, 2**21): uint32 when all are below 1024 (a
+    faster sort), else uint64."""
+    if int(cells.max(initial=0)) < 1024:
+        t = _SPREAD32
+        return t[cells[:, 0]] | (t[cells[:, 1]] << np.uint32(1)) | (t[cells[:, 2]] << np.uint32(2))
+    spread = _SPREAD[cells & 1023] | (_SPREAD[cells >> 10] << np.uint64(30))
+    return spread[:, 0] | (spread[:, 1] << np.uint64(1)) | (spread[:, 2] << np.uint64(2))
 
 
 @dataclass(frozen=True)
@@ -173,8 +176,9 @@ def plan_levels(positions_m: np.ndarray, spacing_m: float, levels: int | None = 
     depth = np.zeros(len(p), dtype=np.int8)
     max_depth = (levels - 1) if levels is not None else MAX_LEVELS - 1
     found = 0
+    shift = codes.dtype.type
     for j in range(1, max_depth + 1):
-        key = codes >> np.uint64(BITS_PER_LEVEL * j)
+        key = codes >> shift(BITS_PER_LEVEL * j)
         first = np.empty(len(p), dtype=bool)
         first[0] = True
         np.not_equal(key[1:], key[:-1], out=first[1:])
@@ -214,8 +218,8 @@ def encode_levels(
 ) -> tuple[list[bytes], tuple[int, ...]]:
     """A frame's Draco chunks, one per level (b"" for an empty level), and the points in each."""
     plan = plan_levels(frame.positions_m, spacing_m, levels)
-    p = frame.positions_m[plan.order]
-    c = frame.colours[plan.order]
+    p = np.take(frame.positions_m, plan.order, axis=0)
+    c = np.take(frame.colours, plan.order, axis=0)
     lo = p.min(axis=0).astype(np.float64)
     span = float((p.max(axis=0) - lo).max()) or 1e-3
     chunks = []
