@@ -7,45 +7,81 @@ only uploads. The read-ahead is one frame: memory does not depend on the sequenc
 from __future__ import annotations
 
 from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass
 from typing import Any
 
 
+@dataclass
+class _Job:
+    index: int
+    levels: int | None
+    future: Future[Any]
+
+    def covers(self, index: int, levels: int | None) -> bool:
+        return self.index == index and (levels is None or self.levels is None or self.levels >= levels)
+
+
 class Prefetcher:
-    """``get(i)`` returns frame i (waiting for it if needed) and starts decoding frame i + 1.
+    """``get(i)`` returns frame i and starts decoding frame i + 1.
 
     ``video`` is a VolumetricVideo or a PointCloudVideo; for a point cloud ``get(i, levels)`` asks for its
-    first ``levels`` levels of detail, and a frame prefetched with at least as many levels is used as it is.
+    first ``levels`` levels of detail, and a frame decoded with at least as many levels is used as it is.
+
+    With ``wait=True`` (the default) ``get`` waits for frame i when it is not decoded yet. With ``wait=False``
+    (a live server: a frame must not wait for the decoder) it returns the newest frame already decoded instead,
+    and frame i once it is ready: a mesh is always shown with its own texture, the content only falls behind
+    the clock when decoding cannot keep up, and the decoder never queues more than one frame.
     """
 
-    def __init__(self, video: Any) -> None:
+    def __init__(self, video: Any, wait: bool = True) -> None:
         self.video = video
+        self.wait = wait
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="vvcast-volumetric-decode")
         self._reader = video.reader()  # touched only on the worker thread from here on
-        self._pending: dict[int, tuple[Any, Future[Any]]] = {}
+        self._job: _Job | None = None
+        self._last: Any = None
 
-    def _submit(self, index: int, levels: Any) -> Future[Any]:
-        entry = self._pending.get(index)
-        if entry is not None and (levels is None or entry[0] is None or entry[0] >= levels):
-            return entry[1]
+    def _submit(self, index: int, levels: int | None) -> _Job:
         args = (index,) if levels is None else (index, levels)
-        fut = self._pool.submit(self._reader.frame, *args)
-        self._pending[index] = (levels, fut)
-        return fut
+        self._job = _Job(index, levels, self._pool.submit(self._reader.frame, *args))
+        return self._job
+
+    def _take(self, job: _Job) -> Any:
+        frame = job.future.result()
+        self._job = None
+        self._last = frame
+        return frame
+
+    def _ahead(self, index: int, levels: int | None) -> None:
+        self._submit((index + 1) % self.video.frame_count, levels)
 
     def get(self, index: int, levels: int | None = None) -> Any:
         index %= self.video.frame_count
-        fut = self._submit(index, levels)
-        # forget every other pending frame: they were prefetched for a different playback position
-        for i in [i for i in self._pending if i != index]:
-            self._pending.pop(i)[1].cancel()
-        frame = fut.result()
-        del self._pending[index]
-        self._submit((index + 1) % self.video.frame_count, levels)
-        return frame
+        job = self._job
+        if self.wait or self._last is None:
+            if job is None or not job.covers(index, levels):
+                if job is not None:
+                    job.future.cancel()
+                job = self._submit(index, levels)
+            frame = self._take(job)
+            self._ahead(index, levels)
+            return frame
+        if job is not None and job.covers(index, levels):
+            if not job.future.done():
+                return self._last  # still decoding: show the newest frame for now
+            frame = self._take(job)
+            self._ahead(index, levels)
+            return frame
+        if job is not None:
+            if not job.future.done():
+                return self._last  # decoding another frame: let it finish, ask for this one next time
+            self._take(job)  # a frame asked for earlier (one behind): newer than the last shown
+        self._submit(index, levels)
+        return self._last
 
     def close(self) -> None:
-        for _, fut in self._pending.values():
-            fut.cancel()
-        self._pending.clear()
+        if self._job is not None:
+            self._job.future.cancel()
+        self._job = None
         self._pool.submit(self._reader.close)
         self._pool.shutdown(wait=True)

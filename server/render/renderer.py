@@ -51,6 +51,9 @@ class Renderer:
         point_spacing_px, max_points: a point cloud's level of detail (docs/rendering.md): the coarsest levels
             whose point spacing looks ``point_spacing_px`` or less at the cloud's nearest point, within
             ``max_points`` points (None: no limit).
+        wait_for_frames: a volumetric frame not decoded yet is waited for (True), or the newest decoded one is
+            drawn meanwhile (False: the server's choice, so that a slow decode delays the content, not the
+            frame; server/render/playback.py).
     """
 
     def __init__(
@@ -62,6 +65,7 @@ class Renderer:
         cull_back_faces: bool = True,
         point_spacing_px: float = POINT_SPACING_PX,
         max_points: int | None = MAX_POINTS,
+        wait_for_frames: bool = True,
     ) -> None:
         self.backend_name = select_backend(backend)
         if isinstance(asset, TexturedMesh | VolumetricVideo | PointCloudVideo):
@@ -105,7 +109,7 @@ class Renderer:
         else:
             from server.render.playback import Prefetcher
 
-            self._prefetch = Prefetcher(self.asset)
+            self._prefetch = Prefetcher(self.asset, wait=wait_for_frames)
             self._show(0)
         self._closed = False
 
@@ -121,16 +125,18 @@ class Renderer:
             if index == self._shown_index and self._shown_levels >= (levels or 1):
                 return
             frame = self._prefetch.get(index, levels)
-            self._mesh.set_points(frame.points)
+            if frame.index != self._shown_index or frame.levels != self._shown_levels:
+                self._mesh.set_points(frame.points)
             self._shown_levels = frame.levels
         else:
             if index == self._shown_index:
                 return
             frame = self._prefetch.get(index)
-            self._mesh.set_mesh(frame.mesh)
-            if frame.texture is not None:
-                self._mesh.set_texture(frame.texture)
-        self._shown_index = index
+            if frame.index != self._shown_index:
+                self._mesh.set_mesh(frame.mesh)
+                if frame.texture is not None:
+                    self._mesh.set_texture(frame.texture)
+        self._shown_index = frame.index
 
     def _focal_px(self, view: View) -> float:
         """The largest focal length in pixels of the view's eyes (vertical)."""
@@ -186,6 +192,7 @@ class Renderer:
             index = 0 if t_s is None else self.asset.index_at(t_s)
             levels = self._point_levels(pose, view, index)
             self._show(index, levels)
+            levels = min(levels, self._shown_levels)  # a frame decoded with fewer levels may be shown meanwhile
         t1 = time.perf_counter()
         fb = self._target(view.width, view.height)
         fb.bind()

@@ -51,12 +51,13 @@ class RenderResult:
 
 def default_renderer_factory(asset: Any, backend: str = "auto") -> Callable[[], RendererLike]:
     """A factory for the real Renderer (server/render) of ``asset`` (a path or a loaded asset), imported only when a
-    session starts."""
+    session starts. A volumetric frame that is not decoded in time is not waited for: the newest decoded one is
+    drawn (server/render/playback.py), so a slow decode delays the content, never the stream."""
 
     def make() -> RendererLike:
         from server.render.renderer import Renderer
 
-        return Renderer(asset=asset, backend=backend, tag=True)
+        return Renderer(asset=asset, backend=backend, tag=True, wait_for_frames=False)
 
     return make
 
