@@ -172,24 +172,25 @@ def plan_levels(positions_m: np.ndarray, spacing_m: float, levels: int | None = 
     codes = morton_codes(cells)
     order = np.argsort(codes)  # the order among points of one finest cube does not matter
     codes = codes[order]
-    # depth[i]: the coarsest level (counted from the finest) at which the point is its cell's first point
-    depth = np.zeros(len(p), dtype=np.int8)
+    # depth[i]: the coarsest level (counted from the finest) at which the point is its cell's first point. A point
+    # starts a cell of level j when its code differs from the previous point's above the low 2 j bits, i.e. when
+    # the xor of the two codes is at least 2 ** (2 j): one binary search over the thresholds for every point.
     max_depth = (levels - 1) if levels is not None else MAX_LEVELS - 1
-    found = 0
-    shift = codes.dtype.type
-    for j in range(1, max_depth + 1):
-        key = codes >> shift(BITS_PER_LEVEL * j)
-        first = np.empty(len(p), dtype=bool)
-        first[0] = True
-        np.not_equal(key[1:], key[:-1], out=first[1:])
-        if levels is None and int(first.sum()) < MIN_LEVEL_POINTS:
-            break
-        depth[first] = j
-        found = j
-    n_levels = found + 1 if levels is None else levels
+    thresholds = (1 << (BITS_PER_LEVEL * np.arange(1, max_depth + 1))).astype(codes.dtype)
+    depth = np.empty(len(p), dtype=np.int8)
+    depth[0] = max_depth
+    depth[1:] = np.searchsorted(thresholds, codes[1:] ^ codes[:-1], side="right")
+    if levels is None:
+        # keep the coarsest level above MIN_LEVEL_POINTS: level j holds the points of depth >= j
+        at_least = np.cumsum(np.bincount(depth, minlength=max_depth + 1)[::-1])[::-1]
+        found = int(max((j for j in range(max_depth + 1) if at_least[j] >= MIN_LEVEL_POINTS), default=0))
+        np.minimum(depth, found, out=depth)
+        n_levels = found + 1
+    else:
+        n_levels = levels
     level = (n_levels - 1 - depth).astype(np.int8)  # 0: coarsest
-    by_level = np.argsort(level, kind="stable")
     counts = np.bincount(level, minlength=n_levels)
+    by_level = np.concatenate([np.flatnonzero(level == k) for k in range(n_levels)])  # stable, Morton within
     # a cell of a level is a box whose sides' geometric mean is the finest side x 2 ** (bits / 3)
     spacing = tuple(float(spacing_m) * 2.0 ** (BITS_PER_LEVEL * (n_levels - 1 - k) / 3) for k in range(n_levels))
     return Levels(order[by_level], tuple(int(c) for c in counts), spacing)
