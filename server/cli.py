@@ -15,7 +15,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "eval": ("predictor.eval_cli", "evaluate pose predictors offline on recorded traces"),
     "serve": ("server.web.serve_cli", "run the render server (WebSocket + WebRTC)"),
     "replay": ("server.headset.cli", "replay a recorded trace as a fake headset against a server"),
-    "assets": ("assets.cli", "build or check the demo assets"),
+    "assets": ("assets.cli", "build or check the demo assets, or import a volumetric capture"),
 }
 
 

@@ -257,6 +257,16 @@ def import_sequence(
         raise AssetError(out, f"--fps must be positive, got {options.fps}")
     if options.handedness not in ("right", "left") or options.up not in ("y", "z"):
         raise AssetError(out, f"handedness {options.handedness!r} / up {options.up!r}: use right|left and y|z")
+    for name, value, lo, hi in (
+        ("--position-bits", options.position_bits or MESH_POSITION_BITS, 1, 30),
+        ("--uv-bits", options.uv_bits, 1, 30),
+        ("--draco-level", options.draco_level, 0, 10),
+        ("--crf", options.crf, 0, 51),
+    ):
+        if not lo <= value <= hi:
+            raise AssetError(out, f"{name} {value} is outside {lo}..{hi}")
+    if not options.scale > 0 or (options.point_spacing_m is not None and not options.point_spacing_m > 0):
+        raise AssetError(out, "--scale and --point-spacing-mm must be positive")
     files = find_frames(src)
     start, stop = options.frames
     chosen = files[slice(start, stop)]

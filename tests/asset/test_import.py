@@ -361,3 +361,12 @@ def test_voxelised_ascii_point_cloud(tmp_path: Path) -> None:
     assert s.kind == "point cloud" and s.elements[1] == 3000
     lo, hi = np.asarray(s.bounds_m[0]), np.asarray(s.bounds_m[1])
     assert abs(lo[1]) < 1e-3 and 1.7 < hi[1] < 1.9  # 1024 voxels of 1.8 mm, feet on y = 0
+
+
+@pytest.mark.parametrize(
+    ("option", "fragment"),
+    [({"position_bits": 40}, "--position-bits 40"), ({"crf": 99}, "--crf 99"), ({"scale": 0.0}, "--scale"),
+     ({"fps": -1.0}, "--fps"), ({"frames": (10, 20)}, "selects none")],
+)  # fmt: skip
+def test_bad_options(option: dict, fragment: str, sources, tmp_path: Path) -> None:
+    _fails(sources["drc"], tmp_path / "out", fragment, **option)
