@@ -48,6 +48,12 @@ class FrameRecord:
     # the predictor's own error: rendered pose against the true pose at target_t_ms (the time it aimed for)
     prediction_angle_error_deg: float | None = None
     prediction_position_error_m: float | None = None
+    # the trace's pose at pose_t_ms, i.e. what the frame would have shown with no prediction, and its error against
+    # the true pose at the shown time (the registration error without prediction: the scale for the one above)
+    pose_position_m: list[float] | None = None
+    pose_orientation_xyzw: list[float] | None = None
+    unpredicted_angle_error_deg: float | None = None
+    unpredicted_position_error_m: float | None = None
 
 
 def percentile(values: list[float], q: float) -> float | None:
@@ -72,8 +78,9 @@ def build_records(
     """Join shown frames with the server's ``frame`` metadata and the trace's true pose.
 
     ``true_poses`` is asked once, only for trace times inside ``trace_span_s``: at the shown time (the
-    registration error) and at the metadata's target time (the prediction error). Frames without a decodable
-    tag, and repeats of a tag already seen in the same session, are left out. ``metas`` is keyed by (session,
+    registration error), at the metadata's target time (the prediction error) and at its pose time (the pose the
+    frame was rendered from, before prediction: the error it would have had with no prediction). Frames without a
+    decodable tag, and repeats of a tag already seen in the same session, are left out. ``metas`` is keyed by (session,
     frame number). ``clock_offset_ms`` (client minus server clock, as the server's ``stats`` report it; one number,
     or one per session) maps the metadata's ``server_ms`` to ``encoder_in_ms``.
     """
@@ -81,6 +88,7 @@ def build_records(
     rows: list[dict[str, Any]] = []
     wanted: list[tuple[int, float, np.ndarray, np.ndarray]] = []  # (row, trace time, rendered pos, quat)
     aimed: list[tuple[int, float, np.ndarray, np.ndarray]] = []  # the same at the target time
+    posed: list[tuple[int, float]] = []  # (row, trace time of the pose the frame was rendered from)
     seen: set[tuple[int, int]] = set()
     t_lo, t_hi = trace_span_s
     for s in shown:
@@ -111,12 +119,20 @@ def build_records(
             target_t = clock.trace_s(rec["target_t_ms"]) if "target_t_ms" in rec else math.nan
             if t_lo <= target_t <= t_hi:
                 aimed.append((len(rows), target_t, rendered[0], rendered[1]))
+            pose_t = clock.trace_s(rec["pose_t_ms"]) if "pose_t_ms" in rec else math.nan
+            if t_lo <= pose_t <= t_hi:
+                posed.append((len(rows), pose_t))
         rows.append(rec)
-    true_all = true_poses(np.array([w[1] for w in wanted + aimed])) if wanted or aimed else None
+    times = [w[1] for w in wanted + aimed] + [t for _, t in posed]
+    true_all = true_poses(np.array(times)) if times else None
+    shown_true: dict[int, tuple[np.ndarray, np.ndarray]] = {}
     if aimed:
         assert true_all is not None
         for (row, _, r_pos, r_quat), t_pos, t_quat in zip(
-            aimed, true_all[0][len(wanted) :], true_all[1][len(wanted) :], strict=True
+            aimed,
+            true_all[0][len(wanted) : len(wanted) + len(aimed)],
+            true_all[1][len(wanted) : len(wanted) + len(aimed)],
+            strict=True,
         ):
             err = registration_error(r_pos, r_quat, t_pos, t_quat)
             rows[row].update(prediction_angle_error_deg=err.angle_deg, prediction_position_error_m=err.position_m)
@@ -124,6 +140,7 @@ def build_records(
         assert true_all is not None
         true_pos, true_quat = true_all[0][: len(wanted)], true_all[1][: len(wanted)]
         for (row, _, r_pos, r_quat), t_pos, t_quat in zip(wanted, true_pos, true_quat, strict=True):
+            shown_true[row] = (t_pos, t_quat)
             err = registration_error(r_pos, r_quat, t_pos, t_quat)
             rows[row].update(
                 rendered_position_m=r_pos.tolist(),
@@ -133,4 +150,15 @@ def build_records(
                 angle_error_deg=err.angle_deg,
                 position_error_m=err.position_m,
             )
+    if posed:
+        assert true_all is not None
+        k = len(wanted) + len(aimed)
+        for (row, _), p_pos, p_quat in zip(posed, true_all[0][k:], true_all[1][k:], strict=True):
+            rows[row].update(
+                pose_position_m=np.asarray(p_pos, dtype=float).tolist(),
+                pose_orientation_xyzw=np.asarray(p_quat, dtype=float).tolist(),
+            )
+            if row in shown_true:
+                err = registration_error(p_pos, p_quat, *shown_true[row])
+                rows[row].update(unpredicted_angle_error_deg=err.angle_deg, unpredicted_position_error_m=err.position_m)
     return [FrameRecord(**rec) for rec in rows]

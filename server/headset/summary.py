@@ -38,6 +38,8 @@ def summarize(
     dists = [r.position_error_m for r in measured if r.position_error_m is not None]
     pred_angles = [r.prediction_angle_error_deg for r in measured if r.prediction_angle_error_deg is not None]
     pred_dists = [r.prediction_position_error_m for r in measured if r.prediction_position_error_m is not None]
+    raw_angles = [r.unpredicted_angle_error_deg for r in measured if r.unpredicted_angle_error_deg is not None]
+    raw_dists = [r.unpredicted_position_error_m for r in measured if r.unpredicted_position_error_m is not None]
     split = [r for r in measured if r.m2p_ms is not None and r.encoder_in_ms is not None]
     to_encoder = [r.encoder_in_ms - r.pose_t_ms for r in split]  # type: ignore[operator]
     to_shown = [r.shown_ms - r.encoder_in_ms for r in split]  # type: ignore[operator]
@@ -64,6 +66,10 @@ def summarize(
             "angle_deg": ErrorSummary.of(pred_angles).as_dict(),
             "position_m": ErrorSummary.of(pred_dists).as_dict(),
         },
+        "unpredicted_error": {  # the pose each frame was rendered from (no prediction) against the true pose shown
+            "angle_deg": ErrorSummary.of(raw_angles).as_dict(),
+            "position_m": ErrorSummary.of(raw_dists).as_dict(),
+        },
         "frames_measured": len(measured),
         "frames_untagged": sum(1 for s in in_window if s.frame is None),
         "frames_without_metadata": sum(1 for r in measured if r.pose_t_ms is None),
@@ -83,6 +89,10 @@ def summarize(
 
 def _fmt(value: float | None, spec: str) -> str:
     return "-" if value is None else format(value, spec)
+
+
+def _ratio(a: float | None, b: float | None) -> float | None:
+    return None if a is None or not b else a / b
 
 
 def format_summary(summary: dict[str, Any]) -> str:
@@ -112,6 +122,14 @@ def format_summary(summary: dict[str, Any]) -> str:
         f"  prediction error at the target time: angle deg mean {_fmt(pred['angle_deg']['mean'], '.3f')}; "
         f"position m mean {_fmt(pred['position_m']['mean'], '.4f')}",
     ]
+    raw = summary.get("unpredicted_error")
+    if raw and raw["angle_deg"]["n"]:
+        ratio = [_ratio(summary["registration_error"][k]["mean"], raw[k]["mean"]) for k in ("angle_deg", "position_m")]
+        lines.append(
+            f"  without prediction: angle deg mean {_fmt(raw['angle_deg']['mean'], '.3f')}; position m mean "
+            f"{_fmt(raw['position_m']['mean'], '.4f')} (registration error {_fmt(ratio[0], '.2f')}x, "
+            f"{_fmt(ratio[1], '.2f')}x of it)"
+        )
     errors = summary.get("server_errors") or {}
     if errors:
         lines.append("  server errors: " + ", ".join(f"{k} x{v}" for k, v in sorted(errors.items())))

@@ -165,7 +165,13 @@ def test_build_records_joins_metadata_and_measures_m2p_and_error() -> None:
     assert r2.m2p_ms == pytest.approx(50.0) and r2.lookahead_ms == 50.0
     assert r2.angle_error_deg == pytest.approx(1.8) and r2.position_error_m == pytest.approx(0.02)
     assert r2.prediction_angle_error_deg == pytest.approx(1.8)  # shown exactly when it aimed for
-    assert r3.m2p_ms is None and r3.angle_error_deg is None
+    # without prediction each frame would have shown the pose it was rendered from (its pose time): the error
+    # over its whole M2P, 50 ms of a 90 deg/s, 1 m/s head
+    assert r1.pose_position_m == pytest.approx([1.0, 1.6, 0.0])
+    assert r1.unpredicted_angle_error_deg == pytest.approx(4.5, abs=1e-6)
+    assert r2.unpredicted_angle_error_deg == pytest.approx(4.5, abs=1e-6)
+    assert r2.unpredicted_position_error_m == pytest.approx(0.05, abs=1e-9)
+    assert r3.m2p_ms is None and r3.angle_error_deg is None and r3.unpredicted_angle_error_deg is None
     assert r4.m2p_ms == pytest.approx(600.0) and r4.angle_error_deg is None  # no true pose past the trace
 
 
