@@ -114,6 +114,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="when the session is lost (server restart, network), open a new one with jittered exponential "
         "backoff and go on with the trace (default: end the replay)",
     )
+    parser.add_argument(
+        "--report",
+        type=Path,
+        default=None,
+        metavar="PAGE.html",
+        help="write an HTML report of the run (summary table, plots over time; server.headset.report)",
+    )
     parser.add_argument("--quiet", action="store_true", help="no text summary")
 
 
@@ -167,6 +174,11 @@ def run(args: argparse.Namespace) -> int:
             args.json.write_text(json.dumps(result.as_json(), indent=1, allow_nan=False) + "\n")
         except OSError as exc:
             print(f"vvcast replay: cannot write {args.json}: {exc.strerror or exc}", file=sys.stderr)
+            return 2
+    if args.report is not None:  # the run's HTML report (server/headset/report.py)
+        from server.headset.report_cli import write_replay_report
+
+        if not write_replay_report(result.as_json(), args.report, args.json):
             return 2
     if not args.quiet:
         print(format_summary(result.summary))

@@ -1,0 +1,58 @@
+"""``vvcast report RUN.json [MORE.json ...] --out PAGE.html``: the HTML report (server.headset.report) of replays
+already written by ``vvcast replay --json``; several runs are laid side by side, the first the reference.
+
+Exit codes: 0 written; 2 bad arguments, a file that cannot be read or is not a replay's JSON, or an output that
+cannot be written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("runs", type=Path, nargs="+", metavar="RUN.json", help="replays (vvcast replay --json)")
+    parser.add_argument("--out", type=Path, required=True, metavar="PAGE.html", help="the report to write")
+    parser.add_argument(
+        "--label",
+        action="append",
+        default=None,
+        metavar="NAME",
+        help="a run's name in the report, once per run in order (default: its predictor and what else differs)",
+    )
+    parser.add_argument("--title", default=None, help="the page's title")
+
+
+def run(args: argparse.Namespace) -> int:
+    from server.headset.report import ReportError, load_run, write_report  # matplotlib only when it runs
+
+    labels = args.label or []
+    if len(labels) > len(args.runs):
+        print(f"vvcast report: {len(labels)} --label for {len(args.runs)} runs", file=sys.stderr)
+        return 2
+    try:
+        runs = [load_run(path, labels[i] if i < len(labels) else None) for i, path in enumerate(args.runs)]
+        out = write_report(runs, args.out, args.title)
+    except ReportError as exc:
+        print(f"vvcast report: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"vvcast report: cannot write {args.out}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    print(f"vvcast report: {len(runs)} run{'s' if len(runs) > 1 else ''} -> {out}")
+    return 0
+
+
+def write_replay_report(data: dict, out: Path, json_path: Path | None) -> bool:
+    """``vvcast replay --report``: the report of the run just made (its JSON object); False (and one line on stderr)
+    when it cannot be written."""
+    from server.headset.report import ReportError, run_from_json, write_report
+
+    try:
+        write_report([run_from_json(data, source=None if json_path is None else str(json_path))], out)
+    except (ReportError, OSError) as exc:
+        print(f"vvcast replay: cannot write the report {out}: {getattr(exc, 'strerror', None) or exc}", file=sys.stderr)
+        return False
+    return True
