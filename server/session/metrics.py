@@ -74,6 +74,19 @@ class ServerMetrics:
         self.messages = Counter("vvcast_messages", "Client messages accepted, by type", ["type"], registry=r)
         self.bad_input = Counter("vvcast_bad_input", "Client messages refused, by error code", ["code"], registry=r)
         self.hardware = Info("vvcast_hardware", "GPU, render backend and H.264 encoder picked at start-up", registry=r)
+        # issue 19 (the Grafana dashboard, docker/grafana/): the video's bytes (rate() * 8 is the bitrate) and the
+        # stream settings the quality controller changes, by setting; both drop reasons exported from the start
+        self.video_sent_bytes = Counter(
+            "vvcast_video_sent_bytes", "Video bytes sent over RTP (all sessions; from the senders' stats)", registry=r
+        )
+        self.quality_changes = Counter(
+            "vvcast_quality_changes",
+            "Stream settings changed by the quality controller during a session, by setting",
+            ["setting"],
+            registry=r,
+        )
+        for reason in ("stale", "late"):
+            self.frames_dropped.labels(reason)
 
     def set_hardware(self, info: Any) -> None:
         """Export a HardwareInfo (dataclass or mapping) as the Info metric; values become strings."""

@@ -371,7 +371,7 @@ class Session:
     async def _stats_loop(self) -> None:
         while not self.closed:
             await asyncio.sleep(self.config.stats_interval_s)
-            await self.statistics.update_bitrate(self.sender)
+            self.metrics.video_sent_bytes.inc(await self.statistics.update_bitrate(self.sender))  # issue 19
             self.send(self.stats())
 
     def stats(self) -> p.Stats:

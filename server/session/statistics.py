@@ -37,17 +37,21 @@ class SessionStatistics:
         if encode_s is not None:
             self.encode_ms.append(encode_s * 1000.0)
 
-    async def update_bitrate(self, sender: Any) -> None:
-        """The video bytes actually sent since the last update (from the RTP sender's stats), as kbit/s."""
+    async def update_bitrate(self, sender: Any) -> int:
+        """The video bytes actually sent since the last update (from the RTP sender's stats), as kbit/s; returns
+        those bytes (0 when unknown), for ``vvcast_video_sent_bytes_total``."""
         if sender is None:
-            return
+            return 0
+        new_bytes = 0
         with contextlib.suppress(Exception):
             report = await sender.getStats()
             sent = sum(s.bytesSent for s in report.values() if getattr(s, "type", "") == "outbound-rtp")
             now = time.monotonic()
+            new_bytes = max(0, sent - (self._bytes_sent[1] if self._bytes_sent is not None else 0))
             if self._bytes_sent is not None and now > self._bytes_sent[0]:
                 self.bitrate_kbps = 8.0 * (sent - self._bytes_sent[1]) / (now - self._bytes_sent[0]) / 1000.0
             self._bytes_sent = (now, sent)
+        return new_bytes
 
     def message(self, now_server_ms: float, planner: FramePlanner, track: Any) -> Stats:
         """The ``stats`` message now; ``track`` is the session's video track (None before the offer)."""
