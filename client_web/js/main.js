@@ -7,6 +7,8 @@ import { Connection, socketUrl } from "./connection.js";
 import { DesktopControl } from "./desktop_control.js";
 import { FrameWatcher } from "./frame_watcher.js";
 import { blockSidePx, N_BLOCKS } from "./frametag.js";
+import { GraphData } from "./graph_data.js";
+import { XRHud } from "./hud.js";
 import { FrameMetaStore, PoseHistory } from "./pose_history.js";
 import { angleBetweenDeg, distance3 } from "./quat.js";
 import { RollingWindow } from "./rolling.js";
@@ -72,6 +74,7 @@ class App {
       posesSent: 0,
       pose: null,
       reprojection: true,
+      hud: params.get("hud") === "1",
       blendMode: null,
       recording: false,
       recordedPoses: 0,
@@ -98,6 +101,8 @@ class App {
       regM: new RollingWindow(1000),
     };
     this._lastPresented = 0;
+    this.graphs = new GraphData(); // the live plots' series (overlay and XR HUD)
+    this.lastPresentedFrame = null; // {frame, presentationMs} of the newest video frame the page got
     this.desktopSize = [numParam("w", 640), numParam("h", 480)];
     this.eyeHeight = numParam("eye_h", 480);
     this.control = new DesktopControl(this.video, {
@@ -106,6 +111,9 @@ class App {
       pitchDeg: numParam("pitch", 0),
     });
     this.xr = new XRMode(this);
+    this.hud = new XRHud(this);
+    this.hud.set(this.stats.hud);
+    this.xr.hud = this.hud;
     this.watcher = new FrameWatcher(this.video, (info) => this.onVideoFrame(info));
     this.connection = new Connection({
       url: socketUrl(location, params.get("token")),
@@ -174,6 +182,7 @@ class App {
     this.lastShownFrame = null;
     this.xr.currentFrame = null; // frame numbers start again in a new session
     this.metaStore.clear();
+    this.graphs.onWelcome(msg, nowMs());
     this.overlay.predictors();
   }
 
@@ -183,6 +192,7 @@ class App {
     if (Number.isFinite(msg.lookahead_ms)) this.stats.serverLookAheadMs = msg.lookahead_ms;
     if (msg.predictor) this.stats.predictor = msg.predictor;
     this.stats.server = msg;
+    this.graphs.onStats(msg, nowMs());
   }
 
   onError(msg) {
@@ -237,6 +247,7 @@ class App {
       this.stats.tagErrors++;
       return;
     }
+    this.lastPresentedFrame = { frame: info.frame, presentationMs: info.presentationMs };
     if (this.xr.session) return; // in XR, the XR frame loop reports what it draws
     if (this.lastShownFrame !== null && info.frame <= this.lastShownFrame) {
       // a decoder shows frames in order: a number not above the last one is a stale tag, never a new frame
@@ -257,15 +268,34 @@ class App {
     this.shownLog.push({ frame, tMs, session: this.stats.session });
     if (this.shownLog.length > SHOWN_LOG_LIMIT) this.shownLog.splice(0, this.shownLog.length - SHOWN_LOG_LIMIT);
     const meta = this.metaStore.get(frame);
-    if (!meta) return;
+    const presented = this.lastPresentedFrame?.frame === frame ? this.lastPresentedFrame.presentationMs : null;
+    if (!meta) {
+      this.graphs.onShown({ shownMs: tMs, meta: null });
+      return;
+    }
     const now = nowMs();
     this.windows.m2p.push(now, tMs - meta.pose_t_ms);
     if (Number.isFinite(meta.lookahead_ms)) this.stats.lookAheadMs = meta.lookahead_ms;
     const actual = truePose ?? this.history.at(tMs);
+    let reg = null;
     if (actual && meta.orientation && meta.position) {
-      this.windows.regDeg.push(now, angleBetweenDeg(meta.orientation, actual.orientation));
-      this.windows.regM.push(now, distance3(meta.position, actual.position));
+      reg = { deg: angleBetweenDeg(meta.orientation, actual.orientation), m: distance3(meta.position, actual.position) };
+      this.windows.regDeg.push(now, reg.deg);
+      this.windows.regM.push(now, reg.m);
     }
+    this.graphs.onShown({ shownMs: tMs, meta, presentedMs: presented, clockOffsetMs: this.clientMinusServerMs(), reg });
+  }
+
+  /** Client clock minus server clock (ms): the server's estimate from its stats, else the page's own ping. */
+  clientMinusServerMs() {
+    const server = this.stats.server?.clock_offset_ms;
+    if (Number.isFinite(server)) return server;
+    return Number.isFinite(this.stats.clockOffsetMs) ? -this.stats.clockOffsetMs : null;
+  }
+
+  /** The live plots' clock (performance.now(), as every t_ms). */
+  graphsNowMs() {
+    return nowMs();
   }
 
   refreshStats() {
@@ -282,6 +312,7 @@ class App {
     s.reprojection = this.reprojection;
     s.mode = this.xr.session ? this.xr.mode : "desktop";
     s.blendMode = this.xr.session ? this.xr.blendMode : null;
+    this.graphs.onTick(now, { fps: s.fps, bitrateKbps: s.bitrateKbps, connected: s.connected });
     this.overlay.update();
   }
 
@@ -295,6 +326,17 @@ class App {
     this.reprojection = Boolean(on);
     this.stats.reprojection = this.reprojection;
     this.overlay.update();
+  }
+
+  /** The stats HUD inside the headset (hud.js): on or off; the controller's B/Y button toggles it too. */
+  setHud(on) {
+    this.hud.set(on);
+    this.stats.hud = this.hud.enabled;
+    this.overlay.update();
+  }
+
+  onHudToggled(on) {
+    this.stats.hud = on;
   }
 
   startRecording() {
@@ -377,6 +419,7 @@ class App {
 
   onXREnd() {
     this.xrStartInfo = null;
+    this.hud.cancelReadBacks("the XR session ended");
     this.connection.restart();
     this.overlay.update();
   }
@@ -409,6 +452,10 @@ async function boot() {
       frameMeta: (n) => app.metaStore.get(n),
       setPredictor: (n) => app.setPredictor(n),
       setReprojection: (on) => app.setReprojection(on),
+      setHud: (on) => app.setHud(on),
+      hudReadBack: () => app.hud.readBack(),
+      hud: app.hud,
+      graphs: app.graphs,
       setFreezeVideo: (on) => (app.freezeVideo = Boolean(on)),
       startRecording: () => app.startRecording(),
       stopRecording: () => app.stopRecording(),

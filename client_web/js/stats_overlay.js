@@ -2,6 +2,7 @@
 // window.vvcast.stats; this module only shows them and forwards the controls to the app (main.js).
 
 import { blockSidePx, N_BLOCKS } from "./frametag.js";
+import { drawGraphs } from "./plots.js";
 
 function fmt(v, digits = 1, unit = "") {
   return v === null || v === undefined || !Number.isFinite(v) ? "–" : `${v.toFixed(digits)}${unit}`;
@@ -13,6 +14,8 @@ export function createOverlay(app, visible) {
   const status = $("status");
   const select = $("s-predictor");
   const reproject = $("s-reproject");
+  const hudBox = $("s-hud");
+  const graphs = $("s-graphs");
   const recordBtn = $("record");
   const downloadBtn = $("download");
   panel.hidden = !visible;
@@ -48,6 +51,24 @@ export function createOverlay(app, visible) {
   });
   select.addEventListener("change", () => app.setPredictor(select.value));
   reproject.addEventListener("change", () => app.setReprojection(reproject.checked));
+  hudBox.addEventListener("change", () => app.setHud(hudBox.checked));
+
+  /** The rolling plots (plots.js) on the overlay's canvas, at the screen's pixel density. */
+  const drawPlots = () => {
+    const r = graphs.getBoundingClientRect();
+    const dpr = window.devicePixelRatio || 1;
+    const w = Math.round(r.width * dpr);
+    const h = Math.round(r.height * dpr);
+    if (!w || !h) return;
+    if (graphs.width !== w || graphs.height !== h) {
+      graphs.width = w;
+      graphs.height = h;
+    }
+    const ctx = graphs.getContext("2d");
+    ctx.setTransform(dpr, 0, 0, dpr, 0, 0);
+    ctx.clearRect(0, 0, r.width, r.height);
+    drawGraphs(ctx, { x: 0, y: 0, w: r.width, h: r.height }, app.graphs, app.graphsNowMs(), { font: 10 });
+  };
   recordBtn.addEventListener("click", () => {
     if (app.stats.recording) app.stopRecording();
     else app.startRecording();
@@ -115,6 +136,8 @@ export function createOverlay(app, visible) {
       $("s-rtt").textContent = fmt(s.rttMs, 1, " ms");
       if (s.predictor && select.value !== s.predictor && document.activeElement !== select) select.value = s.predictor;
       reproject.checked = s.reprojection;
+      hudBox.checked = s.hud;
+      drawPlots();
       const p = s.pose;
       $("s-pose").textContent = p
         ? `${p.position.map((v) => v.toFixed(2)).join(", ")} m · ${s.trace ? `trace ${fmt(s.trace.elapsedMs / 1000, 1)}/${fmt(s.trace.durationMs / 1000, 1)} s` : "manual"}`
