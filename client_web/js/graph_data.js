@@ -72,17 +72,17 @@ function finite(v) {
   return typeof v === "number" && Number.isFinite(v);
 }
 
-/** A short text of the stream settings: "640x480 @ 30 fps · vp8" and whatever `quality` adds. */
+/** The stream settings a change of which is marked: `welcome`'s, then `stats.quality`'s (the bitrate is plotted). */
+export const SETTING_KEYS = ["width", "height", "fps", "scale", "codec"];
+
+/** A short text of the stream settings: "640x480 · 30 fps · vp8 · scale 0.8". */
 export function describeSettings(settings) {
   if (!settings) return "";
   const parts = [];
   if (settings.width && settings.height) parts.push(`${settings.width}x${settings.height}`);
-  if (finite(settings.fps)) parts.push(`@ ${settings.fps} fps`);
+  if (finite(settings.fps)) parts.push(`${Math.round(settings.fps * 100) / 100} fps`);
   if (settings.codec) parts.push(settings.codec);
-  for (const [k, v] of Object.entries(settings)) {
-    if (["width", "height", "fps", "codec"].includes(k) || v === null || typeof v === "object") continue;
-    parts.push(`${k.replace(/_/g, " ")} ${finite(v) ? Math.round(v * 100) / 100 : v}`);
-  }
+  if (finite(settings.scale) && settings.scale !== 1) parts.push(`scale ${Math.round(settings.scale * 100) / 100}`);
   return parts.join(" · ");
 }
 
@@ -102,8 +102,9 @@ export class GraphData {
     this.gaps = new Marks();
     this.offline = new Marks();
     this.settingChanges = new Marks();
-    this.settings = null; // the current stream settings: welcome's, updated by stats.quality
+    this.settings = null; // the current stream settings (SETTING_KEYS): welcome's, updated by stats.quality
     this.qualityReported = false; // the server sent stats.quality at least once
+    this.qualityReason = null; // why its quality controller last changed something (stats.quality.reason)
     this.framePeriodMs = 1000 / 30;
     this.lastShownMs = null;
     this.framesRecorded = 0;
@@ -119,7 +120,8 @@ export class GraphData {
 
   setSettings(settings, nowMs) {
     const before = describeSettings(this.settings);
-    this.settings = { ...(this.settings ?? {}), ...settings };
+    const picked = Object.fromEntries(SETTING_KEYS.filter((k) => settings[k] !== undefined).map((k) => [k, settings[k]]));
+    this.settings = { ...(this.settings ?? {}), ...picked };
     const after = describeSettings(this.settings);
     if (before && after !== before) this.settingChanges.add(nowMs, nowMs, after);
   }
@@ -131,8 +133,8 @@ export class GraphData {
     if (q && typeof q === "object") {
       this.qualityReported = true;
       this.setSettings(q, nowMs);
-      const target = q.bitrate_kbps ?? q.target_bitrate_kbps;
-      if (finite(target)) this.series.targetBitrate.push(nowMs, target);
+      if (typeof q.reason === "string" && q.reason) this.qualityReason = q.reason;
+      if (finite(q.bitrate_kbps)) this.series.targetBitrate.push(nowMs, q.bitrate_kbps);
       if (finite(q.fps) && q.fps > 0) this.framePeriodMs = 1000 / q.fps;
     }
   }

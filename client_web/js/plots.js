@@ -212,7 +212,8 @@ function drawSettings(ctx, area, data, t0, tx, font) {
   ctx.fillStyle = COLOURS.dim;
   const changes = data.settingChanges.items.filter(([t]) => t >= t0).length;
   const note = data.qualityReported
-    ? `${changes} change${changes === 1 ? "" : "s"} in ${Math.round(WINDOW_MS / 1000)} s (marked)`
+    ? `${changes} change${changes === 1 ? "" : "s"} in ${Math.round(WINDOW_MS / 1000)} s (marked)` +
+      (data.qualityReason ? ` · last: ${data.qualityReason}` : "")
     : "fixed: the server reports no quality controller";
   ctx.fillText(note, area.x + 4, area.y + font * 2.4);
 }

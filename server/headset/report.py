@@ -153,7 +153,10 @@ class Timeline:
     bitrate_kbps: np.ndarray
     server_fps: np.ndarray
     drops_per_s: np.ndarray  # frames the server dropped (stale + late) since the previous stats, per second
-    settings: list[tuple[float, dict[str, Any]]] = field(default_factory=list)  # (t_s, stats.quality) on change
+    # the quality controller's target bitrate (stats.quality.bitrate_kbps), at the stats' times; NaN without one
+    target_kbps: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    # (t_s, the SETTING_KEYS of stats.quality) at the first and at each change
+    settings: list[tuple[float, dict[str, Any]]] = field(default_factory=list)
     settings_note: str | None = None  # the stream settings for the whole run (summary.stream), as text
     spans: list[Span] = field(default_factory=list)
 
@@ -168,6 +171,36 @@ def _get(obj: Any, path: str) -> Any:
             return None
         obj = obj.get(key)
     return obj
+
+
+#: the stream settings whose changes are marked (stats.quality as server/stream/quality.py sends it; the bitrate, which
+#: moves every second, is plotted as the target instead)
+SETTING_KEYS = ("width", "height", "fps", "scale")
+
+
+def _describe_stream(stream: Any) -> str:
+    """``summary.stream`` as one line: "1280x480 @ 72 fps, scale 0.75, 2500 kbit/s, 3 changes (why), asked ..."."""
+    if not isinstance(stream, dict) or not ("width" in stream and "height" in stream):
+        return _describe_settings(stream)
+    text = f"{stream['width']}x{stream['height']}"
+    if _num(stream.get("fps")) > 0:
+        text += f" @ {stream['fps']:g} fps"
+    if math.isfinite(_num(stream.get("scale"))):
+        text += f", scale {stream['scale']:g}"
+    if math.isfinite(_num(stream.get("bitrate_kbps"))):
+        text += f", {stream['bitrate_kbps']:g} kbit/s"
+    if stream.get("foveated"):
+        text += ", foveated"
+    if isinstance(stream.get("changes"), int):
+        text += f", {stream['changes']} change{'s' if stream['changes'] != 1 else ''}"
+        if stream.get("reason"):
+            text += f" (last: {stream['reason']})"
+    asked = stream.get("asked")
+    if isinstance(asked, dict) and asked.get("width"):
+        text += f"; asked {asked.get('width')}x{asked.get('height')}"
+        if _num(asked.get("fps")) > 0:
+            text += f" @ {asked['fps']:g} fps"
+    return text
 
 
 def _describe_settings(value: Any) -> str:
@@ -223,7 +256,7 @@ def timeline(run: Run) -> Timeline:
     stats = [m for m in run.stats if isinstance(m, dict) and math.isfinite(_num(m.get("server_ms")))]
     offsets = [_num(m.get("clock_offset_ms")) for m in stats]
     known = [i for i, o in enumerate(offsets) if math.isfinite(o)]
-    st_t, st_bitrate, st_fps, st_drops = [], [], [], []
+    st_t, st_bitrate, st_fps, st_drops, st_target = [], [], [], [], []
     settings: list[tuple[float, dict[str, Any]]] = []
     prev_drops: tuple[float, float] | None = None
     for i, m in enumerate(stats):
@@ -241,8 +274,11 @@ def timeline(run: Run) -> Timeline:
             st_drops.append(math.nan)
         prev_drops = (t, dropped)
         quality = m.get("quality")
-        if isinstance(quality, dict) and (not settings or settings[-1][1] != quality):
-            settings.append((t, quality))
+        st_target.append(_num(quality.get("bitrate_kbps")) if isinstance(quality, dict) else math.nan)
+        if isinstance(quality, dict):
+            picked = {k: quality[k] for k in SETTING_KEYS if k in quality}
+            if picked and (not settings or settings[-1][1] != picked):
+                settings.append((t, picked))
 
     spans = []
     for r in s.get("reconnects") or []:
@@ -294,8 +330,9 @@ def timeline(run: Run) -> Timeline:
         bitrate_kbps=np.array(st_bitrate, dtype=float),
         server_fps=np.array(st_fps, dtype=float),
         drops_per_s=np.array(st_drops, dtype=float),
+        target_kbps=np.array(st_target, dtype=float),
         settings=settings,
-        settings_note=None if stream is None else _describe_settings(stream),
+        settings_note=None if stream is None else _describe_stream(stream),
         spans=spans,
     )
 
@@ -368,7 +405,7 @@ ROWS: tuple[Row, ...] = (
         "stream",
         "stream settings",
         "text",
-        derive=lambda r: _describe_settings(r.summary.get("stream")) if r.summary.get("stream") is not None else None,
+        derive=lambda r: _describe_stream(r.summary.get("stream")) if r.summary.get("stream") is not None else None,
     ),
     Row("window_s", "measured window (s)"),
     Row("frames", "frames shown", digits=0, lower_is_better=False),
@@ -536,8 +573,9 @@ FIGURES: tuple[tuple[str, str], ...] = (
     ),
     (
         "bitrate",
-        "Video bitrate (the server's stats) and the stream settings when the server reports them (stats.quality: "
-        "each numeric setting relative to its first value; changes marked).",
+        "Video bitrate (the server's stats; dashed: its quality controller's target), and the stream settings when "
+        "the server reports them (stats.quality: size, frame rate and scale relative to their first value, each "
+        "change marked); else summary.stream as text.",
     ),
 )
 

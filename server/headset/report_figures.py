@@ -64,9 +64,13 @@ def _ylim_after_warmup(ax: Axes, tl: Timeline, *arrays: np.ndarray, scale: float
     """From 0 to a little above the largest value in the measured window (a warm-up spike does not flatten the rest)."""
     after = (tl.t_s >= tl.warmup_s) & (tl.t_s <= tl.end_s)  # the measured window
     tops = [float(np.nanmax(a[after])) for a in arrays if np.isfinite(a[after]).any()]
-    if tops and max(tops) > 0:
-        ax.vvcast_top = 1.1 * max(tops) * scale  # type: ignore[attr-defined]  # _columns: the row's largest
-    ax.set_ylim(bottom=0)
+    _want_ylim(ax, 0.0, 1.1 * max(tops) * scale if tops and max(tops) > 0 else None)
+
+
+def _want_ylim(ax: Axes, bottom: float | None = 0.0, top: float | None = None) -> None:
+    """The y range this column asks for (None: from its data); _columns gives each row the union of its columns'
+    (the row's axes are shared, and a set_ylim on one before the others have drawn would fix them all)."""
+    ax.vvcast_ylim = (bottom, top)  # type: ignore[attr-defined]
 
 
 def _note(ax: Axes, text: str) -> None:
@@ -88,10 +92,15 @@ def _columns(
         draw(axes[:, j], tl, first_column=j == 0)
         axes[0, j].set_title(run.label, fontsize=11)
         axes[-1, j].set_xlabel("time since the first pose (s)")
-    for row in axes:  # rows share their y axis: the largest top any column asked for
-        tops = [t for t in (getattr(ax, "vvcast_top", None) for ax in row) if t is not None]
-        if tops:
-            row[0].set_ylim(0.0, max(tops))
+    for row in axes:  # each row's axes are shared: the union of what its columns asked for, else of their data
+        for ax in row:
+            ax.relim()
+            ax.autoscale_view(scalex=False)
+        auto = [ax.get_ylim() for ax in row]
+        wants = [getattr(ax, "vvcast_ylim", (None, None)) for ax in row]
+        bottoms = [w[0] for w in wants if w[0] is not None]
+        tops = [w[1] for w in wants if w[1] is not None]
+        row[0].set_ylim(min(bottoms) if bottoms else min(a[0] for a in auto), max(tops or [a[1] for a in auto]))
     return _png(fig)
 
 
@@ -199,7 +208,7 @@ def plot_gaps(runs: Sequence[Run], timelines: Sequence[Timeline]) -> bytes:
                     label=f"> {GAP_FRAME_PERIODS:g} frame periods ({int(big.sum())})",
                 )
             ax.set_yscale("log")
-            ax.set_ylim(max(0.5, float(np.nanmin(gaps)) * 0.8), max(limit * 2, float(np.nanmax(gaps)) * 1.5))
+            _want_ylim(ax, max(0.5, float(np.nanmin(gaps)) * 0.8), max(limit * 2, float(np.nanmax(gaps)) * 1.5))
             ax.axhline(tl.frame_period_ms, color="#555", linewidth=0.8, linestyle="--", label="frame period")
             ax.legend(loc="upper right", fontsize=8)
         else:
@@ -223,7 +232,7 @@ def plot_gaps(runs: Sequence[Run], timelines: Sequence[Timeline]) -> bytes:
                 alpha=0.7,
                 label="dropped by the server",
             )
-        ax.set_ylim(bottom=0, top=max(1.2 * 1000.0 / tl.frame_period_ms, 1.0))
+        _want_ylim(ax, 0.0, max(1.2 * 1000.0 / tl.frame_period_ms, 1.0))
         if first_column:
             ax.set_ylabel("frames per second")
         ax.legend(loc="lower right", fontsize=8)
@@ -256,12 +265,23 @@ def plot_bitrate(runs: Sequence[Run], timelines: Sequence[Timeline]) -> bytes:
                 linewidth=1.2,
                 label="sent (server stats)",
             )
+            target = np.isfinite(tl.target_kbps) if tl.target_kbps.size == tl.stats_t_s.size else np.zeros(0, bool)
+            if target.any():
+                ax.step(
+                    tl.stats_t_s[target],
+                    tl.target_kbps[target],
+                    where="post",
+                    color="#c44e52",
+                    linewidth=1.0,
+                    linestyle="--",
+                    label="target (quality controller)",
+                )
             ax.legend(loc="upper right", fontsize=8)
         else:
             _note(ax, "no bitrate in the server's stats")
         for t, _ in tl.settings[1:]:
             ax.axvline(t, color="#555", linewidth=0.8, linestyle="--")
-        ax.set_ylim(bottom=0)
+        _want_ylim(ax)
         if first_column:
             ax.set_ylabel("kbit/s")
         ax = axes[1]
@@ -290,6 +310,8 @@ def plot_bitrate(runs: Sequence[Run], timelines: Sequence[Timeline]) -> bytes:
                     ha="right",
                 )
             ax.legend(loc="upper right", fontsize=8)
+            rel = [v / (vs[0] or 1.0) for ts, vs in series.values() for v in vs]
+            _want_ylim(ax, 0.0, 1.25 * max(rel))
             if first_column:
                 ax.set_ylabel("setting / first value")
         else:
@@ -297,7 +319,6 @@ def plot_bitrate(runs: Sequence[Run], timelines: Sequence[Timeline]) -> bytes:
             if tl.settings_note:
                 text = f"stream settings (whole run): {tl.settings_note}"
             _note(ax, text)
-            ax.set_yticks([])
 
     return _columns(runs, timelines, 2, draw)
 

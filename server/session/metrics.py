@@ -27,6 +27,9 @@ class ServerMetrics:
         self.render_workers = Gauge("vvcast_render_workers", "Render worker threads (GL contexts) alive", registry=r)
         self.frames_rendered = Counter("vvcast_frames_rendered", "Frames rendered", registry=r)
         self.frames_sent = Counter("vvcast_frames_sent", "Frames handed to the encoder and sent", registry=r)
+        self.video_sent_bytes = Counter(  # issue 19: rate() * 8 is the bitrate (docker/grafana/vvcast-dashboard.json)
+            "vvcast_video_sent_bytes", "Video bytes sent over RTP (all sessions; from the senders' stats)", registry=r
+        )
         self.frames_dropped = Counter(
             "vvcast_frames_dropped",
             "Frames not sent: 'stale' = rendered but superseded by a newer one before the encoder took it; "
@@ -34,6 +37,8 @@ class ServerMetrics:
             ["reason"],
             registry=r,
         )
+        for reason in ("stale", "late"):  # both exported from the start (issue 19: a dashboard shows 0, not no data)
+            self.frames_dropped.labels(reason)
         self.render_seconds = Histogram(
             "vvcast_render_seconds",
             "Render + read back + colour conversion per frame",
@@ -74,19 +79,6 @@ class ServerMetrics:
         self.messages = Counter("vvcast_messages", "Client messages accepted, by type", ["type"], registry=r)
         self.bad_input = Counter("vvcast_bad_input", "Client messages refused, by error code", ["code"], registry=r)
         self.hardware = Info("vvcast_hardware", "GPU, render backend and H.264 encoder picked at start-up", registry=r)
-        # issue 19 (the Grafana dashboard, docker/grafana/): the video's bytes (rate() * 8 is the bitrate) and the
-        # stream settings the quality controller changes, by setting; both drop reasons exported from the start
-        self.video_sent_bytes = Counter(
-            "vvcast_video_sent_bytes", "Video bytes sent over RTP (all sessions; from the senders' stats)", registry=r
-        )
-        self.quality_changes = Counter(
-            "vvcast_quality_changes",
-            "Stream settings changed by the quality controller during a session, by setting",
-            ["setting"],
-            registry=r,
-        )
-        for reason in ("stale", "late"):
-            self.frames_dropped.labels(reason)
 
     def set_hardware(self, info: Any) -> None:
         """Export a HardwareInfo (dataclass or mapping) as the Info metric; values become strings."""

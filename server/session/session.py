@@ -90,7 +90,7 @@ class Session:
         )
         self.clock = ClockOffsetEstimator()
         self.planner: FramePlanner | None = None  # from the hello on
-        self.statistics = SessionStatistics()
+        self.statistics = SessionStatistics(self.metrics.video_sent_bytes)  # issue 19: bytes -> /metrics
         self.worker: RenderWorker | None = None
         self.pc: Any = None
         self.track: SteadyRateVideoTrack | None = None
@@ -371,7 +371,7 @@ class Session:
     async def _stats_loop(self) -> None:
         while not self.closed:
             await asyncio.sleep(self.config.stats_interval_s)
-            self.metrics.video_sent_bytes.inc(await self.statistics.update_bitrate(self.sender))  # issue 19
+            await self.statistics.update_bitrate(self.sender)
             self.send(self.stats())
 
     def stats(self) -> p.Stats:

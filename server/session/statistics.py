@@ -22,7 +22,10 @@ FPS_WINDOW_MS = 1000.0
 class SessionStatistics:
     """Render, encode and send times of a session's frames, its bitrate, and its ``stats`` message."""
 
-    def __init__(self) -> None:
+    def __init__(self, bytes_sent: Any = None) -> None:
+        """``bytes_sent``: a counter (``inc(n)``) that gets every video byte the session sends, e.g.
+        ``vvcast_video_sent_bytes_total``; None for none."""
+        self._bytes_counter = bytes_sent
         self.render_ms: deque[float] = deque(maxlen=RECENT)
         self.encode_ms: deque[float] = deque(maxlen=RECENT)
         self.sent_server_ms: deque[float] = deque(maxlen=SENT_TIMES)
@@ -37,21 +40,20 @@ class SessionStatistics:
         if encode_s is not None:
             self.encode_ms.append(encode_s * 1000.0)
 
-    async def update_bitrate(self, sender: Any) -> int:
-        """The video bytes actually sent since the last update (from the RTP sender's stats), as kbit/s; returns
-        those bytes (0 when unknown), for ``vvcast_video_sent_bytes_total``."""
+    async def update_bitrate(self, sender: Any) -> None:
+        """The video bytes actually sent since the last update (from the RTP sender's stats), as kbit/s (and into
+        the ``bytes_sent`` counter)."""
         if sender is None:
-            return 0
-        new_bytes = 0
+            return
         with contextlib.suppress(Exception):
             report = await sender.getStats()
             sent = sum(s.bytesSent for s in report.values() if getattr(s, "type", "") == "outbound-rtp")
             now = time.monotonic()
-            new_bytes = max(0, sent - (self._bytes_sent[1] if self._bytes_sent is not None else 0))
+            if self._bytes_counter is not None:
+                self._bytes_counter.inc(max(0, sent - (self._bytes_sent[1] if self._bytes_sent is not None else 0)))
             if self._bytes_sent is not None and now > self._bytes_sent[0]:
                 self.bitrate_kbps = 8.0 * (sent - self._bytes_sent[1]) / (now - self._bytes_sent[0]) / 1000.0
             self._bytes_sent = (now, sent)
-        return new_bytes
 
     def message(self, now_server_ms: float, planner: FramePlanner, track: Any) -> Stats:
         """The ``stats`` message now; ``track`` is the session's video track (None before the offer)."""

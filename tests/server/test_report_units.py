@@ -17,6 +17,23 @@ from server.cli import main
 from server.headset.report import label_runs, run_from_json, timeline, write_report
 
 
+def _quality(k: int) -> dict[str, Any]:
+    """``stats.quality`` as server/stream/quality.py sends it: the bitrate steps at 3 s, the size at 4 s."""
+    small = k >= 4
+    return {
+        "scale": 0.75 if small else 1.0,
+        "width": 480 if small else 640,
+        "height": 360 if small else 480,
+        "fps": 30,
+        "bitrate_kbps": 2500 if k < 3 else 1500,
+        "reason": "render over budget" if small else "start",
+        "changes": int(small),
+        "adapt": True,
+        "asked": {"width": 640, "height": 480, "scale": 1.0, "fps": 30, "bitrate_kbps": [300, 50000]},
+        "measured": {"fps": 29.0 + 0.1 * k},  # moves every second: not a settings change
+    }
+
+
 def _run(predictor: str = "kalman", seconds: float = 6.0, fps: float = 30.0, seed: int = 1) -> dict[str, Any]:
     """A replay's JSON as `vvcast replay --json` writes it, with numbers that move."""
     rng = np.random.default_rng(seed)
@@ -128,7 +145,7 @@ def test_timeline_places_frames_stats_gaps_and_events() -> None:
     data["summary"]["reconnects"] = [{"lost_ms": 13_000.0, "back_ms": 13_800.0, "reason": "closed", "attempts": 2}]
     data["summary"]["network"] = [{"from_ms": 12_000.0, "to_ms": 14_000.0, "what": "2% loss"}]
     for k, m in enumerate(data["stats"]):
-        m["quality"] = {"bitrate_kbps": 2500 if k < 3 else 1500, "width": 640}
+        m["quality"] = _quality(k)
     tl = timeline(run_from_json(data))
     assert tl.t_s[0] == pytest.approx(0.03, abs=0.004) and tl.end_s == pytest.approx(6.0)
     assert tl.gap_ms.max() == pytest.approx(7 * 1000.0 / 30, abs=7)  # the freeze: 6 frames missing
@@ -136,7 +153,11 @@ def test_timeline_places_frames_stats_gaps_and_events() -> None:
     # the stats on the client clock through their offset; the first (no offset yet) through the next one's
     assert tl.stats_t_s[1] == pytest.approx(1.2) and tl.stats_t_s[0] == pytest.approx(0.2)
     assert np.isnan(tl.drops_per_s[0]) and tl.drops_per_s[2] == pytest.approx(1.0)
-    assert [(t, q["bitrate_kbps"]) for t, q in tl.settings] == [(pytest.approx(0.2), 2500), (pytest.approx(3.2), 1500)]
+    assert [(t, q["width"], q["scale"]) for t, q in tl.settings] == [
+        (pytest.approx(0.2), 640, 1.0),
+        (pytest.approx(4.2), 480, 0.75),
+    ]
+    assert tl.target_kbps.tolist() == [2500, 2500, 2500, 1500, 1500, 1500]
     assert [(s.kind, s.start_s, s.end_s) for s in tl.spans] == [
         ("reconnect", pytest.approx(3.0), pytest.approx(3.8)),
         ("network", pytest.approx(2.0), pytest.approx(4.0)),
@@ -152,9 +173,20 @@ def test_two_runs_side_by_side_with_differences(tmp_path: Path) -> None:
     a, b = _run("kalman", seed=1), _run("baseline", seed=2)
     b["summary"]["m2p_ms"]["p50"] = 30.2
     b["summary"]["registration_error"]["angle_deg"]["mean"] = 0.95
-    b["summary"]["stream"] = {"width": 640, "height": 480, "fps": 30}
+    b["summary"]["stream"] = {
+        "width": 480,
+        "height": 360,
+        "fps": 30,
+        "scale": 0.75,
+        "foveated": False,
+        "bitrate_kbps": 1500,
+        "adapt": True,
+        "changes": 1,
+        "reason": "render over budget",
+        "asked": {"width": 640, "height": 480, "fps": 30},
+    }
     for k, m in enumerate(b["stats"]):
-        m["quality"] = {"bitrate_kbps": 2500 if k < 3 else 1500}
+        m["quality"] = _quality(k)
     paths = []
     for name, data in (("k", a), ("b", b)):
         paths.append(tmp_path / f"{name}.json")
@@ -169,7 +201,10 @@ def test_two_runs_side_by_side_with_differences(tmp_path: Path) -> None:
     assert 'data-diff="5.0"' in row and "+5.0 (+20%)" in row and "worse" in row
     row = text[text.index('<tr data-key="registration_error.angle_deg.mean">') :].split("</tr>")[0]
     assert "+0.600 (+171%)" in row
-    assert "stream settings" in text and "width 640, height 480, fps 30" in text
+    assert "stream settings" in text
+    assert (
+        "480x360 @ 30 fps, scale 0.75, 1500 kbit/s, 1 change (last: render over budget); asked 640x480 @ 30 fps" in text
+    )
     assert_figures_drawn(figure_images(page))
 
 

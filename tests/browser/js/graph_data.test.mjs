@@ -47,17 +47,21 @@ test("gaps longer than GAP_PERIODS frame periods are marked; ticks keep the last
 test("stream settings: welcome's, then stats.quality changes are marked and a target bitrate is plotted", () => {
   const g = new GraphData();
   g.onWelcome({ width: 640, height: 480, fps: 30, codec: "vp8" }, 0);
-  assert.equal(describeSettings(g.settings), "640x480 · @ 30 fps · vp8");
+  assert.equal(describeSettings(g.settings), "640x480 · 30 fps · vp8");
   g.onStats({ bitrate_kbps: 900 }, 100);
   assert.equal(g.qualityReported, false);
   assert.equal(g.series.serverBitrate.last(), 900);
-  g.onStats({ bitrate_kbps: 900, quality: { bitrate_kbps: 2500 } }, 1100);
-  g.onStats({ bitrate_kbps: 900, quality: { bitrate_kbps: 2500 } }, 2100);
-  g.onStats({ bitrate_kbps: 900, quality: { bitrate_kbps: 1500, width: 480, height: 360 } }, 3100);
+  // stats.quality as server/stream/quality.py sends it: a bitrate step is plotted, not marked; a size step is marked
+  const q = (w, h, scale, kbps, reason) => ({ scale, width: w, height: h, fps: 30, bitrate_kbps: kbps, reason,
+    changes: 0, adapt: true, asked: { width: 640, height: 480 }, measured: { fps: 29.9 } });
+  g.onStats({ bitrate_kbps: 900, quality: q(640, 480, 1, 2500, "start") }, 1100);
+  g.onStats({ bitrate_kbps: 900, quality: q(640, 480, 1, 2300, "loss 12%") }, 2100);
+  g.onStats({ bitrate_kbps: 900, quality: q(480, 360, 0.75, 2300, "render 31 ms over budget") }, 3100);
   assert.equal(g.qualityReported, true);
-  assert.deepEqual(g.settingChanges.items.map((m) => m[0]), [1100, 3100]);
-  assert.equal(g.settingChanges.items[1][2], "480x360 · @ 30 fps · vp8 · bitrate kbps 1500");
-  assert.deepEqual(g.series.targetBitrate.points.map((p) => p[1]), [2500, 2500, 1500]);
+  assert.deepEqual(g.settingChanges.items.map((m) => m[0]), [3100]);
+  assert.equal(g.settingChanges.items[0][2], "480x360 · 30 fps · vp8 · scale 0.75");
+  assert.equal(g.qualityReason, "render 31 ms over budget");
+  assert.deepEqual(g.series.targetBitrate.points.map((p) => p[1]), [2500, 2300, 2300]);
 });
 
 test("a Series keeps only its window", () => {
