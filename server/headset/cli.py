@@ -100,6 +100,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="write per-frame records and the summary as JSON to OUT",
     )
     parser.add_argument(
+        "--report",
+        type=Path,
+        default=None,
+        metavar="PAGE.html",
+        help="write an HTML report of the run (summary table, plots over time; server.headset.report)",
+    )
+    parser.add_argument(
         "--origin",
         type=float,
         nargs=3,
@@ -113,13 +120,6 @@ def configure(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="when the session is lost (server restart, network), open a new one with jittered exponential "
         "backoff and go on with the trace (default: end the replay)",
-    )
-    parser.add_argument(
-        "--report",
-        type=Path,
-        default=None,
-        metavar="PAGE.html",
-        help="write an HTML report of the run (summary table, plots over time; server.headset.report)",
     )
     parser.add_argument("--quiet", action="store_true", help="no text summary")
 

@@ -122,14 +122,6 @@ def format_summary(summary: dict[str, Any]) -> str:
         f"  prediction error at the target time: angle deg mean {_fmt(pred['angle_deg']['mean'], '.3f')}; "
         f"position m mean {_fmt(pred['position_m']['mean'], '.4f')}",
     ]
-    raw = summary.get("unpredicted_error")
-    if raw and raw["angle_deg"]["n"]:
-        ratio = [_ratio(summary["registration_error"][k]["mean"], raw[k]["mean"]) for k in ("angle_deg", "position_m")]
-        lines.append(
-            f"  without prediction: angle deg mean {_fmt(raw['angle_deg']['mean'], '.3f')}; position m mean "
-            f"{_fmt(raw['position_m']['mean'], '.4f')} (registration error {_fmt(ratio[0], '.2f')}x, "
-            f"{_fmt(ratio[1], '.2f')}x of it)"
-        )
     errors = summary.get("server_errors") or {}
     if errors:
         lines.append("  server errors: " + ", ".join(f"{k} x{v}" for k, v in sorted(errors.items())))
@@ -139,6 +131,14 @@ def format_summary(summary: dict[str, Any]) -> str:
         lines.append(
             f"  reconnects {len(reconnects)} (back after {', '.join(f'{b:.0f}' for b in back) or '-'} ms; "
             f"longest gap in shown frames {_fmt(summary.get('max_gap_ms'), '.0f')} ms)"
+        )
+    raw = summary.get("unpredicted_error")
+    if raw and raw["angle_deg"]["n"]:
+        ratio = [_ratio(summary["registration_error"][k]["mean"], raw[k]["mean"]) for k in ("angle_deg", "position_m")]
+        lines.append(
+            f"  without prediction: angle deg mean {_fmt(raw['angle_deg']['mean'], '.3f')}; position m mean "
+            f"{_fmt(raw['position_m']['mean'], '.4f')} (registration error {_fmt(ratio[0], '.2f')}x, "
+            f"{_fmt(ratio[1], '.2f')}x of it)"
         )
     if summary.get("aborted"):
         lines.append(f"  ABORTED: {summary['aborted']}")
