@@ -95,10 +95,14 @@ def test_overlay_plots_draw_and_move(vv_server, browser_ctx):
         assert moved > 20, f"{plot}: the plot did not move in 1.5 s ({moved} px changed)"
     series = page.evaluate("() => window.vvcast.graphs.series.m2p.points.slice(-5).map((p) => p[1])")
     assert all(5 < v < 1000 for v in series), series
-    # the settings line names the stream the server chose
-    assert "640x480" in page.evaluate(
-        "() => window.vvcast.app.graphs.settings.width + 'x' + window.vvcast.app.graphs.settings.height"
+    # the settings line names the stream the server chose: its quality controller's size when it reports one
+    # (issue 15: a loaded box scales the stream down), else welcome's
+    size = page.evaluate(
+        """() => { const a = window.vvcast.app; const q = a.stats.server && a.stats.server.quality;
+           const w = q || a.connection.welcome; return [[a.graphs.settings.width, a.graphs.settings.height],
+           [w.width, w.height], Boolean(q), a.graphs.qualityReported]; }"""
     )
+    assert size[0] == size[1] and size[2] == size[3], size
     _save_small_png(page.screenshot(clip={"x": 0, "y": 0, "width": 900, "height": 720}), "client-graphs.png")
     assert not [line for line in log.lines if line.startswith("pageerror")], str(log)
 
