@@ -162,9 +162,9 @@ export class XRHud {
 
   /**
    * Draw the panel into the layer's framebuffer (bound by the caller) in every eye's viewport, and answer read-backs
-   * (which also run while the HUD is off, to show it is absent). `timeMs` is the XR frame's time.
+   * (which also run while the HUD is off, to show it is absent).
    */
-  draw(gl, frame, pose, layer, timeMs) {
+  draw(gl, frame, pose, layer) {
     this._pollButtons(frame.session);
     if (!this.enabled && !this._readbacks.length) return;
     if (this.gl !== gl) this._setup(gl);

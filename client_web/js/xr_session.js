@@ -183,7 +183,7 @@ export class XRMode {
       }
       this.renderer.drawEye(vp, Math.min(i, eyeCount - 1), eyeCount, m, this.blendMode);
     });
-    this.hud?.draw(this.gl, frame, pose, layer, timeMs); // the stats HUD (hud.js), when on: drawn over the video
+    this.hud?.draw(this.gl, frame, pose, layer); // the stats HUD (hud.js), when on: drawn over the video
     if (this._readbacks.length) {
       const result = { frame: this.currentFrame, eyes: this.renderer.readBack(viewports),
         corners: this.lastCorners, reprojection: app.reprojection };
