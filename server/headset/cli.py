@@ -100,6 +100,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="write per-frame records and the summary as JSON to OUT",
     )
     parser.add_argument(
+        "--report",
+        type=Path,
+        default=None,
+        metavar="PAGE.html",
+        help="write an HTML report of the run (summary table, plots over time; server.headset.report)",
+    )
+    parser.add_argument(
         "--origin",
         type=float,
         nargs=3,
@@ -174,6 +181,11 @@ def run(args: argparse.Namespace) -> int:
             args.json.write_text(json.dumps(result.as_json(), indent=1, allow_nan=False) + "\n")
         except OSError as exc:
             print(f"vvcast replay: cannot write {args.json}: {exc.strerror or exc}", file=sys.stderr)
+            return 2
+    if args.report is not None:  # the run's HTML report (server/headset/report.py)
+        from server.headset.report_cli import write_replay_report
+
+        if not write_replay_report(result.as_json(), args.report, args.json):
             return 2
     if not args.quiet:
         print(format_summary(result.summary))

@@ -92,7 +92,7 @@ class Session:
         )
         self.clock = ClockOffsetEstimator()
         self.planner: FramePlanner | None = None  # from the hello on
-        self.statistics = SessionStatistics()
+        self.statistics = SessionStatistics(self.metrics.video_sent_bytes)  # issue 19: bytes -> /metrics
         self.worker: RenderWorker | None = None
         self.pc: Any = None
         self.track: SteadyRateVideoTrack | None = None
