@@ -63,8 +63,8 @@ class ServerConfig:
     allowed_origins: tuple[str, ...] = ()  # browser origins allowed on /ws besides the server's own
     metrics_token: str | None = None  # a separate token for /metrics (default: the server's token)
     max_sessions: int = 8
-    max_width: int = 3840
-    max_height: int = 2160
+    max_width: int = 4608  # two Quest 3 eyes (2064 px each) side by side
+    max_height: int = 2560
     ping_interval_s: float = 1.0
     stats_interval_s: float = 1.0
     static_dir: Path | None = None  # None: client_web/ next to the package
@@ -130,8 +130,10 @@ class ServerConfig:
 
     @property
     def bitrate_bounds_kbps(self) -> tuple[int, int]:
-        lo = self.bitrate_kbps if self.bitrate_min_kbps is None else self.bitrate_min_kbps
-        hi = self.bitrate_kbps if self.bitrate_max_kbps is None else self.bitrate_max_kbps
+        """The range each session's bitrate may move in (its quality controller, server/stream/quality.py): by
+        default 300 kbit/s (or the target, if lower) to 50 Mbit/s (or the target, if higher)."""
+        lo = min(300, self.bitrate_kbps) if self.bitrate_min_kbps is None else self.bitrate_min_kbps
+        hi = max(50_000, self.bitrate_kbps) if self.bitrate_max_kbps is None else self.bitrate_max_kbps
         return lo, hi
 
     @property

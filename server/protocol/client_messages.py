@@ -14,6 +14,11 @@ from server.protocol.constants import CODECS, CONVENTIONS, PROTOCOL_VERSION
 from server.protocol.errors import ProtocolError
 from server.protocol.fields import MessageLimits
 
+MIN_FPS = 1.0
+MAX_FPS = 240.0
+MIN_SCALE = 0.1
+MAX_BITRATE_KBPS = 500_000
+
 
 @dataclass(frozen=True)
 class ViewSpec:
@@ -74,6 +79,15 @@ class Hello:
     codec: str | None = None
     #: where the client's tracking origin is in the content's space (m, client convention): added to every pose
     origin_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    #: the frame rate asked for (Hz: the display's rate); None: the server's default
+    fps: float | None = None
+    #: resolution scale asked for, (0, 1]: the stream's frame is ``width x height`` times this (1: full resolution)
+    scale: float = 1.0
+    #: the range (kbit/s) the stream's bitrate may move in; None: the server's
+    bitrate_min_kbps: int | None = None
+    bitrate_max_kbps: int | None = None
+    #: whether the server may step resolution, frame rate and bitrate to keep up (docs/protocol.md, quality)
+    adapt: bool = True
 
     @classmethod
     def parse(cls, obj: dict[str, Any], limits: MessageLimits) -> Hello:
@@ -116,7 +130,37 @@ class Hello:
         origin = (0.0, 0.0, 0.0)
         if obj.get("origin_m") is not None:
             origin = f.position3(obj, "hello", "origin_m", 1000.0, "more than 1 km from the content")
-        return cls(version, client, convention, width, height, views, predictor, codec, origin)
+        fps = f.number(obj, "hello", "fps", optional=True)
+        if fps is not None and not MIN_FPS <= fps <= MAX_FPS:
+            raise f.bad("hello", "fps", f"{fps} is not in {MIN_FPS:g}..{MAX_FPS:g}")
+        scale = f.number(obj, "hello", "scale", optional=True)
+        if scale is None:
+            scale = 1.0
+        elif not MIN_SCALE <= scale <= 1.0:
+            raise f.bad("hello", "scale", f"{scale} is not in {MIN_SCALE:g}..1")
+        lo = f.integer(obj, "hello", "bitrate_min_kbps", optional=True, minimum=50)
+        hi = f.integer(obj, "hello", "bitrate_max_kbps", optional=True, minimum=50)
+        if hi is not None and hi > MAX_BITRATE_KBPS:
+            raise f.bad("hello", "bitrate_max_kbps", f"{hi} is over {MAX_BITRATE_KBPS}")
+        if lo is not None and hi is not None and lo > hi:
+            raise f.bad("hello", "bitrate_min_kbps", f"{lo} is above bitrate_max_kbps {hi}")
+        adapt = f.boolean(obj, "hello", "adapt", True)
+        return cls(
+            version,
+            client,
+            convention,
+            width,
+            height,
+            views,
+            predictor,
+            codec,
+            origin,
+            fps=fps,
+            scale=scale,
+            bitrate_min_kbps=lo,
+            bitrate_max_kbps=hi,
+            adapt=adapt,
+        )
 
     def to_json(self) -> dict[str, Any]:
         out: dict[str, Any] = {"type": self.TYPE, "version": self.version, "client": self.client}
@@ -130,6 +174,16 @@ class Hello:
         if self.codec is not None:
             out["codec"] = self.codec
         out["origin_m"] = list(self.origin_m)
+        if self.fps is not None:
+            out["fps"] = self.fps
+        if self.scale != 1.0:
+            out["scale"] = self.scale
+        if self.bitrate_min_kbps is not None:
+            out["bitrate_min_kbps"] = self.bitrate_min_kbps
+        if self.bitrate_max_kbps is not None:
+            out["bitrate_max_kbps"] = self.bitrate_max_kbps
+        if not self.adapt:
+            out["adapt"] = False
         return out
 
 

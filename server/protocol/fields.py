@@ -18,8 +18,8 @@ class MessageLimits:
     """Bounds a server puts on what it reads (bytes of one message, pixels of a frame)."""
 
     max_message_bytes: int = 65536
-    max_width: int = 3840
-    max_height: int = 2160
+    max_width: int = 4608  # a Quest 3's two 2064-pixel eyes side by side, with room
+    max_height: int = 2560
 
 
 def json_kind(value: Any) -> str:
@@ -133,6 +133,16 @@ def integer(obj: dict[str, Any], kind: str, field: str, *, optional: bool = Fals
 def required_integer(obj: dict[str, Any], kind: str, field: str, *, minimum: int = 0) -> int:
     value = integer(obj, kind, field, minimum=minimum)
     assert value is not None
+    return value
+
+
+def boolean(obj: dict[str, Any], kind: str, field: str, default: bool) -> bool:
+    """A JSON boolean; ``default`` when missing or null."""
+    value = obj.get(field)
+    if value is None:
+        return default
+    if not isinstance(value, bool):
+        raise bad(kind, field, f"expected a boolean, got a {json_kind(value)}")
     return value
 
 

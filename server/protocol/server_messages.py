@@ -38,8 +38,18 @@ class Welcome:
     max_messages_per_s: int
     server_ms: float
     version: int = PROTOCOL_VERSION
+    #: the stream as it starts (``width``/``height``/``fps`` above are the frame it starts at): the full-resolution
+    #: size asked for, the scale the frame is of it, the frame rate asked for, the bitrate range and start (kbit/s),
+    #: and whether the server adapts them (docs/protocol.md, ``welcome``)
+    stream: dict[str, Any] | None = None
 
     def to_json(self) -> dict[str, Any]:
+        out = self._base_json()
+        if self.stream is not None:
+            out["stream"] = self.stream
+        return out
+
+    def _base_json(self) -> dict[str, Any]:
         return {
             "type": self.TYPE,
             "version": self.version,
@@ -82,7 +92,15 @@ class Welcome:
             max_messages_per_s=f.integer(limits, "welcome.limits", "max_messages_per_s", optional=True) or 0,
             server_ms=f.required_number(obj, k, "server_ms"),
             version=f.required_integer(obj, k, "version"),
+            stream=_optional_object(obj, k, "stream"),
         )
+
+
+def _optional_object(obj: dict[str, Any], kind: str, name: str) -> dict[str, Any] | None:
+    value = obj.get(name)
+    if value is not None and not isinstance(value, dict):
+        raise f.bad(kind, name, f"expected an object, got a {f.json_kind(value)}")
+    return value
 
 
 @dataclass(frozen=True)
@@ -184,6 +202,9 @@ class Stats:
     bitrate_kbps: float | None
     registration_error: dict[str, Any]
     server_ms: float
+    #: the quality controller's state: the stream's scale, size, frame rate and bitrate now, what it measured and
+    #: why it last changed them (server/stream/quality.py; None from a server without one)
+    quality: dict[str, Any] | None = None
     #: fields of a newer server that this version does not know, kept so that nothing is lost
     extra: dict[str, Any] = field(default_factory=dict)
 
@@ -207,7 +228,7 @@ class Stats:
     def to_json(self) -> dict[str, Any]:
         out: dict[str, Any] = {"type": self.TYPE}
         for name in self.__dataclass_fields__:
-            if name != "extra":
+            if name != "extra" and not (name == "quality" and self.quality is None):
                 out[name] = getattr(self, name)
         out.update(self.extra)
         return out
@@ -229,6 +250,7 @@ class Stats:
         values["lookahead_ms"] = f.required_number(obj, k, "lookahead_ms")
         values["predictor"] = f.required_string(obj, k, "predictor")
         values["server_ms"] = f.required_number(obj, k, "server_ms")
+        values["quality"] = _optional_object(obj, k, "quality")
         known = set(cls.__dataclass_fields__) | {"type"}
         return cls(**values, extra={key: v for key, v in obj.items() if key not in known})
 

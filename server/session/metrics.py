@@ -13,6 +13,9 @@ from prometheus_client.exposition import CONTENT_TYPE_LATEST
 TIME_BUCKETS_S = (0.002, 0.005, 0.0075, 0.01, 0.015, 0.02, 0.03, 0.05, 0.075, 0.1, 0.2, 0.5, 1.0)
 M2P_BUCKETS_S = (0.01, 0.02, 0.03, 0.04, 0.05, 0.06, 0.08, 0.1, 0.12, 0.15, 0.2, 0.3, 0.5, 1.0)
 ANGLE_BUCKETS_DEG = (0.1, 0.25, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 45.0, 90.0, 180.0)
+SCALE_BUCKETS = (0.25, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
+FPS_BUCKETS = (20.0, 30.0, 36.0, 45.0, 60.0, 72.0, 90.0, 120.0)
+BITRATE_BUCKETS_KBPS = (300.0, 500.0, 1000.0, 2000.0, 3000.0, 5000.0, 10000.0, 20000.0, 50000.0)
 DISTANCE_BUCKETS_M = (0.0005, 0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.5)
 
 
@@ -73,6 +76,25 @@ class ServerMetrics:
         )
         self.messages = Counter("vvcast_messages", "Client messages accepted, by type", ["type"], registry=r)
         self.bad_input = Counter("vvcast_bad_input", "Client messages refused, by error code", ["code"], registry=r)
+        # the quality controllers' choices (server/stream/quality.py), one observation per session a second
+        self.quality_changes = Counter(
+            "vvcast_quality_changes",
+            "Quality controller changes: 'down'/'up' = resolution scale or frame rate, 'bitrate' = bitrate only",
+            ["kind"],
+            registry=r,
+        )
+        self.stream_scale = Histogram(
+            "vvcast_stream_scale", "Sessions' resolution scale, each second", buckets=SCALE_BUCKETS, registry=r
+        )
+        self.stream_fps = Histogram(
+            "vvcast_stream_fps", "Sessions' target frame rate, each second", buckets=FPS_BUCKETS, registry=r
+        )
+        self.stream_bitrate_kbps = Histogram(
+            "vvcast_stream_bitrate_kbps",
+            "Sessions' target bitrate (kbit/s), each second",
+            buckets=BITRATE_BUCKETS_KBPS,
+            registry=r,
+        )
         self.hardware = Info("vvcast_hardware", "GPU, render backend and H.264 encoder picked at start-up", registry=r)
 
     def set_hardware(self, info: Any) -> None:

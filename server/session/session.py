@@ -32,6 +32,8 @@ from server.session.planner import FramePlanner
 from server.session.rate_limit import RateLimiter, Verdict
 from server.session.statistics import SessionStatistics
 from server.stream.peer import answer_offer
+from server.stream.quality import QualityController
+from server.stream.session_quality import adapt_stream, hello_stream, welcome_stream
 from server.stream.video_track import RenderedFrame, SteadyRateVideoTrack
 
 LOG = logging.getLogger("vvcast.session")
@@ -80,6 +82,7 @@ class Session:
         self.width = self.config.width
         self.height = self.config.height
         self.view: Any = None
+        self.quality: QualityController | None = None  # from the hello on (server/stream/quality.py)
         self.lookahead = LookaheadEstimator(
             min_ms=self.config.lat_min_ms,
             max_ms=self.config.lat_max_ms,
@@ -191,8 +194,12 @@ class Session:
         self.codec = msg.codec or self.config.codec
         if msg.width is not None and msg.height is not None:
             self.width, self.height = msg.width, msg.height
+        # stream settings (issue 15): the frame rate, scale and bitrate asked for, and the size to start at
+        self.quality = hello_stream(msg, self.config, self.width, self.height)
         try:
             self.view = self._build_view(msg, client_convention)
+            self.width, self.height = self.quality.state.width, self.quality.state.height
+            self.view = replace(self.view, width=self.width, height=self.height)
         except ValueError as exc:
             raise _HelloFailed("bad_field", f"hello.views: {exc}", "views") from None
         worker = RenderWorker(self.ctx.renderer_factory, name=f"vvcast-render-{self.id}")
@@ -232,7 +239,7 @@ class Session:
                 session=self.id,
                 predictor=name,
                 predictors=tuple(self.ctx.predictor_names()),
-                fps=self.config.fps,
+                fps=self.quality.state.fps,
                 codec=self.codec,
                 width=self.width,
                 height=self.height,
@@ -241,6 +248,7 @@ class Session:
                 max_message_bytes=self.config.max_message_bytes,
                 max_messages_per_s=self.config.max_messages_per_s,
                 server_ms=server_ms(),
+                stream=welcome_stream(self.quality),
             )
         )
         self._tasks.append(asyncio.ensure_future(self._ping_loop()))
@@ -269,7 +277,7 @@ class Session:
             raise p.ProtocolError(
                 "bad_state", "this session already has a peer connection (one offer per session)", "offer"
             )
-        track = SteadyRateVideoTrack(self, self.config.fps)
+        track = SteadyRateVideoTrack(self, self.quality.state.fps if self.quality else self.config.fps)
         try:
             peer = await answer_offer(msg.sdp, track, self.codec, self.config.ice_servers, self._peer_state)
         except p.ProtocolError:
@@ -337,6 +345,8 @@ class Session:
         render_s = result.render_s + result.convert_s
         self.metrics.render_seconds.observe(render_s)
         self.statistics.frame_rendered(render_s)
+        if self.quality is not None:
+            self.quality.frame_rendered(render_s * 1000.0)
         return RenderedFrame(number, result.video, tick_s, render_s, planned.message)
 
     def frame_sent(self, frame: RenderedFrame, encode_s: float | None) -> None:
@@ -344,6 +354,8 @@ class Session:
         message = replace(frame.meta, server_ms=now)
         self.send(message)
         self.statistics.frame_sent(now, encode_s)
+        if self.quality is not None:
+            self.quality.frame_sent(None if encode_s is None else encode_s * 1000.0)
         self.metrics.frames_sent.inc()
         self.metrics.lookahead_seconds.observe(message.lookahead_ms / 1000.0)
         if encode_s is not None:
@@ -372,12 +384,14 @@ class Session:
         while not self.closed:
             await asyncio.sleep(self.config.stats_interval_s)
             await self.statistics.update_bitrate(self.sender)
+            await adapt_stream(self, self.config.stats_interval_s)  # the quality controller's step
             self.send(self.stats())
 
     def stats(self) -> p.Stats:
         """The ``stats`` message now (after the hello)."""
         assert self.planner is not None
-        return self.statistics.message(server_ms(), self.planner, self.track)
+        message = self.statistics.message(server_ms(), self.planner, self.track)
+        return message if self.quality is None else replace(message, quality=self.quality.to_json())
 
     async def _watch(self) -> None:
         """End a session whose client never says hello (``hello_timeout_s``) or goes silent (``idle_timeout_s``:

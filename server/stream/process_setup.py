@@ -31,7 +31,7 @@ def configure_process(config: ServerConfig, *, hardware: bool = True) -> Any:
     bound to loopback (or forced by ``loopback_ice``), encoder bitrates, VP8 without the denoiser, at most two
     malloc arenas (server/stream/malloc_arenas.py), and (``hardware``) the GPU/encoder choice. Returns the
     HardwareInfo (or None). Idempotent; call before the first session."""
-    from server.stream.bitrate import configure_bitrate
+    from server.stream.bitrate import configure_bitrate, install_bitrate_control
     from server.stream.dtls import cap_dtls_at_1_2
     from server.stream.encoder_tuning import install_vp8_encoder
     from server.stream.ice import prepare_loopback_ice
@@ -45,4 +45,5 @@ def configure_process(config: ServerConfig, *, hardware: bool = True) -> Any:
     configure_bitrate(config.bitrate_kbps, lo, hi)
     info = detect_hardware() if hardware else None
     install_vp8_encoder()  # after hwaccel, which may re-point aiortc's get_encoder
+    install_bitrate_control()  # after both: each session's quality controller sets its encoder's target
     return info

@@ -70,6 +70,12 @@ class SteadyRateVideoTrack(MediaStreamTrack):
         self.ticks_late = 0
         self.error: BaseException | None = None
 
+    def set_fps(self, fps: float) -> None:
+        """Tick at ``fps`` from the next tick on (the session's quality controller)."""
+        if not fps > 0:
+            raise ValueError(f"fps must be > 0, got {fps}")
+        self.period_s = 1.0 / fps
+
     def _ensure_producer(self) -> None:
         if self._producer is None:
             self._start_s = self._clock()

@@ -53,6 +53,21 @@ SERVER = [
         max_messages_per_s=1000,
         server_ms=1234.5,
     ),
+    p.Welcome(
+        session="a1b2c4",
+        predictor="kalman",
+        predictors=("kalman",),
+        fps=72.0,
+        codec="h264",
+        width=2064,
+        height=1104,
+        lat_ms_fixed=None,
+        ice_servers=(),
+        max_message_bytes=65536,
+        max_messages_per_s=400,
+        server_ms=1.0,
+        stream={"full_width": 4128, "full_height": 2208, "scale": 0.5, "fps_asked": 72.0, "adapt": True},
+    ),
     p.Answer("v=0\r\n"),
     p.FrameMessage(812, 1230, 51230.1, 58.2, 51288.3, (0.1, 1.6, -0.3), (0.0, 0.0, 0.0, 1.0), 1290.0),
     p.FrameMessage(1, None, None, 50.0, None, (0.0, 1.6, 0.0), (0.0, 0.0, 0.0, 1.0)),
@@ -100,9 +115,35 @@ def test_server_messages_round_trip(message):
 
 
 def test_a_newer_servers_extra_stats_fields_are_kept():
-    obj = SERVER[4].to_json() | {"quality": {"scale": 0.5}}
+    obj = SERVER[5].to_json() | {"future_field": {"scale": 0.5}}
     stats = p.parse_server_message(json.dumps(obj))
-    assert isinstance(stats, p.Stats) and stats.extra == {"quality": {"scale": 0.5}} and stats.to_json() == obj
+    assert isinstance(stats, p.Stats) and stats.extra == {"future_field": {"scale": 0.5}} and stats.to_json() == obj
+
+
+def test_stats_quality_is_a_typed_field():
+    obj = SERVER[5].to_json() | {"quality": {"scale": 0.5, "reason": "start"}}
+    stats = p.parse_server_message(json.dumps(obj))
+    assert isinstance(stats, p.Stats) and stats.quality == {"scale": 0.5, "reason": "start"} and not stats.extra
+    assert stats.to_json() == obj
+
+
+def test_hello_stream_settings_round_trip_and_bounds():
+    hello = p.Hello(
+        width=4128, height=2208, fps=72.0, scale=0.5, bitrate_min_kbps=500, bitrate_max_kbps=30000, adapt=False
+    )
+    assert p.parse_client_message(json.dumps(hello.to_json())) == hello
+    base = {"type": "hello", "version": 1}
+    for bad in (
+        {"fps": 0},
+        {"fps": 500},
+        {"scale": 0},
+        {"scale": 1.5},
+        {"adapt": "yes"},
+        {"bitrate_min_kbps": 9000, "bitrate_max_kbps": 1000},
+    ):
+        with pytest.raises(p.ProtocolError) as err:
+            p.parse_client_message(json.dumps(base | bad))
+        assert err.value.code == "bad_field"
 
 
 @pytest.mark.parametrize(

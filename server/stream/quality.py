@@ -1,0 +1,299 @@
+"""The per-session quality controller: what resolution scale, frame rate and bitrate the stream runs at.
+
+Pure (no clocks, no I/O, like the session's planner): the session feeds it each frame's render and encode times
+(:meth:`QualityController.frame_rendered`, :meth:`QualityController.frame_sent`) and, about once a second, what the
+network said (:class:`NetworkReport`: the receiver's REMB estimate, RTCP loss fraction, round trip), and calls
+:meth:`QualityController.decide`, which answers the :class:`QualityState` to run at and, when it changed something,
+why.
+
+Compute (the asked frame rate is kept first, as a headset's compositor needs it; the resolution gives way):
+
+- **over budget**: frames sent per second under 93 % of the rate asked for, or the slower of render and encode
+  (p50, each runs in its own thread, so the stream goes at the slower one's pace) over 85 % of the frame period:
+  the scale steps down by the measured overload (area ~ cost), at most halving and at least by 10 %; at the
+  smallest scale the frame rate steps down instead;
+- **under budget** for :data:`UP_AFTER` intervals in a row (slower of render and encode under 55 % of the period
+  and the rate kept): the frame rate steps back up first, then the scale (by 10 %), never above what was asked;
+- after a change it waits :data:`SETTLE` intervals before the next (the samples are of the new size by then).
+
+Bitrate (when ``adapt``): loss-based like WebRTC's GCC: RTCP loss over 10 % cuts the target by half the loss
+fraction and to 95 % of what got through (sent x (1 - loss): the link's capacity as last seen), loss under 2 % ramps
+it up 8 % an interval (kept under aiortc's 10 % encoder-restart threshold) but no further than 95 % of that capacity,
+which itself grows 1 % an interval (the link may have got better); an RTCP round trip that rises more than 60 ms
+over the lowest of the last 10 intervals means a queue is building (a bandwidth cap): 15 % down. The target never
+exceeds the receiver's REMB estimate (when it says less arrives than is sent), the range, or a ceiling of 0.2 bit
+per rendered pixel at the rate (but at least the start bitrate). Without ``adapt`` nothing moves: the asked
+size, rate and start bitrate.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+#: the smallest scale the controller goes to before it lowers the frame rate
+MIN_SCALE = 0.25
+SCALE_STEP_UP = 1.1
+OVER_FPS_FRACTION = 0.93
+OVER_LOAD = 0.85
+UNDER_LOAD = 0.55
+UP_AFTER = 3
+DOWN_AFTER = 2
+SETTLE = 2
+WARMUP = 2
+MIN_SAMPLES = 5
+FPS_FLOOR = 20.0
+LOSS_HIGH = 0.10
+LOSS_LOW = 0.02
+RAMP = 1.08
+CAPACITY_GROWTH = 1.01
+RTT_QUEUE_MS = 60.0
+RTT_BACKOFF = 0.85
+RTT_WINDOW = 10
+BITS_PER_PIXEL_CEILING = 0.2
+#: the bitrate range when neither the hello nor the server's configuration gives one (kbit/s)
+DEFAULT_MIN_KBPS = 300
+DEFAULT_MAX_KBPS = 50_000
+
+
+@dataclass(frozen=True)
+class NetworkReport:
+    """What the network said over the last interval; None: not known."""
+
+    remb_kbps: float | None = None
+    sent_kbps: float | None = None  # what the sender actually sent over the interval
+    loss_fraction: float | None = None  # RTCP receiver report's fraction lost, 0..1
+    rtt_ms: float | None = None
+
+
+@dataclass(frozen=True)
+class QualityState:
+    """The stream's settings now; ``reason``: why they last changed."""
+
+    scale: float
+    width: int
+    height: int
+    fps: float
+    bitrate_kbps: int
+    reason: str = "start"
+    changes: int = 0
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "scale": round(self.scale, 4),
+            "width": self.width,
+            "height": self.height,
+            "fps": self.fps,
+            "bitrate_kbps": self.bitrate_kbps,
+            "reason": self.reason,
+            "changes": self.changes,
+        }
+
+
+def frame_size(full_width: int, full_height: int, scale: float, views: int) -> tuple[int, int]:
+    """The frame at ``scale`` of ``full_width x full_height``: each eye's width and the height rounded down to a
+    multiple of 8 (encoders' blocks), at least 64 x 64 a frame."""
+    eye_w = max(64 // views, int(full_width / views * scale) // 8 * 8)
+    h = max(64, int(full_height * scale) // 8 * 8)
+    return eye_w * views, h
+
+
+def fps_levels(asked_fps: float) -> list[float]:
+    """The frame rates the controller steps through, from the one asked for down to :data:`FPS_FLOOR`."""
+    levels = [asked_fps]
+    for f in (asked_fps * 0.75, asked_fps * 0.5):
+        if f >= FPS_FLOOR - 1e-9:
+            levels.append(round(f, 2))
+    return levels
+
+
+@dataclass
+class QualityController:
+    """See the module docstring. ``full_width x full_height`` is the frame at full resolution (both eyes side by
+    side with ``views`` 2); ``scale`` the scale asked for (the ceiling); ``bitrate_range_kbps`` (min, max);
+    ``start_kbps`` where the bitrate starts."""
+
+    full_width: int
+    full_height: int
+    views: int
+    asked_fps: float
+    bitrate_range_kbps: tuple[int, int]
+    start_kbps: int
+    scale: float = 1.0
+    adapt: bool = True
+    #: the largest frame the server renders (scales down from the start to fit)
+    max_size: tuple[int, int] | None = None
+    state: QualityState = field(init=False)
+    _render_ms: list[float] = field(default_factory=list, init=False)
+    _encode_ms: list[float] = field(default_factory=list, init=False)
+    _sent: int = field(default=0, init=False)
+    _under: int = field(default=0, init=False)
+    _over: int = field(default=0, init=False)
+    _intervals: int = field(default=0, init=False)
+    _settle: int = field(default=0, init=False)
+    _fps_level: int = field(default=0, init=False)
+    _min_rtt_ms: float | None = field(default=None, init=False)
+    _capacity_kbps: float | None = field(default=None, init=False)
+    _rtts: list[float] = field(default_factory=list, init=False)  # what got through at the last loss
+    last_measured: dict[str, Any] = field(default_factory=dict, init=False)
+
+    def __post_init__(self) -> None:
+        lo, hi = self.bitrate_range_kbps
+        if not 0 < lo <= hi:
+            raise ValueError(f"bitrate range {lo}..{hi} kbit/s")
+        self.max_scale = self.scale
+        if self.max_size is not None:  # scale down until the frame fits
+            mw, mh = self.max_size
+            self.max_scale = min(self.max_scale, mw / self.full_width, mh / self.full_height)
+        self.levels = fps_levels(self.asked_fps)
+        start = int(min(max(self.start_kbps, lo), hi))
+        scale = self.max_scale
+        w, h = frame_size(self.full_width, self.full_height, scale, self.views)
+        reason = "start" if scale == self.scale else f"start: scaled to fit {self.max_size[0]}x{self.max_size[1]}"  # type: ignore[index]
+        self.state = QualityState(scale, w, h, self.asked_fps, start, reason)
+
+    # ---- what the session feeds it ----------------------------------------------------------------------
+
+    def frame_rendered(self, render_ms: float) -> None:
+        self._render_ms.append(render_ms)
+
+    def frame_sent(self, encode_ms: float | None) -> None:
+        self._sent += 1
+        if encode_ms is not None:
+            self._encode_ms.append(encode_ms)
+
+    # ---- the decision -----------------------------------------------------------------------------------
+
+    def decide(self, interval_s: float, network: NetworkReport | None = None) -> QualityState:
+        """The settings for the next interval, from the samples of the one just ended (``interval_s`` long)."""
+        render, encode, sent = self._render_ms, self._encode_ms, self._sent
+        self._render_ms, self._encode_ms, self._sent = [], [], 0
+        if not self.adapt:
+            return self.state
+        network = network or NetworkReport()
+        s = self.state
+        fps_sent = sent / interval_s if interval_s > 0 else 0.0
+        period_ms = 1000.0 / s.fps
+        busy = max(_median(render), _median(encode))
+        load = busy / period_ms
+        self.last_measured = {
+            "fps_sent": round(fps_sent, 2),
+            "render_ms": round(_median(render), 2),
+            "encode_ms": round(_median(encode), 2),
+            "load": round(load, 3),
+            "remb_kbps": None if network.remb_kbps is None else round(network.remb_kbps),
+            "loss": network.loss_fraction,
+            "rtt_ms": network.rtt_ms,
+        }
+        new = self._compute(s, fps_sent, load, len(render) + len(encode))
+        new = self._bitrate(new, network)
+        if (new.scale, new.fps) != (s.scale, s.fps):  # ``changes`` counts size and rate changes, not bitrate
+            new = replace(new, changes=s.changes + 1)
+        self.state = new
+        return new
+
+    def _compute(self, s: QualityState, fps_sent: float, load: float, samples: int) -> QualityState:
+        self._intervals += 1
+        if self._settle > 0 or self._intervals <= WARMUP or (samples < MIN_SAMPLES and fps_sent >= 1.0):
+            self._settle = max(0, self._settle - 1)
+            return s
+        behind = fps_sent < OVER_FPS_FRACTION * s.fps
+        if behind or load > OVER_LOAD:
+            self._under = 0
+            self._over += 1
+            if self._over < DOWN_AFTER:
+                return s
+            self._over = 0
+            overload = max(load / (OVER_LOAD * 0.9), s.fps / max(fps_sent, 1.0) if behind else 0.0)
+            why = f"{fps_sent:.1f} of {s.fps:g} fps" if behind else f"frame time {load * 100:.0f}% of the period"
+            if s.scale > MIN_SCALE + 1e-6:
+                factor = min(0.9, max(0.5, math.sqrt(1.0 / overload)))
+                scale = max(MIN_SCALE, s.scale * factor)
+                return self._changed(s, scale, s.fps, f"down: {why}: scale {s.scale:.2f} -> {scale:.2f}")
+            if self._fps_level + 1 < len(self.levels):
+                self._fps_level += 1
+                fps = self.levels[self._fps_level]
+                return self._changed(s, s.scale, fps, f"down: {why} at the smallest scale: {s.fps:g} -> {fps:g} fps")
+            return replace(s, reason=f"behind: {why}, at the smallest scale and frame rate")
+        self._over = 0
+        if load < UNDER_LOAD and not behind:
+            self._under += 1
+            if self._under >= UP_AFTER:
+                self._under = 0
+                if self._fps_level > 0:
+                    self._fps_level -= 1
+                    fps = self.levels[self._fps_level]
+                    return self._changed(s, s.scale, fps, f"up: load {load * 100:.0f}%: {s.fps:g} -> {fps:g} fps")
+                if s.scale < self.max_scale - 1e-6:
+                    scale = min(self.max_scale, s.scale * SCALE_STEP_UP)
+                    return self._changed(
+                        s, scale, s.fps, f"up: load {load * 100:.0f}%: scale {s.scale:.2f} -> {scale:.2f}"
+                    )
+        else:
+            self._under = 0
+        return s
+
+    def _changed(self, s: QualityState, scale: float, fps: float, reason: str) -> QualityState:
+        self._settle = SETTLE
+        w, h = frame_size(self.full_width, self.full_height, scale, self.views)
+        return replace(s, scale=scale, width=w, height=h, fps=fps, reason=reason)
+
+    def _bitrate(self, s: QualityState, net: NetworkReport) -> QualityState:
+        lo, hi = self.bitrate_range_kbps
+        ceiling = max(min(hi, self.start_kbps), BITS_PER_PIXEL_CEILING * s.width * s.height * s.fps / 1000.0)
+        ceiling = min(ceiling, hi)
+        target = float(s.bitrate_kbps)
+        why = None
+        if net.rtt_ms is not None:  # the lowest of the last RTT_WINDOW intervals: a queue is a rise over it
+            self._rtts.append(net.rtt_ms)
+            del self._rtts[:-RTT_WINDOW]
+            self._min_rtt_ms = min(self._rtts)
+        loss = net.loss_fraction
+        if loss is not None and loss > LOSS_HIGH:
+            target *= 1.0 - 0.5 * loss
+            if net.sent_kbps is not None:  # no more than what got through, with a margin
+                self._capacity_kbps = net.sent_kbps * (1.0 - loss)
+                target = min(target, 0.95 * self._capacity_kbps)
+            why = f"loss {loss * 100:.0f}%"
+        elif net.rtt_ms is not None and self._min_rtt_ms is not None and net.rtt_ms > self._min_rtt_ms + RTT_QUEUE_MS:
+            target *= RTT_BACKOFF
+            why = f"round trip {net.rtt_ms:.0f} ms (lowest {self._min_rtt_ms:.0f}): a queue"
+        elif loss is None or loss < LOSS_LOW:
+            target *= RAMP
+            if self._capacity_kbps is not None:  # near the last capacity seen, slowly (it may have grown)
+                self._capacity_kbps *= CAPACITY_GROWTH
+                target = min(target, max(0.95 * self._capacity_kbps, float(s.bitrate_kbps)))
+        # the receiver's estimate binds only when it says less arrives than is sent (an encoder that undershoots
+        # its target on still content would otherwise drag the target down to what it happens to send)
+        remb, sent = net.remb_kbps, net.sent_kbps
+        if remb is not None and sent is not None and remb < 0.9 * sent and target > remb:
+            target = remb
+            why = why or f"receiver estimate {remb:.0f} kbit/s under the {sent:.0f} sent"
+        new = int(round(min(max(target, lo), ceiling)))
+        if new < s.bitrate_kbps and why is not None:
+            return replace(s, bitrate_kbps=new, reason=f"bitrate {s.bitrate_kbps} -> {new} kbit/s: {why}")
+        if new != s.bitrate_kbps:
+            return replace(s, bitrate_kbps=new)
+        return s
+
+    def to_json(self) -> dict[str, Any]:
+        """``stats.quality``: the state, what was asked, what it measured last."""
+        out = self.state.to_json()
+        out.update(
+            adapt=self.adapt,
+            asked={
+                "width": self.full_width,
+                "height": self.full_height,
+                "scale": self.scale,
+                "fps": self.asked_fps,
+                "bitrate_kbps": list(self.bitrate_range_kbps),
+            },
+            measured=self.last_measured,
+        )
+        return out
+
+
+def _median(values: list[float]) -> float:
+    return statistics.median(values) if values else 0.0

@@ -1,0 +1,148 @@
+"""The quality controller's decisions (server/stream/quality.py) from fake render/encode timings and network
+reports: it steps the scale down when frames do not keep up, the frame rate only at the smallest scale, steps
+back up when there is room, and moves the bitrate with loss, queueing and the receiver's estimate."""
+
+from __future__ import annotations
+
+import pytest
+
+from server.stream.quality import (
+    MIN_SCALE,
+    NetworkReport,
+    QualityController,
+    fps_levels,
+    frame_size,
+)
+
+
+def controller(**kw):
+    args = dict(
+        full_width=4128, full_height=2208, views=2, asked_fps=72.0, bitrate_range_kbps=(300, 30000), start_kbps=2500
+    )
+    args.update(kw)
+    return QualityController(**args)
+
+
+def feed(q, render_ms, encode_ms, fps_sent, seconds=1.0, net=None):
+    for _ in range(int(fps_sent * seconds)):
+        q.frame_rendered(render_ms)
+        q.frame_sent(encode_ms)
+    return q.decide(seconds, net)
+
+
+def run(q, cost_ms_at_full, intervals, net=None):
+    """A fake box whose render time is proportional to the pixels (and fps sent follows what it can do)."""
+    for _ in range(intervals):
+        s = q.state
+        render = cost_ms_at_full * (s.width * s.height) / (q.full_width * q.full_height)
+        fps = min(s.fps, 1000.0 / render)
+        feed(q, render, render * 0.5, fps, net=net)
+    return q.state
+
+
+def test_frame_size_keeps_eyes_even_and_blocks_of_8():
+    w, h = frame_size(4128, 2208, 0.37, 2)
+    assert w % 16 == 0 and h % 8 == 0 and w <= 4128 * 0.37 and h <= 2208 * 0.37
+    assert fps_levels(72.0) == [72.0, 54.0, 36.0]
+
+
+def test_start_fits_the_servers_largest_frame():
+    q = controller(max_size=(3840, 2160))
+    assert q.state.width <= 3840 and q.state.height <= 2160 and q.state.scale < 1.0
+    assert "fit" in q.state.reason
+
+
+def test_overloaded_box_steps_scale_down_and_keeps_the_frame_rate():
+    q = controller()
+    s = run(q, cost_ms_at_full=100.0, intervals=30)  # 100 ms a full frame: needs ~1/8 of the pixels at 72 Hz
+    assert s.fps == 72.0 and s.scale < 1.0
+    period = 1000.0 / 72
+    assert 100.0 * s.scale**2 <= 0.85 * period  # it holds the rate at the size it chose
+    assert 100.0 * (s.scale * 1.3) ** 2 > 0.55 * period  # and did not go far below what it could hold
+    assert s.reason.startswith(("down", "up"))
+
+
+def test_one_slow_interval_is_not_enough_and_warmup_is_ignored():
+    q = controller()
+    feed(q, 100.0, 10.0, 10)
+    feed(q, 100.0, 10.0, 10)  # warm-up intervals: no change
+    assert q.state.scale == 1.0
+    feed(q, 100.0, 10.0, 10)  # first over-budget interval: not yet
+    assert q.state.scale == 1.0
+    feed(q, 100.0, 10.0, 10)
+    assert q.state.scale < 1.0 and q.state.changes == 1
+
+
+def test_frame_rate_steps_down_only_at_the_smallest_scale():
+    q = controller()
+    s = run(q, cost_ms_at_full=5000.0, intervals=60)  # hopeless: even the smallest scale cannot hold 72
+    assert s.scale == pytest.approx(MIN_SCALE) and s.fps < 72.0
+
+
+def test_room_to_spare_steps_back_up_to_what_was_asked_never_above():
+    q = controller(full_width=1280, full_height=480, asked_fps=30.0)
+    run(q, cost_ms_at_full=200.0, intervals=20)
+    assert q.state.scale < 1.0
+    s = run(q, cost_ms_at_full=2.0, intervals=80)  # the load went away
+    assert s.scale == pytest.approx(1.0) and s.fps == 30.0 and (s.width, s.height) == (1280, 480)
+
+
+def test_no_adapt_never_moves():
+    q = controller(adapt=False)
+    s = run(q, cost_ms_at_full=500.0, intervals=10, net=NetworkReport(loss_fraction=0.5, rtt_ms=500.0))
+    assert (s.scale, s.fps, s.bitrate_kbps, s.changes) == (1.0, 72.0, 2500, 0)
+
+
+def test_bitrate_ramps_without_loss_and_backs_off_with_loss_and_queueing():
+    q = controller(full_width=1280, full_height=720, views=1, asked_fps=60.0)
+    for _ in range(20):
+        feed(q, 5.0, 2.0, 60, net=NetworkReport(loss_fraction=0.0, rtt_ms=2.0))
+    high = q.state.bitrate_kbps
+    assert high > 2500 * 1.5  # ramped (8 % an interval, under aiortc's 10 % restart threshold)
+    feed(q, 5.0, 2.0, 60, net=NetworkReport(loss_fraction=0.3, rtt_ms=2.0))
+    assert q.state.bitrate_kbps == pytest.approx(high * 0.85, rel=0.02) and "loss" in q.state.reason
+    before = q.state.bitrate_kbps
+    feed(q, 5.0, 2.0, 60, net=NetworkReport(loss_fraction=0.0, rtt_ms=150.0))
+    assert q.state.bitrate_kbps < before and "queue" in q.state.reason
+    before = q.state.bitrate_kbps
+    feed(q, 5.0, 2.0, 60, net=NetworkReport(loss_fraction=0.05, rtt_ms=2.0))  # 2-10 %: hold
+    assert q.state.bitrate_kbps == before
+
+
+def test_a_capped_link_settles_under_the_cap():
+    """A 3 Mbit/s bottleneck: loss whenever more is sent; the target must end and stay under it."""
+    q = controller(full_width=1280, full_height=720, views=1, asked_fps=60.0, start_kbps=8000)
+    history = []
+    for _ in range(15):
+        rate = q.state.bitrate_kbps
+        loss = max(0.0, 1.0 - 3000.0 / rate)
+        feed(q, 5.0, 2.0, 60, net=NetworkReport(sent_kbps=rate, loss_fraction=loss, rtt_ms=2.0 + 100.0 * loss))
+        history.append(q.state.bitrate_kbps)
+    assert history[4] < 3000 and max(history[5:]) < 3000 * 1.1
+
+
+def test_receiver_estimate_binds_only_when_less_arrives_than_is_sent():
+    q = controller(full_width=1280, full_height=720, views=1, asked_fps=60.0)
+    feed(q, 5.0, 2.0, 60, net=NetworkReport(remb_kbps=900.0, sent_kbps=950.0, loss_fraction=0.0))
+    assert q.state.bitrate_kbps > 2500  # the encoder undershoots: REMB tracks it, not a bottleneck
+    feed(q, 5.0, 2.0, 60, net=NetworkReport(remb_kbps=1200.0, sent_kbps=2600.0, loss_fraction=0.0))
+    assert q.state.bitrate_kbps == 1200 and "receiver" in q.state.reason
+
+
+def test_state_and_reasons_are_in_the_json():
+    q = controller()
+    run(q, cost_ms_at_full=200.0, intervals=5)
+    out = q.to_json()
+    assert {
+        "scale",
+        "width",
+        "height",
+        "fps",
+        "bitrate_kbps",
+        "reason",
+        "changes",
+        "adapt",
+        "asked",
+        "measured",
+    } <= set(out)
+    assert out["asked"]["fps"] == 72.0 and out["measured"]["load"] > 0
