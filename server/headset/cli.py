@@ -42,6 +42,17 @@ def _non_negative(text: str) -> float:
     return value
 
 
+def _size(text: str) -> tuple[int, int]:
+    w, sep, h = text.lower().partition("x")
+    try:
+        size = (int(w), int(h))
+    except ValueError:
+        size = (0, 0)
+    if not sep or min(size) < 16 or size[0] % 2 or size[1] % 2:
+        raise argparse.ArgumentTypeError(f"need WxH with even numbers >= 16, e.g. 2064x2208; got {text!r}")
+    return size
+
+
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("trace", type=Path, help="recorded trace: HoloLens raw CSV or the project's trace format")
     parser.add_argument("--url", default="http://127.0.0.1:8080", help="server URL (default %(default)s)")
@@ -114,6 +125,36 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="when the session is lost (server restart, network), open a new one with jittered exponential "
         "backoff and go on with the trace (default: end the replay)",
     )
+    parser.add_argument(
+        "--views",
+        type=int,
+        choices=(1, 2),
+        default=1,
+        help="1: one mono frame of --width x --height; 2: two eyes side by side, each --eye-size (default 1)",
+    )
+    parser.add_argument(
+        "--eye-size",
+        type=_size,
+        default=None,
+        metavar="WxH",
+        help="each eye's size in pixels at full resolution, e.g. 2064x2208 (sets --width/--height; with --views 2 "
+        "the frame is twice as wide)",
+    )
+    parser.add_argument(
+        "--fps", type=_positive(float, "--fps"), default=None, help="frame rate to ask for (default: the server's)"
+    )
+    parser.add_argument(
+        "--no-adapt",
+        action="store_true",
+        help="ask the server not to adapt resolution, frame rate or bitrate (default: it adapts)",
+    )
+    parser.add_argument(
+        "--late-drop-ms",
+        type=_non_negative,
+        default=200.0,
+        metavar="MS",
+        help="drop (do not show) a frame that arrives more than MS after its pose (default 200; 0: show all)",
+    )
     parser.add_argument("--quiet", action="store_true", help="no text summary")
 
 
@@ -144,8 +185,12 @@ def run(args: argparse.Namespace) -> int:
         predictor=args.predictor,
         codec=args.codec,
         lat_ms=args.lat_ms,
-        width=args.width,
-        height=args.height,
+        width=args.eye_size[0] if args.eye_size else args.width,
+        height=args.eye_size[1] if args.eye_size else args.height,
+        views=args.views,
+        fps=args.fps,
+        adapt=not args.no_adapt,
+        late_drop_ms=args.late_drop_ms or None,
         warmup_s=args.warmup,
         connect_timeout_s=args.connect_timeout,
         reconnect=args.reconnect,

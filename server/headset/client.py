@@ -43,6 +43,12 @@ log = logging.getLogger(__name__)
 STANDING_ORIGIN_M: tuple[float, float, float] = p.DEFAULT_HEAD_POSITION_M
 
 
+#: a frame whose pose is older than this when it could be shown is dropped instead (ms)
+LATE_DROP_MS = 200.0
+#: each eye's offset from the head with two views (Unity, m: left eye first)
+HALF_IPD_M = 0.032
+
+
 @dataclass(frozen=True)
 class ReplayConfig:
     """What to replay and how (units in the names)."""
@@ -61,6 +67,15 @@ class ReplayConfig:
     drain_s: float = 0.3
     reconnect: bool = False  # after a lost session, open a new one and go on (RECONNECT_BACKOFF_S)
     origin_m: tuple[float, float, float] = STANDING_ORIGIN_M  # hello.origin_m (docs/protocol.md)
+    # the stream asked for (issue 15): None/1 view = one mono frame width x height; 2 views = two eyes of
+    # width x height side by side (``--views 2 --eye-size WxH``); fps None: the server's
+    views: int = 1
+    fps: float | None = None
+    adapt: bool = True
+    vfov_deg: float = 60.0
+    # a frame shown more than this long after its pose is dropped, not shown (a late frame in MR is a wrong
+    # image); None: show every frame
+    late_drop_ms: float | None = LATE_DROP_MS
 
 
 def ws_url(url: str) -> str:
@@ -90,6 +105,34 @@ class ReplayResult:
     def as_json(self) -> dict[str, Any]:
         """JSON-ready (non-finite numbers become ``None``: JSON has no NaN)."""
         return _finite_only({"frames": [asdict(r) for r in self.frames], "summary": self.summary, "stats": self.stats})
+
+
+def stream_settled(welcome: p.Welcome, stats: list[dict[str, Any]]) -> dict[str, Any]:
+    """``summary.stream``: the stream's size, frame rate and bitrate as the server's last ``stats.quality`` says
+    (the welcome's before any), whether it was foveated, and what was asked for."""
+    stream = dict(welcome.stream or {})
+    quality = next((s["quality"] for s in reversed(stats) if isinstance(s.get("quality"), dict)), None)
+    out: dict[str, Any] = {
+        "width": welcome.width,
+        "height": welcome.height,
+        "fps": welcome.fps,
+        "scale": stream.get("scale"),
+        "foveated": bool(stream.get("foveated", False)),
+        "bitrate_kbps": (stream.get("bitrate_kbps") or {}).get("start"),
+        "adapt": stream.get("adapt"),
+        "changes": 0,
+        "reason": None,
+    }
+    if quality is not None:
+        for key in ("width", "height", "fps", "scale", "bitrate_kbps", "changes", "reason"):
+            if key in quality:
+                out[key] = quality[key]
+    out["asked"] = {
+        "width": stream.get("full_width", welcome.width),
+        "height": stream.get("full_height", welcome.height),
+        "fps": stream.get("fps_asked", welcome.fps),
+    }
+    return out
 
 
 def _finite_only(value: Any) -> Any:
@@ -146,6 +189,7 @@ class ReplaySession:
         self._poses_sent = 0
         self._poses_unsent = 0
         self._pose_late_ms: list[float] = []
+        self._dropped_late: list[float] = []  # how late (ms after its pose) each frame dropped as late was
         self._clock: TraceClock | None = None
         self._decoder = ThreadPoolExecutor(max_workers=1, thread_name_prefix="replay-tag")
 
@@ -161,8 +205,16 @@ class ReplaySession:
             self._server_errors[msg.code] = self._server_errors.get(msg.code, 0) + 1
             log.warning("server error %s: %s", msg.code, msg.reason)
 
-    def _on_shown(self, epoch: int, number: int | None, shown_ms: float) -> None:
+    def _on_shown(self, epoch: int, number: int | None, shown_ms: float) -> bool:
+        """A frame arrived; False when it is dropped as too late (its pose older than ``late_drop_ms``)."""
+        limit = self._cfg.late_drop_ms
+        if number is not None and limit is not None:
+            meta = self._metas.get((epoch, number))
+            if meta is not None and meta.pose_t_ms is not None and shown_ms - meta.pose_t_ms > limit:
+                self._dropped_late.append(shown_ms - meta.pose_t_ms)
+                return False
         self._shown.append(ShownFrame(frame=number, shown_ms=shown_ms, index=len(self._shown), session=epoch))
+        return True
 
     # ----- poses -----
     async def _send_poses(self) -> None:
@@ -191,14 +243,25 @@ class ReplaySession:
     # ----- links -----
     def _hello(self) -> p.Hello:
         cfg = self._cfg
+        views = None
+        width = cfg.width
+        if cfg.views == 2:
+            width = 2 * cfg.width
+            views = (
+                p.ViewSpec(None, cfg.vfov_deg, (-HALF_IPD_M, 0.0, 0.0)),
+                p.ViewSpec(None, cfg.vfov_deg, (HALF_IPD_M, 0.0, 0.0)),
+            )
         return p.Hello(
             client="replay",
             convention=p.UNITY.name,
-            width=cfg.width,
+            width=width,
             height=cfg.height,
+            views=views,
             predictor=cfg.predictor or None,
             codec=cfg.codec,
             origin_m=cfg.origin_m,
+            fps=cfg.fps,
+            adapt=cfg.adapt,
         )
 
     async def _open_link(self, http: aiohttp.ClientSession) -> Link:
@@ -324,6 +387,9 @@ class ReplaySession:
             "server_errors": dict(self._server_errors),
             "aborted": self._aborted,
             "last_stats": self._stats[-1] if self._stats else None,
+            "stream": stream_settled(welcome, self._stats),
+            "frames_dropped_late": len(self._dropped_late),  # arrived too late to show (late_drop_ms)
+            "late_drop_ms": cfg.late_drop_ms,
         }
         summary = summarize(
             records, self._shown, (warmup_end_ms, end_ms), frames_rendered=len(self._metas), extra=extra

@@ -38,7 +38,7 @@ class Link:
         epoch: int,
         now_ms: Callable[[], float],
         on_message: Callable[[int, p.ServerMessage], None],
-        on_shown: Callable[[int, int | None, float], None],
+        on_shown: Callable[[int, int | None, float], bool | None],
         decoder: ThreadPoolExecutor,
     ) -> None:
         self.epoch = epoch
@@ -122,8 +122,8 @@ class Link:
                 return
             shown_ms = self._now()  # the decoded frame is available to display now
             number = await loop.run_in_executor(self._decoder, self._decode_tag, frame)
-            self._on_shown(self.epoch, number, shown_ms)
-            if number is not None:
+            shown = self._on_shown(self.epoch, number, shown_ms)  # False: dropped as too late to show
+            if number is not None and shown is not False:
                 await self.send(p.Shown(number, shown_ms))
 
     # ---- opening and closing ----------------------------------------------------------------------------------

@@ -112,6 +112,16 @@ def format_summary(summary: dict[str, Any]) -> str:
         f"  prediction error at the target time: angle deg mean {_fmt(pred['angle_deg']['mean'], '.3f')}; "
         f"position m mean {_fmt(pred['position_m']['mean'], '.4f')}",
     ]
+    stream = summary.get("stream")
+    if stream:
+        asked = stream.get("asked") or {}
+        lines.append(
+            f"  stream settled at {stream.get('width')}x{stream.get('height')} @ {_fmt(stream.get('fps'), 'g')} fps, "
+            f"{_fmt(stream.get('bitrate_kbps'), '.0f')} kbit/s (asked {asked.get('width')}x{asked.get('height')} @ "
+            f"{_fmt(asked.get('fps'), 'g')}; {stream.get('changes', 0)} changes; last: {stream.get('reason')}); "
+            f"dropped as late {summary.get('frames_dropped_late', 0)}; longest gap "
+            f"{_fmt(summary.get('max_gap_ms'), '.0f')} ms"
+        )
     errors = summary.get("server_errors") or {}
     if errors:
         lines.append("  server errors: " + ", ".join(f"{k} x{v}" for k, v in sorted(errors.items())))
