@@ -143,12 +143,19 @@ class App {
     if (this.predictorChoice) hello.predictor = this.predictorChoice;
     const xr = this.xrStartInfo;
     if (xr) {
-      const minW = N_BLOCKS * blockSidePx(this.eyeHeight);
-      const eyeW = Math.max(minW, even((this.eyeHeight * xr.viewportWidth) / xr.viewportHeight));
+      // issue 15: the eyes at the XR viewport's full resolution (`?scale=` asks for less; `?eye_h=` a fixed
+      // height, as before), the display's frame rate, adaptation on unless `?adapt=0`
+      const eyeH = params.has("eye_h") ? this.eyeHeight : even(xr.viewportHeight);
+      const minW = N_BLOCKS * blockSidePx(eyeH);
+      const eyeW = Math.max(minW, even((eyeH * xr.viewportWidth) / xr.viewportHeight));
       hello.client = "webxr";
       hello.width = eyeW * Math.min(2, xr.views.length);
-      hello.height = this.eyeHeight;
+      hello.height = eyeH;
       hello.views = xr.views.slice(0, 2);
+      const scale = numParam("scale", 1);
+      if (scale > 0 && scale < 1) hello.scale = scale;
+      if (xr.frameRate) hello.fps = xr.frameRate;
+      if (params.get("adapt") === "0") hello.adapt = false;
     } else {
       [hello.width, hello.height] = this.desktopSize;
     }

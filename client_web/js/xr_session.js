@@ -8,6 +8,20 @@ import { decodeTag, stripSizePx } from "./frametag.js";
 import { EYE_HEIGHT_M } from "./protocol_constants.js"; // assumed where the device has no floor-level space
 import { identityMatrix, projectedCorners, reprojectionMatrix } from "./reprojection.js";
 
+/** A video frame whose pose is older than this (ms) when it could be shown is dropped: in MR a late frame is a
+ * wrong image (the previous one stays, reprojected). */
+export const LATE_DROP_MS = 200;
+
+/** The display rate to run at: `wanted` (`?fps=`) if the device offers it, else the highest it offers (at most
+ * 120 Hz); null when the device does not say (the session runs at its default). */
+export function pickFrameRate(supported, wanted) {
+  const rates = Array.from(supported ?? []).filter((r) => Number.isFinite(r) && r > 0);
+  if (!rates.length) return null;
+  if (wanted && rates.includes(wanted)) return wanted;
+  const capped = rates.filter((r) => r <= 120);
+  return Math.max(...(capped.length ? capped : rates));
+}
+
 /** After this long (ms) without a requestVideoFrameCallback, the XR loop reads the tag on every XR frame. */
 const RVFC_SILENT_MS = 250;
 
@@ -85,6 +99,18 @@ export class XRMode {
     await gl.makeXRCompatible();
     session.updateRenderState({ baseLayer: new XRWebGLLayer(session, gl, { alpha: true, antialias: false }) });
     this.refSpace = await floorSpace(session);
+    // the display's own frame rate (issue 15): the highest offered, asked for where the browser lets us
+    const wanted = Number(new URLSearchParams(location.search).get("fps")) || null;
+    const rate = pickFrameRate(session.supportedFrameRates, wanted);
+    if (rate !== null && session.updateTargetFrameRate && rate !== session.frameRate) {
+      try {
+        await session.updateTargetFrameRate(rate);
+      } catch {
+        /* the device keeps its default */
+      }
+    }
+    this.frameRate = session.frameRate ?? rate ?? null;
+    this.framesDroppedLate = 0;
     this.session = session;
     this.mode = mode;
     this.blendMode = session.environmentBlendMode ?? (mode === "immersive-ar" ? "alpha-blend" : "opaque");
@@ -139,7 +165,7 @@ export class XRMode {
       this.renderedViews = helloViews(pose);
       const vp = layer.getViewport(pose.views[0]);
       app.onXRStart({ views: this.renderedViews, viewportWidth: vp.width, viewportHeight: vp.height,
-        blendMode: this.blendMode });
+        blendMode: this.blendMode, frameRate: session.frameRate ?? this.frameRate });
     }
     app.sendPose(timeMs, position, orientation);
 
@@ -157,7 +183,11 @@ export class XRMode {
     }
     if (newVideoFrame && !app.freezeVideo && video.readyState >= 2) {
       const n = this._readTag(video);
-      if (n !== null && (this.currentFrame === null || n > this.currentFrame)) {
+      const late = n === null ? null : app.metaStore.get(n);
+      if (late && Number.isFinite(late.pose_t_ms) && timeMs - late.pose_t_ms > LATE_DROP_MS) {
+        if (n !== this._lastLate) this.framesDroppedLate++; // not shown: the previous frame stays
+        this._lastLate = n;
+      } else if (n !== null && (this.currentFrame === null || n > this.currentFrame)) {
         this.renderer.upload(video);
         this.currentFrame = n;
         app.reportShown(n, timeMs, { position, orientation });
