@@ -8,9 +8,10 @@ import { decodeTag, stripSizePx } from "./frametag.js";
 import { EYE_HEIGHT_M } from "./protocol_constants.js"; // assumed where the device has no floor-level space
 import { identityMatrix, projectedCorners, reprojectionMatrix } from "./reprojection.js";
 
-/** A video frame whose pose is older than this (ms) when it could be shown is dropped: in MR a late frame is a
- * wrong image (the previous one stays, reprojected). */
-export const LATE_DROP_MS = 200;
+/** A video frame that could be shown only this long (ms) after the time it was rendered for (`target_t_ms`: its
+ * pose's time + the look-ahead) is dropped: in MR a late frame is a wrong image (the previous one stays,
+ * reprojected). A backlog (after a freeze) is dropped; the steady delay the look-ahead follows is not. */
+export const LATE_DROP_MS = 150;
 
 /** The display rate to run at: `wanted` (`?fps=`) if the device offers it, else the highest it offers (at most
  * 120 Hz); null when the device does not say (the session runs at its default). */
@@ -184,7 +185,7 @@ export class XRMode {
     if (newVideoFrame && !app.freezeVideo && video.readyState >= 2) {
       const n = this._readTag(video);
       const late = n === null ? null : app.metaStore.get(n);
-      if (late && Number.isFinite(late.pose_t_ms) && timeMs - late.pose_t_ms > LATE_DROP_MS) {
+      if (late && Number.isFinite(late.target_t_ms) && timeMs - late.target_t_ms > LATE_DROP_MS) {
         if (n !== this._lastLate) this.framesDroppedLate++; // not shown: the previous frame stays
         this._lastLate = n;
       } else if (n !== null && (this.currentFrame === null || n > this.currentFrame)) {

@@ -151,9 +151,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--late-drop-ms",
         type=_non_negative,
-        default=200.0,
+        default=150.0,
         metavar="MS",
-        help="drop (do not show) a frame that arrives more than MS after its pose (default 200; 0: show all)",
+        help="drop (do not show) a frame that arrives more than MS after the time it was rendered for (its "
+        "frame.target_t_ms: pose time + look-ahead; default 150; 0: show all)",
     )
     parser.add_argument("--quiet", action="store_true", help="no text summary")
 

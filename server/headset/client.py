@@ -43,8 +43,9 @@ log = logging.getLogger(__name__)
 STANDING_ORIGIN_M: tuple[float, float, float] = p.DEFAULT_HEAD_POSITION_M
 
 
-#: a frame whose pose is older than this when it could be shown is dropped instead (ms)
-LATE_DROP_MS = 200.0
+#: a frame that could be shown only this long (ms) after the time it was rendered for (``frame.target_t_ms``: its
+#: pose's time + the look-ahead, which follows the measured M2P) is dropped instead: a backlog, not the steady delay
+LATE_DROP_MS = 150.0
 #: each eye's offset from the head with two views (Unity, m: left eye first)
 HALF_IPD_M = 0.032
 
@@ -73,8 +74,8 @@ class ReplayConfig:
     fps: float | None = None
     adapt: bool = True
     vfov_deg: float = 60.0
-    # a frame shown more than this long after its pose is dropped, not shown (a late frame in MR is a wrong
-    # image); None: show every frame
+    # a frame shown more than this long after its target time is dropped, not shown (a late frame in MR is a
+    # wrong image); None: show every frame
     late_drop_ms: float | None = LATE_DROP_MS
 
 
@@ -206,12 +207,12 @@ class ReplaySession:
             log.warning("server error %s: %s", msg.code, msg.reason)
 
     def _on_shown(self, epoch: int, number: int | None, shown_ms: float) -> bool:
-        """A frame arrived; False when it is dropped as too late (its pose older than ``late_drop_ms``)."""
+        """A frame arrived; False when it is dropped as too late (``late_drop_ms`` past its target time)."""
         limit = self._cfg.late_drop_ms
         if number is not None and limit is not None:
             meta = self._metas.get((epoch, number))
-            if meta is not None and meta.pose_t_ms is not None and shown_ms - meta.pose_t_ms > limit:
-                self._dropped_late.append(shown_ms - meta.pose_t_ms)
+            if meta is not None and meta.target_t_ms is not None and shown_ms - meta.target_t_ms > limit:
+                self._dropped_late.append(shown_ms - meta.target_t_ms)
                 return False
         self._shown.append(ShownFrame(frame=number, shown_ms=shown_ms, index=len(self._shown), session=epoch))
         return True

@@ -40,10 +40,10 @@ def test_cli_options_make_a_stereo_hello_at_the_asked_rate():
 
 
 def test_a_frame_far_older_than_its_pose_is_dropped():
-    s = _session(late_drop_ms=200.0)
+    s = _session(late_drop_ms=150.0)
     s._metas[(0, 5)] = p.FrameMessage(5, 1, 1000.0, 50.0, 1050.0, (0, 0, 0), (0, 0, 0, 1))
     s._metas[(0, 6)] = p.FrameMessage(6, 2, 1100.0, 50.0, 1150.0, (0, 0, 0), (0, 0, 0, 1))
-    assert s._on_shown(0, 5, 1250.0) is False  # 250 ms after its pose
+    assert s._on_shown(0, 5, 1250.0) is False  # 200 ms after the time it was rendered for
     assert s._on_shown(0, 6, 1150.0) is True
     assert s._on_shown(0, None, 1160.0) is True  # no tag: shown (a headset displays it)
     assert [f.frame for f in s._shown] == [6, None] and len(s._dropped_late) == 1
