@@ -33,6 +33,8 @@ import statistics
 from dataclasses import dataclass, field, replace
 from typing import Any
 
+from server.protocol import frametag
+
 #: the smallest scale the controller goes to before it lowers the frame rate
 MIN_SCALE = 0.25
 SCALE_STEP_UP = 1.1
@@ -94,9 +96,11 @@ class QualityState:
 
 def frame_size(full_width: int, full_height: int, scale: float, views: int) -> tuple[int, int]:
     """The frame at ``scale`` of ``full_width x full_height``: each eye's width and the height rounded down to a
-    multiple of 8 (encoders' blocks), at least 64 x 64 a frame."""
-    eye_w = max(64 // views, int(full_width / views * scale) // 8 * 8)
+    multiple of 8 (encoders' blocks), at least 64 high and wide enough for the frame tag (docs/frametag.md)."""
     h = max(64, int(full_height * scale) // 8 * 8)
+    min_w = frametag.N_BLOCKS * frametag.block_side_px(h)
+    eye_min = (-(-min_w // views) + 7) // 8 * 8
+    eye_w = max(eye_min, int(full_width / views * scale) // 8 * 8)
     return eye_w * views, h
 
 

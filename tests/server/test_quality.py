@@ -146,3 +146,13 @@ def test_state_and_reasons_are_in_the_json():
         "measured",
     } <= set(out)
     assert out["asked"]["fps"] == 72.0 and out["measured"]["load"] > 0
+
+
+def test_the_smallest_frame_still_carries_the_tag():
+    import numpy as np
+
+    from server.protocol import frametag
+
+    for full, views in (((640, 480), 1), ((2880, 936), 2), ((4128, 2208), 2)):
+        w, h = frame_size(*full, MIN_SCALE, views)
+        assert frametag.fits(np.zeros((h, w, 3), np.uint8)), (full, w, h)
