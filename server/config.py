@@ -52,6 +52,7 @@ class ServerConfig:
     bitrate_kbps: int = 2500  # encoder target (and start) bitrate
     bitrate_min_kbps: int | None = None  # lower bound for receiver-driven (REMB) adaptation; None: = bitrate_kbps
     bitrate_max_kbps: int | None = None  # upper bound; None: = bitrate_kbps
+    adapt: bool = True  # sessions' quality controllers may adapt (issue 15); False: as if every hello said adapt false
     max_message_bytes: int = 65536
     # a 120 Hz headset sends about 250 messages a second (poses, shown reports, pongs) and 40 KB/s
     max_messages_per_s: int = 400

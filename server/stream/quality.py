@@ -9,7 +9,8 @@ why.
 Compute (the asked frame rate is kept first, as a headset's compositor needs it; the resolution gives way):
 
 - **over budget**: frames sent per second under 93 % of the rate asked for, or the slower of render and encode
-  (p50, each runs in its own thread, so the stream goes at the slower one's pace) over 85 % of the frame period:
+  (p50, each runs in its own thread, so the stream goes at the slower one's pace) over 85 % of the frame period,
+  for :data:`DOWN_AFTER` intervals in a row after :data:`WARMUP` (the shortfall counts when that load is over 50 %):
   the scale steps down by the measured overload (area ~ cost), at most halving and at least by 10 %; at the
   smallest scale the frame rate steps down instead;
 - **under budget** for :data:`UP_AFTER` intervals in a row (slower of render and encode under 55 % of the period
@@ -42,9 +43,12 @@ OVER_FPS_FRACTION = 0.93
 OVER_LOAD = 0.85
 UNDER_LOAD = 0.55
 UP_AFTER = 3
-DOWN_AFTER = 2
+DOWN_AFTER = 3
 SETTLE = 2
-WARMUP = 2
+WARMUP = 3
+#: "behind" counts only when this session's own work is a real part of the frame period (else the shortfall is
+#: not its frames' cost: a stalled network, a starved process)
+BEHIND_MIN_LOAD = 0.5
 MIN_SAMPLES = 5
 FPS_FLOOR = 20.0
 LOSS_HIGH = 0.10
@@ -203,7 +207,7 @@ class QualityController:
         if self._settle > 0 or self._intervals <= WARMUP or (samples < MIN_SAMPLES and fps_sent >= 1.0):
             self._settle = max(0, self._settle - 1)
             return s
-        behind = fps_sent < OVER_FPS_FRACTION * s.fps
+        behind = fps_sent < OVER_FPS_FRACTION * s.fps and (load > BEHIND_MIN_LOAD or fps_sent < 1.0)
         if behind or load > OVER_LOAD:
             self._under = 0
             self._over += 1

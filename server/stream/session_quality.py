@@ -37,7 +37,7 @@ def hello_stream(msg: p.Hello, config: ServerConfig, width: int, height: int) ->
         bitrate_range_kbps=(lo, hi),
         start_kbps=min(max(config.bitrate_kbps, lo), hi),
         scale=msg.scale,
-        adapt=msg.adapt,
+        adapt=msg.adapt and config.adapt,
         max_size=(config.max_width, config.max_height),
     )
 

@@ -113,7 +113,7 @@ def test_prediction_lowers_the_registration_error(moving_segment: tuple[Trace, f
             for name in ("baseline", "kalman")
         }
 
-    results = asyncio.run(_with_server(ServerConfig(port=0), both))
+    results = asyncio.run(_with_server(ServerConfig(port=0, adapt=False), both))  # the same stream for both
     angle = {k: r.summary["registration_error"]["angle_deg"]["mean"] for k, r in results.items()}
     n = {k: r.summary["registration_error"]["angle_deg"]["n"] for k, r in results.items()}
     assert min(n.values()) >= 30, n

@@ -64,10 +64,11 @@ def test_overloaded_box_steps_scale_down_and_keeps_the_frame_rate():
 
 def test_one_slow_interval_is_not_enough_and_warmup_is_ignored():
     q = controller()
-    feed(q, 100.0, 10.0, 10)
-    feed(q, 100.0, 10.0, 10)  # warm-up intervals: no change
+    for _ in range(3):
+        feed(q, 100.0, 10.0, 10)  # warm-up intervals: no change
     assert q.state.scale == 1.0
-    feed(q, 100.0, 10.0, 10)  # first over-budget interval: not yet
+    feed(q, 100.0, 10.0, 10)  # first over-budget intervals: not yet
+    feed(q, 100.0, 10.0, 10)
     assert q.state.scale == 1.0
     feed(q, 100.0, 10.0, 10)
     assert q.state.scale < 1.0 and q.state.changes == 1

@@ -49,7 +49,8 @@ async def send_poses(peer: Peer, stop: asyncio.Event, rate_hz: float = 60.0, sta
 
 def test_frames_arrive_with_tags_in_order_and_metadata():
     async def main():
-        async with running_server(ServerConfig(fps=30)) as (url, state):
+        # adapt off: this checks the frames' size and tags, which the quality controller would change on a busy box
+        async with running_server(ServerConfig(fps=30, adapt=False)) as (url, state):
             peer = Peer(url)
             await peer.connect()
             welcome = await peer.hello(**TAGGED)

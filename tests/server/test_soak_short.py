@@ -52,7 +52,8 @@ def test_sessions_come_and_go_and_leave_nothing_behind():
             await peer.close()
 
     async def main():
-        async with running_server(ServerConfig(fps=15)) as (url, state):
+        # adapt off: the quality controller's size changes on a busy box would be memory churn, not a leak
+        async with running_server(ServerConfig(fps=15, adapt=False)) as (url, state):
             for _ in range(2):  # warm-up: the pools that stay (the loop's default executor), the allocator's arenas
                 await round_of_four(url)
             await asyncio.sleep(5.0)
