@@ -9,6 +9,13 @@ the same frames is the baseline. It prints a table of medians and exits 1 unless
     .venv/bin/python -m benchmarks.gpu_check                 # on the host, from the repository root
     docker compose -f compose.yaml -f compose.gpu.yaml run --rm vvcast python3 /app/benchmarks/gpu_check.py
     .venv/bin/python -m benchmarks.gpu_check --allow-cpu     # same measurement on a CPU box, for comparison
+    .venv/bin/python -m benchmarks.gpu_check --headset quest3     # a headset-class request (issue 15)
+    .venv/bin/python -m benchmarks.gpu_check --headset all        # each headset class in turn
+
+Headset classes (two eyes side by side at the display's rate): ``quest3`` 2 x 2064x2208 @ 72, ``hololens2`` 2 x
+1440x936 @ 60, ``pico4`` 2 x 2160x2160 @ 90. To check on the first GPU run: NVENC's H.264 encoder is commonly
+limited to 4096 pixels a side, and the Quest 3 and Pico 4 frames are 4128 and 4320 wide (then the server must start
+those sessions at a scale under that width, or encode HEVC). Not run yet: no GPU was lent so far.
 
 (In the image the project is installed, so the file runs on its own: it imports nothing from benchmarks/.)
 
@@ -26,6 +33,13 @@ import statistics
 import sys
 import time
 from pathlib import Path
+
+#: headset-class requests: the side-by-side frame (two eyes) and the display rate
+HEADSETS: dict[str, tuple[int, int, float]] = {
+    "hololens2": (2 * 1440, 936, 60.0),
+    "quest3": (2 * 2064, 2208, 72.0),
+    "pico4": (2 * 2160, 2160, 90.0),
+}
 
 
 def _percentile(values: list[float], q: float) -> float:
@@ -68,8 +82,26 @@ def main() -> int:
     parser.add_argument("--height", type=int, default=1440, help="frame height px (1440)")
     parser.add_argument("--fps", type=float, default=60.0, help="frame rate the encoders are set up for")
     parser.add_argument("--allow-cpu", action="store_true", help="measure even without the GPU path")
+    parser.add_argument(
+        "--headset",
+        choices=[*HEADSETS, "all"],
+        default=None,
+        help="a headset-class request instead of --width/--height/--fps ('all': each in turn, in fresh processes)",
+    )
     parser.add_argument("--json", type=Path, default=None, help="also write the numbers as JSON here")
     args = parser.parse_args()
+    if args.headset == "all":
+        import subprocess
+
+        rest = [a for a in sys.argv[1:] if a not in ("--headset", "all")]
+        codes = [
+            subprocess.call([sys.executable, "-m", "benchmarks.gpu_check", "--headset", name, *rest])
+            for name in HEADSETS
+        ]
+        return max(codes)
+    if args.headset is not None:
+        args.width, args.height, args.fps = HEADSETS[args.headset]
+        print(f"headset class {args.headset}: {args.width}x{args.height} (two eyes) @ {args.fps:g}")
 
     from server.stream import hwaccel
 
