@@ -6,7 +6,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-APT_PACKAGES=(libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 libosmesa6 libx11-6 libxext6 libxrender1 chromium iproute2 openssl)
+APT_PACKAGES=(libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 libosmesa6 libx11-6 libxext6 libxrender1 chromium iproute2 openssl
+  iptables libnetfilter-queue-dev build-essential)  # the last three: benchmarks.network (loss, blackout, delay)
 missing=()
 for p in "${APT_PACKAGES[@]}"; do dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p"); done
 if [ ${#missing[@]} -gt 0 ]; then
@@ -22,7 +23,7 @@ fi
 PYTHON=${PYTHON:-python3}
 [ -x .venv/bin/python ] || "$PYTHON" -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip
-.venv/bin/python -m pip install -q -e '.[test]' -c constraints.txt
+.venv/bin/python -m pip install -q -e '.[test,netbench]' -c constraints.txt
 
 if [ -f client_web/package-lock.json ]; then
   (cd client_web && npm ci --no-audit --no-fund --silent)
