@@ -11,7 +11,7 @@ Compute (the asked frame rate is kept first, as a headset's compositor needs it;
 - **over budget**: frames sent per second under 93 % of the rate asked for, or the slower of render and encode
   (p50, each runs in its own thread, so the stream goes at the slower one's pace) over 85 % of the frame period,
   for :data:`DOWN_AFTER` intervals in a row after :data:`WARMUP` (the shortfall counts when that load is over 50 %):
-  the scale steps down by the measured overload (area ~ cost), at most halving and at least by 10 %; at the
+  the scale steps down by the measured overload (area ~ cost), by a factor of 0.35 at most and 0.9 at least; at the
   smallest scale the frame rate steps down instead;
 - **under budget** for :data:`UP_AFTER` intervals in a row (slower of render and encode under 55 % of the period
   and the rate kept): the frame rate steps back up first, then the scale (by 10 %), never above what was asked;
@@ -22,9 +22,9 @@ fraction and to 95 % of what got through (sent x (1 - loss): the link's capacity
 it up 8 % an interval (kept under aiortc's 10 % encoder-restart threshold) but no further than 95 % of that capacity,
 which itself grows 1 % an interval (the link may have got better); an RTCP round trip that rises more than 60 ms
 over the lowest of the last 10 intervals means a queue is building (a bandwidth cap): 15 % down. The target never
-exceeds the receiver's REMB estimate (when it says less arrives than is sent), the range, or a ceiling of 0.2 bit
-per rendered pixel at the rate (but at least the start bitrate). Without ``adapt`` nothing moves: the asked
-size, rate and start bitrate.
+exceeds the receiver's REMB estimate (when it says less arrives than is sent, with loss or a queue), the range,
+or a ceiling of 0.2 bit per rendered pixel at the rate (but at least the start bitrate). Without ``adapt`` nothing
+moves: the asked size, rate and start bitrate.
 """
 
 from __future__ import annotations
@@ -39,6 +39,7 @@ from server.protocol import frametag
 #: the smallest scale the controller goes to before it lowers the frame rate
 MIN_SCALE = 0.25
 SCALE_STEP_UP = 1.1
+MAX_STEP_DOWN = 0.35  # the largest step down, as a factor of the scale (a 12x overload: about 1/8 of the pixels)
 OVER_FPS_FRACTION = 0.93
 OVER_LOAD = 0.85
 UNDER_LOAD = 0.55
@@ -204,7 +205,9 @@ class QualityController:
 
     def _compute(self, s: QualityState, fps_sent: float, load: float, samples: int) -> QualityState:
         self._intervals += 1
-        if self._settle > 0 or self._intervals <= WARMUP or (samples < MIN_SAMPLES and fps_sent >= 1.0):
+        # too few samples to judge only while the frames come fast enough (a box at 2 fps gives 2 samples a second)
+        few = samples < MIN_SAMPLES and fps_sent >= 0.5 * s.fps
+        if self._settle > 0 or self._intervals <= WARMUP or few:
             self._settle = max(0, self._settle - 1)
             return s
         behind = fps_sent < OVER_FPS_FRACTION * s.fps and (load > BEHIND_MIN_LOAD or fps_sent < 1.0)
@@ -217,7 +220,7 @@ class QualityController:
             overload = max(load / (OVER_LOAD * 0.9), s.fps / max(fps_sent, 1.0) if behind else 0.0)
             why = f"{fps_sent:.1f} of {s.fps:g} fps" if behind else f"frame time {load * 100:.0f}% of the period"
             if s.scale > MIN_SCALE + 1e-6:
-                factor = min(0.9, max(0.5, math.sqrt(1.0 / overload)))
+                factor = min(0.9, max(MAX_STEP_DOWN, math.sqrt(1.0 / overload)))
                 scale = max(MIN_SCALE, s.scale * factor)
                 return self._changed(s, scale, s.fps, f"down: {why}: scale {s.scale:.2f} -> {scale:.2f}")
             if self._fps_level + 1 < len(self.levels):
@@ -276,7 +279,8 @@ class QualityController:
         # the receiver's estimate binds only when it says less arrives than is sent (an encoder that undershoots
         # its target on still content would otherwise drag the target down to what it happens to send)
         remb, sent = net.remb_kbps, net.sent_kbps
-        if remb is not None and sent is not None and remb < 0.9 * sent and target > remb:
+        congested = (loss is not None and loss >= LOSS_LOW) or why is not None
+        if remb is not None and sent is not None and remb < 0.9 * sent and target > remb and congested:
             target = remb
             why = why or f"receiver estimate {remb:.0f} kbit/s under the {sent:.0f} sent"
         new = int(round(min(max(target, lo), ceiling)))

@@ -24,7 +24,7 @@ def controller(**kw):
 
 
 def feed(q, render_ms, encode_ms, fps_sent, seconds=1.0, net=None):
-    for _ in range(int(fps_sent * seconds)):
+    for _ in range(max(1, round(fps_sent * seconds))):
         q.frame_rendered(render_ms)
         q.frame_sent(encode_ms)
     return q.decide(seconds, net)
@@ -72,6 +72,19 @@ def test_one_slow_interval_is_not_enough_and_warmup_is_ignored():
     assert q.state.scale == 1.0
     feed(q, 100.0, 10.0, 10)
     assert q.state.scale < 1.0 and q.state.changes == 1
+
+
+def test_a_hopelessly_slow_start_comes_down_within_seconds():
+    q = controller()
+    second = 0
+    while second < 30:
+        second += 1
+        s = q.state
+        render = 1500.0 * (s.width * s.height) / (q.full_width * q.full_height)  # 1.5 s a full frame
+        feed(q, render, render * 0.5, min(s.fps, 1000.0 / render))
+        if q.state.scale <= 0.3:
+            break
+    assert second <= 12, (second, q.state)
 
 
 def test_frame_rate_steps_down_only_at_the_smallest_scale():
@@ -127,6 +140,8 @@ def test_receiver_estimate_binds_only_when_less_arrives_than_is_sent():
     feed(q, 5.0, 2.0, 60, net=NetworkReport(remb_kbps=900.0, sent_kbps=950.0, loss_fraction=0.0))
     assert q.state.bitrate_kbps > 2500  # the encoder undershoots: REMB tracks it, not a bottleneck
     feed(q, 5.0, 2.0, 60, net=NetworkReport(remb_kbps=1200.0, sent_kbps=2600.0, loss_fraction=0.0))
+    assert q.state.bitrate_kbps > 1200  # no loss, no queue: aiortc's estimate alone does not bind
+    feed(q, 5.0, 2.0, 60, net=NetworkReport(remb_kbps=1200.0, sent_kbps=2600.0, loss_fraction=0.03))
     assert q.state.bitrate_kbps == 1200 and "receiver" in q.state.reason
 
 
