@@ -17,8 +17,10 @@ Compute (the asked frame rate is kept first, as a headset's compositor needs it;
   and the rate kept): the frame rate steps back up first, then the scale (by 10 %), never above what was asked;
 - after a change it waits :data:`SETTLE` intervals before the next (the samples are of the new size by then).
 
-Bitrate (when ``adapt``): loss-based like WebRTC's GCC: RTCP loss over 10 % cuts the target by half the loss
-fraction and to 95 % of what got through (sent x (1 - loss): the link's capacity as last seen), loss under 2 % ramps
+Bitrate (when ``adapt``): loss-based like WebRTC's GCC: RTCP loss (smoothed over intervals) over 10 % cuts the
+target by half the loss
+fraction and (when the encoder was sending about its target) to 95 % of what got through (sent x (1 - loss): the
+link's capacity as last seen), loss under 2 % ramps
 it up 8 % an interval (kept under aiortc's 10 % encoder-restart threshold) but no further than 95 % of that capacity,
 which itself grows 1 % an interval (the link may have got better); an RTCP round trip that rises more than 60 ms
 over the lowest of the last 10 intervals means a queue is building (a bandwidth cap): 15 % down. The target never
@@ -145,7 +147,8 @@ class QualityController:
     _fps_level: int = field(default=0, init=False)
     _min_rtt_ms: float | None = field(default=None, init=False)
     _capacity_kbps: float | None = field(default=None, init=False)
-    _rtts: list[float] = field(default_factory=list, init=False)  # what got through at the last loss
+    _rtts: list[float] = field(default_factory=list, init=False)
+    _loss: float | None = field(default=None, init=False)  # what got through at the last loss
     last_measured: dict[str, Any] = field(default_factory=dict, init=False)
 
     def __post_init__(self) -> None:
@@ -262,9 +265,13 @@ class QualityController:
             del self._rtts[:-RTT_WINDOW]
             self._min_rtt_ms = min(self._rtts)
         loss = net.loss_fraction
+        if loss is not None:  # smoothed: one receiver report of a few hundred packets is noisy at 2 % random loss
+            self._loss = loss if self._loss is None else 0.5 * self._loss + 0.5 * loss
+            loss = self._loss
         if loss is not None and loss > LOSS_HIGH:
             target *= 1.0 - 0.5 * loss
-            if net.sent_kbps is not None:  # no more than what got through, with a margin
+            # what got through is the link's capacity only when the encoder was sending about its target
+            if net.sent_kbps is not None and net.sent_kbps >= 0.8 * s.bitrate_kbps:
                 self._capacity_kbps = net.sent_kbps * (1.0 - loss)
                 target = min(target, 0.95 * self._capacity_kbps)
             why = f"loss {loss * 100:.0f}%"

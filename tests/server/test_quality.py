@@ -114,13 +114,22 @@ def test_bitrate_ramps_without_loss_and_backs_off_with_loss_and_queueing():
     high = q.state.bitrate_kbps
     assert high > 2500 * 1.5  # ramped (8 % an interval, under aiortc's 10 % restart threshold)
     feed(q, 5.0, 2.0, 60, net=NetworkReport(loss_fraction=0.3, rtt_ms=2.0))
-    assert q.state.bitrate_kbps == pytest.approx(high * 0.85, rel=0.02) and "loss" in q.state.reason
+    assert q.state.bitrate_kbps < high * 0.95 and "loss" in q.state.reason  # smoothed: 15 % -> 7.5 % off
     before = q.state.bitrate_kbps
     feed(q, 5.0, 2.0, 60, net=NetworkReport(loss_fraction=0.0, rtt_ms=150.0))
     assert q.state.bitrate_kbps < before and "queue" in q.state.reason
     before = q.state.bitrate_kbps
     feed(q, 5.0, 2.0, 60, net=NetworkReport(loss_fraction=0.05, rtt_ms=2.0))  # 2-10 %: hold
     assert q.state.bitrate_kbps == before
+
+
+def test_an_encoder_that_undershoots_is_not_taken_for_the_links_capacity():
+    """2 % random loss with spikes, the encoder sending a third of its target: the target holds, not a spiral."""
+    q = controller(full_width=640, full_height=480, views=1, asked_fps=30.0)
+    for i in range(30):
+        loss = 0.15 if i % 7 == 0 else 0.02
+        feed(q, 5.0, 2.0, 30, net=NetworkReport(sent_kbps=q.state.bitrate_kbps / 3, loss_fraction=loss, rtt_ms=2.0))
+    assert q.state.bitrate_kbps >= 2000, q.state
 
 
 def test_a_capped_link_settles_under_the_cap():
@@ -141,7 +150,8 @@ def test_receiver_estimate_binds_only_when_less_arrives_than_is_sent():
     assert q.state.bitrate_kbps > 2500  # the encoder undershoots: REMB tracks it, not a bottleneck
     feed(q, 5.0, 2.0, 60, net=NetworkReport(remb_kbps=1200.0, sent_kbps=2600.0, loss_fraction=0.0))
     assert q.state.bitrate_kbps > 1200  # no loss, no queue: aiortc's estimate alone does not bind
-    feed(q, 5.0, 2.0, 60, net=NetworkReport(remb_kbps=1200.0, sent_kbps=2600.0, loss_fraction=0.03))
+    for _ in range(2):  # the smoothed loss reaches 2 %
+        feed(q, 5.0, 2.0, 60, net=NetworkReport(remb_kbps=1200.0, sent_kbps=2600.0, loss_fraction=0.03))
     assert q.state.bitrate_kbps == 1200 and "receiver" in q.state.reason
 
 
