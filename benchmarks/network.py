@@ -121,13 +121,27 @@ def _clear() -> None:
 
 
 class _Delayer:
-    """Hold each queued packet for delay +- jitter ms (uniform), then accept it, in order of release."""
+    """Hold each queued packet for delay +- jitter ms (uniform), then accept it, in order of release. One per
+    process (queue 1 is bound once and never unbound: unbinding while ``run`` blocks hangs; the namespace goes with
+    the process); :meth:`set` changes the delay for the next condition."""
+
+    _instance: _Delayer | None = None
+
+    @classmethod
+    def get(cls, delay_ms: float, jitter_ms: float) -> _Delayer:
+        if cls._instance is None:
+            cls._instance = cls(delay_ms, jitter_ms)
+        cls._instance.set(delay_ms, jitter_ms)
+        return cls._instance
+
+    def set(self, delay_ms: float, jitter_ms: float) -> None:
+        self.delay_s = delay_ms / 1000.0
+        self.jitter_s = jitter_ms / 1000.0
 
     def __init__(self, delay_ms: float, jitter_ms: float) -> None:
         from netfilterqueue import NetfilterQueue
 
-        self.delay_s = delay_ms / 1000.0
-        self.jitter_s = jitter_ms / 1000.0
+        self.set(delay_ms, jitter_ms)
         self.nfq = NetfilterQueue()
         self.nfq.bind(1, self._packet)
         self._heap: list[tuple[float, int, Any]] = []
@@ -167,11 +181,6 @@ class _Delayer:
                 heapq.heappop(self._heap)
             pkt.accept()
 
-    def close(self) -> None:
-        self._stop = True
-        with contextlib.suppress(Exception):
-            self.nfq.unbind()
-
 
 def run_condition(c: Condition, args: argparse.Namespace, out_dir: Path) -> dict[str, Any]:
     port = _free_port()
@@ -182,7 +191,6 @@ def run_condition(c: Condition, args: argparse.Namespace, out_dir: Path) -> dict
         stdout=subprocess.DEVNULL,
         stderr=open(out_dir / f"{c.name}.serve.log", "w"),  # noqa: SIM115
     )
-    delayer = None
     try:
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline:
@@ -192,7 +200,7 @@ def run_condition(c: Condition, args: argparse.Namespace, out_dir: Path) -> dict
         for cmd in c.setup:
             _run(cmd)
         if c.delay_ms is not None:
-            delayer = _Delayer(c.delay_ms, c.jitter_ms)
+            _Delayer.get(c.delay_ms, c.jitter_ms)
             _run(["iptables", "-A", "INPUT", "-i", "lo", "-j", "NFQUEUE", "--queue-num", "1"])
         out = out_dir / f"{c.name}.json"
         cmd = [
@@ -234,9 +242,7 @@ def run_condition(c: Condition, args: argparse.Namespace, out_dir: Path) -> dict
         data = json.loads(out.read_text())
         return measure(c, data, blackout_ms, t0)
     finally:
-        if delayer is not None:
-            delayer.close()
-        _clear()
+        _clear()  # the NFQUEUE rule first: packets then flow straight again (what is still held is accepted)
         serve.terminate()
         with contextlib.suppress(subprocess.TimeoutExpired):
             serve.wait(10)

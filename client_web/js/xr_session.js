@@ -12,6 +12,9 @@ import { identityMatrix, projectedCorners, reprojectionMatrix } from "./reprojec
  * pose's time + the look-ahead) is dropped: in MR a late frame is a wrong image (the previous one stays,
  * reprojected). A backlog (after a freeze) is dropped; the steady delay the look-ahead follows is not. */
 export const LATE_DROP_MS = 150;
+/** Nor is one rendered from a pose older than this (ms) when shown: after an uplink stall (TCP's retransmission
+ * backoff after a blackout) a frame can be on time for its target yet predicted far beyond any horizon. */
+export const MAX_POSE_AGE_MS = 500;
 
 /** The display rate to run at: `wanted` (`?fps=`) if the device offers it, else the highest it offers (at most
  * 120 Hz); null when the device does not say (the session runs at its default). */
@@ -185,7 +188,8 @@ export class XRMode {
     if (newVideoFrame && !app.freezeVideo && video.readyState >= 2) {
       const n = this._readTag(video);
       const late = n === null ? null : app.metaStore.get(n);
-      if (late && Number.isFinite(late.target_t_ms) && timeMs - late.target_t_ms > LATE_DROP_MS) {
+      if (late && ((Number.isFinite(late.target_t_ms) && timeMs - late.target_t_ms > LATE_DROP_MS)
+          || (Number.isFinite(late.pose_t_ms) && timeMs - late.pose_t_ms > MAX_POSE_AGE_MS))) {
         if (n !== this._lastLate) this.framesDroppedLate++; // not shown: the previous frame stays
         this._lastLate = n;
       } else if (n !== null && (this.currentFrame === null || n > this.currentFrame)) {

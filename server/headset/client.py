@@ -46,6 +46,10 @@ STANDING_ORIGIN_M: tuple[float, float, float] = p.DEFAULT_HEAD_POSITION_M
 #: a frame that could be shown only this long (ms) after the time it was rendered for (``frame.target_t_ms``: its
 #: pose's time + the look-ahead, which follows the measured M2P) is dropped instead: a backlog, not the steady delay
 LATE_DROP_MS = 150.0
+#: a frame rendered from a pose older than this when it could be shown is dropped too: the look-ahead aims at the
+#: shown time, so after an uplink stall (TCP's retransmission backoff after a blackout holds the poses back for up to
+#: seconds) a frame can be "on time" for its target and yet predicted from a pose far beyond any predictor's horizon
+MAX_POSE_AGE_MS = 500.0
 #: each eye's offset from the head with two views (Unity, m: left eye first)
 HALF_IPD_M = 0.032
 
@@ -211,8 +215,11 @@ class ReplaySession:
         limit = self._cfg.late_drop_ms
         if number is not None and limit is not None:
             meta = self._metas.get((epoch, number))
-            if meta is not None and meta.target_t_ms is not None and shown_ms - meta.target_t_ms > limit:
-                self._dropped_late.append(shown_ms - meta.target_t_ms)
+            late = meta is not None and meta.target_t_ms is not None and shown_ms - meta.target_t_ms > limit
+            stale = meta is not None and meta.pose_t_ms is not None and shown_ms - meta.pose_t_ms > MAX_POSE_AGE_MS
+            if late or stale:
+                assert meta is not None
+                self._dropped_late.append(shown_ms - (meta.target_t_ms or meta.pose_t_ms or shown_ms))
                 return False
         self._shown.append(ShownFrame(frame=number, shown_ms=shown_ms, index=len(self._shown), session=epoch))
         return True

@@ -47,6 +47,9 @@ def test_a_frame_far_older_than_its_pose_is_dropped():
     assert s._on_shown(0, 6, 1150.0) is True
     assert s._on_shown(0, None, 1160.0) is True  # no tag: shown (a headset displays it)
     assert [f.frame for f in s._shown] == [6, None] and len(s._dropped_late) == 1
+    # on time for its target, but predicted from a pose 600 ms old (an uplink stall): dropped too
+    s._metas[(0, 7)] = p.FrameMessage(7, 3, 1000.0, 560.0, 1560.0, (0, 0, 0), (0, 0, 0, 1))
+    assert s._on_shown(0, 7, 1600.0) is False
 
 
 def test_summary_stream_is_the_last_quality_state():
