@@ -58,6 +58,7 @@ class ServerConfig:
     bitrate_kbps: int = 2500  # encoder target (and start) bitrate
     bitrate_min_kbps: int | None = None  # lower bound for receiver-driven (REMB) adaptation; None: = bitrate_kbps
     bitrate_max_kbps: int | None = None  # upper bound; None: = bitrate_kbps
+    adapt: bool = True  # sessions' quality controllers may adapt (issue 15); False: as if every hello said adapt false
     max_message_bytes: int = 65536
     # a 120 Hz headset sends about 250 messages a second (poses, shown reports, pongs) and 40 KB/s
     max_messages_per_s: int = 400
@@ -65,13 +66,15 @@ class ServerConfig:
     flood_close_per_s: int = 2000  # refused messages within one second that end the session
     hello_timeout_s: float = 10.0  # a socket that has not said hello by then is closed
     idle_timeout_s: float = 5.0  # a session whose client sent nothing for this long is closed (pongs come each 1 s)
-    heartbeat_s: float = 2.0  # WebSocket ping interval; a peer that does not answer within half of it is dropped
+    # WebSocket ping after this long without data; no pong within half of it drops the peer: a vanished client is
+    # gone within 1.5 x 3 = 4.5 s, while a 3 s network blackout (TCP delivers late, not never) survives
+    heartbeat_s: float = 3.0
     allowed_origins: tuple[str, ...] = ()  # browser origins allowed on /ws besides the server's own
     metrics_token: str | None = None  # a separate token for /metrics (default: the server's token)
     drain_s: float = 10.0  # on SIGTERM: stop taking sessions, ask clients to move, wait this long at most for them
     max_sessions: int = 8
-    max_width: int = 3840
-    max_height: int = 2160
+    max_width: int = 4608  # two Quest 3 eyes (2064 px each) side by side
+    max_height: int = 2560
     ping_interval_s: float = 1.0
     stats_interval_s: float = 1.0
     static_dir: Path | None = None  # None: client_web/ next to the package
@@ -155,8 +158,10 @@ class ServerConfig:
 
     @property
     def bitrate_bounds_kbps(self) -> tuple[int, int]:
-        lo = self.bitrate_kbps if self.bitrate_min_kbps is None else self.bitrate_min_kbps
-        hi = self.bitrate_kbps if self.bitrate_max_kbps is None else self.bitrate_max_kbps
+        """The range each session's bitrate may move in (its quality controller, server/stream/quality.py): by
+        default 300 kbit/s (or the target, if lower) to 50 Mbit/s (or the target, if higher)."""
+        lo = min(300, self.bitrate_kbps) if self.bitrate_min_kbps is None else self.bitrate_min_kbps
+        hi = max(50_000, self.bitrate_kbps) if self.bitrate_max_kbps is None else self.bitrate_max_kbps
         return lo, hi
 
     @property
