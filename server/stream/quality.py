@@ -103,7 +103,10 @@ class QualityState:
 
 def frame_size(full_width: int, full_height: int, scale: float, views: int) -> tuple[int, int]:
     """The frame at ``scale`` of ``full_width x full_height``: each eye's width and the height rounded down to a
-    multiple of 8 (encoders' blocks), at least 64 high and wide enough for the frame tag (docs/frametag.md)."""
+    multiple of 8 (encoders' blocks), at least 64 high and wide enough for the frame tag (docs/frametag.md); at
+    scale 1 exactly the size asked for."""
+    if scale >= 1.0:
+        return full_width, full_height
     h = max(64, int(full_height * scale) // 8 * 8)
     min_w = frametag.N_BLOCKS * frametag.block_side_px(h)
     eye_min = (-(-min_w // views) + 7) // 8 * 8
