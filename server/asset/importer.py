@@ -28,7 +28,7 @@ from server.asset.importers.sequence import find_texture_video
 from server.asset.importers.source import COLOURED, POINTS, TEXTURED, SourceFrame
 from server.asset.importers.textures import image_size, read_atlas
 from server.asset.pointcloud import encode_levels, estimate_spacing, plan_levels
-from server.asset.types import MeshFrame, PointFrame
+from server.asset.types import MeshFrame, PointFrame, bounds
 from server.asset.writer import MeshVideoWriter, PointVideoWriter, staging
 
 #: the default atlas is the first frame's texture size, shrunk to fit this square: a 2048 x 2048 atlas costs more
@@ -185,7 +185,8 @@ def _convert_frame(path: Path, index: int, ctx: _Context) -> _Converted:
         )
     p, mirror = _axes(frame, ctx.options)
     p = (p + ctx.offset_m).astype(np.float32)
-    out = _Converted(index, path, [], elements=len(p), lo=p.min(axis=0), hi=p.max(axis=0))
+    lo, hi = bounds(p)
+    out = _Converted(index, path, [], elements=len(p), lo=lo, hi=hi)
     opts = ctx.options
     if frame.kind == POINTS:
         assert frame.colours is not None and ctx.spacing_m is not None
@@ -281,7 +282,7 @@ def import_sequence(
     p0, _ = _axes(first, options)
     offset = np.zeros(3)
     if options.recentre:
-        lo, hi = p0.min(axis=0), p0.max(axis=0)
+        lo, hi = bounds(p0)
         offset = -np.array([(lo[0] + hi[0]) / 2, lo[1], (lo[2] + hi[2]) / 2])
     ctx = _Context(first.kind, chosen[0].name, options, offset, video_texture=video_texture)
     if first.kind == TEXTURED:
@@ -359,7 +360,7 @@ def import_sequence(
             tex = tmp / "texture.mp4"
             texture_bytes = tex.stat().st_size if tex.is_file() else 0
         _check_written(manifest)
-        bounds = (tuple(writer.bounds.lo.tolist()), tuple(writer.bounds.hi.tolist()))
+        box = (tuple(writer.bounds.lo.tolist()), tuple(writer.bounds.hi.tolist()))
     stat = lambda xs: (int(min(xs)), int(np.median(xs)), int(max(xs)))  # noqa: E731
     return ImportSummary(
         out=out,
@@ -373,7 +374,7 @@ def import_sequence(
         atlas_size=ctx.atlas_size,
         levels=ctx.levels,
         spacing_m=ctx.spacing_m,
-        bounds_m=bounds,
+        bounds_m=box,
         seconds=time.perf_counter() - t0,
         cpu_s=time.process_time() - c0 + worker_cpu_s,
     )

@@ -21,7 +21,7 @@ import numpy as np
 from server.asset.draco import decode_points, encode_points
 from server.asset.errors import AssetError
 from server.asset.manifest import cached, field, file_sha256, remember
-from server.asset.types import PointFrame
+from server.asset.types import PointFrame, bounds
 
 POINTS_FILE = "points.bin"
 #: the coarsest level keeps at least this many points (fewer would not look like the figure at any distance)
@@ -165,8 +165,8 @@ def plan_levels(positions_m: np.ndarray, spacing_m: float, levels: int | None = 
     ``levels``: how many (None: as many as keep the coarsest level above MIN_LEVEL_POINTS, at most MAX_LEVELS).
     """
     p = np.asarray(positions_m, dtype=np.float32)
-    lo = p.min(axis=0)
-    extent = float((p.max(axis=0) - lo).max())
+    lo, hi = bounds(p)
+    extent = float((hi - lo).max())
     cell = max(float(spacing_m), extent / (2**20), 1e-9)
     cells = ((p - lo) * np.float32(1.0 / cell)).astype(np.int32)  # truncation is floor: all >= 0
     codes = morton_codes(cells)
@@ -221,8 +221,9 @@ def encode_levels(
     plan = plan_levels(frame.positions_m, spacing_m, levels)
     p = np.take(frame.positions_m, plan.order, axis=0)
     c = np.take(frame.colours, plan.order, axis=0)
-    lo = p.min(axis=0).astype(np.float64)
-    span = float((p.max(axis=0) - lo).max()) or 1e-3
+    lo, hi = bounds(p)
+    lo = lo.astype(np.float64)
+    span = float((hi - lo).max()) or 1e-3
     chunks = []
     start = 0
     for n in plan.counts:

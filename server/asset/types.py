@@ -43,6 +43,14 @@ class PointFrame:
     colours: np.ndarray
 
 
+def bounds(positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(min, max) per axis of (N, 3) positions, one column at a time: numpy's ``min(axis=0)`` on an (N, 3) array
+    walks it with a 3-element inner loop and takes 15x as long (35 ms for 500k points)."""
+    lo = np.array([positions[:, k].min() for k in range(positions.shape[1])], dtype=positions.dtype)
+    hi = np.array([positions[:, k].max() for k in range(positions.shape[1])], dtype=positions.dtype)
+    return lo, hi
+
+
 def check_mesh(path: Path, mesh: MeshFrame, what: str = "mesh", need_uv: bool = True) -> None:
     """Raise AssetError (naming ``path`` and ``what``) unless the arrays are a consistent mesh: textured
     (``need_uv``) or else textured or vertex-coloured."""
