@@ -19,7 +19,7 @@ from predictor.trace import interpolate, load_trace
 from server.headset import ReplayConfig, ReplaySession
 from server.headset.link import ReplayError
 
-pytestmark = [pytest.mark.slow, pytest.mark.fleet, pytest.mark.timeout(420)]
+pytestmark = [pytest.mark.slow, pytest.mark.fleet, pytest.mark.timeout(300)]
 
 SIGTERM_BACK_MS = 3000.0  # issue 18's targets
 SIGKILL_BACK_MS = 5000.0
@@ -139,7 +139,7 @@ def test_sigterm_drain_and_sigkill_move_sessions_to_other_nodes(fleet: Fleet, tr
     report = []
     for kind, node, at_ms, placement in events:
         limit = SIGTERM_BACK_MS if kind == "SIGTERM" else SIGKILL_BACK_MS
-        moved = [r for r in results if any(e["lost_ms"] >= at_ms - 100 for e in r.summary["reconnects"])]
+        moved = [r for r in results if any(0 <= e["lost_ms"] - at_ms < 5000 for e in r.summary["reconnects"])]
         gaps = [gap_after(_shown(r), at_ms) for r in moved]
         report.append((kind, node, placement, [round(g) for g in gaps], limit))
         print(f"{kind} {node} (placement before {placement}): moved {len(moved)}, gaps {[round(g) for g in gaps]} ms")
@@ -163,7 +163,7 @@ def test_rolling_restart_with_drain_keeps_every_replay_running(fleet: Fleet, tra
     fleet.wait_all_ready(60)
 
     async def main():
-        replays = [asyncio.ensure_future(_replay(trace, fleet.url, 44.0).run()) for _ in range(4)]
+        replays = [asyncio.ensure_future(_replay(trace, fleet.url, 75.0).run()) for _ in range(4)]
         await fleet.wait_placement(4, 60)
         await asyncio.sleep(3.0)
         restarts = []
@@ -174,13 +174,15 @@ def test_rolling_restart_with_drain_keeps_every_replay_running(fleet: Fleet, tra
             node.start()
             await asyncio.to_thread(fleet.wait_node_ready, node, 90)
             restarts.append((node.name, round(time.monotonic() - t0, 1)))
+        assert not any(r.done() for r in replays), "the replays ended before the rolling restart did"
         return restarts, await asyncio.gather(*replays)
 
     restarts, results = asyncio.run(main())
     print(f"restarts (node, s from SIGTERM to ready): {restarts}")
     for r in results:
         s = r.summary
-        print(f"sessions {len(s['sessions'])}, max gap {s['max_gap_ms']:.0f} ms, frames {s['frames_shown']}")
+        back = [round(e["back_ms"] - e["lost_ms"]) for e in s["reconnects"] if e["back_ms"]]
+        print(f"sessions {len(s['sessions'])}, back after {back} ms, max gap {s['max_gap_ms']:.0f} ms")
     for r in results:
         s = r.summary
         assert not s["aborted"], s["aborted"]
