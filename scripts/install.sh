@@ -1,12 +1,16 @@
 #!/usr/bin/env bash
 # Installs everything vvcast and its tests need on a fresh Debian 12 machine (run as root for the apt step):
 # Mesa EGL/OSMesa (and the X client libraries that pyrender's pyglet import loads even headless), Debian's
-# Chromium, iproute2 (network namespaces), openssl (the Docker entrypoint's certificate), a Python venv with
+# Chromium, iproute2 (network namespaces), openssl (the Docker entrypoint's certificate), haproxy and kubectl (the
+# fleet tests), a Python venv with
 # the project, the web client's npm packages (pinned in client_web/package-lock.json), and the demo assets.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-APT_PACKAGES=(libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 libosmesa6 libx11-6 libxext6 libxrender1 chromium iproute2 openssl)
+# haproxy: the fleet test's front door (tests/fleet); kubectl (Debian's kubernetes-client, unless a kubectl is
+# already installed) for `kubectl kustomize` of docker/k8s
+APT_PACKAGES=(libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 libosmesa6 libx11-6 libxext6 libxrender1 chromium iproute2 openssl haproxy)
+command -v kubectl >/dev/null 2>&1 || APT_PACKAGES+=(kubernetes-client)
 missing=()
 for p in "${APT_PACKAGES[@]}"; do dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p"); done
 if [ ${#missing[@]} -gt 0 ]; then
