@@ -4,7 +4,8 @@
 # Then open http://HOST:8080/?token=TOKEN (`docker compose -f compose.fleet.yaml exec render1 cat /data/token`).
 #
 # Every service uses the host's network (docs/docker.md says why: WebRTC's UDP ports are picked at run time).
-# Each render node binds its own loopback address (127.0.0.11-13, port 8080), so only the front door reaches
+# Each render node binds its own loopback address (127.0.0.11-13, port VVCAST_NODE_PORT, 8081: the front door has
+# 8080 on every address), so only the front door reaches
 # their HTTP side; their media goes out over the host's own addresses or through the TURN relay. The nodes share
 # the data volume, hence one token and one TURN credential (or, with time-limited TURN REST credentials, one
 # shared secret: VVCAST_TURN_SECRET / the server option turn_secret_file) for the whole fleet.
@@ -36,7 +37,7 @@ x-render: &render
     - vvcast-data:/data
 
 x-render-env: &render-env
-  VVCAST_PORT: 8080
+  VVCAST_PORT: ${VVCAST_NODE_PORT:-8081}
   VVCAST_TLS: "off"  # plain http behind the front door (terminate TLS there or in front of it)
   VVCAST_MAX_SESSIONS: ${VVCAST_MAX_SESSIONS:-2}
   VVCAST_DRAIN_S: ${VVCAST_DRAIN_S:-10}
@@ -73,9 +74,9 @@ services:
     environment:
       VVCAST_FLEET_BIND: ${VVCAST_FLEET_BIND:-0.0.0.0:8080}
       VVCAST_FLEET_STATS_BIND: ${VVCAST_FLEET_STATS_BIND:-127.0.0.1:8404}
-      VVCAST_NODE1: 127.0.0.11:8080
-      VVCAST_NODE2: 127.0.0.12:8080
-      VVCAST_NODE3: 127.0.0.13:8080
+      VVCAST_NODE1: 127.0.0.11:${VVCAST_NODE_PORT:-8081}
+      VVCAST_NODE2: 127.0.0.12:${VVCAST_NODE_PORT:-8081}
+      VVCAST_NODE3: 127.0.0.13:${VVCAST_NODE_PORT:-8081}
       VVCAST_NODE_CAPACITY: ${VVCAST_MAX_SESSIONS:-2}
 
   render1:

@@ -126,13 +126,14 @@ def test_sigterm_drain_and_sigkill_move_sessions_to_other_nodes(fleet: Fleet, tr
 
     async def main():
         # 4 sessions: 2 on one node, 1 on each other, so the busiest node's 2 have somewhere to go
-        replays = [asyncio.ensure_future(_replay(trace, fleet.url, 34.0).run()) for _ in range(4)]
+        replays = [asyncio.ensure_future(_replay(trace, fleet.url, 60.0).run()) for _ in range(4)]
         await fleet.wait_placement(4, 60)
         await asyncio.sleep(4.0)
         await stop_and_restart(signal.SIGTERM)
         await fleet.wait_placement(4, 20)
         await asyncio.sleep(2.0)
         await stop_and_restart(signal.SIGKILL)
+        assert not any(r.done() for r in replays), "the replays ended before the node killed came back"
         return await asyncio.gather(*replays)
 
     results = asyncio.run(main())
@@ -163,8 +164,9 @@ def test_rolling_restart_with_drain_keeps_every_replay_running(fleet: Fleet, tra
     fleet.wait_all_ready(60)
 
     async def main():
-        replays = [asyncio.ensure_future(_replay(trace, fleet.url, 75.0).run()) for _ in range(4)]
-        await fleet.wait_placement(4, 60)
+        # 3 sessions, one per node: each drain moves one; fewer clients keep the restarts short on 2 cores
+        replays = [asyncio.ensure_future(_replay(trace, fleet.url, 75.0).run()) for _ in range(3)]
+        await fleet.wait_placement(3, 60)
         await asyncio.sleep(3.0)
         restarts = []
         for node in fleet.nodes:

@@ -67,7 +67,7 @@ def test_compose_fleet_validates() -> None:
     hosts = {resolved[f"render{i}"]["environment"]["VVCAST_HOST"] for i in (1, 2, 3)}
     assert hosts == {"127.0.0.11", "127.0.0.12", "127.0.0.13"}
     front = resolved["front"]["environment"]
-    assert {front[f"VVCAST_NODE{i}"] for i in (1, 2, 3)} == {f"{h}:8080" for h in hosts}
+    assert {front[f"VVCAST_NODE{i}"] for i in (1, 2, 3)} == {f"{h}:8081" for h in hosts}
     assert front["VVCAST_NODE_CAPACITY"] == resolved["render1"]["environment"]["VVCAST_MAX_SESSIONS"]
 
 
