@@ -77,9 +77,11 @@ esac
 make_secret() {  # $1 = file; prints its content
   if [ ! -s "$1" ]; then
     mkdir -p "$(dirname "$1")"
-    python3 -c 'import secrets; print(secrets.token_hex(24))' > "$1.$$"
-    ln "$1.$$" "$1" 2>/dev/null || true
-    rm -f "$1.$$"
+    # a unique temporary name: $$ is the same PID in every container, and several containers share the volume
+    tmp=$(mktemp "$1.XXXXXX")
+    python3 -c 'import secrets; print(secrets.token_hex(24))' > "$tmp"
+    ln "$tmp" "$1" 2>/dev/null || true
+    rm -f "$tmp"
   fi
   cat "$1"
 }

@@ -27,7 +27,7 @@ pytestmark = [pytest.mark.docker, pytest.mark.fleet, pytest.mark.slow]
 REPO = Path(__file__).resolve().parents[2]
 SCRIPT = REPO.parent / "shared" / "recipes" / "docker-build-check.sh"
 DOCKER = "/usr/bin/docker"
-COMPOSE_WAIT_S = 150  # how long the script keeps the services up (3 nodes start, then 6 replays of 15 s)
+COMPOSE_WAIT_S = 300  # how long the script keeps the services up (3 nodes start: 2-3 min here; 6 replays of 15 s)
 BUILD_TIMEOUT_S = 1200
 
 
@@ -138,7 +138,7 @@ def test_compose_fleet_places_two_sessions_per_node(hololens_dir: Path, tmp_path
         render1 = _container(sock, "render1")
         for service in ("render2", "render3", "front", "turn"):
             _container(sock, service)
-        deadline = time.monotonic() + 120
+        deadline = time.monotonic() + 240
         while time.monotonic() < deadline:
             try:
                 if all(get_json(n + "/readyz")[0] == 200 for n in nodes):
@@ -162,7 +162,10 @@ def test_compose_fleet_places_two_sessions_per_node(hololens_dir: Path, tmp_path
             replays = [asyncio.ensure_future(replay(15.0).run()) for _ in range(6)]
             placement: list[int | None] = []
             for _ in range(120):
-                placement = [(await asyncio.to_thread(get_json, n + "/healthz"))[1].get("sessions") for n in nodes]
+                try:
+                    placement = [(await asyncio.to_thread(get_json, n + "/healthz"))[1].get("sessions") for n in nodes]
+                except OSError:
+                    placement = []
                 if sum(p or 0 for p in placement) == 6:
                     break
                 await asyncio.sleep(0.5)
@@ -173,7 +176,7 @@ def test_compose_fleet_places_two_sessions_per_node(hololens_dir: Path, tmp_path
                 refused = str(exc)
             return placement, refused, await asyncio.gather(*replays)
 
-        placement, refused, results = asyncio.run(main())
+        placement, refused, results = asyncio.run(asyncio.wait_for(main(), 120))
         print(f"compose fleet: placement {placement}; 7th: {refused}")
         assert placement == [2, 2, 2], placement
         assert refused is not None and "HTTP 503" in refused, refused
