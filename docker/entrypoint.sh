@@ -79,6 +79,7 @@ esac
 make_secret() {  # $1 = file; prints its content
   if [ ! -s "$1" ]; then
     mkdir -p "$(dirname "$1")"
+    # a unique temporary name: $$ is the same PID in every container, and several containers share the volume
     tmp=$(mktemp "$(dirname "$1")/.$(basename "$1").XXXXXXXX")
     python3 -c 'import secrets; print(secrets.token_hex(24))' > "$tmp"
     ln "$tmp" "$1" 2>/dev/null || true
