@@ -13,7 +13,7 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from server.headset.report import GAP_FRAME_PERIODS, Run, Timeline
+from server.headset.report_runs import GAP_FRAME_PERIODS, Run, Timeline
 
 DPI = 72
 COLUMN_W_IN = 6.4

@@ -17,7 +17,6 @@ from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, replace
 from typing import Any
 
-import numpy as np
 from aiohttp import WSCloseCode, web
 
 from predictor.base import Predictor
@@ -29,8 +28,11 @@ from server.session.lookahead import LookaheadEstimator
 from server.session.metrics import ServerMetrics
 from server.session.outbox import Outbox
 from server.session.planner import FramePlanner
+from server.session.predictor_choice import new_predictor
 from server.session.rate_limit import RateLimiter, Verdict
+from server.session.release import release
 from server.session.statistics import SessionStatistics
+from server.session.views import view_for_hello
 from server.stream.peer import answer_offer
 from server.stream.quality import QualityController
 from server.stream.session_quality import adapt_stream, hello_stream, welcome_stream
@@ -170,21 +172,7 @@ class Session:
         return self.planner
 
     def _predictor(self, name: str, ref: str, error: type[p.ProtocolError]) -> Predictor:
-        """A new predictor ``name`` for this session; ``error`` when it is unknown or cannot start."""
-        try:
-            names = self.ctx.predictor_names()
-        except Exception as exc:  # the predictor package is broken or missing
-            raise error("unavailable", f"no predictors: {exc}", ref) from None
-        if name not in names:
-            raise error(
-                "unknown_predictor",
-                f"predictor {name!r} is unknown or cannot run live; available: {', '.join(names)}",
-                ref,
-            )
-        try:
-            return self.ctx.make_predictor(name)
-        except Exception as exc:
-            raise error("unavailable", f"predictor {name!r} cannot start: {exc}", ref) from None
+        return new_predictor(self.ctx.predictor_names, self.ctx.make_predictor, name, ref, error)
 
     async def _on_hello(self, msg: p.Hello) -> None:
         if self.hello is not None:
@@ -199,7 +187,7 @@ class Session:
         # stream settings (issue 15): the frame rate, scale and bitrate asked for, and the size to start at
         self.quality = hello_stream(msg, self.config, self.width, self.height)
         try:
-            self.view = self._build_view(msg, client_convention)
+            self.view = view_for_hello(msg, self.width, self.height, self.config.vfov_deg, client_convention)
             self.width, self.height = self.quality.state.width, self.quality.state.height
             self.view = replace(self.view, width=self.width, height=self.height)
         except ValueError as exc:
@@ -255,23 +243,6 @@ class Session:
         )
         self._tasks.append(asyncio.ensure_future(self._ping_loop()))
         self._tasks.append(asyncio.ensure_future(self._stats_loop()))
-
-    def _build_view(self, msg: p.Hello, client_convention: p.Convention) -> Any:
-        from server.render.view import EyeView, View, perspective
-
-        if not msg.views:
-            return View.mono(self.width, self.height, self.config.vfov_deg)
-        eye_width = self.width / len(msg.views)
-        eyes = []
-        for spec in msg.views:
-            if spec.projection is not None:
-                projection = np.array(spec.projection, dtype=float)
-            else:
-                assert spec.vfov_deg is not None
-                projection = perspective(spec.vfov_deg, eye_width / self.height)
-            offset = client_convention.vector_to_unity(spec.eye_offset_m)
-            eyes.append(EyeView(projection=projection, eye_offset_m=np.array(offset, dtype=float)))
-        return View(self.width, self.height, tuple(eyes))
 
     async def _on_offer(self, msg: p.Offer) -> None:
         self._need_planner("offer")
@@ -453,13 +424,7 @@ class Session:
         LOG.info("session %s: closed", self.id)
 
     async def _release(self, what: str, closing: Awaitable[Any]) -> None:
-        task = asyncio.ensure_future(closing)
-        done, _ = await asyncio.wait({task}, timeout=RELEASE_TIMEOUT_S)
-        if not done:  # not awaited again: a close that hangs in a thread would hold the session with it
-            task.cancel()
-            LOG.error("session %s: the %s did not close within %.0f s; left behind", self.id, what, RELEASE_TIMEOUT_S)
-        elif not task.cancelled() and task.exception() is not None:
-            LOG.error("session %s: closing the %s failed: %r", self.id, what, task.exception())
+        await release(f"session {self.id}: the {what}", closing, RELEASE_TIMEOUT_S)
 
 
 _HANDLERS: dict[type, Callable[[Session, Any], Awaitable[None]]] = {
