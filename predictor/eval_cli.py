@@ -27,8 +27,13 @@ PROG = "vvcast eval"
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
+    from predictor.trace_options import add_trace_format_arguments
+
     parser.add_argument(
-        "traces", nargs="+", metavar="TRACE_OR_DIR", help="trace files, or directories of *.csv trace files"
+        "traces",
+        nargs="+",
+        metavar="TRACE_OR_DIR",
+        help="trace files, or directories of *.csv trace files (or of scene folders of them: EyeNavGS)",
     )
     parser.add_argument(
         "--method",
@@ -65,6 +70,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "--gap-ms", type=float, default=100.0, help="online protocol: skip targets in gaps longer than this"
     )
     parser.add_argument("--quiet", action="store_true", help="no progress bar or summary table")
+    add_trace_format_arguments(parser)
 
 
 def _error(message: str) -> int:
@@ -107,6 +113,8 @@ def run(args: argparse.Namespace) -> int:
             progress=not args.quiet,
             autoreg_train=args.autoreg_train,
             gap_s=args.gap_ms / 1e3,
+            trace_format=args.trace_format,
+            scene_settings=args.scene_settings,
         )
     except TraceFormatError as exc:
         return _error(str(exc))

@@ -77,14 +77,27 @@ def _natural_key(path: Path) -> tuple:
     return tuple(int(p) if p.isdigit() else p for p in re.split(r"(\d+)", path.stem)), path.name
 
 
+#: files in a trace directory that are not traces (an EyeNavGS dataset's scene settings)
+NOT_TRACES = ("scene_setting.csv",)
+
+
+def _trace_files(directory: Path) -> list[Path]:
+    return sorted((f for f in directory.glob("*.csv") if f.is_file() and f.name not in NOT_TRACES), key=_natural_key)
+
+
 def collect_trace_paths(paths: Iterable[Path | str]) -> list[Path]:
-    """Files as given; directories contribute their ``*.csv`` files in natural order (1, 2, ..., 10)."""
+    """Files as given; a directory contributes its ``*.csv`` files in natural order (1, 2, ..., 10), or, when it
+    has none, those of its sub-directories (an EyeNavGS dataset's scene folders), folder by folder in name order.
+    ``scene_setting.csv`` is never a trace."""
     out: list[Path] = []
     for p in map(Path, paths):
         if p.is_dir():
-            found = sorted((f for f in p.glob("*.csv") if f.is_file()), key=_natural_key)
+            found = _trace_files(p)
             if not found:
-                raise FileNotFoundError(f"{p}: no *.csv trace files in this directory")
+                for sub in sorted((d for d in p.iterdir() if d.is_dir()), key=lambda d: d.name):
+                    found.extend(_trace_files(sub))
+            if not found:
+                raise FileNotFoundError(f"{p}: no *.csv trace files in this directory or its sub-directories")
             out.extend(found)
         elif p.exists():
             out.append(p)
@@ -93,13 +106,23 @@ def collect_trace_paths(paths: Iterable[Path | str]) -> list[Path]:
     return out
 
 
-def load_traces(paths_or_traces: Iterable[Path | str | Trace]) -> dict[str, Trace]:
-    """Traces by name (file stem), in the order given. Raises TraceFormatError for a bad file."""
+def load_traces(
+    paths_or_traces: Iterable[Path | str | Trace],
+    trace_format: str = "auto",
+    scene_settings: Path | str | None = None,
+) -> dict[str, Trace]:
+    """Traces by name (file stem; ``SCENE/USER`` for EyeNavGS recordings), in the order given. Raises
+    TraceFormatError for a bad file. ``trace_format``, ``scene_settings``: as :func:`predictor.trace.load_trace`'s
+    ``fmt`` and ``scene_settings``."""
     if isinstance(paths_or_traces, str | Path | Trace):
         paths_or_traces = [paths_or_traces]
     traces: dict[str, Trace] = {}
     for item in paths_or_traces:
-        batch = [item] if isinstance(item, Trace) else [load_trace(p) for p in collect_trace_paths([item])]
+        batch = (
+            [item]
+            if isinstance(item, Trace)
+            else [load_trace(p, trace_format, scene_settings) for p in collect_trace_paths([item])]
+        )
         for trace in batch:
             if trace.name in traces:
                 raise ValueError(
@@ -214,6 +237,8 @@ def evaluate(
     progress: bool = True,
     autoreg_train: Path | str | Trace | None = None,
     gap_s: float = GAP_S,
+    trace_format: str = "auto",
+    scene_settings: Path | str | None = None,
 ) -> EvalResult:
     """Evaluate ``methods`` on traces (files, directories of ``*.csv``, or :class:`Trace` objects).
 
@@ -228,6 +253,9 @@ def evaluate(
         the
             trace named ``3`` (the paper's choice) if present, else the first trace (with a warning).
         gap_s: online protocol: targets in a gap longer than this are skipped.
+        trace_format, scene_settings: how trace files are read (:func:`predictor.trace.load_trace`'s ``fmt``:
+            ``auto`` detects each file's format from its header; ``scene_settings``: an EyeNavGS dataset's
+            ``scene_setting.csv``, found beside the recordings by default).
     """
     if metric not in METRICS:
         raise ValueError(f"unknown metric {metric!r}; choose from {', '.join(METRICS)}")
@@ -238,7 +266,7 @@ def evaluate(
         bad = [x for x in lats if abs(x / step_ms - round(x / step_ms)) > 1e-9 or x <= 0]
         if bad:
             raise ValueError(f"look-ahead times {bad} ms are not positive whole multiples of the {step_ms:g} ms step")
-    traces = load_traces(paths_or_traces)
+    traces = load_traces(paths_or_traces, trace_format, scene_settings)
     if not traces:
         raise ValueError("no traces to evaluate")
     if protocol == "resampled":

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from predictor.quaternion import slerp
+from predictor.trace_options import TRACE_FORMATS as _TRACE_FORMATS
 
 HOLOLENS_COLUMNS = ("timestamp", "x", "y", "z", "qx", "qy", "qz", "qw")
 VVCAST_COLUMNS = ("t_s", "x_m", "y_m", "z_m", "qx", "qy", "qz", "qw")
@@ -99,20 +100,38 @@ class Trace:
         )
 
 
-def _detect(header: list[str], path: Path, line: int) -> tuple[str, tuple[str, ...]]:
+#: what ``load_trace(path, fmt=...)`` accepts: ``auto`` detects the format from the header line
+TRACE_FORMATS = _TRACE_FORMATS
+
+
+def _detect(header: list[str], path: Path, line: int, fmt: str = "auto") -> tuple[str, tuple[str, ...]]:
+    from predictor.eyenavgs import is_eyenavgs_header
+
     names = set(header)
-    if "timestamp" in names:
-        fmt, columns = "hololens", HOLOLENS_COLUMNS
+    if is_eyenavgs_header(header):
+        detected = "eyenavgs"
+    elif "timestamp" in names:
+        detected = "hololens"
     elif "t_s" in names:
-        fmt, columns = "vvcast", VVCAST_COLUMNS
+        detected = "vvcast"
     else:
+        detected = None
+    if fmt != "auto" and detected != fmt:
+        found = f"a {detected} header" if detected else "neither"
+        raise TraceFormatError(
+            path, line, f"expected a {fmt} header line (--format {fmt}), found {found}: {','.join(header)!r}"
+        )
+    if detected is None:
         raise TraceFormatError(
             path,
             line,
             f"expected a header line {','.join(HOLOLENS_COLUMNS)!r} (HoloLens) or "
             f"{','.join(VVCAST_COLUMNS)!r} "
-            f"(vvcast), found {','.join(header)!r}",
+            f"(vvcast), or an EyeNavGS header with ViewIndex and Timestamp, found {','.join(header)!r}",
         )
+    if detected == "eyenavgs":
+        return detected, ()
+    fmt, columns = detected, (HOLOLENS_COLUMNS if detected == "hololens" else VVCAST_COLUMNS)
     missing = [c for c in columns if c not in names]
     if missing:
         raise TraceFormatError(
@@ -129,12 +148,17 @@ def _bad_value(path: Path, line: int, column: str, text: str, integer: bool) -> 
     return TraceFormatError(path, line, f"column {column!r}: expected {kind}, found {text.strip()!r}")
 
 
-def load_trace(path: Path | str) -> Trace:
-    """Read a HoloLens raw or vvcast trace file (detected from the header line).
+def load_trace(path: Path | str, fmt: str = "auto", scene_settings: Path | str | None = None) -> Trace:
+    """Read a HoloLens raw, vvcast or EyeNavGS raw trace file (``fmt="auto"``: detected from the header line).
+
+    EyeNavGS recordings are read by :func:`predictor.eyenavgs.load_eyenavgs` (``scene_settings``: the dataset's
+    ``scene_setting.csv``, by default found beside the recording or its scene folder).
 
     Raises:
         TraceFormatError: with the file, line and what was expected, for any malformed content.
     """
+    if fmt not in TRACE_FORMATS:
+        raise ValueError(f"unknown trace format {fmt!r}; choose from {', '.join(TRACE_FORMATS)}")
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
@@ -149,7 +173,11 @@ def load_trace(path: Path | str) -> Trace:
         raise TraceFormatError(path, None, "the file is empty: expected a header line and at least 2 samples")
     header_line, header_text = numbered[0]
     header = [h.strip() for h in header_text.split(",")]
-    fmt, columns = _detect(header, path, header_line)
+    fmt, columns = _detect(header, path, header_line, fmt)
+    if fmt == "eyenavgs":
+        from predictor.eyenavgs import load_eyenavgs
+
+        return load_eyenavgs(path, scene_settings, text=text)
     index = [header.index(c) for c in columns]
     n_cols = len(header)
     rows = numbered[1:]

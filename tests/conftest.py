@@ -1,4 +1,4 @@
-"""Fixtures shared by every test: where the repository and ../shared (the real HoloLens traces) are."""
+"""Fixtures shared by every test: where the repository and ../shared (the real HoloLens and EyeNavGS traces) are."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ import pytest
 REPO_ROOT = Path(__file__).resolve().parent.parent
 SHARED_DIR = REPO_ROOT.parent / "shared"
 HOLOLENS_DIR = SHARED_DIR / "traces" / "hololens"
+EYENAVGS_DIR = SHARED_DIR / "traces" / "eyenavgs"
 ANCHORS_DIR = SHARED_DIR / "anchors"
 
 
@@ -23,6 +24,15 @@ def hololens_dir() -> Path:
     if not HOLOLENS_DIR.is_dir():
         pytest.skip(f"the real HoloLens traces are not at {HOLOLENS_DIR} (../shared is absent on this machine)")
     return HOLOLENS_DIR
+
+
+@pytest.fixture(scope="session")
+def eyenavgs_dir() -> Path:
+    """The real EyeNavGS recordings (Meta Quest Pro) in ../shared/traces/eyenavgs: scene folders and
+    scene_setting.csv (read in place, never copied)."""
+    if not EYENAVGS_DIR.is_dir():
+        pytest.skip(f"the real EyeNavGS recordings are not at {EYENAVGS_DIR} (../shared is absent on this machine)")
+    return EYENAVGS_DIR
 
 
 @pytest.fixture(scope="session")

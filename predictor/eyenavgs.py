@@ -1,0 +1,458 @@
+"""Reader for EyeNavGS raw recordings (Meta Quest Pro, about 72 Hz; docs/traces.md).
+
+An EyeNavGS file (``{user}_{scene}.csv`` in a folder named after the scene) has one row per rendered eye view:
+``ViewIndex`` 0 (left) then 1 (right) for every frame, both with the same head quaternion, ``Timestamp`` in integer
+milliseconds from the recording's start, ``PositionX..Z`` the eye's position in the scene's world units (metres x
+the scene's ``Scale``), ``QuaternionX..W`` the head orientation (scalar last) in the scene frame, which is tilted
+against gravity by the scene's ``Quaternion``; values rounded to 3 decimals. The scene's ``Scale`` and
+``Quaternion`` come from the dataset's ``scene_setting.csv``.
+
+What :func:`load_eyenavgs` makes of it (one :class:`predictor.trace.Trace` sample per frame):
+
+- time: the left eye row's ``Timestamp`` / 1000 (s). The left row is the first use of the frame's pose, and its
+  times are the most regular of the two (frame-interval SD 0.30-0.41 ms against the right row's 0.50-0.65 ms on
+  the 33 recordings in ../shared);
+- position: the mean of the two eyes (the centre eye), divided by ``Scale``, rotated by the scene ``Quaternion``;
+- orientation: the scene ``Quaternion`` times the head quaternion, normalised;
+- frame: the recordings are right-handed (OpenXR's: +x right, +y up, the viewer looks down -z; checked on the data:
+  the right eye is at +x of the head frame and people walk towards the head's -z), so the pose is then mirrored
+  into vvcast's left-handed Unity frame (+z forward) with the same reflection as a WebXR pose (docs/conventions.md):
+  ``p = (x, y, -z)``, ``q = (-qx, -qy, qz, qw)``.
+
+Problems raise :class:`predictor.trace.TraceFormatError` naming the file and line; tolerated oddities (a last frame
+with only its left eye, a frame with the previous frame's time) are dropped with a
+:class:`predictor.trace.TraceWarning`.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from predictor.trace import Trace, TraceFormatError, TraceWarning
+
+#: the columns the reader needs (the files also hold FOV1..4, GazePos*, GazeQ*, which are ignored)
+EYENAVGS_COLUMNS = (
+    "ViewIndex",
+    "PositionX",
+    "PositionY",
+    "PositionZ",
+    "QuaternionX",
+    "QuaternionY",
+    "QuaternionZ",
+    "QuaternionW",
+    "Timestamp",
+)
+SCENE_SETTINGS_NAME = "scene_setting.csv"
+SCENE_SETTINGS_COLUMNS = ("Scene_Name", "Quaternion", "Scale")
+#: how far a head quaternion's norm may be from 1 (3-decimal components put it up to 1e-3 off; 8e-4 measured)
+QUAT_NORM_TOLERANCE = 5e-3
+#: the two rows of one frame carry the same head quaternion; more than one rounding step apart they are not a pair
+PAIR_QUAT_TOLERANCE = 1.5e-3
+#: the reflection from the recordings' right-handed frame (-z forward) to vvcast's Unity frame (+z forward)
+_MIRROR_POS = np.array([1.0, 1.0, -1.0])
+_MIRROR_QUAT = np.array([-1.0, -1.0, 1.0, 1.0])
+
+
+@dataclass(frozen=True)
+class SceneSetting:
+    """One row of ``scene_setting.csv``.
+
+    Attributes:
+        name: ``Scene_Name`` (the scene folder's name).
+        quaternion_xyzw: rotation (scalar last, unit) that takes the scene frame to a gravity-aligned one (+y up).
+        scale: scene units per metre.
+        source: the settings file.
+    """
+
+    name: str
+    quaternion_xyzw: tuple[float, float, float, float]
+    scale: float
+    source: Path | None = None
+
+
+@dataclass
+class EyeNavGSFrames:
+    """The paired rows of one EyeNavGS file, as recorded (scene units, scene frame, right-handed).
+
+    Attributes:
+        t_ms: (N,) the left eye row's timestamp (ms). right_t_ms: (N,) the right eye row's.
+        left, right: (N, 3) the eyes' positions (scene units).
+        quaternion_xyzw: (N, 4) the head orientation of the frame (the left row's; scalar last, not normalised).
+        line: (N,) the file line of each frame's left row (1-based).
+    """
+
+    t_ms: np.ndarray
+    right_t_ms: np.ndarray
+    left: np.ndarray
+    right: np.ndarray
+    quaternion_xyzw: np.ndarray
+    line: np.ndarray
+
+
+def is_eyenavgs_header(header: list[str]) -> bool:
+    """Whether a header line's column names are an EyeNavGS raw file's."""
+    names = {h.strip().lstrip("\ufeff") for h in header}
+    return "ViewIndex" in names and "Timestamp" in names
+
+
+def _qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product ``a * b`` of scalar-last quaternions (``a`` (4,), ``b`` (N, 4))."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b.T
+    return np.stack(
+        [
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz,
+        ],
+        axis=1,
+    )
+
+
+def _read_text(path: Path) -> str:
+    try:
+        # utf-8-sig: the dataset's scene_setting.csv starts with a byte-order mark
+        return path.read_text(encoding="utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise TraceFormatError(path, None, f"expected a UTF-8 text CSV file ({exc.reason})") from None
+    except OSError as exc:
+        raise TraceFormatError(path, None, f"cannot read the file ({exc.strerror})") from None
+
+
+def _split_quoted(line: str) -> list[str]:
+    """Split one CSV line on commas outside double quotes (scene_setting.csv quotes its vectors)."""
+    out, cur, quoted = [], [], False
+    for ch in line:
+        if ch == '"':
+            quoted = not quoted
+        elif ch == "," and not quoted:
+            out.append("".join(cur).strip())
+            cur = []
+        else:
+            cur.append(ch)
+    out.append("".join(cur).strip())
+    return out
+
+
+def read_scene_settings(path: Path | str) -> dict[str, SceneSetting]:
+    """The scenes of an EyeNavGS ``scene_setting.csv`` (columns ``Scene_Name,Quaternion,Scale[,...]``) by name."""
+    path = Path(path)
+    lines = _read_text(path).splitlines()
+    numbered = [(i + 1, s) for i, s in enumerate(lines) if s.strip()]
+    if not numbered:
+        raise TraceFormatError(path, None, "the scene settings file is empty: expected a header line and scenes")
+    header_line, header_text = numbered[0]
+    header = _split_quoted(header_text)
+    missing = [c for c in SCENE_SETTINGS_COLUMNS if c not in header]
+    if missing:
+        raise TraceFormatError(
+            path,
+            header_line,
+            f"missing column{'s' if len(missing) > 1 else ''} {', '.join(repr(m) for m in missing)} in the scene "
+            f"settings header (expected {','.join(SCENE_SETTINGS_COLUMNS)},...), found {header_text.strip()!r}",
+        )
+    i_name, i_quat, i_scale = (header.index(c) for c in SCENE_SETTINGS_COLUMNS)
+    scenes: dict[str, SceneSetting] = {}
+    for number, text in numbered[1:]:
+        cells = _split_quoted(text)
+        if len(cells) != len(header):
+            raise TraceFormatError(path, number, f"expected {len(header)} columns, found {len(cells)}")
+        name = cells[i_name]
+        try:
+            quat = tuple(float(c) for c in cells[i_quat].split(","))
+        except ValueError:
+            quat = ()
+        if len(quat) != 4 or not all(math.isfinite(c) for c in quat):
+            raise TraceFormatError(
+                path, number, f"column 'Quaternion': expected 4 numbers 'x, y, z, w', found {cells[i_quat]!r}"
+            )
+        norm = math.sqrt(sum(c * c for c in quat))
+        if abs(norm - 1.0) > QUAT_NORM_TOLERANCE:
+            raise TraceFormatError(
+                path,
+                number,
+                f"scene {name!r}: quaternion has norm {norm:.6g}; expected 1 within {QUAT_NORM_TOLERANCE:g}",
+            )
+        try:
+            scale = float(cells[i_scale])
+        except ValueError:
+            scale = math.nan
+        if not (math.isfinite(scale) and scale > 0):
+            raise TraceFormatError(
+                path, number, f"column 'Scale': expected a finite number > 0, found {cells[i_scale]!r}"
+            )
+        if name in scenes:
+            raise TraceFormatError(path, number, f"scene {name!r} is listed twice")
+        scenes[name] = SceneSetting(name, tuple(c / norm for c in quat), scale, path)  # type: ignore[arg-type]
+    return scenes
+
+
+def scene_settings_candidates(path: Path | str) -> list[Path]:
+    """Where :func:`find_scene_settings` looks for ``scene_setting.csv``, in order: beside the recording, beside
+    its scene folder, and beside that folder's parent (the dataset's own layout: ``scene_setting.csv`` next to
+    ``dataset/SCENE/``)."""
+    folder = Path(path).resolve().parent
+    return [d / SCENE_SETTINGS_NAME for d in (folder, folder.parent, folder.parent.parent)]
+
+
+def find_scene_settings(path: Path | str) -> Path:
+    """The ``scene_setting.csv`` for the recording at ``path`` (see :func:`scene_settings_candidates`)."""
+    candidates = scene_settings_candidates(path)
+    for c in candidates:
+        if c.is_file():
+            return c
+    raise TraceFormatError(
+        path,
+        None,
+        f"no {SCENE_SETTINGS_NAME} found for this EyeNavGS recording (looked for "
+        f"{', '.join(str(c) for c in candidates)}); give it with --scene-settings PATH",
+    )
+
+
+def scene_of(path: Path | str, scenes: dict[str, SceneSetting], settings_path: Path | str | None = None) -> str:
+    """The scene of a recording: its folder's name or its file name's ``_SCENE`` suffix, whichever is a scene of
+    ``scenes`` (both, they must agree)."""
+    path = Path(path)
+    folder = path.resolve().parent.name
+    suffix = path.stem.rsplit("_", 1)[-1] if "_" in path.stem else None
+    found = [s for s in dict.fromkeys([folder, suffix]) if s is not None and s in scenes]
+    if len(found) == 1:
+        return found[0]
+    where = f" in {settings_path}" if settings_path is not None else ""
+    if len(found) > 1:
+        raise TraceFormatError(
+            path,
+            None,
+            f"the folder says scene {folder!r} but the file name says {suffix!r}: rename the file or move it "
+            f"into its scene's folder",
+        )
+    told = f"neither the folder name {folder!r}" + (f" nor the file name's suffix {suffix!r}" if suffix else "")
+    raise TraceFormatError(
+        path,
+        None,
+        f"unknown scene: {told} is a Scene_Name{where} (known: {', '.join(sorted(scenes))})",
+    )
+
+
+def read_eyenavgs_frames(path: Path | str, text: str | None = None) -> EyeNavGSFrames:
+    """The frames of an EyeNavGS raw file: its rows paired (a ``ViewIndex`` 0 row, then its frame's 1 row).
+
+    Raises TraceFormatError for a missing column, a bad number, an unpaired row in the middle, a pair whose
+    quaternions differ, time going back, or fewer than 2 frames. Drops, with a TraceWarning: a short last line
+    (the recording stopped mid-write), a last frame with only its left eye, and a frame with the same timestamp
+    as the one before it.
+    """
+    path = Path(path)
+    if text is None:
+        text = _read_text(path)
+    lines = text.splitlines()
+    numbered = [(i + 1, s) for i, s in enumerate(lines) if s.strip()]
+    if not numbered:
+        raise TraceFormatError(path, None, "the file is empty: expected a header line and at least 2 frames")
+    header_line, header_text = numbered[0]
+    header = [h.strip().lstrip("\ufeff") for h in header_text.split(",")]
+    missing = [c for c in EYENAVGS_COLUMNS if c not in header]
+    if missing:
+        raise TraceFormatError(
+            path,
+            header_line,
+            f"missing column{'s' if len(missing) > 1 else ''} {', '.join(repr(m) for m in missing)} in the "
+            f"eyenavgs header (expected at least {','.join(EYENAVGS_COLUMNS)})",
+        )
+    index = [header.index(c) for c in EYENAVGS_COLUMNS]
+    n_cols = len(header)
+    rows = numbered[1:]
+    if rows and len(rows[-1][1].split(",")) < n_cols:
+        warnings.warn(
+            TraceWarning(
+                f"{path}:{rows[-1][0]}: dropped a short last line ({len(rows[-1][1].split(','))} of {n_cols} "
+                "columns; the recording stopped mid-write)"
+            ),
+            stacklevel=3,
+        )
+        rows = rows[:-1]
+    fields = [r.split(",") for _, r in rows]
+    for (number, _), f in zip(rows, fields, strict=True):
+        if len(f) != n_cols:
+            raise TraceFormatError(path, number, f"expected {n_cols} columns, found {len(f)}")
+    try:
+        values = np.array([[float(f[i]) for i in index] for f in fields]).reshape(-1, len(index))
+        ok = bool(np.isfinite(values).all())
+    except ValueError:
+        ok = False
+    if not ok:  # the first offending cell, for the message
+        for (number, _), f in zip(rows, fields, strict=True):
+            for c, i in zip(EYENAVGS_COLUMNS, index, strict=True):
+                cell = f[i].strip()
+                try:
+                    v = float(cell)
+                except ValueError:
+                    v = math.nan
+                if not math.isfinite(v):
+                    raise TraceFormatError(path, number, f"column {c!r}: expected a finite number, found {cell!r}")
+        raise TraceFormatError(path, None, "unreadable numbers")  # unreachable: the scan above finds the cell
+    line_no = np.array([n for n, _ in rows], dtype=np.int64)
+    view = values[:, 0]
+    bad_view = np.flatnonzero((view != 0) & (view != 1))
+    if bad_view.size:
+        k = int(bad_view[0])
+        raise TraceFormatError(
+            path, int(line_no[k]), f"column 'ViewIndex': expected 0 or 1, found {fields[k][index[0]]!r}"
+        )
+    if len(view) % 2 == 1 and view[-1] == 0 and (len(view) == 1 or view[-2] == 1):
+        warnings.warn(
+            TraceWarning(
+                f"{path}:{line_no[-1]}: dropped the last frame: it has only its left eye row (ViewIndex 0; the "
+                "recording stopped between the two eyes)"
+            ),
+            stacklevel=3,
+        )
+        values, line_no = values[:-1], line_no[:-1]
+        view = values[:, 0]
+    # every frame is a 0 row then a 1 row: row 2k must be 0 and row 2k+1 must be 1
+    expected = np.arange(len(view)) % 2
+    wrong = np.flatnonzero(view != expected)
+    if wrong.size:
+        k = int(wrong[0])
+        if expected[k] == 0:  # a right eye row where a frame should start
+            before = f"the row before it (line {line_no[k - 1]}) is a right eye row too" if k else "it is the first row"
+            raise TraceFormatError(
+                path,
+                int(line_no[k]),
+                f"unpaired eye rows: this right eye row (ViewIndex 1) has no left eye row (ViewIndex 0) before it: "
+                f"{before} (expected ViewIndex 0 then 1 for every frame)",
+            )
+        raise TraceFormatError(
+            path,
+            int(line_no[k - 1]),
+            f"unpaired eye rows: this left eye row (ViewIndex 0) has no right eye row (ViewIndex 1): the next row "
+            f"(line {line_no[k]}) is a left eye row too (expected ViewIndex 0 then 1 for every frame)",
+        )
+    left, right = values[0::2], values[1::2]
+    frames = EyeNavGSFrames(
+        t_ms=left[:, 8].copy(),
+        right_t_ms=right[:, 8].copy(),
+        left=left[:, 1:4].copy(),
+        right=right[:, 1:4].copy(),
+        quaternion_xyzw=left[:, 4:8].copy(),
+        line=line_no[0::2].copy(),
+    )
+    apart = np.flatnonzero(np.abs(left[:, 4:8] - right[:, 4:8]).max(axis=1) > PAIR_QUAT_TOLERANCE)
+    if apart.size:
+        k = int(apart[0])
+        raise TraceFormatError(
+            path,
+            int(line_no[2 * k + 1]),
+            f"this right eye row's head quaternion differs from its left eye row's (line {line_no[2 * k]}) by "
+            f"{np.abs(left[k, 4:8] - right[k, 4:8]).max():.4g}: the two rows of a frame carry the same head "
+            "orientation, so these rows are not one frame",
+        )
+    # time: non-decreasing over all rows; the frames (left rows) strictly increasing
+    all_t = values[:, 8]
+    back = np.flatnonzero(np.diff(all_t) < 0)
+    if back.size:
+        k = int(back[0]) + 1
+        raise TraceFormatError(
+            path,
+            int(line_no[k]),
+            f"Timestamp {all_t[k]:g} ms is before the previous row's {all_t[k - 1]:g} ms (time must not go back)",
+        )
+    same = np.flatnonzero(np.diff(frames.t_ms) == 0) + 1
+    if same.size:
+        warnings.warn(
+            TraceWarning(
+                f"{path}:{frames.line[same[0]]}: dropped {same.size} frame{'s' if same.size > 1 else ''} with the "
+                f"previous frame's Timestamp (first at {frames.t_ms[same[0]]:g} ms)"
+            ),
+            stacklevel=3,
+        )
+        keep = np.ones(len(frames.t_ms), dtype=bool)
+        keep[same] = False
+        frames = EyeNavGSFrames(
+            frames.t_ms[keep],
+            frames.right_t_ms[keep],
+            frames.left[keep],
+            frames.right[keep],
+            frames.quaternion_xyzw[keep],
+            frames.line[keep],
+        )
+    norms = np.linalg.norm(frames.quaternion_xyzw, axis=1)
+    off = np.flatnonzero(np.abs(norms - 1.0) > QUAT_NORM_TOLERANCE)
+    if off.size:
+        k = int(off[0])
+        raise TraceFormatError(
+            path,
+            int(frames.line[k]),
+            f"quaternion (QuaternionX..W) has norm {norms[k]:.6g}; expected 1 within {QUAT_NORM_TOLERANCE:g}",
+        )
+    if len(frames.t_ms) < 2:
+        raise TraceFormatError(path, None, f"expected at least 2 frames (eye row pairs), found {len(frames.t_ms)}")
+    return frames
+
+
+def frames_to_trace(frames: EyeNavGSFrames, setting: SceneSetting, name: str, source: Path | None = None) -> Trace:
+    """A :class:`Trace` in vvcast's frame (metres, gravity-aligned +y up, Unity's +z forward) from the paired rows
+    of one recording and its scene's settings (see the module docstring)."""
+    g = np.asarray(setting.quaternion_xyzw, dtype=float)
+    centre = 0.5 * (frames.left + frames.right) / setting.scale
+    q = frames.quaternion_xyzw / np.linalg.norm(frames.quaternion_xyzw, axis=1, keepdims=True)
+    # rotate the positions by g: p' = g p g^-1
+    x, y, z, w = g
+    rot = np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+    position = centre @ rot.T
+    orientation = _qmul(g, q)
+    orientation /= np.linalg.norm(orientation, axis=1, keepdims=True)
+    return Trace(name, frames.t_ms / 1e3, position * _MIRROR_POS, orientation * _MIRROR_QUAT, source)
+
+
+def trace_name(path: Path | str, scene: str) -> str:
+    """``SCENE/USER`` for ``.../SCENE/USER_SCENE.csv`` (``SCENE/STEM`` when the stem has no ``_SCENE`` suffix), so
+    that one user's recordings in several scenes keep distinct names."""
+    stem = Path(path).stem
+    user = stem[: -len(scene) - 1] if stem.endswith("_" + scene) and len(stem) > len(scene) + 1 else stem
+    return f"{scene}/{user}"
+
+
+def load_eyenavgs(
+    path: Path | str,
+    scene_settings: Path | str | dict[str, SceneSetting] | None = None,
+    scene: str | None = None,
+    text: str | None = None,
+) -> Trace:
+    """Read an EyeNavGS raw recording into a :class:`Trace` named ``SCENE/USER`` (see the module docstring).
+
+    Args:
+        scene_settings: ``scene_setting.csv`` (a path, or its parsed scenes); default: found beside the
+            recording, its scene folder or that folder's parent (:func:`find_scene_settings`).
+        scene: the scene's name; default: the folder's name or the file name's ``_SCENE`` suffix.
+        text: the file's content, if already read.
+    """
+    path = Path(path)
+    frames = read_eyenavgs_frames(path, text)
+    if isinstance(scene_settings, dict):
+        scenes, settings_path = scene_settings, None
+    else:
+        settings_path = Path(scene_settings) if scene_settings is not None else find_scene_settings(path)
+        if not settings_path.is_file():
+            raise TraceFormatError(settings_path, None, "no such scene settings file")
+        scenes = read_scene_settings(settings_path)
+    if scene is None:
+        scene = scene_of(path, scenes, settings_path)
+    elif scene not in scenes:
+        where = f" in {settings_path}" if settings_path is not None else ""
+        raise TraceFormatError(
+            path, None, f"unknown scene {scene!r}: not a Scene_Name{where} (known: {', '.join(sorted(scenes))})"
+        )
+    return frames_to_trace(frames, scenes[scene], trace_name(path, scene), path)
