@@ -39,6 +39,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from predictor.base import Predictor
+from predictor.noise_adaptation import InnovationNoiseTracker, NoiseAdaptation
 from predictor.pose import Pose
 from predictor.quaternion import rotate
 from predictor.singer_covariance import SingerCovariance, q_key
@@ -100,6 +101,9 @@ class KalmanParams:
             position filter tracks the pivot, ``pivot = p - R(q) pivot_to_device_m``, and the predicted position
             is ``pivot_pred + R(q_pred) pivot_to_device_m``: turning the head swings the headset on this lever.
             ``(0, 0, 0)`` filters the headset position itself.
+        pos_noise, rot_noise: how each filter adapts its measurement noise (the groups' ``measurement_std`` is
+            the starting point) to the session's own innovations (:mod:`predictor.noise_adaptation`); ``None``:
+            fixed at ``measurement_std``.
     """
 
     pos_horizontal: AxisModel = AxisModel(1.5, 0.2, 40.0, 1.0e-3, 1.0, 100.0)
@@ -111,6 +115,8 @@ class KalmanParams:
     jump_rad: float = 0.5
     max_horizon_s: float = 0.5
     pivot_to_device_m: tuple[float, float, float] = (0.0, -0.015, 0.08)
+    pos_noise: NoiseAdaptation | None = NoiseAdaptation(0.2, 0.2, window_s=2.0)
+    rot_noise: NoiseAdaptation | None = NoiseAdaptation(0.05, -0.2, window_s=2.0)
 
     def __post_init__(self) -> None:
         for name in ("gap_reset_s", "jump_m", "jump_rad", "max_horizon_s"):
@@ -201,10 +207,25 @@ class KalmanPredictor(Predictor):
             p.rot_horizontal.covariance(),
             p.rot_vertical.covariance(),
         )
+        self._noise = tuple(
+            InnovationNoiseTracker(cfg, self._covs[i], self._covs[i + 1], VERTICAL_AXIS) if cfg is not None else None
+            for cfg, i in ((p.pos_noise, 0), (p.rot_noise, 2))
+        )
         self.reset()
 
     # ------------------------------------------------------------------ online interface
     def reset(self) -> None:
+        """Forget everything: a new session (the measurement noise starts again from the fitted one)."""
+        for tracker in self._noise:
+            if tracker is not None:
+                tracker.reset()
+        self._restart()
+
+    def _restart(self) -> None:
+        """Reset the filters after a gap; what was learnt about the measurement noise stays."""
+        for tracker in self._noise:
+            if tracker is not None:
+                tracker.restart()
         self._t_s: float | None = None
         self._p = [0.0, 0.0, 0.0]
         self._pos = _Motion()
@@ -232,7 +253,7 @@ class KalmanPredictor(Predictor):
         lever = _qrotate(z_q, self.params.pivot_to_device_m)
         z_pivot = [z_p[0] - lever[0], z_p[1] - lever[1], z_p[2] - lever[2]]
         if self._t_s is None or t_s - self._t_s > self.params.gap_reset_s:
-            self.reset()
+            self._restart()
             self._t_s = t_s
             self._p = z_pivot
             self._q = z_q
@@ -278,6 +299,8 @@ class KalmanPredictor(Predictor):
             r[i] = z[i] - p[i]
         if r[0] * r[0] + r[1] * r[1] + r[2] * r[2] > self.params.jump_m**2:
             self._p = list(z)  # relocalisation: re-anchor on the measurement, keep the motion
+            if self._noise[0] is not None:
+                self._noise[0].restart()
             return
         kh = ch.update()
         kv = cv.update()
@@ -286,6 +309,8 @@ class KalmanPredictor(Predictor):
             p[i] += k0 * r[i]
             rate[i] += k1 * r[i]
             acc[i] += k2 * r[i]
+        if self._noise[0] is not None:
+            self._noise[0].step(r, dt)
 
     def _step_orientation(self, dt: float, key: float, z: tuple[float, float, float, float]) -> None:
         ch, cv = self._covs[2], self._covs[3]
@@ -302,6 +327,8 @@ class KalmanPredictor(Predictor):
         r = _qlog_shortest(_qmul(z, (-q_pred[0], -q_pred[1], -q_pred[2], q_pred[3])))
         if r[0] * r[0] + r[1] * r[1] + r[2] * r[2] > self.params.jump_rad**2:
             self._q = z
+            if self._noise[1] is not None:
+                self._noise[1].restart()
             return
         kh = ch.update()
         kv = cv.update()
@@ -314,6 +341,8 @@ class KalmanPredictor(Predictor):
         q = _qmul(_qexp(d[0], d[1], d[2]), q_pred)
         n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
         self._q = (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
+        if self._noise[1] is not None:
+            self._noise[1].step(r, dt)
 
     # ------------------------------------------------------------------ batch
     def predict_trace(self, trace, lat_s: float) -> tuple[np.ndarray, np.ndarray]:

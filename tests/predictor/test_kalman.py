@@ -90,15 +90,22 @@ def process_noise(m: AxisModel, dt: float) -> np.ndarray:
 
 
 class OracleFilter:
-    """Three filterpy filters (one per axis) of position or of the orientation error state."""
+    """Three filterpy filters (one per axis) of position or of the orientation error state, with the measurement
+    noise adapted as predictor/noise_adaptation.py says (written out here from its docstring's equations)."""
 
     def __init__(self, params: KalmanParams, rotation: bool) -> None:
         self.params, self.rotation = params, rotation
         if rotation:
             h, v = params.rot_horizontal, params.rot_vertical
+            self.noise = params.rot_noise
         else:
             h, v = params.pos_horizontal, params.pos_vertical
+            self.noise = params.pos_noise
         self.models = [v if i == VERTICAL else h for i in range(3)]
+        self.prior = np.array([m.measurement_std**2 for m in self.models])
+        self.var = self.prior.copy()  # per axis; the two horizontal axes always share theirs
+        self.moments = {"h": [0.0, 0.0], "v": [0.0, 0.0]}  # c0, c1 per group
+        self.prev = None
         self.t = None
 
     def _start(self, t: float, z: np.ndarray) -> None:
@@ -106,12 +113,32 @@ class OracleFilter:
         for i, m in enumerate(self.models):
             kf = KalmanFilter(dim_x=3, dim_z=1)
             kf.x = np.array([[0.0 if self.rotation else z[i]], [0.0], [0.0]])
-            kf.P = np.diag([m.measurement_std**2, m.rate_var0, m.accel_var0])
-            kf.R = np.array([[m.measurement_std**2]])
+            kf.P = np.diag([self.var[i], m.rate_var0, m.accel_var0])
+            kf.R = np.array([[self.var[i]]])
             kf.H = np.array([[1.0, 0.0, 0.0]])
             self.kfs.append(kf)
         self.q = Rotation.from_quat(z) if self.rotation else None
         self.t = t
+        self.prev = None
+
+    def _adapt(self, r: np.ndarray, dt: float) -> None:
+        prev, self.prev = self.prev, r.copy()
+        if self.noise is None or prev is None:
+            return
+        a = min(1.0, dt / self.noise.window_s)
+        for group, axes, target in (
+            ("h", [0, 2], self.noise.target_horizontal),
+            ("v", [VERTICAL], self.noise.target_vertical),
+        ):
+            c = self.moments[group]
+            c[0] += a * (float(np.sum(r[axes] ** 2 + prev[axes] ** 2)) / 2 - c[0])
+            c[1] += a * (float(np.sum(r[axes] * prev[axes])) - c[1])
+            if c[0] > 0:
+                var = self.var[axes[0]] * math.exp(self.noise.rate_per_s * dt * (target - c[1] / c[0]))
+                lo, hi = self.prior[axes[0]] * self.noise.min_factor**2, self.prior[axes[0]] * self.noise.max_factor**2
+                self.var[axes] = min(max(var, lo), hi)
+        for i, kf in enumerate(self.kfs):
+            kf.R = np.array([[self.var[i]]])
 
     def update(self, t: float, z: np.ndarray) -> None:
         if self.t is None or t - self.t > self.params.gap_reset_s:
@@ -137,6 +164,7 @@ class OracleFilter:
             else:
                 for i, kf in enumerate(self.kfs):
                     kf.x[0, 0] = z[i]
+            self.prev = None
             return
         for i, kf in enumerate(self.kfs):
             kf.update(np.array([[kf.x[0, 0] + r[i]]]))
@@ -145,6 +173,7 @@ class OracleFilter:
             self.q = Rotation.from_rotvec(turn) * q_pred
             for kf in self.kfs:
                 kf.x[0, 0] = 0.0
+        self._adapt(r, dt)
 
     def predict(self, h: float) -> np.ndarray:
         d = np.array([(expm(generator(m) * h) @ kf.x)[0, 0] for kf, m in zip(self.kfs, self.models, strict=True)])
@@ -154,14 +183,16 @@ class OracleFilter:
 
 
 # ------------------------------------------------------------------------------------------------ tests
-def test_matches_the_filterpy_oracle_on_uneven_samples_with_a_gap_and_sign_flips():
-    t = np.round(jittered_times(150, seed=2) * 2000.0) / 2000.0  # 0.5 ms ticks, as the HoloLens stamps quantise
-    t[100:] += 0.4  # a gap longer than gap_reset_s: both reset
+@pytest.mark.parametrize("adaptation", ["default", "fixed noise"])
+def test_matches_the_filterpy_oracle_on_uneven_samples_with_a_gap_and_sign_flips(adaptation):
+    t = np.round(jittered_times(300, seed=2) * 2000.0) / 2000.0  # 0.5 ms ticks, as the HoloLens stamps quantise
+    t[200:] += 0.4  # a gap longer than gap_reset_s: both reset (the learnt noise stays)
     m = smooth_motion(t)
     rng = np.random.default_rng(5)
     z_p = m.position_m + rng.normal(0, 0.001, m.position_m.shape)
-    z_q = m.orientation_xyzw * np.where(rng.random(len(t)) < 0.1, -1.0, 1.0)[:, None]
-    params = KalmanParams()
+    z_q = (Rotation.from_rotvec(rng.normal(0, 0.002, (len(t), 3))) * Rotation.from_quat(m.orientation_xyzw)).as_quat()
+    z_q *= np.where(rng.random(len(t)) < 0.1, -1.0, 1.0)[:, None]
+    params = KalmanParams() if adaptation == "default" else KalmanParams(pos_noise=None, rot_noise=None)
     lever = np.array(params.pivot_to_device_m)
     assert np.linalg.norm(lever) > 0.01  # the default filters the head pivot: the oracle must too
     kalman = KalmanPredictor(params)
@@ -175,6 +206,10 @@ def test_matches_the_filterpy_oracle_on_uneven_samples_with_a_gap_and_sign_flips
         p_pred = pos_oracle.predict(0.06) + Rotation.from_quat(q_pred).apply(lever)
         np.testing.assert_allclose(pose.position_m, p_pred, rtol=0, atol=1e-9)
         assert angle_rad(pose.orientation_xyzw, q_pred)[0] < 1e-8
+    if adaptation == "default":  # the noisy measurements made both filters raise their noise well above the prior
+        assert rot_oracle.var.min() > 10 * rot_oracle.prior.max()
+        np.testing.assert_allclose(kalman._covs[2].measurement_var, rot_oracle.var[0], rtol=1e-9)
+        np.testing.assert_allclose(kalman._covs[3].measurement_var, rot_oracle.var[1], rtol=1e-9)
 
 
 def test_a_sign_flip_of_the_input_changes_no_prediction():
