@@ -34,11 +34,12 @@ from __future__ import annotations
 
 import argparse
 import itertools
+import json
 import math
 import re
 import time
 import warnings
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -387,14 +388,16 @@ def _candidate(params: KalmanParams, manifold: bool) -> Candidate:
 
 
 def with_group(params: KalmanParams, group: str, value) -> KalmanParams:
-    """``params`` with one group set: a lever tuple, a (vt, at, psd, target) tuple for an axis group, or a
-    (window_s, rate_per_s) tuple for ``pos_noise`` / ``rot_noise``."""
+    """``params`` with one group set: a lever tuple, a (velocity_tau_s, accel_tau_s, accel level, target) tuple for
+    an axis group (``jerk_psd`` = 2 level^2 / accel_tau_s: the level is the stationary acceleration, comparable
+    across accel_tau_s), or a (window_s, rate_per_s) tuple for ``pos_noise`` / ``rot_noise``."""
     if group == LEVER:
         return replace(params, **{LEVER: value})
     if group in ("pos_noise", "rot_noise"):
         window, rate = value
         return replace(params, **{group: replace(getattr(params, group), window_s=window, rate_per_s=rate)})
-    vt, at, psd, target = value
+    vt, at, level, target = value
+    psd = 2.0 * level * level / at
     params = replace(
         params, **{group: replace(getattr(params, group), velocity_tau_s=vt, accel_tau_s=at, jerk_psd=psd)}
     )
@@ -403,16 +406,53 @@ def with_group(params: KalmanParams, group: str, value) -> KalmanParams:
     return replace(params, **{noise_name: replace(getattr(params, noise_name), **{which: target})})
 
 
-def grid_for(group: str, quick: bool) -> list[tuple]:
+#: how each dimension of a group's grid moves when its best value is on an edge: multiplicatively (positive
+#: quantities) or by its step (the target correlations, kept within +-0.9)
+_ADDITIVE = {3}
+
+
+def dims_for(group: str, quick: bool) -> list[list[float]] | None:
+    """The grid's dimensions of ``group`` (None for the lever, whose grid is a fixed list)."""
     if group == LEVER:
-        return LEVER_GRID[::5] if quick else LEVER_GRID
+        return None
     if group in ("pos_noise", "rot_noise"):
         windows, rates = NOISE_GRID
-        return list(itertools.product(windows[1:3], rates[1:2])) if quick else list(itertools.product(windows, rates))
+        return [windows[1:3], rates[1:2]] if quick else [list(windows), list(rates)]
     vtaus, ataus, levels, targets = GRIDS[group]
     if quick:
-        vtaus, ataus, levels = vtaus[1:2], ataus[1:2], levels[1:3]
-    return [(vt, at, 2.0 * lv * lv / at, tg) for vt, at, lv, tg in itertools.product(vtaus, ataus, levels, targets)]
+        return [vtaus[1:2], ataus[1:2], levels[1:3], list(targets)]
+    return [list(vtaus), list(ataus), list(levels), list(targets)]
+
+
+def grid_of(group: str, dims: list[list[float]] | None, quick: bool) -> list[tuple]:
+    if dims is None:
+        return LEVER_GRID[::5] if quick else LEVER_GRID
+    return list(itertools.product(*dims))
+
+
+def shift_edges(group: str, dims: list[list[float]], best: tuple) -> bool:
+    """Move every dimension whose best value is on an edge of its grid one step outwards (the grid keeps its
+    size). Returns whether any moved."""
+    moved = False
+    additive = _ADDITIVE if group in GRIDS else set()
+    for d, values in enumerate(dims):
+        if len(values) < 2:
+            continue
+        i = values.index(best[d])
+        if i not in (0, len(values) - 1):
+            continue
+        if d in additive:
+            step = values[1] - values[0]
+            new = values[0] - step if i == 0 else values[-1] + step
+            if not -0.9 <= new <= 0.9:
+                continue
+            new = round(new, 6)
+        else:
+            new = values[0] ** 2 / values[1] if i == 0 else values[-1] ** 2 / values[-2]
+            new = float(f"{new:.4g}")
+        dims[d] = [new, *values[:-1]] if i == 0 else [*values[1:], new]
+        moved = True
+    return moved
 
 
 def candidate_maes(cases: list[Case], base: KalmanParams, group: str, grid: list[tuple]) -> np.ndarray:
@@ -455,20 +495,27 @@ def relative_score(maes: np.ndarray, cases: list[Case], idx: np.ndarray, col: in
 
 def fit(cases: list[Case], folds: list[np.ndarray], quick: bool, rounds: int, log=print) -> list[KalmanParams]:
     """One KalmanParams per fold (the cases each is fitted on); the last fold's fit is the base of the other
-    groups while a group is searched (for one fold, its own). Coordinate descent over GROUPS."""
+    groups while a group is searched (for one fold, its own). Coordinate descent over GROUPS; a grid whose best
+    value (for the last fold) lies on an edge is moved outwards and searched again, up to 3 times per group and
+    round."""
     fitted = [START for _ in folds]
+    all_dims = {group: dims_for(group, quick) for group in GROUPS}
     for rnd in range(rounds):
         for group in GROUPS:
             t0 = time.time()
             col = 1 if group.startswith("rot") else 0
-            grid = grid_for(group, quick)
-            maes = candidate_maes(cases, fitted[-1], group, grid)
-            for f, idx in enumerate(folds):
-                best = grid[int(np.argmin(relative_score(maes, cases, idx, col)))]
-                fitted[f] = with_group(fitted[f], group, best)
+            dims = all_dims[group]
+            for attempt in range(4):
+                grid = grid_of(group, dims, quick)
+                maes = candidate_maes(cases, fitted[-1], group, grid)
+                best = [grid[int(np.argmin(relative_score(maes, cases, idx, col)))] for idx in folds]
+                if dims is None or attempt == 3 or not shift_edges(group, dims, best[-1]):
+                    break
+            for f in range(len(folds)):
+                fitted[f] = with_group(fitted[f], group, best[f])
             log(
-                f"  round {rnd + 1}: {group} ({len(grid)} candidates, {time.time() - t0:.0f} s) -> "
-                f"{describe(fitted[-1], group)}",
+                f"  round {rnd + 1}: {group} ({len(grid)} candidates, {attempt + 1} grid(s), {time.time() - t0:.0f} s)"
+                f" -> {describe(fitted[-1], group)}",
                 flush=True,
             )
     return fitted
@@ -530,13 +577,33 @@ def load_sets(hololens: Path, eyenavgs: Path) -> list[Case]:
     return [Case.of(t, "hololens") for t in holo.values()] + [Case.of(t, "quest") for t in quest.values()]
 
 
+def params_to_json(params: KalmanParams) -> dict:
+    return asdict(params)
+
+
+def params_from_json(d: dict) -> KalmanParams:
+    kw = dict(d)
+    for g in ("pos_horizontal", "pos_vertical", "rot_horizontal", "rot_vertical"):
+        kw[g] = AxisModel(**kw[g])
+    for g in ("pos_noise", "rot_noise"):
+        kw[g] = NoiseAdaptation(**kw[g]) if kw[g] is not None else None
+    kw[LEVER] = tuple(kw[LEVER])
+    return KalmanParams(**kw)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--hololens", type=Path, default=SHARED / "hololens")
     ap.add_argument("--eyenavgs", type=Path, default=SHARED / "eyenavgs")
     ap.add_argument("--quick", action="store_true", help="small grids and one round (a smoke run)")
     ap.add_argument("--rounds", type=int, default=2)
-    ap.add_argument("--only", choices=["both", "hololens", "quest", "louo"], nargs="+", default=None)
+    ap.add_argument(
+        "--only", choices=["both", "hololens", "quest", "louo"], nargs="+", default=None, help="which fits to run"
+    )
+    ap.add_argument("--save", type=Path, default=None, metavar="DIR", help="write each fit to DIR/NAME.json")
+    ap.add_argument(
+        "--load", type=Path, nargs="+", default=None, metavar="DIR", help="read the fits from DIR(s) instead of fitting"
+    )
     args = ap.parse_args(argv)
     rounds = 1 if args.quick else args.rounds
     t_start = time.time()
@@ -549,8 +616,16 @@ def main(argv: list[str] | None = None) -> int:
     only = set(args.only or ["both", "hololens", "quest", "louo"])
     fits: dict[str, KalmanParams] = {}
     louo: dict[str, KalmanParams] = {}
+    for directory in args.load or []:
+        for path in sorted(directory.glob("*.json")):
+            saved = json.loads(path.read_text())
+            if path.stem == "louo":
+                louo.update({u: params_from_json(v) for u, v in saved.items()})
+            else:
+                fits[path.stem] = params_from_json(saved)
+        only = set(fits) | ({"louo"} if louo else set())
     for name, train in (("hololens", holo), ("quest", quest), ("both", np.arange(len(cases)))):
-        if name not in only and not (name == "quest" and "louo" in only):
+        if args.load or (name not in only and not (name == "quest" and "louo" in only)):
             continue
         print(f"fitting on {name} ({len(train)} recordings)", flush=True)
         sub = [cases[i] for i in train]
@@ -560,8 +635,16 @@ def main(argv: list[str] | None = None) -> int:
             users = sorted({c.user for c in sub})
             folds = [np.array([j for j, c in enumerate(sub) if c.user != u]) for u in users] + folds
         fitted = fit(sub, folds, args.quick, rounds)
-        fits[name] = fitted[-1]
+        if name != "quest" or "quest" in only:
+            fits[name] = fitted[-1]
         louo.update(zip(users, fitted[:-1], strict=False))
+        if args.save:
+            args.save.mkdir(parents=True, exist_ok=True)
+            if name in fits:
+                (args.save / f"{name}.json").write_text(json.dumps(params_to_json(fits[name]), indent=1))
+            if users:
+                saved = {u: params_to_json(p) for u, p in zip(users, fitted[:-1], strict=True)}
+                (args.save / "louo.json").write_text(json.dumps(saved, indent=1))
     # score with the production predictor
     print(f"\nfitted in {time.time() - t_start:.0f} s; online protocol, geodesic angle")
     print("MAE angle deg (ratio to cv) / position mm (ratio to cv), mean over the recordings scored")
@@ -575,7 +658,7 @@ def main(argv: list[str] | None = None) -> int:
     print(row("issue 7 kalman, Quest", summary(old, cases, quest)))
     if "hololens" in fits:
         print(row("HoloLens -> Quest", summary(production_maes(cases, fits["hololens"]), cases, quest)))
-    if "quest" in fits and "quest" in only:
+    if "quest" in fits:
         print(row("Quest -> HoloLens", summary(production_maes(cases, fits["quest"]), cases, holo)))
     if louo:
         m = np.zeros((len(cases), len(LATS_S), 2))
@@ -587,6 +670,9 @@ def main(argv: list[str] | None = None) -> int:
         both = production_maes(cases, fits["both"])
         print(row("both -> HoloLens (in-sample)", summary(both, cases, holo)))
         print(row("both -> Quest (in-sample)", summary(both, cases, quest)))
+    default = production_maes(cases, KalmanParams())
+    print(row("the default KalmanParams(), HoloLens", summary(default, cases, holo)))
+    print(row("the default KalmanParams(), Quest", summary(default, cases, quest)))
     for name, params in fits.items():
         print(f"\nfitted on {name}:")
         for group in GROUPS:

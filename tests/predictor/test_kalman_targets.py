@@ -1,12 +1,12 @@
-"""The issue's targets for ``kalman`` on the real HoloLens traces 1-10 (../shared), both protocols, LAT 20-100 ms,
-geodesic angle, scored by predictor.evaluate (the same code as ``vvcast eval``).
+"""The targets for ``kalman`` on the real HoloLens traces 1-10 (../shared), both protocols, LAT 20-100 ms, geodesic
+angle, scored by predictor.evaluate (the same code as ``vvcast eval``): issue 7's that are met, and issue 14's for
+the HoloLens (tests/predictor/test_kalman_targets_quest.py has the Quest Pro's and the cross-headset check).
 
-The position targets are met (the neck-pivot lever, KalmanParams.pivot_to_device_m). Targets that the predictor does
-not reach are marked xfail (strict) with the numbers measured when it was fitted,
-so that the shortfall shows in every test run and a future predictor that reaches them turns the mark red.
-docs/predictors.md explains the shortfall (no linear predictor of the orientation from its own history reaches the
-angle targets either: benchmarks/tune_kalman.py --linear-bound; nor does the best causal predictor found, a
-linear correction from orientation and position history: benchmarks/fit_head_frame_linear.py)."""
+Issue 7's two angle targets (0.85x cv online, 0.80x kalman-paper resampled, at 60 ms) were withdrawn by issue 14:
+the best causal predictors measured stop near 0.86x / 0.84x (no linear predictor of the orientation from its own
+history gets closer: benchmarks/tune_kalman.py --linear-bound; nor does a linear correction from orientation and
+position history: benchmarks/fit_head_frame_linear.py; docs/predictors.md). What the filter meets is asserted
+instead."""
 
 from __future__ import annotations
 
@@ -77,25 +77,15 @@ def test_position_target_resampled_at_60ms(results):
     assert k <= 0.80 * mean(results, "resampled", "kalman-paper", 60, "mae_pos_m")
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="target not reached: online angle MAE at 60 ms is 0.892 deg = 0.929x cv's 0.961 deg (target 0.85x); the "
-    "best linear predictor of the orientation from its own last 200 ms reaches only 0.90x (benchmarks/"
-    "tune_kalman.py --linear-bound), the best causal predictor found 0.863x (benchmarks/fit_head_frame_linear.py "
-    "--history samples; docs/predictors.md)",
-)
-def test_angle_target_online_at_60ms(results):
+def test_angle_online_at_60ms_hololens_no_worse_than_before(results):
+    """Issue 14's HoloLens target (the issue-7 target of 0.85x cv is withdrawn: the best causal predictors measured
+    stop near 0.86x, README): no worse than the previous default's 0.929x."""
     k = mean(results, "online", "kalman", 60, "mae_ang_deg")
-    assert k <= 0.85 * mean(results, "online", "cv", 60, "mae_ang_deg")
+    assert k <= 0.93 * mean(results, "online", "cv", 60, "mae_ang_deg")
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="target not reached: resampled angle MAE at 60 ms is 0.775 deg = 0.895x kalman-paper's 0.866 deg (target "
-    "0.80x); the best linear predictor of the orientation from its own last 200 ms reaches 0.754 deg = 0.87x "
-    "(benchmarks/tune_kalman.py --linear-bound), the best causal predictor found 0.844x (benchmarks/"
-    "fit_head_frame_linear.py --history samples; docs/predictors.md)",
-)
-def test_angle_target_resampled_at_60ms(results):
+def test_angle_resampled_at_60ms_what_is_met(results):
+    """The issue-7 target of 0.80x kalman-paper resampled is withdrawn (the best causal predictor measured stops at
+    0.844x, README); what the filter meets, 0.895x, is held."""
     k = mean(results, "resampled", "kalman", 60, "mae_ang_deg")
-    assert k <= 0.80 * mean(results, "resampled", "kalman-paper", 60, "mae_ang_deg")
+    assert k <= 0.90 * mean(results, "resampled", "kalman-paper", 60, "mae_ang_deg")
