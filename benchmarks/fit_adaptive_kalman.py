@@ -1,31 +1,30 @@
 """Fit ``kalman`` (with its online measurement-noise adaptation) on one headset's recordings and check it on the
 other's: the cross-validation table of issue 14.
 
-    .venv/bin/python -m benchmarks.fit_adaptive_kalman [--hololens DIR] [--eyenavgs DIR] [--quick] [--rounds 2]
+    .venv/bin/python -m benchmarks.fit_adaptive_kalman [--hololens DIR] [--eyenavgs DIR] [--only ...] [--quick]
+        [--save DIR] [--load DIR...]
 
-What is fitted (every row of the table fits all of it on its training recordings only): the neck lever
-``pivot_to_device_m`` (up and forward), per group of axes (position x/z, position y, orientation about x/z,
-orientation about y) ``velocity_tau_s``, ``accel_tau_s``, the jerk level and the target lag-1 correlation of the
-innovations that the noise adaptation steers to, and per filter the adaptation's window and rate
-(predictor/noise_adaptation.py). The priors of the measurement noise (1 mm, 0.1 mrad: where every session starts)
-and the physical limits (gap reset, jumps, horizon) are not fitted.
+What a fit chooses: the neck lever ``pivot_to_device_m`` (up and forward); per group of axes (position x/z,
+position y, orientation about x/z, orientation about y) ``velocity_tau_s``, ``accel_tau_s`` and the jerk level;
+per filter the two target lag-1 correlations of its innovations that the noise adaptation steers to, and the
+adaptation's window and rate (predictor/noise_adaptation.py). Not fitted: the priors of the measurement noise (1 mm,
+0.1 mrad: where every session starts, and the floor) and the physical limits (gap reset, jumps, horizon).
 
-How: coordinate descent over those groups on grids (two rounds); each candidate of a group's grid runs through a
-numpy copy of the production filter vectorised over candidates (checked against predictor/kalman.py first, to 1e-9),
-online protocol, LAT 20-100 ms. A candidate's score on a set of recordings is the mean over LATs of its MAE divided
-by ``cv``'s on the same recordings (position MAE for the position groups and the lever, geodesic angle for the
-orientation groups); trained on both headsets, the mean of the two headsets' scores (so that 33 Quest recordings do
-not outweigh 10 HoloLens ones).
+How: coordinate descent, one group after another, each on a grid (moved outwards, within bounds, when its best value
+is on an edge); every candidate of a grid runs through a numpy copy of the production filter vectorised over
+candidates (checked against predictor/kalman.py first, to 1e-14), online protocol, LAT 20-100 ms. A candidate's
+score on a set of recordings is the mean over LATs of its MAE divided by ``cv``'s on the same recordings (position
+for the lever and the position groups, geodesic angle for the orientation groups).
 
 Rows of the table (each scored with the production predictor, online protocol, geodesic angle):
 
-- ``HoloLens -> Quest``: fitted on the 10 HoloLens traces, scored on the 33 Quest Pro recordings;
-- ``Quest -> HoloLens``: fitted on the 33 Quest recordings, scored on the HoloLens traces;
-- ``Quest, leave one user out``: 11 folds; each user's three recordings (berlin, room, truck) scored with the
-  parameters fitted on the other 10 users' 30 (every group's candidates run once on every recording; each fold picks
-  its own from the others, the other groups held at the all-user fit of the previous step, as tune_kalman does);
-- ``both (the default)``: fitted on both, scored on both (in-sample: what ships, for reference);
-- ``issue 7 kalman``: the HoloLens-fitted filter without noise adaptation (the previous default).
+- ``HoloLens -> Quest``: fitted on the 10 HoloLens traces only (the motion model and lever are issue 7's fit on
+  them, benchmarks/tune_kalman.py; the adaptation is fitted here), scored on the 33 Quest Pro recordings;
+- ``Quest -> HoloLens``: everything fitted on the 33 Quest recordings, scored on the HoloLens traces;
+- ``Quest, leave one user out``: 11 folds; each user's three recordings (berlin, room, truck) scored with what was
+  fitted on the other 10 users' 30 (every candidate runs once on every recording; each fold picks its own from the
+  others, the other groups held at the all-user fit, as tune_kalman does);
+- the issue 7 filter (no adaptation) and ``cv`` for reference, and the shipped default (``KalmanParams()``).
 
 Nothing is fitted per recording: the adaptation runs online inside each session, from the same starting point.
 """
@@ -56,19 +55,37 @@ from predictor.trace import Trace
 LATS_S = (0.02, 0.04, 0.06, 0.08, 0.10)
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "traces"
 LEVER = "pivot_to_device_m"
-POS_GROUPS = ("pos_horizontal", "pos_vertical")
-ROT_GROUPS = ("rot_horizontal", "rot_vertical")
-GROUPS = (LEVER, *POS_GROUPS, "pos_noise", *ROT_GROUPS, "rot_noise")
+#: what a fit searches, in order (coordinate descent): the lever, the motion model of each group of axes
+#: (velocity_tau_s, accel_tau_s, acceleration level), the two target correlations of each filter's adaptation
+#: jointly, and its window and rate
+GROUPS = (
+    LEVER,
+    "pos_horizontal",
+    "pos_vertical",
+    "pos_targets",
+    "pos_noise",
+    "rot_horizontal",
+    "rot_vertical",
+    "rot_targets",
+    "rot_noise",
+)
+#: the adaptation alone (motion models and lever held at the starting point)
+ADAPTATION_GROUPS = ("pos_targets", "pos_noise", "rot_targets", "rot_noise")
 
-#: per group: velocity_tau_s, accel_tau_s, stationary acceleration level (units/s^2), target innovation correlation
-GRIDS = {
-    "pos_horizontal": ([0.7, 1.0, 1.5, 2.0], [0.1, 0.2], [1.5, 2.0, 3.0], [0.0, 0.1, 0.2, 0.3]),
-    "pos_vertical": ([0.15, 0.2, 0.3], [0.0025, 0.005], [45.0, 63.0, 89.0], [0.0, 0.1, 0.2, 0.3]),
-    "rot_horizontal": ([0.1, 0.12, 0.15, 0.2], [0.0025, 0.005], [12.0, 18.0, 27.0], [-0.1, 0.0, 0.1, 0.2]),
-    "rot_vertical": ([0.5, 0.7, 1.0], [0.00125, 0.0025], [28.0, 40.0, 57.0], [-0.3, -0.2, -0.1, 0.0]),
+#: per axis group: velocity_tau_s (s), accel_tau_s (s), stationary acceleration level (units/s^2)
+MOTION_GRIDS = {
+    "pos_horizontal": ([0.7, 1.0, 1.5, 2.0], [0.1, 0.2, 0.3], [1.5, 2.0, 3.0, 4.5]),
+    "pos_vertical": ([0.15, 0.2, 0.3], [0.0025, 0.005, 0.01], [23.0, 45.0, 63.0, 89.0]),
+    "rot_horizontal": ([0.08, 0.1, 0.12, 0.15], [0.0025, 0.005], [12.0, 18.0, 27.0, 40.0]),
+    "rot_vertical": ([0.5, 0.7, 1.0], [0.00125, 0.0025], [20.0, 28.0, 40.0, 57.0]),
 }
-#: per filter: the adaptation's window_s and rate_per_s
-NOISE_GRID = ([0.5, 1.0, 2.0, 4.0], [1.0, 3.0, 10.0])
+#: per filter: target lag-1 correlations of the horizontal and of the vertical group
+TARGET_GRIDS = {
+    "pos_targets": ([-0.1, 0.0, 0.1, 0.2, 0.3, 0.4], [-0.1, 0.0, 0.1, 0.2, 0.3, 0.4]),
+    "rot_targets": ([-0.2, -0.1, 0.0, 0.1, 0.2, 0.3], [-0.4, -0.3, -0.2, -0.1, 0.0, 0.1]),
+}
+#: per filter: the adaptation's window_s (s) and rate_per_s (1/s)
+NOISE_GRID = ([0.25, 0.5, 1.0, 2.0], [1.0, 3.0, 10.0])
 #: lever candidates (m, head frame: x right, y up, z forward): forward x up components
 LEVER_GRID = [(0.0, up, fw) for fw in (0.0, 0.04, 0.06, 0.08, 0.1, 0.12) for up in (-0.03, -0.015, 0.0, 0.015)]
 #: the starting point of every fit: issue 7's HoloLens fit with the adaptation switched on at neutral targets
@@ -388,40 +405,48 @@ def _candidate(params: KalmanParams, manifold: bool) -> Candidate:
 
 
 def with_group(params: KalmanParams, group: str, value) -> KalmanParams:
-    """``params`` with one group set: a lever tuple, a (velocity_tau_s, accel_tau_s, accel level, target) tuple for
-    an axis group (``jerk_psd`` = 2 level^2 / accel_tau_s: the level is the stationary acceleration, comparable
-    across accel_tau_s), or a (window_s, rate_per_s) tuple for ``pos_noise`` / ``rot_noise``."""
+    """``params`` with one group set: a lever tuple; (velocity_tau_s, accel_tau_s, accel level) for an axis group
+    (``jerk_psd`` = 2 level^2 / accel_tau_s: the level is the stationary acceleration, comparable across
+    accel_tau_s); (target_horizontal, target_vertical) for ``pos_targets`` / ``rot_targets``; (window_s,
+    rate_per_s) for ``pos_noise`` / ``rot_noise``."""
     if group == LEVER:
         return replace(params, **{LEVER: value})
     if group in ("pos_noise", "rot_noise"):
         window, rate = value
         return replace(params, **{group: replace(getattr(params, group), window_s=window, rate_per_s=rate)})
-    vt, at, level, target = value
+    if group in TARGET_GRIDS:
+        name = group.replace("targets", "noise")
+        th, tv = value
+        return replace(params, **{name: replace(getattr(params, name), target_horizontal=th, target_vertical=tv)})
+    vt, at, level = value
     psd = 2.0 * level * level / at
-    params = replace(
-        params, **{group: replace(getattr(params, group), velocity_tau_s=vt, accel_tau_s=at, jerk_psd=psd)}
-    )
-    noise_name = "pos_noise" if group.startswith("pos") else "rot_noise"
-    which = "target_vertical" if group.endswith("vertical") else "target_horizontal"
-    return replace(params, **{noise_name: replace(getattr(params, noise_name), **{which: target})})
+    return replace(params, **{group: replace(getattr(params, group), velocity_tau_s=vt, accel_tau_s=at, jerk_psd=psd)})
 
 
-#: how each dimension of a group's grid moves when its best value is on an edge: multiplicatively (positive
-#: quantities) or by its step (the target correlations, kept within +-0.9)
-_ADDITIVE = {3}
+#: how each dimension of a group's grid moves when its best value is on an edge (multiplicatively for positive
+#: quantities, by its step for target correlations) and how far: velocity_tau_s, accel_tau_s (below about a tenth
+#: of a sample interval it no longer changes the predictions: the optimum lies on the ridge accel_tau_s -> 0 at a
+#: fixed jerk_psd accel_tau_s^2), acceleration level; targets within +-0.9; the adaptation's window (at least
+#: about 15 samples, so that its moments are statistics) and rate
+_BOUNDS = {
+    "motion": [(0.05, 5.0), (0.00125, 1.0), (0.5, 200.0)],
+    "targets": [(-0.9, 0.9), (-0.9, 0.9)],
+    "noise": [(0.25, 8.0), (0.3, 30.0)],
+}
+
+
+def _kind(group: str) -> str:
+    return "motion" if group in MOTION_GRIDS else "targets" if group in TARGET_GRIDS else "noise"
 
 
 def dims_for(group: str, quick: bool) -> list[list[float]] | None:
     """The grid's dimensions of ``group`` (None for the lever, whose grid is a fixed list)."""
     if group == LEVER:
         return None
-    if group in ("pos_noise", "rot_noise"):
-        windows, rates = NOISE_GRID
-        return [windows[1:3], rates[1:2]] if quick else [list(windows), list(rates)]
-    vtaus, ataus, levels, targets = GRIDS[group]
+    grids = {**MOTION_GRIDS, **TARGET_GRIDS, "pos_noise": NOISE_GRID, "rot_noise": NOISE_GRID}[group]
     if quick:
-        return [vtaus[1:2], ataus[1:2], levels[1:3], list(targets)]
-    return [list(vtaus), list(ataus), list(levels), list(targets)]
+        return [list(v[1:2]) if i < len(grids) - 1 or len(grids) == 2 else list(v[1:3]) for i, v in enumerate(grids)]
+    return [list(v) for v in grids]
 
 
 def grid_of(group: str, dims: list[list[float]] | None, quick: bool) -> list[tuple]:
@@ -432,24 +457,24 @@ def grid_of(group: str, dims: list[list[float]] | None, quick: bool) -> list[tup
 
 def shift_edges(group: str, dims: list[list[float]], best: tuple) -> bool:
     """Move every dimension whose best value is on an edge of its grid one step outwards (the grid keeps its
-    size). Returns whether any moved."""
+    size), within _BOUNDS. Returns whether any moved."""
     moved = False
-    additive = _ADDITIVE if group in GRIDS else set()
+    kind = _kind(group)
     for d, values in enumerate(dims):
         if len(values) < 2:
             continue
         i = values.index(best[d])
         if i not in (0, len(values) - 1):
             continue
-        if d in additive:
+        if kind == "targets":
             step = values[1] - values[0]
-            new = values[0] - step if i == 0 else values[-1] + step
-            if not -0.9 <= new <= 0.9:
-                continue
-            new = round(new, 6)
+            new = round(values[0] - step if i == 0 else values[-1] + step, 6)
         else:
             new = values[0] ** 2 / values[1] if i == 0 else values[-1] ** 2 / values[-2]
             new = float(f"{new:.4g}")
+        lo, hi = _BOUNDS[kind][d]
+        if not lo - 1e-12 <= new <= hi + 1e-12:
+            continue
         dims[d] = [new, *values[:-1]] if i == 0 else [*values[1:], new]
         moved = True
     return moved
@@ -493,23 +518,31 @@ def relative_score(maes: np.ndarray, cases: list[Case], idx: np.ndarray, col: in
     return total / len(headsets)
 
 
-def fit(cases: list[Case], folds: list[np.ndarray], quick: bool, rounds: int, log=print) -> list[KalmanParams]:
-    """One KalmanParams per fold (the cases each is fitted on); the last fold's fit is the base of the other
-    groups while a group is searched (for one fold, its own). Coordinate descent over GROUPS; a grid whose best
-    value (for the last fold) lies on an edge is moved outwards and searched again, up to 3 times per group and
-    round."""
-    fitted = [START for _ in folds]
-    all_dims = {group: dims_for(group, quick) for group in GROUPS}
+def fit(
+    cases: list[Case],
+    folds: list[np.ndarray],
+    quick: bool,
+    rounds: int,
+    groups: tuple[str, ...] = GROUPS,
+    start: KalmanParams | None = None,
+    log=print,
+) -> list[KalmanParams]:
+    """One KalmanParams per fold (the cases each is fitted on), from ``start`` (default START). While a group is
+    searched the others are held at the last fold's fit (for one fold, its own). Coordinate descent over
+    ``groups``; a grid whose best value (for the last fold) lies on an edge is moved outwards (within _BOUNDS) and
+    searched again, up to twice per group and round."""
+    fitted = [start or START for _ in folds]
+    all_dims = {group: dims_for(group, quick) for group in groups}
     for rnd in range(rounds):
-        for group in GROUPS:
+        for group in groups:
             t0 = time.time()
             col = 1 if group.startswith("rot") else 0
             dims = all_dims[group]
-            for attempt in range(4):
+            for attempt in range(3):
                 grid = grid_of(group, dims, quick)
                 maes = candidate_maes(cases, fitted[-1], group, grid)
                 best = [grid[int(np.argmin(relative_score(maes, cases, idx, col)))] for idx in folds]
-                if dims is None or attempt == 3 or not shift_edges(group, dims, best[-1]):
+                if dims is None or attempt == 2 or not shift_edges(group, dims, best[-1]):
                     break
             for f in range(len(folds)):
                 fitted[f] = with_group(fitted[f], group, best[f])
@@ -522,7 +555,7 @@ def fit(cases: list[Case], folds: list[np.ndarray], quick: bool, rounds: int, lo
 
 
 def describe(params: KalmanParams, group: str) -> str:
-    value = getattr(params, group)
+    value = getattr(params, group.replace("targets", "noise"))
     if group == LEVER:
         return f"({value[0]:g}, {value[1]:g}, {value[2]:g}) m"
     if isinstance(value, NoiseAdaptation):
@@ -596,7 +629,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--hololens", type=Path, default=SHARED / "hololens")
     ap.add_argument("--eyenavgs", type=Path, default=SHARED / "eyenavgs")
     ap.add_argument("--quick", action="store_true", help="small grids and one round (a smoke run)")
-    ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument("--rounds", type=int, default=1)
     ap.add_argument(
         "--only", choices=["both", "hololens", "quest", "louo"], nargs="+", default=None, help="which fits to run"
     )
@@ -634,7 +667,10 @@ def main(argv: list[str] | None = None) -> int:
         if name == "quest" and "louo" in only:
             users = sorted({c.user for c in sub})
             folds = [np.array([j for j, c in enumerate(sub) if c.user != u]) for u in users] + folds
-        fitted = fit(sub, folds, args.quick, rounds)
+        # on the HoloLens the motion model and the lever are issue 7's fit (benchmarks/tune_kalman.py, on these
+        # traces): only the adaptation is fitted; elsewhere everything is
+        groups = ADAPTATION_GROUPS if name == "hololens" else GROUPS
+        fitted = fit(sub, folds, args.quick, rounds, groups)
         if name != "quest" or "quest" in only:
             fits[name] = fitted[-1]
         louo.update(zip(users, fitted[:-1], strict=False))

@@ -115,8 +115,8 @@ class KalmanParams:
     jump_rad: float = 0.5
     max_horizon_s: float = 0.5
     pivot_to_device_m: tuple[float, float, float] = (0.0, -0.015, 0.08)
-    pos_noise: NoiseAdaptation | None = NoiseAdaptation(0.2, 0.2, window_s=2.0)
-    rot_noise: NoiseAdaptation | None = NoiseAdaptation(0.05, -0.2, window_s=2.0)
+    pos_noise: NoiseAdaptation | None = NoiseAdaptation(-0.3, -0.3, window_s=0.25, rate_per_s=10.0)
+    rot_noise: NoiseAdaptation | None = NoiseAdaptation(-0.1, -0.1, window_s=0.5, rate_per_s=3.0)
 
     def __post_init__(self) -> None:
         for name in ("gap_reset_s", "jump_m", "jump_rad", "max_horizon_s"):
