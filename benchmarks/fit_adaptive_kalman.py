@@ -506,6 +506,19 @@ def candidate_maes(cases: list[Case], base: KalmanParams, group: str, grid: list
     return out
 
 
+def angle_maes(cases: list[Case], candidates: list[KalmanParams]) -> np.ndarray:
+    """(case, LAT, candidate) angle MAE (deg) of the orientation filters of ``candidates`` (the batch filter: their
+    orientation groups, adaptation and limits; the limits are the first candidate's) on every case."""
+    cands = [_candidate(p, True) for p in candidates]
+    out = np.zeros((len(cases), len(LATS_S), len(cands)))
+    for c, case in enumerate(cases):
+        preds = batch_predictions(cands, None, case.trace, candidates[0], None, True)
+        for j, (k, _, q) in enumerate(case.targets):
+            dot = np.abs(np.sum(preds[j][k] * q[:, None, :], axis=-1))
+            out[c, j] = np.degrees(2 * np.arccos(np.minimum(1.0, dot))).mean(0)
+    return out
+
+
 def relative_score(maes: np.ndarray, cases: list[Case], idx: np.ndarray, col: int) -> np.ndarray:
     """Per candidate: mean over LATs of (mean MAE over the cases ``idx``) / (cv's), averaged over the headsets among
     them with equal weight. ``maes``: (case, LAT, B)."""
