@@ -78,14 +78,16 @@ class InnovationNoiseTracker:
     :meth:`step` after every measurement update with that update's innovation, :meth:`restart` after a reset of the
     filter (the previous innovation no longer follows on), :meth:`reset` for a new session (back to the prior)."""
 
-    __slots__ = ("cfg", "h", "v", "vertical", "h0", "v0", "c0h", "c1h", "c0v", "c1v", "prev", "bounds")
+    __slots__ = ("cfg", "h", "v", "h0", "v0", "c0h", "c1h", "c0v", "c1v", "prev", "bounds", "_i", "_j", "_k", "_consts")
 
     def __init__(
         self, cfg: NoiseAdaptation, horizontal: SingerCovariance, vertical: SingerCovariance, vertical_axis: int
     ) -> None:
         self.cfg = cfg
         self.h, self.v = horizontal, vertical
-        self.vertical = vertical_axis
+        self._i, self._j = (k for k in range(3) if k != vertical_axis)
+        self._k = vertical_axis
+        self._consts = (1.0 / cfg.window_s, cfg.rate_per_s, cfg.target_horizontal, cfg.target_vertical)
         self.h0, self.v0 = horizontal.measurement_var, vertical.measurement_var
         lo, hi = cfg.min_factor**2, cfg.max_factor**2
         self.bounds = (self.h0 * lo, self.h0 * hi, self.v0 * lo, self.v0 * hi)
@@ -103,31 +105,28 @@ class InnovationNoiseTracker:
         self.prev = None
 
     def step(self, r: tuple[float, float, float] | list[float], dt: float) -> None:
-        """Take one measurement update's innovation ``r`` (3 axes, the filter's units), ``dt`` seconds after the
-        previous one."""
+        """Take one measurement update's innovation ``r`` (3 axes, the filter's units; kept, so not to be changed
+        afterwards), ``dt`` seconds after the previous one."""
         prev = self.prev
-        self.prev = (r[0], r[1], r[2])
+        self.prev = r
         if prev is None:
             return
-        cfg = self.cfg
-        a = dt / cfg.window_s
+        inv_window, rate, target_h, target_v = self._consts
+        a = dt * inv_window
         if a > 1.0:
             a = 1.0
-        g = cfg.rate_per_s * dt
-        iv = self.vertical
-        i, j = (0, 2) if iv == 1 else tuple(k for k in range(3) if k != iv)
-        sq = 0.5 * (r[i] * r[i] + r[j] * r[j] + prev[i] * prev[i] + prev[j] * prev[j])
-        prod = r[i] * prev[i] + r[j] * prev[j]
-        c0 = self.c0h = self.c0h + a * (sq - self.c0h)
-        c1 = self.c1h = self.c1h + a * (prod - self.c1h)
+        g = rate * dt
+        i, j, k = self._i, self._j, self._k
+        ri, rj, pi, pj = r[i], r[j], prev[i], prev[j]
+        c0 = self.c0h = self.c0h + a * (0.5 * (ri * ri + rj * rj + pi * pi + pj * pj) - self.c0h)
+        c1 = self.c1h = self.c1h + a * (ri * pi + rj * pj - self.c1h)
         lo_h, hi_h, lo_v, hi_v = self.bounds
         if c0 > 0.0:
-            var = self.h.measurement_var * math.exp(g * (cfg.target_horizontal - c1 / c0))
+            var = self.h.measurement_var * math.exp(g * (target_h - c1 / c0))
             self.h.measurement_var = lo_h if var < lo_h else hi_h if var > hi_h else var
-        rv = r[iv]
-        pv = prev[iv]
+        rv, pv = r[k], prev[k]
         c0 = self.c0v = self.c0v + a * (0.5 * (rv * rv + pv * pv) - self.c0v)
         c1 = self.c1v = self.c1v + a * (rv * pv - self.c1v)
         if c0 > 0.0:
-            var = self.v.measurement_var * math.exp(g * (cfg.target_vertical - c1 / c0))
+            var = self.v.measurement_var * math.exp(g * (target_v - c1 / c0))
             self.v.measurement_var = lo_v if var < lo_v else hi_v if var > hi_v else var
