@@ -54,7 +54,14 @@ def _size(text: str) -> tuple[int, int]:
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("trace", type=Path, help="recorded trace: HoloLens raw CSV or the project's trace format")
+    from predictor.trace_options import add_trace_format_arguments
+
+    parser.add_argument(
+        "trace",
+        type=Path,
+        help="recorded trace: HoloLens raw CSV, an EyeNavGS (Meta Quest Pro) raw file, or the project's trace format",
+    )
+    add_trace_format_arguments(parser)  # --format, --scene-settings (docs/traces.md)
     parser.add_argument("--url", default="http://127.0.0.1:8080", help="server URL (default %(default)s)")
     parser.add_argument(
         "--token", default=None, help="access token (default: the VVCAST_TOKEN environment variable, if set)"
@@ -174,7 +181,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     # Imported here so that `vvcast replay --help` stays fast.
-    from predictor.trace import TraceFormatError, interpolate, load_trace
+    from predictor.trace import TraceFormatError, interpolate
+    from predictor.trace_options import load_trace_from_args
     from server.headset import ReplayConfig, ReplayError, ReplaySession, format_summary, ws_url
 
     try:
@@ -184,7 +192,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
     logging.basicConfig(level=logging.ERROR, format="%(levelname)s %(name)s: %(message)s")
     try:
-        trace = load_trace(args.trace)
+        trace = load_trace_from_args(args.trace, args)
     except TraceFormatError as exc:
         print(f"vvcast replay: bad trace: {exc}", file=sys.stderr)
         return 2
