@@ -31,6 +31,10 @@ CHROMIUM_FLAGS = [
     "--disable-sync",
     "--allow-loopback-in-peer-connection",
     "--autoplay-policy=no-user-gesture-required",
+    # host candidates as plain addresses: with mDNS hiding Chromium would announce random .local names on the
+    # machine's network (and they never resolve in a loopback-only namespace). The only --disable-features flag:
+    # Chromium honours only the last one.
+    "--disable-features=WebRtcHideLocalIpsWithMdns",
 ]
 LISTENING = re.compile(r"listening on (https?)://127\.0\.0\.1:(\d+)/")
 
