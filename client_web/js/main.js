@@ -163,10 +163,10 @@ class App {
       const scale = numParam("scale", 1);
       if (scale > 0 && scale < 1) hello.scale = scale;
       if (xr.frameRate) hello.fps = xr.frameRate;
-      if (params.get("adapt") === "0") hello.adapt = false;
     } else {
       [hello.width, hello.height] = this.desktopSize;
     }
+    if (params.get("adapt") === "0") hello.adapt = false; // the asked size and rate, whatever the box can do
     return hello;
   }
 

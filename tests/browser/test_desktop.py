@@ -31,7 +31,7 @@ def _metric(text: str, name: str, **labels: str) -> float:
 def test_desktop_end_to_end(vv_server, browser_ctx, tmp_path):
     page = browser_ctx.new_page()
     log = PageLog(page)
-    page.goto(vv_server.url + "/?stats=1")
+    page.goto(vv_server.url + "/?stats=1&adapt=0")  # the picture at the asked size (the controller has its tests)
     s = wait_stats(page, "s.framesShown >= 100", 90, log, "100 frames shown with decoded tags")
 
     # every shown frame's tag decoded, numbers strictly increasing within the session
@@ -88,7 +88,7 @@ def test_desktop_end_to_end(vv_server, browser_ctx, tmp_path):
 def test_desktop_controls_and_predictor_switch(vv_server, browser_ctx):
     page = browser_ctx.new_page()
     log = PageLog(page)
-    page.goto(vv_server.url + "/?stats=1")
+    page.goto(vv_server.url + "/?stats=1&adapt=0")  # the picture at the asked size (the controller has its tests)
     s = wait_stats(page, "s.connected && s.predictors.length > 1 && s.posesSent > 10", 60, log, "connected")
     assert s["pose"]["position"] == pytest.approx([0, 1.6, 0]), "the head stands at the demo's eye height"
     # headless Chromium has no XR hardware: no Enter VR/AR buttons
