@@ -99,9 +99,14 @@ class Server:
             (float(line.split()[-1]) for line in metrics.splitlines() if line.startswith("vvcast_render_workers ")),
             float("nan"),
         )
+        names = [
+            (Path(f"/proc/{self.proc.pid}/task") / tid / "comm").read_text().strip()
+            for tid in os.listdir(f"/proc/{self.proc.pid}/task")
+        ]
         return {
             "rss_mb": int(fields["VmRSS"].split()[0]) / 1024.0,
-            "threads": int(fields["Threads"]),
+            # the event loop's default executor ("asyncio_N") is a pool bounded at min(32, cores + 4): not a leak
+            "threads": sum(1 for n in names if not n.startswith("asyncio_")),
             "fds": len(os.listdir(f"/proc/{self.proc.pid}/fd")),
             "render_workers": workers,
         }
