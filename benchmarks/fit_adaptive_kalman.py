@@ -4,6 +4,10 @@ other's: the cross-validation table of issue 14.
     .venv/bin/python -m benchmarks.fit_adaptive_kalman [--hololens DIR] [--eyenavgs DIR] [--only ...] [--quick]
         [--save DIR] [--load DIR...]
 
+(on the shared 2-core box, load average 4-17: the HoloLens fit 3 min, the Quest fit with its 11 folds 48 min;
+``--only hololens --save D`` and ``--only quest louo --save D`` can run side by side, then ``--load D`` prints the
+table from the saved fits in a few minutes.)
+
 What a fit chooses: the neck lever ``pivot_to_device_m`` (up and forward); per group of axes (position x/z,
 position y, orientation about x/z, orientation about y) ``velocity_tau_s``, ``accel_tau_s`` and the jerk level;
 per filter the two target lag-1 correlations of its innovations that the noise adaptation steers to, and the
@@ -644,7 +648,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="small grids and one round (a smoke run)")
     ap.add_argument("--rounds", type=int, default=1)
     ap.add_argument(
-        "--only", choices=["both", "hololens", "quest", "louo"], nargs="+", default=None, help="which fits to run"
+        "--only",
+        choices=["hololens", "quest", "louo", "both"],
+        nargs="+",
+        default=None,
+        help="which fits to run (default: hololens quest louo; both: on the two headsets together, not in the table)",
     )
     ap.add_argument("--save", type=Path, default=None, metavar="DIR", help="write each fit to DIR/NAME.json")
     ap.add_argument(
@@ -659,7 +667,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{len(holo)} HoloLens traces, {len(quest)} Quest Pro recordings; loaded in {time.time() - t_start:.0f} s")
     worst = max(self_check(cases[holo[0]].trace), self_check(cases[quest[0]].trace))
     print(f"self-check: the batch filter gives KalmanPredictor's predictions to {worst:.1e}")
-    only = set(args.only or ["both", "hololens", "quest", "louo"])
+    only = set(args.only or ["hololens", "quest", "louo"])
     fits: dict[str, KalmanParams] = {}
     louo: dict[str, KalmanParams] = {}
     for directory in args.load or []:
