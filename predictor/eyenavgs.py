@@ -33,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
+from predictor import quaternion
 from predictor.trace import Trace, TraceFormatError, TraceWarning
 
 #: the columns the reader needs (the files also hold FOV1..4, GazePos*, GazeQ*, which are ignored)
@@ -98,21 +99,6 @@ def is_eyenavgs_header(header: list[str]) -> bool:
     """Whether a header line's column names are an EyeNavGS raw file's."""
     names = {h.strip().lstrip("\ufeff") for h in header}
     return "ViewIndex" in names and "Timestamp" in names
-
-
-def _qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product ``a * b`` of scalar-last quaternions (``a`` (4,), ``b`` (N, 4))."""
-    ax, ay, az, aw = a
-    bx, by, bz, bw = b.T
-    return np.stack(
-        [
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-            aw * bw - ax * bx - ay * by - az * bz,
-        ],
-        axis=1,
-    )
 
 
 def _read_text(path: Path) -> str:
@@ -412,7 +398,7 @@ def frames_to_trace(frames: EyeNavGSFrames, setting: SceneSetting, name: str, so
         ]
     )
     position = centre @ rot.T
-    orientation = _qmul(g, q)
+    orientation = quaternion.multiply(np.asarray(g, dtype=float), q)  # g (4,) broadcast over q (N, 4)
     orientation /= np.linalg.norm(orientation, axis=1, keepdims=True)
     return Trace(name, frames.t_ms / 1e3, position * _MIRROR_POS, orientation * _MIRROR_QUAT, source)
 

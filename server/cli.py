@@ -13,9 +13,10 @@ import sys
 #: subcommand -> (module, one-line description)
 COMMANDS: dict[str, tuple[str, str]] = {
     "eval": ("predictor.eval_cli", "evaluate pose predictors offline on recorded traces"),
-    "serve": ("server.serve_cli", "run the render server (WebSocket + WebRTC)"),
-    "replay": ("server.replay_cli", "replay a recorded trace as a fake headset against a server"),
-    "assets": ("assets.cli", "build or check the demo assets"),
+    "serve": ("server.web.serve_cli", "run the render server (WebSocket + WebRTC)"),
+    "replay": ("server.headset.cli", "replay a recorded trace as a fake headset against a server"),
+    "report": ("server.headset.report_cli", "an HTML report (table and plots) of replays written with --json"),
+    "assets": ("assets.cli", "build or check the demo assets, or import a volumetric capture"),
 }
 
 
@@ -41,7 +42,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"unknown command {argv[0]!r}; choose from {', '.join(COMMANDS)}")
     name = argv[0]
     module = importlib.import_module(COMMANDS[name][0])
-    parser = argparse.ArgumentParser(prog=f"vvcast {name}", description=COMMANDS[name][1])
+    # no abbreviations: `--turn-secret X` must not be taken as `--turn-secret-file X` (and echo X in the error)
+    parser = argparse.ArgumentParser(prog=f"vvcast {name}", description=COMMANDS[name][1], allow_abbrev=False)
     module.configure(parser)
     args = parser.parse_args(argv[1:])
     return int(module.run(args) or 0)

@@ -9,34 +9,19 @@ import json
 import math
 import os
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+from urllib.parse import urlsplit
 
-CODECS = ("vp8", "h264")
+from server.protocol.constants import CODECS
+from server.protocol.ice_server import IceServer
+
 BACKENDS = ("auto", "egl", "osmesa")
-CONVENTIONS = ("unity", "webxr")
 
 
 class ConfigError(ValueError):
     """A configuration value is invalid; the message names the option (and the variable it came from)."""
-
-
-@dataclass(frozen=True)
-class IceServer:
-    """One STUN or TURN server, handed to the server's own peer connections and to clients in ``welcome``."""
-
-    urls: tuple[str, ...]
-    username: str | None = None
-    credential: str | None = None
-
-    def to_json(self) -> dict[str, Any]:
-        out: dict[str, Any] = {"urls": list(self.urls)}
-        if self.username is not None:
-            out["username"] = self.username
-        if self.credential is not None:
-            out["credential"] = self.credential
-        return out
 
 
 @dataclass(frozen=True)
@@ -63,16 +48,33 @@ class ServerConfig:
     cert: Path | None = None
     key: Path | None = None
     ice_servers: tuple[IceServer, ...] = ()
+    # TURN REST: TURN entries of ice_servers without credentials get ones minted per session from this shared
+    # secret (server/stream/turn_credentials.py). From a file (preferred) or VVCAST_TURN_SECRET; never an option
+    # on a command line. turn_ttl_s: how long a minted credential is valid from the session's start.
+    turn_secret_file: Path | None = None
+    turn_secret: str | None = field(default=None, repr=False)
+    turn_ttl_s: int = 3600
     loopback_ice: bool | None = None  # None: offer 127.0.0.1 candidates when bound to loopback or no other address
     bitrate_kbps: int = 2500  # encoder target (and start) bitrate
     bitrate_min_kbps: int | None = None  # lower bound for receiver-driven (REMB) adaptation; None: = bitrate_kbps
     bitrate_max_kbps: int | None = None  # upper bound; None: = bitrate_kbps
+    adapt: bool = True  # sessions' quality controllers may adapt (issue 15); False: as if every hello said adapt false
     max_message_bytes: int = 65536
-    max_messages_per_s: int = 1000
-    flood_close_per_s: int = 5000  # refused messages within one second that end the session
+    # a 120 Hz headset sends about 250 messages a second (poses, shown reports, pongs) and 40 KB/s
+    max_messages_per_s: int = 400
+    max_bytes_per_s: int = 262144
+    flood_close_per_s: int = 2000  # refused messages within one second that end the session
+    hello_timeout_s: float = 10.0  # a socket that has not said hello by then is closed
+    idle_timeout_s: float = 5.0  # a session whose client sent nothing for this long is closed (pongs come each 1 s)
+    # WebSocket ping after this long without data; no pong within half of it drops the peer: a vanished client is
+    # gone within 1.5 x 3 = 4.5 s, while a 3 s network blackout (TCP delivers late, not never) survives
+    heartbeat_s: float = 3.0
+    allowed_origins: tuple[str, ...] = ()  # browser origins allowed on /ws besides the server's own
+    metrics_token: str | None = None  # a separate token for /metrics (default: the server's token)
+    drain_s: float = 10.0  # on SIGTERM: stop taking sessions, ask clients to move, wait this long at most for them
     max_sessions: int = 8
-    max_width: int = 3840
-    max_height: int = 2160
+    max_width: int = 4608  # two Quest 3 eyes (2064 px each) side by side
+    max_height: int = 2560
     ping_interval_s: float = 1.0
     stats_interval_s: float = 1.0
     static_dir: Path | None = None  # None: client_web/ next to the package
@@ -116,16 +118,50 @@ class ServerConfig:
             raise ConfigError(
                 f"bitrate: need bitrate_min_kbps {lo} <= bitrate_kbps {self.bitrate_kbps} <= bitrate_max_kbps {hi}"
             )
-        for name in ("max_message_bytes", "max_messages_per_s", "flood_close_per_s", "max_sessions"):
+        for name in ("max_message_bytes", "max_messages_per_s", "max_bytes_per_s", "flood_close_per_s", "max_sessions"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name}: {getattr(self, name)} must be >= 1")
         if self.ping_interval_s <= 0 or self.stats_interval_s <= 0:
             raise ConfigError("ping_interval_s/stats_interval_s must be > 0")
+        if not (math.isfinite(self.drain_s) and self.drain_s >= 0):
+            raise ConfigError(f"drain_s: {self.drain_s} must be a number >= 0")
+        for name in ("hello_timeout_s", "idle_timeout_s", "heartbeat_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ConfigError(f"{name}: {value} must be a number > 0")
+        if self.idle_timeout_s <= self.ping_interval_s:
+            raise ConfigError(
+                f"idle_timeout_s: {self.idle_timeout_s} must be longer than ping_interval_s {self.ping_interval_s} "
+                "(clients answer each ping)"
+            )
+        for origin in self.allowed_origins:
+            if not _is_origin(origin):
+                raise ConfigError(f"allowed_origins: {origin!r} is not an origin (scheme://host[:port])")
+        if self.metrics_token is not None and not self.metrics_token:
+            raise ConfigError("metrics_token: empty token (leave it unset to use the server's token)")
+        self._validate_turn()
+
+    def _validate_turn(self) -> None:
+        if self.turn_secret is not None and self.turn_secret_file is not None:
+            raise ConfigError("turn_secret/turn_secret_file: give the TURN secret one way, not both")
+        if self.turn_secret is not None and len(self.turn_secret) < 16:
+            raise ConfigError("turn_secret: the TURN secret must be at least 16 characters")
+        if self.turn_secret_file is not None:
+            try:
+                text = self.turn_secret_file.read_text()
+            except OSError as exc:
+                raise ConfigError(f"turn_secret_file: cannot read {self.turn_secret_file}: {exc.strerror}") from None
+            if len(text.strip()) < 16:
+                raise ConfigError(f"turn_secret_file: {self.turn_secret_file} holds no secret of 16+ characters")
+        if not 60 <= self.turn_ttl_s <= 7 * 86400:
+            raise ConfigError(f"turn_ttl_s: {self.turn_ttl_s} is not in 60..604800 (1 minute to 7 days)")
 
     @property
     def bitrate_bounds_kbps(self) -> tuple[int, int]:
-        lo = self.bitrate_kbps if self.bitrate_min_kbps is None else self.bitrate_min_kbps
-        hi = self.bitrate_kbps if self.bitrate_max_kbps is None else self.bitrate_max_kbps
+        """The range each session's bitrate may move in (its quality controller, server/stream/quality.py): by
+        default 300 kbit/s (or the target, if lower) to 50 Mbit/s (or the target, if higher)."""
+        lo = min(300, self.bitrate_kbps) if self.bitrate_min_kbps is None else self.bitrate_min_kbps
+        hi = max(50_000, self.bitrate_kbps) if self.bitrate_max_kbps is None else self.bitrate_max_kbps
         return lo, hi
 
     @property
@@ -135,6 +171,11 @@ class ServerConfig:
 
     def replace(self, **changes: Any) -> ServerConfig:
         return dataclasses.replace(self, **changes)
+
+
+def _is_origin(text: str) -> bool:
+    parts = urlsplit(text)
+    return parts.scheme in ("http", "https") and bool(parts.hostname) and parts.path in ("", "/") and not parts.query
 
 
 def is_loopback_host(host: str) -> bool:
@@ -215,6 +256,8 @@ def _convert(name: str, text: str, where: str) -> Any:
     try:
         if kind.startswith("tuple[IceServer"):
             return parse_ice_servers(text, where)
+        if kind.startswith("tuple[str"):
+            return tuple(part.strip() for part in text.split(",") if part.strip())
         if kind.startswith("bool"):
             return _to_bool(text, where)
         if kind.startswith("int"):

@@ -7,17 +7,26 @@ import { Connection, socketUrl } from "./connection.js";
 import { DesktopControl } from "./desktop_control.js";
 import { FrameWatcher } from "./frame_watcher.js";
 import { blockSidePx, N_BLOCKS } from "./frametag.js";
+import { GraphData } from "./graph_data.js";
+import { XRHud } from "./hud.js";
 import { FrameMetaStore, PoseHistory } from "./pose_history.js";
 import { angleBetweenDeg, distance3 } from "./quat.js";
 import { RollingWindow } from "./rolling.js";
 import { createOverlay } from "./stats_overlay.js";
+import { EYE_HEIGHT_M } from "./protocol_constants.js";
 import { parseTrace, TracePlayer, TraceRecorder } from "./trace.js";
 import { supportedModes, XRMode } from "./xr_session.js";
 
 const params = new URLSearchParams(location.search);
+// The token stays in `params` for the session socket, but leaves the address bar and the history at once (with
+// the server's Referrer-Policy: no-referrer, it is never sent on either).
+if (params.has("token")) {
+  const shown = new URLSearchParams(location.search);
+  shown.delete("token");
+  const query = shown.toString();
+  history.replaceState(history.state, "", `${location.pathname}${query ? `?${query}` : ""}${location.hash}`);
+}
 const SHOWN_LOG_LIMIT = 5000;
-/** Eye height of the default desktop head (m): the demo figure stands 2 m ahead, centred at 1.6 m (docs/assets.md). */
-const DEFAULT_HEAD_Y_M = 1.6;
 
 function numParam(name, fallback) {
   const v = params.get(name);
@@ -65,6 +74,7 @@ class App {
       posesSent: 0,
       pose: null,
       reprojection: true,
+      hud: params.get("hud") === "1",
       blendMode: null,
       recording: false,
       recordedPoses: 0,
@@ -91,14 +101,19 @@ class App {
       regM: new RollingWindow(1000),
     };
     this._lastPresented = 0;
+    this.graphs = new GraphData(); // the live plots' series (overlay and XR HUD)
+    this.lastPresentedFrame = null; // {frame, presentationMs} of the newest video frame the page got
     this.desktopSize = [numParam("w", 640), numParam("h", 480)];
     this.eyeHeight = numParam("eye_h", 480);
     this.control = new DesktopControl(this.video, {
-      position: [numParam("x", 0), numParam("y", DEFAULT_HEAD_Y_M), numParam("z", 0)],
+      position: [numParam("x", 0), numParam("y", EYE_HEIGHT_M), numParam("z", 0)],
       yawDeg: numParam("yaw", 0),
       pitchDeg: numParam("pitch", 0),
     });
     this.xr = new XRMode(this);
+    this.hud = new XRHud(this);
+    this.hud.set(this.stats.hud);
+    this.xr.hud = this.hud;
     this.watcher = new FrameWatcher(this.video, (info) => this.onVideoFrame(info));
     this.connection = new Connection({
       url: socketUrl(location, params.get("token")),
@@ -136,15 +151,22 @@ class App {
     if (this.predictorChoice) hello.predictor = this.predictorChoice;
     const xr = this.xrStartInfo;
     if (xr) {
-      const minW = N_BLOCKS * blockSidePx(this.eyeHeight);
-      const eyeW = Math.max(minW, even((this.eyeHeight * xr.viewportWidth) / xr.viewportHeight));
+      // issue 15: the eyes at the XR viewport's full resolution (`?scale=` asks for less; `?eye_h=` a fixed
+      // height, as before), the display's frame rate, adaptation on unless `?adapt=0`
+      const eyeH = params.has("eye_h") ? this.eyeHeight : even(xr.viewportHeight);
+      const minW = N_BLOCKS * blockSidePx(eyeH);
+      const eyeW = Math.max(minW, even((eyeH * xr.viewportWidth) / xr.viewportHeight));
       hello.client = "webxr";
       hello.width = eyeW * Math.min(2, xr.views.length);
-      hello.height = this.eyeHeight;
+      hello.height = eyeH;
       hello.views = xr.views.slice(0, 2);
+      const scale = numParam("scale", 1);
+      if (scale > 0 && scale < 1) hello.scale = scale;
+      if (xr.frameRate) hello.fps = xr.frameRate;
     } else {
       [hello.width, hello.height] = this.desktopSize;
     }
+    if (params.get("adapt") === "0") hello.adapt = false; // the asked size and rate, whatever the box can do
     return hello;
   }
 
@@ -167,6 +189,7 @@ class App {
     this.lastShownFrame = null;
     this.xr.currentFrame = null; // frame numbers start again in a new session
     this.metaStore.clear();
+    this.graphs.onWelcome(msg, nowMs());
     this.overlay.predictors();
   }
 
@@ -176,6 +199,7 @@ class App {
     if (Number.isFinite(msg.lookahead_ms)) this.stats.serverLookAheadMs = msg.lookahead_ms;
     if (msg.predictor) this.stats.predictor = msg.predictor;
     this.stats.server = msg;
+    this.graphs.onStats(msg, nowMs());
   }
 
   onError(msg) {
@@ -230,6 +254,7 @@ class App {
       this.stats.tagErrors++;
       return;
     }
+    this.lastPresentedFrame = { frame: info.frame, presentationMs: info.presentationMs };
     if (this.xr.session) return; // in XR, the XR frame loop reports what it draws
     if (this.lastShownFrame !== null && info.frame <= this.lastShownFrame) {
       // a decoder shows frames in order: a number not above the last one is a stale tag, never a new frame
@@ -250,15 +275,34 @@ class App {
     this.shownLog.push({ frame, tMs, session: this.stats.session });
     if (this.shownLog.length > SHOWN_LOG_LIMIT) this.shownLog.splice(0, this.shownLog.length - SHOWN_LOG_LIMIT);
     const meta = this.metaStore.get(frame);
-    if (!meta) return;
+    const presented = this.lastPresentedFrame?.frame === frame ? this.lastPresentedFrame.presentationMs : null;
+    if (!meta) {
+      this.graphs.onShown({ shownMs: tMs, meta: null });
+      return;
+    }
     const now = nowMs();
     this.windows.m2p.push(now, tMs - meta.pose_t_ms);
     if (Number.isFinite(meta.lookahead_ms)) this.stats.lookAheadMs = meta.lookahead_ms;
     const actual = truePose ?? this.history.at(tMs);
+    let reg = null;
     if (actual && meta.orientation && meta.position) {
-      this.windows.regDeg.push(now, angleBetweenDeg(meta.orientation, actual.orientation));
-      this.windows.regM.push(now, distance3(meta.position, actual.position));
+      reg = { deg: angleBetweenDeg(meta.orientation, actual.orientation), m: distance3(meta.position, actual.position) };
+      this.windows.regDeg.push(now, reg.deg);
+      this.windows.regM.push(now, reg.m);
     }
+    this.graphs.onShown({ shownMs: tMs, meta, presentedMs: presented, clockOffsetMs: this.clientMinusServerMs(), reg });
+  }
+
+  /** Client clock minus server clock (ms): the server's estimate from its stats, else the page's own ping. */
+  clientMinusServerMs() {
+    const server = this.stats.server?.clock_offset_ms;
+    if (Number.isFinite(server)) return server;
+    return Number.isFinite(this.stats.clockOffsetMs) ? -this.stats.clockOffsetMs : null;
+  }
+
+  /** The live plots' clock (performance.now(), as every t_ms). */
+  graphsNowMs() {
+    return nowMs();
   }
 
   refreshStats() {
@@ -275,6 +319,7 @@ class App {
     s.reprojection = this.reprojection;
     s.mode = this.xr.session ? this.xr.mode : "desktop";
     s.blendMode = this.xr.session ? this.xr.blendMode : null;
+    this.graphs.onTick(now, { fps: s.fps, bitrateKbps: s.bitrateKbps, connected: s.connected });
     this.overlay.update();
   }
 
@@ -288,6 +333,17 @@ class App {
     this.reprojection = Boolean(on);
     this.stats.reprojection = this.reprojection;
     this.overlay.update();
+  }
+
+  /** The stats HUD inside the headset (hud.js): on or off; the controller's B/Y button toggles it too. */
+  setHud(on) {
+    this.hud.set(on);
+    this.stats.hud = this.hud.enabled;
+    this.overlay.update();
+  }
+
+  onHudToggled(on) {
+    this.stats.hud = on;
   }
 
   startRecording() {
@@ -370,6 +426,7 @@ class App {
 
   onXREnd() {
     this.xrStartInfo = null;
+    this.hud.cancelReadBacks("the XR session ended");
     this.connection.restart();
     this.overlay.update();
   }
@@ -402,6 +459,10 @@ async function boot() {
       frameMeta: (n) => app.metaStore.get(n),
       setPredictor: (n) => app.setPredictor(n),
       setReprojection: (on) => app.setReprojection(on),
+      setHud: (on) => app.setHud(on),
+      hudReadBack: () => app.hud.readBack(),
+      hud: app.hud,
+      graphs: app.graphs,
       setFreezeVideo: (on) => (app.freezeVideo = Boolean(on)),
       startRecording: () => app.startRecording(),
       stopRecording: () => app.stopRecording(),

@@ -10,7 +10,14 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from predictor import quaternion
 from predictor.pose import Pose
+
+#: Where the renderer puts an asset's local origin (a standing figure's soles), in the Unity world frame, m: 2 m in
+#: front of the origin, soles 0.75 m up, so that a 1.7 m figure's centre (0.85 m above its soles) is at the standing
+#: eye height (server.protocol.EYE_HEIGHT_M, 1.6 m) and a head at the default pose sees it centred (docs/assets.md).
+CONTENT_ANCHOR_M = np.array([0.0, 0.75, 2.0])
+
 
 _S = np.diag([1.0, 1.0, -1.0])
 S4 = np.diag([1.0, 1.0, -1.0, 1.0])
@@ -23,8 +30,7 @@ def mirror_position(position_m: np.ndarray) -> np.ndarray:
 
 def mirror_quaternion(orientation_xyzw: np.ndarray) -> np.ndarray:
     """Unity <-> WebXR/OpenGL orientation, quaternion scalar last: (x, y, z, w) -> (-x, -y, z, w)."""
-    q = np.asarray(orientation_xyzw, dtype=float)
-    return np.array([-q[0], -q[1], q[2], q[3]])
+    return quaternion.mirror_z(np.asarray(orientation_xyzw, dtype=float))
 
 
 def webxr_to_unity(position_m: np.ndarray, orientation_xyzw: np.ndarray, t_s: float = 0.0) -> Pose:

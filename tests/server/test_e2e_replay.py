@@ -1,4 +1,4 @@
-"""The fake headset against the real server: `server.app` on a real 127.0.0.1 port, real aiortc peers, real
+"""The fake headset against the real server: `server.web.app` on a real 127.0.0.1 port, real aiortc peers, real
 renders (Mesa), real HoloLens trace segments from ../shared, replayed at their recorded timing."""
 
 from __future__ import annotations
@@ -21,9 +21,9 @@ from aiohttp import web
 from scipy.spatial.transform import Rotation
 
 from predictor.trace import Trace, interpolate, load_trace, write_trace
-from server.app import create_app
 from server.config import ServerConfig
-from server.replay import ReplayConfig, ReplayError, ReplayResult, ReplaySession
+from server.headset import ReplayConfig, ReplayError, ReplayResult, ReplaySession
+from server.web.app import create_app
 
 pytestmark = pytest.mark.slow
 
@@ -41,7 +41,7 @@ def _fastest_segment(trace: Trace, length_s: float) -> float:
 
 
 async def _with_server(config: ServerConfig, body: Callable[[str], Awaitable[Any]]) -> Any:
-    """Run ``body(url)`` against a real server (server.app) on a free 127.0.0.1 port."""
+    """Run ``body(url)`` against a real server (server.web.app) on a free 127.0.0.1 port."""
     runner = web.AppRunner(create_app(config))
     await runner.setup()
     site = web.TCPSite(runner, "127.0.0.1", 0)
@@ -113,7 +113,7 @@ def test_prediction_lowers_the_registration_error(moving_segment: tuple[Trace, f
             for name in ("baseline", "kalman")
         }
 
-    results = asyncio.run(_with_server(ServerConfig(port=0), both))
+    results = asyncio.run(_with_server(ServerConfig(port=0, adapt=False), both))  # the same stream for both
     angle = {k: r.summary["registration_error"]["angle_deg"]["mean"] for k, r in results.items()}
     n = {k: r.summary["registration_error"]["angle_deg"]["n"] for k, r in results.items()}
     assert min(n.values()) >= 30, n

@@ -13,12 +13,9 @@ from aiortc.rtp import RtpPacket
 from pyquaternion import Quaternion
 from scipy.spatial.transform import Rotation
 
-from server import frametag
-from server.registration import ErrorSummary, geodesic_angle_deg, position_distance_m, registration_error
-from server.replay import (
+from server.headset import (
     FrameRecord,
     ReplayResult,
-    ReplaySession,
     ShownFrame,
     TraceClock,
     build_records,
@@ -27,6 +24,9 @@ from server.replay import (
     summarize,
     ws_url,
 )
+from server.headset.link import Link
+from server.headset.registration import ErrorSummary, geodesic_angle_deg, position_distance_m, registration_error
+from server.protocol import FrameMessage, frametag
 
 
 def _xyzw(q: Quaternion) -> np.ndarray:
@@ -114,19 +114,21 @@ def _turning_head(t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.column_stack([t, np.full_like(t, 1.6), np.zeros_like(t)]), quat
 
 
-def _meta(frame: int, pose_seq: int, pose_t_ms: float, lookahead_ms: float, rendered_t_s: float) -> dict:
+def _meta(frame: int, pose_seq: int, pose_t_ms: float, lookahead_ms: float, rendered_t_s: float) -> FrameMessage:
     pos, quat = (a[0] for a in _turning_head(np.array([rendered_t_s])))
-    return {
-        "type": "frame",
-        "frame": frame,
-        "pose_seq": pose_seq,
-        "pose_t_ms": pose_t_ms,
-        "lookahead_ms": lookahead_ms,
-        "target_t_ms": pose_t_ms + lookahead_ms,
-        "position": pos.tolist(),
-        "orientation": quat.tolist(),
-        "server_ms": 0.0,
-    }
+    return FrameMessage.parse(
+        {
+            "type": "frame",
+            "frame": frame,
+            "pose_seq": pose_seq,
+            "pose_t_ms": pose_t_ms,
+            "lookahead_ms": lookahead_ms,
+            "target_t_ms": pose_t_ms + lookahead_ms,
+            "position": pos.tolist(),
+            "orientation": quat.tolist(),
+            "server_ms": 0.0,
+        }
+    )
 
 
 def test_build_records_joins_metadata_and_measures_m2p_and_error() -> None:
@@ -134,9 +136,9 @@ def test_build_records_joins_metadata_and_measures_m2p_and_error() -> None:
     # frame 1: rendered for the pose at trace 1.0 s (no prediction), shown 50 ms later -> 4.5 deg, 0.05 m
     # frame 2: predicted 50 ms ahead, to 1.15 s, when it is shown, but 20 ms too far -> 1.8 deg, 0.02 m
     metas = {
-        1: _meta(1, 60, clock.client_ms(1.0), 0.0, rendered_t_s=1.0),
-        2: _meta(2, 62, clock.client_ms(1.1), 50.0, rendered_t_s=1.17),  # aimed at 1.15 s, overshot by 20 ms
-        4: _meta(4, 70, clock.client_ms(1.9), 0.0, rendered_t_s=1.9),
+        (0, 1): _meta(1, 60, clock.client_ms(1.0), 0.0, rendered_t_s=1.0),
+        (0, 2): _meta(2, 62, clock.client_ms(1.1), 50.0, rendered_t_s=1.17),  # aimed at 1.15 s, overshot by 20 ms
+        (0, 4): _meta(4, 70, clock.client_ms(1.9), 0.0, rendered_t_s=1.9),
     }
     shown = [
         ShownFrame(frame=1, shown_ms=clock.client_ms(1.05), index=0),
@@ -163,7 +165,13 @@ def test_build_records_joins_metadata_and_measures_m2p_and_error() -> None:
     assert r2.m2p_ms == pytest.approx(50.0) and r2.lookahead_ms == 50.0
     assert r2.angle_error_deg == pytest.approx(1.8) and r2.position_error_m == pytest.approx(0.02)
     assert r2.prediction_angle_error_deg == pytest.approx(1.8)  # shown exactly when it aimed for
-    assert r3.m2p_ms is None and r3.angle_error_deg is None
+    # without prediction each frame would have shown the pose it was rendered from (its pose time): the error
+    # over its whole M2P, 50 ms of a 90 deg/s, 1 m/s head
+    assert r1.pose_position_m == pytest.approx([1.0, 1.6, 0.0])
+    assert r1.unpredicted_angle_error_deg == pytest.approx(4.5, abs=1e-6)
+    assert r2.unpredicted_angle_error_deg == pytest.approx(4.5, abs=1e-6)
+    assert r2.unpredicted_position_error_m == pytest.approx(0.05, abs=1e-9)
+    assert r3.m2p_ms is None and r3.angle_error_deg is None and r3.unpredicted_angle_error_deg is None
     assert r4.m2p_ms == pytest.approx(600.0) and r4.angle_error_deg is None  # no true pose past the trace
 
 
@@ -228,9 +236,9 @@ def test_tags_decode_from_a_pyav_frame(number: int) -> None:
     rgb = np.full((480, 640, 3), 90, dtype=np.uint8)
     frametag.stamp(rgb, number)
     frame = av.VideoFrame.from_ndarray(rgb, format="rgb24").reformat(format="yuv420p")  # as a decoder yields it
-    assert ReplaySession._decode_tag(frame) == number
+    assert Link._decode_tag(frame) == number
     white = av.VideoFrame.from_ndarray(np.full((480, 640, 3), 255, np.uint8), format="rgb24")
-    assert ReplaySession._decode_tag(white) is None  # no valid tag (all ones fails the CRC)
+    assert Link._decode_tag(white) is None  # no valid tag (all ones fails the CRC)
 
 
 def _packets(n_frames: int, rng: np.random.Generator) -> list[RtpPacket]:

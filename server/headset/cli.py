@@ -1,0 +1,246 @@
+"""``vvcast replay TRACE --url URL``: the fake headset (server/headset/) on the command line.
+
+Exit codes: 0 done; 1 the replay ran but the server ended it early; 2 bad arguments or a bad trace file; 3 the
+server could not be reached, refused the session or the video never connected.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import logging
+import math
+import os
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+from server.protocol.constants import CODECS, EYE_HEIGHT_M
+
+
+def _positive(kind: type[int] | type[float], name: str) -> Callable[[str], float]:
+    def parse(text: str) -> float:
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
+        if not math.isfinite(value) or value <= 0:
+            raise argparse.ArgumentTypeError(f"{name} must be > 0, got {text!r}")
+        return value
+
+    return parse
+
+
+def _non_negative(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+    if not math.isfinite(value) or value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text!r}")
+    return value
+
+
+def _size(text: str) -> tuple[int, int]:
+    w, sep, h = text.lower().partition("x")
+    try:
+        size = (int(w), int(h))
+    except ValueError:
+        size = (0, 0)
+    if not sep or min(size) < 16 or size[0] % 2 or size[1] % 2:
+        raise argparse.ArgumentTypeError(f"need WxH with even numbers >= 16, e.g. 2064x2208; got {text!r}")
+    return size
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    from predictor.trace_options import add_trace_format_arguments
+
+    parser.add_argument(
+        "trace",
+        type=Path,
+        help="recorded trace: HoloLens raw CSV, an EyeNavGS (Meta Quest Pro) raw file, or the project's trace format",
+    )
+    add_trace_format_arguments(parser)  # --format, --scene-settings (docs/traces.md)
+    parser.add_argument("--url", default="http://127.0.0.1:8080", help="server URL (default %(default)s)")
+    parser.add_argument(
+        "--token", default=None, help="access token (default: the VVCAST_TOKEN environment variable, if set)"
+    )
+    parser.add_argument(
+        "--duration",
+        type=_positive(float, "--duration"),
+        default=None,
+        metavar="S",
+        help="seconds of trace to replay (default: to the trace's end; a shorter trace stops at its end)",
+    )
+    parser.add_argument(
+        "--start",
+        type=_non_negative,
+        default=0.0,
+        metavar="S",
+        help="start this many seconds into the trace (default 0)",
+    )
+    parser.add_argument(
+        "--predictor",
+        default=None,
+        metavar="NAME",
+        help="predictor to ask the server for (default: the server's default)",
+    )
+    parser.add_argument("--codec", choices=CODECS, default=CODECS[0], help=f"video codec (default {CODECS[0]})")
+    parser.add_argument(
+        "--lat-ms",
+        type=_non_negative,
+        default=None,
+        metavar="MS",
+        help="fix the look-ahead at MS instead of the measured M2P",
+    )
+    parser.add_argument("--width", type=_positive(int, "--width"), default=640, help="frame width px (640)")
+    parser.add_argument("--height", type=_positive(int, "--height"), default=480, help="frame height px (480)")
+    parser.add_argument(
+        "--warmup",
+        type=_non_negative,
+        default=1.0,
+        metavar="S",
+        help="leave frames shown in the first S seconds out of the summary (default 1)",
+    )
+    parser.add_argument(
+        "--connect-timeout",
+        type=_positive(float, "--connect-timeout"),
+        default=20.0,
+        metavar="S",
+        help="seconds to wait for the WebSocket and WebRTC to connect (default 20)",
+    )
+    parser.add_argument(
+        "--json",
+        type=Path,
+        default=None,
+        metavar="OUT",
+        help="write per-frame records and the summary as JSON to OUT",
+    )
+    parser.add_argument(
+        "--report",
+        type=Path,
+        default=None,
+        metavar="PAGE.html",
+        help="write an HTML report of the run (summary table, plots over time; server.headset.report)",
+    )
+    parser.add_argument(
+        "--origin",
+        type=float,
+        nargs=3,
+        default=None,
+        metavar=("X", "Y", "Z"),
+        help=f"where the trace's tracking origin sits in the content, Unity frame, m (default 0 {EYE_HEIGHT_M} 0: a "
+        "HoloLens trace starts at the head, so this puts it at standing eye height in front of the demo figure)",
+    )
+    parser.add_argument(
+        "--reconnect",
+        action="store_true",
+        help="when the session is lost (server restart, network), open a new one with jittered exponential "
+        "backoff and go on with the trace (default: end the replay)",
+    )
+    parser.add_argument(
+        "--relay-only",
+        action="store_true",
+        help="connect the video only through the TURN relay that the server hands out in welcome "
+        "(ICE transport policy 'relay'): checks that the relay works",
+    )
+    parser.add_argument(
+        "--views",
+        type=int,
+        choices=(1, 2),
+        default=1,
+        help="1: one mono frame of --width x --height; 2: two eyes side by side, each --eye-size (default 1)",
+    )
+    parser.add_argument(
+        "--eye-size",
+        type=_size,
+        default=None,
+        metavar="WxH",
+        help="each eye's size in pixels at full resolution, e.g. 2064x2208 (sets --width/--height; with --views 2 "
+        "the frame is twice as wide)",
+    )
+    parser.add_argument(
+        "--fps", type=_positive(float, "--fps"), default=None, help="frame rate to ask for (default: the server's)"
+    )
+    parser.add_argument(
+        "--no-adapt",
+        action="store_true",
+        help="ask the server not to adapt resolution, frame rate or bitrate (default: it adapts)",
+    )
+    parser.add_argument(
+        "--late-drop-ms",
+        type=_non_negative,
+        default=150.0,
+        metavar="MS",
+        help="drop (do not show) a frame that arrives more than MS after the time it was rendered for (its "
+        "frame.target_t_ms: pose time + look-ahead; default 150; 0: show all)",
+    )
+    parser.add_argument("--quiet", action="store_true", help="no text summary")
+
+
+def run(args: argparse.Namespace) -> int:
+    # Imported here so that `vvcast replay --help` stays fast.
+    from predictor.trace import TraceFormatError, interpolate
+    from predictor.trace_options import load_trace_from_args
+    from server.headset import ReplayConfig, ReplayError, ReplaySession, format_summary, ws_url
+
+    try:
+        ws_url(args.url)
+    except ValueError as exc:
+        print(f"vvcast replay: {exc}", file=sys.stderr)
+        return 2
+    logging.basicConfig(level=logging.ERROR, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        trace = load_trace_from_args(args.trace, args)
+    except TraceFormatError as exc:
+        print(f"vvcast replay: bad trace: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"vvcast replay: cannot read trace {args.trace}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    config = ReplayConfig(
+        url=args.url,
+        token=args.token if args.token is not None else os.environ.get("VVCAST_TOKEN") or None,
+        duration_s=args.duration,
+        start_s=args.start,
+        predictor=args.predictor,
+        codec=args.codec,
+        lat_ms=args.lat_ms,
+        width=args.eye_size[0] if args.eye_size else args.width,
+        height=args.eye_size[1] if args.eye_size else args.height,
+        views=args.views,
+        fps=args.fps,
+        adapt=not args.no_adapt,
+        late_drop_ms=args.late_drop_ms or None,
+        warmup_s=args.warmup,
+        connect_timeout_s=args.connect_timeout,
+        reconnect=args.reconnect,
+        relay_only=args.relay_only,
+        **({"origin_m": tuple(args.origin)} if args.origin is not None else {}),
+    )
+    try:
+        session = ReplaySession(trace, config, lambda t_s: interpolate(trace, t_s))
+    except ValueError as exc:
+        print(f"vvcast replay: {args.trace}: {exc}", file=sys.stderr)
+        return 2
+    try:
+        result = asyncio.run(session.run())
+    except ReplayError as exc:
+        print(f"vvcast replay: {exc}", file=sys.stderr)
+        return exc.exit_code
+    if args.json is not None:
+        try:
+            args.json.parent.mkdir(parents=True, exist_ok=True)
+            args.json.write_text(json.dumps(result.as_json(), indent=1, allow_nan=False) + "\n")
+        except OSError as exc:
+            print(f"vvcast replay: cannot write {args.json}: {exc.strerror or exc}", file=sys.stderr)
+            return 2
+    if args.report is not None:  # the run's HTML report (server/headset/report.py)
+        from server.headset.report_cli import write_replay_report
+
+        if not write_replay_report(result.as_json(), args.report, args.json):
+            return 2
+    if not args.quiet:
+        print(format_summary(result.summary))
+    return 1 if result.summary.get("aborted") else 0

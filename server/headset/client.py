@@ -1,0 +1,408 @@
+"""The fake headset's client: replays a recorded head-motion trace against a vvcast server and measures what it
+sees.
+
+It speaks docs/protocol.md (through server.protocol) like any headset: a WebSocket client (aiohttp) for the control
+channel and an aiortc peer that receives the video. Poses go out at the trace's recorded timing
+(server.headset.trace_clock); each received frame's tag (server.protocol.frametag) is decoded and reported back as
+``shown``; per frame it measures the motion-to-photon latency (M2P) and the registration error between the pose the
+frame was rendered for and the trace's true pose at the moment the frame was shown (server.headset.records).
+
+A trace shorter than the requested duration ends the replay at its last sample (no looping: the jump from the end
+back to the start would be a head motion that never happened). Poses are in the HoloLens/Unity convention
+(``"unity"`` in ``hello``), quaternions scalar last ``(x, y, z, w)``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+import random
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import asdict, dataclass, field
+from typing import Any
+from urllib.parse import urlsplit, urlunsplit
+
+import aiohttp
+import numpy as np
+
+from server import protocol as p
+from server.headset.link import Link, ReplayError
+from server.headset.records import FrameRecord, ShownFrame, TruePoses, build_records, percentile
+from server.headset.summary import summarize
+from server.headset.trace_clock import TraceClock, client_clock_ms, pose_schedule
+from server.protocol import frametag
+
+log = logging.getLogger(__name__)
+
+
+#: where a HoloLens trace's tracking origin (the head's start pose) is put in the content, Unity frame, m: standing
+#: eye height, so that the demo figure (docs/assets.md) is in view as it would be for a person wearing the headset.
+STANDING_ORIGIN_M: tuple[float, float, float] = p.DEFAULT_HEAD_POSITION_M
+
+
+#: a frame that could be shown only this long (ms) after the time it was rendered for (``frame.target_t_ms``: its
+#: pose's time + the look-ahead, which follows the measured M2P) is dropped instead: a backlog, not the steady delay
+LATE_DROP_MS = 150.0
+#: a frame rendered from a pose older than this when it could be shown is dropped too: the look-ahead aims at the
+#: shown time, so after an uplink stall (TCP's retransmission backoff after a blackout holds the poses back for up to
+#: seconds) a frame can be "on time" for its target and yet predicted from a pose far beyond any predictor's horizon
+MAX_POSE_AGE_MS = 500.0
+#: each eye's offset from the head with two views (Unity, m: left eye first)
+HALF_IPD_M = 0.032
+
+
+@dataclass(frozen=True)
+class ReplayConfig:
+    """What to replay and how (units in the names)."""
+
+    url: str
+    token: str | None = None
+    duration_s: float | None = None
+    start_s: float = 0.0
+    predictor: str | None = None
+    codec: str = "vp8"
+    lat_ms: float | None = None
+    width: int = 640
+    height: int = 480
+    warmup_s: float = 1.0
+    connect_timeout_s: float = 20.0
+    drain_s: float = 0.3
+    reconnect: bool = False  # after a lost session, open a new one and go on (RECONNECT_BACKOFF_S)
+    origin_m: tuple[float, float, float] = STANDING_ORIGIN_M  # hello.origin_m (docs/protocol.md)
+    relay_only: bool = False  # ICE through welcome's TURN relay only (iceTransportPolicy "relay")
+    # the stream asked for (issue 15): None/1 view = one mono frame width x height; 2 views = two eyes of
+    # width x height side by side (``--views 2 --eye-size WxH``); fps None: the server's
+    views: int = 1
+    fps: float | None = None
+    adapt: bool = True
+    vfov_deg: float = 60.0
+    # a frame shown more than this long after its target time is dropped, not shown (a late frame in MR is a
+    # wrong image); None: show every frame
+    late_drop_ms: float | None = LATE_DROP_MS
+
+
+def ws_url(url: str) -> str:
+    """The session WebSocket URL for a server URL: ``http://h:p`` -> ``ws://h:p/ws`` (``https`` -> ``wss``).
+
+    A ``ws://``/``wss://`` URL is used as given (``/ws`` added when it has no path). Raises ``ValueError`` for
+    any other scheme or a URL without a host.
+    """
+    parts = urlsplit(url)
+    schemes = {"http": "ws", "https": "wss", "ws": "ws", "wss": "wss"}
+    if parts.scheme not in schemes or not parts.hostname:
+        raise ValueError(f"server URL {url!r}: need http://HOST:PORT (or https, ws, wss)")
+    path = parts.path.rstrip("/")
+    if parts.scheme in ("http", "https") or not path:
+        path = path + "/ws"
+    return urlunsplit((schemes[parts.scheme], parts.netloc, path, "", ""))
+
+
+@dataclass
+class ReplayResult:
+    """Per-frame records and the summary of one replay."""
+
+    frames: list[FrameRecord]
+    summary: dict[str, Any]
+    stats: list[dict[str, Any]] = field(default_factory=list)
+
+    def as_json(self) -> dict[str, Any]:
+        """JSON-ready (non-finite numbers become ``None``: JSON has no NaN)."""
+        return _finite_only({"frames": [asdict(r) for r in self.frames], "summary": self.summary, "stats": self.stats})
+
+
+def stream_settled(welcome: p.Welcome, stats: list[dict[str, Any]]) -> dict[str, Any]:
+    """``summary.stream``: the stream's size, frame rate and bitrate as the server's last ``stats.quality`` says
+    (the welcome's before any), whether it was foveated, and what was asked for."""
+    stream = dict(welcome.stream or {})
+    quality = next((s["quality"] for s in reversed(stats) if isinstance(s.get("quality"), dict)), None)
+    out: dict[str, Any] = {
+        "width": welcome.width,
+        "height": welcome.height,
+        "fps": welcome.fps,
+        "scale": stream.get("scale"),
+        "foveated": bool(stream.get("foveated", False)),
+        "bitrate_kbps": (stream.get("bitrate_kbps") or {}).get("start"),
+        "adapt": stream.get("adapt"),
+        "changes": 0,
+        "reason": None,
+    }
+    if quality is not None:
+        for key in ("width", "height", "fps", "scale", "bitrate_kbps", "changes", "reason"):
+            if key in quality:
+                out[key] = quality[key]
+    out["asked"] = {
+        "width": stream.get("full_width", welcome.width),
+        "height": stream.get("full_height", welcome.height),
+        "fps": stream.get("fps_asked", welcome.fps),
+    }
+    return out
+
+
+def _finite_only(value: Any) -> Any:
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _finite_only(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite_only(v) for v in value]
+    return value
+
+
+#: waits (s) before reconnect attempts, doubling and capped; each jittered by +-50% (docs/replay.md)
+RECONNECT_BACKOFF_S = (0.25, 0.5, 1.0)
+
+
+class ReplaySession:
+    """One replay of one trace against one server (build it, then ``await run()`` once).
+
+    ``trace`` is a ``predictor.trace.Trace`` (``name``, ``t_s``, ``position_m``, ``orientation_xyzw``);
+    ``true_poses(t_s)`` interpolates it (``predictor.trace.interpolate`` with the trace bound). With
+    ``config.reconnect`` a lost session is replaced by a new one (jittered exponential backoff) and the trace goes
+    on; the poses measured while no session is up are not sent, as a headset's would not be.
+    """
+
+    def __init__(
+        self,
+        trace: Any,
+        config: ReplayConfig,
+        true_poses: TruePoses,
+        clock_ms: Callable[[], float] = client_clock_ms,
+        rng: random.Random | None = None,
+    ) -> None:
+        if config.codec not in p.CODECS:
+            raise ValueError(f"codec {config.codec!r}: choose from {', '.join(p.CODECS)}")
+        self._trace = trace
+        self._cfg = config
+        self._true_poses = true_poses
+        self._now = clock_ms
+        self._rng = rng or random.Random()
+        self._t_s = np.asarray(trace.t_s, dtype=float)
+        self._schedule = pose_schedule(self._t_s, config.start_s, config.duration_s)
+        self._metas: dict[tuple[int, int], p.FrameMessage] = {}
+        self._shown: list[ShownFrame] = []
+        self._stats: list[dict[str, Any]] = []
+        self._offsets: dict[int, float] = {}  # clock offset (client - server, ms) per link, from its stats
+        self._server_errors: dict[str, int] = {}
+        self._link: Link | None = None
+        self._epochs = 0  # links opened, failed attempts included: each link's epoch numbers its frames
+        self._sessions: list[str] = []
+        self._reconnects: list[dict[str, Any]] = []
+        self._stop = asyncio.Event()
+        self._aborted: str | None = None
+        self._poses_sent = 0
+        self._poses_unsent = 0
+        self._pose_late_ms: list[float] = []
+        self._dropped_late: list[float] = []  # how late (ms after its pose) each frame dropped as late was
+        self._clock: TraceClock | None = None
+        self._decoder = ThreadPoolExecutor(max_workers=1, thread_name_prefix="replay-tag")
+
+    # ----- what the links hear -----
+    def _on_message(self, epoch: int, msg: p.ServerMessage) -> None:
+        if isinstance(msg, p.FrameMessage):
+            self._metas[(epoch, msg.frame % (1 << frametag.NUMBER_BITS))] = msg
+        elif isinstance(msg, p.Stats):
+            self._stats.append(msg.to_json())
+            if msg.clock_offset_ms is not None:
+                self._offsets[epoch] = msg.clock_offset_ms
+        elif isinstance(msg, p.ErrorMessage):
+            self._server_errors[msg.code] = self._server_errors.get(msg.code, 0) + 1
+            log.warning("server error %s: %s", msg.code, msg.reason)
+
+    def _on_shown(self, epoch: int, number: int | None, shown_ms: float) -> bool:
+        """A frame arrived; False when it is dropped as too late (``late_drop_ms`` past its target time)."""
+        limit = self._cfg.late_drop_ms
+        if number is not None and limit is not None:
+            meta = self._metas.get((epoch, number))
+            late = meta is not None and meta.target_t_ms is not None and shown_ms - meta.target_t_ms > limit
+            stale = meta is not None and meta.pose_t_ms is not None and shown_ms - meta.pose_t_ms > MAX_POSE_AGE_MS
+            if late or stale:
+                assert meta is not None
+                self._dropped_late.append(shown_ms - (meta.target_t_ms or meta.pose_t_ms or shown_ms))
+                return False
+        self._shown.append(ShownFrame(frame=number, shown_ms=shown_ms, index=len(self._shown), session=epoch))
+        return True
+
+    # ----- poses -----
+    async def _send_poses(self) -> None:
+        assert self._clock is not None
+        pos = np.asarray(self._trace.position_m, dtype=float)
+        quat = np.asarray(self._trace.orientation_xyzw, dtype=float)
+        for seq, i in enumerate(self._schedule, start=1):
+            if self._stop.is_set():
+                return
+            t_ms = self._clock.client_ms(float(self._t_s[i]))
+            delay_s = (t_ms - self._now()) / 1000.0
+            if delay_s > 0:
+                with contextlib.suppress(asyncio.TimeoutError):
+                    await asyncio.wait_for(self._stop.wait(), delay_s)
+                if self._stop.is_set():
+                    return
+            self._pose_late_ms.append(self._now() - t_ms)  # this client's own scheduling delay
+            px, py, pz = (float(v) for v in pos[i])
+            qx, qy, qz, qw = (float(v) for v in quat[i])
+            link = self._link
+            if link is not None and await link.send(p.PoseMessage(seq, t_ms, (px, py, pz), (qx, qy, qz, qw))):
+                self._poses_sent += 1
+            else:
+                self._poses_unsent += 1
+
+    # ----- links -----
+    def _hello(self) -> p.Hello:
+        cfg = self._cfg
+        views = None
+        width = cfg.width
+        if cfg.views == 2:
+            width = 2 * cfg.width
+            views = (
+                p.ViewSpec(None, cfg.vfov_deg, (-HALF_IPD_M, 0.0, 0.0)),
+                p.ViewSpec(None, cfg.vfov_deg, (HALF_IPD_M, 0.0, 0.0)),
+            )
+        return p.Hello(
+            client="replay",
+            convention=p.UNITY.name,
+            width=width,
+            height=cfg.height,
+            views=views,
+            predictor=cfg.predictor or None,
+            codec=cfg.codec,
+            origin_m=cfg.origin_m,
+            fps=cfg.fps,
+            adapt=cfg.adapt,
+        )
+
+    async def _open_link(self, http: aiohttp.ClientSession) -> Link:
+        """A new session; ReplayError when it cannot be had."""
+        cfg = self._cfg
+        link = Link(self._epochs, self._now, self._on_message, self._on_shown, self._decoder)
+        self._epochs += 1
+        try:
+            welcome = await link.open(
+                http, ws_url(cfg.url), cfg.token, self._hello(), cfg.connect_timeout_s, relay_only=cfg.relay_only
+            )
+            if cfg.lat_ms is not None:
+                await link.send(p.SetLookahead(cfg.lat_ms))
+        except BaseException:
+            await link.close()
+            raise
+        self._sessions.append(welcome.session)
+        self._link = link
+        return link
+
+    async def _reconnect(self, http: aiohttp.ClientSession, lost: Link, until_ms: float) -> Link | None:
+        """Replace ``lost`` with a new session, waiting between attempts; None when the replay ends first."""
+        lost_ms = self._now()
+        event: dict[str, Any] = {"lost_ms": lost_ms, "reason": lost.reason, "attempts": 0, "back_ms": None}
+        self._reconnects.append(event)
+        self._link = None
+        await lost.close()
+        attempt = 0
+        while self._now() < until_ms and not self._stop.is_set():
+            base = RECONNECT_BACKOFF_S[min(attempt, len(RECONNECT_BACKOFF_S) - 1)]
+            delay_s = base * (0.5 + self._rng.random())  # jittered: a restarted server's clients spread out
+            with contextlib.suppress(asyncio.TimeoutError):
+                await asyncio.wait_for(self._stop.wait(), delay_s)
+            attempt += 1
+            event["attempts"] = attempt
+            try:
+                link = await self._open_link(http)
+            except (ReplayError, TimeoutError) as exc:
+                log.info("reconnect attempt %d failed: %s", attempt, exc)
+                continue
+            event["back_ms"] = self._now()
+            log.info("reconnected after %.0f ms (%d attempts)", self._now() - lost_ms, attempt)
+            return link
+        return None
+
+    # ----- the run -----
+    async def run(self) -> ReplayResult:
+        """Connect, replay, disconnect; the measurements. Raises :class:`ReplayError` when it cannot run."""
+        from server.stream.dtls import cap_dtls_at_1_2
+        from server.stream.ice import prepare_loopback_ice_for_url
+
+        cap_dtls_at_1_2()  # process-wide start-up configuration, idempotent (server/stream/dtls.py)
+        prepare_loopback_ice_for_url(self._cfg.url)  # 127.0.0.1 host candidates for a loopback server
+
+        cfg = self._cfg
+        timeout = aiohttp.ClientTimeout(total=None, connect=cfg.connect_timeout_s)
+        pose_task: asyncio.Task[None] | None = None
+        async with aiohttp.ClientSession(timeout=timeout) as http:
+            try:
+                link = await self._open_link(http)
+                assert link.welcome is not None
+                welcome = link.welcome
+                start_ms = self._now() + 20.0  # the first pose is measured 20 ms from now
+                self._clock = TraceClock(trace_start_s=float(self._t_s[self._schedule[0]]), client_start_ms=start_ms)
+                end_ms = self._clock.client_ms(float(self._t_s[self._schedule[-1]]))
+                pose_task = asyncio.ensure_future(self._send_poses())
+                until_ms = end_ms + cfg.drain_s * 1000.0
+                current: Link | None = link
+                while current is not None and self._now() < until_ms:
+                    with contextlib.suppress(asyncio.TimeoutError):
+                        await asyncio.wait_for(current.lost.wait(), max(until_ms - self._now(), 0.0) / 1000.0)
+                    if not current.lost.is_set():
+                        break
+                    if not cfg.reconnect:
+                        self._aborted = current.reason
+                        break
+                    current = await self._reconnect(http, current, end_ms)
+                self._stop.set()
+                predictor = welcome.predictor
+                if self._stats and self._stats[-1].get("predictor"):
+                    predictor = self._stats[-1]["predictor"]
+                result = self._result(welcome, predictor, start_ms, end_ms)
+            finally:
+                self._stop.set()
+                if pose_task is not None:
+                    pose_task.cancel()
+                    with contextlib.suppress(asyncio.CancelledError):
+                        await pose_task
+                if self._link is not None:
+                    await self._link.close()
+                self._decoder.shutdown(wait=True)
+        return result
+
+    def _result(self, welcome: p.Welcome, predictor: Any, start_ms: float, end_ms: float) -> ReplayResult:
+        assert self._clock is not None
+        cfg = self._cfg
+        warmup_end_ms = start_ms + cfg.warmup_s * 1000.0
+        span = (float(self._t_s[self._schedule[0]]), float(self._t_s[self._schedule[-1]]))
+        records = build_records(
+            self._shown, self._metas, self._clock, self._true_poses, span, warmup_end_ms, clock_offset_ms=self._offsets
+        )
+        extra = {
+            "predictor": predictor,
+            "trace": getattr(self._trace, "name", None),
+            "url": cfg.url,
+            "session": welcome.session,
+            "sessions": list(self._sessions),
+            "reconnects": list(self._reconnects),
+            "codec": welcome.codec,
+            "width": welcome.width,
+            "height": welcome.height,
+            "server_fps": welcome.fps,
+            "lat_ms": cfg.lat_ms,
+            "start_s": cfg.start_s,
+            "clock": asdict(self._clock),  # trace time (s) <-> client time (ms), TraceClock
+            "duration_s": (end_ms - start_ms) / 1000.0,
+            "warmup_s": cfg.warmup_s,
+            "poses_sent": self._poses_sent,
+            "poses_unsent": self._poses_unsent,  # measured while no session was up
+            "pose_send_late_ms": {  # how late this client sent poses after their measured time
+                "p50": percentile(self._pose_late_ms, 50),
+                "p95": percentile(self._pose_late_ms, 95),
+                "max": max(self._pose_late_ms) if self._pose_late_ms else None,
+            },
+            "server_errors": dict(self._server_errors),
+            "aborted": self._aborted,
+            "last_stats": self._stats[-1] if self._stats else None,
+            "stream": stream_settled(welcome, self._stats),
+            "frames_dropped_late": len(self._dropped_late),  # arrived too late to show (late_drop_ms)
+            "late_drop_ms": cfg.late_drop_ms,
+        }
+        summary = summarize(
+            records, self._shown, (warmup_end_ms, end_ms), frames_rendered=len(self._metas), extra=extra
+        )
+        return ReplayResult(frames=records, summary=summary, stats=self._stats)
