@@ -132,3 +132,20 @@ def test_the_noise_stays_within_its_bounds():
 def test_bad_settings_are_refused(kwargs, message):
     with pytest.raises(ValueError, match=message):
         NoiseAdaptation(**kwargs)
+
+
+def test_the_live_servers_kalman_adapts_and_each_session_starts_from_the_prior():
+    """The server builds one predictor per session with predictor.registry.make_predictor (its default name is
+    ``kalman``); that predictor carries the adaptation, and a new one starts from the fitted noise."""
+    from predictor.registry import DEFAULT_ONLINE, make_predictor
+
+    assert DEFAULT_ONLINE == "kalman"
+    first = make_predictor(DEFAULT_ONLINE)
+    assert first.params.rot_noise is not None and first.params.pos_noise is not None
+    t = np.arange(0, 10.0, 1 / RATE_HZ)
+    p, q = head(t)
+    for k in range(len(t)):
+        first.update(t[k], np.round(p[k], 3), np.round(q[k], 3))
+    prior = KalmanParams().rot_horizontal.measurement_std
+    assert rot_std(first)[0] > 3 * prior
+    assert rot_std(make_predictor(DEFAULT_ONLINE))[0] == prior
