@@ -7,8 +7,8 @@
 # Each render node binds its own loopback address (127.0.0.11-13, port VVCAST_NODE_PORT, 8081: the front door has
 # 8080 on every address), so only the front door reaches
 # their HTTP side; their media goes out over the host's own addresses or through the TURN relay. The nodes share
-# the data volume, hence one token and one TURN credential (or, with time-limited TURN REST credentials, one
-# shared secret: VVCAST_TURN_SECRET / the server option turn_secret_file) for the whole fleet.
+# the data volume, hence one token, and the TURN secret's volume, from which each node mints its sessions'
+# time-limited TURN credentials (the turn service sees only that volume).
 #
 # Capacity: VVCAST_MAX_SESSIONS per node (default 2 here: 640x480 on a 2-core box holds 2-3), which is also each
 # node's maxconn in the front door. `docker compose -f compose.fleet.yaml stop render2` drains that node: its
@@ -35,6 +35,7 @@ x-render: &render
     retries: 3
   volumes:
     - vvcast-data:/data
+    - vvcast-turn-secret:/turn-secret  # the TURN secret only, shared with turn: every node mints from it
 
 x-render-env: &render-env
   VVCAST_PORT: ${VVCAST_NODE_PORT:-8081}
@@ -42,11 +43,10 @@ x-render-env: &render-env
   VVCAST_MAX_SESSIONS: ${VVCAST_MAX_SESSIONS:-2}
   VVCAST_DRAIN_S: ${VVCAST_DRAIN_S:-10}
   VVCAST_TURN_URLS: turn:${VVCAST_PUBLIC_HOST:-localhost}:${VVCAST_TURN_PORT:-3478}?transport=udp,turn:${VVCAST_PUBLIC_HOST:-localhost}:${VVCAST_TURN_PORT:-3478}?transport=tcp
-  VVCAST_TURN_USER: ${VVCAST_TURN_USER:-vvcast}
+  VVCAST_TURN_SECRET_FILE: /turn-secret/secret  # per-session TURN REST credentials from one shared secret
   # unset, these keep their defaults (docs/server.md, docs/docker.md)
   VVCAST_TOKEN:
-  VVCAST_TURN_PASSWORD:
-  VVCAST_TURN_SECRET:
+  VVCAST_TURN_TTL_S:
   VVCAST_ICE_SERVERS:
   VVCAST_ASSET:
   VVCAST_PREDICTOR:
@@ -106,15 +106,16 @@ services:
     network_mode: host
     restart: unless-stopped
     volumes:
-      - vvcast-data:/data
+      - vvcast-turn-secret:/turn-secret  # its only volume: no token, no TLS key
     environment:
+      VVCAST_TURN_SECRET_FILE: /turn-secret/secret
       VVCAST_TURN_PORT: ${VVCAST_TURN_PORT:-3478}
       VVCAST_TURN_MIN_PORT: ${VVCAST_TURN_MIN_PORT:-49160}
       VVCAST_TURN_MAX_PORT: ${VVCAST_TURN_MAX_PORT:-49200}
-      VVCAST_TURN_USER: ${VVCAST_TURN_USER:-vvcast}
-      VVCAST_TURN_PASSWORD:
-      VVCAST_TURN_SECRET:
       VVCAST_TURN_EXTERNAL_IP:
+      VVCAST_TURN_PEERS:
+      VVCAST_TURN_ALLOWED_PEER_IPS:
 
 volumes:
   vvcast-data:
+  vvcast-turn-secret:
