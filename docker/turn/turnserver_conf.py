@@ -378,10 +378,17 @@ def main(argv: Iterable[str] | None = None) -> int:
     env = os.environ
     try:
         secret_file = Path(env.get("VVCAST_TURN_SECRET_FILE", "").strip() or DEFAULT_SECRET_FILE)
-        try:
-            secret = read_or_create_secret(secret_file)
-        except OSError as exc:
-            raise ConfError(f"VVCAST_TURN_SECRET_FILE={secret_file}: {exc.strerror or exc}") from None
+        given = env.get("VVCAST_TURN_SECRET", "").strip()  # e.g. from a Kubernetes Secret, as the render pods get it
+        if given:
+            if len(given) < 16:
+                raise ConfError("VVCAST_TURN_SECRET: the TURN secret must be at least 16 characters")
+            secret = given
+            secret_file = Path("(VVCAST_TURN_SECRET)")
+        else:
+            try:
+                secret = read_or_create_secret(secret_file)
+            except OSError as exc:
+                raise ConfError(f"VVCAST_TURN_SECRET_FILE={secret_file}: {exc.strerror or exc}") from None
         settings = TurnSettings.from_env(secret, env)
         write_private(args.out, settings.render())
     except ConfError as exc:

@@ -152,3 +152,15 @@ def test_the_config_file_is_written_with_mode_0600(tmp_path: Path) -> None:
     out.chmod(0o644)
     tc.write_private(out, "static-auth-secret=x\n")
     assert out.read_text() == "static-auth-secret=x\n" and oct(out.stat().st_mode & 0o777) == "0o600"
+
+
+def test_a_secret_from_the_environment_is_used_as_it_is(tmp_path, monkeypatch):
+    """Kubernetes hands both the render pods and coturn the same Secret as VVCAST_TURN_SECRET: coturn must use it,
+    not make a file of its own (the credentials would not match)."""
+    monkeypatch.setenv("VVCAST_TURN_SECRET", "k8s-secret-0123456789abcdef")
+    monkeypatch.setenv("VVCAST_TURN_SECRET_FILE", str(tmp_path / "never" / "secret"))
+    monkeypatch.setenv("VVCAST_TURN_ALLOWED_PEER_IPS", "192.0.2.10")
+    out = tmp_path / "turnserver.conf"
+    assert tc.main(["--out", str(out)]) == 0
+    assert "static-auth-secret=k8s-secret-0123456789abcdef" in out.read_text()
+    assert not (tmp_path / "never").exists()
