@@ -77,7 +77,7 @@ def test_overlay_plots_draw_and_move(vv_server, browser_ctx):
     wait_stats(
         page,
         "s.framesShown >= 90 && window.vvcast.graphs.series.stages.points.length >= 30 && "
-        "window.vvcast.graphs.series.serverBitrate.points.length >= 2",
+        "window.vvcast.graphs.series.serverBitrate.points.length >= 4",  # 3 s of line: well over 40 px
         90,
         log,
         "90 frames shown and plotted",
