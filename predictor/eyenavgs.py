@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from predictor import quaternion
-from predictor.trace import Trace, TraceFormatError, TraceWarning
+from predictor.trace import Trace, TraceFormatError, TraceWarning, split_rows
 
 #: the columns the reader needs (the files also hold FOV1..4, GazePos*, GazeQ*, which are ignored)
 EYENAVGS_COLUMNS = (
@@ -253,20 +253,7 @@ def read_eyenavgs_frames(path: Path | str, text: str | None = None) -> EyeNavGSF
         )
     index = [header.index(c) for c in EYENAVGS_COLUMNS]
     n_cols = len(header)
-    rows = numbered[1:]
-    if rows and len(rows[-1][1].split(",")) < n_cols:
-        warnings.warn(
-            TraceWarning(
-                f"{path}:{rows[-1][0]}: dropped a short last line ({len(rows[-1][1].split(','))} of {n_cols} "
-                "columns; the recording stopped mid-write)"
-            ),
-            stacklevel=3,
-        )
-        rows = rows[:-1]
-    fields = [r.split(",") for _, r in rows]
-    for (number, _), f in zip(rows, fields, strict=True):
-        if len(f) != n_cols:
-            raise TraceFormatError(path, number, f"expected {n_cols} columns, found {len(f)}")
+    rows, fields = split_rows(path, numbered[1:], n_cols, stacklevel=3)
     try:
         values = np.array([[float(f[i]) for i in index] for f in fields]).reshape(-1, len(index))
         ok = bool(np.isfinite(values).all())

@@ -145,6 +145,28 @@ def _bad_value(path: Path, line: int, column: str, text: str, integer: bool) -> 
     return TraceFormatError(path, line, f"column {column!r}: expected {kind}, found {text.strip()!r}")
 
 
+def split_rows(
+    path: Path, rows: list[tuple[int, str]], n_cols: int, stacklevel: int = 2
+) -> tuple[list[tuple[int, str]], list[list[str]]]:
+    """The data lines ``(line number, text)`` of a CSV trace and their fields: a short last line (a recording cut
+    off mid-write) is dropped with a :class:`TraceWarning`; any other line without ``n_cols`` columns is a
+    :class:`TraceFormatError` naming its line. ``stacklevel`` is the warning's, counted from the caller."""
+    if rows and len(rows[-1][1].split(",")) < n_cols:
+        warnings.warn(
+            TraceWarning(
+                f"{path}:{rows[-1][0]}: dropped a short last line ({len(rows[-1][1].split(','))} of {n_cols} "
+                "columns; the recording stopped mid-write)"
+            ),
+            stacklevel=stacklevel + 1,
+        )
+        rows = rows[:-1]
+    fields = [r.split(",") for _, r in rows]
+    for (number, _), f in zip(rows, fields, strict=True):
+        if len(f) != n_cols:
+            raise TraceFormatError(path, number, f"expected {n_cols} columns, found {len(f)}")
+    return rows, fields
+
+
 def load_trace(path: Path | str, fmt: str = "auto", scene_settings: Path | str | None = None) -> Trace:
     """Read a HoloLens raw, vvcast or EyeNavGS raw trace file (``fmt="auto"``: detected from the header line).
 
@@ -177,20 +199,7 @@ def load_trace(path: Path | str, fmt: str = "auto", scene_settings: Path | str |
         return load_eyenavgs(path, scene_settings, text=text)
     index = [header.index(c) for c in columns]
     n_cols = len(header)
-    rows = numbered[1:]
-    if rows and len(rows[-1][1].split(",")) < n_cols:
-        warnings.warn(
-            TraceWarning(
-                f"{path}:{rows[-1][0]}: dropped a short last line ({len(rows[-1][1].split(','))} of {n_cols} "
-                "columns; the recording stopped mid-write)"
-            ),
-            stacklevel=2,
-        )
-        rows = rows[:-1]
-    fields = [r.split(",") for _, r in rows]
-    for (number, _), f in zip(rows, fields, strict=True):
-        if len(f) != n_cols:
-            raise TraceFormatError(path, number, f"expected {n_cols} columns, found {len(f)}")
+    rows, fields = split_rows(path, numbered[1:], n_cols, stacklevel=2)
     if len(rows) < 2:
         raise TraceFormatError(path, None, f"expected at least 2 samples, found {len(rows)}")
     hololens = fmt == "hololens"
