@@ -21,17 +21,12 @@ from pathlib import Path
 
 import numpy as np
 
+from benchmarks.bench_render import _time as time_call
+
 
 def _time(fn, n: int, warmup: int = 3) -> tuple[float, float]:
-    for _ in range(warmup):
-        fn()
-    wall, cpu = [], []
-    for _ in range(n):
-        c0, t0 = time.process_time(), time.perf_counter()
-        fn()
-        wall.append(time.perf_counter() - t0)
-        cpu.append(time.process_time() - c0)
-    return float(np.median(wall) * 1e3), float(np.median(cpu) * 1e3)
+    """(median wall ms, median CPU ms) per call: bench_render's timer, with 3 warm-up calls."""
+    return time_call(fn, n, warmup)
 
 
 def _paced(fn, n: int, fps: float = 30.0) -> float:
