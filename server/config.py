@@ -59,6 +59,8 @@ class ServerConfig:
     bitrate_min_kbps: int | None = None  # lower bound for receiver-driven (REMB) adaptation; None: = bitrate_kbps
     bitrate_max_kbps: int | None = None  # upper bound; None: = bitrate_kbps
     adapt: bool = True  # sessions' quality controllers may adapt (issue 15); False: as if every hello said adapt false
+    # sessions may have foveated encoding when their hello asks for it (docs/foveation.md); False: always sent whole
+    foveation: bool = True
     max_message_bytes: int = 65536
     # a 120 Hz headset sends about 250 messages a second (poses, shown reports, pongs) and 40 KB/s
     max_messages_per_s: int = 400

@@ -163,6 +163,8 @@ class App {
       const scale = numParam("scale", 1);
       if (scale > 0 && scale < 1) hello.scale = scale;
       if (xr.frameRate) hello.fps = xr.frameRate;
+      // foveated encoding (docs/foveation.md), as ALVR and CloudXR clients do; `?foveation=0` asks for whole frames
+      if (params.get("foveation") !== "0") hello.foveation = true;
     } else {
       [hello.width, hello.height] = this.desktopSize;
     }

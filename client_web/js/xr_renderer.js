@@ -2,29 +2,51 @@
 // optionally reprojected (reprojection.js) from the pose the frame was rendered for to the current pose.
 // Blend modes: opaque (VR) shows black as black; additive (HoloLens) shows black as transparent by itself;
 // alpha-blend (passthrough AR) keys out the black background into alpha. The tag strip (docs/frametag.md) is
-// masked so it never shows in the headset.
+// masked so it never shows in the headset. A foveated frame (docs/foveation.md: each eye's centre at full density,
+// its periphery packed at 1/ratio) is unpacked here: each eye pixel samples the packed image where the layout the
+// frame's metadata names (frame.foveation) put it.
 
 import { blockSidePx, N_BLOCKS } from "./frametag.js";
 
 const VERTEX_SRC = `#version 300 es
 in vec2 a_ndc;
 uniform mat4 u_reproject;   // rendered image NDC -> current eye clip space (identity: no reprojection)
-uniform vec4 u_uv_rect;     // u0, v0, du, dv of this eye's half in the texture
-out vec2 v_uv;
+out vec2 v_eye;              // 0..1 across the rendered eye image, y up
 void main() {
   vec4 c = u_reproject * vec4(a_ndc, 1.0, 1.0);
   gl_Position = vec4(c.xy, 0.0, c.w);
-  v_uv = u_uv_rect.xy + (a_ndc * 0.5 + 0.5) * u_uv_rect.zw;
+  v_eye = a_ndc * 0.5 + 0.5;
 }`;
 
 const FRAGMENT_SRC = `#version 300 es
-precision mediump float;
-in vec2 v_uv;
+precision highp float;       // pixel-exact sampling of eyes up to a few thousand pixels wide
+in vec2 v_eye;
 uniform sampler2D u_video;
+uniform vec4 u_uv_rect;      // u0, v0, du, dv of this eye's part of the texture
+uniform vec2 u_texel;        // 1 / the texture's size
+uniform int u_foveated;      // 1: the frame is packed (u_fov_x, u_fov_y: eye, centre, packed sizes in px)
+uniform vec3 u_fov_x;
+uniform vec3 u_fov_y;
 uniform int u_key_black;    // 1: alpha-blend display, black becomes transparent
 uniform vec4 u_tag_rect;    // u0, v0, u1, v1 of the tag strip: drawn black
 out vec4 o_color;
+
+// eye coordinate (0..1) -> packed coordinate (0..1) along one axis; the layout is symmetric, so y up or down alike
+float packedFromEye(float u, vec3 a) {
+  float e = (a.x - a.y) * 0.5;
+  float pe = (a.z - a.y) * 0.5;
+  float r = e / max(pe, 1e-6);
+  float x = u * a.x;
+  float X = x < e ? x / r : (x < e + a.y ? pe + (x - e) : pe + a.y + (x - e - a.y) / r);
+  return X / a.z;
+}
+
 void main() {
+  vec2 q = v_eye;
+  if (u_foveated == 1) q = vec2(packedFromEye(q.x, u_fov_x), packedFromEye(q.y, u_fov_y));
+  vec2 v_uv = u_uv_rect.xy + q * u_uv_rect.zw;
+  // never sample across into the other eye's half
+  v_uv.x = clamp(v_uv.x, u_uv_rect.x + 0.5 * u_texel.x, u_uv_rect.x + u_uv_rect.z - 0.5 * u_texel.x);
   vec3 c = texture(u_video, v_uv).rgb;
   if (v_uv.x >= u_tag_rect.x && v_uv.x < u_tag_rect.z && v_uv.y >= u_tag_rect.y && v_uv.y <= u_tag_rect.w) {
     c = vec3(0.0);
@@ -56,6 +78,10 @@ export class XRVideoRenderer {
       ndc: gl.getAttribLocation(p, "a_ndc"),
       reproject: gl.getUniformLocation(p, "u_reproject"),
       uvRect: gl.getUniformLocation(p, "u_uv_rect"),
+      texel: gl.getUniformLocation(p, "u_texel"),
+      foveated: gl.getUniformLocation(p, "u_foveated"),
+      fovX: gl.getUniformLocation(p, "u_fov_x"),
+      fovY: gl.getUniformLocation(p, "u_fov_y"),
       video: gl.getUniformLocation(p, "u_video"),
       key: gl.getUniformLocation(p, "u_key_black"),
       tag: gl.getUniformLocation(p, "u_tag_rect"),
@@ -80,15 +106,15 @@ export class XRVideoRenderer {
     this.videoH = 0;
   }
 
-  /** Copy the video's current frame into the texture (row 0 of the video at v = 1). */
+  /** Copy the video's current frame (or any image source) into the texture (row 0 of the video at v = 1). */
   upload(video) {
     const gl = this.gl;
     gl.bindTexture(gl.TEXTURE_2D, this.texture);
     gl.pixelStorei(gl.UNPACK_FLIP_Y_WEBGL, true);
     gl.texImage2D(gl.TEXTURE_2D, 0, gl.RGBA, gl.RGBA, gl.UNSIGNED_BYTE, video);
     gl.pixelStorei(gl.UNPACK_FLIP_Y_WEBGL, false);
-    this.videoW = video.videoWidth;
-    this.videoH = video.videoHeight;
+    this.videoW = video.videoWidth ?? video.width;
+    this.videoH = video.videoHeight ?? video.height;
     this.hasFrame = true;
   }
 
@@ -112,8 +138,10 @@ export class XRVideoRenderer {
    * @param {number} eyeCount  1 (mono: the whole frame) or 2 (side by side)
    * @param {Float32Array} reproject  4x4 from reprojection.js (or the identity)
    * @param {string} blendMode  the session's environmentBlendMode
+   * @param {?{eye: number[], centre: number[], packed: number[]}} foveation  the frame's layout (frame.foveation),
+   *   or null for a whole frame
    */
-  drawEye(viewport, eyeIndex, eyeCount, reproject, blendMode) {
+  drawEye(viewport, eyeIndex, eyeCount, reproject, blendMode, foveation = null) {
     if (!this.hasFrame) return;
     const gl = this.gl;
     gl.viewport(viewport.x, viewport.y, viewport.width, viewport.height);
@@ -125,6 +153,12 @@ export class XRVideoRenderer {
     gl.uniformMatrix4fv(this.loc.reproject, false, reproject);
     const du = 1 / eyeCount;
     gl.uniform4f(this.loc.uvRect, eyeIndex * du, 0, du, 1);
+    gl.uniform2f(this.loc.texel, 1 / (this.videoW || 1), 1 / (this.videoH || 1));
+    gl.uniform1i(this.loc.foveated, foveation ? 1 : 0);
+    if (foveation) {
+      gl.uniform3f(this.loc.fovX, foveation.eye[0], foveation.centre[0], foveation.packed[0]);
+      gl.uniform3f(this.loc.fovY, foveation.eye[1], foveation.centre[1], foveation.packed[1]);
+    }
     const b = blockSidePx(this.videoH || 1);
     // the strip plus one block of margin: the codec smears its hard edges into the neighbouring pixels
     const tagU = this.videoW ? ((N_BLOCKS + 1) * b) / this.videoW : 0;

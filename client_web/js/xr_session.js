@@ -135,6 +135,19 @@ export class XRMode {
     if (this.session) await this.session.end();
   }
 
+  /**
+   * The foveation layout (docs/foveation.md) of the frame in the texture: its metadata's, or, when that has not
+   * arrived yet (the video can overtake the WebSocket), the last one seen if it describes a frame of the texture's
+   * size; null for a whole frame.
+   */
+  _layoutFor(meta) {
+    if (meta) this._lastLayout = meta.foveation ?? null;
+    const layout = this._lastLayout ?? null;
+    const r = this.renderer;
+    if (!layout || layout.packed[0] * layout.views !== r.videoW || layout.packed[1] !== r.videoH) return null;
+    return layout;
+  }
+
   /** Resolve with what the next XR frame drew in each eye (readPixels must run inside the XR frame callback). */
   readBack() {
     return new Promise((resolve, reject) => this._readbacks.push({ resolve, reject }));
@@ -199,6 +212,7 @@ export class XRMode {
       }
     }
     const meta = this.currentFrame === null ? null : app.metaStore.get(this.currentFrame);
+    const layout = this._layoutFor(meta);
     this.renderer.begin(layer.framebuffer, layer.framebufferWidth, layer.framebufferHeight, this.blendMode);
     const viewports = [];
     const eyeCount = Math.min(2, pose.views.length);
@@ -216,7 +230,7 @@ export class XRMode {
         this.lastReproject = Array.from(m);
         this.lastCorners = projectedCorners(m);
       }
-      this.renderer.drawEye(vp, Math.min(i, eyeCount - 1), eyeCount, m, this.blendMode);
+      this.renderer.drawEye(vp, Math.min(i, eyeCount - 1), eyeCount, m, this.blendMode, layout);
     });
     this.hud?.draw(this.gl, frame, pose, layer); // the stats HUD (hud.js), when on: drawn over the video
     if (this._readbacks.length) {

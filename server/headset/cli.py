@@ -169,6 +169,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="ask the server not to adapt resolution, frame rate or bitrate (default: it adapts)",
     )
     parser.add_argument(
+        "--foveation",
+        choices=("auto", "on", "off"),
+        default="auto",
+        help="ask for foveated encoding (docs/foveation.md): auto (default) = on with --views 2, as a headset's "
+        "client does, off with one view",
+    )
+    parser.add_argument(
         "--late-drop-ms",
         type=_non_negative,
         default=150.0,
@@ -212,6 +219,7 @@ def run(args: argparse.Namespace) -> int:
         views=args.views,
         fps=args.fps,
         adapt=not args.no_adapt,
+        foveation=args.foveation == "on" or (args.foveation == "auto" and args.views == 2),
         late_drop_ms=args.late_drop_ms or None,
         warmup_s=args.warmup,
         connect_timeout_s=args.connect_timeout,

@@ -78,6 +78,7 @@ class ReplayConfig:
     views: int = 1
     fps: float | None = None
     adapt: bool = True
+    foveation: bool = False  # hello.foveation: the server's default layout (docs/foveation.md)
     vfov_deg: float = 60.0
     # a frame shown more than this long after its target time is dropped, not shown (a late frame in MR is a
     # wrong image); None: show every frame
@@ -124,13 +125,14 @@ def stream_settled(welcome: p.Welcome, stats: list[dict[str, Any]]) -> dict[str,
         "fps": welcome.fps,
         "scale": stream.get("scale"),
         "foveated": bool(stream.get("foveated", False)),
+        "encoded": None,  # the frame the encoder got ([w, h]; smaller than width x height when foveated)
         "bitrate_kbps": (stream.get("bitrate_kbps") or {}).get("start"),
         "adapt": stream.get("adapt"),
         "changes": 0,
         "reason": None,
     }
     if quality is not None:
-        for key in ("width", "height", "fps", "scale", "bitrate_kbps", "changes", "reason"):
+        for key in ("width", "height", "fps", "scale", "foveated", "encoded", "bitrate_kbps", "changes", "reason"):
             if key in quality:
                 out[key] = quality[key]
     out["asked"] = {
@@ -271,6 +273,7 @@ class ReplaySession:
             origin_m=cfg.origin_m,
             fps=cfg.fps,
             adapt=cfg.adapt,
+            foveation=p.FoveationSettings() if cfg.foveation else None,
         )
 
     async def _open_link(self, http: aiohttp.ClientSession) -> Link:

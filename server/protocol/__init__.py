@@ -26,6 +26,7 @@ from server.protocol.constants import (
 from server.protocol.convention import UNITY, WEBXR, Convention, convention
 from server.protocol.errors import ProtocolError
 from server.protocol.fields import MessageLimits
+from server.protocol.foveation import FoveationLayout, FoveationSettings
 from server.protocol.ice_server import IceServer
 from server.protocol.server_messages import (
     Answer,
@@ -52,6 +53,8 @@ __all__ = [
     "ClientMessage",
     "Convention",
     "ErrorMessage",
+    "FoveationLayout",
+    "FoveationSettings",
     "FrameMessage",
     "Hello",
     "IceServer",

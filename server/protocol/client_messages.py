@@ -13,6 +13,7 @@ from server.protocol import fields as f
 from server.protocol.constants import CODECS, CONVENTIONS, PROTOCOL_VERSION
 from server.protocol.errors import ProtocolError
 from server.protocol.fields import MessageLimits
+from server.protocol.foveation import FoveationSettings
 
 MIN_FPS = 1.0
 MAX_FPS = 240.0
@@ -88,6 +89,8 @@ class Hello:
     bitrate_max_kbps: int | None = None
     #: whether the server may step resolution, frame rate and bitrate to keep up (docs/protocol.md, quality)
     adapt: bool = True
+    #: foveated encoding asked for (docs/foveation.md); None: whole frames
+    foveation: FoveationSettings | None = None
 
     @classmethod
     def parse(cls, obj: dict[str, Any], limits: MessageLimits) -> Hello:
@@ -145,6 +148,7 @@ class Hello:
         if lo is not None and hi is not None and lo > hi:
             raise f.bad("hello", "bitrate_min_kbps", f"{lo} is above bitrate_max_kbps {hi}")
         adapt = f.boolean(obj, "hello", "adapt", True)
+        foveation = FoveationSettings.parse(obj.get("foveation"))
         return cls(
             version,
             client,
@@ -160,6 +164,7 @@ class Hello:
             bitrate_min_kbps=lo,
             bitrate_max_kbps=hi,
             adapt=adapt,
+            foveation=foveation,
         )
 
     def to_json(self) -> dict[str, Any]:
@@ -184,6 +189,8 @@ class Hello:
             out["bitrate_max_kbps"] = self.bitrate_max_kbps
         if not self.adapt:
             out["adapt"] = False
+        if self.foveation is not None:
+            out["foveation"] = self.foveation.to_json()
         return out
 
 

@@ -14,6 +14,7 @@ from server.protocol import fields as f
 from server.protocol.constants import PROTOCOL_VERSION
 from server.protocol.errors import ProtocolError
 from server.protocol.fields import MessageLimits
+from server.protocol.foveation import FoveationLayout
 from server.protocol.ice_server import IceServer
 
 #: the server's messages are not size-checked by their readers beyond this (a full ``stats`` is about 1 KB)
@@ -139,6 +140,8 @@ class FrameMessage:
     position_m: tuple[float, float, float]
     orientation_xyzw: tuple[float, float, float, float]
     server_ms: float | None = None
+    #: how the frame's eyes are packed (docs/foveation.md); None: a whole frame
+    foveation: FoveationLayout | None = None
 
     def to_json(self) -> dict[str, Any]:
         out: dict[str, Any] = {
@@ -153,6 +156,7 @@ class FrameMessage:
         }
         if self.server_ms is not None:
             out["server_ms"] = self.server_ms
+        out["foveation"] = None if self.foveation is None else self.foveation.to_json()
         return out
 
     @classmethod
@@ -171,6 +175,7 @@ class FrameMessage:
             position_m=position,  # type: ignore[arg-type]
             orientation_xyzw=orientation,  # type: ignore[arg-type]
             server_ms=f.number(obj, k, "server_ms", optional=True),
+            foveation=None if obj.get("foveation") is None else FoveationLayout.parse(obj["foveation"]),
         )
 
 

@@ -17,6 +17,7 @@ import numpy as np
 from predictor.pose import Pose
 from server.asset import Asset, PointCloudVideo, TexturedMesh, VolumetricVideo, load
 from server.protocol import frametag
+from server.protocol.foveation import FoveationLayout
 from server.render.backend import RendererUnavailable, create_context, release_context, select_backend
 from server.render.camera import CONTENT_ANCHOR_M, model_matrix_gl, view_matrix_gl
 from server.render.view import View
@@ -96,6 +97,7 @@ class Renderer:
             self._program = VertexColourProgram() if vertex_colour else UnlitProgram()
             self._mesh = GpuMesh()
         self._framebuffer = None
+        self._foveation_pass = None
         self._shown_index: int | None = None
         self._shown_levels = 0
         self._prefetch = None
@@ -172,16 +174,27 @@ class Renderer:
             fb = self._framebuffer = Framebuffer(width, height)
         return fb
 
-    def render(self, pose: Pose, view: View, t_s: float | None = None, frame_number: int | None = None) -> np.ndarray:
-        """The frame for ``pose`` (Unity frame, quaternion x, y, z, w): (view.height, view.width, 3) uint8.
+    def render(
+        self,
+        pose: Pose,
+        view: View,
+        t_s: float | None = None,
+        frame_number: int | None = None,
+        foveation: FoveationLayout | None = None,
+    ) -> np.ndarray:
+        """The frame for ``pose`` (Unity frame, quaternion x, y, z, w): (view.height, view.width, 3) uint8, or with
+        ``foveation`` the eyes rendered at the view's size and packed (``foveation.packed_size``; docs/foveation.md).
 
         ``t_s``: volumetric playback time in seconds (loops at the video's own frame rate; None -> frame 0).
-        ``frame_number``: stamped as the in-band tag when not None and tagging is on (and the frame is at
-        least
-        32 blocks wide).
+        ``frame_number``: stamped as the in-band tag (into the packed frame when foveated) when not None and tagging
+        is on (and the frame is at least 32 blocks wide).
         """
         if self._closed:
             raise RuntimeError("Renderer.render called after close()")
+        if foveation is not None and (
+            foveation.views != len(view.eyes) or foveation.eye_size != (view.width // len(view.eyes), view.height)
+        ):
+            raise ValueError(f"Renderer.render: foveation layout {foveation} does not match the view's eyes")
         gl = self._gl
         t0 = time.perf_counter()
         self._platform.make_current()
@@ -229,6 +242,12 @@ class Renderer:
                 self._mesh.draw(count)
             else:
                 self._mesh.draw()
+        if foveation is not None:
+            if self._foveation_pass is None:
+                from server.render.foveation_pass import FoveationPass
+
+                self._foveation_pass = FoveationPass()
+            fb = self._foveation_pass.run(fb, foveation)
         t2 = time.perf_counter()
         frame = fb.read_rgb()
         t3 = time.perf_counter()
@@ -246,6 +265,8 @@ class Renderer:
         self._platform.make_current()
         if self._framebuffer is not None:
             self._framebuffer.delete()
+        if self._foveation_pass is not None:
+            self._foveation_pass.delete()
         self._mesh.delete()
         self._program.delete()
         release_context(self.backend_name, self._platform)

@@ -18,6 +18,7 @@ import av
 import numpy as np
 
 from predictor.pose import Pose
+from server.protocol.foveation import FoveationLayout
 
 
 class RendererLike(Protocol):
@@ -25,7 +26,12 @@ class RendererLike(Protocol):
     gl_renderer: str
 
     def render(
-        self, pose: Pose, view: Any, t_s: float | None = None, frame_number: int | None = None
+        self,
+        pose: Pose,
+        view: Any,
+        t_s: float | None = None,
+        frame_number: int | None = None,
+        foveation: FoveationLayout | None = None,
     ) -> np.ndarray: ...
 
     def close(self) -> None: ...
@@ -33,13 +39,14 @@ class RendererLike(Protocol):
 
 @dataclass(frozen=True)
 class RenderJob:
-    """Render ``pose`` (Unity frame, quaternion xyzw) with ``view`` at volumetric playback time ``t_s`` and
-    stamp ``frame_number`` into the picture."""
+    """Render ``pose`` (Unity frame, quaternion xyzw) with ``view`` at volumetric playback time ``t_s``, pack it
+    with ``foveation`` when given (docs/foveation.md) and stamp ``frame_number`` into the picture."""
 
     pose: Pose
     view: Any
     t_s: float | None
     frame_number: int
+    foveation: FoveationLayout | None = None
 
 
 @dataclass(frozen=True)
@@ -94,7 +101,9 @@ class RenderWorker:
     def _render(self, job: RenderJob) -> RenderResult:
         assert self._renderer is not None and threading.current_thread() is self._thread
         t0 = time.perf_counter()
-        rgb = self._renderer.render(job.pose, job.view, t_s=job.t_s, frame_number=job.frame_number)
+        rgb = self._renderer.render(
+            job.pose, job.view, t_s=job.t_s, frame_number=job.frame_number, foveation=job.foveation
+        )
         t1 = time.perf_counter()
         frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(rgb), format="rgb24").reformat(format="yuv420p")
         t2 = time.perf_counter()

@@ -33,6 +33,7 @@ from server.session.rate_limit import RateLimiter, Verdict
 from server.session.release import release
 from server.session.statistics import SessionStatistics
 from server.session.views import view_for_hello
+from server.stream.foveated_stream import FoveatedStream
 from server.stream.peer import answer_offer
 from server.stream.quality import QualityController
 from server.stream.session_quality import adapt_stream, hello_stream, welcome_stream
@@ -87,6 +88,7 @@ class Session:
         self.height = self.config.height
         self.view: Any = None
         self.quality: QualityController | None = None  # from the hello on (server/stream/quality.py)
+        self.foveation = FoveatedStream(None)  # asked for in hello and allowed (docs/foveation.md)
         self.lookahead = LookaheadEstimator(
             min_ms=self.config.lat_min_ms,
             max_ms=self.config.lat_max_ms,
@@ -186,6 +188,7 @@ class Session:
             self.width, self.height = msg.width, msg.height
         # stream settings (issue 15): the frame rate, scale and bitrate asked for, and the size to start at
         self.quality = hello_stream(msg, self.config, self.width, self.height)
+        self.foveation = FoveatedStream(msg.foveation if self.config.foveation else None)
         try:
             self.view = view_for_hello(msg, self.width, self.height, self.config.vfov_deg, client_convention)
             self.width, self.height = self.quality.state.width, self.quality.state.height
@@ -238,7 +241,7 @@ class Session:
                 max_message_bytes=self.config.max_message_bytes,
                 max_messages_per_s=self.config.max_messages_per_s,
                 server_ms=server_ms(),
-                stream=welcome_stream(self.quality),
+                stream=welcome_stream(self.quality, self.foveation.layout(self.view) is not None),
             )
         )
         self._tasks.append(asyncio.ensure_future(self._ping_loop()))
@@ -306,7 +309,8 @@ class Session:
         if self._first_tick_s is None:
             self._first_tick_s = tick_s
         # volumetric playback time: from the stream's first frame, so every session starts the content at 0
-        job = RenderJob(planned.pose, self.view, t_s=tick_s - self._first_tick_s, frame_number=number)
+        layout = self.foveation.layout(self.view)
+        job = RenderJob(planned.pose, self.view, tick_s - self._first_tick_s, number, layout)
         try:
             result = await self.worker.render(job)
         except Exception as exc:
@@ -320,7 +324,8 @@ class Session:
         self.statistics.frame_rendered(render_s)
         if self.quality is not None:
             self.quality.frame_rendered(render_s * 1000.0)
-        return RenderedFrame(number, result.video, tick_s, render_s, planned.message)
+        meta = planned.message if layout is None else replace(planned.message, foveation=layout)
+        return RenderedFrame(number, result.video, tick_s, render_s, meta)
 
     def frame_sent(self, frame: RenderedFrame, encode_s: float | None) -> None:
         now = server_ms()
@@ -364,7 +369,14 @@ class Session:
         """The ``stats`` message now (after the hello)."""
         assert self.planner is not None
         message = self.statistics.message(server_ms(), self.planner, self.track)
-        return message if self.quality is None else replace(message, quality=self.quality.to_json())
+        if self.quality is None:
+            return message
+        layout = self.foveation.layout(self.view)
+        quality = self.quality.to_json()
+        # what goes to the encoder: the packed frame when foveated (quality's width/height are the rendered eyes')
+        quality["foveated"] = layout is not None
+        quality["encoded"] = list(layout.packed_size) if layout is not None else [quality["width"], quality["height"]]
+        return replace(message, quality=quality)
 
     async def _watch(self) -> None:
         """End a session whose client never says hello (``hello_timeout_s``) or goes silent (``idle_timeout_s``:

@@ -42,8 +42,8 @@ def hello_stream(msg: p.Hello, config: ServerConfig, width: int, height: int) ->
     )
 
 
-def welcome_stream(q: QualityController) -> dict[str, Any]:
-    """``welcome.stream``: what was asked and what the stream starts at."""
+def welcome_stream(q: QualityController, foveated: bool = False) -> dict[str, Any]:
+    """``welcome.stream``: what was asked and what the stream starts at (``foveated``: its frames start packed)."""
     return {
         "full_width": q.full_width,
         "full_height": q.full_height,
@@ -52,7 +52,7 @@ def welcome_stream(q: QualityController) -> dict[str, Any]:
         "fps_asked": q.asked_fps,
         "bitrate_kbps": {"min": q.bitrate_range_kbps[0], "max": q.bitrate_range_kbps[1], "start": q.state.bitrate_kbps},
         "adapt": q.adapt,
-        "foveated": False,
+        "foveated": foveated,
     }
 
 

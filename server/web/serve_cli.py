@@ -76,6 +76,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="lowest bitrate the receiver's estimate may push it to (default: fixed)",
     )
     a("--bitrate-max-kbps", type=int, help="highest bitrate (default: fixed at --bitrate-kbps)")
+    a(
+        "--no-foveation",
+        dest="foveation",
+        action="store_const",
+        const=False,
+        help="never pack frames foveated, even when a client asks (hello.foveation; default: as the client asks)",
+    )
     a("--max-message-bytes", type=int, help=f"largest client message (default {d.max_message_bytes})")
     a("--max-messages-per-s", type=int, help=f"client message rate limit (default {d.max_messages_per_s})")
     a(

@@ -1,13 +1,34 @@
-"""Fixtures for the real-browser tests: Playwright driving Debian's Chromium, `vvcast serve` on 127.0.0.1."""
+"""Fixtures for the real-browser tests: Playwright driving Debian's Chromium, `vvcast serve` on 127.0.0.1, both
+inside a loopback-only network namespace of their own (netns.py)."""
 
 from __future__ import annotations
 
+import os
 import shutil
+import warnings
 from pathlib import Path
 
 import pytest
 
+from . import netns
 from .harness import CHROMIUM, REPO_ROOT, running_server
+
+
+@pytest.fixture(scope="session", autouse=True)
+def loopback_only_network():
+    """Every browser test's server, browser and replay in one namespace with nothing but ``lo``. Without root (no
+    ``ip netns``) they run on the machine's loopback instead, with mDNS hiding off all the same, and say so."""
+    why = netns.unavailable()
+    if why is not None:
+        warnings.warn(f"browser tests run outside a network namespace: {why}", stacklevel=1)
+        yield None
+        return
+    with netns.loopback_namespace(f"vvcast-browser-{os.getpid()}") as name:
+        os.environ[netns.ENV] = name
+        try:
+            yield name
+        finally:
+            os.environ.pop(netns.ENV, None)
 
 
 def _require_browser_parts() -> None:

@@ -1,7 +1,8 @@
 """Real parts for the browser tests: `vvcast serve` (a subprocess on 127.0.0.1) and Debian's Chromium.
 
 Chromium flags follow ../shared/recipes/README.md (loopback ICE needs --allow-loopback-in-peer-connection; the
-server offers 127.0.0.1 candidates itself when bound to loopback, server/stream/ice.py).
+server offers 127.0.0.1 candidates itself when bound to loopback, server/stream/ice.py). Both run inside the
+tests' loopback-only network namespace when there is one (netns.py).
 """
 
 from __future__ import annotations
@@ -17,6 +18,8 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
+
+from . import netns
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 CHROMIUM = "/usr/bin/chromium"
@@ -60,6 +63,16 @@ class Server:
     def log(self) -> str:
         return self.log_path.read_text(errors="replace")
 
+    def get(self, path: str, timeout_s: float = 10.0) -> str:
+        """GET ``path`` from the server (inside the tests' namespace, where it listens): the body as text."""
+        import urllib.request
+
+        def fetch() -> str:
+            with urllib.request.urlopen(self.url + path, timeout=timeout_s) as r:
+                return r.read().decode()
+
+        return netns.call(fetch)
+
     def stop(self, timeout_s: float = 15.0) -> None:
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGTERM)
@@ -91,7 +104,11 @@ def start_server(
     ]
     log = log_path.open("w")
     proc = subprocess.Popen(
-        cmd, cwd=REPO_ROOT, stdout=log, stderr=subprocess.STDOUT, env={**os.environ, "PYTHONUNBUFFERED": "1"}
+        netns.wrap(cmd),
+        cwd=REPO_ROOT,
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
     )
     server = Server(proc, port, log_path)
     deadline = time.monotonic() + start_timeout_s
@@ -119,7 +136,7 @@ def chromium(playwright, profile_dir: Path, downloads: bool = False):
     """A persistent Chromium context (Debian's binary; never `playwright install`)."""
     ctx = playwright.chromium.launch_persistent_context(
         str(profile_dir),
-        executable_path=CHROMIUM,
+        executable_path=netns.chromium_wrapper(CHROMIUM, profile_dir.parent),
         headless=True,
         args=CHROMIUM_FLAGS,
         viewport={"width": 1280, "height": 720},

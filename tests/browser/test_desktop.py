@@ -5,7 +5,6 @@ from __future__ import annotations
 import io
 import os
 import re
-import urllib.request
 from pathlib import Path
 
 import numpy as np
@@ -48,8 +47,7 @@ def test_desktop_end_to_end(vv_server, browser_ctx, tmp_path):
 
     # the `shown` reports reached the server: its own M2P measurement and /metrics count them
     s = wait_stats(page, "s.server && s.server.m2p_ms && s.server.m2p_ms.n >= 50", 30, log, "server M2P")
-    with urllib.request.urlopen(vv_server.url + "/metrics", timeout=10) as r:
-        metrics = r.read().decode()
+    metrics = vv_server.get("/metrics")
     assert _metric(metrics, "vvcast_messages_total", type="shown") >= 50
     assert _metric(metrics, "vvcast_m2p_seconds_count") >= 50
 

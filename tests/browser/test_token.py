@@ -24,5 +24,6 @@ def test_token_in_the_page_url(browser_ctx, tmp_path):
         assert s["sessions"] == 1
         # the token left the address bar (and the history) once the page had read it
         assert "token" not in page.evaluate("location.href"), page.evaluate("location.href")
-        resp = page.request.get(server.url + "/")
-        assert resp.headers.get("referrer-policy") == "no-referrer"
+        # asked from the page (Playwright's own request API runs outside the tests' network namespace)
+        policy = page.evaluate("async () => (await fetch('/')).headers.get('referrer-policy')")
+        assert policy == "no-referrer"

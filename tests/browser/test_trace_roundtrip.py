@@ -14,6 +14,7 @@ from scipy.spatial.transform import Rotation
 
 from predictor.trace import interpolate, load_trace
 
+from . import netns
 from .harness import REPO_ROOT, PageLog, stats, wait_stats
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
@@ -65,22 +66,24 @@ def test_recorded_trace_round_trips_through_vvcast_replay(vv_server, browser_ctx
     # `vvcast replay` plays the recorded file against the server
     out = tmp_path / "replay.json"
     r = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "server.cli",
-            "replay",
-            str(recorded_path),
-            "--url",
-            vv_server.url,
-            "--duration",
-            "3",
-            "--warmup",
-            "0.5",
-            "--json",
-            str(out),
-            "--quiet",
-        ],
+        netns.wrap(
+            [
+                sys.executable,
+                "-m",
+                "server.cli",
+                "replay",
+                str(recorded_path),
+                "--url",
+                vv_server.url,
+                "--duration",
+                "3",
+                "--warmup",
+                "0.5",
+                "--json",
+                str(out),
+                "--quiet",
+            ]
+        ),
         cwd=REPO_ROOT,
         capture_output=True,
         text=True,

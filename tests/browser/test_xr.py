@@ -60,8 +60,12 @@ def test_webxr_vr_and_ar_under_iwer(vv_server, browser_ctx, tmp_path):
     assert len(left["projection"]) == 16
     ipd = right["eye_offset_m"][0] - left["eye_offset_m"][0]
     assert ipd == pytest.approx(0.063, abs=1e-4) and left["eye_offset_m"][1:] == pytest.approx([0, 0])
+    # foveated encoding asked for by default (docs/foveation.md): the video is the packed frame of those eyes
+    assert hello["foveation"] is True
+    layout = page.evaluate("() => Array.from(window.vvcast.app.metaStore.map.values()).pop().foveation")
+    assert layout["views"] == 2 and layout["eye"] == [hello["width"] // 2, hello["height"]], (layout, hello)
     video = page.evaluate("() => [vvcast.app.video.videoWidth, vvcast.app.video.videoHeight]")
-    assert video == [hello["width"], hello["height"]], (video, hello)
+    assert video == [2 * layout["packed"][0], layout["packed"][1]], (video, layout)
     info = page.evaluate("() => window.vvcast.app.xrStartInfo")
     eye_w = max(256, 2 * math.floor(480 * info["viewportWidth"] / info["viewportHeight"] / 2 + 0.5))
     assert (hello["width"], hello["height"]) == (2 * eye_w, 480), (hello["width"], hello["height"], info)
@@ -155,6 +159,44 @@ def test_webxr_vr_and_ar_under_iwer(vv_server, browser_ctx, tmp_path):
         assert eye["litPixels"] / (eye["width"] * eye["height"]) > 0.01, eye  # the figure stays
     page.evaluate("() => window.vvcast.exitXR()")
     assert not [line for line in log.lines if line.startswith("pageerror")], str(log)
+
+
+def _still_eyes(browser_ctx, url: str, log_what: str) -> tuple[dict, dict]:
+    """Enter VR at ``url``, hold the head still, and read back what each eye drew (and the stats)."""
+    page = browser_ctx.new_page()
+    log = PageLog(page)
+    page.goto(url)
+    wait_stats(page, "s.connected && window.vvcast.ready", 60, log, f"desktop session ({log_what})")
+    _set_head(page, [0, 1.6, 0], [0, 0, 0, 1])
+    page.click("#enter-vr")
+    s = wait_stats(page, "s.mode === 'immersive-vr' && s.connected && s.framesShown > 0", 60, log, log_what)
+    wait_stats(page, f"s.framesShown >= {s['framesShown'] + 20}", 60, log, f"20 frames drawn ({log_what})")
+    page.wait_for_timeout(1500)
+    r = _read_back(page)
+    s = stats(page)
+    page.evaluate("() => window.vvcast.exitXR()")
+    assert not [line for line in log.lines if line.startswith("pageerror")], str(log)
+    page.close()
+    return r, s
+
+
+def test_webxr_foveated_frames_unpack_to_the_whole_picture(vv_server, browser_ctx):
+    """The same still view with foveated encoding on and off: the unpacked picture matches the whole one (the figure
+    covers the same pixels in each eye, same centroid), while the video the client got was the smaller packed frame."""
+    base = vv_server.url + "/?xr_emulator=metaQuest3&stats=1&eye_h=480&fps=72&adapt=0"
+    whole, s_whole = _still_eyes(browser_ctx, base + "&foveation=0", "whole frames")
+    packed, s_packed = _still_eyes(browser_ctx, base, "foveated frames")
+    assert s_whole["server"]["quality"]["foveated"] is False
+    assert s_packed["server"]["quality"]["foveated"] is True
+    enc_w, enc_h = s_packed["server"]["quality"]["encoded"]
+    assert enc_w * enc_h < 0.6 * s_whole["server"]["quality"]["width"] * s_whole["server"]["quality"]["height"]
+    for a, b in zip(whole["eyes"], packed["eyes"], strict=True):
+        assert (a["width"], a["height"]) == (b["width"], b["height"])
+        assert b["litPixels"] == pytest.approx(a["litPixels"], rel=0.03), (a, b)
+        # within 2 pixels of the rendered eye (the layer's eye is 1.5x larger here): unpacked wrongly, the figure
+        # would cover 1.8x the pixels (the packed centre is 2/3 of the frame, not 1/2)
+        assert b["centroid"] == pytest.approx(a["centroid"], abs=3.0), (a, b)
+        assert b["meanRGB"] == pytest.approx(a["meanRGB"], abs=6), (a, b)
 
 
 def test_webxr_additive_display_draws_black_as_black(vv_server, browser_ctx):

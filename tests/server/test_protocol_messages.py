@@ -8,6 +8,7 @@ import json
 import pytest
 
 from server import protocol as p
+from server.protocol.foveation import FoveationLayout, FoveationSettings
 
 CLIENT = [
     p.Hello(),
@@ -26,6 +27,7 @@ CLIENT = [
         codec="h264",
         origin_m=(0.0, 1.6, 0.0),
     ),
+    p.Hello(width=2880, height=936, foveation=FoveationSettings((0.45, 0.4), 3)),
     p.Offer("v=0\r\no=- 1 1 IN IP4 127.0.0.1\r\n"),
     p.PoseMessage(12, 51234.5, (0.1, 1.6, -0.3), (0.0, 0.0, 0.0, 1.0)),
     p.Shown(812, 51290.1),
@@ -101,6 +103,16 @@ SERVER = [
     p.ServerPong(4, 1236.0),
     p.ErrorMessage("bad_field", "pose.t_ms: missing", "t_ms"),
     p.ErrorMessage("not_json", "binary WebSocket frame"),
+    p.FrameMessage(
+        2,
+        None,
+        None,
+        50.0,
+        None,
+        (0.0, 1.6, 0.0),
+        (0.0, 0.0, 0.0, 1.0),
+        foveation=FoveationLayout.for_frame(2880, 936, 2, FoveationSettings()),
+    ),
 ]
 
 
