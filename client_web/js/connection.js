@@ -56,6 +56,11 @@ export class Connection {
     return this.ready && this.pcState === "connected";
   }
 
+  /** How long (ms) since the WebSocket last brought a message. */
+  silentMs() {
+    return nowMs() - this._lastMessageMs;
+  }
+
   start() {
     this._closed = false;
     this._open();

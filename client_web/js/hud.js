@@ -7,6 +7,7 @@
 // (xr_session.js) calls draw() once per XR frame, after the video.
 
 import * as mat4 from "../node_modules/gl-matrix/esm/mat4.js";
+import { createProgram, createQuad, createTexture } from "./gl_quad.js";
 import { describeSettings } from "./graph_data.js";
 import { drawGraphs } from "./plots.js";
 
@@ -37,14 +38,6 @@ in vec2 v_uv;
 uniform sampler2D u_hud;
 out vec4 o_color;
 void main() { o_color = texture(u_hud, v_uv); }`;
-
-function compile(gl, type, src) {
-  const s = gl.createShader(type);
-  gl.shaderSource(s, src);
-  gl.compileShader(s);
-  if (!gl.getShaderParameter(s, gl.COMPILE_STATUS)) throw new Error(`HUD shader: ${gl.getShaderInfoLog(s)}`);
-  return s;
-}
 
 function fmt(v, digits = 1, unit = "") {
   return v === null || v === undefined || !Number.isFinite(v) ? "–" : `${v.toFixed(digits)}${unit}`;
@@ -96,28 +89,12 @@ export class XRHud {
   }
 
   _setup(gl) {
-    const p = gl.createProgram();
-    gl.attachShader(p, compile(gl, gl.VERTEX_SHADER, VERTEX_SRC));
-    gl.attachShader(p, compile(gl, gl.FRAGMENT_SHADER, FRAGMENT_SRC));
-    gl.linkProgram(p);
-    if (!gl.getProgramParameter(p, gl.LINK_STATUS)) throw new Error(`HUD program: ${gl.getProgramInfoLog(p)}`);
+    const p = createProgram(gl, VERTEX_SRC, FRAGMENT_SRC, "HUD");
     this.program = p;
     this.loc = { corner: gl.getAttribLocation(p, "a_corner"), mvp: gl.getUniformLocation(p, "u_mvp"),
       hud: gl.getUniformLocation(p, "u_hud") };
-    this.vao = gl.createVertexArray();
-    gl.bindVertexArray(this.vao);
-    const buf = gl.createBuffer();
-    gl.bindBuffer(gl.ARRAY_BUFFER, buf);
-    gl.bufferData(gl.ARRAY_BUFFER, new Float32Array([-1, -1, 1, -1, -1, 1, 1, 1]), gl.STATIC_DRAW);
-    gl.enableVertexAttribArray(this.loc.corner);
-    gl.vertexAttribPointer(this.loc.corner, 2, gl.FLOAT, false, 0, 0);
-    gl.bindVertexArray(null);
-    this.texture = gl.createTexture();
-    gl.bindTexture(gl.TEXTURE_2D, this.texture);
-    gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MIN_FILTER, gl.LINEAR);
-    gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MAG_FILTER, gl.LINEAR);
-    gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_WRAP_S, gl.CLAMP_TO_EDGE);
-    gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_WRAP_T, gl.CLAMP_TO_EDGE);
+    this.vao = createQuad(gl, this.loc.corner);
+    this.texture = createTexture(gl);
     this.gl = gl;
     this.drawnAtMs = -Infinity;
   }

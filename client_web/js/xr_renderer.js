@@ -7,6 +7,7 @@
 // frame's metadata names (frame.foveation) put it.
 
 import { blockSidePx, N_BLOCKS } from "./frametag.js";
+import { createProgram, createQuad, createTexture } from "./gl_quad.js";
 
 const VERTEX_SRC = `#version 300 es
 in vec2 a_ndc;
@@ -56,23 +57,11 @@ void main() {
   o_color = vec4(c * a, a);   // premultiplied alpha
 }`;
 
-function compile(gl, type, src) {
-  const s = gl.createShader(type);
-  gl.shaderSource(s, src);
-  gl.compileShader(s);
-  if (!gl.getShaderParameter(s, gl.COMPILE_STATUS)) throw new Error(`shader: ${gl.getShaderInfoLog(s)}`);
-  return s;
-}
-
 export class XRVideoRenderer {
   /** @param {WebGL2RenderingContext} gl */
   constructor(gl) {
     this.gl = gl;
-    const p = gl.createProgram();
-    gl.attachShader(p, compile(gl, gl.VERTEX_SHADER, VERTEX_SRC));
-    gl.attachShader(p, compile(gl, gl.FRAGMENT_SHADER, FRAGMENT_SRC));
-    gl.linkProgram(p);
-    if (!gl.getProgramParameter(p, gl.LINK_STATUS)) throw new Error(`program: ${gl.getProgramInfoLog(p)}`);
+    const p = createProgram(gl, VERTEX_SRC, FRAGMENT_SRC, "video");
     this.program = p;
     this.loc = {
       ndc: gl.getAttribLocation(p, "a_ndc"),
@@ -86,20 +75,8 @@ export class XRVideoRenderer {
       key: gl.getUniformLocation(p, "u_key_black"),
       tag: gl.getUniformLocation(p, "u_tag_rect"),
     };
-    this.vao = gl.createVertexArray();
-    gl.bindVertexArray(this.vao);
-    const buf = gl.createBuffer();
-    gl.bindBuffer(gl.ARRAY_BUFFER, buf);
-    gl.bufferData(gl.ARRAY_BUFFER, new Float32Array([-1, -1, 1, -1, -1, 1, 1, 1]), gl.STATIC_DRAW);
-    gl.enableVertexAttribArray(this.loc.ndc);
-    gl.vertexAttribPointer(this.loc.ndc, 2, gl.FLOAT, false, 0, 0);
-    gl.bindVertexArray(null);
-    this.texture = gl.createTexture();
-    gl.bindTexture(gl.TEXTURE_2D, this.texture);
-    gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MIN_FILTER, gl.LINEAR);
-    gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MAG_FILTER, gl.LINEAR);
-    gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_WRAP_S, gl.CLAMP_TO_EDGE);
-    gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_WRAP_T, gl.CLAMP_TO_EDGE);
+    this.vao = createQuad(gl, this.loc.ndc);
+    this.texture = createTexture(gl);
     gl.texImage2D(gl.TEXTURE_2D, 0, gl.RGBA, 1, 1, 0, gl.RGBA, gl.UNSIGNED_BYTE, new Uint8Array([0, 0, 0, 255]));
     this.hasFrame = false;
     this.videoW = 0;

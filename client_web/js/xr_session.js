@@ -201,8 +201,11 @@ export class XRMode {
     if (newVideoFrame && !app.freezeVideo && video.readyState >= 2) {
       const n = this._readTag(video);
       const late = n === null ? null : app.metaStore.get(n);
-      if (late && ((Number.isFinite(late.target_t_ms) && timeMs - late.target_t_ms > LATE_DROP_MS)
-          || (Number.isFinite(late.pose_t_ms) && timeMs - late.pose_t_ms > MAX_POSE_AGE_MS))) {
+      // no metadata while the WebSocket has been silent this long: after an outage the video (UDP) is back before
+      // TCP's backed-off retransmissions, and such frames were rendered from poses older than the outage
+      const unverifiable = n !== null && !late && app.connection.silentMs() > MAX_POSE_AGE_MS;
+      if (unverifiable || (late && ((Number.isFinite(late.target_t_ms) && timeMs - late.target_t_ms > LATE_DROP_MS)
+          || (Number.isFinite(late.pose_t_ms) && timeMs - late.pose_t_ms > MAX_POSE_AGE_MS)))) {
         if (n !== this._lastLate) this.framesDroppedLate++; // not shown: the previous frame stays
         this._lastLate = n;
       } else if (n !== null && (this.currentFrame === null || n > this.currentFrame)) {

@@ -184,6 +184,7 @@ class ReplaySession:
         self._t_s = np.asarray(trace.t_s, dtype=float)
         self._schedule = pose_schedule(self._t_s, config.start_s, config.duration_s)
         self._metas: dict[tuple[int, int], p.FrameMessage] = {}
+        self._last_message_ms: dict[int, float] = {}  # per session: when its WebSocket last brought anything
         self._shown: list[ShownFrame] = []
         self._stats: list[dict[str, Any]] = []
         self._offsets: dict[int, float] = {}  # clock offset (client - server, ms) per link, from its stats
@@ -203,6 +204,7 @@ class ReplaySession:
 
     # ----- what the links hear -----
     def _on_message(self, epoch: int, msg: p.ServerMessage) -> None:
+        self._last_message_ms[epoch] = self._now()
         if isinstance(msg, p.FrameMessage):
             self._metas[(epoch, msg.frame % (1 << frametag.NUMBER_BITS))] = msg
         elif isinstance(msg, p.Stats):
@@ -214,15 +216,22 @@ class ReplaySession:
             log.warning("server error %s: %s", msg.code, msg.reason)
 
     def _on_shown(self, epoch: int, number: int | None, shown_ms: float) -> bool:
-        """A frame arrived; False when it is dropped as too late (``late_drop_ms`` past its target time)."""
+        """A frame arrived; False when it is dropped as too late (``late_drop_ms`` past its target time, or its pose
+        over MAX_POSE_AGE_MS old), or as unverifiable: no metadata yet while the session's WebSocket has been silent
+        for over MAX_POSE_AGE_MS (after an outage the video, on UDP, comes back before TCP's backed-off
+        retransmissions: those frames are rendered from poses the server got before the outage)."""
         limit = self._cfg.late_drop_ms
         if number is not None and limit is not None:
             meta = self._metas.get((epoch, number))
             late = meta is not None and meta.target_t_ms is not None and shown_ms - meta.target_t_ms > limit
             stale = meta is not None and meta.pose_t_ms is not None and shown_ms - meta.pose_t_ms > MAX_POSE_AGE_MS
+            silent_ms = shown_ms - self._last_message_ms.get(epoch, shown_ms)
             if late or stale:
                 assert meta is not None
                 self._dropped_late.append(shown_ms - (meta.target_t_ms or meta.pose_t_ms or shown_ms))
+                return False
+            if meta is None and silent_ms > MAX_POSE_AGE_MS:
+                self._dropped_late.append(silent_ms)
                 return False
         self._shown.append(ShownFrame(frame=number, shown_ms=shown_ms, index=len(self._shown), session=epoch))
         return True

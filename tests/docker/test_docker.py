@@ -21,20 +21,19 @@ import socket
 import ssl
 import subprocess
 import sys
-import threading
 import time
 import urllib.error
 import urllib.request
 from pathlib import Path
 
 import pytest
+from build_check import ScriptRun, container, docker
 from ruamel.yaml import YAML
 
 pytestmark = [pytest.mark.docker, pytest.mark.slow]
 
 REPO = Path(__file__).resolve().parents[2]
 SCRIPT = REPO.parent / "shared" / "recipes" / "docker-build-check.sh"
-DOCKER = "/usr/bin/docker"  # Debian's CLI, as the script uses
 # `python -m server.cli` from the repository: this checkout's client (an installed `vvcast` script may be
 # another checkout's)
 REPLAY = [sys.executable, "-m", "server.cli", "replay"]
@@ -121,119 +120,53 @@ def test_compose_files_validate_against_the_compose_spec() -> None:
 
 
 # -------------------------------------------------------------------------------------- build, up, replay
-class ScriptRun:
-    """docker-build-check.sh in the background, its output collected line by line."""
-
-    def __init__(self, args: list[str], env: dict[str, str], log_path: Path) -> None:
-        self.lines: list[str] = []
-        self.log = log_path.open("w")
-        self.proc = subprocess.Popen(
-            args, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, errors="replace"
-        )
-        self.reader = threading.Thread(target=self._read, daemon=True)
-        self.reader.start()
-
-    def _read(self) -> None:
-        assert self.proc.stdout is not None
-        for line in self.proc.stdout:
-            self.lines.append(line)
-            self.log.write(line)
-            self.log.flush()
-
-    def wait_for(self, pattern: str, timeout_s: float) -> None:
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            if any(re.search(pattern, line) for line in self.lines):
-                return
-            if self.proc.poll() is not None:
-                self.reader.join(5)
-                pytest.fail(
-                    f"docker-build-check.sh ended (exit {self.proc.returncode}) before {pattern!r}:\n"
-                    + "".join(self.lines[-60:])
-                )
-            time.sleep(1)
-        pytest.fail(
-            f"no {pattern!r} from docker-build-check.sh within {timeout_s:.0f} s:\n" + "".join(self.lines[-60:])
-        )
-
-    def finish(self, timeout_s: float) -> int:
-        try:
-            rc = self.proc.wait(timeout_s)
-        except subprocess.TimeoutExpired:
-            self.proc.terminate()  # the script's trap stops its dockerd and removes what it made
-            rc = self.proc.wait(120)
-        self.reader.join(10)
-        self.log.close()
-        return rc
-
-    def text(self) -> str:
-        return "".join(self.lines)
-
-
-def _docker(sock: Path, *args: str, timeout_s: float = 60) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([DOCKER, "-H", f"unix://{sock}", *args], capture_output=True, text=True, timeout=timeout_s)
-
-
-def _container(sock: Path, service: str, timeout_s: float = 60) -> str:
-    """The running container of compose ``service`` (the script logs its marker just before `up -d`)."""
-    deadline = time.monotonic() + timeout_s
-    while True:
-        out = _docker(sock, "ps", "-q", "--filter", f"label=com.docker.compose.service={service}")
-        ids = out.stdout.split()
-        if len(ids) == 1:
-            return ids[0]
-        if time.monotonic() > deadline:
-            pytest.fail(f"expected one running {service} container, got {ids!r} ({out.stderr})")
-        time.sleep(1)
-
-
 def _wait_healthy(sock: Path, cid: str, timeout_s: float) -> str:
     deadline, status = time.monotonic() + timeout_s, ""
     while time.monotonic() < deadline:
-        status = _docker(sock, "inspect", "-f", "{{.State.Health.Status}}", cid).stdout.strip()
+        status = docker(sock, "inspect", "-f", "{{.State.Health.Status}}", cid).stdout.strip()
         if status == "healthy":
             return status
         time.sleep(2)
-    logs = _docker(sock, "logs", "--tail", "40", cid)
+    logs = docker(sock, "logs", "--tail", "40", cid)
     pytest.fail(
         f"vvcast container not healthy after {timeout_s:.0f} s (status {status!r}):\n{logs.stdout}{logs.stderr}"
     )
 
 
 def _logs(sock: Path, cid: str) -> str:
-    out = _docker(sock, "logs", cid)
+    out = docker(sock, "logs", cid)
     return out.stdout + out.stderr
 
 
 def _check_isolation(sock: Path, cid: str, tid: str, token: str, secret: str) -> None:
     """What each container can see: the relay has no data volume and reads coturn's configuration from a 0600
     file, not its command line; no secret in what `docker inspect` shows (arguments, environment)."""
-    for container in (cid, tid):
-        info = json.loads(_docker(sock, "inspect", container).stdout)[0]
+    for one in (cid, tid):
+        info = json.loads(docker(sock, "inspect", one).stdout)[0]
         shown = json.dumps([info["Args"], info["Path"], info["Config"]["Env"], info["Config"]["Cmd"]])
         assert token not in shown and secret not in shown, shown
-    assert _docker(sock, "exec", tid, "test", "-e", "/data/token").returncode != 0
-    assert _docker(sock, "exec", tid, "sh", "-c", "ls /data 2>/dev/null | wc -l").stdout.strip() == "0"
-    cmdline = _docker(sock, "exec", tid, "sh", "-c", "tr '\\0' ' ' < /proc/1/cmdline").stdout
+    assert docker(sock, "exec", tid, "test", "-e", "/data/token").returncode != 0
+    assert docker(sock, "exec", tid, "sh", "-c", "ls /data 2>/dev/null | wc -l").stdout.strip() == "0"
+    cmdline = docker(sock, "exec", tid, "sh", "-c", "tr '\\0' ' ' < /proc/1/cmdline").stdout
     assert cmdline.split() == ["turnserver", "-c", "/tmp/turnserver.conf"], cmdline
-    mode = _docker(sock, "exec", tid, "stat", "-c", "%a %u", "/tmp/turnserver.conf").stdout.split()
+    mode = docker(sock, "exec", tid, "stat", "-c", "%a %u", "/tmp/turnserver.conf").stdout.split()
     assert mode == ["600", "10001"], mode
-    lines = _docker(sock, "exec", tid, "grep", "-c", "^static-auth-secret=", "/tmp/turnserver.conf").stdout
+    lines = docker(sock, "exec", tid, "grep", "-c", "^static-auth-secret=", "/tmp/turnserver.conf").stdout
     assert lines.strip() == "1"
-    assert _docker(sock, "exec", cid, "ls", "-A", "/turn-secret").stdout.split() == ["secret"]
+    assert docker(sock, "exec", cid, "ls", "-A", "/turn-secret").stdout.split() == ["secret"]
 
 
 def _check_hardening(sock: Path, cid: str, tid: str) -> None:
     """What compose.yaml asks for, as the engine applied it and as the containers' first process has it."""
-    for container in (cid, tid):
-        host = json.loads(_docker(sock, "inspect", container).stdout)[0]["HostConfig"]
+    for one in (cid, tid):
+        host = json.loads(docker(sock, "inspect", one).stdout)[0]["HostConfig"]
         assert host["CapDrop"] == ["ALL"] and not host["CapAdd"] and host["Privileged"] is False, host
         assert host["SecurityOpt"] == ["no-new-privileges:true"] and host["ReadonlyRootfs"] is True, host
         assert host["PidsLimit"] > 0 and host["Memory"] > 0 and "/tmp" in host["Tmpfs"], host
-        status = _docker(sock, "exec", container, "sh", "-c", "grep -E '^(Uid|CapEff|NoNewPrivs)' /proc/1/status")
+        status = docker(sock, "exec", one, "sh", "-c", "grep -E '^(Uid|CapEff|NoNewPrivs)' /proc/1/status")
         assert "CapEff:\t0000000000000000" in status.stdout and "NoNewPrivs:\t1" in status.stdout, status.stdout
         assert "\t10001\t" in status.stdout.splitlines()[0], status.stdout  # uid 10001, not root
-        write = _docker(sock, "exec", container, "sh", "-c", "touch /usr/x 2>&1; echo rc=$?")
+        write = docker(sock, "exec", one, "sh", "-c", "touch /usr/x 2>&1; echo rc=$?")
         assert "Read-only file system" in write.stdout, write.stdout
 
 
@@ -301,22 +234,22 @@ def test_compose_up_serves_a_replayed_trace(hololens_dir: Path, tmp_path: Path) 
         assert '"h264_encoder": "libx264"' in text and '"gpu": null' in text, text[-3000:]
         assert re.search(r"ok +/app/assets/demo/wave\.json: volumetric", text), text[-3000:]
 
-        cid = _container(sock, "vvcast")
-        tid = _container(sock, "turn")
+        cid = container(sock, "vvcast")
+        tid = container(sock, "turn")
         _wait_healthy(sock, cid, 90)
         print(f"healthy {time.monotonic() - started:.0f} s after up")
         cert = tmp_path / "cert.pem"
-        cert.write_text(_docker(sock, "exec", cid, "cat", "/data/tls/cert.pem").stdout)
+        cert.write_text(docker(sock, "exec", cid, "cat", "/data/tls/cert.pem").stdout)
         # the token is read from the volume (as docs/docker.md says: docker compose exec vvcast cat /data/token)
-        token = _docker(sock, "exec", cid, "cat", "/data/token").stdout.strip()
+        token = docker(sock, "exec", cid, "cat", "/data/token").stdout.strip()
         assert len(token) >= 24, "no generated token in the volume"
-        secret = _docker(sock, "exec", tid, "cat", "/turn-secret/secret").stdout.strip()
-        assert len(secret) == 48 and _docker(sock, "exec", cid, "cat", "/turn-secret/secret").stdout.strip() == secret
+        secret = docker(sock, "exec", tid, "cat", "/turn-secret/secret").stdout.strip()
+        assert len(secret) == 48 and docker(sock, "exec", cid, "cat", "/turn-secret/secret").stdout.strip() == secret
         logs_text = _logs(sock, cid)
         assert "token: generated one, kept in /data/token" in logs_text
         assert "docker compose exec vvcast cat /data/token" in logs_text
         assert "TLS: generated a self-signed certificate" in logs_text
-        env_in = _docker(sock, "exec", cid, "env").stdout
+        env_in = docker(sock, "exec", cid, "env").stdout
         assert "VVCAST_FPS=" not in env_in, "an unset compose variable reached the container as an empty one"
         assert "VVCAST_ICE_SERVERS=" not in env_in  # set by the entrypoint for `vvcast serve` only
         # TLS verifies against the generated certificate (SAN 127.0.0.1); /metrics needs the token
@@ -370,7 +303,7 @@ def test_compose_up_serves_a_replayed_trace(hololens_dir: Path, tmp_path: Path) 
         _check_isolation(sock, cid, tid, token, secret)
         _check_hardening(sock, cid, tid)
         print(f"checks done {time.monotonic() - started:.0f} s after up")
-        stats = _docker(sock, "stats", "--no-stream", "--format", "{{.Name}} {{.MemUsage}} {{.PIDs}}", cid, tid)
+        stats = docker(sock, "stats", "--no-stream", "--format", "{{.Name}} {{.MemUsage}} {{.PIDs}}", cid, tid)
         print(stats.stdout)
         for cid_ in (cid, tid):  # nothing secret in either container's log
             assert token not in _logs(sock, cid_) and secret not in _logs(sock, cid_), cid_

@@ -8,14 +8,12 @@ from __future__ import annotations
 
 import asyncio
 import os
-import re
 import socket
-import subprocess
-import threading
 import time
 from pathlib import Path
 
 import pytest
+from build_check import ScriptRun, container, docker
 from fleet_kit import get_json
 
 from predictor.trace import interpolate, load_trace
@@ -26,7 +24,6 @@ pytestmark = [pytest.mark.docker, pytest.mark.fleet, pytest.mark.slow]
 
 REPO = Path(__file__).resolve().parents[2]
 SCRIPT = REPO.parent / "shared" / "recipes" / "docker-build-check.sh"
-DOCKER = "/usr/bin/docker"
 COMPOSE_WAIT_S = 300  # how long the script keeps the services up (3 nodes start: 2-3 min here; 6 replays of 15 s)
 BUILD_TIMEOUT_S = 1200
 
@@ -48,60 +45,6 @@ def _node_port() -> int:
         except OSError:
             continue
     raise RuntimeError("no free node port")
-
-
-class ScriptRun:
-    def __init__(self, args: list[str], env: dict[str, str], log_path: Path) -> None:
-        self.lines: list[str] = []
-        self.log = log_path.open("w")
-        self.proc = subprocess.Popen(
-            args, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, errors="replace"
-        )
-        self.reader = threading.Thread(target=self._read, daemon=True)
-        self.reader.start()
-
-    def _read(self) -> None:
-        assert self.proc.stdout is not None
-        for line in self.proc.stdout:
-            self.lines.append(line)
-            self.log.write(line)
-            self.log.flush()
-
-    def wait_for(self, pattern: str, timeout_s: float) -> None:
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            if any(re.search(pattern, line) for line in self.lines):
-                return
-            if self.proc.poll() is not None:
-                self.reader.join(5)
-                pytest.fail(f"docker-build-check.sh ended ({self.proc.returncode}):\n" + "".join(self.lines[-60:]))
-            time.sleep(1)
-        pytest.fail(f"no {pattern!r} within {timeout_s:.0f} s:\n" + "".join(self.lines[-60:]))
-
-    def finish(self, timeout_s: float) -> int:
-        try:
-            rc = self.proc.wait(timeout_s)
-        except subprocess.TimeoutExpired:
-            self.proc.terminate()
-            rc = self.proc.wait(120)
-        self.reader.join(10)
-        self.log.close()
-        return rc
-
-
-def _docker(sock: Path, *args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([DOCKER, "-H", f"unix://{sock}", *args], capture_output=True, text=True, timeout=60)
-
-
-def _container(sock: Path, service: str, timeout_s: float = 60) -> str:
-    deadline = time.monotonic() + timeout_s
-    while True:
-        ids = _docker(sock, "ps", "-q", "--filter", f"label=com.docker.compose.service={service}").stdout.split()
-        if len(ids) == 1:
-            return ids[0]
-        if time.monotonic() > deadline:
-            pytest.fail(f"expected one running {service} container, got {ids!r}")
-        time.sleep(1)
 
 
 @pytest.mark.timeout(BUILD_TIMEOUT_S + COMPOSE_WAIT_S + 300)
@@ -135,9 +78,9 @@ def test_compose_fleet_places_two_sessions_per_node(hololens_dir: Path, tmp_path
     nodes = [f"http://127.0.0.{11 + i}:{node_port}" for i in range(3)]
     try:
         run.wait_for(r"docker-compose up -d \(watching", BUILD_TIMEOUT_S)
-        render1 = _container(sock, "render1")
+        render1 = container(sock, "render1")
         for service in ("render2", "render3", "front", "turn"):
-            _container(sock, service)
+            container(sock, service)
         deadline = time.monotonic() + 240
         while time.monotonic() < deadline:
             try:
@@ -147,9 +90,9 @@ def test_compose_fleet_places_two_sessions_per_node(hololens_dir: Path, tmp_path
                 pass
             time.sleep(1)
         else:
-            pytest.fail("the render nodes did not become ready:\n" + _docker(sock, "logs", render1).stderr[-3000:])
+            pytest.fail("the render nodes did not become ready:\n" + docker(sock, "logs", render1).stderr[-3000:])
         time.sleep(2)  # the front door's checks (every 500 ms) mark them up
-        token = _docker(sock, "exec", render1, "cat", "/data/token").stdout.strip()
+        token = docker(sock, "exec", render1, "cat", "/data/token").stdout.strip()
         assert len(token) >= 24
 
         def replay(duration_s: float) -> ReplaySession:
