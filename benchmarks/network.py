@@ -186,7 +186,8 @@ def run_condition(c: Condition, args: argparse.Namespace, out_dir: Path) -> dict
     port = _free_port()
     py = sys.executable
     serve = subprocess.Popen(
-        ["nice", py, "-m", "server.cli", "serve", "--port", str(port), "--heartbeat-s", "10", "--idle-timeout-s", "10"],
+        # the server's defaults (heartbeat 3 s, idle timeout 5 s): a 3 s blackout must not end the session
+        ["nice", py, "-m", "server.cli", "serve", "--port", str(port)],
         cwd=ROOT,
         stdout=subprocess.DEVNULL,
         stderr=open(out_dir / f"{c.name}.serve.log", "w"),  # noqa: SIM115

@@ -133,7 +133,10 @@ export function createOverlay(app, visible) {
       $("s-reg").textContent = `${fmt(s.registrationErrorDeg, 2, "°")} · ${fmt(s.registrationErrorM === null ? null : s.registrationErrorM * 1000, 1, " mm")}`;
       $("s-bitrate").textContent = fmt(s.bitrateKbps, 0, " kbit/s");
       const q = s.server?.quality; // issue 15: the quality controller's state and its last reason
-      $("s-stream").textContent = q ? `${q.width}x${q.height} @ ${q.fps} Hz · ${q.bitrate_kbps} kbit/s · ${q.reason}` : "–";
+      const packed = q?.foveated && q.encoded ? ` (foveated: ${q.encoded[0]}x${q.encoded[1]} encoded)` : "";
+      $("s-stream").textContent = q
+        ? `${q.width}x${q.height}${packed} @ ${q.fps} Hz · ${q.bitrate_kbps} kbit/s · ${q.reason}`
+        : "–";
       $("s-frames").textContent = `${s.framesShown} (tag errors ${s.tagErrors}, out of order ${s.framesOutOfOrder})`;
       $("s-rtt").textContent = fmt(s.rttMs, 1, " ms");
       if (s.predictor && select.value !== s.predictor && document.activeElement !== select) select.value = s.predictor;
