@@ -77,6 +77,10 @@ def test_overlay_plots_draw_and_move(vv_server, browser_ctx):
     wait_stats(
         page,
         "s.framesShown >= 90 && window.vvcast.graphs.series.stages.points.length >= 30 && "
+        # the look-ahead follows the measured M2P, so its line runs close to (and partly under) the M2P one: 3 s of
+        # it, so that enough of it shows
+        "window.vvcast.graphs.series.lookahead.points.length >= 90 && "
+        "window.vvcast.graphs.series.regDeg.points.length >= 60 && "
         "window.vvcast.graphs.series.serverBitrate.points.length >= 4",  # 3 s of line: well over 40 px
         90,
         log,
@@ -90,7 +94,9 @@ def test_overlay_plots_draw_and_move(vv_server, browser_ctx):
     assert first.shape[0] > 300 and first.shape[1] > 300, first.shape
     for plot, colour in LINE_COLOURS.items():
         a, b = _line_pixels(first, areas[plot], colour), _line_pixels(second, areas[plot], colour)
-        assert a.sum() > 40 and b.sum() > 40, f"{plot}: its line is not drawn ({a.sum()}, {b.sum()} px)"
+        # > 15 px: a series near zero (the registration error on an idle box is a few tenths of a degree) runs
+        # along its plot's axis, which hides part of it
+        assert a.sum() > 15 and b.sum() > 15, f"{plot}: its line is not drawn ({a.sum()}, {b.sum()} px)"
         moved = (a != b).sum()
         assert moved > 20, f"{plot}: the plot did not move in 1.5 s ({moved} px changed)"
     series = page.evaluate("() => window.vvcast.graphs.series.m2p.points.slice(-5).map((p) => p[1])")
