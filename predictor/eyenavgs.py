@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from predictor import quaternion
-from predictor.trace import Trace, TraceFormatError, TraceWarning, split_rows
+from predictor.trace import Trace, TraceFormatError, TraceWarning, require_columns, split_rows
 
 #: the columns the reader needs (the files also hold FOV1..4, GazePos*, GazeQ*, which are ignored)
 EYENAVGS_COLUMNS = (
@@ -135,14 +135,13 @@ def read_scene_settings(path: Path | str) -> dict[str, SceneSetting]:
         raise TraceFormatError(path, None, "the scene settings file is empty: expected a header line and scenes")
     header_line, header_text = numbered[0]
     header = _split_quoted(header_text)
-    missing = [c for c in SCENE_SETTINGS_COLUMNS if c not in header]
-    if missing:
-        raise TraceFormatError(
-            path,
-            header_line,
-            f"missing column{'s' if len(missing) > 1 else ''} {', '.join(repr(m) for m in missing)} in the scene "
-            f"settings header (expected {','.join(SCENE_SETTINGS_COLUMNS)},...), found {header_text.strip()!r}",
-        )
+    require_columns(
+        path,
+        header_line,
+        header,
+        SCENE_SETTINGS_COLUMNS,
+        f"scene settings header (expected {','.join(SCENE_SETTINGS_COLUMNS)},...), found {header_text.strip()!r}",
+    )
     i_name, i_quat, i_scale = (header.index(c) for c in SCENE_SETTINGS_COLUMNS)
     scenes: dict[str, SceneSetting] = {}
     for number, text in numbered[1:]:
@@ -243,14 +242,9 @@ def read_eyenavgs_frames(path: Path | str, text: str | None = None) -> EyeNavGSF
         raise TraceFormatError(path, None, "the file is empty: expected a header line and at least 2 frames")
     header_line, header_text = numbered[0]
     header = [h.strip().lstrip("\ufeff") for h in header_text.split(",")]
-    missing = [c for c in EYENAVGS_COLUMNS if c not in header]
-    if missing:
-        raise TraceFormatError(
-            path,
-            header_line,
-            f"missing column{'s' if len(missing) > 1 else ''} {', '.join(repr(m) for m in missing)} in the "
-            f"eyenavgs header (expected at least {','.join(EYENAVGS_COLUMNS)})",
-        )
+    require_columns(
+        path, header_line, header, EYENAVGS_COLUMNS, f"eyenavgs header (expected at least {','.join(EYENAVGS_COLUMNS)})"
+    )
     index = [header.index(c) for c in EYENAVGS_COLUMNS]
     n_cols = len(header)
     rows, fields = split_rows(path, numbered[1:], n_cols, stacklevel=3)

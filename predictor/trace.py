@@ -14,6 +14,7 @@ and what was expected. A last line with too few columns (a recording cut off mid
 from __future__ import annotations
 
 import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -129,15 +130,20 @@ def _detect(header: list[str], path: Path, line: int, fmt: str = "auto") -> tupl
     if detected == "eyenavgs":
         return detected, ()
     fmt, columns = detected, (HOLOLENS_COLUMNS if detected == "hololens" else VVCAST_COLUMNS)
-    missing = [c for c in columns if c not in names]
+    require_columns(path, line, names, columns, f"{fmt} header (expected {','.join(columns)})")
+    return fmt, columns
+
+
+def require_columns(path: Path, line: int, header: Sequence[str], columns: Sequence[str], where: str) -> None:
+    """TraceFormatError at ``path:line`` naming every one of ``columns`` that ``header`` lacks, "in the
+    ``where``" (e.g. ``"hololens header (expected a,b)"``)."""
+    missing = [c for c in columns if c not in header]
     if missing:
         raise TraceFormatError(
             path,
             line,
-            f"missing column{'s' if len(missing) > 1 else ''} {', '.join(repr(m) for m in missing)} in the "
-            f"{fmt} header (expected {','.join(columns)})",
+            f"missing column{'s' if len(missing) > 1 else ''} {', '.join(repr(m) for m in missing)} in the {where}",
         )
-    return fmt, columns
 
 
 def _bad_value(path: Path, line: int, column: str, text: str, integer: bool) -> TraceFormatError:
