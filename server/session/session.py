@@ -36,7 +36,7 @@ from server.session.views import view_for_hello
 from server.stream.foveated_stream import FoveatedStream
 from server.stream.peer import answer_offer
 from server.stream.quality import QualityController
-from server.stream.session_quality import adapt_stream, hello_stream, welcome_stream
+from server.stream.session_quality import adapt_stream, hello_stream, quality_stats, welcome_stream
 from server.stream.turn_credentials import session_ice_servers
 from server.stream.video_track import RenderedFrame, SteadyRateVideoTrack
 
@@ -371,12 +371,7 @@ class Session:
         message = self.statistics.message(server_ms(), self.planner, self.track)
         if self.quality is None:
             return message
-        layout = self.foveation.layout(self.view)
-        quality = self.quality.to_json()
-        # what goes to the encoder: the packed frame when foveated (quality's width/height are the rendered eyes')
-        quality["foveated"] = layout is not None
-        quality["encoded"] = list(layout.packed_size) if layout is not None else [quality["width"], quality["height"]]
-        return replace(message, quality=quality)
+        return replace(message, quality=quality_stats(self.quality, self.foveation.layout(self.view)))
 
     async def _watch(self) -> None:
         """End a session whose client never says hello (``hello_timeout_s``) or goes silent (``idle_timeout_s``:

@@ -14,6 +14,7 @@ from typing import Any
 
 from server import protocol as p
 from server.config import ServerConfig
+from server.protocol.foveation import FoveationLayout
 from server.stream.bitrate import remb_kbps, rtcp_report, set_encoder_bitrate
 from server.stream.quality import NetworkReport, QualityController
 
@@ -54,6 +55,15 @@ def welcome_stream(q: QualityController, foveated: bool = False) -> dict[str, An
         "adapt": q.adapt,
         "foveated": foveated,
     }
+
+
+def quality_stats(q: QualityController, layout: FoveationLayout | None) -> dict[str, Any]:
+    """``stats.quality``: the controller's state and what goes to the encoder: the packed frame when foveated
+    (``width``/``height`` are the rendered eyes')."""
+    out = q.to_json()
+    out["foveated"] = layout is not None
+    out["encoded"] = list(layout.packed_size) if layout is not None else [out["width"], out["height"]]
+    return out
 
 
 async def adapt_stream(session: Any, interval_s: float) -> None:
