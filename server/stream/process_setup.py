@@ -29,15 +29,15 @@ def detect_hardware() -> Any:
 def configure_process(config: ServerConfig, *, hardware: bool = True) -> Any:
     """Process-wide start-up set-up for serving ``config``: DTLS capped at 1.2, loopback ICE candidates when
     bound to loopback (or forced by ``loopback_ice``), encoder bitrates, VP8 without the denoiser, at most two
-    malloc arenas (server/stream/malloc_arenas.py), and (``hardware``) the GPU/encoder choice. Returns the
-    HardwareInfo (or None). Idempotent; call before the first session."""
+    malloc arenas and a fixed mmap threshold (server/stream/malloc_tuning.py), and (``hardware``) the GPU/encoder
+    choice. Returns the HardwareInfo (or None). Idempotent; call before the first session."""
     from server.stream.bitrate import configure_bitrate, install_bitrate_control
     from server.stream.dtls import cap_dtls_at_1_2
     from server.stream.encoder_tuning import install_vp8_encoder
     from server.stream.ice import prepare_loopback_ice
-    from server.stream.malloc_arenas import limit_malloc_arenas
+    from server.stream.malloc_tuning import tune_malloc
 
-    limit_malloc_arenas()
+    tune_malloc()
     cap_dtls_at_1_2()
     if prepare_loopback_ice(config.host, config.loopback_ice):
         LOG.info("ICE: loopback candidates on (bound to %s)", config.host)
