@@ -201,6 +201,7 @@ class ReplaySession:
         self._dropped_late: list[float] = []  # how late (ms after its pose) each frame dropped as late was
         self._clock: TraceClock | None = None
         self._decoder = ThreadPoolExecutor(max_workers=1, thread_name_prefix="replay-tag")
+        self._links: list[Link] = []  # every session's link, in order
 
     # ----- what the links hear -----
     def _on_message(self, epoch: int, msg: p.ServerMessage) -> None:
@@ -301,6 +302,7 @@ class ReplaySession:
             raise
         self._sessions.append(welcome.session)
         self._link = link
+        self._links.append(link)
         return link
 
     async def _reconnect(self, http: aiohttp.ClientSession, lost: Link, until_ms: float) -> Link | None:
@@ -413,8 +415,19 @@ class ReplaySession:
             "stream": stream_settled(welcome, self._stats),
             "frames_dropped_late": len(self._dropped_late),  # arrived too late to show (late_drop_ms)
             "late_drop_ms": cfg.late_drop_ms,
+            "video_recovery": _recovery_counts(self._links),  # lost packets given up on, NACKs repeated
         }
         summary = summarize(
             records, self._shown, (warmup_end_ms, end_ms), frames_rendered=len(self._metas), extra=extra
         )
         return ReplayResult(frames=records, summary=summary, stats=self._stats)
+
+
+def _recovery_counts(links: list[Link]) -> dict[str, int]:
+    """server/headset/video_recovery.py's counts over all of a replay's links."""
+    out = {"gave_up": 0, "nacks_repeated": 0}
+    for link in links:
+        if link.recovery is not None:
+            for k, v in link.recovery.counts().items():
+                out[k] += v
+    return out

@@ -10,12 +10,15 @@ import json
 import logging
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import aiohttp
 
 from server import protocol as p
 from server.protocol import frametag
+
+if TYPE_CHECKING:
+    from server.headset.video_recovery import VideoRecovery
 
 log = logging.getLogger(__name__)
 
@@ -54,6 +57,7 @@ class Link:
         self._welcome: asyncio.Future[p.Welcome] = asyncio.get_running_loop().create_future()
         self._answer: asyncio.Future[p.Answer] = asyncio.get_running_loop().create_future()
         self._tasks: list[asyncio.Task[Any]] = []
+        self.recovery: VideoRecovery | None = None  # the receiver's loss recovery, once open
 
     # ---- sending and receiving ------------------------------------------------------------------------------
 
@@ -142,6 +146,7 @@ class Link:
         ``relay_only``: ICE only through the TURN relay that ``welcome`` names (transport policy "relay")."""
         from aiortc import RTCPeerConnection, RTCRtpReceiver, RTCSessionDescription
 
+        from server.headset import video_recovery
         from server.stream.ice import rtc_configuration
 
         params = {"token": token} if token else None
@@ -166,6 +171,7 @@ class Link:
                 self._lose(f"WebRTC connection {pc.connectionState}")
 
         transceiver = pc.addTransceiver("video", direction="recvonly")
+        self.recovery = video_recovery.install(transceiver.receiver)  # give up and re-ask sooner than aiortc
         transceiver.setCodecPreferences(
             [
                 c
@@ -207,6 +213,8 @@ class Link:
         self.lost.set()
         for task in self._tasks:
             task.cancel()
+        if self.recovery is not None:
+            await self.recovery.stop()
         if self.pc is not None:
             with contextlib.suppress(Exception):
                 await self.pc.close()

@@ -1,4 +1,4 @@
-"""VP8 encoder settings for rendered frames.
+"""Encoder settings for rendered frames: VP8 without the denoiser, H.264 with a bounded frame size.
 
 aiortc 1.16's Vp8Encoder opens libvpx with ``noise-sensitivity=4`` (the temporal denoiser, meant for camera
 noise) and ``static-thresh=1``. On rendered frames, which have no noise, the denoiser smears small changes in
@@ -10,16 +10,27 @@ tests/server/test_encoder_tuning.py keeps aiortc's own settings as the failing r
 :func:`install_vp8_encoder` routes aiortc's ``get_encoder`` (the name ``aiortc.rtcrtpsender`` calls) for
 video/VP8 to it and leaves every other codec to whatever was installed before (server/stream/hwaccel.py's NVENC
 choice included), so call it after ``hwaccel.configure_encoders``. Process-wide start-up configuration,
-idempotent."""
+idempotent.
+
+H.264 (libx264): aiortc opens it in average-bitrate mode with no VBV, so a frame may be any size. Rendered
+content is often still, the P frames then cost next to nothing and the rate control spends what is left on the
+next key frame: a key frame asked for by a PLI was 97 kB at a 700 kbit/s target (912 x 296, still content; 46 bytes
+a P frame). Sent at once, such a frame overflows a bottleneck's queue (a 3 Mbit/s link with a 50 ms queue holds
+19 kB), its packets are lost, the receiver asks again, and the stream stalls in key frames (benchmarks/network.py's
+3 Mbit/s cap: 2 s freezes, 10 Mbit/s bursts). :class:`LowLatencyH264Encoder` is aiortc's encoder with x264's VBV on,
+as low-latency streaming runs it (``maxrate`` = the target, ``bufsize`` = :data:`H264_VBV_S` of it): the same key
+frame is 6 kB and the average rate the same (tests/server/test_encoder_tuning.py). server/stream/hwaccel.py routes
+video/H264 to it when it chooses libx264 (and NVENC's fallback to libx264 uses it too)."""
 
 from __future__ import annotations
 
+import fractions
 import multiprocessing
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import av
-from aiortc.codecs import vpx
+from aiortc.codecs import h264, vpx
 
 _MARK = "_vvcast_vp8"
 
@@ -70,6 +81,53 @@ class RenderedContentVp8Encoder(vpx.Vp8Encoder):
             # the same condition aiortc re-opens on; opening it here first makes aiortc keep ours
             self.codec = open_vp8_codec(frame.width, frame.height, self.target_bitrate)
         return super().encode(frame, force_keyframe)
+
+
+#: x264's VBV buffer, in seconds of the target bitrate: a frame (a key frame too) is at most about this much of it
+H264_VBV_S = 0.1
+
+
+def x264_options(bitrate_bps: int) -> dict[str, str]:
+    """aiortc 1.17's libx264 options (aiortc/codecs/h264.py) with the VBV on."""
+    return {
+        "level": "31",
+        "tune": "zerolatency",
+        "maxrate": str(bitrate_bps),
+        "bufsize": str(max(int(bitrate_bps * H264_VBV_S), 1)),
+    }
+
+
+def open_x264_codec(width: int, height: int, bitrate_bps: int) -> Any:
+    """A libx264 encoder context configured as aiortc's (Baseline, zerolatency, its frame rate and time base) with
+    :func:`x264_options`."""
+    codec = av.CodecContext.create("libx264", "w")
+    codec.width = width
+    codec.height = height
+    codec.bit_rate = bitrate_bps
+    codec.pix_fmt = "yuv420p"
+    codec.framerate = fractions.Fraction(h264.MAX_FRAME_RATE, 1)
+    codec.time_base = fractions.Fraction(1, h264.MAX_FRAME_RATE)
+    codec.options = x264_options(bitrate_bps)
+    codec.profile = "Baseline"
+    return codec
+
+
+class LowLatencyH264Encoder(h264.H264Encoder):
+    """aiortc's H.264 encoder, libx264 with a VBV (:func:`x264_options`)."""
+
+    def _encode_frame(self, frame: av.VideoFrame, force_keyframe: bool) -> Iterator[bytes]:
+        codec = self.codec
+        stale = codec is not None and (
+            frame.width != codec.width
+            or frame.height != codec.height
+            or abs(self.target_bitrate - codec.bit_rate) / codec.bit_rate > 0.1
+        )
+        if codec is None or stale:
+            # the same condition aiortc re-opens on; opening it here first makes aiortc keep ours
+            self.buffer_data = b""
+            self.buffer_pts = None
+            self.codec = open_x264_codec(frame.width, frame.height, self.target_bitrate)
+        yield from super()._encode_frame(frame, force_keyframe)
 
 
 def install_vp8_encoder() -> None:

@@ -224,9 +224,11 @@ def detect_hardware(
 def _nvenc_h264_encoder_class() -> type:
     """aiortc's H264Encoder with PyAV's h264_nvenc behind it (built lazily: importing aiortc is slow)."""
     import av
-    from aiortc.codecs.h264 import MAX_FRAME_RATE, H264Encoder
+    from aiortc.codecs.h264 import MAX_FRAME_RATE
 
-    class NvencH264Encoder(H264Encoder):
+    from server.stream.encoder_tuning import LowLatencyH264Encoder
+
+    class NvencH264Encoder(LowLatencyH264Encoder):
         """aiortc's H.264 encoder (packetisation, bitrate control, key frames) with PyAV's ``h264_nvenc``.
 
         Only the codec context differs from aiortc's libx264 one. When NVENC cannot open or fails (the
@@ -276,27 +278,29 @@ def configure_encoders(info: HardwareInfo) -> str:
     """Make aiortc's H.264 path use ``info.h264_encoder``; return the PyAV encoder name now in use.
 
     aiortc's RTCRtpSender calls ``get_encoder`` (imported by name into ``aiortc.rtcrtpsender``) once per
-    stream. For NVENC that name is pointed at a function that returns ``NvencH264Encoder`` for video/H264 and
-    defers to aiortc's own ``aiortc.codecs.get_encoder`` for everything else; for libx264 it is pointed back
-    at aiortc's own. Calling it again with either choice is safe.
+    stream. That name is pointed at a function that returns ``NvencH264Encoder`` (NVENC) or
+    server/stream/encoder_tuning.py's ``LowLatencyH264Encoder`` (libx264 with a VBV) for video/H264 and defers to
+    aiortc's own ``aiortc.codecs.get_encoder`` for everything else. Calling it again with either choice is safe.
     """
     import aiortc.codecs
     import aiortc.rtcrtpsender
 
     original = aiortc.codecs.get_encoder
     if info.h264_encoder == NVENC:
-        nvenc_class = _nvenc_h264_encoder_class()
-
-        def get_encoder(codec: aiortc.codecs.RTCRtpCodecParameters) -> aiortc.codecs.Encoder:
-            if codec.mimeType.lower() == "video/h264":
-                return nvenc_class()
-            return original(codec)
-
-        aiortc.rtcrtpsender.get_encoder = get_encoder
+        h264_class = _nvenc_h264_encoder_class()
     elif info.h264_encoder == X264:
-        aiortc.rtcrtpsender.get_encoder = original
+        from server.stream.encoder_tuning import LowLatencyH264Encoder
+
+        h264_class = LowLatencyH264Encoder  # libx264 with a VBV (server/stream/encoder_tuning.py)
     else:
         raise ValueError(f"h264_encoder {info.h264_encoder!r}: expected {NVENC!r} or {X264!r}")
+
+    def get_encoder(codec: aiortc.codecs.RTCRtpCodecParameters) -> aiortc.codecs.Encoder:
+        if codec.mimeType.lower() == "video/h264":
+            return h264_class()
+        return original(codec)
+
+    aiortc.rtcrtpsender.get_encoder = get_encoder
     return info.h264_encoder
 
 

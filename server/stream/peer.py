@@ -9,6 +9,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from server.protocol import IceServer, ProtocolError
+from server.stream.keyframe_throttle import throttle_keyframes
+from server.stream.retransmit_limit import limit_retransmissions
 
 LOG = logging.getLogger("vvcast.session")
 
@@ -50,6 +52,8 @@ async def answer_offer(
         if not any(t.kind == "video" for t in pc.getTransceivers()):
             raise ProtocolError("bad_field", "offer.sdp: no video m-line to send the stream on", "sdp")
         sender = pc.addTrack(track)
+        throttle_keyframes(sender)  # one key frame per 0.5 s however many PLIs (server/stream/keyframe_throttle.py)
+        limit_retransmissions(sender)  # not the same packet again and again (server/stream/retransmit_limit.py)
         transceiver = next(t for t in pc.getTransceivers() if t.sender is sender)
         mime = f"video/{codec}"
         transceiver.setCodecPreferences(

@@ -22,7 +22,10 @@ target by half the loss
 fraction and (when the encoder was sending about its target) to 95 % of what got through (sent x (1 - loss): the
 link's capacity as last seen), loss under 2 % ramps
 it up 8 % an interval (kept under aiortc's 10 % encoder-restart threshold) but no further than 95 % of that capacity,
-which itself grows 1 % an interval (the link may have got better); an RTCP round trip that rises more than 60 ms
+which itself grows 1 % an interval (the link may have got better), and only while the encoder sends at least half
+its target (application-limited, as GCC has it: a still scene sends a few kbit/s whatever the target, so a ramp
+then would go untested past a bottleneck and meet it all at once when the content moves: the 3 Mbit/s cap's
+target climbed to 3.4 Mbit/s while 25 kbit/s were sent); an RTCP round trip that rises more than 60 ms
 over the lowest of the last 10 intervals means a queue is building (a bandwidth cap): 15 % down. The target never
 exceeds the receiver's REMB estimate (when it says less arrives than is sent, with loss or a queue), the range,
 or a ceiling of 0.2 bit per rendered pixel at the rate (but at least the start bitrate). Without ``adapt`` nothing
@@ -57,6 +60,8 @@ FPS_FLOOR = 20.0
 LOSS_HIGH = 0.10
 LOSS_LOW = 0.02
 RAMP = 1.08
+#: sending under this share of the target is application-limited (still content): the target does not ramp
+APP_LIMITED = 0.5
 CAPACITY_GROWTH = 1.01
 RTT_QUEUE_MS = 60.0
 RTT_BACKOFF = 0.85
@@ -281,7 +286,9 @@ class QualityController:
         elif net.rtt_ms is not None and self._min_rtt_ms is not None and net.rtt_ms > self._min_rtt_ms + RTT_QUEUE_MS:
             target *= RTT_BACKOFF
             why = f"round trip {net.rtt_ms:.0f} ms (lowest {self._min_rtt_ms:.0f}): a queue"
-        elif loss is None or loss < LOSS_LOW:
+        elif (loss is None or loss < LOSS_LOW) and not (
+            net.sent_kbps is not None and net.sent_kbps < APP_LIMITED * s.bitrate_kbps
+        ):  # a ramp only while the encoder uses its target: still content proves nothing about the link
             target *= RAMP
             if self._capacity_kbps is not None:  # near the last capacity seen, slowly (it may have grown)
                 self._capacity_kbps *= CAPACITY_GROWTH

@@ -49,3 +49,36 @@ def test_tags_decode_with_the_denoiser_off_and_not_with_aiortcs_setting(rendered
     assert failed_tags(rendered_frames, noise_sensitivity=0) == []
     # aiortc 1.16's own setting: if this starts passing, the tuning may no longer be needed
     assert failed_tags(rendered_frames, noise_sensitivity=4), "aiortc's denoiser no longer breaks tags"
+
+
+def _h264_sizes(encoder, frame_rgb, n: int, keyframes: tuple[int, ...]) -> list[int]:
+    sizes = []
+    for i in range(n):
+        frame = av.VideoFrame.from_ndarray(frame_rgb, format="rgb24")
+        frame.pts, frame.time_base = i * 3000, fractions.Fraction(1, 90000)
+        payloads, _ = encoder.encode(frame, force_keyframe=i in keyframes)
+        sizes.append(sum(len(p) for p in payloads))
+    return sizes
+
+
+def test_h264_key_frames_on_still_content_stay_near_the_target(rendered_frames):
+    """A still rendered frame, a key frame asked for after 45 frames (as a PLI does), 700 kbit/s: aiortc's own
+    libx264 settings (no VBV, the reference) put the bits saved on the still P frames into that key frame; ours
+    keep it within a few frames' share of the target, at about the same average rate."""
+    from aiortc.codecs.h264 import H264Encoder
+
+    from server.stream.encoder_tuning import H264_VBV_S, LowLatencyH264Encoder
+
+    still = rendered_frames[0]
+    target = 700_000
+    sizes = {}
+    for name, cls in (("aiortc", H264Encoder), ("ours", LowLatencyH264Encoder)):
+        enc = cls()
+        enc.target_bitrate = target
+        sizes[name] = _h264_sizes(enc, still, 90, keyframes=(45,))
+    vbv_bytes = target * H264_VBV_S / 8
+    assert sizes["ours"][45] <= 1.5 * vbv_bytes, sizes["ours"][45]
+    assert sizes["aiortc"][45] >= 2 * sizes["ours"][45], (sizes["aiortc"][45], sizes["ours"][45])
+    # the rate over the second half (key frame included) stays at or under the target
+    rate = sum(sizes["ours"][45:]) * 8 / (45 / 30)
+    assert rate <= 1.2 * target, rate

@@ -22,6 +22,7 @@ from aiortc.jitterbuffer import JitterFrame
 from aiortc.rtcrtpparameters import RTCRtpCodecParameters
 
 from server.stream import hwaccel
+from server.stream.encoder_tuning import LowLatencyH264Encoder
 
 HAS_NVIDIA = any(Path("/dev").glob("nvidia[0-9]*"))
 no_real_gpu = pytest.mark.skipif(
@@ -184,7 +185,7 @@ def test_configure_encoders_switches_aiortcs_h264_path(restore_aiortc_encoders) 
     assert type(encoder).__name__ == "NvencH264Encoder" and isinstance(encoder, H264Encoder)
     assert type(aiortc.rtcrtpsender.get_encoder(codec("video/VP8"))) is Vp8Encoder
     assert hwaccel.configure_encoders(cpu) == "libx264"
-    assert type(aiortc.rtcrtpsender.get_encoder(codec("video/H264"))) is H264Encoder
+    assert type(aiortc.rtcrtpsender.get_encoder(codec("video/H264"))) is LowLatencyH264Encoder
     with pytest.raises(ValueError, match="h264_encoder 'x265'"):
         hwaccel.configure_encoders(dataclass_replace(cpu, h264_encoder="x265"))
     # what the server negotiates is untouched: H.264 is still offered

@@ -147,7 +147,7 @@ def test_a_capped_link_settles_under_the_cap():
 def test_receiver_estimate_binds_only_when_less_arrives_than_is_sent():
     q = controller(full_width=1280, full_height=720, views=1, asked_fps=60.0)
     feed(q, 5.0, 2.0, 60, net=NetworkReport(remb_kbps=900.0, sent_kbps=950.0, loss_fraction=0.0))
-    assert q.state.bitrate_kbps > 2500  # the encoder undershoots: REMB tracks it, not a bottleneck
+    assert q.state.bitrate_kbps >= 2500  # the encoder undershoots: REMB tracks it, not a bottleneck (held)
     feed(q, 5.0, 2.0, 60, net=NetworkReport(remb_kbps=1200.0, sent_kbps=2600.0, loss_fraction=0.0))
     assert q.state.bitrate_kbps > 1200  # no loss, no queue: aiortc's estimate alone does not bind
     for _ in range(2):  # the smoothed loss reaches 2 %
@@ -182,3 +182,15 @@ def test_the_smallest_frame_still_carries_the_tag():
     for full, views in (((640, 480), 1), ((2880, 936), 2), ((4128, 2208), 2)):
         w, h = frame_size(*full, MIN_SCALE, views)
         assert frametag.fits(np.zeros((h, w, 3), np.uint8)), (full, w, h)
+
+
+def test_still_content_does_not_ramp_the_target():
+    """Application-limited: the encoder sends 30 kbit/s of a still scene whatever the target; the target holds
+    (a ramp would go past a bottleneck untested), and ramps again once the encoder uses it."""
+    q = controller(full_width=1280, full_height=720, views=1, asked_fps=60.0)
+    for _ in range(10):
+        feed(q, 5.0, 2.0, 60, net=NetworkReport(sent_kbps=30.0, loss_fraction=0.0, rtt_ms=2.0))
+    assert q.state.bitrate_kbps == 2500
+    for _ in range(3):
+        feed(q, 5.0, 2.0, 60, net=NetworkReport(sent_kbps=q.state.bitrate_kbps, loss_fraction=0.0, rtt_ms=2.0))
+    assert q.state.bitrate_kbps > 2500 * 1.2
