@@ -12,8 +12,11 @@ own processes, so that the measuring clients do not share an event loop with the
 - soak: 4 replays at once, one after another until ``--minutes`` are up (each replay is one trace's length, so the
   sessions come and go as headsets do). Every 10 s the server's resident memory, threads and open file descriptors
   are sampled, and its render workers (GL contexts) from /metrics. Targets: resident memory growth <= 30 MB after
-  the first 2 minutes; threads, descriptors and render workers back to their idle values once the sessions have
-  ended; M2P p95 of the last 5 minutes within 20% of the first 5.
+  the first 2 minutes, as the last 5 minutes against minutes 2-7, both by the median and by the peak (four
+  sessions' frames in flight come and go by tens of MB, so one sample against another says little; the peak
+  after 2 minutes against the sample at 2 minutes is printed too, unjudged); threads, descriptors and render
+  workers back to their idle values once the sessions have ended; M2P p95 of the last 5 minutes within 20% of the
+  first 5.
 """
 
 from __future__ import annotations
@@ -224,6 +227,7 @@ def soak(args: argparse.Namespace, work: Path) -> bool:
     early = [s["rss_mb"] for t, s in samples if 120.0 <= t < 420.0] or [warm[0]["rss_mb"]]
     late = [s["rss_mb"] for t, s in samples if t >= args.minutes * 60.0 - 300.0] or [warm[-1]["rss_mb"]]
     trend = float(np.median(late) - np.median(early))
+    peak_growth = max(late) - max(early)  # the busiest moment late against the busiest moment early
     # threads: pools that fill up once (the loop's default executor: at most cores + 4) stop growing; a leak does not
     first_threads = max([s["threads"] for t, s in samples if t < 300.0] or [idle["threads"]])
     first = [m for t, m in frames if t < 300.0]
@@ -233,6 +237,7 @@ def soak(args: argparse.Namespace, work: Path) -> bool:
     checks = [
         ("resident memory: peak after 2 min - at 2 min (MB)", f"{growth:.1f}", None),
         ("resident memory growth: median last 5 min - median min 2-7 (MB)", f"{trend:.1f}", trend <= 30.0),
+        ("resident memory growth: peak last 5 min - peak min 2-7 (MB)", f"{peak_growth:.1f}", peak_growth <= 30.0),
         (
             "threads idle / most in the first 5 min -> after",
             f"{idle['threads']} / {first_threads} -> {after['threads']}",

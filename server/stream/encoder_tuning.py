@@ -19,8 +19,9 @@ a P frame). Sent at once, such a frame overflows a bottleneck's queue (a 3 Mbit/
 19 kB), its packets are lost, the receiver asks again, and the stream stalls in key frames (benchmarks/network.py's
 3 Mbit/s cap: 2 s freezes, 10 Mbit/s bursts). :class:`LowLatencyH264Encoder` is aiortc's encoder with x264's VBV on,
 as low-latency streaming runs it (``maxrate`` = the target, ``bufsize`` = :data:`H264_VBV_S` of it): the same key
-frame is 6 kB and the average rate the same (tests/server/test_encoder_tuning.py). server/stream/hwaccel.py routes
-video/H264 to it when it chooses libx264 (and NVENC's fallback to libx264 uses it too)."""
+frame (at 0.1 s) is 6 kB and the average rate the same (tests/server/test_encoder_tuning.py).
+server/stream/hwaccel.py routes video/H264 to it when it chooses libx264 (and NVENC's fallback to libx264 uses it
+too)."""
 
 from __future__ import annotations
 
@@ -84,7 +85,7 @@ class RenderedContentVp8Encoder(vpx.Vp8Encoder):
 
 
 #: x264's VBV buffer, in seconds of the target bitrate: a frame (a key frame too) is at most about this much of it
-H264_VBV_S = 0.1
+H264_VBV_S = 0.05
 
 
 def x264_options(bitrate_bps: int) -> dict[str, str]:
@@ -97,36 +98,68 @@ def x264_options(bitrate_bps: int) -> dict[str, str]:
     }
 
 
-def open_x264_codec(width: int, height: int, bitrate_bps: int) -> Any:
-    """A libx264 encoder context configured as aiortc's (Baseline, zerolatency, its frame rate and time base) with
-    :func:`x264_options`."""
+def open_x264_codec(width: int, height: int, bitrate_bps: int, fps: int = h264.MAX_FRAME_RATE) -> Any:
+    """A libx264 encoder context configured as aiortc's (Baseline, zerolatency) at ``fps`` frames a second (aiortc
+    always says 30) with :func:`x264_options`."""
     codec = av.CodecContext.create("libx264", "w")
     codec.width = width
     codec.height = height
     codec.bit_rate = bitrate_bps
     codec.pix_fmt = "yuv420p"
-    codec.framerate = fractions.Fraction(h264.MAX_FRAME_RATE, 1)
-    codec.time_base = fractions.Fraction(1, h264.MAX_FRAME_RATE)
+    codec.framerate = fractions.Fraction(fps, 1)
+    codec.time_base = fractions.Fraction(1, fps)
     codec.options = x264_options(bitrate_bps)
     codec.profile = "Baseline"
     return codec
 
 
+#: frames whose spacing gives the stream's frame rate
+RATE_FRAMES = 8
+
+
 class LowLatencyH264Encoder(h264.H264Encoder):
-    """aiortc's H.264 encoder, libx264 with a VBV (:func:`x264_options`)."""
+    """aiortc's H.264 encoder, libx264 with a VBV (:func:`x264_options`), told the stream's real frame rate.
+
+    aiortc opens libx264 at a fixed 30 frames a second; x264's rate control spends ``bitrate / 30`` a frame, so a
+    60 fps stream sent 1.74x its target (1104 x 352, tests/server/test_encoder_tuning.py) and the quality
+    controller's bitrate meant something else at every rate. Here the rate is the median spacing of the last
+    :data:`RATE_FRAMES` frames' timestamps, and the encoder re-opens when it moves by more than 10 % (as it does for
+    a new size or bitrate)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._times_s: list[float] = []
+
+    def frame_rate(self) -> int:
+        """The stream's frame rate (frames/s) from its recent timestamps; aiortc's 30 until there are enough."""
+        t = self._times_s
+        if len(t) <= RATE_FRAMES:
+            return h264.MAX_FRAME_RATE
+        gaps = sorted(b - a for a, b in zip(t, t[1:], strict=False))
+        gap = gaps[len(gaps) // 2]
+        return max(1, min(240, round(1.0 / gap))) if gap > 0 else h264.MAX_FRAME_RATE
+
+    def observe(self, frame: av.VideoFrame) -> int:
+        """Note ``frame``'s timestamp; the stream's frame rate now (:meth:`frame_rate`)."""
+        if frame.pts is not None and frame.time_base is not None:
+            self._times_s.append(float(frame.pts * frame.time_base))
+            del self._times_s[: -RATE_FRAMES - 1]
+        return self.frame_rate()
 
     def _encode_frame(self, frame: av.VideoFrame, force_keyframe: bool) -> Iterator[bytes]:
+        fps = self.observe(frame)
         codec = self.codec
         stale = codec is not None and (
             frame.width != codec.width
             or frame.height != codec.height
             or abs(self.target_bitrate - codec.bit_rate) / codec.bit_rate > 0.1
+            or abs(fps - float(codec.framerate)) / float(codec.framerate) > 0.1
         )
         if codec is None or stale:
-            # the same condition aiortc re-opens on; opening it here first makes aiortc keep ours
+            # the same condition aiortc re-opens on, and the rate; opening it here first makes aiortc keep ours
             self.buffer_data = b""
             self.buffer_pts = None
-            self.codec = open_x264_codec(frame.width, frame.height, self.target_bitrate)
+            self.codec = open_x264_codec(frame.width, frame.height, self.target_bitrate, fps)
         yield from super()._encode_frame(frame, force_keyframe)
 
 

@@ -224,7 +224,6 @@ def detect_hardware(
 def _nvenc_h264_encoder_class() -> type:
     """aiortc's H264Encoder with PyAV's h264_nvenc behind it (built lazily: importing aiortc is slow)."""
     import av
-    from aiortc.codecs.h264 import MAX_FRAME_RATE
 
     from server.stream.encoder_tuning import LowLatencyH264Encoder
 
@@ -238,17 +237,19 @@ def _nvenc_h264_encoder_class() -> type:
         codec_name = NVENC
 
         def _encode_frame(self, frame: av.VideoFrame, force_keyframe: bool) -> Iterator[bytes]:
+            if self.codec_name == X264:
+                yield from super()._encode_frame(frame, force_keyframe)
+                return
+            fps = self.observe(frame)  # the stream's real frame rate (aiortc says 30 whatever it is)
             if self.codec and (
                 frame.width != self.codec.width
                 or frame.height != self.codec.height
                 or abs(self.target_bitrate - self.codec.bit_rate) / self.codec.bit_rate > 0.1
+                or abs(fps - float(self.codec.framerate)) / float(self.codec.framerate) > 0.1
             ):
                 self.buffer_data = b""
                 self.buffer_pts = None
                 self.codec = None
-            if self.codec_name == X264:
-                yield from super()._encode_frame(frame, force_keyframe)
-                return
             frame.pict_type = av.video.frame.PictureType.I if force_keyframe else av.video.frame.PictureType.NONE
             try:
                 if self.codec is None:
@@ -256,8 +257,8 @@ def _nvenc_h264_encoder_class() -> type:
                     codec.width, codec.height = frame.width, frame.height
                     codec.bit_rate = self.target_bitrate
                     codec.pix_fmt = "yuv420p"
-                    codec.framerate = fractions.Fraction(MAX_FRAME_RATE, 1)
-                    codec.time_base = fractions.Fraction(1, MAX_FRAME_RATE)
+                    codec.framerate = fractions.Fraction(fps, 1)
+                    codec.time_base = fractions.Fraction(1, fps)
                     codec.options = dict(NVENC_OPTIONS)
                     codec.open()
                     self.codec = codec

@@ -82,3 +82,37 @@ def test_h264_key_frames_on_still_content_stay_near_the_target(rendered_frames):
     # the rate over the second half (key frame included) stays at or under the target
     rate = sum(sizes["ours"][45:]) * 8 / (45 / 30)
     assert rate <= 1.2 * target, rate
+
+
+def _moving(i: int, h: int = 352, w: int = 1104):
+    import numpy as np
+
+    yy, xx = np.mgrid[0:h, 0:w]
+    a = ((np.sin(xx / 17 + i / 3) + np.cos(yy / 11 - i / 7)) * 60 + 128).clip(0, 255).astype(np.uint8)
+    return np.stack([a, a, a], 2)
+
+
+def test_h264_sends_its_target_at_60_fps_too():
+    """aiortc opens libx264 at 30 fps whatever the stream's rate: at 60 fps its rate control sent 1.74x the
+    target. Ours reads the rate from the frames' timestamps (the reference is aiortc's own encoder)."""
+    from aiortc.codecs.h264 import H264Encoder
+
+    from server.stream.encoder_tuning import LowLatencyH264Encoder
+
+    frames = [_moving(i) for i in range(180)]
+    rates = {}
+    for name, cls in (("aiortc", H264Encoder), ("ours", LowLatencyH264Encoder)):
+        enc = cls()
+        enc.target_bitrate = 1_000_000
+        total = 0
+        for i, rgb in enumerate(frames):
+            frame = av.VideoFrame.from_ndarray(rgb, format="rgb24")
+            frame.pts, frame.time_base = i * 1500, fractions.Fraction(1, 90000)  # 60 fps
+            payloads, _ = enc.encode(frame)
+            if i >= 60:
+                total += sum(len(p) for p in payloads)
+        rates[name] = total * 8 / 2.0
+        if name == "ours":
+            assert enc.frame_rate() == 60
+    assert rates["aiortc"] > 1.4e6, rates  # the reference's error, as measured
+    assert 0.7e6 <= rates["ours"] <= 1.15e6, rates
