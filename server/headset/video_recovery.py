@@ -8,7 +8,9 @@ for a headset that drops any frame shown more than ``LATE_DROP_MS`` (150 ms) aft
 longer is lost whatever arrives. So, like a browser's receiver (which repeats NACKs about once a round trip):
 
 - :class:`HeadsetJitterBuffer` gives up on a missing packet after ``max_wait_ms`` (default
-  :data:`MAX_WAIT_MS`) and asks for a key frame at once; aiortc's buffer otherwise, unchanged;
+  :data:`MAX_WAIT_MS`) and asks for a key frame at once, and ignores packets of frames more than that older than
+  the newest frame seen (after a 3 s blackout, retransmissions completed five frames rendered before it, shown
+  3 s late); aiortc's buffer otherwise, unchanged;
 - :class:`NackRepeater` asks again, every ``interval_ms`` (default :data:`RENACK_MS`), for packets still missing
   that the buffer still waits for, each at most :data:`MAX_NACKS` times.
 
@@ -25,7 +27,7 @@ import logging
 from dataclasses import dataclass, field
 from typing import Any
 
-from aiortc.jitterbuffer import JitterBuffer
+from aiortc.jitterbuffer import JitterBuffer, JitterFrame
 from aiortc.rtp import RtpPacket
 from aiortc.utils import uint16_gt, uint32_add, uint32_gt
 
@@ -49,6 +51,20 @@ class HeadsetJitterBuffer(JitterBuffer):
         super().__init__(capacity=capacity, is_video=True)
         self.max_wait_ticks = int(max_wait_ms * VIDEO_CLOCK_HZ / 1000.0)
         self.gave_up = 0  # frames removed because a packet before them did not come in time
+        self.stale_packets = 0  # packets of frames over the wait older than the newest seen, not reassembled
+        self._newest: int | None = None  # the newest RTP timestamp seen
+
+    def add(self, packet: RtpPacket, retransmitted: bool = False) -> tuple[bool, list[JitterFrame]]:
+        """aiortc's ``add``, except that a packet of a frame more than the wait older than the newest frame seen
+        is ignored: after an outage the sender retransmits what the receiver asks for, and the frames those
+        packets complete were rendered before it (a headset would show them seconds late)."""
+        newest = self._newest
+        if newest is not None and uint32_gt(newest, uint32_add(packet.timestamp, self.max_wait_ticks)):
+            self.stale_packets += 1
+            return False, []
+        if newest is None or uint32_gt(packet.timestamp, newest):
+            self._newest = packet.timestamp
+        return super().add(packet, retransmitted)
 
     def _is_overdue(self, packet: RtpPacket) -> bool:
         # aiortc's own test with this buffer's wait: the packet just added is more than the wait newer than the
@@ -140,8 +156,12 @@ class VideoRecovery:
             await self.repeater.stop()
 
     def counts(self) -> dict[str, int]:
-        """Frames given up on (a packet before them overdue) and NACKs repeated."""
-        return {"gave_up": self.buffer.gave_up, "nacks_repeated": 0 if self.repeater is None else self.repeater.sent}
+        """Frames given up on (a packet before them overdue), stale packets ignored, NACKs repeated."""
+        return {
+            "gave_up": self.buffer.gave_up,
+            "stale_packets": self.buffer.stale_packets,
+            "nacks_repeated": 0 if self.repeater is None else self.repeater.sent,
+        }
 
 
 def install(

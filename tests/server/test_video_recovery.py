@@ -96,3 +96,20 @@ def test_repeater_asks_again_only_for_what_is_still_awaited() -> None:
     repeater2 = NackRepeater(receiver, buffer)
     assert buffer.gave_up >= 1 and 7 in generator.missing
     assert repeater2.due() == []
+
+
+def test_packets_of_frames_older_than_the_wait_are_not_reassembled() -> None:
+    """After an outage: new frames arrive, then retransmissions of a frame from before it; that frame is not
+    released (a headset would show it late), and the new frames flow on."""
+    packets = _packets(120)
+    old_frame = [p for p in packets if p.timestamp == 5 * FRAME_TICKS]
+    before = [p for p in packets if p.timestamp < 5 * FRAME_TICKS]
+    after = [p for p in packets if p.timestamp >= 100 * FRAME_TICKS]  # 95 frames (3.2 s) later
+    buffer = HeadsetJitterBuffer(max_wait_ms=150.0)
+    released, _ = _feed(buffer, before)
+    new, _ = _feed(buffer, after[:6])
+    late, _ = _feed(buffer, old_frame)  # the retransmissions
+    assert late == [] and buffer.stale_packets == len(old_frame)
+    rest, _ = _feed(buffer, after[6:])
+    assert len(released) == 5 and 5 * FRAME_TICKS not in new + late + rest
+    assert (new + rest)[-1] == 119 * FRAME_TICKS
