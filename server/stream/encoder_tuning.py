@@ -68,17 +68,23 @@ def open_vp8_codec(width: int, height: int, bitrate_bps: int, noise_sensitivity:
     return codec
 
 
+def must_reopen(codec: Any, frame: av.VideoFrame, target_bps: int, fps: int | None = None) -> bool:
+    """Whether an open encoder context no longer fits: another frame size, the target bitrate moved by over 10 %
+    (aiortc's own condition), or (``fps`` given) the frame rate moved by over 10 %."""
+    return (
+        frame.width != codec.width
+        or frame.height != codec.height
+        or abs(target_bps - codec.bit_rate) / codec.bit_rate > 0.1
+        or (fps is not None and abs(fps - float(codec.framerate)) / float(codec.framerate) > 0.1)
+    )
+
+
 class RenderedContentVp8Encoder(vpx.Vp8Encoder):
     """aiortc's VP8 encoder, libvpx's temporal denoiser off."""
 
     def encode(self, frame: av.VideoFrame, force_keyframe: bool = False) -> tuple[list[bytes], int]:
         codec = self.codec
-        stale = codec is not None and (
-            frame.width != codec.width
-            or frame.height != codec.height
-            or abs(self.target_bitrate - codec.bit_rate) / codec.bit_rate > 0.1
-        )
-        if codec is None or stale:
+        if codec is None or must_reopen(codec, frame, self.target_bitrate):
             # the same condition aiortc re-opens on; opening it here first makes aiortc keep ours
             self.codec = open_vp8_codec(frame.width, frame.height, self.target_bitrate)
         return super().encode(frame, force_keyframe)
@@ -149,13 +155,7 @@ class LowLatencyH264Encoder(h264.H264Encoder):
     def _encode_frame(self, frame: av.VideoFrame, force_keyframe: bool) -> Iterator[bytes]:
         fps = self.observe(frame)
         codec = self.codec
-        stale = codec is not None and (
-            frame.width != codec.width
-            or frame.height != codec.height
-            or abs(self.target_bitrate - codec.bit_rate) / codec.bit_rate > 0.1
-            or abs(fps - float(codec.framerate)) / float(codec.framerate) > 0.1
-        )
-        if codec is None or stale:
+        if codec is None or must_reopen(codec, frame, self.target_bitrate, fps):
             # the same condition aiortc re-opens on, and the rate; opening it here first makes aiortc keep ours
             self.buffer_data = b""
             self.buffer_pts = None

@@ -225,7 +225,7 @@ def _nvenc_h264_encoder_class() -> type:
     """aiortc's H264Encoder with PyAV's h264_nvenc behind it (built lazily: importing aiortc is slow)."""
     import av
 
-    from server.stream.encoder_tuning import LowLatencyH264Encoder
+    from server.stream.encoder_tuning import LowLatencyH264Encoder, must_reopen
 
     class NvencH264Encoder(LowLatencyH264Encoder):
         """aiortc's H.264 encoder (packetisation, bitrate control, key frames) with PyAV's ``h264_nvenc``.
@@ -241,12 +241,7 @@ def _nvenc_h264_encoder_class() -> type:
                 yield from super()._encode_frame(frame, force_keyframe)
                 return
             fps = self.observe(frame)  # the stream's real frame rate (aiortc says 30 whatever it is)
-            if self.codec and (
-                frame.width != self.codec.width
-                or frame.height != self.codec.height
-                or abs(self.target_bitrate - self.codec.bit_rate) / self.codec.bit_rate > 0.1
-                or abs(fps - float(self.codec.framerate)) / float(self.codec.framerate) > 0.1
-            ):
+            if self.codec and must_reopen(self.codec, frame, self.target_bitrate, fps):
                 self.buffer_data = b""
                 self.buffer_pts = None
                 self.codec = None
