@@ -14,7 +14,14 @@ Compute (the asked frame rate is kept first, as a headset's compositor needs it;
   the scale steps down by the measured overload (area ~ cost), by a factor of 0.35 at most and 0.9 at least; at the
   smallest scale the frame rate steps down instead;
 - **under budget** for :data:`UP_AFTER` intervals in a row (slower of render and encode under 55 % of the period
-  and the rate kept): the frame rate steps back up first, then the scale (by 10 %), never above what was asked;
+  and the rate kept): the frame rate steps back up first, then the scale (by 10 %), never above what was asked,
+  and only to where the recent **peak** frame time would still fit (under 85 % of the period). A frame's cost
+  follows the content: along a HoloLens trace the demo's render time at one size varied 3x (3.5 to 11 ms), as the
+  figure filled more or less of the view, so a size chosen in a quiet stretch falls behind in the next busy one
+  and the controller went down and up with the content, losing frames each time. The peak is the highest frame
+  time per rendered pixel of the last :data:`PEAK_WINDOW` intervals, scaled to the size and rate an up-step would
+  go to (cost taken as proportional to pixels: conservative, as part of it is not); WebRTC's CPU adaptation holds
+  back its ramp-ups after an overuse in the same spirit. A minute without busy content and it climbs again;
 - after a change it waits :data:`SETTLE` intervals before the next (the samples are of the new size by then).
 
 Bitrate (when ``adapt``): loss-based like WebRTC's GCC: RTCP loss (smoothed over intervals) over 10 % cuts the
@@ -36,12 +43,15 @@ from __future__ import annotations
 
 import math
 import statistics
+from collections import deque
 from dataclasses import dataclass, field, replace
 from typing import Any
 
 from server.protocol import frametag
 
-#: the smallest scale the controller goes to before it lowers the frame rate
+#: the smallest scale the controller goes to before it lowers the frame rate. Not lower: on llvmpipe the demo's
+#: frame time at small sizes is the geometry's (23k triangles an eye: 19-22 ms at 512x272 as at 720x384 while
+#: the figure is in view), which a smaller frame does not reduce (docs/measurements.md, 2026-12-18 12:00)
 MIN_SCALE = 0.25
 SCALE_STEP_UP = 1.1
 MAX_STEP_DOWN = 0.35  # the largest step down, as a factor of the scale (a 12x overload: about 1/8 of the pixels)
@@ -56,6 +66,8 @@ WARMUP = 3
 #: not its frames' cost: a stalled network, a starved process)
 BEHIND_MIN_LOAD = 0.5
 MIN_SAMPLES = 5
+#: intervals over which the peak frame time is remembered
+PEAK_WINDOW = 60
 FPS_FLOOR = 20.0
 LOSS_HIGH = 0.10
 LOSS_LOW = 0.02
@@ -157,6 +169,7 @@ class QualityController:
     _capacity_kbps: float | None = field(default=None, init=False)
     _rtts: list[float] = field(default_factory=list, init=False)
     _loss: float | None = field(default=None, init=False)  # what got through at the last loss
+    _ms_per_px: deque[float] = field(default_factory=deque, init=False)  # frame time per rendered pixel, per interval
     last_measured: dict[str, Any] = field(default_factory=dict, init=False)
 
     def __post_init__(self) -> None:
@@ -207,12 +220,25 @@ class QualityController:
             "loss": network.loss_fraction,
             "rtt_ms": network.rtt_ms,
         }
+        if self._settle == 0:  # right after a change the samples still mix the old size's frames in
+            self._note_peak(s, busy)
         new = self._compute(s, fps_sent, load, len(render) + len(encode))
         new = self._bitrate(new, network)
         if (new.scale, new.fps) != (s.scale, s.fps):  # ``changes`` counts size and rate changes, not bitrate
             new = replace(new, changes=s.changes + 1)
         self.state = new
         return new
+
+    def _note_peak(self, s: QualityState, busy_ms: float) -> None:
+        self._ms_per_px.append(busy_ms / (s.width * s.height))
+        while len(self._ms_per_px) > PEAK_WINDOW:
+            self._ms_per_px.popleft()
+
+    def peak_load(self, scale: float, fps: float) -> float:
+        """The peak frame time of the last :data:`PEAK_WINDOW` intervals, at ``scale`` and ``fps``, as a share of
+        the frame period."""
+        w, h = frame_size(self.full_width, self.full_height, scale, self.views)
+        return max(self._ms_per_px, default=0.0) * w * h * fps / 1000.0
 
     def _compute(self, s: QualityState, fps_sent: float, load: float, samples: int) -> QualityState:
         self._intervals += 1
@@ -245,14 +271,16 @@ class QualityController:
             if self._under >= UP_AFTER:
                 self._under = 0
                 if self._fps_level > 0:
-                    self._fps_level -= 1
-                    fps = self.levels[self._fps_level]
-                    return self._changed(s, s.scale, fps, f"up: load {load * 100:.0f}%: {s.fps:g} -> {fps:g} fps")
-                if s.scale < self.max_scale - 1e-6:
+                    fps = self.levels[self._fps_level - 1]
+                    if self.peak_load(s.scale, fps) <= OVER_LOAD:
+                        self._fps_level -= 1
+                        why = f"up: load {load * 100:.0f}%: {s.fps:g} -> {fps:g} fps"
+                        return self._changed(s, s.scale, fps, why)
+                elif s.scale < self.max_scale - 1e-6:
                     scale = min(self.max_scale, s.scale * SCALE_STEP_UP)
-                    return self._changed(
-                        s, scale, s.fps, f"up: load {load * 100:.0f}%: scale {s.scale:.2f} -> {scale:.2f}"
-                    )
+                    if self.peak_load(scale, s.fps) <= OVER_LOAD:
+                        why = f"up: load {load * 100:.0f}%: scale {s.scale:.2f} -> {scale:.2f}"
+                        return self._changed(s, scale, s.fps, why)
         else:
             self._under = 0
         return s

@@ -97,7 +97,7 @@ def test_room_to_spare_steps_back_up_to_what_was_asked_never_above():
     q = controller(full_width=1280, full_height=480, asked_fps=30.0)
     run(q, cost_ms_at_full=200.0, intervals=20)
     assert q.state.scale < 1.0
-    s = run(q, cost_ms_at_full=2.0, intervals=80)  # the load went away
+    s = run(q, cost_ms_at_full=2.0, intervals=150)  # the load went away (its peak is kept for PEAK_WINDOW)
     assert s.scale == pytest.approx(1.0) and s.fps == 30.0 and (s.width, s.height) == (1280, 480)
 
 
@@ -194,3 +194,49 @@ def test_still_content_does_not_ramp_the_target():
     for _ in range(3):
         feed(q, 5.0, 2.0, 60, net=NetworkReport(sent_kbps=q.state.bitrate_kbps, loss_fraction=0.0, rtt_ms=2.0))
     assert q.state.bitrate_kbps > 2500 * 1.2
+
+
+def _content_cycles(q, quiet_ms_at_full: float, busy_factor: float, cycles: int, phase: int = 12):
+    """A fake box whose frame cost follows the content: ``phase`` quiet intervals, then ``phase`` busy ones at
+    ``busy_factor`` times the cost, ``cycles`` times. Returns, per cycle, the intervals that fell behind (fewer
+    frames sent than asked) and the size or rate changes."""
+    out = []
+    for _ in range(cycles):
+        behind, changes = 0, q.state.changes
+        for busy in (False, True):
+            for _ in range(phase):
+                s = q.state
+                render = quiet_ms_at_full * (busy_factor if busy else 1.0) * (s.width * s.height)
+                render /= q.full_width * q.full_height
+                fps = min(s.fps, 1000.0 / render)
+                behind += fps < 0.93 * s.fps
+                feed(q, render, render * 0.5, fps)
+        out.append((behind, q.state.changes - changes))
+    return out
+
+
+def test_a_busy_stretch_of_content_is_remembered(monkeypatch):
+    """Content whose frames cost 3x as much every other 12 s (the demo figure filling the view): with the peak
+    remembered the controller settles where the busy stretches fit and stops falling behind in them; forgetting
+    it at once (the reference) it climbs back in every quiet stretch and falls behind again in every busy one."""
+    import server.stream.quality as quality
+
+    remembered = _content_cycles(controller(), 40.0, 3.0, cycles=6)
+    monkeypatch.setattr(quality, "PEAK_WINDOW", 1)
+    forgotten = _content_cycles(controller(), 40.0, 3.0, cycles=6)
+    late_remembered = sum(b for b, _ in remembered[2:])
+    late_forgotten = sum(b for b, _ in forgotten[2:])
+    assert late_forgotten >= 8, forgotten  # the reference keeps falling behind
+    assert late_remembered <= late_forgotten / 4, (remembered, forgotten)
+    assert sum(c for _, c in remembered[2:]) < sum(c for _, c in forgotten[2:])
+
+
+def test_a_remembered_peak_fades():
+    """Once the busy content is gone for good, the stream climbs back to what was asked (the peak is remembered
+    for PEAK_WINDOW intervals)."""
+    q = controller(full_width=1280, full_height=480, asked_fps=30.0)
+    _content_cycles(q, 40.0, 4.0, cycles=2)
+    low = q.state.scale
+    assert low < 1.0
+    s = run(q, cost_ms_at_full=2.0, intervals=150)
+    assert s.scale == pytest.approx(1.0), (low, s)
