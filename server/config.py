@@ -61,6 +61,9 @@ class ServerConfig:
     adapt: bool = True  # sessions' quality controllers may adapt (issue 15); False: as if every hello said adapt false
     # sessions may have foveated encoding when their hello asks for it (docs/foveation.md); False: always sent whole
     foveation: bool = True
+    # render each frame just after a pose arrives when the client sends poses at the frame rate or a multiple
+    # (server/session/pose_phase.py); False: ticks on the server's own clock only
+    pose_sync: bool = True
     max_message_bytes: int = 65536
     # a 120 Hz headset sends about 250 messages a second (poses, shown reports, pongs) and 40 KB/s
     max_messages_per_s: int = 400

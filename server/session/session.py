@@ -28,6 +28,7 @@ from server.session.lookahead import LookaheadEstimator
 from server.session.metrics import ServerMetrics
 from server.session.outbox import Outbox
 from server.session.planner import FramePlanner
+from server.session.pose_phase import PosePhase
 from server.session.predictor_choice import new_predictor
 from server.session.rate_limit import RateLimiter, Verdict
 from server.session.release import release
@@ -103,6 +104,8 @@ class Session:
         self.worker: RenderWorker | None = None
         self.pc: Any = None
         self.track: SteadyRateVideoTrack | None = None
+        #: the pose arrivals the ticks follow (server/session/pose_phase.py); None: ticks on the server's clock only
+        self.pose_phase = PosePhase() if self.config.pose_sync else None
         self.sender: Any = None
         self.outbox = Outbox(ws)
         self._tasks: list[asyncio.Task[None]] = []
@@ -253,7 +256,9 @@ class Session:
             raise p.ProtocolError(
                 "bad_state", "this session already has a peer connection (one offer per session)", "offer"
             )
-        track = SteadyRateVideoTrack(self, self.quality.state.fps if self.quality else self.config.fps)
+        fps = self.quality.state.fps if self.quality else self.config.fps
+        phase = self.pose_phase.adjustment_s if self.pose_phase is not None else None
+        track = SteadyRateVideoTrack(self, fps, phase=phase)
         try:
             peer = await answer_offer(msg.sdp, track, self.codec, self.ice_servers, self._peer_state)
         except p.ProtocolError:
@@ -269,6 +274,8 @@ class Session:
 
     async def _on_pose(self, msg: p.PoseMessage) -> None:
         self._need_planner("pose").on_pose(msg)
+        if self.pose_phase is not None:
+            self.pose_phase.pose_arrived(time.monotonic())
 
     async def _on_shown(self, msg: p.Shown) -> None:
         report = self._need_planner("shown").on_shown(msg)

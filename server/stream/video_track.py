@@ -7,7 +7,8 @@ takes from in :meth:`SteadyRateVideoTrack.recv`. Rendering frame n+1 (render thr
 frame n (aiortc's encoder thread). When the encoder is slower, a newer frame replaces the unsent one in the
 slot (dropped, ``stale``); when rendering is slower than a tick, missed ticks are skipped and the next frame
 is rendered at once from the newest pose (``late``). Presentation timestamps are the tick times (90 kHz
-clock)."""
+clock). ``phase`` (optional) moves each next tick by what it answers for the tick just rendered and the period
+(s; the session's server/session/pose_phase.py, which puts the ticks just after the client's poses arrive)."""
 
 from __future__ import annotations
 
@@ -52,13 +53,20 @@ class FrameSource(Protocol):
 class SteadyRateVideoTrack(MediaStreamTrack):
     kind = "video"
 
-    def __init__(self, source: FrameSource, fps: float, clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(
+        self,
+        source: FrameSource,
+        fps: float,
+        clock: Callable[[], float] = time.monotonic,
+        phase: Callable[[float, float], float] | None = None,
+    ) -> None:
         super().__init__()
         if not fps > 0:
             raise ValueError(f"fps must be > 0, got {fps}")
         self._source = source
         self.period_s = 1.0 / fps
         self._clock = clock
+        self._phase = phase
         self._slot: RenderedFrame | None = None
         self._ready = asyncio.Event()
         self._producer: asyncio.Task[None] | None = None
@@ -96,8 +104,11 @@ class SteadyRateVideoTrack(MediaStreamTrack):
                     self.ticks_late += missed
                     self._source.frame_dropped(None, "late", missed)
                 number += 1
-                frame = await self._source.render_frame(number, next_tick)
+                tick = next_tick
+                frame = await self._source.render_frame(number, tick)
                 next_tick += self.period_s
+                if self._phase is not None:
+                    next_tick += self._phase(tick, self.period_s)
                 if frame is None:
                     continue
                 self.frames_rendered += 1

@@ -83,6 +83,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
         const=False,
         help="never pack frames foveated, even when a client asks (hello.foveation; default: as the client asks)",
     )
+    a(
+        "--no-pose-sync",
+        dest="pose_sync",
+        action="store_const",
+        const=False,
+        help="render on the server's own clock, not just after each pose arrives (default: in step with the poses)",
+    )
     a("--max-message-bytes", type=int, help=f"largest client message (default {d.max_message_bytes})")
     a("--max-messages-per-s", type=int, help=f"client message rate limit (default {d.max_messages_per_s})")
     a(
