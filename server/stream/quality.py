@@ -10,7 +10,10 @@ Compute (the asked frame rate is kept first, as a headset's compositor needs it;
 
 - **over budget**: frames sent per second under 93 % of the rate asked for, or the slower of render and encode
   (p50, each runs in its own thread, so the stream goes at the slower one's pace) over 85 % of the frame period,
-  for :data:`DOWN_AFTER` intervals in a row after :data:`WARMUP` (the shortfall counts when that load is over 50 %):
+  for :data:`DOWN_AFTER` intervals in a row after :data:`WARMUP` (the shortfall counts when that load is over 50 %;
+  a **severe** one, under :data:`SEVERE_FPS` of the rate with frames taking over :data:`SEVERE_LOAD` periods, for
+  :data:`SEVERE_AFTER` intervals after the first, and the next step after one settling interval: a Quest-3-class
+  request on the 2-core box took 11 s at 7-35 fps to come down to a size it could hold):
   the scale steps down by the measured overload (area ~ cost), by a factor of 0.35 at most and 0.9 at least; at the
   smallest scale the frame rate steps down instead;
 - **under budget** for :data:`UP_AFTER` intervals in a row (slower of render and encode under 55 % of the period
@@ -62,6 +65,10 @@ UP_AFTER = 3
 DOWN_AFTER = 3
 SETTLE = 2
 WARMUP = 3
+SEVERE_FPS = 0.6
+SEVERE_LOAD = 1.5
+SEVERE_AFTER = 2
+SEVERE_WARMUP = 1
 #: "behind" counts only when this session's own work is a real part of the frame period (else the shortfall is
 #: not its frames' cost: a stalled network, a starved process)
 BEHIND_MIN_LOAD = 0.5
@@ -244,14 +251,17 @@ class QualityController:
         self._intervals += 1
         # too few samples to judge only while the frames come fast enough (a box at 2 fps gives 2 samples a second)
         few = samples < MIN_SAMPLES and fps_sent >= 0.5 * s.fps
-        if self._settle > 0 or self._intervals <= WARMUP or few:
-            self._settle = max(0, self._settle - 1)
-            return s
+        severe = fps_sent < SEVERE_FPS * s.fps and load > SEVERE_LOAD
         behind = fps_sent < OVER_FPS_FRACTION * s.fps and (load > BEHIND_MIN_LOAD or fps_sent < 1.0)
+        if self._settle > 0 or self._intervals <= (SEVERE_WARMUP if severe else WARMUP) or few:
+            self._settle = max(0, self._settle - 1)
+            if not (behind or load > OVER_LOAD):  # over-budget intervals count only in a row
+                self._over = 0
+            return s
         if behind or load > OVER_LOAD:
             self._under = 0
             self._over += 1
-            if self._over < DOWN_AFTER:
+            if self._over < (SEVERE_AFTER if severe else DOWN_AFTER):
                 return s
             self._over = 0
             overload = max(load / (OVER_LOAD * 0.9), s.fps / max(fps_sent, 1.0) if behind else 0.0)
@@ -259,7 +269,8 @@ class QualityController:
             if s.scale > MIN_SCALE + 1e-6:
                 factor = min(0.9, max(MAX_STEP_DOWN, math.sqrt(1.0 / overload)))
                 scale = max(MIN_SCALE, s.scale * factor)
-                return self._changed(s, scale, s.fps, f"down: {why}: scale {s.scale:.2f} -> {scale:.2f}")
+                why = f"down: {why}: scale {s.scale:.2f} -> {scale:.2f}"
+                return self._changed(s, scale, s.fps, why, settle=1 if severe else SETTLE)
             if self._fps_level + 1 < len(self.levels):
                 self._fps_level += 1
                 fps = self.levels[self._fps_level]
@@ -285,8 +296,8 @@ class QualityController:
             self._under = 0
         return s
 
-    def _changed(self, s: QualityState, scale: float, fps: float, reason: str) -> QualityState:
-        self._settle = SETTLE
+    def _changed(self, s: QualityState, scale: float, fps: float, reason: str, settle: int = SETTLE) -> QualityState:
+        self._settle = settle
         w, h = frame_size(self.full_width, self.full_height, scale, self.views)
         return replace(s, scale=scale, width=w, height=h, fps=fps, reason=reason)
 

@@ -65,9 +65,22 @@ def test_overloaded_box_steps_scale_down_and_keeps_the_frame_rate():
 def test_one_slow_interval_is_not_enough_and_warmup_is_ignored():
     q = controller()
     for _ in range(3):
-        feed(q, 100.0, 10.0, 10)  # warm-up intervals: no change
+        feed(q, 20.0, 10.0, 50)  # warm-up intervals: no change
     assert q.state.scale == 1.0
-    feed(q, 100.0, 10.0, 10)  # first over-budget intervals: not yet
+    feed(q, 20.0, 10.0, 50)  # first over-budget intervals: not yet
+    feed(q, 20.0, 10.0, 50)
+    assert q.state.scale == 1.0
+    feed(q, 20.0, 10.0, 50)
+    assert q.state.scale < 1.0 and q.state.changes == 1
+
+
+def test_a_severe_shortfall_is_acted_on_after_two_intervals_not_one():
+    """Under 60 % of the rate with frames over 1.5 periods long is no passing stall: two such intervals after the
+    first are enough; one alone is not."""
+    q = controller()
+    feed(q, 100.0, 10.0, 10)  # the first interval is left out
+    feed(q, 100.0, 10.0, 10)
+    feed(q, 5.0, 2.0, 72)  # it passed
     feed(q, 100.0, 10.0, 10)
     assert q.state.scale == 1.0
     feed(q, 100.0, 10.0, 10)
@@ -84,7 +97,7 @@ def test_a_hopelessly_slow_start_comes_down_within_seconds():
         feed(q, render, render * 0.5, min(s.fps, 1000.0 / render))
         if q.state.scale <= 0.3:
             break
-    assert second <= 12, (second, q.state)
+    assert second <= 6, (second, q.state)  # 11 s before severe shortfalls were acted on sooner
 
 
 def test_frame_rate_steps_down_only_at_the_smallest_scale():
