@@ -218,17 +218,19 @@ class QualityController:
         period_ms = 1000.0 / s.fps
         busy = max(_median(render), _median(encode))
         load = busy / period_ms
+        if self._settle == 0:  # right after a change the samples still mix the old size's frames in
+            self._note_peak(s, busy)
         self.last_measured = {
             "fps_sent": round(fps_sent, 2),
             "render_ms": round(_median(render), 2),
             "encode_ms": round(_median(encode), 2),
             "load": round(load, 3),
+            # the last minute's peak frame time at this size and rate: an up-step waits until it would fit
+            "peak_load": round(self.peak_load(s.scale, s.fps), 3),
             "remb_kbps": None if network.remb_kbps is None else round(network.remb_kbps),
             "loss": network.loss_fraction,
             "rtt_ms": network.rtt_ms,
         }
-        if self._settle == 0:  # right after a change the samples still mix the old size's frames in
-            self._note_peak(s, busy)
         new = self._compute(s, fps_sent, load, len(render) + len(encode))
         new = self._bitrate(new, network)
         if (new.scale, new.fps) != (s.scale, s.fps):  # ``changes`` counts size and rate changes, not bitrate

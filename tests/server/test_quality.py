@@ -185,6 +185,7 @@ def test_state_and_reasons_are_in_the_json():
         "measured",
     } <= set(out)
     assert out["asked"]["fps"] == 72.0 and out["measured"]["load"] > 0
+    assert out["measured"]["peak_load"] >= out["measured"]["load"]
 
 
 def test_the_smallest_frame_still_carries_the_tag():
