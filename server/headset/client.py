@@ -425,7 +425,9 @@ class ReplaySession:
 
 def _recovery_counts(links: list[Link]) -> dict[str, int]:
     """server/headset/video_recovery.py's counts over all of a replay's links."""
-    out = {"gave_up": 0, "stale_packets": 0, "nacks_repeated": 0}
+    from server.headset.video_recovery import COUNT_NAMES  # imports aiortc: only once a replay has run
+
+    out = dict.fromkeys(COUNT_NAMES, 0)
     for link in links:
         if link.recovery is not None:
             for k, v in link.recovery.counts().items():

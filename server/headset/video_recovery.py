@@ -41,6 +41,8 @@ RENACK_MS = 40.0
 MAX_NACKS = 4
 VIDEO_CLOCK_HZ = 90_000  # RTP's video clock (RFC 7741 section 4.1, RFC 6184 section 5.1)
 _CAPACITY = 512  # packets, as aiortc's receiver has it for video
+#: the names of :meth:`VideoRecovery.counts`, in order
+COUNT_NAMES = ("gave_up", "stale_packets", "nacks_repeated")
 
 
 class HeadsetJitterBuffer(JitterBuffer):
@@ -157,11 +159,8 @@ class VideoRecovery:
 
     def counts(self) -> dict[str, int]:
         """Frames given up on (a packet before them overdue), stale packets ignored, NACKs repeated."""
-        return {
-            "gave_up": self.buffer.gave_up,
-            "stale_packets": self.buffer.stale_packets,
-            "nacks_repeated": 0 if self.repeater is None else self.repeater.sent,
-        }
+        sent = 0 if self.repeater is None else self.repeater.sent
+        return dict(zip(COUNT_NAMES, (self.buffer.gave_up, self.buffer.stale_packets, sent), strict=True))
 
 
 def install(

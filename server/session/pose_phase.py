@@ -21,6 +21,7 @@ Pure: no clock of its own; ``pose_arrived`` and ``adjustment_s`` take the times.
 
 from __future__ import annotations
 
+import itertools
 import math
 import statistics
 from collections import deque
@@ -44,22 +45,22 @@ class PosePhase:
     """See the module docstring. Times in seconds on one monotonic clock."""
 
     window: int = WINDOW
-    _arrivals: deque[float] = field(default_factory=deque, init=False)
+    _arrivals: deque[float] = field(init=False)
     #: the last phase error seen (s; + the tick came too early), None when not locked
     last_error_s: float | None = field(default=None, init=False)
 
+    def __post_init__(self) -> None:
+        self._arrivals = deque(maxlen=self.window)
+
     def pose_arrived(self, t_s: float) -> None:
         self._arrivals.append(t_s)
-        while len(self._arrivals) > self.window:
-            self._arrivals.popleft()
 
     def pose_interval_s(self) -> float | None:
         """The median gap between the recent arrivals (s), or None with too few."""
         a = self._arrivals
         if len(a) < MIN_ARRIVALS:
             return None
-        gaps = [y - x for x, y in zip(a, list(a)[1:], strict=False)]
-        gap = statistics.median(gaps)
+        gap = statistics.median(y - x for x, y in itertools.pairwise(a))
         return gap if gap > 0 else None
 
     def phase_error_s(self, tick_s: float, period_s: float) -> float | None:
@@ -72,10 +73,11 @@ class PosePhase:
         k = round(ratio)
         if k < 1 or abs(ratio - k) > RATIO_TOLERANCE * k:
             return None
-        angles = [2.0 * math.pi * ((t - tick_s) % g) / g for t in self._arrivals]
+        phases = [(t - tick_s) % g for t in self._arrivals]  # where in the pose interval after the tick, s
+        angles = [2.0 * math.pi * ph / g for ph in phases]
         mean = math.atan2(sum(map(math.sin, angles)), sum(map(math.cos, angles)))
         centre = (mean / (2.0 * math.pi)) * g  # the arrivals' mean phase after a tick, in (-g/2, g/2]
-        spread = sorted(_wrap((t - tick_s) % g - centre, g) for t in self._arrivals)
+        spread = sorted(_wrap(ph - centre, g) for ph in phases)
         late = spread[min(len(spread) - 1, int(ARRIVED_QUANTILE * len(spread)))]
         return _wrap(centre + late + HANDLING_S, g)
 

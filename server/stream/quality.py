@@ -69,6 +69,7 @@ SEVERE_FPS = 0.6
 SEVERE_LOAD = 1.5
 SEVERE_AFTER = 2
 SEVERE_WARMUP = 1
+SEVERE_SETTLE = 1
 #: "behind" counts only when this session's own work is a real part of the frame period (else the shortfall is
 #: not its frames' cost: a stalled network, a starved process)
 BEHIND_MIN_LOAD = 0.5
@@ -176,7 +177,8 @@ class QualityController:
     _capacity_kbps: float | None = field(default=None, init=False)
     _rtts: list[float] = field(default_factory=list, init=False)
     _loss: float | None = field(default=None, init=False)  # what got through at the last loss
-    _ms_per_px: deque[float] = field(default_factory=deque, init=False)  # frame time per rendered pixel, per interval
+    # frame time per rendered pixel, per interval, the last PEAK_WINDOW of them
+    _ms_per_px: deque[float] = field(default_factory=lambda: deque(maxlen=PEAK_WINDOW), init=False)
     last_measured: dict[str, Any] = field(default_factory=dict, init=False)
 
     def __post_init__(self) -> None:
@@ -240,8 +242,6 @@ class QualityController:
 
     def _note_peak(self, s: QualityState, busy_ms: float) -> None:
         self._ms_per_px.append(busy_ms / (s.width * s.height))
-        while len(self._ms_per_px) > PEAK_WINDOW:
-            self._ms_per_px.popleft()
 
     def peak_load(self, scale: float, fps: float) -> float:
         """The peak frame time of the last :data:`PEAK_WINDOW` intervals, at ``scale`` and ``fps``, as a share of
@@ -272,7 +272,7 @@ class QualityController:
                 factor = min(0.9, max(MAX_STEP_DOWN, math.sqrt(1.0 / overload)))
                 scale = max(MIN_SCALE, s.scale * factor)
                 why = f"down: {why}: scale {s.scale:.2f} -> {scale:.2f}"
-                return self._changed(s, scale, s.fps, why, settle=1 if severe else SETTLE)
+                return self._changed(s, scale, s.fps, why, settle=SEVERE_SETTLE if severe else SETTLE)
             if self._fps_level + 1 < len(self.levels):
                 self._fps_level += 1
                 fps = self.levels[self._fps_level]
