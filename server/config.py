@@ -64,6 +64,8 @@ class ServerConfig:
     # render each frame just after a pose arrives when the client sends poses at the frame rate or a multiple
     # (server/session/pose_phase.py); False: ticks on the server's own clock only
     pose_sync: bool = True
+    # decoded frames of a volumetric video kept for all sessions, if the whole video fits (server/render/frame_cache.py)
+    frame_cache_mb: float = 256.0
     max_message_bytes: int = 65536
     # a 120 Hz headset sends about 250 messages a second (poses, shown reports, pongs) and 40 KB/s
     max_messages_per_s: int = 400
@@ -128,6 +130,8 @@ class ServerConfig:
                 raise ConfigError(f"{name}: {getattr(self, name)} must be >= 1")
         if self.ping_interval_s <= 0 or self.stats_interval_s <= 0:
             raise ConfigError("ping_interval_s/stats_interval_s must be > 0")
+        if not (math.isfinite(self.frame_cache_mb) and self.frame_cache_mb >= 0):
+            raise ConfigError(f"frame_cache_mb: {self.frame_cache_mb} must be a number >= 0 (0: no cache)")
         if not (math.isfinite(self.drain_s) and self.drain_s >= 0):
             raise ConfigError(f"drain_s: {self.drain_s} must be a number >= 0")
         for name in ("hello_timeout_s", "idle_timeout_s", "heartbeat_s"):

@@ -13,6 +13,7 @@ from concurrent.futures import ThreadPoolExecutor
 from typing import TYPE_CHECKING, Any
 
 import aiohttp
+import numpy as np
 
 from server import protocol as p
 from server.protocol import frametag
@@ -112,6 +113,14 @@ class Link:
 
     @staticmethod
     def _decode_tag(frame: Any) -> int | None:
+        """The tag of a decoded frame, read from its luma plane (no conversion of the picture to RGB: 2-3 ms a frame
+        at headset sizes, on the cores the server renders with); other pixel formats through RGB."""
+        fmt = frame.format.name
+        if fmt in ("yuv420p", "yuvj420p"):
+            plane = frame.planes[0]
+            y = np.frombuffer(plane, np.uint8).reshape(-1, plane.line_size)
+            full_range = fmt == "yuvj420p" or getattr(frame, "color_range", 0) == 2  # AVCOL_RANGE_JPEG
+            return frametag.decode_luma(y, frame.width, frame.height, video_range=not full_range)
         return frametag.decode(frame.to_ndarray(format="rgb24"))
 
     async def _receive_video(self, track: Any) -> None:

@@ -36,8 +36,13 @@ def _bits(number: int) -> np.ndarray:
 def fits(frame: np.ndarray) -> bool:
     """Whether a frame (H, W, 3) is large enough to carry a tag (at least 32*b wide and b high)."""
     h, w = frame.shape[:2]
-    b = block_side_px(h)
-    return w >= N_BLOCKS * b and h >= b
+    return fits_size(w, h)
+
+
+def fits_size(width_px: int, height_px: int) -> bool:
+    """Whether a ``width_px x height_px`` frame is large enough to carry a tag."""
+    b = block_side_px(height_px)
+    return width_px >= N_BLOCKS * b and height_px >= b
 
 
 def stamp(frame: np.ndarray, number: int) -> None:
@@ -56,14 +61,30 @@ def stamp(frame: np.ndarray, number: int) -> None:
     frame[:b, : N_BLOCKS * b, :] = strip[None, :, None]
 
 
-def decode(frame: np.ndarray) -> int | None:
-    """The frame number stamped in ``frame`` (H, W, 3) RGB, or None when there is no valid tag."""
-    if frame.ndim != 3 or frame.shape[2] < 3 or not fits(frame):
-        return None
-    b = block_side_px(frame.shape[0])
+#: the tag's white and black in BT.601 video-range luma (what RGB 255 and 0 convert to), and the neutral chroma
+LUMA_WHITE, LUMA_BLACK, CHROMA_NEUTRAL = 235, 16, 128
+
+
+def stamp_yuv420(planes: tuple[np.ndarray, np.ndarray, np.ndarray], width_px: int, height_px: int, number: int) -> None:
+    """``stamp`` for a YUV 4:2:0 frame of ``width_px x height_px`` in video range: Y (H, >= W), U and V (H/2, >= W/2)
+    uint8 planes, in place. The blocks get the code values the stamped RGB frame converts to (white 235 or black
+    16, chroma 128); the block side is even, so each block covers whole chroma samples."""
+    if not fits_size(width_px, height_px):
+        b = block_side_px(height_px)
+        raise ValueError(
+            f"frametag.stamp: a {width_px}x{height_px} frame is too small for the tag ({N_BLOCKS * b}x{b} px)"
+        )
+    y, u, v = planes
+    b = block_side_px(height_px)
+    bits = _bits(number).astype(np.uint8)
+    y[:b, : N_BLOCKS * b] = np.repeat(LUMA_BLACK + bits * (LUMA_WHITE - LUMA_BLACK), b)[None, :]
+    u[: b // 2, : N_BLOCKS * b // 2] = CHROMA_NEUTRAL
+    v[: b // 2, : N_BLOCKS * b // 2] = CHROMA_NEUTRAL
+
+
+def _decode_luma(luma: np.ndarray, b: int) -> int | None:
+    """The number from the tag strip's luma rows ``lo .. lo + b/2`` (full range 0..255, float)."""
     lo, size = b // 4, b // 2
-    rows = frame[lo : lo + size, : N_BLOCKS * b, :3].astype(np.float32)
-    luma = rows @ np.array([0.299, 0.587, 0.114], dtype=np.float32)  # (size, 32*b)
     blocks = luma.reshape(size, N_BLOCKS, b)[:, :, lo : lo + size]
     bits = blocks.mean(axis=(0, 2)) >= 128.0
     word = 0
@@ -71,3 +92,26 @@ def decode(frame: np.ndarray) -> int | None:
         word = (word << 1) | int(bit)
     n, crc = word >> 8, word & 0xFF
     return n if crc8(n.to_bytes(3, "big")) == crc else None
+
+
+def decode_luma(y: np.ndarray, width_px: int, height_px: int, video_range: bool = True) -> int | None:
+    """``decode`` from a decoded picture's luma plane ``y`` (H, >= W) uint8, without converting it to RGB: video
+    range (16..235, as H.264 and VP8 streams carry it) unless ``video_range`` is False (0..255)."""
+    if y.ndim != 2 or y.shape[0] < height_px or y.shape[1] < width_px or not fits_size(width_px, height_px):
+        return None
+    b = block_side_px(height_px)
+    lo, size = b // 4, b // 2
+    rows = y[lo : lo + size, : N_BLOCKS * b].astype(np.float32)
+    if video_range:
+        rows = (rows - LUMA_BLACK) * (255.0 / (LUMA_WHITE - LUMA_BLACK))
+    return _decode_luma(rows, b)
+
+
+def decode(frame: np.ndarray) -> int | None:
+    """The frame number stamped in ``frame`` (H, W, 3) RGB, or None when there is no valid tag."""
+    if frame.ndim != 3 or frame.shape[2] < 3 or not fits(frame):
+        return None
+    b = block_side_px(frame.shape[0])
+    lo, size = b // 4, b // 2
+    rows = frame[lo : lo + size, : N_BLOCKS * b, :3].astype(np.float32)
+    return _decode_luma(rows @ np.array([0.299, 0.587, 0.114], dtype=np.float32), b)  # luma (size, 32*b)

@@ -1,5 +1,6 @@
 """A single-sampled off-screen framebuffer (RGBA8 colour + 24-bit depth, or colour only) and its RGB read-back.
 
+The colour is a texture, so that a later pass can sample it (server/render/yuv_pass.py); depth is a renderbuffer.
 No multisampling: pyrender's 4x MSAA resolve is most of its cost on llvmpipe (recipes). The renderer draws
 with a y-flipped projection, so the rows glReadPixels returns are already top-first: no flip, no extra copy.
 """
@@ -11,15 +12,19 @@ from OpenGL import GL
 
 
 class Framebuffer:
-    def __init__(self, width: int, height: int, depth: bool = True) -> None:
+    def __init__(self, width: int, height: int, depth: bool = True, internal_format: int = GL.GL_RGBA8) -> None:
         self.width, self.height = width, height
         self.fbo = GL.glGenFramebuffers(1)
-        self.colour, self.depth = GL.glGenRenderbuffers(2) if depth else (GL.glGenRenderbuffers(1), 0)
-        GL.glBindRenderbuffer(GL.GL_RENDERBUFFER, self.colour)
-        GL.glRenderbufferStorage(GL.GL_RENDERBUFFER, GL.GL_RGBA8, width, height)
+        self.colour = GL.glGenTextures(1)
+        GL.glBindTexture(GL.GL_TEXTURE_2D, self.colour)
+        GL.glTexStorage2D(GL.GL_TEXTURE_2D, 1, internal_format, width, height)
+        for pname in (GL.GL_TEXTURE_MIN_FILTER, GL.GL_TEXTURE_MAG_FILTER):
+            GL.glTexParameteri(GL.GL_TEXTURE_2D, pname, GL.GL_NEAREST)
         GL.glBindFramebuffer(GL.GL_FRAMEBUFFER, self.fbo)
-        GL.glFramebufferRenderbuffer(GL.GL_FRAMEBUFFER, GL.GL_COLOR_ATTACHMENT0, GL.GL_RENDERBUFFER, self.colour)
+        GL.glFramebufferTexture2D(GL.GL_FRAMEBUFFER, GL.GL_COLOR_ATTACHMENT0, GL.GL_TEXTURE_2D, self.colour, 0)
+        self.depth = 0
         if depth:
+            self.depth = GL.glGenRenderbuffers(1)
             GL.glBindRenderbuffer(GL.GL_RENDERBUFFER, self.depth)
             GL.glRenderbufferStorage(GL.GL_RENDERBUFFER, GL.GL_DEPTH_COMPONENT24, width, height)
             GL.glFramebufferRenderbuffer(GL.GL_FRAMEBUFFER, GL.GL_DEPTH_ATTACHMENT, GL.GL_RENDERBUFFER, self.depth)
@@ -40,4 +45,6 @@ class Framebuffer:
 
     def delete(self) -> None:
         GL.glDeleteFramebuffers(1, [self.fbo])
-        GL.glDeleteRenderbuffers(2 if self.depth else 1, [self.colour, self.depth] if self.depth else [self.colour])
+        GL.glDeleteTextures([self.colour])
+        if self.depth:
+            GL.glDeleteRenderbuffers(1, [self.depth])

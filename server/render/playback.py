@@ -1,14 +1,19 @@
 """Volumetric playback that decodes the NEXT frame ahead on one worker thread while the GL thread renders.
 
 The worker owns the reader (sequential Draco + H.264 decoding, or a point cloud's levels; no GL); the GL thread
-only uploads. The read-ahead is one frame: memory does not depend on the sequence's length.
+only uploads. The read-ahead is one frame: memory does not depend on the sequence's length. With a
+:class:`~server.render.frame_cache.DecodedFrameCache` (the server's, shared by its sessions) a frame already kept is
+taken from it without decoding, and each frame decoded is offered to it.
 """
 
 from __future__ import annotations
 
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from server.render.frame_cache import DecodedFrameCache
 
 
 @dataclass
@@ -33,18 +38,31 @@ class Prefetcher:
     the clock when decoding cannot keep up, and the decoder never queues more than one frame.
     """
 
-    def __init__(self, video: Any, wait: bool = True) -> None:
+    def __init__(self, video: Any, wait: bool = True, cache: DecodedFrameCache | None = None) -> None:
         self.video = video
         self.wait = wait
+        self._cache = cache
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="vvcast-volumetric-decode")
         self._reader = video.reader()  # touched only on the worker thread from here on
         self._job: _Job | None = None
         self._last: Any = None
 
     def _submit(self, index: int, levels: int | None) -> _Job:
-        args = (index,) if levels is None else (index, levels)
-        self._job = _Job(index, levels, self._pool.submit(self._reader.frame, *args))
+        cached = None if self._cache is None else self._cache.get(index, levels)
+        if cached is not None:
+            future: Future[Any] = Future()
+            future.set_result(cached)
+        else:
+            future = self._pool.submit(self._decode, index, levels)
+        self._job = _Job(index, levels, future)
         return self._job
+
+    def _decode(self, index: int, levels: int | None) -> Any:
+        """On the worker thread: frame ``index`` from the reader, offered to the cache."""
+        frame = self._reader.frame(index) if levels is None else self._reader.frame(index, levels)
+        if self._cache is not None:
+            self._cache.offer(index, frame)
+        return frame
 
     def _take(self, job: _Job) -> Any:
         frame = job.future.result()
@@ -57,6 +75,12 @@ class Prefetcher:
 
     def get(self, index: int, levels: int | None = None) -> Any:
         index %= self.video.frame_count
+        cached = None if self._cache is None else self._cache.get(index, levels)
+        if cached is not None:  # kept by the server: no decoding, no waiting, never an older frame meanwhile
+            self._last = cached
+            if self._job is None or self._job.future.done():
+                self._ahead(index, levels)
+            return cached
         job = self._job
         if self.wait or self._last is None:
             if job is None or not job.covers(index, levels):

@@ -20,6 +20,7 @@ from server.protocol import frametag
 from server.protocol.foveation import FoveationLayout
 from server.render.backend import RendererUnavailable, create_context, release_context, select_backend
 from server.render.camera import CONTENT_ANCHOR_M, model_matrix_gl, view_matrix_gl
+from server.render.frame_cache import DecodedFrameCache
 from server.render.view import View
 
 __all__ = ["Renderer", "RendererUnavailable"]
@@ -55,6 +56,11 @@ class Renderer:
         wait_for_frames: a volumetric frame not decoded yet is waited for (True), or the newest decoded one is
             drawn meanwhile (False: the server's choice, so that a slow decode delays the content, not the
             frame; server/render/playback.py).
+        frame_cache: decoded frames of the asset kept for every renderer of it (server/render/frame_cache.py:
+            the server's one per asset), or None to decode every frame as it plays.
+        yuv_on_gpu: whether ``render_yuv420`` is the way to get the encoder's frames from this renderer (the
+            conversion on the GPU, server/render/yuv_pass.py); None: on hardware GPUs, not on Mesa's software
+            rasterisers (where swscale is faster).
     """
 
     def __init__(
@@ -67,6 +73,8 @@ class Renderer:
         point_spacing_px: float = POINT_SPACING_PX,
         max_points: int | None = MAX_POINTS,
         wait_for_frames: bool = True,
+        frame_cache: DecodedFrameCache | None = None,
+        yuv_on_gpu: bool | None = None,
     ) -> None:
         self.backend_name = select_backend(backend)
         if isinstance(asset, TexturedMesh | VolumetricVideo | PointCloudVideo):
@@ -88,6 +96,9 @@ class Renderer:
         self._gl = GL
         self.gl_renderer: str = GL.glGetString(GL.GL_RENDERER).decode(errors="replace")
         self.gl_version: str = GL.glGetString(GL.GL_VERSION).decode(errors="replace")
+        from server.render.yuv420 import use_gpu_conversion
+
+        self.yuv_on_gpu = use_gpu_conversion(self.gl_renderer) if yuv_on_gpu is None else yuv_on_gpu
         self._points = isinstance(self.asset, PointCloudVideo)
         vertex_colour = isinstance(self.asset, VolumetricVideo) and self.asset.colour == "vertex"
         if self._points:
@@ -98,6 +109,8 @@ class Renderer:
             self._mesh = GpuMesh()
         self._framebuffer = None
         self._foveation_pass = None
+        self._yuv_pass = None
+        self._t_frame = 0.0
         self._shown_index: int | None = None
         self._shown_levels = 0
         self._prefetch = None
@@ -111,7 +124,7 @@ class Renderer:
         else:
             from server.render.playback import Prefetcher
 
-            self._prefetch = Prefetcher(self.asset, wait=wait_for_frames)
+            self._prefetch = Prefetcher(self.asset, wait=wait_for_frames, cache=frame_cache)
             self._show(0)
         self._closed = False
 
@@ -174,6 +187,10 @@ class Renderer:
             fb = self._framebuffer = Framebuffer(width, height)
         return fb
 
+    def output_size(self, view: View, foveation: FoveationLayout | None = None) -> tuple[int, int]:
+        """(width, height) of the frame ``render`` returns for ``view`` (the packed size when foveated)."""
+        return foveation.packed_size if foveation is not None else (view.width, view.height)
+
     def render(
         self,
         pose: Pose,
@@ -189,6 +206,45 @@ class Renderer:
         ``frame_number``: stamped as the in-band tag (into the packed frame when foveated) when not None and tagging
         is on (and the frame is at least 32 blocks wide).
         """
+        t0 = time.perf_counter()
+        fb = self._draw(pose, view, t_s, foveation)
+        t2 = time.perf_counter()
+        frame = fb.read_rgb()
+        t3 = time.perf_counter()
+        if self.tag and frame_number is not None and frametag.fits(frame):
+            frametag.stamp(frame, frame_number)
+        self.last_timings_s = {"frame": self._t_frame, "draw": t2 - t0 - self._t_frame, "read": t3 - t2}
+        return frame
+
+    def render_yuv420(
+        self,
+        planes: tuple[np.ndarray, np.ndarray, np.ndarray],
+        pose: Pose,
+        view: View,
+        t_s: float | None = None,
+        frame_number: int | None = None,
+        foveation: FoveationLayout | None = None,
+    ) -> None:
+        """``render``'s frame converted to YUV 4:2:0 on the GPU (BT.601, video range; server/render/yuv_pass.py)
+        and read into ``planes``: Y (H, >= W), U and V (H/2, >= W/2) uint8 rows, e.g. a PyAV ``yuv420p`` frame's
+        planes, for ``(W, H) = output_size(view, foveation)`` (both even). The tag is stamped as ``render`` stamps
+        it, in the planes (the same code values swscale gives the stamped RGB frame)."""
+        t0 = time.perf_counter()
+        fb = self._draw(pose, view, t_s, foveation)
+        if self._yuv_pass is None:
+            from server.render.yuv_pass import Yuv420Pass
+
+            self._yuv_pass = Yuv420Pass()
+        self._yuv_pass.run(fb)
+        t2 = time.perf_counter()
+        self._yuv_pass.read(planes)
+        t3 = time.perf_counter()
+        if self.tag and frame_number is not None and frametag.fits_size(fb.width, fb.height):
+            frametag.stamp_yuv420(planes, fb.width, fb.height, frame_number)
+        self.last_timings_s = {"frame": self._t_frame, "draw": t2 - t0 - self._t_frame, "read": t3 - t2}
+
+    def _draw(self, pose: Pose, view: View, t_s: float | None, foveation: FoveationLayout | None):
+        """Draw the frame (and pack it when foveated); the framebuffer that holds it. Sets ``_t_frame`` (s)."""
         if self._closed:
             raise RuntimeError("Renderer.render called after close()")
         if foveation is not None and (
@@ -206,7 +262,7 @@ class Renderer:
             levels = self._point_levels(pose, view, index)
             self._show(index, levels)
             levels = min(levels, self._shown_levels)  # a frame decoded with fewer levels may be shown meanwhile
-        t1 = time.perf_counter()
+        self._t_frame = time.perf_counter() - t0
         fb = self._target(view.width, view.height)
         fb.bind()
         # The mirror S (Unity -> OpenGL) and the clip-space y flip each reverse the winding, so together
@@ -248,13 +304,7 @@ class Renderer:
 
                 self._foveation_pass = FoveationPass()
             fb = self._foveation_pass.run(fb, foveation)
-        t2 = time.perf_counter()
-        frame = fb.read_rgb()
-        t3 = time.perf_counter()
-        if self.tag and frame_number is not None and frametag.fits(frame):
-            frametag.stamp(frame, frame_number)
-        self.last_timings_s = {"frame": t1 - t0, "draw": t2 - t1, "read": t3 - t2}
-        return frame
+        return fb
 
     def close(self) -> None:
         if getattr(self, "_closed", True):
@@ -267,6 +317,8 @@ class Renderer:
             self._framebuffer.delete()
         if self._foveation_pass is not None:
             self._foveation_pass.delete()
+        if self._yuv_pass is not None:
+            self._yuv_pass.delete()
         self._mesh.delete()
         self._program.delete()
         release_context(self.backend_name, self._platform)

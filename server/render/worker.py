@@ -1,8 +1,9 @@
 """One render worker per session: a single thread that creates, uses and closes the session's Renderer, so its
 GL context never leaves the thread that made it (pyrender/EGL/OSMesa contexts are not thread-safe).
 
-The worker also converts each rendered RGB frame into the encoder's ``yuv420p`` :class:`av.VideoFrame` on its
-thread, so the conversion overlaps with the previous frame's encode."""
+The worker hands the encoder a ``yuv420p`` :class:`av.VideoFrame` made on its thread, so the conversion overlaps
+with the previous frame's encode: the real renderer converts on the GPU into the frame's planes
+(:class:`Yuv420Renderer`); any other renderer's RGB frame is converted here with swscale."""
 
 from __future__ import annotations
 
@@ -12,13 +13,14 @@ import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any, Protocol, runtime_checkable
 
 import av
 import numpy as np
 
 from predictor.pose import Pose
 from server.protocol.foveation import FoveationLayout
+from server.render.frame_cache import DEFAULT_BUDGET_MB, DecodedFrameCache
 
 
 class RendererLike(Protocol):
@@ -37,6 +39,26 @@ class RendererLike(Protocol):
     def close(self) -> None: ...
 
 
+@runtime_checkable
+class Yuv420Renderer(RendererLike, Protocol):
+    """A renderer that converts to the encoder's YUV 4:2:0 itself (the real one: on the GPU, server/render/yuv_pass.py)
+    and reads the planes straight into a video frame's buffers, when ``yuv_on_gpu``."""
+
+    yuv_on_gpu: bool
+
+    def output_size(self, view: Any, foveation: FoveationLayout | None = None) -> tuple[int, int]: ...
+
+    def render_yuv420(
+        self,
+        planes: tuple[np.ndarray, np.ndarray, np.ndarray],
+        pose: Pose,
+        view: Any,
+        t_s: float | None = None,
+        frame_number: int | None = None,
+        foveation: FoveationLayout | None = None,
+    ) -> None: ...
+
+
 @dataclass(frozen=True)
 class RenderJob:
     """Render ``pose`` (Unity frame, quaternion xyzw) with ``view`` at volumetric playback time ``t_s``, pack it
@@ -53,20 +75,34 @@ class RenderJob:
 class RenderResult:
     video: av.VideoFrame  # yuv420p
     render_s: float  # render + read back (s)
-    convert_s: float  # RGB -> yuv420p (s)
+    convert_s: float  # RGB -> yuv420p on the CPU (s; 0 when the renderer converted on the GPU)
 
 
-def default_renderer_factory(asset: Any, backend: str = "auto") -> Callable[[], RendererLike]:
-    """A factory for the real Renderer (server/render) of ``asset`` (a path or a loaded asset), imported only when a
+class DefaultRendererFactory:
+    """Makes the real Renderer (server/render) of ``asset`` (a path or a loaded asset), imported only when a
     session starts. A volumetric frame that is not decoded in time is not waited for: the newest decoded one is
-    drawn (server/render/playback.py), so a slow decode delays the content, never the stream."""
+    drawn (server/render/playback.py), so a slow decode delays the content, never the stream.
 
-    def make() -> RendererLike:
+    For a loaded volumetric video the renderers it makes share one cache of the video's decoded frames
+    (``frame_cache``, server/render/frame_cache.py) of up to ``frame_cache_mb`` MB (0: none), so that a looping
+    video is decoded once per server, not every loop of every session."""
+
+    def __init__(self, asset: Any, backend: str = "auto", frame_cache_mb: float = DEFAULT_BUDGET_MB) -> None:
+        from server.asset import PointCloudVideo, VolumetricVideo
+
+        self.asset = asset
+        self.backend = backend
+        self.frame_cache: DecodedFrameCache | None = None
+        if frame_cache_mb > 0 and isinstance(asset, VolumetricVideo | PointCloudVideo):
+            name = str(getattr(asset, "path", "") or type(asset).__name__)
+            self.frame_cache = DecodedFrameCache(asset.frame_count, int(frame_cache_mb * 1e6), name=name)
+
+    def __call__(self) -> RendererLike:
         from server.render.renderer import Renderer
 
-        return Renderer(asset=asset, backend=backend, tag=True, wait_for_frames=False)
-
-    return make
+        return Renderer(
+            asset=self.asset, backend=self.backend, tag=True, wait_for_frames=False, frame_cache=self.frame_cache
+        )
 
 
 class RenderWorker:
@@ -100,10 +136,18 @@ class RenderWorker:
 
     def _render(self, job: RenderJob) -> RenderResult:
         assert self._renderer is not None and threading.current_thread() is self._thread
+        renderer = self._renderer
         t0 = time.perf_counter()
-        rgb = self._renderer.render(
-            job.pose, job.view, t_s=job.t_s, frame_number=job.frame_number, foveation=job.foveation
-        )
+        if isinstance(renderer, Yuv420Renderer) and renderer.yuv_on_gpu:
+            width, height = renderer.output_size(job.view, job.foveation)
+            if width % 2 == 0 and height % 2 == 0:
+                frame = av.VideoFrame(width, height, "yuv420p")
+                planes = tuple(np.frombuffer(p, np.uint8).reshape(p.height, p.line_size) for p in frame.planes)
+                renderer.render_yuv420(
+                    planes, job.pose, job.view, t_s=job.t_s, frame_number=job.frame_number, foveation=job.foveation
+                )
+                return RenderResult(frame, time.perf_counter() - t0, 0.0)
+        rgb = renderer.render(job.pose, job.view, t_s=job.t_s, frame_number=job.frame_number, foveation=job.foveation)
         t1 = time.perf_counter()
         frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(rgb), format="rgb24").reformat(format="yuv420p")
         t2 = time.perf_counter()

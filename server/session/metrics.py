@@ -100,6 +100,11 @@ class ServerMetrics:
             buckets=BITRATE_BUCKETS_KBPS,
             registry=r,
         )
+        self.decoded_frames_bytes = Gauge(
+            "vvcast_decoded_frames_bytes",
+            "Bytes of the asset's decoded frames kept for all sessions (server/render/frame_cache.py; 0: none kept)",
+            registry=r,
+        )
         self.hardware = Info("vvcast_hardware", "GPU, render backend and H.264 encoder picked at start-up", registry=r)
 
     def set_hardware(self, info: Any) -> None:
@@ -111,6 +116,10 @@ class ServerMetrics:
         else:
             data = dict(info)
         self.hardware.info({k: "" if v is None else str(v) for k, v in data.items()})
+
+    def watch_frame_cache(self, cache: Any) -> None:
+        """Export a DecodedFrameCache's size (read at each scrape)."""
+        self.decoded_frames_bytes.set_function(lambda: float(cache.bytes))
 
     def exposition(self) -> bytes:
         return generate_latest(self.registry)

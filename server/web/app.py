@@ -21,7 +21,7 @@ from aiohttp import WSCloseCode, WSMsgType, web
 from server.asset import load as load_asset
 from server.asset.default import default_asset_path
 from server.config import ServerConfig
-from server.render.worker import RendererLike, default_renderer_factory
+from server.render.worker import DefaultRendererFactory, RendererLike
 from server.session.metrics import ServerMetrics
 from server.session.session import Session, SessionContext
 from server.stream.process_setup import configure_process
@@ -55,7 +55,10 @@ def create_app(
     if renderer_factory is None:
         if asset is None:
             asset = load_asset(config.asset or default_asset_path())
-        renderer_factory = default_renderer_factory(asset, config.backend)
+        factory = DefaultRendererFactory(asset, config.backend, config.frame_cache_mb)
+        if factory.frame_cache is not None:
+            metrics.watch_frame_cache(factory.frame_cache)
+        renderer_factory = factory
     context = SessionContext(
         config=config,
         metrics=metrics,

@@ -90,6 +90,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
         const=False,
         help="render on the server's own clock, not just after each pose arrives (default: in step with the poses)",
     )
+    a(
+        "--frame-cache-mb",
+        type=float,
+        help=f"keep a volumetric video's decoded frames for every session when they fit in this many MB "
+        f"(default {d.frame_cache_mb:g}; 0: decode as played)",
+    )
     a("--max-message-bytes", type=int, help=f"largest client message (default {d.max_message_bytes})")
     a("--max-messages-per-s", type=int, help=f"client message rate limit (default {d.max_messages_per_s})")
     a(
@@ -162,9 +168,9 @@ def _ssl_context(config: ServerConfig) -> ssl.SSLContext | None:
 
 async def _check_renderer(config: ServerConfig, asset: Any) -> str:
     """Start one renderer of ``asset`` (opens GL) and close it: fail at start-up, not later."""
-    from server.render.worker import RenderWorker, default_renderer_factory
+    from server.render.worker import DefaultRendererFactory, RenderWorker
 
-    worker = RenderWorker(default_renderer_factory(asset, config.backend), name="vvcast-render-check")
+    worker = RenderWorker(DefaultRendererFactory(asset, config.backend, 0), name="vvcast-render-check")
     try:
         await worker.start()
         return f"{worker.backend_name} [{worker.gl_renderer}]"

@@ -63,6 +63,7 @@ def test_ice_servers_as_json():
         ({"VVCAST_LOOPBACK_ICE": "maybe"}, "not a boolean"),
         ({"VVCAST_LAT_MIN_MS": "100", "VVCAST_LAT_MAX_MS": "50"}, "lat_min_ms"),
         ({"VVCAST_BITRATE_MIN_KBPS": "5000"}, "bitrate"),
+        ({"VVCAST_FRAME_CACHE_MB": "-5"}, "frame_cache_mb: -5.0 must be a number >= 0"),
     ],
 )
 def test_bad_values_name_the_option(env, words):

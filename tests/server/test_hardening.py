@@ -20,7 +20,7 @@ from server_testkit import Peer, running_server
 
 from server.asset.default import default_asset_path
 from server.config import ServerConfig
-from server.render.worker import default_renderer_factory
+from server.render.worker import DefaultRendererFactory
 from server.session.pose_history import PoseHistory
 from server.session.rate_limit import RateLimiter, Verdict
 
@@ -215,7 +215,7 @@ class _FaultyRenderer:
         if fault == "start":
             raise RuntimeError("injected: no GL context")
         self.fault = fault
-        self.real = default_renderer_factory(default_asset_path())()
+        self.real = DefaultRendererFactory(default_asset_path())()
         self.frames = 0
         self.backend_name = self.real.backend_name
         self.gl_renderer = self.real.gl_renderer

@@ -340,11 +340,11 @@ def test_healthz_metrics_and_static_client(tmp_path):
 
 def test_twenty_sessions_leave_nothing_behind():
     from server.asset.default import default_asset_path
-    from server.render.worker import default_renderer_factory
+    from server.render.worker import DefaultRendererFactory
 
     opened = []
     closed = []
-    real = default_renderer_factory(default_asset_path())
+    real = DefaultRendererFactory(default_asset_path())
 
     def counting_factory():
         renderer = real()

@@ -1,0 +1,118 @@
+"""Decoded frames of one volumetric video, kept once per server and shared by every session that plays it.
+
+A volumetric video loops (the demo: 60 frames, 2 s), so without a cache each session's decode thread decodes the
+same frames again every loop: Draco meshes and the texture video, 3.4 ms a frame for the demo, on the cores that
+render and encode. Measured on the 2-core box (docs/measurements.md): a Quest-3-class stereo stream at 72 Hz
+went from 54 to 65 fps shown with the demo's decoded frames kept.
+
+All or nothing: frames are kept as they are decoded while the whole video fits in ``budget_bytes``; when it turns
+out not to fit (the first frame's size times the frame count, or the running total) the cache empties and stays
+off, and the video is decoded as it plays, as without one. A cache that held only part of a loop would make each
+session's sequential texture decoder jump (decode forward from the start) every loop.
+
+The frames kept are immutable values (their arrays are made read-only) used by several render threads at once;
+``get`` and ``offer`` are thread-safe.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import threading
+from typing import Any
+
+import numpy as np
+
+LOG = logging.getLogger("vvcast.render")
+
+#: the default budget (MB): the demo's 60 decoded frames take 79 MB (meshes 32, 512x512 textures 47)
+DEFAULT_BUDGET_MB = 256
+
+
+def frame_nbytes(frame: Any) -> int:
+    """Bytes of the arrays a decoded frame holds (a VolumetricFrame's mesh and texture, a point cloud's points)."""
+    if isinstance(frame, np.ndarray):
+        return int(frame.nbytes)
+    if dataclasses.is_dataclass(frame) and not isinstance(frame, type):
+        return sum(frame_nbytes(getattr(frame, f.name)) for f in dataclasses.fields(frame))
+    return 0
+
+
+def _freeze(frame: Any) -> None:
+    if isinstance(frame, np.ndarray):
+        frame.flags.writeable = False
+    elif dataclasses.is_dataclass(frame) and not isinstance(frame, type):
+        for f in dataclasses.fields(frame):
+            _freeze(getattr(frame, f.name))
+
+
+class DecodedFrameCache:
+    """Frames of a video of ``frame_count`` frames, by index, within ``budget_bytes`` (all or nothing).
+
+    A frame with levels of detail (a point cloud's ``levels``) covers a request for as many levels or fewer; a
+    frame decoded with more levels replaces one with fewer.
+    """
+
+    def __init__(self, frame_count: int, budget_bytes: int, name: str = "") -> None:
+        if frame_count < 1:
+            raise ValueError(f"a video has at least one frame, got {frame_count}")
+        if budget_bytes < 0:
+            raise ValueError(f"the cache's budget must be >= 0 bytes, got {budget_bytes}")
+        self.frame_count = frame_count
+        self.budget_bytes = budget_bytes
+        self.name = name
+        self._lock = threading.Lock()
+        self._frames: dict[int, Any] = {}
+        self._sizes: dict[int, int] = {}
+        self.bytes = 0
+        self.enabled = budget_bytes > 0
+        self.hits = 0
+        self.misses = 0
+
+    @property
+    def complete(self) -> bool:
+        """Whether every frame is kept (no session decodes any more)."""
+        return len(self._frames) == self.frame_count
+
+    def get(self, index: int, levels: int | None = None) -> Any | None:
+        """Frame ``index`` when kept (with at least ``levels`` levels of detail, when given), else None."""
+        with self._lock:
+            frame = self._frames.get(index)
+            if frame is not None and (levels is None or getattr(frame, "levels", levels) >= levels):
+                self.hits += 1
+                return frame
+            self.misses += 1
+            return None
+
+    def offer(self, index: int, frame: Any) -> None:
+        """Keep a frame just decoded, if the whole video still fits; turns the cache off for good when it does not."""
+        size = frame_nbytes(frame)
+        with self._lock:
+            if not self.enabled:
+                return
+            old = self._frames.get(index)
+            if old is not None and getattr(frame, "levels", 0) <= getattr(old, "levels", 0):
+                return
+            total = self.bytes - self._sizes.get(index, 0) + size
+            estimate = max(total, size * self.frame_count)
+            if estimate > self.budget_bytes:
+                self._disable(estimate)
+                return
+            _freeze(frame)
+            self._frames[index] = frame
+            self._sizes[index] = size
+            self.bytes = total
+            if self.complete:
+                LOG.info("%s: all %d decoded frames kept (%.0f MB)", self.name, self.frame_count, total / 1e6)
+
+    def _disable(self, estimate: int) -> None:
+        self.enabled = False
+        self._frames.clear()
+        self._sizes.clear()
+        self.bytes = 0
+        LOG.info(
+            "%s: decoded frames not kept: about %.0f MB, over the %.0f MB budget (decoded as played)",
+            self.name,
+            estimate / 1e6,
+            self.budget_bytes / 1e6,
+        )
