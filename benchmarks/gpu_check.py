@@ -3,8 +3,10 @@
 One short, prepared run (about a minute). It uses the product's own parts: server.stream.hwaccel picks the hardware,
 server.render.Renderer renders the demo asset (PYOPENGL_PLATFORM=egl, so libglvnd dispatches to NVIDIA's EGL),
 and aiortc's H.264 path (configured by server.stream.hwaccel.configure_encoders) encodes with h264_nvenc. libx264 on
-the same frames is the baseline. It prints a table of medians and exits 1 unless the GPU path was really used
-(GL_RENDERER names NVIDIA and NVENC encoded every frame), so a silent fallback to the CPU cannot pass.
+the same frames is the baseline. The colour conversion is timed both ways: swscale on the CPU, and the renderer's
+GPU pass that reads YUV 4:2:0 straight into the encoder's frame (server/render/yuv_pass.py). It prints a table of
+medians and exits 1 unless the GPU path was really used (GL_RENDERER names NVIDIA and NVENC encoded every frame),
+so a silent fallback to the CPU cannot pass.
 
     .venv/bin/python -m benchmarks.gpu_check                 # on the host, from the repository root
     docker compose -f compose.yaml -f compose.gpu.yaml run --rm vvcast python3 /app/benchmarks/gpu_check.py
@@ -120,16 +122,19 @@ def main() -> int:
 
     # --- render: the product's Renderer on the chosen backend (EGL -> NVIDIA through libglvnd)
     import av
+    import numpy as np
 
     from server.asset.default import default_asset_path
     from server.render.renderer import Renderer
     from server.render.view import View
 
     view = View.stereo(args.width, args.height)
-    renderer = Renderer(asset=default_asset_path(), backend=info.render_backend, tag=True)
+    renderer = Renderer(asset=default_asset_path(), backend=info.render_backend, tag=True, yuv_on_gpu=True)
     print(f"render: {renderer.backend_name}, GL_RENDERER {renderer.gl_renderer!r}, {renderer.gl_version}")
     poses = _poses(args.frames, args.fps)
     render_ms, draw_ms, read_ms, frames, brightness = [], [], [], [], []
+    swscale_ms: list[float] = []
+    gpu_yuv_ms: list[float] = []
     try:
         for i, pose in enumerate(poses):
             t0 = time.perf_counter()
@@ -138,7 +143,17 @@ def main() -> int:
             draw_ms.append(renderer.last_timings_s["draw"] * 1e3)
             read_ms.append(renderer.last_timings_s["read"] * 1e3)
             brightness.append(float(rgb.mean()))
+            t1 = time.perf_counter()
             frames.append(av.VideoFrame.from_ndarray(rgb, format="rgb24").reformat(format="yuv420p"))
+            swscale_ms.append((time.perf_counter() - t1) * 1e3)
+        # the same frames with the colour conversion on the GPU (server/render/yuv_pass.py), read into the planes
+        # of the encoder's frames: what a session does when the GL renderer is a hardware GPU
+        for i, pose in enumerate(poses):
+            t0 = time.perf_counter()
+            out = av.VideoFrame(args.width, args.height, "yuv420p")
+            planes = tuple(np.frombuffer(p, np.uint8).reshape(p.height, p.line_size) for p in out.planes)
+            renderer.render_yuv420(planes, pose, view, t_s=pose.t_s, frame_number=i)
+            gpu_yuv_ms.append((time.perf_counter() - t0) * 1e3)
     finally:
         renderer.close()
     lit = statistics.median(brightness)
@@ -167,6 +182,12 @@ def main() -> int:
         ("render (frame + draw + read back)", statistics.median(render_ms), _percentile(render_ms, 0.95)),
         ("  draw", statistics.median(draw_ms), _percentile(draw_ms, 0.95)),
         ("  read back", statistics.median(read_ms), _percentile(read_ms, 0.95)),
+        ("RGB -> yuv420p on the CPU (swscale)", statistics.median(swscale_ms), _percentile(swscale_ms, 0.95)),
+        (
+            "render + yuv420p on the GPU (yuv_pass, read into the planes)",
+            statistics.median(gpu_yuv_ms),
+            _percentile(gpu_yuv_ms, 0.95),
+        ),
     ] + [
         (f"encode {name} (used: {r['used']}, {r['kbps']:.0f} kbit/s)", r["p50_ms"], r["p95_ms"])
         for name, r in results.items()
