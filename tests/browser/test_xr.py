@@ -8,7 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from .harness import PageLog, stats, wait_stats
+import assets
+
+from .harness import PageLog, running_server, stats, wait_stats
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -180,10 +182,20 @@ def _still_eyes(browser_ctx, url: str, log_what: str) -> tuple[dict, dict]:
     return r, s
 
 
-def test_webxr_foveated_frames_unpack_to_the_whole_picture(vv_server, browser_ctx):
+@pytest.fixture(scope="module")
+def still_server(tmp_path_factory):
+    """A server of the demo's static figure: two pictures taken seconds apart are of the same content (the
+    volumetric demo moves its arm, so where the figure is depends on when each picture was taken)."""
+    with running_server(
+        tmp_path_factory.mktemp("serve-still"), extra=["--asset", str(assets.static_asset_path())]
+    ) as s:
+        yield s
+
+
+def test_webxr_foveated_frames_unpack_to_the_whole_picture(still_server, browser_ctx):
     """The same still view with foveated encoding on and off: the unpacked picture matches the whole one (the figure
     covers the same pixels in each eye, same centroid), while the video the client got was the smaller packed frame."""
-    base = vv_server.url + "/?xr_emulator=metaQuest3&stats=1&eye_h=480&fps=72&adapt=0"
+    base = still_server.url + "/?xr_emulator=metaQuest3&stats=1&eye_h=480&fps=72&adapt=0"
     whole, s_whole = _still_eyes(browser_ctx, base + "&foveation=0", "whole frames")
     packed, s_packed = _still_eyes(browser_ctx, base, "foveated frames")
     assert s_whole["server"]["quality"]["foveated"] is False
