@@ -62,8 +62,13 @@ def test_desktop_end_to_end(vv_server, browser_ctx, tmp_path):
     look_err = float(np.median([abs(x[1] - x[0]) for x in samples]))
     assert 5 < m2p < 400, samples
     assert look_err < max(15.0, 0.35 * m2p), f"look-ahead does not follow M2P: (m2p, look, local) {samples}"
+    # the page's own M2P against the server's: means of the samples, not medians: each side's value is itself a
+    # window median, and M2P is bimodal on a loaded box (a frame makes one display refresh or the next), so each
+    # flips between the two modes as its window moves (seen: 49 / 82 ms on both sides, out of phase) and a median
+    # of five such samples picks either mode
     local = [x[2] for x in samples if x[2] is not None]
-    assert local and abs(float(np.median(local)) - m2p) < max(30.0, 0.5 * m2p), samples
+    server_mean = float(np.mean([x[0] for x in samples]))
+    assert local and abs(float(np.mean(local)) - server_mean) < max(30.0, 0.5 * server_mean), samples
     assert s["connected"] is True and s["connectionState"] == "connected"
     assert s["fps"] > 5 and s["bitrateKbps"] and s["bitrateKbps"] > 0, s
     assert s["registrationErrorDeg"] is not None and s["predictor"] in s["predictors"], s
