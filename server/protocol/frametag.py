@@ -45,6 +45,16 @@ def fits_size(width_px: int, height_px: int) -> bool:
     return width_px >= N_BLOCKS * b and height_px >= b
 
 
+def _require_fits(width_px: int, height_px: int) -> int:
+    """The block side for a frame that can carry the tag; ValueError when it is too small."""
+    b = block_side_px(height_px)
+    if not fits_size(width_px, height_px):
+        raise ValueError(
+            f"frametag.stamp: a {width_px}x{height_px} frame is too small for the tag ({N_BLOCKS * b}x{b} px)"
+        )
+    return b
+
+
 def stamp(frame: np.ndarray, number: int) -> None:
     """Write the tag for ``number`` (taken mod 2^24) into ``frame`` (H, W, 3) uint8 RGB, in place.
 
@@ -52,11 +62,8 @@ def stamp(frame: np.ndarray, number: int) -> None:
     """
     if frame.ndim != 3 or frame.shape[2] != 3 or frame.dtype != np.uint8:
         raise ValueError(f"frametag.stamp: need an (H, W, 3) uint8 frame, got {frame.shape} {frame.dtype}")
-    if not fits(frame):
-        h, w = frame.shape[:2]
-        b = block_side_px(h)
-        raise ValueError(f"frametag.stamp: a {w}x{h} frame is too small for the tag ({N_BLOCKS * b}x{b} px)")
-    b = block_side_px(frame.shape[0])
+    h, w = frame.shape[:2]
+    b = _require_fits(w, h)
     strip = np.repeat(_bits(number).astype(np.uint8) * 255, b)  # (32*b,)
     frame[:b, : N_BLOCKS * b, :] = strip[None, :, None]
 
@@ -69,13 +76,8 @@ def stamp_yuv420(planes: tuple[np.ndarray, np.ndarray, np.ndarray], width_px: in
     """``stamp`` for a YUV 4:2:0 frame of ``width_px x height_px`` in video range: Y (H, >= W), U and V (H/2, >= W/2)
     uint8 planes, in place. The blocks get the code values the stamped RGB frame converts to (white 235 or black
     16, chroma 128); the block side is even, so each block covers whole chroma samples."""
-    if not fits_size(width_px, height_px):
-        b = block_side_px(height_px)
-        raise ValueError(
-            f"frametag.stamp: a {width_px}x{height_px} frame is too small for the tag ({N_BLOCKS * b}x{b} px)"
-        )
+    b = _require_fits(width_px, height_px)
     y, u, v = planes
-    b = block_side_px(height_px)
     bits = _bits(number).astype(np.uint8)
     y[:b, : N_BLOCKS * b] = np.repeat(LUMA_BLACK + bits * (LUMA_WHITE - LUMA_BLACK), b)[None, :]
     u[: b // 2, : N_BLOCKS * b // 2] = CHROMA_NEUTRAL

@@ -2,8 +2,9 @@
 
 A volumetric video loops (the demo: 60 frames, 2 s), so without a cache each session's decode thread decodes the
 same frames again every loop: Draco meshes and the texture video, 3.4 ms a frame for the demo, on the cores that
-render and encode. Measured on the 2-core box (docs/measurements.md): a Quest-3-class stereo stream at 72 Hz
-went from 54 to 65 fps shown with the demo's decoded frames kept.
+render and encode. Measured on the 2-core box (docs/measurements.md): three 640x480 @ 30 sessions showed 28.4-29.7
+fps each with the demo's decoded frames kept, against 26.1-27.7 when each decoded them (one session: within the
+box's spread).
 
 All or nothing: frames are kept as they are decoded while the whole video fits in ``budget_bytes``; when it turns
 out not to fit (the first frame's size times the frame count, or the running total) the cache empties and stays
@@ -66,8 +67,6 @@ class DecodedFrameCache:
         self._sizes: dict[int, int] = {}
         self.bytes = 0
         self.enabled = budget_bytes > 0
-        self.hits = 0
-        self.misses = 0
 
     @property
     def complete(self) -> bool:
@@ -78,11 +77,9 @@ class DecodedFrameCache:
         """Frame ``index`` when kept (with at least ``levels`` levels of detail, when given), else None."""
         with self._lock:
             frame = self._frames.get(index)
-            if frame is not None and (levels is None or getattr(frame, "levels", levels) >= levels):
-                self.hits += 1
-                return frame
-            self.misses += 1
-            return None
+        if frame is not None and (levels is None or getattr(frame, "levels", levels) >= levels):
+            return frame
+        return None
 
     def offer(self, index: int, frame: Any) -> None:
         """Keep a frame just decoded, if the whole video still fits; turns the cache off for good when it does not."""

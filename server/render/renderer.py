@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -110,7 +111,6 @@ class Renderer:
         self._framebuffer = None
         self._foveation_pass = None
         self._yuv_pass = None
-        self._t_frame = 0.0
         self._shown_index: int | None = None
         self._shown_levels = 0
         self._prefetch = None
@@ -207,13 +207,13 @@ class Renderer:
         is on (and the frame is at least 32 blocks wide).
         """
         t0 = time.perf_counter()
-        fb = self._draw(pose, view, t_s, foveation)
+        fb, frame_s = self._draw(pose, view, t_s, foveation)
         t2 = time.perf_counter()
         frame = fb.read_rgb()
         t3 = time.perf_counter()
         if self.tag and frame_number is not None and frametag.fits(frame):
             frametag.stamp(frame, frame_number)
-        self.last_timings_s = {"frame": self._t_frame, "draw": t2 - t0 - self._t_frame, "read": t3 - t2}
+        self.last_timings_s = {"frame": frame_s, "draw": t2 - t0 - frame_s, "read": t3 - t2}
         return frame
 
     def render_yuv420(
@@ -230,7 +230,7 @@ class Renderer:
         planes, for ``(W, H) = output_size(view, foveation)`` (both even). The tag is stamped as ``render`` stamps
         it, in the planes (the same code values swscale gives the stamped RGB frame)."""
         t0 = time.perf_counter()
-        fb = self._draw(pose, view, t_s, foveation)
+        fb, frame_s = self._draw(pose, view, t_s, foveation)
         if self._yuv_pass is None:
             from server.render.yuv_pass import Yuv420Pass
 
@@ -241,10 +241,11 @@ class Renderer:
         t3 = time.perf_counter()
         if self.tag and frame_number is not None and frametag.fits_size(fb.width, fb.height):
             frametag.stamp_yuv420(planes, fb.width, fb.height, frame_number)
-        self.last_timings_s = {"frame": self._t_frame, "draw": t2 - t0 - self._t_frame, "read": t3 - t2}
+        self.last_timings_s = {"frame": frame_s, "draw": t2 - t0 - frame_s, "read": t3 - t2}
 
-    def _draw(self, pose: Pose, view: View, t_s: float | None, foveation: FoveationLayout | None):
-        """Draw the frame (and pack it when foveated); the framebuffer that holds it. Sets ``_t_frame`` (s)."""
+    def _draw(self, pose: Pose, view: View, t_s: float | None, foveation: FoveationLayout | None) -> tuple[Any, float]:
+        """Draw the frame (and pack it when foveated): the framebuffer that holds it, and the seconds spent getting
+        the asset's frame (decode wait + upload) before drawing."""
         if self._closed:
             raise RuntimeError("Renderer.render called after close()")
         if foveation is not None and (
@@ -262,7 +263,7 @@ class Renderer:
             levels = self._point_levels(pose, view, index)
             self._show(index, levels)
             levels = min(levels, self._shown_levels)  # a frame decoded with fewer levels may be shown meanwhile
-        self._t_frame = time.perf_counter() - t0
+        frame_s = time.perf_counter() - t0
         fb = self._target(view.width, view.height)
         fb.bind()
         # The mirror S (Unity -> OpenGL) and the clip-space y flip each reverse the winding, so together
@@ -304,7 +305,7 @@ class Renderer:
 
                 self._foveation_pass = FoveationPass()
             fb = self._foveation_pass.run(fb, foveation)
-        return fb
+        return fb, frame_s
 
     def close(self) -> None:
         if getattr(self, "_closed", True):

@@ -21,6 +21,7 @@ import numpy as np
 from predictor.pose import Pose
 from server.protocol.foveation import FoveationLayout
 from server.render.frame_cache import DEFAULT_BUDGET_MB, DecodedFrameCache
+from server.render.yuv420 import fits as yuv420_fits
 
 
 class RendererLike(Protocol):
@@ -140,7 +141,7 @@ class RenderWorker:
         t0 = time.perf_counter()
         if isinstance(renderer, Yuv420Renderer) and renderer.yuv_on_gpu:
             width, height = renderer.output_size(job.view, job.foveation)
-            if width % 2 == 0 and height % 2 == 0:
+            if yuv420_fits(width, height):
                 frame = av.VideoFrame(width, height, "yuv420p")
                 planes = tuple(np.frombuffer(p, np.uint8).reshape(p.height, p.line_size) for p in frame.planes)
                 renderer.render_yuv420(
