@@ -127,6 +127,8 @@ def integer(obj: dict[str, Any], kind: str, field: str, *, optional: bool = Fals
         raise bad(kind, field, f"expected an integer, got {json_kind(value)} {value!r}"[:200])
     if value < minimum:
         raise bad(kind, field, f"{value} is below {minimum}")
+    if len(str(value)) > MAX_NUMBER_CHARS:  # a float such as 1e40: its integer could not be read back (decode_json)
+        raise bad(kind, field, f"{value:.3g} has more than {MAX_NUMBER_CHARS} digits")
     return value
 
 

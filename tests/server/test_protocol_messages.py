@@ -198,3 +198,15 @@ def test_webxr_mirrors_z_unity_does_nothing():
     assert p.WEBXR.pose_to_unity((1.0, 2.0, 3.0), (0.1, 0.2, 0.3, 0.9)) == ((1.0, 2.0, -3.0), (-0.1, -0.2, 0.3, 0.9))
     assert p.UNITY.pose_to_unity((1.0, 2.0, 3.0), (0.1, 0.2, 0.3, 0.9)) == ((1.0, 2.0, 3.0), (0.1, 0.2, 0.3, 0.9))
     assert tuple(c.name for c in (p.UNITY, p.WEBXR)) == p.CONVENTIONS
+
+
+def test_an_integer_given_as_a_huge_float_is_refused():
+    """``seq: 1e40`` is an integral float whose integer has 41 digits, more than a number literal may have: accepted,
+    the message could not be read back (found by tests/server/test_fuzz.py)."""
+    pose = {"type": "pose", "seq": 1e40, "t_ms": 1000.0, "position": [0, 1.6, 0], "orientation": [0, 0, 0, 1]}
+    with pytest.raises(p.ProtocolError, match="pose.seq: 1e.40 has more than 40 digits") as info:
+        p.parse_client_message(json.dumps(pose))
+    assert info.value.code == "bad_field"
+    pose["seq"] = 1e38  # 39 digits: read, and said again as it was read
+    msg = p.parse_client_message(json.dumps(pose))
+    assert p.parse_client_message(json.dumps(msg.to_json())) == msg
