@@ -1,9 +1,11 @@
 """One render worker per session: a single thread that creates, uses and closes the session's Renderer, so its
 GL context never leaves the thread that made it (pyrender/EGL/OSMesa contexts are not thread-safe).
 
-The worker hands the encoder a ``yuv420p`` :class:`av.VideoFrame` made on its thread, so the conversion overlaps
-with the previous frame's encode: the real renderer converts on the GPU into the frame's planes
-(:class:`Yuv420Renderer`); any other renderer's RGB frame is converted here with swscale."""
+The worker hands the encoder an :class:`av.VideoFrame`: ``yuv420p`` when the renderer converts on the GPU into the
+frame's planes (:class:`Yuv420Renderer`), else the ``rgb24`` picture, which the encoder converts with swscale on its
+own thread (server/stream/encoder_tuning.py ``yuv420p_frame``). Converting here instead kept the render thread, the
+stream's slowest stage, busy for it (a Quest-3-class frame of 776x414: 3 ms of about 11 live), while the encoder's
+thread, a stage of its own that overlaps with the next render, has time to spare."""
 
 from __future__ import annotations
 
@@ -74,9 +76,8 @@ class RenderJob:
 
 @dataclass(frozen=True)
 class RenderResult:
-    video: av.VideoFrame  # yuv420p
-    render_s: float  # render + read back (s)
-    convert_s: float  # RGB -> yuv420p on the CPU (s; 0 when the renderer converted on the GPU)
+    video: av.VideoFrame  # yuv420p (converted on the GPU) or rgb24 (the encoder converts it)
+    render_s: float  # render + read back (+ the conversion on the GPU) (s)
 
 
 class DefaultRendererFactory:
@@ -147,12 +148,10 @@ class RenderWorker:
                 renderer.render_yuv420(
                     planes, job.pose, job.view, t_s=job.t_s, frame_number=job.frame_number, foveation=job.foveation
                 )
-                return RenderResult(frame, time.perf_counter() - t0, 0.0)
+                return RenderResult(frame, time.perf_counter() - t0)
         rgb = renderer.render(job.pose, job.view, t_s=job.t_s, frame_number=job.frame_number, foveation=job.foveation)
-        t1 = time.perf_counter()
-        frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(rgb), format="rgb24").reformat(format="yuv420p")
-        t2 = time.perf_counter()
-        return RenderResult(frame, t1 - t0, t2 - t1)
+        frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(rgb), format="rgb24")
+        return RenderResult(frame, time.perf_counter() - t0)
 
     async def close(self) -> None:
         """Close the Renderer on its thread and join the thread. Idempotent."""

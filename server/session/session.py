@@ -326,7 +326,7 @@ class Session:
             self.request_close(WSCloseCode.INTERNAL_ERROR, "rendering failed")
             raise
         self.metrics.frames_rendered.inc()
-        render_s = result.render_s + result.convert_s
+        render_s = result.render_s
         self.metrics.render_seconds.observe(render_s)
         self.statistics.frame_rendered(render_s)
         if self.quality is not None:

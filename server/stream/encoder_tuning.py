@@ -21,7 +21,10 @@ a P frame). Sent at once, such a frame overflows a bottleneck's queue (a 3 Mbit/
 as low-latency streaming runs it (``maxrate`` = the target, ``bufsize`` = :data:`H264_VBV_S` of it): the same key
 frame (at 0.1 s) is 6 kB and the average rate the same (tests/server/test_encoder_tuning.py).
 server/stream/hwaccel.py routes video/H264 to it when it chooses libx264 (and NVENC's fallback to libx264 uses it
-too)."""
+too).
+
+Both take the render worker's frames as they come (server/render/worker.py): ``yuv420p`` when the renderer converted
+on the GPU, else ``rgb24``, which :func:`yuv420p_frame` converts here, on the encoder's thread."""
 
 from __future__ import annotations
 
@@ -34,6 +37,16 @@ import av
 from aiortc.codecs import h264, vpx
 
 _MARK = "_vvcast_vp8"
+
+
+def yuv420p_frame(frame: av.VideoFrame) -> av.VideoFrame:
+    """``frame`` as the encoders take it: ``yuv420p`` (converted by swscale, BT.601 video range, when it is another
+    format), with its timestamp (``pts``, ``time_base``) kept. swscale runs without the GIL."""
+    if frame.format.name == "yuv420p":
+        return frame
+    out = frame.reformat(format="yuv420p")
+    out.pts, out.time_base = frame.pts, frame.time_base
+    return out
 
 
 def vp8_options(bitrate_bps: int, noise_sensitivity: int = 0) -> dict[str, str]:
@@ -83,6 +96,7 @@ class RenderedContentVp8Encoder(vpx.Vp8Encoder):
     """aiortc's VP8 encoder, libvpx's temporal denoiser off."""
 
     def encode(self, frame: av.VideoFrame, force_keyframe: bool = False) -> tuple[list[bytes], int]:
+        frame = yuv420p_frame(frame)
         codec = self.codec
         if codec is None or must_reopen(codec, frame, self.target_bitrate):
             # the same condition aiortc re-opens on; opening it here first makes aiortc keep ours
@@ -151,6 +165,9 @@ class LowLatencyH264Encoder(h264.H264Encoder):
             self._times_s.append(float(frame.pts * frame.time_base))
             del self._times_s[: -RATE_FRAMES - 1]
         return self.frame_rate()
+
+    def encode(self, frame: av.VideoFrame, force_keyframe: bool = False) -> tuple[list[bytes], int]:
+        return super().encode(yuv420p_frame(frame), force_keyframe)
 
     def _encode_frame(self, frame: av.VideoFrame, force_keyframe: bool) -> Iterator[bytes]:
         fps = self.observe(frame)

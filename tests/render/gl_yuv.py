@@ -4,6 +4,7 @@ before), land in a PyAV frame's padded planes, and carry the frame tag."""
 
 from __future__ import annotations
 
+import fractions
 import os
 
 import av
@@ -16,6 +17,7 @@ from server.protocol import frametag
 from server.protocol.foveation import FoveationLayout, FoveationSettings
 from server.render.renderer import Renderer
 from server.render.view import View
+from server.stream.encoder_tuning import yuv420p_frame
 
 BACKEND = os.environ.get("VVCAST_TEST_BACKEND", "egl")
 HEAD = Pose(0.0, [0.0, 1.6, 0.5], [0, 0, 0, 1])
@@ -114,8 +116,9 @@ def test_odd_sizes_are_refused(renderer: Renderer) -> None:
 
 @pytest.mark.parametrize("on_gpu", [True, False])
 def test_render_worker_hands_the_encoder_the_same_frame(on_gpu: bool) -> None:
-    """The session's render worker: with the GPU conversion it gets the frame's planes filled by the pass (no CPU
-    conversion); without, swscale's. Either way a yuv420p frame whose luma carries the tag, the same picture."""
+    """The session's render worker: with the GPU conversion it hands over the yuv420p frame the pass filled;
+    without, the RGB picture, which the encoder converts with swscale (``yuv420p_frame``, on the encoder's thread).
+    Either way, as the encoder gets it, a yuv420p frame whose luma carries the tag, the same picture."""
     import asyncio
 
     from server.render.worker import RenderJob, RenderWorker
@@ -123,20 +126,23 @@ def test_render_worker_hands_the_encoder_the_same_frame(on_gpu: bool) -> None:
     def make() -> Renderer:
         return Renderer(assets.default_asset_path(), backend=BACKEND, tag=True, yuv_on_gpu=on_gpu)
 
-    async def run() -> tuple[av.VideoFrame, float]:
+    async def run() -> av.VideoFrame:
         worker = RenderWorker(make)
         await worker.start()
         try:
             view = View.stereo(1032, 552)
             layout = FoveationLayout.for_frame(view.width, view.height, 2, FoveationSettings())
             result = await worker.render(RenderJob(HEAD, view, 0.0, 99, layout))
-            return result.video, result.convert_s
+            return result.video
         finally:
             await worker.close()
 
-    video, convert_s = asyncio.run(run())
+    handed = asyncio.run(run())
+    assert handed.format.name == ("yuv420p" if on_gpu else "rgb24")
+    handed.pts, handed.time_base = 1234, fractions.Fraction(1, 90_000)
+    video = yuv420p_frame(handed)
     assert video.format.name == "yuv420p" and (video.width, video.height) == (776, 414)
-    assert (convert_s == 0.0) is on_gpu
+    assert (video.pts, video.time_base) == (1234, fractions.Fraction(1, 90_000))
     plane = video.planes[0]
     y = np.frombuffer(plane, np.uint8).reshape(-1, plane.line_size)
     assert frametag.decode_luma(y, video.width, video.height) == 99

@@ -135,3 +135,64 @@ def test_vp8_sends_its_target_at_any_frame_rate(fps: int):
             total += sum(len(p) for p in payloads)
     rate = total * 8 / 2.0
     assert 0.8e6 <= rate <= 1.2e6, rate
+
+
+def _encode_twenty(cls, frames, convert_first: bool) -> list[tuple[list[bytes], int]]:
+    from server.stream.encoder_tuning import yuv420p_frame
+
+    enc = cls()
+    enc.target_bitrate = 1_500_000
+    if hasattr(enc, "picture_id"):
+        enc.picture_id = 0  # aiortc's VP8 encoder starts it at random
+    out = []
+    for i, rgb in enumerate(frames[:20]):
+        frame = av.VideoFrame.from_ndarray(rgb, format="rgb24")
+        frame.pts, frame.time_base = i * 3000, fractions.Fraction(1, 90000)
+        if convert_first:
+            frame = yuv420p_frame(frame)
+            assert (frame.pts, frame.time_base, frame.format.name) == (
+                i * 3000,
+                fractions.Fraction(1, 90000),
+                "yuv420p",
+            )
+        out.append(enc.encode(frame, force_keyframe=i == 10))
+    return out
+
+
+def test_vp8_encodes_the_render_workers_rgb_frames_as_swscales(rendered_frames):
+    """The render worker hands over RGB frames on the CPU path (server/render/worker.py) and the encoder converts
+    them on its own thread: the same bitstream, timestamps included, as encoding swscale's yuv420p frames."""
+    from server.stream.encoder_tuning import RenderedContentVp8Encoder
+
+    given_rgb = _encode_twenty(RenderedContentVp8Encoder, rendered_frames, convert_first=False)
+    assert given_rgb == _encode_twenty(RenderedContentVp8Encoder, rendered_frames, convert_first=True)
+
+
+def test_h264_encodes_the_render_workers_rgb_frames(rendered_frames):
+    """As for VP8 (x264's threads make its bitstream differ from run to run, so by the decoded pictures): every
+    RGB frame given is encoded at its timestamp, its tag decodes, and the picture is swscale's (PSNR against the
+    swscale frame encoded the same way > 40 dB)."""
+    import numpy as np
+    from aiortc.codecs.h264 import H264PayloadDescriptor
+
+    from server.stream.encoder_tuning import LowLatencyH264Encoder
+
+    def decoded_luma(stream):
+        dec = av.CodecContext.create("h264", "r")
+        lumas = []
+        for payloads, _ in stream:
+            data = b"".join(H264PayloadDescriptor.parse(p)[1] for p in payloads)
+            for out in dec.decode(av.Packet(data)):
+                y = out.planes[0]
+                lumas.append(np.frombuffer(y, np.uint8).reshape(-1, y.line_size)[:, : out.width].astype(float))
+        return lumas
+
+    given_rgb = _encode_twenty(LowLatencyH264Encoder, rendered_frames, convert_first=False)
+    swscale = _encode_twenty(LowLatencyH264Encoder, rendered_frames, convert_first=True)
+    assert [ts for _, ts in given_rgb] == [ts for _, ts in swscale]
+    a, b = decoded_luma(given_rgb), decoded_luma(swscale)
+    assert len(a) == len(b) == 20
+    for n, (ya, yb) in enumerate(zip(a, b, strict=True), 1):
+        assert frametag.decode_luma(ya.astype(np.uint8), 640, 480) == n
+        mse = float(np.mean((ya - yb) ** 2))
+        assert mse == 0 or 10 * np.log10(255**2 / mse) > 40, (n, mse)
