@@ -104,13 +104,21 @@ class RenderedContentVp8Encoder(vpx.Vp8Encoder):
         return super().encode(frame, force_keyframe)
 
 
+#: x264's speed preset. aiortc sets none, so x264 ran its default ("medium"): at a Quest-3-class 776x414 frame that
+#: took 10.6 ms of CPU a frame (all of x264's threads), the largest single cost of a 72 fps stream on a 2-core box
+#: (perf: 23 % of the server's CPU). "superfast", the software-encoding default of game streaming (Sunshine),
+#: takes 1.9 ms; the picture it gives at the same bitrate (the demo, rendered and foveated): PSNR-Y 45.6 against
+#: 52.0 dB at 2.5 Mbit/s, 36.2 against 39.7 at 700 kbit/s (docs/measurements.md, 2026-12-18 19:00)
+X264_PRESET = "superfast"
+
 #: x264's VBV buffer, in seconds of the target bitrate: a frame (a key frame too) is at most about this much of it
 H264_VBV_S = 0.05
 
 
 def x264_options(bitrate_bps: int) -> dict[str, str]:
-    """aiortc 1.17's libx264 options (aiortc/codecs/h264.py) with the VBV on."""
+    """aiortc 1.17's libx264 options (aiortc/codecs/h264.py) with the VBV on, at :data:`X264_PRESET`."""
     return {
+        "preset": X264_PRESET,
         "level": "31",
         "tune": "zerolatency",
         "maxrate": str(bitrate_bps),

@@ -196,3 +196,26 @@ def test_h264_encodes_the_render_workers_rgb_frames(rendered_frames):
         assert frametag.decode_luma(ya.astype(np.uint8), 640, 480) == n
         mse = float(np.mean((ya - yb) ** 2))
         assert mse == 0 or 10 * np.log10(255**2 / mse) > 40, (n, mse)
+
+
+def test_frame_tags_survive_h264_at_its_fast_preset_and_a_low_bitrate(rendered_frames):
+    """x264 runs at X264_PRESET (faster, a little less picture for the bits than its default): the in-band frame
+    tag still decodes on every frame of the moving demo at 400 kbit/s."""
+    import numpy as np
+    from aiortc.codecs.h264 import H264PayloadDescriptor
+
+    from server.stream.encoder_tuning import LowLatencyH264Encoder
+
+    enc = LowLatencyH264Encoder()
+    enc.target_bitrate = 400_000
+    dec = av.CodecContext.create("h264", "r")
+    decoded = []
+    for i, rgb in enumerate(rendered_frames):
+        frame = av.VideoFrame.from_ndarray(rgb, format="rgb24")
+        frame.pts, frame.time_base = i * 3000, fractions.Fraction(1, 90000)
+        payloads, _ = enc.encode(frame)
+        data = b"".join(H264PayloadDescriptor.parse(p)[1] for p in payloads)
+        for out in dec.decode(av.Packet(data)):
+            y = np.frombuffer(out.planes[0], np.uint8).reshape(-1, out.planes[0].line_size)
+            decoded.append(frametag.decode_luma(y, out.width, out.height))
+    assert decoded == list(range(1, len(rendered_frames) + 1))
