@@ -30,9 +30,13 @@ Compute (the asked frame rate is kept first, as a headset's compositor needs it;
 Bitrate (when ``adapt``): loss-based like WebRTC's GCC: RTCP loss (smoothed over intervals) over 10 % cuts the
 target by half the loss
 fraction and (when the encoder was sending about its target) to 95 % of what got through (sent x (1 - loss): the
-link's capacity as last seen), loss under 2 % ramps
+link's capacity as last seen; a cut for a queue or by the receiver's estimate, below, sets it too: what was sent,
+or what the receiver says arrives), loss under 2 % ramps
 it up 8 % an interval (kept under aiortc's 10 % encoder-restart threshold) but no further than 95 % of that capacity,
-which itself grows 1 % an interval (the link may have got better), and only while the encoder sends at least half
+which itself grows 1 % an interval while about that much is sent without loss (the link may have got better; an
+encoder sending less proves nothing), nor past 1.5 times what was sent (libwebrtc's
+AIMD rule: an x264 that undershoots its target let the target climb past a 3 Mbit/s cap, untested, and meet it
+all at once 17 s in), and only while the encoder sends at least half
 its target (application-limited, as GCC has it: a still scene sends a few kbit/s whatever the target, so a ramp
 then would go untested past a bottleneck and meet it all at once when the content moves: the 3 Mbit/s cap's
 target climbed to 3.4 Mbit/s while 25 kbit/s were sent); an RTCP round trip that rises more than 60 ms
@@ -84,6 +88,8 @@ RAMP = 1.08
 #: sending under this share of the target is application-limited (still content): the target does not ramp
 APP_LIMITED = 0.5
 CAPACITY_GROWTH = 1.01
+#: a ramp goes at most this many times what was sent over the interval (+ 10 kbit/s): libwebrtc's AimdRateControl
+RAMP_OVER_SENT = 1.5
 RTT_QUEUE_MS = 60.0
 RTT_BACKOFF = 0.85
 RTT_WINDOW = 10
@@ -327,20 +333,26 @@ class QualityController:
             why = f"loss {loss * 100:.0f}%"
         elif net.rtt_ms is not None and self._min_rtt_ms is not None and net.rtt_ms > self._min_rtt_ms + RTT_QUEUE_MS:
             target *= RTT_BACKOFF
+            if net.sent_kbps is not None and net.sent_kbps >= 0.8 * s.bitrate_kbps:
+                self._capacity_kbps = net.sent_kbps  # a queue builds: more was sent than the link carries
             why = f"round trip {net.rtt_ms:.0f} ms (lowest {self._min_rtt_ms:.0f}): a queue"
         elif (loss is None or loss < LOSS_LOW) and not (
             net.sent_kbps is not None and net.sent_kbps < APP_LIMITED * s.bitrate_kbps
         ):  # a ramp only while the encoder uses its target: still content proves nothing about the link
             target *= RAMP
-            if self._capacity_kbps is not None:  # near the last capacity seen, slowly (it may have grown)
-                self._capacity_kbps *= CAPACITY_GROWTH
+            if self._capacity_kbps is not None:  # near the last capacity seen, slowly (it may have grown) ...
+                if net.sent_kbps is None or net.sent_kbps >= 0.9 * self._capacity_kbps:  # ... when sent near it
+                    self._capacity_kbps *= CAPACITY_GROWTH
                 target = min(target, max(0.95 * self._capacity_kbps, float(s.bitrate_kbps)))
+            if net.sent_kbps is not None:  # never far past what was sent (untested), as libwebrtc's AIMD
+                target = min(target, max(RAMP_OVER_SENT * net.sent_kbps + 10.0, float(s.bitrate_kbps)))
         # the receiver's estimate binds only when it says less arrives than is sent (an encoder that undershoots
         # its target on still content would otherwise drag the target down to what it happens to send)
         remb, sent = net.remb_kbps, net.sent_kbps
         congested = (loss is not None and loss >= LOSS_LOW) or why is not None
         if remb is not None and sent is not None and remb < 0.9 * sent and target > remb and congested:
             target = remb
+            self._capacity_kbps = remb  # what arrives, as the receiver measured it while the link was congested
             why = why or f"receiver estimate {remb:.0f} kbit/s under the {sent:.0f} sent"
         new = int(round(min(max(target, lo), ceiling)))
         if new < s.bitrate_kbps and why is not None:

@@ -157,6 +157,56 @@ def test_a_capped_link_settles_under_the_cap():
     assert history[4] < 3000 and max(history[5:]) < 3000 * 1.1
 
 
+def test_a_cut_by_the_receivers_estimate_is_remembered_as_the_capacity():
+    """A 3 Mbit/s bottleneck found by the receiver's estimate (loss 2-10 %, REMB under what is sent): afterwards the
+    target ramps only slowly near that estimate, not 8 % a second back past the cap (as it did: 17 s to settle)."""
+    q = controller(full_width=1280, full_height=720, views=1, asked_fps=60.0, start_kbps=3400)
+    for _ in range(2):
+        feed(q, 5.0, 2.0, 60, net=NetworkReport(remb_kbps=2000.0, sent_kbps=3300.0, loss_fraction=0.06, rtt_ms=2.0))
+    assert q.state.bitrate_kbps == 2000 and "receiver" in q.state.reason
+    targets = []
+    for _ in range(15):  # the encoder sends its target, nothing lost
+        rate = q.state.bitrate_kbps
+        feed(q, 5.0, 2.0, 60, net=NetworkReport(remb_kbps=rate * 1.05, sent_kbps=rate, loss_fraction=0.0, rtt_ms=2.0))
+        targets.append(q.state.bitrate_kbps)
+    assert max(targets) < 2000 * 1.2 < 3000, targets
+
+
+def test_the_target_does_not_run_far_ahead_of_what_is_sent():
+    """An encoder sending 60 % of its target (not application-limited, not proving the link either): the target
+    climbs no further than 1.5x what was sent (+ 10 kbit/s), as libwebrtc's AIMD."""
+    q = controller(full_width=1280, full_height=720, views=1, asked_fps=60.0, start_kbps=2000)
+    for _ in range(20):
+        sent = 0.6 * q.state.bitrate_kbps
+        feed(q, 5.0, 2.0, 60, net=NetworkReport(sent_kbps=sent, loss_fraction=0.0, rtt_ms=2.0))
+        assert q.state.bitrate_kbps <= max(2000, 1.5 * sent + 10)
+    for _ in range(5):  # sending all of it again: the ramp resumes
+        feed(q, 5.0, 2.0, 60, net=NetworkReport(sent_kbps=q.state.bitrate_kbps, loss_fraction=0.0, rtt_ms=2.0))
+    assert q.state.bitrate_kbps > 2000 * 1.3
+
+
+def test_a_capped_link_with_an_undershooting_encoder_stays_under_the_cap():
+    """The 3 Mbit/s cap as benchmarks/network.py saw it after x264's faster preset: the encoder sends 55-95 % of its
+    target (content-dependent), more than the cap is lost, the receiver's estimate is what arrives. Once the first
+    cut has found the cap, what is sent stays under it (before the fix it went over again 14 s later)."""
+    import random
+
+    for seed in range(5):
+        rng = random.Random(seed)
+        q = controller(full_width=1392, full_height=448, views=2, asked_fps=60.0, start_kbps=2700)
+        over_after_cut, cut = [], False
+        for _ in range(90):
+            target = q.state.bitrate_kbps
+            sent = target * rng.uniform(0.55, 0.95)
+            loss = max(0.0, 1.0 - 3000.0 / sent)
+            arrived = sent * (1.0 - loss)
+            feed(q, 5.0, 2.0, 60, net=NetworkReport(remb_kbps=arrived, sent_kbps=sent, loss_fraction=loss, rtt_ms=2.0))
+            if cut:
+                over_after_cut.append(sent > 3000)
+            cut = cut or q.state.bitrate_kbps < target
+        assert cut and not any(over_after_cut), (seed, over_after_cut)
+
+
 def test_receiver_estimate_binds_only_when_less_arrives_than_is_sent():
     q = controller(full_width=1280, full_height=720, views=1, asked_fps=60.0)
     feed(q, 5.0, 2.0, 60, net=NetworkReport(remb_kbps=900.0, sent_kbps=950.0, loss_fraction=0.0))
