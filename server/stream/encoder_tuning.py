@@ -108,7 +108,7 @@ class RenderedContentVp8Encoder(vpx.Vp8Encoder):
 #: took 10.6 ms of CPU a frame (all of x264's threads), the largest single cost of a 72 fps stream on a 2-core box
 #: (perf: 23 % of the server's CPU). "superfast", the software-encoding default of game streaming (Sunshine),
 #: takes 1.9 ms; the picture it gives at the same bitrate (the demo, rendered and foveated): PSNR-Y 45.6 against
-#: 52.0 dB at 2.5 Mbit/s, 36.2 against 39.7 at 700 kbit/s (docs/measurements.md, 2026-12-18 19:00)
+#: 52.0 dB at 2.5 Mbit/s, 36.2 against 39.7 at 700 kbit/s (docs/measurements.md, 2026-12-18 18:55)
 X264_PRESET = "superfast"
 
 #: x264's VBV buffer, in seconds of the target bitrate: a frame (a key frame too) is at most about this much of it
