@@ -8,6 +8,7 @@ Needs Debian's haproxy (scripts/install.sh installs it); skipped with the reason
 from __future__ import annotations
 
 import asyncio
+import math
 import signal
 import time
 from pathlib import Path
@@ -138,9 +139,12 @@ def test_sigterm_drain_and_sigkill_move_sessions_to_other_nodes(fleet: Fleet, tr
 
     results = asyncio.run(main())
     report = []
-    for kind, node, at_ms, placement in events:
+    for i, (kind, node, at_ms, placement) in enumerate(events):
         limit = SIGTERM_BACK_MS if kind == "SIGTERM" else SIGKILL_BACK_MS
-        moved = [r for r in results if any(0 <= e["lost_ms"] - at_ms < 5000 for e in r.summary["reconnects"])]
+        # a reconnect is this event's when it came within 5 s after it and before the next event (the SIGKILL can
+        # follow the SIGTERM by under 5 s when the drained node restarts quickly)
+        end_ms = min(at_ms + 5000.0, events[i + 1][2] if i + 1 < len(events) else math.inf)
+        moved = [r for r in results if any(at_ms <= e["lost_ms"] < end_ms for e in r.summary["reconnects"])]
         gaps = [gap_after(_shown(r), at_ms) for r in moved]
         report.append((kind, node, placement, [round(g) for g in gaps], limit))
         print(f"{kind} {node} (placement before {placement}): moved {len(moved)}, gaps {[round(g) for g in gaps]} ms")
