@@ -137,6 +137,21 @@ def test_vp8_sends_its_target_at_any_frame_rate(fps: int):
     assert 0.8e6 <= rate <= 1.2e6, rate
 
 
+def _h264_lumas(stream: list[tuple[list[bytes], int]]) -> list:
+    """The luma planes (H, W) uint8 of an H.264 encoder's (payloads, timestamp) list, decoded in order."""
+    import numpy as np
+    from aiortc.codecs.h264 import H264PayloadDescriptor
+
+    dec = av.CodecContext.create("h264", "r")
+    lumas = []
+    for payloads, _ in stream:
+        data = b"".join(H264PayloadDescriptor.parse(p)[1] for p in payloads)
+        for out in dec.decode(av.Packet(data)):
+            y = out.planes[0]
+            lumas.append(np.frombuffer(y, np.uint8).reshape(-1, y.line_size)[:, : out.width])
+    return lumas
+
+
 def _encode_twenty(cls, frames, convert_first: bool) -> list[tuple[list[bytes], int]]:
     from server.stream.encoder_tuning import yuv420p_frame
 
@@ -173,24 +188,14 @@ def test_h264_encodes_the_render_workers_rgb_frames(rendered_frames):
     RGB frame given is encoded at its timestamp, its tag decodes, and the picture is swscale's (PSNR against the
     swscale frame encoded the same way > 40 dB)."""
     import numpy as np
-    from aiortc.codecs.h264 import H264PayloadDescriptor
 
     from server.stream.encoder_tuning import LowLatencyH264Encoder
-
-    def decoded_luma(stream):
-        dec = av.CodecContext.create("h264", "r")
-        lumas = []
-        for payloads, _ in stream:
-            data = b"".join(H264PayloadDescriptor.parse(p)[1] for p in payloads)
-            for out in dec.decode(av.Packet(data)):
-                y = out.planes[0]
-                lumas.append(np.frombuffer(y, np.uint8).reshape(-1, y.line_size)[:, : out.width].astype(float))
-        return lumas
 
     given_rgb = _encode_twenty(LowLatencyH264Encoder, rendered_frames, convert_first=False)
     swscale = _encode_twenty(LowLatencyH264Encoder, rendered_frames, convert_first=True)
     assert [ts for _, ts in given_rgb] == [ts for _, ts in swscale]
-    a, b = decoded_luma(given_rgb), decoded_luma(swscale)
+    a = [y.astype(float) for y in _h264_lumas(given_rgb)]
+    b = [y.astype(float) for y in _h264_lumas(swscale)]
     assert len(a) == len(b) == 20
     for n, (ya, yb) in enumerate(zip(a, b, strict=True), 1):
         assert frametag.decode_luma(ya.astype(np.uint8), 640, 480) == n
@@ -201,23 +206,16 @@ def test_h264_encodes_the_render_workers_rgb_frames(rendered_frames):
 def test_frame_tags_survive_h264_at_its_fast_preset_and_a_low_bitrate(rendered_frames):
     """x264 runs at X264_PRESET (faster, a little less picture for the bits than its default): the in-band frame
     tag still decodes on the frames of the moving demo at 400 kbit/s (all but at most one)."""
-    import numpy as np
-    from aiortc.codecs.h264 import H264PayloadDescriptor
-
     from server.stream.encoder_tuning import LowLatencyH264Encoder
 
     enc = LowLatencyH264Encoder()
     enc.target_bitrate = 400_000
-    dec = av.CodecContext.create("h264", "r")
-    decoded = []
+    stream = []
     for i, rgb in enumerate(rendered_frames):
         frame = av.VideoFrame.from_ndarray(rgb, format="rgb24")
         frame.pts, frame.time_base = i * 3000, fractions.Fraction(1, 90000)
-        payloads, _ = enc.encode(frame)
-        data = b"".join(H264PayloadDescriptor.parse(p)[1] for p in payloads)
-        for out in dec.decode(av.Packet(data)):
-            y = np.frombuffer(out.planes[0], np.uint8).reshape(-1, out.planes[0].line_size)
-            decoded.append(frametag.decode_luma(y, out.width, out.height))
+        stream.append(enc.encode(frame))
+    decoded = [frametag.decode_luma(y, y.shape[1], y.shape[0]) for y in _h264_lumas(stream)]
     # x264's threads make each run differ: once in a loaded suite (a7c0432) the frame after the first was encoded
     # with the tag's blocks skipped at this rate and read as the frame before it; one such frame is tolerated
     wrong = [(n, got) for n, got in enumerate(decoded, 1) if got != n]
