@@ -85,7 +85,7 @@ def test_frames_arrive_with_tags_in_order_and_metadata():
 
 
 def test_lookahead_converges_to_the_measured_m2p():
-    """The client reports each frame shown 45 ms after it decoded it (a slow display): the look-ahead must
+    """The client reports each frame shown 80 ms after it decoded it (a slow display): the look-ahead must
     move from its 50 ms start to the median M2P the client itself measures (pose time -> shown time)."""
 
     async def main():
@@ -106,7 +106,7 @@ def test_lookahead_converges_to_the_measured_m2p():
                 for f in peer.frames[reported:]:
                     if f.number is None or f.number not in meta or meta[f.number]["pose_t_ms"] is None:
                         continue
-                    shown = f.t_ms + 45.0
+                    shown = f.t_ms + 80.0
                     await peer.send({"type": "shown", "frame": f.number, "t_ms": shown})
                     m2p.append(shown - meta[f.number]["pose_t_ms"])
                 reported = len(peer.frames)
@@ -117,7 +117,9 @@ def test_lookahead_converges_to_the_measured_m2p():
             expected = sorted(m2p[-30:])[15]
             assert stats["m2p_ms"]["n"] == 30
             assert stats["lookahead_ms"] == pytest.approx(expected, abs=8.0), (stats, expected)
-            assert stats["lookahead_ms"] > 60.0  # moved away from the 50 ms start
+            # moved away from the 50 ms start: each M2P is at least the 80 ms display delay
+            assert min(m2p[-30:]) >= 80.0
+            assert stats["lookahead_ms"] > 75.0
             # each frame's look-ahead is its own (aimed from its render start, so it carries the pose's age at
             # that moment); their median over the recent frames is what stats reports
             late = [m["lookahead_ms"] for m in peer.messages["frame"] if m["pose_t_ms"] is not None][-30:]
