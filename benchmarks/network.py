@@ -219,6 +219,8 @@ def run_condition(c: Condition, args: argparse.Namespace, out_dir: Path) -> dict
             "--json",
             str(out),
             "--quiet",
+            "--poses-over",
+            args.poses_over,
             *c.replay,
         ]
         if c.predictor:
@@ -253,7 +255,10 @@ def run_condition(c: Condition, args: argparse.Namespace, out_dir: Path) -> dict
 
 def measure(c: Condition, data: dict[str, Any], blackout_ms: tuple[float, float] | None, t0: float) -> dict[str, Any]:
     s = data["summary"]
-    frames = [f for f in data["frames"] if not f["warmup"]]
+    # the summary's window: after the warm-up, up to the last pose (frames shown after the trace's end are drawn
+    # from its last pose, older with every frame, and are not the network's doing)
+    lo, hi = s["window_ms"]
+    frames = [f for f in data["frames"] if not f["warmup"] and lo <= f["shown_ms"] <= hi]
     m2p = [f["m2p_ms"] for f in frames if f.get("m2p_ms") is not None]
     stream = s.get("stream") or {}
     expected = (stream.get("fps") or s.get("server_fps") or 30) * s["window_s"]
@@ -267,6 +272,10 @@ def measure(c: Condition, data: dict[str, Any], blackout_ms: tuple[float, float]
         "max_gap_ms": s.get("max_gap_ms"),
         "late_200": sum(1 for v in m2p if v > 200) / max(len(m2p), 1),
         "late_500_n": sum(1 for v in m2p if v > 500),
+        # how old the pose was when its frame reached the encoder (client clock): the uplink's share of M2P
+        "pose_to_encoder_p99": _quantile([f["encoder_in_ms"] - f["pose_t_ms"] for f in frames if _has_pose(f)], 0.99),
+        "pose_to_encoder_max": max((f["encoder_in_ms"] - f["pose_t_ms"] for f in frames if _has_pose(f)), default=None),
+        "poses_via": s.get("poses_via"),
         "dropped_late": s.get("frames_dropped_late"),
         "stream": f"{stream.get('width')}x{stream.get('height')}@{stream.get('fps')} {stream.get('bitrate_kbps')}k",
         "scale": stream.get("scale"),
@@ -283,14 +292,22 @@ def measure(c: Condition, data: dict[str, Any], blackout_ms: tuple[float, float]
         after = sorted(f["shown_ms"] for f in data["frames"] if f["shown_ms"] > back)
         out["resume_ms"] = (after[0] - back) if after else None
         out["late_500_after_blackout"] = sum(
-            1 for f in data["frames"] if f["shown_ms"] > back and (f.get("m2p_ms") or 0) > 500
+            1 for f in data["frames"] if back < f["shown_ms"] <= hi and (f.get("m2p_ms") or 0) > 500
         )
     return out
 
 
 def _median(values: list[float]) -> float | None:
+    return _quantile(values, 0.5)
+
+
+def _quantile(values: list[float], q: float) -> float | None:
     values = sorted(values)
-    return values[len(values) // 2] if values else None
+    return values[min(len(values) - 1, int(q * len(values)))] if values else None
+
+
+def _has_pose(frame: dict[str, Any]) -> bool:
+    return frame.get("encoder_in_ms") is not None and frame.get("pose_t_ms") is not None
 
 
 def _settle_s(result: dict[str, Any], cap_kbps: float) -> float | None:
@@ -364,6 +381,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--warmup", type=float, default=5.0, help="settle seconds left out (5)")
     ap.add_argument("--only", default=None, help="comma-separated condition names")
     ap.add_argument("--trace", type=Path, default=TRACE)
+    ap.add_argument(
+        "--poses-over",
+        choices=("datachannel", "websocket"),
+        default="datachannel",
+        help="how the fake headset sends its poses (vvcast replay --poses-over; default datachannel)",
+    )
     ap.add_argument("--out", type=Path, default=None, help="where the replay JSONs go (default: a temporary dir)")
     args = ap.parse_args(argv)
     if os.environ.get("VVCAST_NETNS") != "1":

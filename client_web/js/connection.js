@@ -3,7 +3,7 @@
 // peer connection fails, or the server goes silent (it sends `ping` and `stats` about once a second).
 
 import { nowMs } from "./clock.js";
-import { PROTOCOL_VERSION } from "./protocol_constants.js";
+import { POSE_CHANNEL_LABEL, PROTOCOL_VERSION } from "./protocol_constants.js";
 
 const SILENCE_LIMIT_MS = 4000; // no message for this long while connected: the network dropped
 const ICE_GATHER_LIMIT_MS = 5000;
@@ -32,6 +32,8 @@ export class Connection {
     this.welcome = null;
     this.ws = null;
     this.pc = null;
+    this.poseChannel = null; // the poses' data channel (docs/protocol.md, "Poses over a data channel")
+    this.posesVia = { datachannel: 0, websocket: 0 };
     this.reconnects = 0;
     this._attempt = 0;
     this._closed = false;
@@ -82,6 +84,29 @@ export class Connection {
   send(msg) {
     if (this.ws && this.ws.readyState === WebSocket.OPEN) {
       this.ws.send(JSON.stringify(msg));
+      return true;
+    }
+    return false;
+  }
+
+  /**
+   * Send one `pose`: on the poses' data channel once it is open (unordered, no retransmissions: a lost packet
+   * costs that one pose, where on the WebSocket's TCP it would hold back every pose after it), on the WebSocket
+   * before that. False when neither is open.
+   */
+  sendPose(msg) {
+    const channel = this.poseChannel;
+    if (channel && channel.readyState === "open") {
+      try {
+        channel.send(JSON.stringify(msg));
+        this.posesVia.datachannel++;
+        return true;
+      } catch {
+        /* closing: the WebSocket takes it */
+      }
+    }
+    if (this.send(msg)) {
+      this.posesVia.websocket++;
       return true;
     }
     return false;
@@ -192,6 +217,7 @@ export class Connection {
     this.pcState = pc.connectionState;
     const transceiver = pc.addTransceiver("video", { direction: "recvonly" });
     preferCodec(transceiver, welcome.codec);
+    this.poseChannel = pc.createDataChannel(POSE_CHANNEL_LABEL, { ordered: false, maxRetransmits: 0 });
     pc.ontrack = (ev) => {
       if (gen !== this._generation) return;
       this.on.track?.(ev.streams[0] ?? new MediaStream([ev.track]));
@@ -248,6 +274,7 @@ export class Connection {
     if (this.pc) this.pc.close();
     this.ws = null;
     this.pc = null;
+    this.poseChannel = null;
     this.welcome = null;
     this.pcState = "closed";
     this._bytes = null;

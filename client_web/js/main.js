@@ -72,6 +72,7 @@ class App {
       rttMs: null,
       clockOffsetMs: null,
       posesSent: 0,
+      posesVia: { datachannel: 0, websocket: 0 }, // how the poses went (the data channel once it is open)
       pose: null,
       reprojection: true,
       hud: params.get("hud") === "1",
@@ -226,7 +227,7 @@ class App {
       this.stats.recordedPoses = this.recorder.length;
     }
     if (!this.connection.ready) return;
-    this.connection.send({ type: "pose", seq: ++this.seq, t_ms: tMs, position, orientation });
+    this.connection.sendPose({ type: "pose", seq: ++this.seq, t_ms: tMs, position, orientation });
     this.stats.posesSent++;
   }
 
@@ -318,6 +319,7 @@ class App {
     s.registrationErrorDeg = this.windows.regDeg.median(now);
     s.registrationErrorM = this.windows.regM.median(now);
     s.bitrateKbps = this.connection.bitrateKbps;
+    s.posesVia = { ...this.connection.posesVia };
     s.reprojection = this.reprojection;
     s.mode = this.xr.session ? this.xr.mode : "desktop";
     s.blendMode = this.xr.session ? this.xr.blendMode : null;

@@ -3,6 +3,8 @@
 
 /** The protocol version this client speaks (`hello.version`). */
 export const PROTOCOL_VERSION = 1;
+/** The data channel the poses go on (docs/protocol.md, "Poses over a data channel"): unordered, no retransmits. */
+export const POSE_CHANNEL_LABEL = "vvcast-poses";
 /** Video codecs a client may ask for in `hello.codec`. */
 export const CODECS = Object.freeze(["vp8", "h264"]);
 /** Standing eye height (m) the demo content is placed for: a head at (0, EYE_HEIGHT_M, 0) sees the figure centred. */

@@ -147,6 +147,7 @@ export function createOverlay(app, visible) {
       $("s-pose").textContent = p
         ? `${p.position.map((v) => v.toFixed(2)).join(", ")} m · ${s.trace ? `trace ${fmt(s.trace.elapsedMs / 1000, 1)}/${fmt(s.trace.durationMs / 1000, 1)} s` : "manual"}`
         : "–";
+      $("s-poses").textContent = `${s.posesVia.datachannel} data channel · ${s.posesVia.websocket} WebSocket`;
     },
   };
 }

@@ -146,6 +146,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "(ICE transport policy 'relay'): checks that the relay works",
     )
     parser.add_argument(
+        "--poses-over",
+        choices=("datachannel", "websocket"),
+        default="datachannel",
+        help="send the poses on an unordered data channel without retransmissions once it is open (default: a lost "
+        "packet costs one pose), or on the WebSocket only (TCP: a lost packet holds the poses after it)",
+    )
+    parser.add_argument(
         "--views",
         type=int,
         choices=(1, 2),
@@ -225,6 +232,7 @@ def run(args: argparse.Namespace) -> int:
         connect_timeout_s=args.connect_timeout,
         reconnect=args.reconnect,
         relay_only=args.relay_only,
+        pose_channel=args.poses_over == "datachannel",
         **({"origin_m": tuple(args.origin)} if args.origin is not None else {}),
     )
     try:

@@ -73,6 +73,8 @@ class ReplayConfig:
     reconnect: bool = False  # after a lost session, open a new one and go on (RECONNECT_BACKOFF_S)
     origin_m: tuple[float, float, float] = STANDING_ORIGIN_M  # hello.origin_m (docs/protocol.md)
     relay_only: bool = False  # ICE through welcome's TURN relay only (iceTransportPolicy "relay")
+    #: send the poses on the unordered poses' data channel once it is open (docs/protocol.md); False: WebSocket only
+    pose_channel: bool = True
     # the stream asked for (issue 15): None/1 view = one mono frame width x height; 2 views = two eyes of
     # width x height side by side (``--views 2 --eye-size WxH``); fps None: the server's
     views: int = 1
@@ -256,7 +258,7 @@ class ReplaySession:
             px, py, pz = (float(v) for v in pos[i])
             qx, qy, qz, qw = (float(v) for v in quat[i])
             link = self._link
-            if link is not None and await link.send(p.PoseMessage(seq, t_ms, (px, py, pz), (qx, qy, qz, qw))):
+            if link is not None and await link.send_pose(p.PoseMessage(seq, t_ms, (px, py, pz), (qx, qy, qz, qw))):
                 self._poses_sent += 1
             else:
                 self._poses_unsent += 1
@@ -293,7 +295,13 @@ class ReplaySession:
         self._epochs += 1
         try:
             welcome = await link.open(
-                http, ws_url(cfg.url), cfg.token, self._hello(), cfg.connect_timeout_s, relay_only=cfg.relay_only
+                http,
+                ws_url(cfg.url),
+                cfg.token,
+                self._hello(),
+                cfg.connect_timeout_s,
+                relay_only=cfg.relay_only,
+                pose_channel=cfg.pose_channel,
             )
             if cfg.lat_ms is not None:
                 await link.send(p.SetLookahead(cfg.lat_ms))
@@ -404,6 +412,7 @@ class ReplaySession:
             "warmup_s": cfg.warmup_s,
             "poses_sent": self._poses_sent,
             "poses_unsent": self._poses_unsent,  # measured while no session was up
+            "poses_via": _poses_via(self._links),  # poses sent on the data channel / the WebSocket
             "pose_send_late_ms": {  # how late this client sent poses after their measured time
                 "p50": percentile(self._pose_late_ms, 50),
                 "p95": percentile(self._pose_late_ms, 95),
@@ -421,6 +430,15 @@ class ReplaySession:
             records, self._shown, (warmup_end_ms, end_ms), frames_rendered=len(self._metas), extra=extra
         )
         return ReplayResult(frames=records, summary=summary, stats=self._stats)
+
+
+def _poses_via(links: list[Link]) -> dict[str, int]:
+    """How many poses went on the poses' data channel and how many on the WebSocket, over all of a replay's links."""
+    out = {"datachannel": 0, "websocket": 0}
+    for link in links:
+        for k, v in link.poses_via.items():
+            out[k] += v
+    return out
 
 
 def _recovery_counts(links: list[Link]) -> dict[str, int]:

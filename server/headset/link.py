@@ -59,6 +59,9 @@ class Link:
         self._answer: asyncio.Future[p.Answer] = asyncio.get_running_loop().create_future()
         self._tasks: list[asyncio.Task[Any]] = []
         self.recovery: VideoRecovery | None = None  # the receiver's loss recovery, once open
+        #: the poses' data channel (docs/protocol.md, "Poses over a data channel"), when asked for in ``open``
+        self.pose_channel: Any = None
+        self.poses_via: dict[str, int] = {"datachannel": 0, "websocket": 0}
 
     # ---- sending and receiving ------------------------------------------------------------------------------
 
@@ -72,6 +75,23 @@ class Link:
         except (ConnectionError, RuntimeError):
             return False
         return True
+
+    async def send_pose(self, pose: p.PoseMessage) -> bool:
+        """Send one pose on the poses' data channel once it is open (unordered, no retransmissions: a lost pose
+        is not sent again, the next one follows), before that on the WebSocket; False when the link is down."""
+        channel = self.pose_channel
+        if channel is not None and channel.readyState == "open" and not self.lost.is_set():
+            try:
+                channel.send(json.dumps(pose.to_json()))
+            except Exception as exc:  # noqa: BLE001  (aiortc raises InvalidStateError once the transport closes)
+                log.debug("the poses' channel refused a pose: %s", exc)
+            else:
+                self.poses_via["datachannel"] += 1
+                return True
+        if await self.send(pose):
+            self.poses_via["websocket"] += 1
+            return True
+        return False
 
     def _lose(self, reason: str) -> None:
         if not self.lost.is_set():
@@ -150,9 +170,11 @@ class Link:
         timeout_s: float,
         *,
         relay_only: bool = False,
+        pose_channel: bool = True,
     ) -> p.Welcome:
         """Connect, say hello, set up the video; ReplayError when any step fails (the link is then lost).
-        ``relay_only``: ICE only through the TURN relay that ``welcome`` names (transport policy "relay")."""
+        ``relay_only``: ICE only through the TURN relay that ``welcome`` names (transport policy "relay");
+        ``pose_channel``: open the poses' data channel (``send_pose`` uses it once it is open)."""
         from aiortc import RTCPeerConnection, RTCRtpReceiver, RTCSessionDescription
 
         from server.headset import video_recovery
@@ -188,6 +210,8 @@ class Link:
                 if c.mimeType.lower() in (f"video/{hello.codec}", "video/rtx")
             ]
         )
+        if pose_channel:
+            self.pose_channel = pc.createDataChannel(p.POSE_CHANNEL_LABEL, ordered=False, maxRetransmits=0)
         tracks: asyncio.Queue[Any] = asyncio.Queue()
         pc.on("track", lambda track: tracks.put_nowait(track) if track.kind == "video" else None)
         await pc.setLocalDescription(await pc.createOffer())

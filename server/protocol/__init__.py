@@ -21,6 +21,7 @@ from server.protocol.constants import (
     DEFAULT_HEAD_ORIENTATION_XYZW,
     DEFAULT_HEAD_POSITION_M,
     EYE_HEIGHT_M,
+    POSE_CHANNEL_LABEL,
     PROTOCOL_VERSION,
 )
 from server.protocol.convention import UNITY, WEBXR, Convention, convention
@@ -46,6 +47,7 @@ __all__ = [
     "DEFAULT_HEAD_ORIENTATION_XYZW",
     "DEFAULT_HEAD_POSITION_M",
     "EYE_HEIGHT_M",
+    "POSE_CHANNEL_LABEL",
     "PROTOCOL_VERSION",
     "UNITY",
     "WEBXR",

@@ -17,3 +17,6 @@ EYE_HEIGHT_M = 1.6
 #: where a head is before the first pose (Unity frame, m) and its orientation (scalar last x, y, z, w)
 DEFAULT_HEAD_POSITION_M: tuple[float, float, float] = (0.0, EYE_HEIGHT_M, 0.0)
 DEFAULT_HEAD_ORIENTATION_XYZW: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)
+#: the label of the data channel a client may send its ``pose`` messages on instead of the WebSocket (docs/protocol.md,
+#: "Poses over a data channel"): opened unordered and without retransmissions (``ordered: false, maxRetransmits: 0``)
+POSE_CHANNEL_LABEL = "vvcast-poses"

@@ -210,6 +210,9 @@ class Stats:
     #: the quality controller's state: the stream's scale, size, frame rate and bitrate now, what it measured and
     #: why it last changed them (server/stream/quality.py; None from a server without one)
     quality: dict[str, Any] | None = None
+    #: how the poses came: ``{"websocket", "datachannel", "late", "channel_open"}`` (server/session/pose_channel.py;
+    #: None from a server that does not say)
+    poses: dict[str, Any] | None = None
     #: fields of a newer server that this version does not know, kept so that nothing is lost
     extra: dict[str, Any] = field(default_factory=dict)
 
@@ -233,7 +236,7 @@ class Stats:
     def to_json(self) -> dict[str, Any]:
         out: dict[str, Any] = {"type": self.TYPE}
         for name in self.__dataclass_fields__:
-            if name != "extra" and not (name == "quality" and self.quality is None):
+            if name != "extra" and not (name in ("quality", "poses") and getattr(self, name) is None):
                 out[name] = getattr(self, name)
         out.update(self.extra)
         return out
@@ -256,6 +259,7 @@ class Stats:
         values["predictor"] = f.required_string(obj, k, "predictor")
         values["server_ms"] = f.required_number(obj, k, "server_ms")
         values["quality"] = _optional_object(obj, k, "quality")
+        values["poses"] = _optional_object(obj, k, "poses")
         known = set(cls.__dataclass_fields__) | {"type"}
         return cls(**values, extra={key: v for key, v in obj.items() if key not in known})
 

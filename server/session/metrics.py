@@ -81,6 +81,19 @@ class ServerMetrics:
         )
         self.messages = Counter("vvcast_messages", "Client messages accepted, by type", ["type"], registry=r)
         self.bad_input = Counter("vvcast_bad_input", "Client messages refused, by error code", ["code"], registry=r)
+        self.poses_received = Counter(
+            "vvcast_poses_received",
+            "Poses taken, by the way they came: 'websocket' or 'datachannel' (the unordered poses' channel)",
+            ["via"],
+            registry=r,
+        )
+        for via in ("websocket", "datachannel"):
+            self.poses_received.labels(via)
+        self.poses_late = Counter(
+            "vvcast_poses_late",
+            "Poses dropped because a newer one had come first (unordered data channel; not an error)",
+            registry=r,
+        )
         # the quality controllers' choices (server/stream/quality.py), one observation per session a second
         self.quality_changes = Counter(
             "vvcast_quality_changes",

@@ -1,5 +1,6 @@
 """One client session: the I/O around a :class:`~server.session.planner.FramePlanner`: its WebSocket control
-channel (docs/protocol.md), the render worker, the peer connection and video track, the ping and stats loops.
+channel (docs/protocol.md), the render worker, the peer connection with its video track and the poses' data
+channel, the ping and stats loops.
 Everything it owns is released by :meth:`Session.close`.
 
 Messages are parsed and serialised by :mod:`server.protocol`; each client message type has one handler
@@ -28,6 +29,7 @@ from server.session.lookahead import LookaheadEstimator
 from server.session.metrics import ServerMetrics
 from server.session.outbox import Outbox
 from server.session.planner import FramePlanner
+from server.session.pose_channel import DATACHANNEL, WEBSOCKET, PoseIntake, attach_pose_channel
 from server.session.pose_phase import PosePhase
 from server.session.predictor_choice import new_predictor
 from server.session.rate_limit import RateLimiter, Verdict
@@ -106,6 +108,7 @@ class Session:
         self.track: SteadyRateVideoTrack | None = None
         #: the pose arrivals the ticks follow (server/session/pose_phase.py); None: ticks on the server's clock only
         self.pose_phase = PosePhase() if self.config.pose_sync else None
+        self.poses = PoseIntake()  # how the poses came: WebSocket or data channel (server/session/pose_channel.py)
         self.sender: Any = None
         self.outbox = Outbox(ws)
         self._tasks: list[asyncio.Task[None]] = []
@@ -135,8 +138,9 @@ class Session:
 
     # ---- incoming ---------------------------------------------------------------------------------------
 
-    async def handle(self, data: str | bytes) -> None:
-        """Handle one WebSocket message; protocol errors are answered, never raised."""
+    async def handle(self, data: str | bytes, via: str = WEBSOCKET) -> None:
+        """Handle one message from the WebSocket or (``via`` ``DATACHANNEL``) the poses' data channel, which carries
+        only ``pose`` messages; protocol errors are answered on the WebSocket, never raised."""
         if self.closed or self._closing is not None:
             return  # closing: the rest is not read
         self.last_message_ms = server_ms()
@@ -146,7 +150,14 @@ class Session:
             return
         try:
             msg = p.parse_client_message(data, self.limits)
-            await _HANDLERS[type(msg)](self, msg)
+            if isinstance(msg, p.PoseMessage):
+                self._on_pose(msg, via)
+            elif via == DATACHANNEL:
+                raise p.ProtocolError(
+                    "bad_type", f"{p.POSE_CHANNEL_LABEL}: only 'pose' messages go on this data channel", msg.TYPE
+                )
+            else:
+                await _HANDLERS[type(msg)](self, msg)
             self.metrics.messages.labels(msg.TYPE).inc()
         except p.ProtocolError as err:
             self.send_error(err)
@@ -260,7 +271,9 @@ class Session:
         phase = self.pose_phase.adjustment_s if self.pose_phase is not None else None
         track = SteadyRateVideoTrack(self, fps, phase=phase)
         try:
-            peer = await answer_offer(msg.sdp, track, self.codec, self.ice_servers, self._peer_state)
+            peer = await answer_offer(
+                msg.sdp, track, self.codec, self.ice_servers, self._peer_state, self._on_datachannel
+            )
         except p.ProtocolError:
             track.stop()
             raise
@@ -272,8 +285,29 @@ class Session:
         if state in ("failed", "closed") and not self.closed:
             self.request_close(WSCloseCode.GOING_AWAY, f"peer connection {state}")
 
-    async def _on_pose(self, msg: p.PoseMessage) -> None:
-        self._need_planner("pose").on_pose(msg)
+    def _on_datachannel(self, channel: Any) -> None:
+        """The client opened a data channel: the poses' one is read (server/session/pose_channel.py)."""
+
+        async def _message(data: str | bytes) -> None:
+            await self.handle(data, DATACHANNEL)
+
+        if attach_pose_channel(channel, self.poses, _message, self.send_error):
+            LOG.info("session %s: poses over the data channel %r", self.id, channel.label)
+
+    def _on_pose(self, msg: p.PoseMessage, via: str) -> None:
+        planner = self._need_planner("pose")
+        try:
+            planner.on_pose(msg)
+        except p.ProtocolError as err:
+            # with a poses' channel open, poses come unordered (and the WebSocket's may lag behind the channel's):
+            # one older than the newest is late, dropped and counted, not a client's mistake
+            if err.code != "stale_pose" or (via == WEBSOCKET and self.poses.channels_open == 0):
+                raise
+            self.poses.late += 1
+            self.metrics.poses_late.inc()
+            return
+        self.poses.taken(via)
+        self.metrics.poses_received.labels(via).inc()
         if self.pose_phase is not None:
             self.pose_phase.pose_arrived(time.monotonic())
 
@@ -375,7 +409,7 @@ class Session:
     def stats(self) -> p.Stats:
         """The ``stats`` message now (after the hello)."""
         assert self.planner is not None
-        message = self.statistics.message(server_ms(), self.planner, self.track)
+        message = replace(self.statistics.message(server_ms(), self.planner, self.track), poses=self.poses.to_json())
         if self.quality is None:
             return message
         return replace(message, quality=quality_stats(self.quality, self.foveation.layout(self.view)))
@@ -444,7 +478,6 @@ class Session:
 _HANDLERS: dict[type, Callable[[Session, Any], Awaitable[None]]] = {
     p.Hello: Session._on_hello,
     p.Offer: Session._on_offer,
-    p.PoseMessage: Session._on_pose,
     p.Shown: Session._on_shown,
     p.Pong: Session._on_pong,
     p.Ping: Session._on_ping,

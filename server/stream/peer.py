@@ -30,10 +30,12 @@ async def answer_offer(
     codec: str,
     ice_servers: tuple[IceServer, ...],
     on_state: Callable[[str], None],
+    on_datachannel: Callable[[Any], None] | None = None,
 ) -> AnsweredPeer:
     """Answer ``offer_sdp`` sending ``track`` with ``codec`` (``vp8`` or ``h264``); ``on_state(state)`` hears the
-    connection's state changes. ProtocolError ``bad_field`` (ref ``sdp``) for an offer that cannot be answered; the
-    peer connection is closed then."""
+    connection's state changes, ``on_datachannel(channel)`` each data channel the client opens (an offer may carry
+    an SCTP m-line for the poses' channel, docs/protocol.md). ProtocolError ``bad_field`` (ref ``sdp``) for an
+    offer that cannot be answered; the peer connection is closed then."""
     from aiortc import RTCPeerConnection, RTCRtpSender, RTCSessionDescription
 
     from server.stream.ice import rtc_configuration
@@ -43,6 +45,9 @@ async def answer_offer(
     @pc.on("connectionstatechange")
     async def _state() -> None:
         on_state(pc.connectionState)
+
+    if on_datachannel is not None:
+        pc.on("datachannel", on_datachannel)
 
     try:
         try:

@@ -112,7 +112,7 @@ def test_js_protocol_constants_agree_with_the_servers(node_bin):
 
     script = (
         "import('./js/protocol_constants.js').then(c => console.log(JSON.stringify("
-        "{version: c.PROTOCOL_VERSION, codecs: c.CODECS, eye: c.EYE_HEIGHT_M})))"
+        "{version: c.PROTOCOL_VERSION, codecs: c.CODECS, eye: c.EYE_HEIGHT_M, poses: c.POSE_CHANNEL_LABEL})))"
     )
     r = _node(node_bin, "--input-type=module", "-e", script)
     assert r.returncode == 0, r.stderr
@@ -121,6 +121,7 @@ def test_js_protocol_constants_agree_with_the_servers(node_bin):
         "version": constants.PROTOCOL_VERSION,
         "codecs": list(constants.CODECS),
         "eye": constants.EYE_HEIGHT_M,
+        "poses": constants.POSE_CHANNEL_LABEL,
     }
 
 

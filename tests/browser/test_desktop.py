@@ -50,6 +50,10 @@ def test_desktop_end_to_end(vv_server, browser_ctx, tmp_path):
     metrics = vv_server.get("/metrics")
     assert _metric(metrics, "vvcast_messages_total", type="shown") >= 50
     assert _metric(metrics, "vvcast_m2p_seconds_count") >= 50
+    # the poses go on the unordered data channel once it is open (docs/protocol.md), and the server takes them
+    assert _metric(metrics, "vvcast_poses_received_total", via="datachannel") >= 50
+    assert s["posesVia"]["datachannel"] >= 50 and s["posesVia"]["datachannel"] > 10 * s["posesVia"]["websocket"], s
+    assert s["server"]["poses"]["datachannel"] >= 50 and s["server"]["poses"]["channel_open"] is True, s["server"]
 
     # the look-ahead follows the measured M2P (default: no fixed --lat-ms), and the page's own M2P agrees;
     # medians over a few seconds of the server's stats, as a loaded box makes single seconds jumpy

@@ -51,6 +51,7 @@ class Peer:
     last_rgb: Any = None  # the newest decoded picture, (H, W, 3) uint8
     keep_pictures: bool = False  # keep every decoded picture by its tag number in `pictures`
     pictures: dict[int, Any] = field(default_factory=dict)
+    channels: dict[str, Any] = field(default_factory=dict)  # data channels opened in start_video, by label
     _tasks: list[asyncio.Task[Any]] = field(default_factory=list)
     _events: dict[str, asyncio.Event] = field(default_factory=lambda: defaultdict(asyncio.Event))
 
@@ -119,10 +120,14 @@ class Peer:
         await self.send(message)
         return (await self.wait_for("welcome"))[0]
 
-    async def start_video(self, codec: str = "vp8", timeout_s: float = 20.0) -> None:
+    async def start_video(self, codec: str = "vp8", timeout_s: float = 20.0, channels: tuple[str, ...] = ()) -> None:
+        """Offer a recvonly video transceiver (and one unordered data channel without retransmissions per label in
+        ``channels``, in ``self.channels``), answer, and receive the frames."""
         from server.stream.ice import loopback_ice
 
         self.pc = RTCPeerConnection(RTCConfiguration(iceServers=[]))
+        for label in channels:
+            self.channels[label] = self.pc.createDataChannel(label, ordered=False, maxRetransmits=0)
         transceiver = self.pc.addTransceiver("video", direction="recvonly")
         transceiver.setCodecPreferences(
             [c for c in RTCRtpReceiver.getCapabilities("video").codecs if c.mimeType.lower() == f"video/{codec}"]
@@ -147,6 +152,15 @@ class Peer:
                 if self.keep_pictures and number is not None:
                     self.pictures[number] = rgb
                 self.frames.append(ReceivedFrame(number, client_ms(), rgb.shape))
+
+    async def wait_channel_open(self, label: str, timeout_s: float = 20.0) -> Any:
+        channel = self.channels[label]
+        deadline = time.monotonic() + timeout_s
+        while channel.readyState != "open":
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"data channel {label!r} not open in {timeout_s} s ({channel.readyState})")
+            await asyncio.sleep(0.02)
+        return channel
 
     async def wait_frames(self, count: int, timeout_s: float = 30.0) -> list[ReceivedFrame]:
         deadline = time.monotonic() + timeout_s

@@ -85,6 +85,9 @@ def test_recorded_trace_round_trip_frames_in_order_with_m2p(
     assert s["aborted"] is None and s["server_errors"] == {}
     assert s["predictor"] == "kalman-paper" and s["codec"] == "vp8" and (s["width"], s["height"]) == (640, 480)
     assert s["poses_sent"] == len(segment)
+    # on the poses' data channel once it is open (docs/protocol.md), which is before the first pose or nearly
+    assert s["poses_via"]["datachannel"] >= len(segment) - 10 and sum(s["poses_via"].values()) == len(segment), s
+    assert s["last_stats"]["poses"]["datachannel"] >= len(segment) // 2, s["last_stats"]  # up to 1 s before the end
     # frames keep coming at a usable rate even on a busy 2-core box, and their tags decode in order
     assert s["fps"] > 10, s
     numbers = [r.frame for r in result.frames]
@@ -189,6 +192,8 @@ def test_cli_replays_a_hololens_file_and_writes_json(
         "s3cret",
         "--predictor",
         "baseline",
+        "--poses-over",
+        "websocket",  # the other way (the default, the data channel, is in the round trip test above)
         "--json",
         str(out),
     ]
@@ -198,6 +203,8 @@ def test_cli_replays_a_hololens_file_and_writes_json(
     data = json.loads(out.read_text())
     s = data["summary"]
     assert s["predictor"] == "baseline" and s["trace"] == "raw" and s["frames"] > 0
+    assert s["poses_via"] == {"datachannel": 0, "websocket": s["poses_sent"]}, s["poses_via"]
+    assert s["last_stats"]["poses"]["datachannel"] == 0 and s["last_stats"]["poses"]["websocket"] > 0
     for key in ("frames", "fps", "predictor"):
         assert key in s
     assert set(s["m2p_ms"]) >= {"p50", "p95"}

@@ -139,6 +139,17 @@ def test_stats_quality_is_a_typed_field():
     assert stats.to_json() == obj
 
 
+def test_stats_poses_is_a_typed_field():
+    poses = {"websocket": 2, "datachannel": 300, "late": 1, "channel_open": True}
+    obj = SERVER[5].to_json() | {"poses": poses}
+    stats = p.parse_server_message(json.dumps(obj))
+    assert isinstance(stats, p.Stats) and stats.poses == poses and not stats.extra
+    assert stats.to_json() == obj
+    assert "poses" not in SERVER[5].to_json()  # None from a server that does not say: left out
+    with pytest.raises(p.ProtocolError, match="poses"):
+        p.parse_server_message(json.dumps(obj | {"poses": [1, 2]}))
+
+
 def test_hello_stream_settings_round_trip_and_bounds():
     hello = p.Hello(
         width=4128, height=2208, fps=72.0, scale=0.5, bitrate_min_kbps=500, bitrate_max_kbps=30000, adapt=False

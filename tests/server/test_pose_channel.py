@@ -1,0 +1,122 @@
+"""Poses over the unordered data channel (docs/protocol.md, "Poses over a data channel"): a real app on 127.0.0.1
+and a real aiortc peer that opens the channel in its offer."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import math
+
+import aiohttp
+import pytest
+from server_testkit import Peer, client_ms, running_server
+
+from server.config import ServerConfig
+from server.protocol import POSE_CHANNEL_LABEL
+
+pytestmark = pytest.mark.timeout(180)
+SMALL = {"width": 160, "height": 120}
+
+
+def _pose(seq: int, t_ms: float, yaw_deg: float = 0.0) -> dict[str, object]:
+    half = math.radians(yaw_deg) / 2
+    return {
+        "type": "pose",
+        "seq": seq,
+        "t_ms": t_ms,
+        "position": [0.0, 1.6, 0.0],
+        "orientation": [0.0, math.sin(half), 0.0, math.cos(half)],
+    }
+
+
+async def _stats_where(peer: Peer, check, timeout_s: float = 15.0) -> dict:
+    """The first ``stats`` (from now on) whose ``poses`` satisfy ``check``."""
+    seen = len(peer.messages["stats"])
+    deadline = asyncio.get_running_loop().time() + timeout_s
+    while True:
+        stats = await peer.wait_for("stats", seen + 1, timeout_s=max(0.1, deadline - asyncio.get_running_loop().time()))
+        seen = len(stats)
+        if check(stats[-1]["poses"]):
+            return stats[-1]
+
+
+def test_poses_on_the_channel_are_taken_and_late_ones_dropped_without_an_error():
+    async def main():
+        async with running_server(ServerConfig(adapt=False)) as (url, state):
+            peer = Peer(url)
+            await peer.connect()
+            await peer.hello(**SMALL)
+            await peer.start_video(channels=(POSE_CHANNEL_LABEL,))
+            channel = await peer.wait_channel_open(POSE_CHANNEL_LABEL)
+            t0 = client_ms()
+            for seq in range(1, 31):
+                channel.send(json.dumps(_pose(seq, t0 + seq * 16.7, yaw_deg=seq)))
+                await asyncio.sleep(1 / 60)
+            stats = await _stats_where(peer, lambda p: p["datachannel"] == 30)
+            assert stats["poses"] == {"websocket": 0, "datachannel": 30, "late": 0, "channel_open": True}
+            # the frames are rendered from them: the newest pose's seq reaches the frame metadata
+            await peer.wait_frames(len(peer.frames) + 5)
+            assert max(m["pose_seq"] or 0 for m in peer.messages["frame"]) == 30
+
+            # an older pose (unordered delivery) is late: dropped and counted, never a stale_pose error; with the
+            # channel open the same holds for one that lagged behind on the WebSocket
+            channel.send(json.dumps(_pose(12, t0 + 12 * 16.7)))
+            await peer.send(_pose(20, t0 + 20 * 16.7))
+            stats = await _stats_where(peer, lambda p: p["late"] == 2)
+            assert stats["poses"]["datachannel"] == 30 and stats["poses"]["websocket"] == 0
+            # a newer pose on the WebSocket is still taken (a client's fallback before the channel opens)
+            await peer.send(_pose(31, t0 + 31 * 16.7))
+            stats = await _stats_where(peer, lambda p: p["websocket"] == 1)
+
+            # only poses go on the channel; bad input there is answered on the WebSocket and the session goes on
+            errors_before = len(peer.messages["error"])
+            channel.send(json.dumps({"type": "ping", "id": 1, "client_ms": client_ms()}))
+            channel.send("{not json")
+            channel.send(json.dumps({**_pose(32, t0 + 32 * 16.7), "orientation": [0, 0, 0, 0]}))
+            errors = (await peer.wait_for("error", errors_before + 3))[errors_before:]
+            assert [(e["code"], e.get("ref")) for e in errors] == [
+                ("bad_type", "ping"),
+                ("not_json", None),
+                ("bad_quaternion", "orientation"),
+            ], errors
+            assert "only 'pose' messages" in errors[0]["reason"]
+            assert all(e["code"] != "stale_pose" for e in peer.messages["error"])
+            channel.send(json.dumps(_pose(33, t0 + 33 * 16.7)))
+            stats = await _stats_where(peer, lambda p: p["datachannel"] == 31)
+
+            async with aiohttp.ClientSession() as http, http.get(url + "/metrics") as resp:
+                text = await resp.text()
+            assert 'vvcast_poses_received_total{via="datachannel"} 31.0' in text
+            assert 'vvcast_poses_received_total{via="websocket"} 1.0' in text
+            assert "vvcast_poses_late_total 2.0" in text
+            await peer.close()
+
+    asyncio.run(main())
+
+
+def test_another_data_channel_is_refused_and_closed_and_a_websocket_session_keeps_its_stale_rule():
+    async def main():
+        async with running_server(ServerConfig(adapt=False)) as (url, state):
+            peer = Peer(url)
+            await peer.connect()
+            await peer.hello(**SMALL)
+            await peer.start_video(channels=("chat",))
+            error = (await peer.wait_for("error", 1, timeout_s=20.0))[0]
+            assert (error["code"], error["ref"]) == ("bad_state", "datachannel"), error
+            assert "'chat'" in error["reason"] and POSE_CHANNEL_LABEL in error["reason"]
+            chat = peer.channels["chat"]
+            for _ in range(200):
+                if chat.readyState == "closed":
+                    break
+                await asyncio.sleep(0.05)
+            assert chat.readyState == "closed"
+            # without a poses' channel the WebSocket's poses must come in order (docs/protocol.md, pose)
+            t0 = client_ms()
+            await peer.send(_pose(5, t0))
+            stale = await peer.error_after(_pose(4, t0 + 10))
+            assert stale["code"] == "stale_pose", stale
+            stats = await _stats_where(peer, lambda p: p["websocket"] == 1)
+            assert stats["poses"]["channel_open"] is False and stats["poses"]["late"] == 0
+            await peer.close()
+
+    asyncio.run(main())
