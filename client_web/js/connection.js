@@ -212,7 +212,8 @@ export class Connection {
   }
 
   async _negotiate(welcome, gen) {
-    const pc = new RTCPeerConnection({ iceServers: welcome.ice_servers ?? [] });
+    // max-bundle: the video and the poses' channel on one transport from the start (one TURN allocation, not two)
+    const pc = new RTCPeerConnection({ iceServers: welcome.ice_servers ?? [], bundlePolicy: "max-bundle" });
     this.pc = pc;
     this.pcState = pc.connectionState;
     const transceiver = pc.addTransceiver("video", { direction: "recvonly" });

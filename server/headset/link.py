@@ -194,7 +194,8 @@ class Link:
         self.welcome = welcome = await asyncio.wait_for(self._welcome, timeout_s)
         if relay_only and not any(u.startswith("turn") for s in welcome.ice_servers for u in s.urls):
             raise ReplayError("relay only: the server's welcome names no TURN server")
-        self.pc = pc = RTCPeerConnection(rtc_configuration(welcome.ice_servers, relay_only=relay_only))
+        config = rtc_configuration(welcome.ice_servers, relay_only=relay_only, max_bundle=True)
+        self.pc = pc = RTCPeerConnection(config)
 
         @pc.on("connectionstatechange")
         def _state() -> None:

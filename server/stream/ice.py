@@ -23,7 +23,7 @@ from urllib.parse import urlparse
 
 import aioice.ice
 import ifaddr
-from aiortc import RTCConfiguration, RTCIceServer, RTCIceTransportPolicy
+from aiortc import RTCBundlePolicy, RTCConfiguration, RTCIceServer, RTCIceTransportPolicy
 
 from server.config import is_loopback_host
 from server.protocol.ice_server import IceServer
@@ -111,8 +111,14 @@ def loopback_ice(host: str, force: bool | None = None) -> Iterator[bool]:
     yield prepare_loopback_ice(host, force)
 
 
-def rtc_configuration(ice_servers: Iterable[IceServer] = (), relay_only: bool = False) -> RTCConfiguration:
-    """``relay_only``: offer and use only relayed (TURN) candidates, as WebRTC's ``iceTransportPolicy: "relay"``."""
+def rtc_configuration(
+    ice_servers: Iterable[IceServer] = (), relay_only: bool = False, max_bundle: bool = False
+) -> RTCConfiguration:
+    """``relay_only``: offer and use only relayed (TURN) candidates, as WebRTC's ``iceTransportPolicy: "relay"``.
+    ``max_bundle`` (an offerer's choice: the server answers whatever it is offered): every m-line on one transport
+    from the start (``bundlePolicy: "max-bundle"``), so that the video and the poses' data channel gather one set of
+    candidates and take one TURN allocation, not one each until the answer bundles them."""
     servers = [RTCIceServer(urls=list(s.urls), username=s.username, credential=s.credential) for s in ice_servers]
     policy = RTCIceTransportPolicy.RELAY if relay_only else RTCIceTransportPolicy.ALL
-    return RTCConfiguration(iceServers=servers, iceTransportPolicy=policy)
+    bundle = RTCBundlePolicy.MAX_BUNDLE if max_bundle else RTCBundlePolicy.BALANCED
+    return RTCConfiguration(iceServers=servers, iceTransportPolicy=policy, bundlePolicy=bundle)

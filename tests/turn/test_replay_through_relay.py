@@ -80,11 +80,16 @@ def test_replay_gets_frames_through_the_relay_with_its_sessions_credential(
     session = summary["session"]
     # "peer usage": what the allocation received from its peers, i.e. the server's video
     user = re.compile(r"peer usage: realm=<vvcast>, username=<(\d+):" + re.escape(session) + r">, rp=\d+, rb=(\d+)")
+    # The session has more than one allocation under its username (the server's own peer connection allocates one
+    # too, and relays nothing: the replay's relayed candidates reach the server's host candidate), and coturn logs
+    # each as it is deleted, in no set order: wait for the one that carried the video, not just the first.
     deadline = time.monotonic() + 10
-    while not user.search(coturn.log()) and time.monotonic() < deadline:
+    while time.monotonic() < deadline:
+        log = coturn.log()
+        usage = [(int(m.group(1)), int(m.group(2))) for m in user.finditer(log)]
+        if any(rb > 100_000 for _, rb in usage):
+            break
         time.sleep(0.2)
-    log = coturn.log()
-    usage = [(int(m.group(1)), int(m.group(2))) for m in user.finditer(log)]
     assert usage, f"coturn logged no usage for session {session}:\n{log[-3000:]}"
     (expiry,) = {expiry for expiry, _ in usage}
     assert expiry == int(summary_expiry(log, session)) and started + 600 - 2 <= expiry <= time.time() + 600
