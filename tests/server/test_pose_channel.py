@@ -120,3 +120,33 @@ def test_another_data_channel_is_refused_and_closed_and_a_websocket_session_keep
             await peer.close()
 
     asyncio.run(main())
+
+
+def test_a_flood_on_the_channel_counts_against_the_sessions_limits_and_ends_it():
+    """The channel is one more way in for an attacker: its messages share the session's rate limit and flood rule."""
+
+    async def main():
+        config = ServerConfig(adapt=False, max_messages_per_s=50, flood_close_per_s=200)
+        async with running_server(config) as (url, state):
+            peer = Peer(url)
+            await peer.connect()
+            await peer.hello(**SMALL)
+            await peer.start_video(channels=(POSE_CHANNEL_LABEL,))
+            channel = await peer.wait_channel_open(POSE_CHANNEL_LABEL)
+            t0 = client_ms()
+            for seq in range(1, 401):
+                channel.send(json.dumps(_pose(seq, t0 + seq)))
+            for _ in range(100):
+                if peer.ws.closed:
+                    break
+                await asyncio.sleep(0.05)
+            errors = [e for e in peer.messages["error"] if e["code"] == "rate_limited"]
+            assert 1 <= len(errors) <= 3 and "flood" in errors[-1]["reason"], peer.messages["error"]
+            assert peer.ws.closed and peer.closed_code == aiohttp.WSCloseCode.POLICY_VIOLATION
+            async with aiohttp.ClientSession() as http, http.get(url + "/metrics") as resp:
+                text = await resp.text()
+            taken = float(text.split('vvcast_poses_received_total{via="datachannel"} ')[1].split()[0])
+            assert 40 <= taken <= 60, taken  # the first second's 50, the rest refused
+            await peer.close()
+
+    asyncio.run(main())
