@@ -6,6 +6,7 @@ from __future__ import annotations
 import asyncio
 import json
 import math
+from typing import Any
 
 import aiohttp
 import pytest
@@ -40,14 +41,24 @@ async def _stats_where(peer: Peer, check, timeout_s: float = 15.0) -> dict:
             return stats[-1]
 
 
+async def _peer_with_pose_channel(url: str) -> tuple[Peer, Any]:
+    """A session that said hello and opened the video with the poses' channel; the peer and the open channel."""
+    peer = Peer(url)
+    await peer.connect()
+    await peer.hello(**SMALL)
+    await peer.start_video(channels=(POSE_CHANNEL_LABEL,))
+    return peer, await peer.wait_channel_open(POSE_CHANNEL_LABEL)
+
+
+async def _metrics(url: str) -> str:
+    async with aiohttp.ClientSession() as http, http.get(url + "/metrics") as resp:
+        return await resp.text()
+
+
 def test_poses_on_the_channel_are_taken_and_late_ones_dropped_without_an_error():
     async def main():
         async with running_server(ServerConfig(adapt=False)) as (url, state):
-            peer = Peer(url)
-            await peer.connect()
-            await peer.hello(**SMALL)
-            await peer.start_video(channels=(POSE_CHANNEL_LABEL,))
-            channel = await peer.wait_channel_open(POSE_CHANNEL_LABEL)
+            peer, channel = await _peer_with_pose_channel(url)
             t0 = client_ms()
             for seq in range(1, 31):
                 channel.send(json.dumps(_pose(seq, t0 + seq * 16.7, yaw_deg=seq)))
@@ -84,8 +95,7 @@ def test_poses_on_the_channel_are_taken_and_late_ones_dropped_without_an_error()
             channel.send(json.dumps(_pose(33, t0 + 33 * 16.7)))
             stats = await _stats_where(peer, lambda p: p["datachannel"] == 31)
 
-            async with aiohttp.ClientSession() as http, http.get(url + "/metrics") as resp:
-                text = await resp.text()
+            text = await _metrics(url)
             assert 'vvcast_poses_received_total{via="datachannel"} 31.0' in text
             assert 'vvcast_poses_received_total{via="websocket"} 1.0' in text
             assert "vvcast_poses_late_total 2.0" in text
@@ -128,11 +138,7 @@ def test_a_flood_on_the_channel_counts_against_the_sessions_limits_and_ends_it()
     async def main():
         config = ServerConfig(adapt=False, max_messages_per_s=50, flood_close_per_s=200)
         async with running_server(config) as (url, state):
-            peer = Peer(url)
-            await peer.connect()
-            await peer.hello(**SMALL)
-            await peer.start_video(channels=(POSE_CHANNEL_LABEL,))
-            channel = await peer.wait_channel_open(POSE_CHANNEL_LABEL)
+            peer, channel = await _peer_with_pose_channel(url)
             t0 = client_ms()
             for seq in range(1, 401):
                 channel.send(json.dumps(_pose(seq, t0 + seq)))
@@ -143,8 +149,7 @@ def test_a_flood_on_the_channel_counts_against_the_sessions_limits_and_ends_it()
             errors = [e for e in peer.messages["error"] if e["code"] == "rate_limited"]
             assert 1 <= len(errors) <= 3 and "flood" in errors[-1]["reason"], peer.messages["error"]
             assert peer.ws.closed and peer.closed_code == aiohttp.WSCloseCode.POLICY_VIOLATION
-            async with aiohttp.ClientSession() as http, http.get(url + "/metrics") as resp:
-                text = await resp.text()
+            text = await _metrics(url)
             taken = float(text.split('vvcast_poses_received_total{via="datachannel"} ')[1].split()[0])
             assert 40 <= taken <= 60, taken  # the first second's 50, the rest refused
             await peer.close()
