@@ -39,6 +39,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from server.headset.records import percentile
+
 ROOT = Path(__file__).resolve().parent.parent
 TRACE = ROOT.parent / "shared" / "traces" / "hololens" / "2.csv"
 VGA = ["--width", "640", "--height", "480", "--codec", "vp8"]
@@ -260,6 +262,12 @@ def measure(c: Condition, data: dict[str, Any], blackout_ms: tuple[float, float]
     lo, hi = s["window_ms"]
     frames = [f for f in data["frames"] if not f["warmup"] and lo <= f["shown_ms"] <= hi]
     m2p = [f["m2p_ms"] for f in frames if f.get("m2p_ms") is not None]
+    # how old the pose was when its frame reached the encoder (client clock): the uplink's share of M2P
+    pose_age = [
+        f["encoder_in_ms"] - f["pose_t_ms"]
+        for f in frames
+        if f.get("encoder_in_ms") is not None and f.get("pose_t_ms") is not None
+    ]
     stream = s.get("stream") or {}
     expected = (stream.get("fps") or s.get("server_fps") or 30) * s["window_s"]
     out: dict[str, Any] = {
@@ -272,9 +280,8 @@ def measure(c: Condition, data: dict[str, Any], blackout_ms: tuple[float, float]
         "max_gap_ms": s.get("max_gap_ms"),
         "late_200": sum(1 for v in m2p if v > 200) / max(len(m2p), 1),
         "late_500_n": sum(1 for v in m2p if v > 500),
-        # how old the pose was when its frame reached the encoder (client clock): the uplink's share of M2P
-        "pose_to_encoder_p99": _quantile([f["encoder_in_ms"] - f["pose_t_ms"] for f in frames if _has_pose(f)], 0.99),
-        "pose_to_encoder_max": max((f["encoder_in_ms"] - f["pose_t_ms"] for f in frames if _has_pose(f)), default=None),
+        "pose_to_encoder_p99": percentile(pose_age, 99),
+        "pose_to_encoder_max": max(pose_age, default=None),
         "poses_via": s.get("poses_via"),
         "dropped_late": s.get("frames_dropped_late"),
         "stream": f"{stream.get('width')}x{stream.get('height')}@{stream.get('fps')} {stream.get('bitrate_kbps')}k",
@@ -298,16 +305,8 @@ def measure(c: Condition, data: dict[str, Any], blackout_ms: tuple[float, float]
 
 
 def _median(values: list[float]) -> float | None:
-    return _quantile(values, 0.5)
-
-
-def _quantile(values: list[float], q: float) -> float | None:
     values = sorted(values)
-    return values[min(len(values) - 1, int(q * len(values)))] if values else None
-
-
-def _has_pose(frame: dict[str, Any]) -> bool:
-    return frame.get("encoder_in_ms") is not None and frame.get("pose_t_ms") is not None
+    return values[len(values) // 2] if values else None
 
 
 def _settle_s(result: dict[str, Any], cap_kbps: float) -> float | None:
