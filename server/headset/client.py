@@ -19,7 +19,7 @@ import contextlib
 import logging
 import math
 import random
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from typing import Any
@@ -432,22 +432,22 @@ class ReplaySession:
         return ReplayResult(frames=records, summary=summary, stats=self._stats)
 
 
-def _poses_via(links: list[Link]) -> dict[str, int]:
-    """How many poses went on the poses' data channel and how many on the WebSocket, over all of a replay's links."""
-    out = {"datachannel": 0, "websocket": 0}
-    for link in links:
-        for k, v in link.poses_via.items():
+def _summed(names: Iterable[str], counts: Iterable[dict[str, int]]) -> dict[str, int]:
+    """Each of ``names``' count summed over ``counts`` (every name present, 0 where no link counted it)."""
+    out = dict.fromkeys(names, 0)
+    for one in counts:
+        for k, v in one.items():
             out[k] += v
     return out
+
+
+def _poses_via(links: list[Link]) -> dict[str, int]:
+    """How many poses went on the poses' data channel and how many on the WebSocket, over all of a replay's links."""
+    return _summed(("datachannel", "websocket"), (link.poses_via for link in links))
 
 
 def _recovery_counts(links: list[Link]) -> dict[str, int]:
     """server/headset/video_recovery.py's counts over all of a replay's links."""
     from server.headset.video_recovery import COUNT_NAMES  # imports aiortc: only once a replay has run
 
-    out = dict.fromkeys(COUNT_NAMES, 0)
-    for link in links:
-        if link.recovery is not None:
-            for k, v in link.recovery.counts().items():
-                out[k] += v
-    return out
+    return _summed(COUNT_NAMES, (link.recovery.counts() for link in links if link.recovery is not None))
