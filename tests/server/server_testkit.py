@@ -153,12 +153,13 @@ class Peer:
                     self.pictures[number] = rgb
                 self.frames.append(ReceivedFrame(number, client_ms(), rgb.shape))
 
-    async def wait_channel_open(self, label: str, timeout_s: float = 20.0) -> Any:
+    async def wait_channel(self, label: str, state: str = "open", timeout_s: float = 20.0) -> Any:
+        """The data channel ``label`` once its ``readyState`` is ``state``; TimeoutError when it is not in time."""
         channel = self.channels[label]
         deadline = time.monotonic() + timeout_s
-        while channel.readyState != "open":
+        while channel.readyState != state:
             if time.monotonic() > deadline:
-                raise TimeoutError(f"data channel {label!r} not open in {timeout_s} s ({channel.readyState})")
+                raise TimeoutError(f"data channel {label!r} not {state} in {timeout_s} s ({channel.readyState})")
             await asyncio.sleep(0.02)
         return channel
 

@@ -47,7 +47,7 @@ async def _peer_with_pose_channel(url: str) -> tuple[Peer, Any]:
     await peer.connect()
     await peer.hello(**SMALL)
     await peer.start_video(channels=(POSE_CHANNEL_LABEL,))
-    return peer, await peer.wait_channel_open(POSE_CHANNEL_LABEL)
+    return peer, await peer.wait_channel(POSE_CHANNEL_LABEL)
 
 
 async def _metrics(url: str) -> str:
@@ -114,12 +114,7 @@ def test_another_data_channel_is_refused_and_closed_and_a_websocket_session_keep
             error = (await peer.wait_for("error", 1, timeout_s=20.0))[0]
             assert (error["code"], error["ref"]) == ("bad_state", "datachannel"), error
             assert "'chat'" in error["reason"] and POSE_CHANNEL_LABEL in error["reason"]
-            chat = peer.channels["chat"]
-            for _ in range(200):
-                if chat.readyState == "closed":
-                    break
-                await asyncio.sleep(0.05)
-            assert chat.readyState == "closed"
+            await peer.wait_channel("chat", "closed", timeout_s=10.0)
             # without a poses' channel the WebSocket's poses must come in order (docs/protocol.md, pose)
             t0 = client_ms()
             await peer.send(_pose(5, t0))
