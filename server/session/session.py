@@ -409,10 +409,9 @@ class Session:
     def stats(self) -> p.Stats:
         """The ``stats`` message now (after the hello)."""
         assert self.planner is not None
-        message = replace(self.statistics.message(server_ms(), self.planner, self.track), poses=self.poses.to_json())
-        if self.quality is None:
-            return message
-        return replace(message, quality=quality_stats(self.quality, self.foveation.layout(self.view)))
+        quality = None if self.quality is None else quality_stats(self.quality, self.foveation.layout(self.view))
+        message = self.statistics.message(server_ms(), self.planner, self.track)
+        return replace(message, poses=self.poses.to_json(), quality=quality)
 
     async def _watch(self) -> None:
         """End a session whose client never says hello (``hello_timeout_s``) or goes silent (``idle_timeout_s``:
