@@ -4,7 +4,7 @@ more than 200 MB above the demo's for a 300-frame sequence), and the frame rate 
     .venv/bin/python -m benchmarks.bench_serve_memory ASSET [ASSET ...] [--seconds 20] [--trace PATH]
 
 For the demo and each ASSET (a volumetric video directory): starts ``python -m server.cli serve --asset ASSET``
-on a free 127.0.0.1 port, replays a HoloLens trace against it for ``--seconds`` with ``server.headset``, and
+on a free 127.0.0.1 port, replays a HoloLens trace against it for ``--seconds`` with ``headset``, and
 prints the server's peak resident memory (VmHWM), its resident memory at the end (VmRSS) and the replay's fps.
 """
 
@@ -37,8 +37,8 @@ def _status_kb(pid: int, key: str) -> int:
 
 
 def measure(asset: Path | None, trace: Path, seconds: float) -> dict:
+    from headset import ReplayConfig, ReplaySession
     from predictor.trace import interpolate, load_trace
-    from server.headset import ReplayConfig, ReplaySession
 
     port = _free_port()
     cmd = [sys.executable, "-m", "server.cli", "serve", "--host", "127.0.0.1", "--port", str(port)]

@@ -22,7 +22,7 @@ RUN apt-get update \
  && apt-get install -y --no-install-recommends python3 python3-venv ca-certificates \
  && rm -rf /var/lib/apt/lists/*
 RUN python3 -m venv /opt/venv && /opt/venv/bin/pip install -q --upgrade pip
-# The project keeps the repository's layout at /app (server/, predictor/, assets/, client_web/), installed
+# The project keeps the repository's layout at /app (server/, headset/, predictor/, assets/, client_web/), installed
 # editable, so that every path the code finds relative to its own files is the same as in a checkout.
 WORKDIR /app
 # Dependencies first (their layer survives edits to the code), then the project itself.
@@ -32,6 +32,7 @@ RUN python3 -c "import tomllib; d = tomllib.load(open('pyproject.toml', 'rb'));\
  && /opt/venv/bin/pip install -q -r /tmp/requirements.txt -c constraints.txt
 COPY predictor ./predictor
 COPY server ./server
+COPY headset ./headset
 COPY assets ./assets
 RUN /opt/venv/bin/pip install -q --no-deps -e . && rm -rf build
 

@@ -14,8 +14,8 @@ import sys
 COMMANDS: dict[str, tuple[str, str]] = {
     "eval": ("predictor.eval_cli", "evaluate pose predictors offline on recorded traces"),
     "serve": ("server.web.serve_cli", "run the render server (WebSocket + WebRTC)"),
-    "replay": ("server.headset.cli", "replay a recorded trace as a fake headset against a server"),
-    "report": ("server.headset.report_cli", "an HTML report (table and plots) of replays written with --json"),
+    "replay": ("headset.cli", "replay a recorded trace as a fake headset against a server"),
+    "report": ("headset.report.cli", "an HTML report (table and plots) of replays written with --json"),
     "assets": ("assets.cli", "build or check the demo assets, or import a volumetric capture"),
 }
 

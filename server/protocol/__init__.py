@@ -1,6 +1,6 @@
 """The vvcast wire protocol (docs/protocol.md): every message in both directions as a typed value with parse and
 serialise, the protocol's constants, its pose conventions and the frame tag stamped in each picture. The server's
-session, the fake headset (server.headset) and the tests all speak it through this package."""
+session, the fake headset (headset) and the tests all speak it through this package."""
 
 from server.protocol.client_messages import (
     ClientMessage,

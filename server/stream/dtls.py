@@ -4,7 +4,7 @@ With cryptography 51 (OpenSSL 4.1) the DTLS 1.3 ClientHello carries a post-quant
 about 1650 bytes; aiortc cuts datagrams at 1500 bytes, so the handshake times out (ICE connected, peer
 connection stuck in ``connecting``, ``DTLS handshake failed``). pyproject pins cryptography 50.0.2, and
 :func:`cap_dtls_at_1_2` caps aiortc's DTLS context at 1.2 as well, so a newer cryptography does not break it
-again. Process-wide start-up configuration, idempotent. tests/server/test_dtls.py connects two real peers and
+again. Process-wide start-up configuration, idempotent. tests/server/stream/test_dtls.py connects two real peers and
 fails loudly if DTLS breaks."""
 
 from __future__ import annotations

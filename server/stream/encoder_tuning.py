@@ -5,7 +5,7 @@ noise) and ``static-thresh=1``. On rendered frames, which have no noise, the den
 otherwise static blocks: the in-band frame tag (docs/frametag.md) then fails to decode on about 4-6 % of
 frames at 640x480 (measured: 7 of 120 frames of the demo asset). :class:`RenderedContentVp8Encoder` is
 aiortc's encoder with the same options except the denoiser off (0 failures in the same frames;
-tests/server/test_encoder_tuning.py keeps aiortc's own settings as the failing reference).
+tests/server/stream/test_encoder_tuning.py keeps aiortc's own settings as the failing reference).
 
 :func:`install_vp8_encoder` routes aiortc's ``get_encoder`` (the name ``aiortc.rtcrtpsender`` calls) for
 video/VP8 to it and leaves every other codec to whatever was installed before (server/stream/hwaccel.py's NVENC
@@ -19,7 +19,7 @@ a P frame). Sent at once, such a frame overflows a bottleneck's queue (a 3 Mbit/
 19 kB), its packets are lost, the receiver asks again, and the stream stalls in key frames (benchmarks/network.py's
 3 Mbit/s cap: 2 s freezes, 10 Mbit/s bursts). :class:`LowLatencyH264Encoder` is aiortc's encoder with x264's VBV on,
 as low-latency streaming runs it (``maxrate`` = the target, ``bufsize`` = :data:`H264_VBV_S` of it): the same key
-frame (at 0.1 s) is 6 kB and the average rate the same (tests/server/test_encoder_tuning.py).
+frame (at 0.1 s) is 6 kB and the average rate the same (tests/server/stream/test_encoder_tuning.py).
 server/stream/hwaccel.py routes video/H264 to it when it chooses libx264 (and NVENC's fallback to libx264 uses it
 too).
 
@@ -149,7 +149,7 @@ class LowLatencyH264Encoder(h264.H264Encoder):
     """aiortc's H.264 encoder, libx264 with a VBV (:func:`x264_options`), told the stream's real frame rate.
 
     aiortc opens libx264 at a fixed 30 frames a second; x264's rate control spends ``bitrate / 30`` a frame, so a
-    60 fps stream sent 1.74x its target (1104 x 352, tests/server/test_encoder_tuning.py) and the quality
+    60 fps stream sent 1.74x its target (1104 x 352, tests/server/stream/test_encoder_tuning.py) and the quality
     controller's bitrate meant something else at every rate. Here the rate is the median spacing of the last
     :data:`RATE_FRAMES` frames' timestamps, and the encoder re-opens when it moves by more than 10 % (as it does for
     a new size or bitrate)."""

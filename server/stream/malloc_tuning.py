@@ -3,7 +3,7 @@
 - **Arenas, at most two** (``M_ARENA_MAX``): every session brings new threads (its render worker, aiortc's
   encoder), and glibc gives threads arenas of their own, up to 8 per core, that it rarely returns to the system: a
   server whose sessions come and go grew by 30-45 MB a round of four sessions with the default and by about 5 MB
-  with two arenas (tests/server/test_soak_short.py). The same advice is given for other threaded Python servers
+  with two arenas (tests/server/web/test_soak_short.py). The same advice is given for other threaded Python servers
   (e.g. gunicorn's MALLOC_ARENA_MAX).
 - **A fixed mmap threshold of 128 KiB** (``M_MMAP_THRESHOLD``): glibc starts at 128 KiB but raises the threshold
   to the size of every mmapped block that is freed (up to 32 MiB), so after the first session's frames (a 640x480

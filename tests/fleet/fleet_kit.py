@@ -1,7 +1,7 @@
 """A render fleet on this machine without Docker: Debian's HAProxy with docker/haproxy/haproxy.cfg in front of three
 `vvcast serve` processes, each on its own loopback address (127.0.0.11-13, same port) with --max-sessions 2.
 
-The test drives it with in-process `vvcast replay --reconnect` sessions (server.headset.ReplaySession) through the
+The test drives it with in-process `vvcast replay --reconnect` sessions (headset.ReplaySession) through the
 front door and stops nodes with SIGTERM (drain) or SIGKILL. Which node holds how many sessions comes from each
 node's own /healthz."""
 

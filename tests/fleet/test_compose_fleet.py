@@ -16,9 +16,9 @@ import pytest
 from build_check import ScriptRun, container, docker
 from fleet_kit import get_json
 
+from headset import ReplayConfig, ReplaySession
+from headset.link import ReplayError
 from predictor.trace import interpolate, load_trace
-from server.headset import ReplayConfig, ReplaySession
-from server.headset.link import ReplayError
 
 pytestmark = [pytest.mark.docker, pytest.mark.fleet, pytest.mark.slow]
 

@@ -16,9 +16,9 @@ from pathlib import Path
 import pytest
 from fleet_kit import CAPACITY, DRAIN_S, HEIGHT, WIDTH, Fleet, gap_after, haproxy_binary
 
+from headset import ReplayConfig, ReplaySession
+from headset.link import ReplayError
 from predictor.trace import interpolate, load_trace
-from server.headset import ReplayConfig, ReplaySession
-from server.headset.link import ReplayError
 
 pytestmark = [pytest.mark.slow, pytest.mark.fleet, pytest.mark.timeout(300)]
 

@@ -1,5 +1,5 @@
 """A real aiortc client peer for the server tests: WebSocket + RTCPeerConnection, frames' tags decoded as they
-arrive, messages collected by type. Written here (not server/headset/) so tests can send anything, bad input
+arrive, messages collected by type. Written here (not headset/) so tests can send anything, bad input
 included, and report `shown` exactly as they choose."""
 
 from __future__ import annotations

@@ -20,9 +20,9 @@ import pytest
 from aiohttp import web
 from scipy.spatial.transform import Rotation
 
+from headset import ReplayConfig, ReplayError, ReplayResult, ReplaySession
 from predictor.trace import Trace, interpolate, load_trace, write_trace
 from server.config import ServerConfig
-from server.headset import ReplayConfig, ReplayError, ReplayResult, ReplaySession
 from server.web.app import create_app
 
 pytestmark = pytest.mark.slow

@@ -13,7 +13,7 @@ from aiortc.rtp import RtpPacket
 from pyquaternion import Quaternion
 from scipy.spatial.transform import Rotation
 
-from server.headset import (
+from headset import (
     FrameRecord,
     ReplayResult,
     ShownFrame,
@@ -24,8 +24,8 @@ from server.headset import (
     summarize,
     ws_url,
 )
-from server.headset.link import Link
-from server.headset.registration import ErrorSummary, geodesic_angle_deg, position_distance_m, registration_error
+from headset.link import Link
+from headset.registration import ErrorSummary, geodesic_angle_deg, position_distance_m, registration_error
 from server.protocol import FrameMessage, frametag
 
 

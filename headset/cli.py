@@ -1,4 +1,4 @@
-"""``vvcast replay TRACE --url URL``: the fake headset (server/headset/) on the command line.
+"""``vvcast replay TRACE --url URL``: the fake headset (headset/) on the command line.
 
 Exit codes: 0 done; 1 the replay ran but the server ended it early; 2 bad arguments or a bad trace file; 3 the
 server could not be reached, refused the session or the video never connected.
@@ -122,7 +122,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
         type=Path,
         default=None,
         metavar="PAGE.html",
-        help="write an HTML report of the run (summary table, plots over time; server.headset.report)",
+        help="write an HTML report of the run (summary table, plots over time; headset.report)",
     )
     parser.add_argument(
         "--origin",
@@ -195,9 +195,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     # Imported here so that `vvcast replay --help` stays fast.
+    from headset import ReplayConfig, ReplayError, ReplaySession, format_summary, ws_url
     from predictor.trace import TraceFormatError, interpolate
     from predictor.trace_options import load_trace_from_args
-    from server.headset import ReplayConfig, ReplayError, ReplaySession, format_summary, ws_url
 
     try:
         ws_url(args.url)
@@ -252,8 +252,8 @@ def run(args: argparse.Namespace) -> int:
         except OSError as exc:
             print(f"vvcast replay: cannot write {args.json}: {exc.strerror or exc}", file=sys.stderr)
             return 2
-    if args.report is not None:  # the run's HTML report (server/headset/report.py)
-        from server.headset.report_cli import write_replay_report
+    if args.report is not None:  # the run's HTML report (headset/report/page.py)
+        from headset.report.cli import write_replay_report
 
         if not write_replay_report(result.as_json(), args.report, args.json):
             return 2

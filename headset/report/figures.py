@@ -1,4 +1,4 @@
-"""The replay report's figures (server.headset.report): matplotlib on its own Agg figures (no pyplot state), one
+"""The replay report's figures (headset.report): matplotlib on its own Agg figures (no pyplot state), one
 column per run with shared axes, so that runs side by side compare at a glance. Each function returns PNG bytes.
 """
 
@@ -13,7 +13,7 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from server.headset.report_runs import GAP_FRAME_PERIODS, Run, Timeline
+from headset.report.runs import GAP_FRAME_PERIODS, Run, Timeline
 
 DPI = 72
 COLUMN_W_IN = 6.4

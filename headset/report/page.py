@@ -5,7 +5,7 @@ A run is what ``vvcast replay --json`` writes (``frames``, ``summary``, ``stats`
 time series on one axis, seconds since the replay's first pose (the client clock): per shown frame M2P and its
 stages, look-ahead, registration error and the error without prediction; the gaps between shown frames; the
 server's ``stats`` (bitrate, frames sent, drops, stream settings) and the events (reconnects, network conditions).
-:mod:`server.headset.report_figures` draws them (matplotlib); this module builds the table and the page. The
+:mod:`headset.report.figures` draws them (matplotlib); this module builds the table and the page. The
 figures are PNGs inside the page (``data:`` URLs), so the page is one file to keep or send.
 """
 
@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from server.headset.report_runs import (  # noqa: F401 - the report's API is the runs' too
+from headset.report.runs import (  # noqa: F401 - the report's API is the runs' too
     GAP_FRAME_PERIODS,
     ReportError,
     Run,
@@ -335,7 +335,7 @@ def render_html(runs: Sequence[Run], figures: dict[str, bytes], title: str | Non
 
 def write_report(runs: Sequence[Run], out: Path, title: str | None = None) -> Path:
     """Write the report of ``runs`` (labelled here when they have no label) to ``out``; returns ``out``."""
-    from server.headset import report_figures  # matplotlib: loaded only when a report is asked for
+    from headset.report import figures as report_figures  # matplotlib: loaded only when a report is asked for
 
     if not runs:
         raise ReportError("no runs to report")

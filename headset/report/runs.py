@@ -1,8 +1,8 @@
 """The runs a replay report shows: what ``vvcast replay --json`` wrote, read back (:func:`load_run`), and turned into
 time series on one axis, seconds since the replay's first pose (:func:`timeline`): per shown frame M2P and its
 stages, look-ahead, registration error and the error without prediction; the gaps between shown frames; the
-server's ``stats`` and the events (reconnects, network conditions). :mod:`server.headset.report_figures` draws
-them and :mod:`server.headset.report` lays out the page."""
+server's ``stats`` and the events (reconnects, network conditions). :mod:`headset.report.figures` draws
+them and :mod:`headset.report` lays out the page."""
 
 from __future__ import annotations
 

@@ -213,7 +213,7 @@ def test_webxr_mirrors_z_unity_does_nothing():
 
 def test_an_integer_given_as_a_huge_float_is_refused():
     """``seq: 1e40`` is an integral float whose integer has 41 digits, more than a number literal may have: accepted,
-    the message could not be read back (found by tests/server/test_fuzz.py)."""
+    the message could not be read back (found by tests/server/web/test_fuzz.py)."""
     pose = {"type": "pose", "seq": 1e40, "t_ms": 1000.0, "position": [0, 1.6, 0], "orientation": [0, 0, 0, 1]}
     with pytest.raises(p.ProtocolError, match="pose.seq: 1e.40 has more than 40 digits") as info:
         p.parse_client_message(json.dumps(pose))

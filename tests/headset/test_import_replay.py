@@ -1,5 +1,5 @@
 """An imported capture of each kind served by the real server (server.web.app on 127.0.0.1) and watched by the
-fake headset (server.headset.ReplaySession) for a few seconds: frames arrive, tagged and in order, at a usable
+fake headset (headset.ReplaySession) for a few seconds: frames arrive, tagged and in order, at a usable
 rate. That the mesh shown is the one of its texture is checked frame by frame in tests/asset and tests/render."""
 
 from __future__ import annotations
@@ -12,10 +12,10 @@ import pytest
 from aiohttp import web
 
 from assets.export import demo_frames, export
+from headset import ReplayConfig, ReplaySession
 from predictor.trace import interpolate, load_trace
 from server.asset.importer import ImportOptions, import_sequence
 from server.config import ServerConfig
-from server.headset import ReplayConfig, ReplaySession
 from server.web.app import create_app
 
 pytestmark = pytest.mark.slow

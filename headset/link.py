@@ -19,7 +19,7 @@ from server import protocol as p
 from server.protocol import frametag
 
 if TYPE_CHECKING:
-    from server.headset.video_recovery import VideoRecovery
+    from headset.video_recovery import VideoRecovery
 
 log = logging.getLogger(__name__)
 
@@ -177,7 +177,7 @@ class Link:
         ``pose_channel``: open the poses' data channel (``send_pose`` uses it once it is open)."""
         from aiortc import RTCPeerConnection, RTCRtpReceiver, RTCSessionDescription
 
-        from server.headset import video_recovery
+        from headset import video_recovery
         from server.stream.ice import rtc_configuration
 
         params = {"token": token} if token else None

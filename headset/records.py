@@ -10,8 +10,8 @@ from typing import Any
 
 import numpy as np
 
-from server.headset.registration import registration_error
-from server.headset.trace_clock import TraceClock
+from headset.registration import registration_error
+from headset.trace_clock import TraceClock
 from server.protocol import FrameMessage
 
 

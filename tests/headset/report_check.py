@@ -1,4 +1,4 @@
-"""Reading a replay report (server.headset.report) back for the tests: its table cells and its figures."""
+"""Reading a replay report (headset.report) back for the tests: its table cells and its figures."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 from PIL import Image
 
-from server.headset.report import FIGURES, ROWS, Row, run_from_json
+from headset.report import FIGURES, ROWS, Row, run_from_json
 
 
 class _Page(HTMLParser):

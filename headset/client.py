@@ -3,9 +3,9 @@ sees.
 
 It speaks docs/protocol.md (through server.protocol) like any headset: a WebSocket client (aiohttp) for the control
 channel and an aiortc peer that receives the video. Poses go out at the trace's recorded timing
-(server.headset.trace_clock); each received frame's tag (server.protocol.frametag) is decoded and reported back as
+(headset.trace_clock); each received frame's tag (server.protocol.frametag) is decoded and reported back as
 ``shown``; per frame it measures the motion-to-photon latency (M2P) and the registration error between the pose the
-frame was rendered for and the trace's true pose at the moment the frame was shown (server.headset.records).
+frame was rendered for and the trace's true pose at the moment the frame was shown (headset.records).
 
 A trace shorter than the requested duration ends the replay at its last sample (no looping: the jump from the end
 back to the start would be a head motion that never happened). Poses are in the HoloLens/Unity convention
@@ -28,11 +28,11 @@ from urllib.parse import urlsplit, urlunsplit
 import aiohttp
 import numpy as np
 
+from headset.link import Link, ReplayError
+from headset.records import FrameRecord, ShownFrame, TruePoses, build_records, percentile
+from headset.summary import summarize
+from headset.trace_clock import TraceClock, client_clock_ms, pose_schedule
 from server import protocol as p
-from server.headset.link import Link, ReplayError
-from server.headset.records import FrameRecord, ShownFrame, TruePoses, build_records, percentile
-from server.headset.summary import summarize
-from server.headset.trace_clock import TraceClock, client_clock_ms, pose_schedule
 from server.protocol import frametag
 
 log = logging.getLogger(__name__)
@@ -447,7 +447,7 @@ def _poses_via(links: list[Link]) -> dict[str, int]:
 
 
 def _recovery_counts(links: list[Link]) -> dict[str, int]:
-    """server/headset/video_recovery.py's counts over all of a replay's links."""
-    from server.headset.video_recovery import COUNT_NAMES  # imports aiortc: only once a replay has run
+    """headset/video_recovery.py's counts over all of a replay's links."""
+    from headset.video_recovery import COUNT_NAMES  # imports aiortc: only once a replay has run
 
     return _summed(COUNT_NAMES, (link.recovery.counts() for link in links if link.recovery is not None))

@@ -8,10 +8,10 @@
 - client: the WebSocket + WebRTC client that runs one replay;
 - cli: ``vvcast replay``."""
 
-from server.headset.client import ReplayConfig, ReplayError, ReplayResult, ReplaySession, ws_url
-from server.headset.records import FrameRecord, ShownFrame, build_records
-from server.headset.summary import format_summary, summarize
-from server.headset.trace_clock import TraceClock, client_clock_ms, pose_schedule
+from headset.client import ReplayConfig, ReplayError, ReplayResult, ReplaySession, ws_url
+from headset.records import FrameRecord, ShownFrame, build_records
+from headset.summary import format_summary, summarize
+from headset.trace_clock import TraceClock, client_clock_ms, pose_schedule
 
 __all__ = [
     "FrameRecord",

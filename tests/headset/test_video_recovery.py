@@ -1,4 +1,4 @@
-"""server/headset/video_recovery.py against aiortc's own jitter buffer (the oracle): the same frames from the same
+"""headset/video_recovery.py against aiortc's own jitter buffer (the oracle): the same frames from the same
 packets while nothing is missing; a missing packet given up on after 150 ms of RTP time instead of aiortc's 1 s;
 the NACK repeater asks again only for packets still missing and still waited for, at most MAX_NACKS times."""
 
@@ -10,7 +10,7 @@ from aiortc.jitterbuffer import JitterBuffer
 from aiortc.rtcrtpreceiver import NackGenerator
 from aiortc.rtp import RtpPacket
 
-from server.headset.video_recovery import MAX_NACKS, HeadsetJitterBuffer, NackRepeater
+from headset.video_recovery import MAX_NACKS, HeadsetJitterBuffer, NackRepeater
 
 FRAME_TICKS = 3000  # 30 fps at 90 kHz
 PACKETS_PER_FRAME = 3

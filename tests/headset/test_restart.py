@@ -16,8 +16,8 @@ from pathlib import Path
 
 import pytest
 
+from headset import ReplayConfig, ReplaySession
 from predictor.trace import interpolate, load_trace
-from server.headset import ReplayConfig, ReplaySession
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
 CLIENTS = 8

@@ -1,9 +1,9 @@
 """The look-ahead aimed from the render tick, end to end: `server.web.app` on a real 127.0.0.1 port, the real replay
-client (server/headset/, real aiortc, real Mesa renders) replaying the fastest-turning 5 s of a real HoloLens
+client (headset/, real aiortc, real Mesa renders) replaying the fastest-turning 5 s of a real HoloLens
 trace from ../shared. Checks the server aims each frame at its shown time (so the look-ahead tracks the measured
 M2P on average), and that prediction to that time beats no prediction by far. (On one box the replay's 60 Hz poses
 and the server's 30 fps ticks keep a nearly constant phase over 5 s, so the pose-age jitter the tick-based aim
-removes is small here; tests/server/test_lookahead_clock.py checks that part in simulation.)"""
+removes is small here; tests/server/session/test_lookahead_clock.py checks that part in simulation.)"""
 
 from __future__ import annotations
 
@@ -16,9 +16,9 @@ import pytest
 from aiohttp import web
 from scipy.spatial.transform import Rotation
 
+from headset import ReplayConfig, ReplayResult, ReplaySession
 from predictor.trace import Trace, interpolate, load_trace
 from server.config import ServerConfig
-from server.headset import ReplayConfig, ReplayResult, ReplaySession
 from server.web.app import create_app
 
 pytestmark = pytest.mark.slow

@@ -7,8 +7,8 @@ from typing import Any
 
 import numpy as np
 
-from server.headset.records import FrameRecord, ShownFrame, percentile
-from server.headset.registration import ErrorSummary
+from headset.records import FrameRecord, ShownFrame, percentile
+from headset.registration import ErrorSummary
 
 
 def summarize(

@@ -1,4 +1,4 @@
-"""``vvcast report RUN.json [MORE.json ...] --out PAGE.html``: the HTML report (server.headset.report) of replays
+"""``vvcast report RUN.json [MORE.json ...] --out PAGE.html``: the HTML report (headset.report) of replays
 already written by ``vvcast replay --json``; several runs are laid side by side, the first the reference.
 
 Exit codes: 0 written; 2 bad arguments, a file that cannot be read or is not a replay's JSON, or an output that
@@ -26,7 +26,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from server.headset.report import ReportError, load_run, write_report  # matplotlib only when it runs
+    from headset.report import ReportError, load_run, write_report  # matplotlib only when it runs
 
     labels = args.label or []
     if len(labels) > len(args.runs):
@@ -48,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
 def write_replay_report(data: dict, out: Path, json_path: Path | None) -> bool:
     """``vvcast replay --report``: the report of the run just made (its JSON object); False (and one line on stderr)
     when it cannot be written."""
-    from server.headset.report import ReportError, run_from_json, write_report
+    from headset.report import ReportError, run_from_json, write_report
 
     try:
         write_report([run_from_json(data, source=None if json_path is None else str(json_path))], out)

@@ -10,9 +10,9 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from headset import cli
+from headset.client import ReplayConfig, ReplaySession, stream_settled
 from server import protocol as p
-from server.headset import cli
-from server.headset.client import ReplayConfig, ReplaySession, stream_settled
 
 
 def _session(**kw):

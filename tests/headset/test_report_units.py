@@ -1,4 +1,4 @@
-"""The replay report (server.headset.report, `vvcast report`) on made-up runs: the table holds the JSON's numbers,
+"""The replay report (headset.report, `vvcast report`) on made-up runs: the table holds the JSON's numbers,
 the figures are drawn, runs lie side by side with their differences, events and stream settings are placed in time,
 and bad input gives one clear line."""
 
@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 from report_check import assert_figures_drawn, assert_table_matches, figure_images, parse_page
 
+from headset.report import label_runs, run_from_json, timeline, write_report
 from server.cli import main
-from server.headset.report import label_runs, run_from_json, timeline, write_report
 
 
 def _quality(k: int) -> dict[str, Any]:
