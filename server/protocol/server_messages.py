@@ -129,6 +129,8 @@ class FrameMessage:
     ``position_m``/``orientation_xyzw`` (scalar last) are the predicted pose in the client's convention at client
     time ``target_t_ms`` = ``pose_t_ms`` + ``lookahead_ms``; before the first pose ``pose_seq``, ``pose_t_ms`` and
     ``target_t_ms`` are None. ``server_ms`` is the server's clock when the encoder took the frame (None until then).
+    ``content_frame`` is the index of the volumetric video's frame drawn into this video frame (it may be older than
+    the playback time asked for when decoding falls behind); None for a static asset.
     """
 
     TYPE: ClassVar[str] = "frame"
@@ -142,6 +144,8 @@ class FrameMessage:
     server_ms: float | None = None
     #: how the frame's eyes are packed (docs/foveation.md); None: a whole frame
     foveation: FoveationLayout | None = None
+    #: the volumetric video's frame index drawn (0-based); None: a static asset
+    content_frame: int | None = None
 
     def to_json(self) -> dict[str, Any]:
         out: dict[str, Any] = {
@@ -157,6 +161,7 @@ class FrameMessage:
         if self.server_ms is not None:
             out["server_ms"] = self.server_ms
         out["foveation"] = None if self.foveation is None else self.foveation.to_json()
+        out["content_frame"] = self.content_frame
         return out
 
     @classmethod
@@ -176,6 +181,7 @@ class FrameMessage:
             orientation_xyzw=orientation,  # type: ignore[arg-type]
             server_ms=f.number(obj, k, "server_ms", optional=True),
             foveation=None if obj.get("foveation") is None else FoveationLayout.parse(obj["foveation"]),
+            content_frame=f.integer(obj, k, "content_frame", optional=True),
         )
 
 

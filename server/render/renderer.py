@@ -114,6 +114,9 @@ class Renderer:
         self._shown_index: int | None = None
         self._shown_levels = 0
         self._prefetch = None
+        #: the volumetric video's frame index the last render drew (with ``wait_for_frames=False`` it may be older
+        #: than the one its playback time asked for); None for a static mesh or before the first render
+        self.last_content_frame: int | None = None
         #: seconds spent in the last render: "frame" (decode wait + upload), "draw", "read"
         self.last_timings_s: dict[str, float] = {}
         #: a point cloud's last render: the levels and points drawn and their spacing (m)
@@ -264,6 +267,7 @@ class Renderer:
             self._show(index, levels)
             levels = min(levels, self._shown_levels)  # a frame decoded with fewer levels may be shown meanwhile
         frame_s = time.perf_counter() - t0
+        self.last_content_frame = self._shown_index
         fb = self._target(view.width, view.height)
         fb.bind()
         # The mirror S (Unity -> OpenGL) and the clip-space y flip each reverse the winding, so together

@@ -27,6 +27,11 @@ from server.render.yuv420 import fits as yuv420_fits
 
 
 class RendererLike(Protocol):
+    """What a session's render worker needs of a renderer (server/render/renderer.py's ``Renderer``).
+
+    A renderer may also say which frame of a volumetric video its last render drew, as ``last_content_frame``
+    (int, or None for a static asset); one that does not is taken to draw static content."""
+
     backend_name: str
     gl_renderer: str
 
@@ -78,6 +83,7 @@ class RenderJob:
 class RenderResult:
     video: av.VideoFrame  # yuv420p (converted on the GPU) or rgb24 (the encoder converts it)
     render_s: float  # render + read back (+ the conversion on the GPU) (s)
+    content_frame: int | None = None  # the volumetric video's frame drawn; None: a static asset
 
 
 class DefaultRendererFactory:
@@ -148,10 +154,10 @@ class RenderWorker:
                 renderer.render_yuv420(
                     planes, job.pose, job.view, t_s=job.t_s, frame_number=job.frame_number, foveation=job.foveation
                 )
-                return RenderResult(frame, time.perf_counter() - t0)
+                return RenderResult(frame, time.perf_counter() - t0, _content_frame(renderer))
         rgb = renderer.render(job.pose, job.view, t_s=job.t_s, frame_number=job.frame_number, foveation=job.foveation)
         frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(rgb), format="rgb24")
-        return RenderResult(frame, time.perf_counter() - t0)
+        return RenderResult(frame, time.perf_counter() - t0, _content_frame(renderer))
 
     async def close(self) -> None:
         """Close the Renderer on its thread and join the thread. Idempotent."""
@@ -174,3 +180,10 @@ class RenderWorker:
     @property
     def thread(self) -> threading.Thread | None:
         return self._thread
+
+
+def _content_frame(renderer: RendererLike) -> int | None:
+    """The volumetric frame the renderer's last render drew (None: static content, or a renderer that does not
+    say)."""
+    index = getattr(renderer, "last_content_frame", None)
+    return None if index is None else int(index)

@@ -365,7 +365,7 @@ class Session:
         self.statistics.frame_rendered(render_s)
         if self.quality is not None:
             self.quality.frame_rendered(render_s * 1000.0)
-        meta = planned.message if layout is None else replace(planned.message, foveation=layout)
+        meta = replace(planned.message, foveation=layout, content_frame=result.content_frame)
         return RenderedFrame(number, result.video, tick_s, render_s, meta)
 
     def frame_sent(self, frame: RenderedFrame, encode_s: float | None) -> None:

@@ -113,6 +113,7 @@ SERVER = [
         (0.0, 0.0, 0.0, 1.0),
         foveation=FoveationLayout.for_frame(2880, 936, 2, FoveationSettings()),
     ),
+    p.FrameMessage(3, 7, 1000.0, 50.0, 1050.0, (0.0, 1.6, 0.0), (0.0, 0.0, 0.0, 1.0), 10.0, content_frame=17),
 ]
 
 
