@@ -7,6 +7,7 @@ import socket
 import subprocess
 
 import pytest
+from needs import require, skip_because
 
 from . import netns
 
@@ -14,8 +15,11 @@ pytestmark = [pytest.mark.browser]
 
 
 def test_the_server_and_browser_share_a_loopback_only_namespace(vv_server, loopback_only_network):
-    if loopback_only_network is None:
-        pytest.skip(f"no network namespace here: {netns.unavailable()} (the other browser tests ran outside one)")
+    if loopback_only_network is None:  # the other browser tests ran outside one
+        why = netns.unavailable() or ""
+        if why.startswith("not root"):
+            skip_because("not root", why)
+        require(False, f"a network namespace ({why})", "scripts/install.sh installs iproute2")
     links = subprocess.run(
         ["ip", "-n", loopback_only_network, "-o", "link"], capture_output=True, text=True, check=True
     ).stdout

@@ -16,7 +16,6 @@ from __future__ import annotations
 import json
 import os
 import re
-import shutil
 import socket
 import ssl
 import subprocess
@@ -28,6 +27,7 @@ from pathlib import Path
 
 import pytest
 from build_check import ScriptRun, container, docker
+from needs import docker_compose, require, require_root
 from ruamel.yaml import YAML
 
 pytestmark = [pytest.mark.docker, pytest.mark.slow]
@@ -43,13 +43,11 @@ SMOKE = "python3 -m server.stream.hwaccel && vvcast assets check"
 
 
 def _require_root() -> None:
-    if os.geteuid() != 0:
-        pytest.skip("the Docker test needs root (it starts its own dockerd and runs debootstrap)")
+    require_root("the Docker test starts its own dockerd and runs debootstrap")
 
 
 def _require_script() -> None:
-    if not SCRIPT.is_file():
-        pytest.skip(f"{SCRIPT} is absent (../shared is not on this machine)")
+    require(SCRIPT.is_file(), str(SCRIPT), "../shared beside the checkout provides it")
 
 
 def _free_port(kind: int = socket.SOCK_STREAM) -> int:
@@ -59,19 +57,7 @@ def _free_port(kind: int = socket.SOCK_STREAM) -> int:
 
 
 def _docker_compose() -> str:
-    found = shutil.which("docker-compose")
-    if found:
-        return found
-    _require_root()
-    subprocess.run(["apt-get", "update", "-qq"], check=True, timeout=300)
-    subprocess.run(
-        ["apt-get", "install", "-y", "-qq", "--no-install-recommends", "docker-compose"],
-        check=True,
-        timeout=600,
-        env={**os.environ, "DEBIAN_FRONTEND": "noninteractive"},
-        stdout=subprocess.DEVNULL,
-    )
-    return shutil.which("docker-compose") or pytest.fail("docker-compose did not install")
+    return docker_compose()
 
 
 # ------------------------------------------------------------------------------------- compose validation

@@ -15,6 +15,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
+from needs import require
 
 from server.config import from_env
 from server.stream.turn_credentials import session_ice_servers, turn_password
@@ -22,7 +23,12 @@ from server.stream.turn_credentials import session_ice_servers, turn_password
 REPO = Path(__file__).resolve().parents[2]
 ENTRYPOINT = REPO / "docker" / "entrypoint.sh"
 TURN_ENTRYPOINT = REPO / "docker" / "turn" / "entrypoint.sh"
-pytestmark = pytest.mark.skipif(shutil.which("openssl") is None, reason="openssl is not installed here")
+
+
+@pytest.fixture(autouse=True)
+def _openssl() -> None:
+    require(shutil.which("openssl"), "openssl")  # the entrypoints make certificates and secrets with it
+
 
 ECHO_ENV = """#!/bin/sh
 echo "ARGS=$*"

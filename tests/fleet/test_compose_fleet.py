@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 from build_check import ScriptRun, container, docker
 from fleet_kit import get_json
+from needs import require, require_root
 
 from headset import ReplayConfig, ReplaySession
 from headset.link import ReplayError
@@ -49,10 +50,8 @@ def _node_port() -> int:
 
 @pytest.mark.timeout(BUILD_TIMEOUT_S + COMPOSE_WAIT_S + 300)
 def test_compose_fleet_places_two_sessions_per_node(hololens_dir: Path, tmp_path: Path) -> None:
-    if os.geteuid() != 0:
-        pytest.skip("the Docker fleet test needs root (it starts its own dockerd and runs debootstrap)")
-    if not SCRIPT.is_file():
-        pytest.skip(f"{SCRIPT} is absent (../shared is not on this machine)")
+    require_root("the Docker fleet test starts its own dockerd and runs debootstrap")
+    require(SCRIPT.is_file(), str(SCRIPT), "../shared beside the checkout provides it")
     trace = load_trace(hololens_dir / "1.csv")
     keep = "DBC_WORKDIR" in os.environ
     work = Path(os.environ.get("DBC_WORKDIR") or f"/var/tmp/vvcast-fleet-test.{os.getpid()}")

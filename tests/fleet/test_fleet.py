@@ -15,6 +15,7 @@ from pathlib import Path
 
 import pytest
 from fleet_kit import CAPACITY, DRAIN_S, HEIGHT, WIDTH, Fleet, gap_after, haproxy_binary
+from needs import require
 
 from headset import ReplayConfig, ReplaySession
 from headset.link import ReplayError
@@ -29,8 +30,7 @@ ROLLING_GAP_MS = 3000.0
 
 @pytest.fixture(scope="module")
 def fleet(tmp_path_factory: pytest.TempPathFactory):
-    if haproxy_binary() is None:
-        pytest.skip("haproxy is not installed (apt-get install haproxy; scripts/install.sh does)")
+    require(haproxy_binary(), "haproxy", "apt-get install haproxy; scripts/install.sh does")
     fleet = Fleet(tmp_path_factory.mktemp("fleet"))
     try:
         fleet.start()

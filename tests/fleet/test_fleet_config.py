@@ -4,15 +4,14 @@ schemas of Kubernetes K8S_VERSION, strict: unknown fields fail). No cluster, no 
 
 from __future__ import annotations
 
-import os
 import re
-import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 import yaml
+from needs import docker_compose, tool
 
 REPO = Path(__file__).resolve().parents[2]
 K8S = REPO / "docker" / "k8s"
@@ -22,10 +21,7 @@ CAPACITY = {"cpu": "2", "nvidia-gpu": "8"}
 
 
 def _tool(name: str) -> str:
-    found = shutil.which(name) or (f"/usr/sbin/{name}" if os.path.exists(f"/usr/sbin/{name}") else None)
-    if not found:
-        pytest.skip(f"{name} is not installed (scripts/install.sh installs it)")
-    return found
+    return tool(name)  # missing: skips, and fails under CI (scripts/install.sh installs it)
 
 
 @pytest.mark.parametrize("cfg", ["docker/haproxy/haproxy.cfg", "docker/k8s/base/haproxy.cfg"])
@@ -52,9 +48,7 @@ def test_the_full_answer_is_one_file_in_both_places() -> None:
 
 
 def test_compose_fleet_validates() -> None:
-    compose = shutil.which("docker-compose")
-    if compose is None:
-        pytest.skip("docker-compose is not installed (the Docker test installs it as root)")
+    compose = docker_compose()  # installed here as root when absent, so not only after the Docker test
     out = subprocess.run(
         [compose, "-f", str(REPO / "compose.fleet.yaml"), "config"], capture_output=True, text=True, timeout=60
     )

@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from needs import require as require_part
 
 from server.render.backend import probe_egl, probe_osmesa
 
@@ -19,10 +20,11 @@ REPO = Path(__file__).resolve().parents[2]
 
 
 def require(backend: str) -> None:
-    """Skip (saying why) when the native library for ``backend`` is absent on this machine."""
+    """Skip (saying why; under CI fail) when the native library for ``backend`` is not usable on this machine."""
     problem = probe_egl() if backend == "egl" else probe_osmesa()
-    if problem is not None:
-        pytest.skip(f"{backend} is not usable here: {problem}")
+    require_part(
+        problem is None, f"a usable {backend} ({problem})", "scripts/install.sh installs Mesa's EGL and OSMesa"
+    )
 
 
 def run_checks(module: Path, backend: str, timeout_s: float = 240.0) -> None:

@@ -3,7 +3,7 @@
 container. The render server's own address is 127.0.0.2: the one peer that relays may reach.
 
 coturn is a test dependency (scripts/install.sh installs Debian's): missing, the tests fail as root (CI, which
-installs it) and skip with the reason otherwise."""
+installs it) and skip with the reason otherwise (tests/needs.py)."""
 
 from __future__ import annotations
 
@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+from needs import require
 from turn_client import TurnClient
 
 REPO = Path(__file__).resolve().parents[2]
@@ -71,11 +72,8 @@ def _ipv6_loopback() -> bool:
 
 def require_coturn() -> str:
     found = shutil.which("turnserver")
-    if found:
-        return found
-    if os.geteuid() == 0:
-        pytest.fail("coturn's turnserver is not installed: run scripts/install.sh (it installs Debian's coturn)")
-    pytest.skip("coturn's turnserver is not installed (scripts/install.sh installs it, as root)")
+    require(found, "coturn's turnserver", "scripts/install.sh installs Debian's coturn, as root")
+    return str(found)
 
 
 @contextlib.contextmanager

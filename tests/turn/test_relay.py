@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 from coturn_testkit import RENDER_SERVER_IP, USER_QUOTA, Coturn
+from needs import skip_because
 from turn_client import SUCCESS, TurnClient
 
 from server.stream.turn_credentials import mint, turn_password
@@ -65,7 +66,7 @@ def test_ipv6_and_ipv4_mapped_peers_are_refused(coturn: Coturn) -> None:
     """On an IPv6 relay, ::ffff:127.0.0.1 would reach IPv4 loopback (coturn 4.6.1's own loopback check misses
     it): the denied ranges refuse it, and every other IPv6 form of a private or metadata address."""
     if not coturn.ipv6:
-        pytest.skip("no IPv6 loopback (::1) on this machine")
+        skip_because("no IPv6", "no IPv6 loopback (::1) on this machine")
     with TurnClient(coturn.address, *_credential(coturn, "ipv6-001")) as client:
         reply = client.allocate(family=2)
         assert reply.klass == SUCCESS and client.relayed is not None and client.relayed[0] == "::1", reply.reason

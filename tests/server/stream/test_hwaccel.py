@@ -27,7 +27,7 @@ from server.stream.encoder_tuning import LowLatencyH264Encoder
 HAS_NVIDIA = any(Path("/dev").glob("nvidia[0-9]*"))
 no_real_gpu = pytest.mark.skipif(
     HAS_NVIDIA,
-    reason="this machine has a real NVIDIA GPU: the CPU fallback "
+    reason="an NVIDIA GPU: this machine has a real one, so the CPU fallback "
     "cannot be observed here (benchmarks/gpu_check.py checks the GPU path)",
 )
 

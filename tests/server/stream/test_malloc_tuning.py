@@ -46,7 +46,7 @@ def _probe(mode: str) -> dict:
     return json.loads(out.stdout)
 
 
-@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt: Linux only")
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="not Linux: glibc's mallopt")
 def test_fixed_threshold_keeps_frames_mapped() -> None:
     untuned, tuned = _probe("default"), _probe("tuned")
     assert tuned["tuned"] == [True, True]

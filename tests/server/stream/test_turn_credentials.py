@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 import pytest
+from needs import require
 from server_testkit import Peer, running_server
 
 from server.config import ConfigError, IceServer, ServerConfig, from_env
@@ -33,8 +34,8 @@ def test_password_is_base64_of_hmac_sha1_of_the_username_keyed_with_the_secret()
     assert turn_password(SECRET, "1700000000:0123abcd") == "v564oTauDSXpI5srBGNB+4K6Pvo="
 
 
-@pytest.mark.skipif(shutil.which("openssl") is None, reason="openssl is not installed here")
 def test_password_matches_openssl_for_random_secrets():
+    require(shutil.which("openssl"), "openssl")
     for _ in range(3):
         secret, username = secrets.token_hex(24), f"{int(time.time()) + 3600}:{secrets.token_hex(4)}"
         out = subprocess.run(

@@ -13,6 +13,7 @@ import urllib.request
 from pathlib import Path
 
 import pytest
+from needs import require, require_root
 
 pytestmark = pytest.mark.timeout(180)
 REPO = Path(__file__).resolve().parents[3]
@@ -139,8 +140,8 @@ asyncio.run(main(sys.argv[1]))
 
 
 def test_serve_and_client_connect_in_a_namespace_with_only_loopback(tmp_path):
-    if os.geteuid() != 0 or shutil.which("unshare") is None or shutil.which("ip") is None:
-        pytest.skip("needs root, unshare and ip to create a network namespace with only lo")
+    require_root("a network namespace with only lo needs root")
+    require(shutil.which("unshare") and shutil.which("ip"), "unshare and ip (util-linux, iproute2)")
     log = tmp_path / "serve.log"
     script = (
         "ip link set lo up && "
@@ -149,6 +150,5 @@ def test_serve_and_client_connect_in_a_namespace_with_only_loopback(tmp_path):
         f"{sys.executable} -c '{NETNS_CLIENT}' http://127.0.0.1:18777; rc=$?; kill $spid; wait $spid; exit $rc"
     )
     out = subprocess.run(["unshare", "-n", "sh", "-c", script], cwd=REPO, capture_output=True, text=True, timeout=150)
-    if out.returncode != 0 and "unshare failed" in out.stderr:
-        pytest.skip(f"cannot create a network namespace here: {out.stderr.strip()}")
+    require(out.returncode == 0 or "unshare failed" not in out.stderr, f"a network namespace ({out.stderr.strip()})")
     assert out.returncode == 0 and "FRAMES" in out.stdout, out.stdout + out.stderr + log.read_text()
