@@ -15,14 +15,14 @@ import time
 from collections import deque
 from collections.abc import Callable, Iterator
 from concurrent.futures import Future, ProcessPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from server.asset.draco import encode_mesh
 from server.asset.errors import AssetError
-from server.asset.importers import find_frames, read_frame
+from server.asset.importers import buildingvolumes, find_frames, read_frame
 from server.asset.importers.drc import VIDEO_TEXTURE, read_drc
 from server.asset.importers.sequence import find_texture_video
 from server.asset.importers.source import COLOURED, POINTS, TEXTURED, SourceFrame
@@ -75,6 +75,7 @@ class ImportSummary:
     bounds_m: tuple[tuple[float, ...], tuple[float, ...]]
     seconds: float
     cpu_s: float = 0.0  # CPU time of the workers' conversions and the main process together
+    notes: tuple[str, ...] = ()  # what the user should know about the input (printed after the figures)
 
     @property
     def cpu_ms_per_frame(self) -> float:
@@ -114,6 +115,7 @@ class ImportSummary:
         )
         if not 0.1 <= float(size.max()) <= 5.0:
             out.append(f"  note: {float(size.max()):.3g} m across; if the source is not in metres, pass --scale")
+        out.extend(f"  note: {note}" for note in self.notes)
         return out
 
 
@@ -129,6 +131,7 @@ class _Context:
     spacing_m: float | None = None
     levels: int = 1
     video_texture: bool = False
+    sequence: buildingvolumes.Sequence | None = None  # a Geometry Sequence Converter folder's sequence.json
 
 
 @dataclass
@@ -159,8 +162,10 @@ def _axes(frame: SourceFrame, options: ImportOptions) -> tuple[np.ndarray, bool]
     return p, mirror
 
 
-def _read(path: Path, index: int, video_texture: bool) -> SourceFrame:
+def _read(path: Path, index: int, video_texture: bool, sequence: buildingvolumes.Sequence | None) -> SourceFrame:
     what = f"frame {index}"
+    if sequence is not None:
+        return buildingvolumes.read_frame(sequence, path, what)
     if video_texture and path.suffix.lower() == ".drc":
         return read_drc(path, what, video_texture=True)
     return read_frame(path, what)
@@ -175,7 +180,7 @@ def _convert(path: Path, index: int, ctx: _Context) -> _Converted:
 
 
 def _convert_frame(path: Path, index: int, ctx: _Context) -> _Converted:
-    frame = _read(path, index, ctx.video_texture)
+    frame = _read(path, index, ctx.video_texture, ctx.sequence)
     if frame.kind != ctx.kind:
         hint = " (is its texture image missing?)" if frame.kind == COLOURED and ctx.kind == TEXTURED else ""
         raise AssetError(
@@ -278,13 +283,14 @@ def import_sequence(
     if video is None and chosen[0].suffix.lower() == ".drc":
         video = find_texture_video(chosen[0].parent)
     video_texture = video is not None and chosen[0].suffix.lower() == ".drc"
-    first = _read(chosen[0], 0, video_texture)
+    sequence = buildingvolumes.find_sequence(chosen)
+    first = _read(chosen[0], 0, video_texture, sequence)
     p0, _ = _axes(first, options)
     offset = np.zeros(3)
     if options.recentre:
         lo, hi = bounds(p0)
         offset = -np.array([(lo[0] + hi[0]) / 2, lo[1], (lo[2] + hi[2]) / 2])
-    ctx = _Context(first.kind, chosen[0].name, options, offset, video_texture=video_texture)
+    ctx = _Context(first.kind, chosen[0].name, options, offset, video_texture=video_texture, sequence=sequence)
     if first.kind == TEXTURED:
         if options.atlas_size is not None:
             w, h = options.atlas_size
@@ -302,13 +308,13 @@ def import_sequence(
         else:
             assert isinstance(first.texture, Path)
             atlas = _fit_atlas(image_size(first.texture, "frame 0"), DEFAULT_MAX_ATLAS_PX)
-        ctx = _Context(first.kind, chosen[0].name, options, offset, atlas_size=atlas, video_texture=video_texture)
+        ctx = replace(ctx, atlas_size=atlas)
     elif first.kind == POINTS:
         spacing = options.point_spacing_m or estimate_spacing(p0 * 1.0)
         if not spacing > 0:
             raise AssetError(chosen[0], f"frame 0: point spacing {spacing} m is not positive")
         levels = len(plan_levels(p0.astype(np.float32), spacing).counts)
-        ctx = _Context(first.kind, chosen[0].name, options, offset, spacing_m=spacing, levels=levels)
+        ctx = replace(ctx, spacing_m=spacing, levels=levels)
     del first, p0
     workers = options.workers or os.cpu_count() or 1
     workers = max(1, min(workers, len(chosen)))
@@ -361,6 +367,7 @@ def import_sequence(
             texture_bytes = tex.stat().st_size if tex.is_file() else 0
         _check_written(manifest)
         box = (tuple(writer.bounds.lo.tolist()), tuple(writer.bounds.hi.tolist()))
+    notes = () if sequence is None else _bounds_notes(sequence, box, options.scale, offset)
     stat = lambda xs: (int(min(xs)), int(np.median(xs)), int(max(xs)))  # noqa: E731
     return ImportSummary(
         out=out,
@@ -377,6 +384,23 @@ def import_sequence(
         bounds_m=box,
         seconds=time.perf_counter() - t0,
         cpu_s=time.process_time() - c0 + worker_cpu_s,
+        notes=notes,
+    )
+
+
+def _bounds_notes(sequence: buildingvolumes.Sequence, box: tuple, scale: float, offset: np.ndarray) -> tuple[str, ...]:
+    """A note when the frames reach outside the box sequence.json states (which converters before 1.2.1 wrote
+    wrongly): the imported video's own bounds are the frames', so the stated box is only a check."""
+    if sequence.bounds_m is None:
+        return ()
+    lo = np.asarray(sequence.bounds_m[0]) * scale + offset
+    hi = np.asarray(sequence.bounds_m[1]) * scale + offset
+    slack = 0.01 * float((hi - lo).max()) + 1e-3
+    if (np.asarray(box[0]) >= lo - slack).all() and (np.asarray(box[1]) <= hi + slack).all():
+        return ()
+    return (
+        f"the frames reach outside sequence.json's bounds ({np.round(lo, 3).tolist()} .. {np.round(hi, 3).tolist()} m);"
+        " converters before 1.2.1 wrote them wrongly, and the frames' own are used",
     )
 
 

@@ -32,6 +32,7 @@ class _Element:
     def __init__(self, name: str, count: int) -> None:
         self.name, self.count = name, count
         self.props: list[tuple[str, str, str | None]] = []  # (name, type, list count type or None)
+        self.bare: list[str] = []  # property lines written without the 'property' keyword ("float x")
 
 
 def _header(data: bytes, path: Path, what: str) -> tuple[str, list[_Element], list[str], int]:
@@ -60,6 +61,10 @@ def _header(data: bytes, path: Path, what: str) -> tuple[str, list[_Element], li
                 elements[-1].props.append((parts[2], _TYPES[parts[1]], None))
             else:
                 raise AssetError(path, f"{what}: bad PLY property line {raw!r}")
+        elif parts[0] in _TYPES and len(parts) == 2 and elements:
+            # "float x": the keyword left out (BuildingVolumes' converter); read only if the sizes agree with it
+            elements[-1].props.append((parts[1], _TYPES[parts[0]], None))
+            elements[-1].bare.append(raw.strip())
     if fmt not in ("ascii", "binary_little_endian", "binary_big_endian"):
         raise AssetError(path, f"{what}: unknown PLY format {fmt!r}")
     return fmt, elements, comments, body
@@ -183,6 +188,30 @@ def _ascii_elements(elements: list[_Element], text: bytes, path: Path, what: str
     return out
 
 
+def _bare_mismatch(bare: list[str], comments: list[str], what: str, held: int) -> str:
+    """The one line for a header whose keyword-less property lines the data does not agree with."""
+    hint = "check how the file was written"
+    if any("Unity Geometry Streaming" in c for c in comments):
+        hint = "it is a Geometry Sequence Converter frame: import its folder, whose sequence.json says what it holds"
+    return (
+        f"{what}: its header lists {len(bare)} properties without the 'property' keyword ({', '.join(bare[:4])}"
+        f"{', ...' if len(bare) > 4 else ''}), and its {held:,} bytes of data do not agree with them; {hint}"
+    )
+
+
+def _check_bare_ascii(
+    elements: list[_Element], text: bytes, bare: list[str], comments: list[str], path: Path, what: str
+) -> None:
+    """Every row of an element without lists has one number per property, keyword or not."""
+    rows, at = text.split(b"\n"), 0
+    for el in elements:
+        chunk = rows[at : at + el.count]
+        at += el.count
+        if el.bare and all(kind is None for _, _, kind in el.props):
+            if len(chunk) < el.count or any(len(r.split()) != len(el.props) for r in (chunk[0], chunk[-1]) if chunk):
+                raise AssetError(path, _bare_mismatch(bare, comments, what, len(text)))
+
+
 def _integer_rows(rows: list[bytes], columns: int) -> np.ndarray | None:
     """Rows of whole numbers (voxelised captures such as the 8i bodies write ``x y z r g b`` as integers) parsed at
     once, about 5x faster than the general float reader; None when any value is not an integer."""
@@ -240,13 +269,23 @@ def read_ply(path: Path, what: str = "frame") -> SourceFrame:
     except OSError as exc:
         raise AssetError(path, f"{what}: unreadable ({exc})") from None
     fmt, elements, comments, body = _header(data, path, what)
+    bare = [line for el in elements for line in el.bare]
     if fmt == "ascii":
+        if bare:
+            _check_bare_ascii(elements, data[body:], bare, comments, path, what)
         parsed = _ascii_elements(elements, data[body:], path, what)
     else:
         order = "<" if fmt == "binary_little_endian" else ">"
         parsed, pos, view = {}, body, memoryview(data)
-        for el in elements:
-            parsed[el.name], pos = _binary_element(el, view, pos, order, path, what)
+        try:
+            for el in elements:
+                parsed[el.name], pos = _binary_element(el, view, pos, order, path, what)
+        except AssetError:
+            if not bare:
+                raise
+            pos = -1
+        if bare and pos != len(data):
+            raise AssetError(path, _bare_mismatch(bare, comments, what, len(data) - body))
     vertex = parsed.get("vertex")
     if vertex is None or not all(n in vertex for n in ("x", "y", "z")):
         raise AssetError(path, f"{what}: no vertex element with x, y, z")
