@@ -153,18 +153,28 @@ def mutate(rng: random.Random) -> str | bytes:
     return text
 
 
+#: the closes docs/protocol.md gives, by code and the start of the reason: a refused hello (1008), a message over the
+#: WebSocket layer's size limit (1009), a peer connection that failed (1001; the fuzzer's offers have no media and
+#: never connect, so the session ends a while after its offer, whatever message is then in flight)
+DOCUMENTED_CLOSES = {1008: "", 1009: "", 1001: "peer connection "}
+
+
 class Fuzzer:
     """Sends messages one at a time, each followed by a ping barrier: the server answers in order, so whatever
-    error a message earned arrives before the barrier's pong."""
+    error a message earned arrives before the barrier's pong. Each message is counted once, by what it was (refused
+    by the parser offline, or not) and what came of it (an error, no error, or the socket closed, by code)."""
 
     def __init__(self, url: str) -> None:
         self.url = url
         self.http = aiohttp.ClientSession()
         self.ws: aiohttp.ClientWebSocketResponse | None = None
         self.barrier = 10**6
-        self.closes = 0
-        self.answered = 0
-        self.accepted = 0
+        self.sent = 0
+        self.refused = 0  # refused offline
+        self.answered = 0  # refused, and an error came before the barrier
+        self.accepted = 0  # not refused offline, and the session went on (with or without an error)
+        self.closed: dict[tuple[bool, int | None, str], int] = {}  # (refused offline, code, reason) -> messages
+        self.send_failed = 0  # the socket was gone before the message could be sent
 
     async def _open(self) -> None:
         self.ws = await self.http.ws_connect(self.url + "/ws")
@@ -180,20 +190,23 @@ class Fuzzer:
             await self._open()
         assert self.ws is not None
         refused = _refused_offline(data)
+        self.sent += 1
+        self.refused += refused
         self.barrier += 1
         try:
             await (self.ws.send_bytes(data) if isinstance(data, bytes) else self.ws.send_str(data))
             await self.ws.send_str(json.dumps({"type": "ping", "id": self.barrier}))
         except ConnectionError:
-            self.closes += 1
+            self.send_failed += 1
             self.ws = None
             return
         errors = []
         while True:
             msg = await asyncio.wait_for(self.ws.receive(), 20)
             if msg.type in (aiohttp.WSMsgType.CLOSE, aiohttp.WSMsgType.CLOSED, aiohttp.WSMsgType.CLOSING):
-                assert msg.type != aiohttp.WSMsgType.CLOSE or msg.data in (1000, 1001, 1008, 1009), msg
-                self.closes += 1
+                reason = msg.extra if msg.type == aiohttp.WSMsgType.CLOSE and isinstance(msg.extra, str) else ""
+                key = (refused, self.ws.close_code, reason)
+                self.closed[key] = self.closed.get(key, 0) + 1
                 self.ws = None
                 return
             assert msg.type == aiohttp.WSMsgType.TEXT, msg
@@ -257,8 +270,19 @@ def test_ten_thousand_mutated_messages_over_live_sockets(caplog):
             return fuzzer, fps, slowest_gap_s, elapsed
 
     fuzzer, fps, gap_s, elapsed = asyncio.run(main())
-    assert fuzzer.answered + fuzzer.accepted + fuzzer.closes >= 10_000 - fuzzer.closes
-    assert fuzzer.answered > 5_000, (fuzzer.answered, fuzzer.accepted, fuzzer.closes)
+    counts = (fuzzer.sent, fuzzer.refused, fuzzer.answered, fuzzer.accepted, fuzzer.closed, fuzzer.send_failed)
+    assert fuzzer.sent == 10_000 and fuzzer.send_failed == 0, counts
+    # every close came with a code docs/protocol.md documents, and only refused messages closed the socket
+    assert all(
+        code in DOCUMENTED_CLOSES and reason.startswith(DOCUMENTED_CLOSES[code]) for _, code, reason in fuzzer.closed
+    ), counts
+    closed_refused = sum(n for (was_refused, _, _), n in fuzzer.closed.items() if was_refused)
+    closed_accepted = sum(n for (was_refused, _, _), n in fuzzer.closed.items() if not was_refused)
+    # every refused message was answered with an error or closed the socket (the asserts in send check that an
+    # answered one got its error); every other one left the session going
+    assert fuzzer.answered + closed_refused == fuzzer.refused, counts
+    assert fuzzer.accepted + closed_accepted == fuzzer.sent - fuzzer.refused, counts
+    assert fuzzer.answered > 5_000, counts
     tracebacks = [r for r in caplog.records if r.exc_info and r.name.startswith("vvcast")]
     assert not tracebacks, tracebacks[0].getMessage()
     # the streaming session kept its frame rate (15 fps asked; loopback, 160x120)
