@@ -18,6 +18,8 @@ def read_texture(path: Path) -> np.ndarray:
         with Image.open(path) as img:
             img.load()
             rgb = np.asarray(img.convert("RGB"), dtype=np.uint8)
+    except NotImplementedError as exc:  # Pillow's word for a DDS or TGA compression it has no decoder for
+        raise AssetError(path, f"an image in an encoding vvcast cannot decode ({exc}); save it as PNG") from None
     except (UnidentifiedImageError, OSError, SyntaxError) as exc:
         raise AssetError(path, f"not a readable image (truncated or corrupt?): {exc}") from None
     if rgb.shape[0] < 1 or rgb.shape[1] < 1:

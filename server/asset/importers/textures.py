@@ -22,6 +22,14 @@ def beside(frame: Path) -> Path | None:
     return None
 
 
+def undecodable(exc: Exception) -> str:
+    """The message for an image in an encoding Pillow cannot decode (ASTC, BC6H, an unknown DDS FourCC)."""
+    return (
+        f"texture image unreadable: an encoding vvcast cannot decode ({exc}); "
+        "save it as PNG or JPEG, or as DDS with DXT1, DXT5 or BC7"
+    )
+
+
 def image_size(path: Path, what: str) -> tuple[int, int]:
     """(width, height) of the image at ``path`` without decoding it."""
     try:
@@ -29,6 +37,8 @@ def image_size(path: Path, what: str) -> tuple[int, int]:
             return img.size
     except FileNotFoundError:
         raise AssetError(path, f"{what}: texture image not found") from None
+    except NotImplementedError as exc:  # Pillow's word for a DDS or TGA compression it has no decoder for
+        raise AssetError(path, f"{what}: {undecodable(exc)}") from None
     except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as exc:
         raise AssetError(path, f"{what}: texture image unreadable: {exc}") from None
 
@@ -52,6 +62,8 @@ def read_atlas(texture: Path | np.ndarray, size: tuple[int, int], what: str, nam
         out = np.asarray(img, dtype=np.uint8)
     except FileNotFoundError:
         raise AssetError(name, f"{what}: texture image not found") from None
+    except NotImplementedError as exc:
+        raise AssetError(name, f"{what}: {undecodable(exc)}") from None
     except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as exc:
         raise AssetError(name, f"{what}: texture image unreadable (truncated or corrupt?): {exc}") from None
     if out.shape != (h, w, 3):
