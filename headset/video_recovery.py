@@ -14,24 +14,26 @@ longer is lost whatever arrives. So, like a browser's receiver (which repeats NA
 - :class:`NackRepeater` asks again, every ``interval_ms`` (default :data:`RENACK_MS`), for packets still missing
   that the buffer still waits for, each at most :data:`MAX_NACKS` times.
 
-Both reach into aiortc's receiver (its name-mangled jitter buffer and NACK generator) and are installed per
-receiver by :func:`install`, which returns None (aiortc's behaviour kept, with a warning) when that receiver does
-not have them: tests/headset/test_video_recovery.py checks them against aiortc's own buffer and a live lossy link.
+Both reach into aiortc's receiver (its name-mangled jitter buffer and NACK generator) through the RTC seam
+(server/rtc/receiver.py, which checks those names) and are installed per receiver by :func:`install`:
+tests/headset/test_video_recovery.py checks them against aiortc's own buffer and a live lossy link.
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
-import logging
 from dataclasses import dataclass, field
 from typing import Any
 
-from aiortc.jitterbuffer import JitterBuffer, JitterFrame
-from aiortc.rtp import RtpPacket
-from aiortc.utils import uint16_gt, uint32_add, uint32_gt
-
-log = logging.getLogger(__name__)
+from server.rtc.names import VIDEO_RECOVERY, require
+from server.rtc.receiver import (
+    CAPACITY,
+    BoundedWaitJitterBuffer,
+    missing_packets,
+    replace_jitter_buffer,
+    send_nack,
+)
 
 #: how long (ms) a missing video packet is waited for: the headset's late-drop limit (frames behind it are late)
 MAX_WAIT_MS = 150.0
@@ -39,53 +41,16 @@ MAX_WAIT_MS = 150.0
 RENACK_MS = 40.0
 #: how many times in all one packet is asked for
 MAX_NACKS = 4
-VIDEO_CLOCK_HZ = 90_000  # RTP's video clock (RFC 7741 section 4.1, RFC 6184 section 5.1)
-_CAPACITY = 512  # packets, as aiortc's receiver has it for video
 #: the names of :meth:`VideoRecovery.counts`, in order
 COUNT_NAMES = ("gave_up", "stale_packets", "nacks_repeated")
 
 
-class HeadsetJitterBuffer(JitterBuffer):
-    """aiortc's video :class:`~aiortc.jitterbuffer.JitterBuffer` that waits at most ``max_wait_ms`` for a missing
-    packet (aiortc: 1 s), measured like aiortc's on the RTP timestamps of the packets held."""
+class HeadsetJitterBuffer(BoundedWaitJitterBuffer):
+    """aiortc's video jitter buffer that waits at most ``max_wait_ms`` for a missing packet (aiortc: 1 s) and
+    ignores packets of frames more than that older than the newest seen (server/rtc/receiver.py)."""
 
-    def __init__(self, max_wait_ms: float = MAX_WAIT_MS, capacity: int = _CAPACITY) -> None:
-        super().__init__(capacity=capacity, is_video=True)
-        self.max_wait_ticks = int(max_wait_ms * VIDEO_CLOCK_HZ / 1000.0)
-        self.gave_up = 0  # frames removed because a packet before them did not come in time
-        self.stale_packets = 0  # packets of frames over the wait older than the newest seen, not reassembled
-        self._newest: int | None = None  # the newest RTP timestamp seen
-
-    def add(self, packet: RtpPacket, retransmitted: bool = False) -> tuple[bool, list[JitterFrame]]:
-        """aiortc's ``add``, except that a packet of a frame more than the wait older than the newest frame seen
-        is ignored: after an outage the sender retransmits what the receiver asks for, and the frames those
-        packets complete were rendered before it (a headset would show them seconds late)."""
-        newest = self._newest
-        if newest is not None and uint32_gt(newest, uint32_add(packet.timestamp, self.max_wait_ticks)):
-            self.stale_packets += 1
-            return False, []
-        if newest is None or uint32_gt(packet.timestamp, newest):
-            self._newest = packet.timestamp
-        return super().add(packet, retransmitted)
-
-    def _is_overdue(self, packet: RtpPacket) -> bool:
-        # aiortc's own test with this buffer's wait: the packet just added is more than the wait newer than the
-        # oldest packet held (a packet that already left the buffer has no missing packet before it)
-        if self._packets[packet.sequence_number % self._capacity] is not packet:
-            return False
-        count = 0
-        while self._packets[(self._origin + count) % self._capacity] is None:  # type: ignore[operator]
-            count += 1
-        oldest = self._packets[(self._origin + count) % self._capacity]  # type: ignore[operator]
-        assert oldest is not None
-        overdue = uint32_gt(packet.timestamp, uint32_add(oldest.timestamp, self.max_wait_ticks))
-        self.gave_up += int(overdue)
-        return overdue
-
-    def waiting_for(self, sequence_number: int) -> bool:
-        """Whether ``sequence_number`` is still ahead of the buffer's start (not given up on or released)."""
-        origin = self._origin
-        return origin is not None and not uint16_gt(origin, sequence_number)
+    def __init__(self, max_wait_ms: float = MAX_WAIT_MS, capacity: int = CAPACITY) -> None:
+        super().__init__(max_wait_ms, capacity)
 
 
 @dataclass
@@ -112,7 +77,7 @@ class NackRepeater:
 
     def due(self) -> list[int]:
         """The sequence numbers to ask for now (and counts them as asked)."""
-        missing = _nack_generator(self.receiver).missing
+        missing = missing_packets(self.receiver)
         for seq in [s for s in self._asked if s not in missing]:
             del self._asked[seq]
         out = []
@@ -127,23 +92,13 @@ class NackRepeater:
         while True:
             await asyncio.sleep(self.interval_ms / 1000.0)
             lost = self.due()
-            ssrc = self._media_ssrc()
+            ssrc = self.buffer.media_ssrc()
             if lost and ssrc is not None:
                 try:
-                    await self.receiver._send_rtcp_nack(ssrc, lost)
+                    await send_nack(self.receiver, ssrc, lost)
                 except ConnectionError:  # the transport is closing
                     return
                 self.sent += 1
-
-    def _media_ssrc(self) -> int | None:
-        for packet in self.buffer._packets:
-            if packet is not None:
-                return packet.ssrc
-        return None
-
-
-def _nack_generator(receiver: Any) -> Any:
-    return getattr(receiver, "_RTCRtpReceiver__nack_generator", None)
 
 
 @dataclass
@@ -167,13 +122,13 @@ def install(
     receiver: Any, max_wait_ms: float = MAX_WAIT_MS, renack_ms: float | None = RENACK_MS
 ) -> VideoRecovery | None:
     """Give aiortc's video ``receiver`` a :class:`HeadsetJitterBuffer` and (``renack_ms`` not None) start a
-    :class:`NackRepeater` on it. Before any packet arrives, in the event loop. None, with a warning, where this
-    aiortc's receiver has not the attributes this reaches for (aiortc's own recovery is then kept)."""
-    if not hasattr(receiver, "_RTCRtpReceiver__jitter_buffer") or _nack_generator(receiver) is None:
-        log.warning("aiortc's receiver has no video jitter buffer or NACK generator here: its own recovery is kept")
+    :class:`NackRepeater` on it. Before any packet arrives, in the event loop. The RTC seam checks the names this
+    needs first (server/rtc/names.py): RtcSeamError naming them when this aiortc lacks one, or None (aiortc's own
+    recovery kept, logged) when degraded running was allowed."""
+    if not require(VIDEO_RECOVERY):
         return None
     buffer = HeadsetJitterBuffer(max_wait_ms)
-    receiver._RTCRtpReceiver__jitter_buffer = buffer
+    replace_jitter_buffer(receiver, buffer)
     repeater = None
     if renack_ms is not None:
         repeater = NackRepeater(receiver, buffer, renack_ms)

@@ -3,40 +3,37 @@
 aiortc 1.16's Vp8Encoder opens libvpx with ``noise-sensitivity=4`` (the temporal denoiser, meant for camera
 noise) and ``static-thresh=1``. On rendered frames, which have no noise, the denoiser smears small changes in
 otherwise static blocks: the in-band frame tag (docs/frametag.md) then fails to decode on about 4-6 % of
-frames at 640x480 (measured: 7 of 120 frames of the demo asset). :class:`RenderedContentVp8Encoder` is
-aiortc's encoder with the same options except the denoiser off (0 failures in the same frames;
-tests/server/stream/test_encoder_tuning.py keeps aiortc's own settings as the failing reference).
-
-:func:`install_vp8_encoder` routes aiortc's ``get_encoder`` (the name ``aiortc.rtcrtpsender`` calls) for
-video/VP8 to it and leaves every other codec to whatever was installed before (server/stream/hwaccel.py's NVENC
-choice included), so call it after ``hwaccel.configure_encoders``. Process-wide start-up configuration,
-idempotent.
+frames at 640x480 (measured: 7 of 120 frames of the demo asset). :func:`open_vp8_codec` opens libvpx with the same
+options except the denoiser off (0 failures in the same frames; tests/server/stream/test_encoder_tuning.py keeps
+aiortc's own settings as the failing reference).
 
 H.264 (libx264): aiortc opens it in average-bitrate mode with no VBV, so a frame may be any size. Rendered
 content is often still, the P frames then cost next to nothing and the rate control spends what is left on the
 next key frame: a key frame asked for by a PLI was 97 kB at a 700 kbit/s target (912 x 296, still content; 46 bytes
 a P frame). Sent at once, such a frame overflows a bottleneck's queue (a 3 Mbit/s link with a 50 ms queue holds
 19 kB), its packets are lost, the receiver asks again, and the stream stalls in key frames (benchmarks/network.py's
-3 Mbit/s cap: 2 s freezes, 10 Mbit/s bursts). :class:`LowLatencyH264Encoder` is aiortc's encoder with x264's VBV on,
-as low-latency streaming runs it (``maxrate`` = the target, ``bufsize`` = :data:`H264_VBV_S` of it): the same key
-frame (at 0.1 s) is 6 kB and the average rate the same (tests/server/stream/test_encoder_tuning.py).
-server/stream/hwaccel.py routes video/H264 to it when it chooses libx264 (and NVENC's fallback to libx264 uses it
-too).
+3 Mbit/s cap: 2 s freezes, 10 Mbit/s bursts). :func:`open_x264_codec` opens libx264 with x264's VBV on, as
+low-latency streaming runs it (``maxrate`` = the target, ``bufsize`` = :data:`H264_VBV_S` of it): the same key
+frame (at 0.1 s) is 6 kB and the average rate the same (tests/server/stream/test_encoder_tuning.py). aiortc opens
+libx264 at a fixed 30 frames a second, and x264's rate control spends ``bitrate / 30`` a frame, so a 60 fps stream
+sent 1.74x its target; :func:`frame_rate` gives the stream's real rate from its timestamps instead.
 
-Both take the render worker's frames as they come (server/render/worker.py): ``yuv420p`` when the renderer converted
-on the GPU, else ``rgb24``, which :func:`yuv420p_frame` converts here, on the encoder's thread."""
+:func:`recipe` hands these to the RTC seam's one encoder factory (server/rtc/encoders.py), which opens each
+stream's context with them (server/stream/hwaccel.py adds NVENC when it chooses it). Both codecs take the render
+worker's frames as they come (server/render/worker.py): ``yuv420p`` when the renderer converted on the GPU, else
+``rgb24``, which :func:`yuv420p_frame` converts, on the encoder's thread."""
 
 from __future__ import annotations
 
 import fractions
 import multiprocessing
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import av
 from aiortc.codecs import h264, vpx
 
-_MARK = "_vvcast_vp8"
+from server.rtc.encoders import EncoderRecipe, TunedH264Encoder, TunedVp8Encoder
 
 
 def yuv420p_frame(frame: av.VideoFrame) -> av.VideoFrame:
@@ -92,18 +89,6 @@ def must_reopen(codec: Any, frame: av.VideoFrame, target_bps: int, fps: int | No
     )
 
 
-class RenderedContentVp8Encoder(vpx.Vp8Encoder):
-    """aiortc's VP8 encoder, libvpx's temporal denoiser off."""
-
-    def encode(self, frame: av.VideoFrame, force_keyframe: bool = False) -> tuple[list[bytes], int]:
-        frame = yuv420p_frame(frame)
-        codec = self.codec
-        if codec is None or must_reopen(codec, frame, self.target_bitrate):
-            # the same condition aiortc re-opens on; opening it here first makes aiortc keep ours
-            self.codec = open_vp8_codec(frame.width, frame.height, self.target_bitrate)
-        return super().encode(frame, force_keyframe)
-
-
 #: x264's speed preset. aiortc sets none, so x264 ran its default ("medium"): at a Quest-3-class 776x414 frame that
 #: took 10.6 ms of CPU a frame (all of x264's threads), the largest single cost of a 72 fps stream on a 2-core box
 #: (perf: 23 % of the server's CPU). "superfast", the software-encoding default of game streaming (Sunshine),
@@ -145,60 +130,37 @@ def open_x264_codec(width: int, height: int, bitrate_bps: int, fps: int = h264.M
 RATE_FRAMES = 8
 
 
-class LowLatencyH264Encoder(h264.H264Encoder):
-    """aiortc's H.264 encoder, libx264 with a VBV (:func:`x264_options`), told the stream's real frame rate.
-
-    aiortc opens libx264 at a fixed 30 frames a second; x264's rate control spends ``bitrate / 30`` a frame, so a
-    60 fps stream sent 1.74x its target (1104 x 352, tests/server/stream/test_encoder_tuning.py) and the quality
-    controller's bitrate meant something else at every rate. Here the rate is the median spacing of the last
-    :data:`RATE_FRAMES` frames' timestamps, and the encoder re-opens when it moves by more than 10 % (as it does for
-    a new size or bitrate)."""
-
-    def __init__(self) -> None:
-        super().__init__()
-        self._times_s: list[float] = []
-
-    def frame_rate(self) -> int:
-        """The stream's frame rate (frames/s) from its recent timestamps; aiortc's 30 until there are enough."""
-        t = self._times_s
-        if len(t) <= RATE_FRAMES:
-            return h264.MAX_FRAME_RATE
-        gaps = sorted(b - a for a, b in zip(t, t[1:], strict=False))
-        gap = gaps[len(gaps) // 2]
-        return max(1, min(240, round(1.0 / gap))) if gap > 0 else h264.MAX_FRAME_RATE
-
-    def observe(self, frame: av.VideoFrame) -> int:
-        """Note ``frame``'s timestamp; the stream's frame rate now (:meth:`frame_rate`)."""
-        if frame.pts is not None and frame.time_base is not None:
-            self._times_s.append(float(frame.pts * frame.time_base))
-            del self._times_s[: -RATE_FRAMES - 1]
-        return self.frame_rate()
-
-    def encode(self, frame: av.VideoFrame, force_keyframe: bool = False) -> tuple[list[bytes], int]:
-        return super().encode(yuv420p_frame(frame), force_keyframe)
-
-    def _encode_frame(self, frame: av.VideoFrame, force_keyframe: bool) -> Iterator[bytes]:
-        fps = self.observe(frame)
-        codec = self.codec
-        if codec is None or must_reopen(codec, frame, self.target_bitrate, fps):
-            # the same condition aiortc re-opens on, and the rate; opening it here first makes aiortc keep ours
-            self.buffer_data = b""
-            self.buffer_pts = None
-            self.codec = open_x264_codec(frame.width, frame.height, self.target_bitrate, fps)
-        yield from super()._encode_frame(frame, force_keyframe)
+def frame_rate(times_s: Sequence[float]) -> int:
+    """The stream's frame rate (frames/s): the median spacing of its latest frames' timestamps (s); aiortc's 30 until
+    there are more than :data:`RATE_FRAMES`."""
+    t = list(times_s)
+    if len(t) <= RATE_FRAMES:
+        return h264.MAX_FRAME_RATE
+    gaps = sorted(b - a for a, b in zip(t, t[1:], strict=False))
+    gap = gaps[len(gaps) // 2]
+    return max(1, min(240, round(1.0 / gap))) if gap > 0 else h264.MAX_FRAME_RATE
 
 
-def install_vp8_encoder() -> None:
-    import aiortc.rtcrtpsender
+def recipe(h264_hardware: tuple[str, Callable[[int, int, int, int], Any]] | None = None) -> EncoderRecipe:
+    """The RTC seam's encoder recipe with this module's settings; ``h264_hardware``: (PyAV name, opener) of a
+    hardware H.264 encoder (server/stream/hwaccel.py), None for libx264."""
+    return EncoderRecipe(
+        prepare=yuv420p_frame,
+        must_reopen=must_reopen,
+        open_vp8=open_vp8_codec,
+        open_h264=open_x264_codec,
+        frame_rate=frame_rate,
+        rate_frames=RATE_FRAMES,
+        h264_hardware=h264_hardware,
+    )
 
-    current: Callable[[Any], Any] = aiortc.rtcrtpsender.get_encoder
-    if getattr(current, _MARK, False):
-        return
 
-    def get_encoder(codec: Any) -> Any:
-        if codec.mimeType.lower() == "video/vp8":
-            return RenderedContentVp8Encoder()
-        return current(codec)
+def rendered_content_vp8_encoder() -> TunedVp8Encoder:
+    """aiortc's VP8 encoder with libvpx's temporal denoiser off (what the factory makes for video/VP8)."""
+    return TunedVp8Encoder(recipe())
 
-    setattr(get_encoder, _MARK, True)
-    aiortc.rtcrtpsender.get_encoder = get_encoder
+
+def low_latency_h264_encoder() -> TunedH264Encoder:
+    """aiortc's H.264 encoder with x264's VBV at the stream's frame rate (what the factory makes for video/H264
+    on the CPU path)."""
+    return TunedH264Encoder(recipe())

@@ -4,8 +4,8 @@
 or ``/proc/driver/nvidia``), for NVIDIA's EGL behind libglvnd (the vendor file ``10_nvidia.json`` and the
 library it names), and probes PyAV's ``h264_nvenc`` by really opening an encoder and encoding one frame.
 Anything missing falls back to the CPU path, and ``HardwareInfo.reasons`` says why.
-``configure_encoders(info)`` then makes aiortc's H.264 path use NVENC (or leaves aiortc's own libx264
-encoder in place).
+``configure_encoders(info)`` then makes the RTC seam's encoder factory use NVENC for H.264 (or libx264 with
+server/stream/encoder_tuning.py's settings).
 
 Every probe is a parameter, so that tests can point the detector at a fake ``/dev`` and a stub codec probe:
 that is the only thing mocked (there is no NVIDIA GPU on the CI machines).
@@ -24,7 +24,7 @@ import logging
 import shutil
 import subprocess
 import sys
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -221,82 +221,38 @@ def detect_hardware(
 
 
 # ---------------------------------------------------------------------------------------------- aiortc
-def _nvenc_h264_encoder_class() -> type:
-    """aiortc's H264Encoder with PyAV's h264_nvenc behind it (built lazily: importing aiortc is slow)."""
+def open_nvenc_codec(width: int, height: int, bitrate_bps: int, fps: int) -> object:
+    """An opened PyAV ``h264_nvenc`` context for ``width`` x ``height`` at ``bitrate_bps`` and ``fps`` frames a
+    second, with :data:`NVENC_OPTIONS` (raises av.FFmpegError, OSError or ValueError when NVENC cannot open)."""
     import av
 
-    from server.stream.encoder_tuning import LowLatencyH264Encoder, must_reopen
-
-    class NvencH264Encoder(LowLatencyH264Encoder):
-        """aiortc's H.264 encoder (packetisation, bitrate control, key frames) with PyAV's ``h264_nvenc``.
-
-        Only the codec context differs from aiortc's libx264 one. When NVENC cannot open or fails (the
-        driver's limit on concurrent sessions, a lost GPU), this stream falls back to libx264 for good.
-        """
-
-        codec_name = NVENC
-
-        def _encode_frame(self, frame: av.VideoFrame, force_keyframe: bool) -> Iterator[bytes]:
-            if self.codec_name == X264:
-                yield from super()._encode_frame(frame, force_keyframe)
-                return
-            fps = self.observe(frame)  # the stream's real frame rate (aiortc says 30 whatever it is)
-            if self.codec and must_reopen(self.codec, frame, self.target_bitrate, fps):
-                self.buffer_data = b""
-                self.buffer_pts = None
-                self.codec = None
-            frame.pict_type = av.video.frame.PictureType.I if force_keyframe else av.video.frame.PictureType.NONE
-            try:
-                if self.codec is None:
-                    codec = av.CodecContext.create(NVENC, "w")
-                    codec.width, codec.height = frame.width, frame.height
-                    codec.bit_rate = self.target_bitrate
-                    codec.pix_fmt = "yuv420p"
-                    codec.framerate = fractions.Fraction(fps, 1)
-                    codec.time_base = fractions.Fraction(1, fps)
-                    codec.options = dict(NVENC_OPTIONS)
-                    codec.open()
-                    self.codec = codec
-                data = b"".join(bytes(packet) for packet in self.codec.encode(frame))
-            except (av.FFmpegError, OSError, ValueError) as exc:
-                log.warning("h264_nvenc failed (%s); this stream continues with libx264", exc)
-                self.codec_name = X264
-                self.codec = None
-                yield from super()._encode_frame(frame, True)
-                return
-            if data:
-                yield from self._split_bitstream(data)
-
-    return NvencH264Encoder
+    codec = av.CodecContext.create(NVENC, "w")
+    codec.width, codec.height = width, height
+    codec.bit_rate = bitrate_bps
+    codec.pix_fmt = "yuv420p"
+    codec.framerate = fractions.Fraction(fps, 1)
+    codec.time_base = fractions.Fraction(1, fps)
+    codec.options = dict(NVENC_OPTIONS)
+    codec.open()
+    return codec
 
 
 def configure_encoders(info: HardwareInfo) -> str:
     """Make aiortc's H.264 path use ``info.h264_encoder``; return the PyAV encoder name now in use.
 
-    aiortc's RTCRtpSender calls ``get_encoder`` (imported by name into ``aiortc.rtcrtpsender``) once per
-    stream. That name is pointed at a function that returns ``NvencH264Encoder`` (NVENC) or
-    server/stream/encoder_tuning.py's ``LowLatencyH264Encoder`` (libx264 with a VBV) for video/H264 and defers to
-    aiortc's own ``aiortc.codecs.get_encoder`` for everything else. Calling it again with either choice is safe.
-    """
-    import aiortc.codecs
-    import aiortc.rtcrtpsender
+    The RTC seam's encoder factory (server/rtc/encoders.py, aiortc's ``get_encoder``) makes every H.264 stream's
+    encoder: with NVENC, one that opens :func:`open_nvenc_codec` and falls back to libx264 for good when it fails;
+    with libx264, server/stream/encoder_tuning.py's (a VBV at the stream's frame rate). VP8 and the other codecs
+    are unchanged by the choice. Calling it again with either choice is safe."""
+    from server.rtc.encoders import install_encoders
+    from server.stream.encoder_tuning import recipe
 
-    original = aiortc.codecs.get_encoder
     if info.h264_encoder == NVENC:
-        h264_class = _nvenc_h264_encoder_class()
+        install_encoders(recipe((NVENC, open_nvenc_codec)))
     elif info.h264_encoder == X264:
-        from server.stream.encoder_tuning import LowLatencyH264Encoder
-
-        h264_class = LowLatencyH264Encoder  # libx264 with a VBV (server/stream/encoder_tuning.py)
+        install_encoders(recipe())
     else:
         raise ValueError(f"h264_encoder {info.h264_encoder!r}: expected {NVENC!r} or {X264!r}")
-
-    def get_encoder(codec: aiortc.codecs.RTCRtpCodecParameters) -> aiortc.codecs.Encoder:
-        if codec.mimeType.lower() == "video/h264":
-            return h264_class()
-        return original(codec)
-
-    aiortc.rtcrtpsender.get_encoder = get_encoder
     return info.h264_encoder
 
 

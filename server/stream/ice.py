@@ -15,22 +15,20 @@ offline)."""
 from __future__ import annotations
 
 import contextlib
-import functools
 import ipaddress
 import logging
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Iterable, Iterator
 from urllib.parse import urlparse
 
-import aioice.ice
 import ifaddr
 from aiortc import RTCBundlePolicy, RTCConfiguration, RTCIceServer, RTCIceTransportPolicy
 
 from server.config import is_loopback_host
 from server.protocol.ice_server import IceServer
+from server.rtc import ice as rtc_ice
 
 LOG = logging.getLogger("vvcast.ice")
 LOOPBACK_IPV4 = "127.0.0.1"
-_MARK = "_vvcast_loopback"
 
 
 def non_loopback_ipv4_addresses() -> list[str]:
@@ -43,32 +41,14 @@ def non_loopback_ipv4_addresses() -> list[str]:
 
 
 def loopback_candidates_enabled() -> bool:
-    return bool(getattr(aioice.ice.get_host_addresses, _MARK, False))
-
-
-#: the loopback addresses aioice is made to offer (127.0.0.1, and a server's own 127.x bind address)
-_LOOPBACK_ADDRESSES: list[str] = []
+    """Whether aioice offers loopback host candidates in this process."""
+    return rtc_ice.loopback_offered()
 
 
 def enable_loopback_candidates(address: str = LOOPBACK_IPV4) -> None:
     """Make aioice offer a host candidate on the IPv4 loopback ``address`` too (default 127.0.0.1; idempotent,
-    process-wide)."""
-    if address not in _LOOPBACK_ADDRESSES:
-        _LOOPBACK_ADDRESSES.append(address)
-        LOG.info("ICE: offering loopback (%s) host candidates", address)
-    if loopback_candidates_enabled():
-        return
-    original: Callable[[bool, bool], list[str]] = aioice.ice.get_host_addresses
-
-    @functools.wraps(original)
-    def get_host_addresses(use_ipv4: bool, use_ipv6: bool) -> list[str]:
-        addresses = list(original(use_ipv4, use_ipv6))
-        if use_ipv4:
-            addresses += [a for a in _LOOPBACK_ADDRESSES if a not in addresses]
-        return addresses
-
-    setattr(get_host_addresses, _MARK, True)
-    aioice.ice.get_host_addresses = get_host_addresses
+    process-wide), through the RTC seam (server/rtc/ice.py)."""
+    rtc_ice.offer_loopback(address)
 
 
 def _loopback_address(host: str) -> str:
@@ -87,14 +67,21 @@ def loopback_wanted(host: str) -> bool:
     return is_loopback_host(host) or not non_loopback_ipv4_addresses()
 
 
+def loopback_address(host: str, force: bool | None = None) -> str | None:
+    """The loopback address to offer for a peer at ``host`` when it needs one (:func:`loopback_wanted`, ``force``
+    True/False overrides), else None."""
+    want = loopback_wanted(host) if force is None else force
+    return _loopback_address(host) if want else None
+
+
 def prepare_loopback_ice(host: str, force: bool | None = None) -> bool:
     """Enable loopback candidates when ``host`` is a loopback address or the machine has no other address
     (``force`` True/False overrides). Returns whether they are enabled. Server: ``host`` = the bind address.
     Client (replay): ``host`` = the server URL's host, e.g. ``prepare_loopback_ice(urlparse(url).hostname)``.
     """
-    want = loopback_wanted(host) if force is None else force
-    if want:
-        enable_loopback_candidates(_loopback_address(host))
+    address = loopback_address(host, force)
+    if address is not None:
+        enable_loopback_candidates(address)
     return loopback_candidates_enabled()
 
 

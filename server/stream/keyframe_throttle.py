@@ -4,7 +4,7 @@ aiortc's RTCRtpSender forces a key frame for every PLI or FIR it receives (RFC 4
 asks again for each frame it cannot decode while it waits, and each of those requests arriving after the key frame
 left but before it arrived starts another one; over a bottleneck each key frame then costs losses that ask for the
 next (benchmarks/network.py's 3 Mbit/s cap: intervals of back-to-back key frames at several times the target
-bitrate). Browsers' senders hold requests back the same way. :func:`throttle_keyframes` wraps one sender: a request
+bitrate). Browsers' senders hold requests back the same way. :func:`throttle_keyframes` puts it on one sender: a request
 within the interval of the last key frame is not dropped but deferred to the interval's end (one key frame then,
 however many requests came), so a receiver whose key frame was lost still gets the next one.
 """
@@ -16,6 +16,8 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
+
+from server.rtc.sender import route_keyframe_requests
 
 #: the shortest time (s) between two key frames sent on request
 MIN_INTERVAL_S = 0.5
@@ -58,11 +60,12 @@ class KeyframeThrottle:
 
 
 def throttle_keyframes(sender: Any, min_interval_s: float = MIN_INTERVAL_S) -> KeyframeThrottle | None:
-    """Route aiortc ``sender``'s key frame requests (its ``_send_keyframe``, which its RTCP handler calls for PLI
-    and FIR) through a :class:`KeyframeThrottle`; None where the sender has no such method."""
-    original = getattr(sender, "_send_keyframe", None)
-    if not callable(original):
-        return None
-    throttle = KeyframeThrottle(original, min_interval_s)
-    sender._send_keyframe = throttle.request
-    return throttle
+    """Route aiortc ``sender``'s key frame requests (PLI and FIR) through a :class:`KeyframeThrottle`, through the
+    RTC seam (server/rtc/sender.py); None where that protection is switched off."""
+    made: list[KeyframeThrottle] = []
+
+    def make(send_keyframe: Callable[[], None]) -> Callable[[], None]:
+        made.append(KeyframeThrottle(send_keyframe, min_interval_s))
+        return made[0].request
+
+    return made[0] if route_keyframe_requests(sender, make) is not None else None

@@ -6,8 +6,8 @@ sender retransmits every packet listed while it has budget (one retransmission p
 7). Over a bottleneck that is already dropping packets, the same packets are then sent again and again: under
 benchmarks/network.py's 3 Mbit/s cap the sender's bytes (media and retransmissions) reached 5-8 Mbit/s for seconds
 at a 1-2 Mbit/s target, and kept the queue full. Browsers' senders bound retransmissions the same two ways (not
-the same packet again within a round trip; a share of the send rate). :func:`limit_retransmissions` wraps one
-aiortc sender's ``_retransmit``; what it refuses is counted.
+the same packet again within a round trip; a share of the send rate). :func:`limit_retransmissions` puts it in
+place of one aiortc sender's retransmission; what it refuses is counted.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from aiortc.rtp import RTP_HISTORY_SIZE
+from server.rtc.sender import history_packet_bytes, history_size, route_retransmissions, sender_encoder
 
 #: a packet is not retransmitted again within this time (s) of its last retransmission (about a round trip)
 REPEAT_S = 0.05
@@ -58,8 +58,9 @@ class RetransmitLimiter:
                 return
         self._window.append((now, size))
         self._last[seq] = now
-        if len(self._last) > 4 * RTP_HISTORY_SIZE:  # forget the oldest: they have left the history
-            for old in sorted(self._last, key=self._last.__getitem__)[: 2 * RTP_HISTORY_SIZE]:
+        history = history_size()
+        if len(self._last) > 4 * history:  # forget the oldest: they have left the history
+            for old in sorted(self._last, key=self._last.__getitem__)[: 2 * history]:
                 del self._last[old]
         self.sent += 1
         await self.retransmit(seq)
@@ -67,21 +68,12 @@ class RetransmitLimiter:
 
 def limit_retransmissions(sender: Any) -> RetransmitLimiter | None:
     """Route aiortc ``sender``'s retransmissions through a :class:`RetransmitLimiter` bounded by its encoder's
-    target bitrate; None where the sender has no ``_retransmit``."""
-    from server.stream.bitrate import sender_encoder
-
-    original = getattr(sender, "_retransmit", None)
-    if not callable(original):
-        return None
+    target bitrate, through the RTC seam (server/rtc/sender.py); None where that protection is switched off."""
 
     def target_bps() -> int | None:
         return getattr(sender_encoder(sender), "target_bitrate", None)
 
-    def size_of(seq: int) -> int | None:
-        history = getattr(sender, "_RTCRtpSender__rtp_history", None) or {}
-        packet = history.get(seq % RTP_HISTORY_SIZE)
-        return len(packet.payload) + 12 if packet is not None and packet.sequence_number == seq else None
+    def make(retransmit: Callable[[int], Awaitable[None]]) -> RetransmitLimiter:
+        return RetransmitLimiter(retransmit, target_bps, lambda seq: history_packet_bytes(sender, seq))
 
-    limiter = RetransmitLimiter(original, target_bps, size_of)
-    sender._retransmit = limiter
-    return limiter
+    return route_retransmissions(sender, make)

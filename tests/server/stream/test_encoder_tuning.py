@@ -67,7 +67,8 @@ def test_h264_key_frames_on_still_content_stay_near_the_target(rendered_frames):
     keep it within a few frames' share of the target, at about the same average rate."""
     from aiortc.codecs.h264 import H264Encoder
 
-    from server.stream.encoder_tuning import H264_VBV_S, LowLatencyH264Encoder
+    from server.stream.encoder_tuning import H264_VBV_S
+    from server.stream.encoder_tuning import low_latency_h264_encoder as LowLatencyH264Encoder  # noqa: N813
 
     still = rendered_frames[0]
     target = 700_000
@@ -97,7 +98,7 @@ def test_h264_sends_its_target_at_60_fps_too():
     target. Ours reads the rate from the frames' timestamps (the reference is aiortc's own encoder)."""
     from aiortc.codecs.h264 import H264Encoder
 
-    from server.stream.encoder_tuning import LowLatencyH264Encoder
+    from server.stream.encoder_tuning import low_latency_h264_encoder as LowLatencyH264Encoder  # noqa: N813
 
     frames = [_moving(i) for i in range(180)]
     rates = {}
@@ -122,7 +123,7 @@ def test_h264_sends_its_target_at_60_fps_too():
 def test_vp8_sends_its_target_at_any_frame_rate(fps: int):
     """libvpx, unlike aiortc's libx264, budgets each frame by the spacing of its timestamps (it is opened
     without a frame rate), so VP8 needs no rate of its own: measured 1.01-1.02x the target at 30, 60 and 72 fps."""
-    from server.stream.encoder_tuning import RenderedContentVp8Encoder
+    from server.stream.encoder_tuning import rendered_content_vp8_encoder as RenderedContentVp8Encoder  # noqa: N813
 
     enc = RenderedContentVp8Encoder()
     enc.target_bitrate = 1_000_000
@@ -177,7 +178,7 @@ def _encode_twenty(cls, frames, convert_first: bool) -> list[tuple[list[bytes], 
 def test_vp8_encodes_the_render_workers_rgb_frames_as_swscales(rendered_frames):
     """The render worker hands over RGB frames on the CPU path (server/render/worker.py) and the encoder converts
     them on its own thread: the same bitstream, timestamps included, as encoding swscale's yuv420p frames."""
-    from server.stream.encoder_tuning import RenderedContentVp8Encoder
+    from server.stream.encoder_tuning import rendered_content_vp8_encoder as RenderedContentVp8Encoder  # noqa: N813
 
     given_rgb = _encode_twenty(RenderedContentVp8Encoder, rendered_frames, convert_first=False)
     assert given_rgb == _encode_twenty(RenderedContentVp8Encoder, rendered_frames, convert_first=True)
@@ -189,7 +190,7 @@ def test_h264_encodes_the_render_workers_rgb_frames(rendered_frames):
     swscale frame encoded the same way > 40 dB)."""
     import numpy as np
 
-    from server.stream.encoder_tuning import LowLatencyH264Encoder
+    from server.stream.encoder_tuning import low_latency_h264_encoder as LowLatencyH264Encoder  # noqa: N813
 
     given_rgb = _encode_twenty(LowLatencyH264Encoder, rendered_frames, convert_first=False)
     swscale = _encode_twenty(LowLatencyH264Encoder, rendered_frames, convert_first=True)
@@ -206,7 +207,7 @@ def test_h264_encodes_the_render_workers_rgb_frames(rendered_frames):
 def test_frame_tags_survive_h264_at_its_fast_preset_and_a_low_bitrate(rendered_frames):
     """x264 runs at X264_PRESET (faster, a little less picture for the bits than its default): the in-band frame
     tag still decodes on the frames of the moving demo at 400 kbit/s (all but at most one)."""
-    from server.stream.encoder_tuning import LowLatencyH264Encoder
+    from server.stream.encoder_tuning import low_latency_h264_encoder as LowLatencyH264Encoder  # noqa: N813
 
     enc = LowLatencyH264Encoder()
     enc.target_bitrate = 400_000

@@ -21,8 +21,8 @@ from aiortc.codecs.vpx import Vp8Encoder
 from aiortc.jitterbuffer import JitterFrame
 from aiortc.rtcrtpparameters import RTCRtpCodecParameters
 
+from server.rtc.encoders import TunedH264Encoder
 from server.stream import hwaccel
-from server.stream.encoder_tuning import LowLatencyH264Encoder
 
 HAS_NVIDIA = any(Path("/dev").glob("nvidia[0-9]*"))
 no_real_gpu = pytest.mark.skipif(
@@ -60,7 +60,11 @@ def restore_aiortc_encoders():
     import aiortc.codecs
     import aiortc.rtcrtpsender
 
+    from server.rtc.encoders import install_encoders
+    from server.stream.encoder_tuning import recipe
+
     yield
+    install_encoders(recipe())  # the factory forgets the NVENC choice made here (later sessions are on the CPU)
     aiortc.rtcrtpsender.get_encoder = aiortc.codecs.get_encoder
 
 
@@ -182,10 +186,12 @@ def test_configure_encoders_switches_aiortcs_h264_path(restore_aiortc_encoders) 
     gpu = hwaccel.HardwareInfo(gpu="NVIDIA L4", render_backend="egl", egl_vendor="nvidia", h264_encoder="h264_nvenc")
     assert hwaccel.configure_encoders(gpu) == "h264_nvenc"
     encoder = aiortc.rtcrtpsender.get_encoder(codec("video/H264"))
-    assert type(encoder).__name__ == "NvencH264Encoder" and isinstance(encoder, H264Encoder)
-    assert type(aiortc.rtcrtpsender.get_encoder(codec("video/VP8"))) is Vp8Encoder
+    assert type(encoder).__name__ == "HardwareH264Encoder" and isinstance(encoder, H264Encoder)
+    assert encoder.codec_name == "h264_nvenc"
+    vp8 = aiortc.rtcrtpsender.get_encoder(codec("video/VP8"))
+    assert isinstance(vp8, Vp8Encoder) and type(vp8).__name__ == "TunedVp8Encoder"  # the choice leaves VP8 alone
     assert hwaccel.configure_encoders(cpu) == "libx264"
-    assert type(aiortc.rtcrtpsender.get_encoder(codec("video/H264"))) is LowLatencyH264Encoder
+    assert type(aiortc.rtcrtpsender.get_encoder(codec("video/H264"))) is TunedH264Encoder
     with pytest.raises(ValueError, match="h264_encoder 'x265'"):
         hwaccel.configure_encoders(dataclass_replace(cpu, h264_encoder="x265"))
     # what the server negotiates is untouched: H.264 is still offered
@@ -232,7 +238,7 @@ def _depayload(payload: bytes) -> bytes:
 @no_real_gpu
 @pytest.mark.timeout(120)
 def test_real_aiortc_peers_get_h264_video_through_the_nvenc_path(restore_aiortc_encoders) -> None:
-    """Two real aiortc peers in this process: with NVENC chosen, the sender's encoder is NvencH264Encoder; its
+    """Two real aiortc peers in this process: with NVENC chosen, the sender's encoder is HardwareH264Encoder; its
     NVENC open fails here, it falls back to libx264, and the receiver decodes the video."""
     import asyncio
 
@@ -294,5 +300,5 @@ def test_real_aiortc_peers_get_h264_video_through_the_nvenc_path(restore_aiortc_
 
     frames = asyncio.run(run())
     assert len(frames) >= 10 and (frames[-1].width, frames[-1].height) == (320, 240)
-    assert [type(e).__name__ for e in made] == ["NvencH264Encoder"]
+    assert [type(e).__name__ for e in made] == ["HardwareH264Encoder"]
     assert made[0].codec_name == "libx264"  # NVENC did not open here: the stream went on with libx264
