@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from aiohttp import web
 
+from server.rtc.names import switched_off
 from server.session.metrics import ServerMetrics
 from server.session.session import server_ms
 from server.web.auth import authorized, unauthorized
@@ -21,6 +22,8 @@ def _body(state, status: str) -> dict:
         "server_ms": server_ms(),
         "hardware": hw.as_labels() if hasattr(hw, "as_labels") else None,
         "draining": state.draining,
+        # the RTC seam's protections switched off by --allow-degraded-rtc (server/rtc/names.py); empty normally
+        "rtc_degraded": list(switched_off()),
     }
 
 
