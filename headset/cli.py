@@ -15,6 +15,7 @@ import os
 import sys
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from server.protocol.constants import CODECS, EYE_HEIGHT_M
 
@@ -190,6 +191,27 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="drop (do not show) a frame that arrives more than MS after the time it was rendered for (its "
         "frame.target_t_ms: pose time + look-ahead; default 150; 0: show all)",
     )
+    parser.add_argument(
+        "--score",
+        action="store_true",
+        help="score the picture the viewer sees (docs/replay.md, 'Seen-picture score'): keep sampled shown frames "
+        "beside --json (RUN.score/) during the run, score them against renders at the true pose after it",
+    )
+    parser.add_argument(
+        "--score-every",
+        type=_positive(int, "--score-every"),
+        default=None,
+        metavar="N",
+        help="with --score: sample one display period in N (default: one every 1.5 s of the display rate asked for)",
+    )
+    parser.add_argument(
+        "--asset",
+        type=Path,
+        default=None,
+        metavar="PATH",
+        help="with --score: the content the server shows, for the references (default: the default asset, as a "
+        "vvcast serve without --asset shows)",
+    )
     parser.add_argument("--quiet", action="store_true", help="no text summary")
 
 
@@ -203,6 +225,12 @@ def run(args: argparse.Namespace) -> int:
         ws_url(args.url)
     except ValueError as exc:
         print(f"vvcast replay: {exc}", file=sys.stderr)
+        return 2
+    if args.score and args.json is None:
+        print("vvcast replay: --score needs --json OUT (its scoring data goes beside it, OUT.score/)", file=sys.stderr)
+        return 2
+    score = _score_setup(args) if args.score else None
+    if score is False:
         return 2
     logging.basicConfig(level=logging.ERROR, format="%(levelname)s %(name)s: %(message)s")
     try:
@@ -233,6 +261,7 @@ def run(args: argparse.Namespace) -> int:
         reconnect=args.reconnect,
         relay_only=args.relay_only,
         pose_channel=args.poses_over == "datachannel",
+        score=score or None,
         **({"origin_m": tuple(args.origin)} if args.origin is not None else {}),
     )
     try:
@@ -252,11 +281,56 @@ def run(args: argparse.Namespace) -> int:
         except OSError as exc:
             print(f"vvcast replay: cannot write {args.json}: {exc.strerror or exc}", file=sys.stderr)
             return 2
+    data = result.as_json()
+    if score:  # after the run, so that the live numbers are not disturbed
+        data = _score(args.json, data)
+        if data is None:
+            return 2
     if args.report is not None:  # the run's HTML report (headset/report/page.py)
         from headset.report.cli import write_replay_report
 
-        if not write_replay_report(result.as_json(), args.report, args.json):
+        if not write_replay_report(data, args.report, args.json):
             return 2
     if not args.quiet:
         print(format_summary(result.summary))
+        if "seen" in data["summary"]:
+            from headset.score.rescore import format_seen
+
+            print(format_seen(data["summary"]["seen"]))
     return 1 if result.summary.get("aborted") else 0
+
+
+def _score_setup(args: argparse.Namespace) -> Any:
+    """``--score``'s setup (headset.score.wiring.ScoreSetup), or False after one line on stderr when the content
+    for the references cannot be read."""
+    from headset.score.capture import score_folder
+    from headset.score.reference import AssetIdentity
+    from headset.score.wiring import ScoreSetup
+    from server.asset import AssetError
+    from server.asset.default import default_asset_path
+
+    try:
+        asset = args.asset if args.asset is not None else default_asset_path()
+        AssetIdentity.of(asset)
+    except (AssetError, OSError) as exc:
+        print(f"vvcast replay: --score: cannot read the content for the references: {exc}", file=sys.stderr)
+        return False
+    return ScoreSetup(folder=score_folder(args.json), every=args.score_every, asset_path=asset)
+
+
+def _score(json_path: Path, data: dict[str, Any]) -> dict[str, Any] | None:
+    """Score the run just written (headset.score.rescore), printing the time taken; None after one line on stderr."""
+    import time
+
+    from headset.score.rescore import rescore
+    from headset.score.runfile import ScoreInputError
+
+    t0 = time.perf_counter()
+    try:
+        out = rescore(json_path, run=data)
+    except (ScoreInputError, OSError) as exc:
+        print(f"vvcast replay: --score: {exc}", file=sys.stderr)
+        return None
+    seen = out["summary"]["seen"]
+    print(f"vvcast replay: scored {seen['frames_scored']} samples in {time.perf_counter() - t0:.1f} s")
+    return out

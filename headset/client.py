@@ -17,23 +17,26 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
-import math
 import random
-from collections.abc import Callable, Iterable
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 from urllib.parse import urlsplit, urlunsplit
 
 import aiohttp
 import numpy as np
 
 from headset.link import Link, ReplayError
-from headset.records import FrameRecord, ShownFrame, TruePoses, build_records, percentile
-from headset.summary import summarize
+from headset.records import FrameRecord, ShownFrame, TruePoses, build_records, finite_only, too_late_ms
+from headset.summary import link_counts, spread, stream_settled, summarize
 from headset.trace_clock import TraceClock, client_clock_ms, pose_schedule
 from server import protocol as p
 from server.protocol import frametag
+
+if TYPE_CHECKING:
+    from headset.score.capture import ScoreCapture
+    from headset.score.wiring import ScoreSetup
 
 log = logging.getLogger(__name__)
 
@@ -85,6 +88,7 @@ class ReplayConfig:
     # a frame shown more than this long after its target time is dropped, not shown (a late frame in MR is a
     # wrong image); None: show every frame
     late_drop_ms: float | None = LATE_DROP_MS
+    score: ScoreSetup | None = None  # --score: keep what the seen-picture score needs (headset.score.wiring)
 
 
 def ws_url(url: str) -> str:
@@ -113,46 +117,7 @@ class ReplayResult:
 
     def as_json(self) -> dict[str, Any]:
         """JSON-ready (non-finite numbers become ``None``: JSON has no NaN)."""
-        return _finite_only({"frames": [asdict(r) for r in self.frames], "summary": self.summary, "stats": self.stats})
-
-
-def stream_settled(welcome: p.Welcome, stats: list[dict[str, Any]]) -> dict[str, Any]:
-    """``summary.stream``: the stream's size, frame rate and bitrate as the server's last ``stats.quality`` says
-    (the welcome's before any), whether it was foveated, and what was asked for."""
-    stream = dict(welcome.stream or {})
-    quality = next((s["quality"] for s in reversed(stats) if isinstance(s.get("quality"), dict)), None)
-    out: dict[str, Any] = {
-        "width": welcome.width,
-        "height": welcome.height,
-        "fps": welcome.fps,
-        "scale": stream.get("scale"),
-        "foveated": bool(stream.get("foveated", False)),
-        "encoded": None,  # the frame the encoder got ([w, h]; smaller than width x height when foveated)
-        "bitrate_kbps": (stream.get("bitrate_kbps") or {}).get("start"),
-        "adapt": stream.get("adapt"),
-        "changes": 0,
-        "reason": None,
-    }
-    if quality is not None:
-        for key in ("width", "height", "fps", "scale", "foveated", "encoded", "bitrate_kbps", "changes", "reason"):
-            if key in quality:
-                out[key] = quality[key]
-    out["asked"] = {
-        "width": stream.get("full_width", welcome.width),
-        "height": stream.get("full_height", welcome.height),
-        "fps": stream.get("fps_asked", welcome.fps),
-    }
-    return out
-
-
-def _finite_only(value: Any) -> Any:
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _finite_only(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_finite_only(v) for v in value]
-    return value
+        return finite_only({"frames": [asdict(r) for r in self.frames], "summary": self.summary, "stats": self.stats})
 
 
 #: waits (s) before reconnect attempts, doubling and capped; each jittered by +-50% (docs/replay.md)
@@ -204,6 +169,7 @@ class ReplaySession:
         self._clock: TraceClock | None = None
         self._decoder = ThreadPoolExecutor(max_workers=1, thread_name_prefix="replay-tag")
         self._links: list[Link] = []  # every session's link, in order
+        self._capture: ScoreCapture | None = None  # with config.score, from the first welcome on
 
     # ----- what the links hear -----
     def _on_message(self, epoch: int, msg: p.ServerMessage) -> None:
@@ -225,16 +191,10 @@ class ReplaySession:
         retransmissions: those frames are rendered from poses the server got before the outage)."""
         limit = self._cfg.late_drop_ms
         if number is not None and limit is not None:
-            meta = self._metas.get((epoch, number))
-            late = meta is not None and meta.target_t_ms is not None and shown_ms - meta.target_t_ms > limit
-            stale = meta is not None and meta.pose_t_ms is not None and shown_ms - meta.pose_t_ms > MAX_POSE_AGE_MS
             silent_ms = shown_ms - self._last_message_ms.get(epoch, shown_ms)
-            if late or stale:
-                assert meta is not None
-                self._dropped_late.append(shown_ms - (meta.target_t_ms or meta.pose_t_ms or shown_ms))
-                return False
-            if meta is None and silent_ms > MAX_POSE_AGE_MS:
-                self._dropped_late.append(silent_ms)
+            late_ms = too_late_ms(self._metas.get((epoch, number)), shown_ms, silent_ms, limit, MAX_POSE_AGE_MS)
+            if late_ms is not None:
+                self._dropped_late.append(late_ms)
                 return False
         self._shown.append(ShownFrame(frame=number, shown_ms=shown_ms, index=len(self._shown), session=epoch))
         return True
@@ -268,6 +228,10 @@ class ReplaySession:
         cfg = self._cfg
         views = None
         width = cfg.width
+        if cfg.score is not None:  # a scored replay says its field of view (the references are drawn with it)
+            from headset.score.wiring import mono_views
+
+            views = mono_views(cfg.vfov_deg)
         if cfg.views == 2:
             width = 2 * cfg.width
             views = (
@@ -293,6 +257,7 @@ class ReplaySession:
         cfg = self._cfg
         link = Link(self._epochs, self._now, self._on_message, self._on_shown, self._decoder)
         self._epochs += 1
+        link.on_picture = lambda *shown: self._capture.on_picture(*shown) if self._capture is not None else None
         try:
             welcome = await link.open(
                 http,
@@ -358,6 +323,11 @@ class ReplaySession:
                 start_ms = self._now() + 20.0  # the first pose is measured 20 ms from now
                 self._clock = TraceClock(trace_start_s=float(self._t_s[self._schedule[0]]), client_start_ms=start_ms)
                 end_ms = self._clock.client_ms(float(self._t_s[self._schedule[-1]]))
+                if cfg.score is not None:
+                    from headset.score.wiring import start_capture
+
+                    self._capture = start_capture(cfg.score, self._hello(), welcome)
+                    self._capture.start(start_ms, (start_ms + cfg.warmup_s * 1000.0, end_ms))
                 pose_task = asyncio.ensure_future(self._send_poses())
                 until_ms = end_ms + cfg.drain_s * 1000.0
                 current: Link | None = link
@@ -412,42 +382,18 @@ class ReplaySession:
             "warmup_s": cfg.warmup_s,
             "poses_sent": self._poses_sent,
             "poses_unsent": self._poses_unsent,  # measured while no session was up
-            "poses_via": _poses_via(self._links),  # poses sent on the data channel / the WebSocket
-            "pose_send_late_ms": {  # how late this client sent poses after their measured time
-                "p50": percentile(self._pose_late_ms, 50),
-                "p95": percentile(self._pose_late_ms, 95),
-                "max": max(self._pose_late_ms) if self._pose_late_ms else None,
-            },
+            **link_counts(self._links),  # poses_via (data channel / WebSocket), video_recovery
+            "pose_send_late_ms": spread(self._pose_late_ms),  # how late this client sent poses after their time
             "server_errors": dict(self._server_errors),
             "aborted": self._aborted,
             "last_stats": self._stats[-1] if self._stats else None,
             "stream": stream_settled(welcome, self._stats),
             "frames_dropped_late": len(self._dropped_late),  # arrived too late to show (late_drop_ms)
             "late_drop_ms": cfg.late_drop_ms,
-            "video_recovery": _recovery_counts(self._links),  # lost packets given up on, NACKs repeated
         }
+        if self._capture is not None:  # the pictures were written during the run; the frames file now
+            extra["score_data"] = str(self._capture.finish(end_ms, self._metas, self._clock, self._true_poses, span))
         summary = summarize(
             records, self._shown, (warmup_end_ms, end_ms), frames_rendered=len(self._metas), extra=extra
         )
         return ReplayResult(frames=records, summary=summary, stats=self._stats)
-
-
-def _summed(names: Iterable[str], counts: Iterable[dict[str, int]]) -> dict[str, int]:
-    """Each of ``names``' count summed over ``counts`` (every name present, 0 where no link counted it)."""
-    out = dict.fromkeys(names, 0)
-    for one in counts:
-        for k, v in one.items():
-            out[k] += v
-    return out
-
-
-def _poses_via(links: list[Link]) -> dict[str, int]:
-    """How many poses went on the poses' data channel and how many on the WebSocket, over all of a replay's links."""
-    return _summed(("datachannel", "websocket"), (link.poses_via for link in links))
-
-
-def _recovery_counts(links: list[Link]) -> dict[str, int]:
-    """headset/video_recovery.py's counts over all of a replay's links."""
-    from headset.video_recovery import COUNT_NAMES  # imports aiortc: only once a replay has run
-
-    return _summed(COUNT_NAMES, (link.recovery.counts() for link in links if link.recovery is not None))

@@ -62,6 +62,8 @@ class Link:
         #: the poses' data channel (docs/protocol.md, "Poses over a data channel"), when asked for in ``open``
         self.pose_channel: Any = None
         self.poses_via: dict[str, int] = {"datachannel": 0, "websocket": 0}
+        #: ``(epoch, number, shown_ms, frame)`` for each frame put on the display (the seen-picture score's capture)
+        self.on_picture: Callable[[int, int | None, float, Any], None] | None = None
 
     # ---- sending and receiving ------------------------------------------------------------------------------
 
@@ -156,6 +158,8 @@ class Link:
             shown_ms = self._now()  # the decoded frame is available to display now
             number = await loop.run_in_executor(self._decoder, self._decode_tag, frame)
             shown = self._on_shown(self.epoch, number, shown_ms)  # False: dropped as too late to show
+            if shown is not False and self.on_picture is not None:
+                self.on_picture(self.epoch, number, shown_ms, frame)
             if number is not None and shown is not False:
                 await self.send(p.Shown(number, shown_ms))
 

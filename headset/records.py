@@ -61,6 +61,21 @@ def percentile(values: list[float], q: float) -> float | None:
     return float(np.percentile(np.asarray(values, dtype=float), q)) if values else None
 
 
+def too_late_ms(
+    meta: FrameMessage | None, shown_ms: float, silent_ms: float, limit_ms: float, max_pose_age_ms: float
+) -> float | None:
+    """How late (ms) a frame arriving at ``shown_ms`` is when the headset must drop it rather than show it, else
+    None: ``limit_ms`` past its target time, or its pose over ``max_pose_age_ms`` old; or unverifiable: no metadata
+    yet while the session's WebSocket has been silent for ``silent_ms`` > ``max_pose_age_ms`` (after an outage the
+    video, on UDP, comes back before TCP's backed-off retransmissions: those frames are rendered from poses the
+    server got before the outage)."""
+    if meta is not None:
+        late = meta.target_t_ms is not None and shown_ms - meta.target_t_ms > limit_ms
+        stale = meta.pose_t_ms is not None and shown_ms - meta.pose_t_ms > max_pose_age_ms
+        return shown_ms - (meta.target_t_ms or meta.pose_t_ms or shown_ms) if late or stale else None
+    return silent_ms if silent_ms > max_pose_age_ms else None
+
+
 #: ``true_poses(t_s (M,)) -> (position_m (M, 3), orientation_xyzw (M, 4))``: the trace interpolated at trace
 #: times (s), as ``predictor.trace.interpolate`` with the trace bound.
 TruePoses = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
@@ -162,3 +177,14 @@ def build_records(
                 err = registration_error(p_pos, p_quat, *shown_true[row])
                 rows[row].update(unpredicted_angle_error_deg=err.angle_deg, unpredicted_position_error_m=err.position_m)
     return [FrameRecord(**rec) for rec in rows]
+
+
+def finite_only(value: Any) -> Any:
+    """``value`` with every non-finite float replaced by None (JSON has no NaN or infinity)."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: finite_only(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [finite_only(v) for v in value]
+    return value

@@ -3,12 +3,14 @@ registration and prediction errors; and its one-screen text form."""
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from typing import Any
 
 import numpy as np
 
 from headset.records import FrameRecord, ShownFrame, percentile
 from headset.registration import ErrorSummary
+from server import protocol as p
 
 
 def summarize(
@@ -85,6 +87,61 @@ def summarize(
     if extra:
         summary.update(extra)
     return summary
+
+
+def stream_settled(welcome: p.Welcome, stats: list[dict[str, Any]]) -> dict[str, Any]:
+    """``summary.stream``: the stream's size, frame rate and bitrate as the server's last ``stats.quality`` says
+    (the welcome's before any), whether it was foveated, and what was asked for."""
+    stream = dict(welcome.stream or {})
+    quality = next((s["quality"] for s in reversed(stats) if isinstance(s.get("quality"), dict)), None)
+    out: dict[str, Any] = {
+        "width": welcome.width,
+        "height": welcome.height,
+        "fps": welcome.fps,
+        "scale": stream.get("scale"),
+        "foveated": bool(stream.get("foveated", False)),
+        "encoded": None,  # the frame the encoder got ([w, h]; smaller than width x height when foveated)
+        "bitrate_kbps": (stream.get("bitrate_kbps") or {}).get("start"),
+        "adapt": stream.get("adapt"),
+        "changes": 0,
+        "reason": None,
+    }
+    if quality is not None:
+        for key in ("width", "height", "fps", "scale", "foveated", "encoded", "bitrate_kbps", "changes", "reason"):
+            if key in quality:
+                out[key] = quality[key]
+    out["asked"] = {
+        "width": stream.get("full_width", welcome.width),
+        "height": stream.get("full_height", welcome.height),
+        "fps": stream.get("fps_asked", welcome.fps),
+    }
+    return out
+
+
+def summed(names: Iterable[str], counts: Iterable[dict[str, int]]) -> dict[str, int]:
+    """Each of ``names``' count summed over ``counts`` (every name present, 0 where no link counted it)."""
+    out = dict.fromkeys(names, 0)
+    for one in counts:
+        for k, v in one.items():
+            out[k] += v
+    return out
+
+
+def link_counts(links: Iterable[Any]) -> dict[str, dict[str, int]]:
+    """``poses_via`` (poses sent on the data channel / the WebSocket) and ``video_recovery`` (headset/
+    video_recovery.py's counts: lost packets given up on, NACKs repeated) summed over a replay's links."""
+    from headset.video_recovery import COUNT_NAMES  # imports aiortc: only once a replay has run
+
+    links = list(links)
+    return {
+        "poses_via": summed(("datachannel", "websocket"), (link.poses_via for link in links)),
+        "video_recovery": summed(COUNT_NAMES, (link.recovery.counts() for link in links if link.recovery is not None)),
+    }
+
+
+def spread(values: list[float]) -> dict[str, float | None]:
+    """p50, p95 and max of ``values`` (None for none)."""
+    return {"p50": percentile(values, 50), "p95": percentile(values, 95), "max": max(values) if values else None}
 
 
 def _fmt(value: float | None, spec: str) -> str:

@@ -16,6 +16,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "serve": ("server.web.serve_cli", "run the render server (WebSocket + WebRTC)"),
     "replay": ("headset.cli", "replay a recorded trace as a fake headset against a server"),
     "report": ("headset.report.cli", "an HTML report (table and plots) of replays written with --json"),
+    "score": ("headset.score.cli", "rescore the picture seen in a replay written with --score, without a server"),
     "assets": ("assets.cli", "build or check the demo assets, or import a volumetric capture"),
 }
 
