@@ -15,7 +15,8 @@ import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Any, Protocol, runtime_checkable
+from pathlib import Path
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import av
 import numpy as np
@@ -23,7 +24,11 @@ import numpy as np
 from predictor.pose import Pose
 from server.protocol.foveation import FoveationLayout
 from server.render.frame_cache import DEFAULT_BUDGET_MB, DecodedFrameCache
+from server.render.view import View
 from server.render.yuv420 import fits as yuv420_fits
+
+if TYPE_CHECKING:
+    from server.asset import Asset
 
 
 class RendererLike(Protocol):
@@ -38,7 +43,7 @@ class RendererLike(Protocol):
     def render(
         self,
         pose: Pose,
-        view: Any,
+        view: View,
         t_s: float | None = None,
         frame_number: int | None = None,
         foveation: FoveationLayout | None = None,
@@ -54,13 +59,13 @@ class Yuv420Renderer(RendererLike, Protocol):
 
     yuv_on_gpu: bool
 
-    def output_size(self, view: Any, foveation: FoveationLayout | None = None) -> tuple[int, int]: ...
+    def output_size(self, view: View, foveation: FoveationLayout | None = None) -> tuple[int, int]: ...
 
     def render_yuv420(
         self,
         planes: tuple[np.ndarray, np.ndarray, np.ndarray],
         pose: Pose,
-        view: Any,
+        view: View,
         t_s: float | None = None,
         frame_number: int | None = None,
         foveation: FoveationLayout | None = None,
@@ -73,7 +78,7 @@ class RenderJob:
     with ``foveation`` when given (docs/foveation.md) and stamp ``frame_number`` into the picture."""
 
     pose: Pose
-    view: Any
+    view: View
     t_s: float | None
     frame_number: int
     foveation: FoveationLayout | None = None
@@ -95,7 +100,9 @@ class DefaultRendererFactory:
     (``frame_cache``, server/render/frame_cache.py) of up to ``frame_cache_mb`` MB (0: none), so that a looping
     video is decoded once per server, not every loop of every session."""
 
-    def __init__(self, asset: Any, backend: str = "auto", frame_cache_mb: float = DEFAULT_BUDGET_MB) -> None:
+    def __init__(
+        self, asset: str | Path | Asset, backend: str = "auto", frame_cache_mb: float = DEFAULT_BUDGET_MB
+    ) -> None:
         from server.asset import PointCloudVideo, VolumetricVideo
 
         self.asset = asset

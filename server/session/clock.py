@@ -1,4 +1,5 @@
-"""Client-server clock offset from ping/pong, NTP style, filtered by minimum round-trip time.
+"""The server's clock for the wire (:func:`server_ms`), and the client-server clock offset from ping/pong, NTP style,
+filtered by minimum round-trip time.
 
 The server sends ``ping`` at server time ``t0``; the client answers with its clock ``client_ms`` at receipt;
 the server gets the ``pong`` at ``t3``. Assuming the client's receipt sits halfway through the round trip,
@@ -9,8 +10,14 @@ ever add to the RTT, so the fastest exchange is the least disturbed one."""
 from __future__ import annotations
 
 import math
+import time
 from collections import deque
 from dataclasses import dataclass
+
+
+def server_ms() -> float:
+    """The server's clock for the wire: monotonic, ms."""
+    return time.monotonic() * 1000.0
 
 
 @dataclass(frozen=True)

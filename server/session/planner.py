@@ -4,9 +4,11 @@ No I/O, no clocks of its own, no GL: the session hands it the client's messages 
 it answers with the pose to render and the ``frame`` message to send. It owns
 
 - pose intake: the client's poses through its :class:`~server.protocol.convention.Convention` and tracking origin
-  into the Unity frame (docs/conventions.md), refusing stale ones, into the predictor and the pose history;
+  into the Unity frame (docs/conventions.md), into the predictor and the pose history, each answered with a
+  :class:`PoseVerdict` (taken, or a repeated or older one: late when the poses may come unordered, else stale);
 - the look-ahead target of each frame and the predictor call (a failing predictor renders the newest pose);
-- the frames' records, and from ``shown``: the M2P (client clock, ms) and the registration error of the frame
+- the frames' records (what each frame was rendered from and for: its ``frame`` message is built from them), and
+  from ``shown``: the M2P (client clock, ms) and the registration error of the frame
   (the pose it was rendered for against the client's pose at its shown time, interpolated from the poses received).
 
 Times: client clock in ms unless named ``server_ms``; predictors are fed client time in seconds (``t_ms / 1000``).
@@ -20,6 +22,7 @@ import statistics
 from collections import OrderedDict, deque
 from collections.abc import Callable
 from dataclasses import dataclass
+from enum import Enum
 
 import numpy as np
 
@@ -31,6 +34,7 @@ from server.protocol import (
     DEFAULT_HEAD_POSITION_M,
     UNITY,
     Convention,
+    FoveationLayout,
     FrameMessage,
     PoseMessage,
     ProtocolError,
@@ -51,9 +55,31 @@ RECENT = 90  # registration errors and pose ages in the statistics
 RECENT_LOOKAHEADS = 30  # look-aheads of the last frames rendered, for stats.lookahead_ms
 
 
+class PoseFate(Enum):
+    """What became of one pose: taken; late (a repeated or older one while the poses may come unordered: dropped and
+    counted); stale (the same from a client that sends them in order: its mistake, answered with an error)."""
+
+    ACCEPTED = "accepted"
+    LATE = "late"
+    STALE = "stale"
+
+
+@dataclass(frozen=True)
+class PoseVerdict:
+    """The planner's answer to one pose: its ``fate`` and, for a late or stale one, what was wrong with it (the
+    ``stale_pose`` error a stale one is answered with)."""
+
+    fate: PoseFate
+    error: ProtocolError | None = None
+
+
+ACCEPTED = PoseVerdict(PoseFate.ACCEPTED)
+
+
 @dataclass
 class FrameRecord:
-    """What a rendered frame was rendered from and for (Unity frame)."""
+    """What a rendered frame was rendered from and for (Unity frame), and how it was drawn: all its ``frame``
+    message says."""
 
     pose_seq: int | None
     pose_t_ms: float | None
@@ -61,6 +87,9 @@ class FrameRecord:
     position_m: Vec3
     orientation_xyzw: QuatXYZW
     tick_server_ms: float  # server clock (ms) when the frame's render started: what its look-ahead aims from
+    target_t_ms: float | None = None  # the client time it was predicted for (pose_t_ms + lookahead_ms)
+    foveation: FoveationLayout | None = None  # how its eyes are packed; None: a whole frame
+    content_frame: int | None = None  # the volumetric video's frame drawn; None: a static asset (or not drawn yet)
 
 
 @dataclass(frozen=True)
@@ -126,15 +155,13 @@ class FramePlanner:
         self.lookahead.fix(lat_ms)
         self.lookahead_used_ms.clear()  # stats report the new mode's look-ahead only
 
-    def on_pose(self, msg: PoseMessage) -> None:
-        """Take one pose (client convention); ProtocolError ``stale_pose`` for a repeated or older one."""
-        if self.last_seq is not None and msg.seq <= self.last_seq:
-            what = "duplicate" if msg.seq == self.last_seq else "out of order"
-            raise ProtocolError("stale_pose", f"pose.seq {msg.seq} is {what} (last accepted {self.last_seq})", "seq")
-        if self.newest is not None and msg.t_ms <= self.newest[1]:
-            raise ProtocolError(
-                "stale_pose", f"pose.t_ms {msg.t_ms} is not after the last pose's {self.newest[1]}", "t_ms"
-            )
+    def on_pose(self, msg: PoseMessage, unordered: bool = False) -> PoseVerdict:
+        """Take one pose (client convention), or not: a repeated or older one than the last taken is not taken, and
+        is ``LATE`` when ``unordered`` (the poses may come out of order: a poses' data channel is open) else
+        ``STALE``."""
+        error = self._out_of_order(msg)
+        if error is not None:
+            return PoseVerdict(PoseFate.LATE if unordered else PoseFate.STALE, error)
         p, orientation = self.convention.pose_to_unity(msg.position_m, msg.orientation_xyzw)
         o = self.origin_m
         position = (p[0] + o[0], p[1] + o[1], p[2] + o[2])
@@ -144,6 +171,18 @@ class FramePlanner:
         self.predictor.update(msg.t_ms / 1000.0, np.array(position), np.array(orientation))
         self.predictor_updates += 1
         self._score_pending()
+        return ACCEPTED
+
+    def _out_of_order(self, msg: PoseMessage) -> ProtocolError | None:
+        """What is wrong with ``msg`` when it repeats or comes before the last pose taken (``stale_pose``)."""
+        if self.last_seq is not None and msg.seq <= self.last_seq:
+            what = "duplicate" if msg.seq == self.last_seq else "out of order"
+            return ProtocolError("stale_pose", f"pose.seq {msg.seq} is {what} (last accepted {self.last_seq})", "seq")
+        if self.newest is not None and msg.t_ms <= self.newest[1]:
+            return ProtocolError(
+                "stale_pose", f"pose.t_ms {msg.t_ms} is not after the last pose's {self.newest[1]}", "t_ms"
+            )
+        return None
 
     def on_shown(self, msg: Shown) -> ShownReport:
         """Take one ``shown``; ProtocolError ``bad_field`` for an unknown frame or an implausible M2P."""
@@ -187,9 +226,10 @@ class FramePlanner:
 
     # ---- frames -----------------------------------------------------------------------------------------
 
-    def plan(self, number: int, tick_server_ms: float) -> PlannedFrame:
+    def plan(self, number: int, tick_server_ms: float, foveation: FoveationLayout | None = None) -> PlannedFrame:
         """The pose to render frame ``number`` at and its ``frame`` message, for a render starting at server time
-        ``tick_server_ms``: the newest pose predicted forward by the look-ahead (the default head before any)."""
+        ``tick_server_ms``: the newest pose predicted forward by the look-ahead (the default head before any).
+        ``foveation``: how the frame's eyes will be packed (None: a whole frame)."""
         offset = self.clock.offset_ms
         tick_client_ms = None if offset is None else tick_to_client_ms(tick_server_ms, offset)
         if self.newest is None:
@@ -205,16 +245,45 @@ class FramePlanner:
                 self.pose_age_ms.append(tick_client_ms - pose_t_ms)
             if self.predictor_updates > 0:
                 position, orientation = self._predict(target_t_ms, position, orientation)
-        self.frames[number] = FrameRecord(seq, pose_t_ms, lookahead_ms, position, orientation, tick_server_ms)
+        record = FrameRecord(
+            seq, pose_t_ms, lookahead_ms, position, orientation, tick_server_ms, target_t_ms, foveation=foveation
+        )
+        self.frames[number] = record
         while len(self.frames) > FRAME_RECORDS:
             self.frames.popitem(last=False)
-        o = self.origin_m
-        out_p, out_q = self.convention.pose_from_unity(
-            (position[0] - o[0], position[1] - o[1], position[2] - o[2]), orientation
-        )
-        message = FrameMessage(number, seq, pose_t_ms, round(lookahead_ms, 3), target_t_ms, out_p, out_q)
         t_s = 0.0 if target_t_ms is None else target_t_ms / 1000.0
-        return PlannedFrame(Pose(t_s, np.array(position), np.array(orientation)), message)
+        return PlannedFrame(Pose(t_s, np.array(position), np.array(orientation)), self._message(number, record))
+
+    def rendered(self, number: int, content_frame: int | None) -> None:
+        """Frame ``number`` was drawn with the volumetric video's frame ``content_frame`` (None: a static asset)."""
+        record = self.frames.get(number)
+        if record is not None:
+            record.content_frame = content_frame
+
+    def frame_message(self, number: int, server_ms: float | None = None) -> FrameMessage | None:
+        """Frame ``number``'s ``frame`` message from its record, stamped with ``server_ms`` (the server's clock when
+        the encoder took it); None when no record of it is kept (too old, forgotten or shown)."""
+        record = self.frames.get(number)
+        return None if record is None else self._message(number, record, server_ms)
+
+    def _message(self, number: int, record: FrameRecord, server_ms: float | None = None) -> FrameMessage:
+        """The ``frame`` message of ``record``: its pose in the client's convention, the client's origin removed."""
+        position, o = record.position_m, self.origin_m
+        out_p, out_q = self.convention.pose_from_unity(
+            (position[0] - o[0], position[1] - o[1], position[2] - o[2]), record.orientation_xyzw
+        )
+        return FrameMessage(
+            number,
+            record.pose_seq,
+            record.pose_t_ms,
+            round(record.lookahead_ms, 3),
+            record.target_t_ms,
+            out_p,
+            out_q,
+            server_ms=server_ms,
+            foveation=record.foveation,
+            content_frame=record.content_frame,
+        )
 
     def _predict(self, target_t_ms: float, position: Vec3, orientation: QuatXYZW) -> tuple[Vec3, QuatXYZW]:
         try:

@@ -15,6 +15,8 @@ from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
 from typing import Any
 
+from aiortc import RTCDataChannel
+
 from server.protocol import POSE_CHANNEL_LABEL, ProtocolError
 
 LOG = logging.getLogger("vvcast.session")
@@ -52,7 +54,7 @@ class PoseIntake:
 
 
 def attach_pose_channel(
-    channel: Any,
+    channel: RTCDataChannel,
     intake: PoseIntake,
     on_message: Callable[[str | bytes], Awaitable[None]],
     refuse: Callable[[ProtocolError], None],

@@ -8,21 +8,30 @@ import contextlib
 import statistics
 import time
 from collections import deque
-from typing import Any
+from typing import Any, Protocol
+
+from aiortc import RTCRtpSender
 
 from server.protocol import Stats
 from server.session.lookahead import sorted_quantile
 from server.session.planner import FramePlanner
+from server.stream.video_track import SteadyRateVideoTrack
 
 RECENT = 90  # render and encode times kept
 SENT_TIMES = 400  # send times kept for the frame rate
 FPS_WINDOW_MS = 1000.0
 
 
+class ByteCounter(Protocol):
+    """A counter of bytes (a Prometheus ``Counter``)."""
+
+    def inc(self, amount: float = 1) -> None: ...
+
+
 class SessionStatistics:
     """Render, encode and send times of a session's frames, its bitrate, and its ``stats`` message."""
 
-    def __init__(self, bytes_sent: Any = None) -> None:
+    def __init__(self, bytes_sent: ByteCounter | None = None) -> None:
         """``bytes_sent``: a counter (``inc(n)``) that gets every video byte the session sends, e.g.
         ``vvcast_video_sent_bytes_total``; None for none."""
         self._bytes_counter = bytes_sent
@@ -40,7 +49,7 @@ class SessionStatistics:
         if encode_s is not None:
             self.encode_ms.append(encode_s * 1000.0)
 
-    async def update_bitrate(self, sender: Any) -> None:
+    async def update_bitrate(self, sender: RTCRtpSender | None) -> None:
         """The video bytes actually sent since the last update (from the RTP sender's stats), as kbit/s (and into
         the ``bytes_sent`` counter)."""
         if sender is None:
@@ -55,7 +64,7 @@ class SessionStatistics:
                 self.bitrate_kbps = 8.0 * (sent - self._bytes_sent[1]) / (now - self._bytes_sent[0]) / 1000.0
             self._bytes_sent = (now, sent)
 
-    def message(self, now_server_ms: float, planner: FramePlanner, track: Any) -> Stats:
+    def message(self, now_server_ms: float, planner: FramePlanner, track: SteadyRateVideoTrack | None) -> Stats:
         """The ``stats`` message now; ``track`` is the session's video track (None before the offer)."""
         recent = sum(1 for t in self.sent_server_ms if t > now_server_ms - FPS_WINDOW_MS)
         lookahead = planner.lookahead

@@ -3,17 +3,14 @@ client's convention, side by side), or one mono view with the server's field of 
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 
 from server.protocol import Convention, Hello
+from server.render.view import EyeView, View, perspective
 
 
-def view_for_hello(msg: Hello, width: int, height: int, vfov_deg: float, convention: Convention) -> Any:
-    """The server.render View of ``width`` x ``height`` pixels (the whole frame); ValueError for a bad eye."""
-    from server.render.view import EyeView, View, perspective
-
+def view_for_hello(msg: Hello, width: int, height: int, vfov_deg: float, convention: Convention) -> View:
+    """The view of ``width`` x ``height`` pixels (the whole frame); ValueError for a bad eye."""
     if not msg.views:
         return View.mono(width, height, vfov_deg)
     eye_width = width / len(msg.views)

@@ -3,9 +3,8 @@ layout at the view's current size (recomputed only when the quality controller c
 
 from __future__ import annotations
 
-from typing import Any
-
 from server.protocol.foveation import FoveationLayout, FoveationSettings
+from server.render.view import View
 
 
 class FoveatedStream:
@@ -16,8 +15,8 @@ class FoveatedStream:
         self._key: tuple[int, int, int] | None = None
         self._layout: FoveationLayout | None = None
 
-    def layout(self, view: Any) -> FoveationLayout | None:
-        """The layout for ``view`` (server.render.view.View: its size and eyes), or None for a whole frame."""
+    def layout(self, view: View | None) -> FoveationLayout | None:
+        """The layout for ``view`` (its size and eyes; None before the hello), or None for a whole frame."""
         if self.settings is None or view is None:
             return None
         key = (view.width, view.height, len(view.eyes))

@@ -1,24 +1,48 @@
-"""A session's stream settings (issue 15) between its hello and its quality controller: what the hello asks for
-(frame rate, scale, bitrate range, adapt) with the server's defaults, the ``welcome.stream`` echo, and each
-interval's step: the network's feedback in, the controller's decision applied to the session's view (frame size),
-video track (frame rate) and encoder (bitrate), and the metrics.
-
-``session`` here is :class:`server.session.session.Session` (duck-typed: ``stream/`` does not import ``session/``).
+"""A session's stream settings between its hello and its quality controller: what the hello asks for (frame rate,
+scale, bitrate range, adapt) with the server's defaults, the ``welcome.stream`` echo, and each interval's step: the
+network's feedback in, the controller's :class:`QualityDecision` out, which the session applies to its view (frame
+size), video track (frame rate) and encoder (bitrate) itself.
 """
 
 from __future__ import annotations
 
-import logging
-from dataclasses import replace
+from dataclasses import dataclass
 from typing import Any
+
+from aiortc import RTCRtpSender
 
 from server import protocol as p
 from server.config import ServerConfig
 from server.protocol.foveation import FoveationLayout
-from server.stream.bitrate import remb_kbps, rtcp_report, set_encoder_bitrate
-from server.stream.quality import NetworkReport, QualityController
+from server.stream.bitrate import remb_kbps, rtcp_report
+from server.stream.quality import NetworkReport, QualityController, QualityState
 
-LOG = logging.getLogger("vvcast.quality")
+
+@dataclass(frozen=True)
+class QualityDecision:
+    """One controller step, for the session to apply: the frame ``size`` (width, height in pixels) and frame rate
+    ``fps`` to change to (None: keep), and the encoder's bitrate target (``state.bitrate_kbps``, kbit/s: set every
+    step). ``state`` is the controller's new state; ``change`` says what the step changed, as
+    ``vvcast_quality_changes_total`` counts it: 'down' or 'up' (size or rate), 'bitrate'; None: neither."""
+
+    state: QualityState
+    size: tuple[int, int] | None = None
+    fps: float | None = None
+    change: str | None = None
+
+    @property
+    def bitrate_kbps(self) -> int:
+        return self.state.bitrate_kbps
+
+
+def decision(before: QualityState, after: QualityState) -> QualityDecision:
+    """What the controller's step from ``before`` to ``after`` asks of the session."""
+    size = (after.width, after.height) if (after.width, after.height) != (before.width, before.height) else None
+    change = None
+    if after.changes != before.changes:
+        reason = after.reason
+        change = "down" if reason.startswith("down") else "up" if reason.startswith("up") else "bitrate"
+    return QualityDecision(after, size, after.fps if after.fps != before.fps else None, change)
 
 
 def hello_stream(msg: p.Hello, config: ServerConfig, width: int, height: int) -> QualityController:
@@ -66,41 +90,19 @@ def quality_stats(q: QualityController, layout: FoveationLayout | None) -> dict[
     return out
 
 
-async def adapt_stream(session: Any, interval_s: float) -> None:
-    """One controller step for ``session``: feedback in, decision applied."""
-    q: QualityController | None = session.quality
-    if q is None:
-        return
-    sender = session.sender
+async def network_report(sender: RTCRtpSender | None, sent_kbps: float | None) -> NetworkReport:
+    """What the network said over the last interval: the receiver's REMB estimate and RTCP loss and round trip (the
+    video's own path; the WebSocket ping's would count the event loop's delays), with ``sent_kbps``, what the
+    session's sender sent (kbit/s). Nothing known before the peer connection (``sender`` None)."""
+    if sender is None:
+        return NetworkReport()
+    loss, rtt = await rtcp_report(sender)
+    return NetworkReport(remb_kbps(sender), sent_kbps, loss, rtt)
+
+
+async def quality_step(
+    q: QualityController, interval_s: float, sender: RTCRtpSender | None, sent_kbps: float | None
+) -> QualityDecision:
+    """One controller step over the ``interval_s`` just ended: the network's feedback in, the decision out."""
     before = q.state
-    if sender is not None:
-        loss, rtt = await rtcp_report(sender)
-        # the RTCP round trip (the video's own path); the WebSocket ping's would count the event loop's delays
-        network = NetworkReport(remb_kbps(sender), session.statistics.bitrate_kbps, loss, rtt)
-    else:
-        network = NetworkReport()
-    state = q.decide(interval_s, network)
-    metrics = session.metrics
-    if (state.width, state.height) != (before.width, before.height) and session.view is not None:
-        session.width, session.height = state.width, state.height
-        session.view = replace(session.view, width=state.width, height=state.height)
-    if state.fps != before.fps and session.track is not None:
-        session.track.set_fps(state.fps)
-    if sender is not None:
-        set_encoder_bitrate(sender, state.bitrate_kbps)
-    if state.changes != before.changes:
-        kind = "down" if state.reason.startswith("down") else "up" if state.reason.startswith("up") else "bitrate"
-        metrics.quality_changes.labels(kind).inc()
-        if kind != "bitrate":
-            LOG.info(
-                "session %s: %s (%dx%d @ %g, %d kbit/s)",
-                session.id,
-                state.reason,
-                state.width,
-                state.height,
-                state.fps,
-                state.bitrate_kbps,
-            )
-    metrics.stream_scale.observe(state.scale)
-    metrics.stream_fps.observe(state.fps)
-    metrics.stream_bitrate_kbps.observe(state.bitrate_kbps)
+    return decision(before, q.decide(interval_s, await network_report(sender, sent_kbps)))

@@ -19,8 +19,8 @@ import logging
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from typing import Any, Protocol
+from dataclasses import dataclass
+from typing import Protocol
 
 import av
 from aiortc.mediastreams import MediaStreamError, MediaStreamTrack
@@ -32,11 +32,13 @@ VIDEO_TIME_BASE = fractions.Fraction(1, VIDEO_CLOCK_HZ)
 
 @dataclass
 class RenderedFrame:
+    """One rendered frame on its way to the encoder; what it was rendered for stays with the frame source, under
+    its ``number``."""
+
     number: int
     video: av.VideoFrame
     tick_s: float  # server monotonic time of the frame's tick (s)
     render_s: float  # render + conversion time (s)
-    meta: dict[str, Any] = field(default_factory=dict)  # the `frame` message, completed when it is sent
 
 
 class FrameSource(Protocol):

@@ -4,6 +4,7 @@ look-ahead target, the predictor call, shown -> M2P, registration scoring, and w
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -12,9 +13,10 @@ from scipy.spatial.transform import Rotation
 from predictor.registry import make_predictor
 from server.protocol import WEBXR, PoseMessage, ProtocolError, Shown
 from server.protocol.constants import DEFAULT_HEAD_ORIENTATION_XYZW, DEFAULT_HEAD_POSITION_M
+from server.protocol.foveation import FoveationLayout, FoveationSettings
 from server.session.clock import ClockOffsetEstimator
 from server.session.lookahead import LookaheadEstimator
-from server.session.planner import FramePlanner
+from server.session.planner import FramePlanner, PoseFate
 
 
 def planner(name: str = "cv", *, fixed_ms: float | None = 50.0, **kw) -> FramePlanner:
@@ -80,9 +82,9 @@ def test_stale_poses_and_implausible_m2p_are_refused():
     fp = planner(fixed_ms=None)
     fp.on_pose(PoseMessage(5, 100.0, (0.0, 1.6, 0.0), (0.0, 0.0, 0.0, 1.0)))
     for bad in (PoseMessage(5, 200.0, (0, 0, 0), (0, 0, 0, 1)), PoseMessage(6, 100.0, (0, 0, 0), (0, 0, 0, 1))):
-        with pytest.raises(ProtocolError) as info:
-            fp.on_pose(bad)
-        assert info.value.code == "stale_pose"
+        verdict = fp.on_pose(bad)
+        assert verdict.fate is PoseFate.STALE
+        assert verdict.error.code == "stale_pose"
     fp.plan(1, 0.0)
     with pytest.raises(ProtocolError) as info:
         fp.on_shown(Shown(1, 100.0 + 6000.0))
@@ -132,3 +134,35 @@ def test_switching_predictors_starts_the_new_one_empty():
     fp.set_predictor(make_predictor("baseline"), "baseline")
     assert fp.predictor_name == "baseline" and fp.predictor_updates == 0
     np.testing.assert_allclose(fp.plan(1, 0.0).message.position_m, fp.newest[2])  # no update yet: newest pose
+
+
+def test_each_pose_gets_a_verdict_late_only_when_the_poses_may_come_unordered():
+    fp = planner()
+    first = PoseMessage(5, 100.0, (0.0, 1.6, 0.0), (0.0, 0.0, 0.0, 1.0))
+    verdict = fp.on_pose(first)
+    assert verdict.fate is PoseFate.ACCEPTED and verdict.error is None
+    older = PoseMessage(4, 90.0, (1.0, 1.6, 0.0), (0.0, 0.0, 0.0, 1.0))
+    late = fp.on_pose(older, unordered=True)
+    assert late.fate is PoseFate.LATE and late.error.code == "stale_pose" and late.error.ref == "seq"
+    stale = fp.on_pose(PoseMessage(6, 100.0, (1.0, 1.6, 0.0), (0.0, 0.0, 0.0, 1.0)))
+    assert stale.fate is PoseFate.STALE and stale.error.ref == "t_ms"
+    # neither was taken: the newest pose, the history and the predictor are the first pose's
+    assert fp.newest[0] == 5 and fp.predictor_updates == 1 and fp.history.newest_ms == 100.0
+    assert fp.on_pose(PoseMessage(6, 110.0, (0.0, 1.6, 0.0), (0.0, 0.0, 0.0, 1.0)), unordered=True).fate is (
+        PoseFate.ACCEPTED
+    )
+
+
+def test_the_frame_message_is_built_from_the_frames_record():
+    layout = FoveationLayout.for_frame(2880, 936, 2, FoveationSettings())
+    assert layout is not None
+    fp = planner("cv", fixed_ms=50.0, convention=WEBXR, origin_m=(0.5, 0.0, -1.0))
+    turning(fp)
+    planned = fp.plan(7, tick_server_ms=10.0, foveation=layout)
+    fp.rendered(7, content_frame=42)
+    sent = fp.frame_message(7, server_ms=12.5)
+    assert sent == replace(planned.message, server_ms=12.5, content_frame=42)
+    assert sent.foveation == layout and sent.target_t_ms == 1240.0
+    assert fp.plan(8, 11.0).message.foveation is None and fp.frame_message(8).content_frame is None
+    fp.forget(8)
+    assert fp.frame_message(8) is None and fp.frame_message(99) is None

@@ -4,6 +4,8 @@ back up when there is room, and moves the bitrate with loss, queueing and the re
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import pytest
 
 from server.stream.quality import (
@@ -304,3 +306,36 @@ def test_a_remembered_peak_fades():
     assert low < 1.0
     s = run(q, cost_ms_at_full=2.0, intervals=150)
     assert s.scale == pytest.approx(1.0), (low, s)
+
+
+def test_the_step_decides_what_the_session_changes():
+    """The decision names what the session must change (size, rate) and counts the change; the bitrate target comes
+    every step. A real controller, fed an overload until it steps down, then an idle box until it steps up."""
+    import asyncio
+
+    from server.stream.session_quality import QualityDecision, decision, quality_step
+
+    q = controller(full_width=1280, full_height=480, asked_fps=30.0)
+    start = q.state
+    same = decision(start, start)
+    assert same == QualityDecision(start) and same.bitrate_kbps == start.bitrate_kbps
+    steps = []
+    for _ in range(12):
+        for _ in range(30):
+            q.frame_rendered(100.0)
+            q.frame_sent(50.0)
+        steps.append(asyncio.run(quality_step(q, 1.0, None, None)))  # no peer connection yet: no network report
+    down = [d for d in steps if d.change is not None]
+    assert down and down[0].change == "down" and down[0].fps is None
+    assert down[0].size == (down[0].state.width, down[0].state.height) and down[0].size != (start.width, start.height)
+    assert all(d.size is None and d.fps is None for d in steps if d.change is None)
+    assert all(d.bitrate_kbps == d.state.bitrate_kbps for d in steps)
+    smaller = q.state
+    rate_down = replace(
+        smaller, fps=22.5, reason="down: 10 of 30 fps at the smallest scale", changes=smaller.changes + 1
+    )
+    assert decision(smaller, rate_down) == QualityDecision(rate_down, None, 22.5, "down")
+    up = replace(
+        smaller, scale=smaller.scale * 1.1, width=smaller.width + 16, reason="up: load 20%", changes=smaller.changes + 1
+    )
+    assert decision(smaller, up) == QualityDecision(up, (up.width, up.height), None, "up")

@@ -1,0 +1,155 @@
+"""A session's stream, set up by two of the client's messages: the ``hello`` (the view, the stream settings and
+their quality controller, foveation, the render worker, the frame planner; answered with ``welcome``) and the
+``offer`` (the video track and the peer connection; answered with ``answer``; docs/protocol.md says what each field
+means); then changed by the quality controller's decisions (:func:`apply_quality`)."""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import replace
+from typing import TYPE_CHECKING
+
+from server import protocol as p
+from server.render.worker import RenderWorker
+from server.session.clock import server_ms
+from server.session.planner import FramePlanner
+from server.session.views import view_for_hello
+from server.stream.bitrate import set_encoder_bitrate
+from server.stream.foveated_stream import FoveatedStream
+from server.stream.peer import answer_offer
+from server.stream.session_quality import QualityDecision, hello_stream, welcome_stream
+from server.stream.video_track import SteadyRateVideoTrack
+
+if TYPE_CHECKING:
+    from server.session.session import Session
+
+LOG = logging.getLogger("vvcast.session")
+QUALITY_LOG = logging.getLogger("vvcast.quality")
+
+
+class HelloFailed(p.ProtocolError):
+    """A refused hello: answered, then the session ends."""
+
+
+async def on_hello(session: Session, msg: p.Hello) -> None:
+    """Set the session's stream up as ``msg`` asks, start its render worker and planner, and welcome the client;
+    :class:`HelloFailed` when it cannot be (a bad view, an unknown predictor, no renderer)."""
+    if session.hello is not None:
+        raise p.ProtocolError("bad_state", "a second 'hello' in one session", "hello")
+    session.hello_received = True  # the deadline is met, though the renderer may take a while to start
+    config = session.config
+    name = msg.predictor or config.predictor
+    predictor = session.new_predictor(name, "predictor", HelloFailed)
+    client_convention = p.convention(msg.convention)
+    session.codec = msg.codec or config.codec
+    if msg.width is not None and msg.height is not None:
+        session.width, session.height = msg.width, msg.height
+    # stream settings: the frame rate, scale and bitrate asked for, and the size to start at
+    quality = session.quality = hello_stream(msg, config, session.width, session.height)
+    session.foveation = FoveatedStream(msg.foveation if config.foveation else None)
+    try:
+        view = view_for_hello(msg, session.width, session.height, config.vfov_deg, client_convention)
+        session.width, session.height = quality.state.width, quality.state.height
+        view = session.view = replace(view, width=session.width, height=session.height)
+    except ValueError as exc:
+        raise HelloFailed("bad_field", f"hello.views: {exc}", "views") from None
+    worker = RenderWorker(session.ctx.renderer_factory, name=f"vvcast-render-{session.id}")
+    session.worker = worker
+    session.metrics.render_workers.inc()
+    try:
+        await worker.start()
+    except Exception as exc:
+        LOG.error("session %s: renderer unavailable: %s", session.id, exc)
+        raise HelloFailed("unavailable", f"the renderer could not start: {exc}", "hello") from None
+    session.planner = FramePlanner(
+        predictor,
+        name,
+        session.lookahead,
+        session.clock,
+        convention=client_convention,
+        origin_m=msg.origin_m,
+        on_registration=session.observe_registration,
+        label=session.id,
+    )
+    session.hello = msg
+    LOG.info(
+        "session %s: hello from %s (%s, %dx%d, %d view(s), %s, %s) renderer %s [%s]",
+        session.id,
+        msg.client,
+        msg.convention,
+        session.width,
+        session.height,
+        len(view.eyes),
+        session.codec,
+        name,
+        worker.backend_name,
+        worker.gl_renderer,
+    )
+    session.send(
+        p.Welcome(
+            session=session.id,
+            predictor=name,
+            predictors=tuple(session.ctx.predictor_names()),
+            fps=quality.state.fps,
+            codec=session.codec,
+            width=session.width,
+            height=session.height,
+            lat_ms_fixed=session.lookahead.fixed_ms,
+            ice_servers=session.ice_servers,
+            max_message_bytes=config.max_message_bytes,
+            max_messages_per_s=config.max_messages_per_s,
+            server_ms=server_ms(),
+            stream=welcome_stream(quality, session.foveation.layout(view) is not None),
+        )
+    )
+    session.start_loops()
+
+
+async def on_offer(session: Session, msg: p.Offer) -> None:
+    """Answer the client's offer: the session's video track (ticking at the stream's rate, moved by the poses'
+    arrivals when the server is run so) on a new peer connection."""
+    session.need_planner("offer")
+    if session.pc is not None or session.track is not None:
+        raise p.ProtocolError(
+            "bad_state", "this session already has a peer connection (one offer per session)", "offer"
+        )
+    fps = session.quality.state.fps if session.quality else session.config.fps
+    phase = session.pose_phase.adjustment_s if session.pose_phase is not None else None
+    track = SteadyRateVideoTrack(session, fps, phase=phase)
+    try:
+        peer = await answer_offer(
+            msg.sdp, track, session.codec, session.ice_servers, session.peer_state_changed, session.datachannel_opened
+        )
+    except p.ProtocolError:
+        track.stop()
+        raise
+    session.track, session.pc, session.sender = track, peer.pc, peer.sender
+    session.send(p.Answer(peer.answer_sdp))
+
+
+def apply_quality(session: Session, decision: QualityDecision) -> None:
+    """Run the session's stream as its quality controller decided: the view's size, the track's rate, the
+    encoder's bitrate; and count it."""
+    if decision.size is not None and session.view is not None:
+        session.width, session.height = decision.size
+        session.view = replace(session.view, width=session.width, height=session.height)
+    if decision.fps is not None and session.track is not None:
+        session.track.set_fps(decision.fps)
+    if session.sender is not None:
+        set_encoder_bitrate(session.sender, decision.bitrate_kbps)
+    state = decision.state
+    if decision.change is not None:
+        session.metrics.quality_changes.labels(decision.change).inc()
+        if decision.change != "bitrate":
+            QUALITY_LOG.info(
+                "session %s: %s (%dx%d @ %g, %d kbit/s)",
+                session.id,
+                state.reason,
+                state.width,
+                state.height,
+                state.fps,
+                state.bitrate_kbps,
+            )
+    session.metrics.stream_scale.observe(state.scale)
+    session.metrics.stream_fps.observe(state.fps)
+    session.metrics.stream_bitrate_kbps.observe(state.bitrate_kbps)
