@@ -55,7 +55,11 @@ def read_gltf(path: Path, what: str = "frame") -> SourceFrame:
     if uvs and colours:
         raise AssetError(path, f"{what}: mixes textured and vertex-coloured meshes; one kind per frame")
     if len({id(i) for i in images}) > 1 and len({i.tobytes() for i in images}) > 1:
-        raise AssetError(path, f"{what}: its meshes use {len(images)} different textures; one per frame is supported")
+        raise AssetError(
+            path,
+            f"{what}: its meshes use {len(images)} different textures, and a frame holds one; bake them into one "
+            "texture (Blender: Bake), or export the frames as OBJ, whose materials vvcast packs into one",
+        )
     texture = np.asarray(images[0].convert("RGB"), dtype=np.uint8) if images else None
     return classify(
         path,

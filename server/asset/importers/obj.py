@@ -9,12 +9,14 @@ Parsing is numpy's C text reader on the lines of each kind (several times faster
 from __future__ import annotations
 
 import warnings
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from server.asset.errors import AssetError
 from server.asset.importers import textures
+from server.asset.importers.packing import Cell, pack
 from server.asset.importers.source import SourceFrame, classify
 
 
@@ -59,11 +61,13 @@ def _corners_fast(lines: list[bytes]) -> tuple[np.ndarray, int] | None:
     return ints.reshape(len(lines), 3, k), k
 
 
-def _corners_general(lines: list[bytes], path: Path, what: str) -> tuple[np.ndarray, int]:
-    """Per-line path: polygons fan-triangulated, missing vt/vn as 0 (a 1-based index of 0 means none)."""
+def _corners_general(lines: list[bytes], path: Path, what: str) -> tuple[np.ndarray, int, np.ndarray]:
+    """Per-line path: polygons fan-triangulated, missing vt/vn as 0 (a 1-based index of 0 means none); also
+    each triangle's line."""
     tris: list[list[list[int]]] = []
+    tri_line: list[int] = []
     k = 1
-    for line in lines:
+    for n, line in enumerate(lines):
         corners = []
         for tok in line.split()[1:]:
             parts = tok.split(b"/")
@@ -76,11 +80,12 @@ def _corners_general(lines: list[bytes], path: Path, what: str) -> tuple[np.ndar
             raise AssetError(path, f"{what}: a face with fewer than 3 vertices: {line[:60]!r}")
         for i in range(1, len(corners) - 1):
             tris.append([corners[0], corners[i], corners[i + 1]])
+            tri_line.append(n)
     out = np.zeros((len(tris), 3, k), dtype=np.int64)
     for t, tri in enumerate(tris):
         for c, corner in enumerate(tri):
             out[t, c, : len(corner)] = corner
-    return out, k
+    return out, k, np.asarray(tri_line, dtype=np.int64)
 
 
 def _resolve(idx: np.ndarray, count: int, path: Path, what: str, kind: str) -> np.ndarray:
@@ -92,9 +97,9 @@ def _resolve(idx: np.ndarray, count: int, path: Path, what: str, kind: str) -> n
     return out
 
 
-def _material_textures(path: Path, mtllibs: list[bytes], used: list[bytes], what: str) -> list[Path]:
-    """The distinct ``map_Kd`` images of the materials the faces use (all materials when none is named)."""
-    maps: dict[bytes, Path] = {}
+def _materials(path: Path, mtllibs: list[bytes], what: str) -> dict[bytes, Cell]:
+    """Every material of the libraries: its ``map_Kd`` image, or else its ``Kd`` colour."""
+    out: dict[bytes, Cell] = {}
     for lib in mtllibs:
         mtl = path.parent / lib.decode("utf-8", "replace")
         if not mtl.is_file():
@@ -102,15 +107,77 @@ def _material_textures(path: Path, mtllibs: list[bytes], used: list[bytes], what
         current = b""
         for raw in mtl.read_bytes().splitlines():
             line = raw.strip()
+            low = line.lower()
             if line.startswith(b"newmtl"):
                 current = line[6:].strip()
-            elif line.lower().startswith(b"map_kd"):
+                out[current] = Cell(current.decode("utf-8", "replace"))
+            elif low.startswith(b"map_kd"):
                 rest = line[6:].strip().split()
                 # options such as -s 1 1 1 come first; the file name is what is left at the end
                 name = rest[-1] if rest else b""
-                maps[current] = (mtl.parent / name.decode("utf-8", "replace").replace("\\", "/")).resolve()
+                image = (mtl.parent / name.decode("utf-8", "replace").replace("\\", "/")).resolve()
+                out[current] = replace(out.get(current, Cell(current.decode("utf-8", "replace"))), image=image)
+            elif low.startswith(b"kd ") and current in out:
+                try:
+                    rgb = [float(x) for x in line.split()[1:4]]
+                except ValueError:
+                    continue
+                if len(rgb) == 3:
+                    colour = tuple(int(round(min(max(c, 0.0), 1.0) * 255)) for c in rgb)
+                    out[current] = replace(out[current], colour=colour)
+    return out
+
+
+def _material_textures(materials: dict[bytes, Cell], used: list[bytes]) -> list[Path]:
+    """The distinct ``map_Kd`` images of the materials the faces use (all materials when none is named)."""
+    maps = {name: m.image for name, m in materials.items() if m.image is not None}
     wanted = [maps[m] for m in dict.fromkeys(used) if m in maps] if used else list(maps.values())
     return list(dict.fromkeys(wanted))
+
+
+def _face_materials(objs: np.ndarray, c0: np.ndarray, f_mask: np.ndarray) -> list[bytes | None]:
+    """The material (``usemtl``) each ``f`` line is under, in the order of the ``f`` lines."""
+    at, names = [], []
+    for i in np.flatnonzero(c0 == ord("u")):
+        parts = objs[i].split(None, 1)
+        if objs[i][:7] == b"usemtl " and len(parts) > 1:
+            at.append(i)
+            names.append(parts[1].strip())
+    which = np.searchsorted(np.asarray(at, dtype=np.int64), np.flatnonzero(f_mask), side="right") - 1
+    return [names[w] if w >= 0 else None for w in which.tolist()]
+
+
+def _packed(
+    path: Path,
+    what: str,
+    positions: np.ndarray,
+    colours: np.ndarray | None,
+    vi: np.ndarray,
+    corners: np.ndarray,
+    vt: np.ndarray,
+    tri_material: list[bytes | None],
+    materials: dict[bytes, Cell],
+) -> SourceFrame:
+    """A frame whose materials use several images: packed into one texture (packing.py)."""
+    cells: list[Cell] = []
+    cell_of: dict[object, int] = {}
+    tri_cell = np.empty(len(tri_material), dtype=np.int64)
+    for t, name in enumerate(tri_material):
+        m = materials.get(name) if name is not None else None
+        m = m or Cell(name.decode("utf-8", "replace") if name else "(none)")
+        key = m.image if m.image is not None else m.colour
+        if key not in cell_of:
+            if m.image is not None and not m.image.is_file():
+                raise AssetError(m.image, f"{what}: texture image of material {m.name!r} ({path.name}) not found")
+            cell_of[key] = len(cells)
+            cells.append(m)
+        tri_cell[t] = cell_of[key]
+    raw = corners[..., 1].ravel()
+    ti = np.full(len(raw), -1, dtype=np.int64)
+    ti[raw != 0] = _resolve(raw[raw != 0], len(vt), path, what, "texture coordinate")
+    corner_uv = np.where((ti >= 0)[:, None], vt[np.maximum(ti, 0)], 0.5)
+    packed = pack(positions, colours, vi, corner_uv, np.repeat(tri_cell, 3), cells, path, what)
+    return classify(path, what, packed.positions, packed.faces, packed.uv, packed.colours, packed.texture)
 
 
 def read_obj(path: Path, what: str = "frame") -> SourceFrame:
@@ -146,20 +213,33 @@ def read_obj(path: Path, what: str = "frame") -> SourceFrame:
     if not f_lines:
         return classify(path, what, positions, None, None, colours, None)
     fast = _corners_fast(f_lines)
-    corners, k = fast if fast is not None else _corners_general(f_lines, path, what)
+    if fast is not None:
+        corners, k = fast
+        tri_line = np.arange(len(f_lines))
+    else:
+        corners, k, tri_line = _corners_general(f_lines, path, what)
     vi = _resolve(corners[..., 0].ravel(), len(positions), path, what, "vertex")
     tex = None
     uv = None
+    if k >= 2 and vt_lines:
+        materials = _materials(path, mtllibs, what)
+        maps = _material_textures(materials, used)
+        if len(maps) > 1 and not used:
+            raise AssetError(
+                path,
+                f"{what}: its material libraries hold {len(maps)} texture images, but no face names a material "
+                "(usemtl); export it with its materials assigned, or with one texture",
+            )
+        if len(maps) > 1:  # several images: which faces use which, packed into one texture if it is more than one
+            face_material = _face_materials(objs, c0, (c0 == ord("f")) & blank1)
+            tri_material = [face_material[i] for i in tri_line.tolist()]
+            maps = _material_textures(materials, [m for m in dict.fromkeys(tri_material) if m is not None])
+            if len(maps) > 1:
+                vt = _floats(vt_lines, path, what, "vt")[:, :2]
+                return _packed(path, what, positions, colours, vi, corners, vt, tri_material, materials)
     if k >= 2 and vt_lines and (corners[..., 1] != 0).all():
         vt = _floats(vt_lines, path, what, "vt")[:, :2]
         ti = _resolve(corners[..., 1].ravel(), len(vt), path, what, "texture coordinate")
-        maps = _material_textures(path, mtllibs, used, what)
-        if len(maps) > 1:
-            raise AssetError(
-                path,
-                f"{what}: uses {len(maps)} texture images ({', '.join(p.name for p in maps)}); "
-                "one per frame is supported",
-            )
         tex = maps[0] if maps else textures.beside(path)
         if tex is None and colours is None:
             raise AssetError(

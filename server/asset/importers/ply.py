@@ -16,6 +16,7 @@ import numpy as np
 
 from server.asset.errors import AssetError
 from server.asset.importers import textures
+from server.asset.importers.packing import Cell, pack
 from server.asset.importers.source import SourceFrame, classify
 
 _TYPES = {
@@ -263,6 +264,61 @@ def _colour_u8(arrays: list[np.ndarray]) -> np.ndarray:
     return c.astype(np.uint8)
 
 
+def _texture_files(comments: list[str], path: Path) -> list[Path]:
+    """The images of the header's ``comment TextureFile NAME`` lines (MeshLab's; several with ``texnumber``)."""
+    out = []
+    for c in comments:
+        m = re.match(r"\s*TextureFile\s+(.+?)\s*$", c)
+        if m:
+            out.append(path.parent / m.group(1).replace("\\", "/"))
+    return out
+
+
+def _wedge_uv(wedge, faces: np.ndarray, corner_of: np.ndarray | None) -> np.ndarray:
+    """Each triangle corner's coordinates from a per-face ``texcoord`` list (MeshLab's wedge coordinates)."""
+    w = np.asarray(wedge, dtype=np.float64) if not isinstance(wedge, list) else None
+    if corner_of is None and w is not None and w.shape == (len(faces), 6):
+        return w.reshape(-1, 2)
+    if corner_of is None:
+        n = len(faces)
+        corner_of = np.stack([np.arange(n), np.zeros(n, np.int64), np.ones(n, np.int64), np.full(n, 2)], 1)
+    polys = (
+        [np.asarray(x, dtype=np.float64).reshape(-1, 2) for x in wedge] if w is None else list(w.reshape(len(w), -1, 2))
+    )
+    return np.array([polys[f][c] for f, *cs in corner_of for c in cs]).reshape(-1, 2)
+
+
+def _packed(
+    path: Path,
+    what: str,
+    positions: np.ndarray,
+    colours: np.ndarray | None,
+    faces: np.ndarray,
+    corner_of: np.ndarray | None,
+    corner_uv: np.ndarray,
+    face: dict,
+    files: list[Path],
+) -> SourceFrame:
+    """A frame with several TextureFile images, each face's named by its ``texnumber``: packed into one."""
+    if "texnumber" not in face:
+        raise AssetError(
+            path,
+            f"{what}: names {len(files)} textures (TextureFile) but its faces do not say which they use "
+            "(no texnumber); export it from MeshLab with its texture numbers, or with one texture",
+        )
+    number = np.asarray(face["texnumber"], dtype=np.int64).ravel()
+    tri = number if corner_of is None else number[corner_of[:, 0]]
+    if len(tri) and (tri.min() < 0 or tri.max() >= len(files)):
+        bad = int(tri.max()) if tri.max() >= len(files) else int(tri.min())
+        raise AssetError(path, f"{what}: a face's texnumber is {bad}, but the header names {len(files)} textures")
+    for f in files:
+        if not f.is_file():
+            raise AssetError(f, f"{what}: texture image named by {path.name} not found")
+    cells = [Cell(f.name, image=f) for f in files]
+    packed = pack(positions, colours, faces.ravel(), corner_uv, np.repeat(tri, 3), cells, path, what)
+    return classify(path, what, packed.positions, packed.faces, packed.uv, packed.colours, packed.texture)
+
+
 def read_ply(path: Path, what: str = "frame") -> SourceFrame:
     try:
         data = path.read_bytes()
@@ -312,27 +368,15 @@ def read_ply(path: Path, what: str = "frame") -> SourceFrame:
                     f"(0..{len(positions) - 1})",
                 )
             wedge = face.get("texcoord")
+            corner_uv = None
             if uv is None and wedge is not None and len(wedge):
-                w = np.asarray(wedge, dtype=np.float64) if not isinstance(wedge, list) else None
-                if corner_of is None and w is not None and w.shape == (len(faces), 6):
-                    corner_uv = w.reshape(-1, 2)
-                else:
-                    if corner_of is None:
-                        corner_of = np.stack(
-                            [
-                                np.arange(len(faces)),
-                                np.zeros(len(faces), np.int64),
-                                np.ones(len(faces), np.int64),
-                                np.full(len(faces), 2),
-                            ],
-                            1,
-                        )
-                    polys = (
-                        [np.asarray(x, dtype=np.float64).reshape(-1, 2) for x in wedge]
-                        if w is None
-                        else list(w.reshape(len(w), -1, 2))
-                    )
-                    corner_uv = np.array([polys[f][c] for f, *cs in corner_of for c in cs]).reshape(-1, 2)
+                corner_uv = _wedge_uv(wedge, faces, corner_of)
+            files = _texture_files(comments, path)
+            if len(files) > 1 and (uv is not None or corner_uv is not None):
+                if corner_uv is None:
+                    corner_uv = uv[faces.ravel()]
+                return _packed(path, what, positions, colours, faces, corner_of, corner_uv, face, files)
+            if corner_uv is not None:
                 # one vertex per distinct (vertex, uv) pair
                 vi = faces.ravel()
                 q = np.round(corner_uv * (1 << 20)).astype(np.int64)
@@ -343,13 +387,11 @@ def read_ply(path: Path, what: str = "frame") -> SourceFrame:
                 colours = None if colours is None else colours[vi[first]]
     texture = None
     if faces is not None and uv is not None:
-        for c in comments:
-            m = re.match(r"\s*TextureFile\s+(.+?)\s*$", c)
-            if m:
-                texture = path.parent / m.group(1).replace("\\", "/")
-                if not texture.is_file():
-                    raise AssetError(texture, f"{what}: texture image named by {path.name} not found")
-                break
-        if texture is None:
+        files = _texture_files(comments, path)
+        if files:
+            texture = files[0]
+            if not texture.is_file():
+                raise AssetError(texture, f"{what}: texture image named by {path.name} not found")
+        else:
             texture = textures.beside(path)
     return classify(path, what, positions, faces, uv, colours, texture)

@@ -70,7 +70,11 @@ def classify(
         faces = None if uv is None else faces
     if faces is None:
         if colours is None:
-            raise AssetError(path, f"{what}: a point cloud without per-point colours (red, green, blue)")
+            raise AssetError(
+                path,
+                f"{what}: a point cloud without per-point colours (red, green, blue), which vvcast draws; colour it "
+                "first (CloudCompare: Edit > Colors, or a scalar field's Convert to RGB; Open3D: paint_uniform_color)",
+            )
         return SourceFrame(path, POINTS, p, colours=colours, right_handed=right_handed)
     f = np.asarray(faces)
     if f.ndim != 2 or f.shape[1] != 3 or len(f) == 0:
@@ -91,9 +95,15 @@ def classify(
             if colours is not None:
                 return SourceFrame(path, COLOURED, p, f, None, colours, right_handed=right_handed)
             raise AssetError(
-                path, f"{what}: has texture coordinates but names no texture image (and has no vertex colours)"
+                path,
+                f"{what}: has texture coordinates but names no texture image (and has no vertex colours); "
+                "put the image beside it with the frame's name, or name it in the file",
             )
         return SourceFrame(path, TEXTURED, p, f, uv, colours, texture, right_handed)
     if colours is None:
-        raise AssetError(path, f"{what}: a mesh with neither texture coordinates nor vertex colours")
+        raise AssetError(
+            path,
+            f"{what}: a mesh with neither texture coordinates nor vertex colours; export it with its texture "
+            "(and texture coordinates) or with vertex colours",
+        )
     return SourceFrame(path, COLOURED, p, f, None, colours, right_handed=right_handed)
