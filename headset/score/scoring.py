@@ -9,6 +9,7 @@ content frame missing), never skipped silently. Each scored eye also leaves a pr
 
 from __future__ import annotations
 
+import math
 import multiprocessing
 import os
 from concurrent.futures import ProcessPoolExecutor
@@ -25,6 +26,8 @@ from headset.score.runfile import ScoreData
 #: each preview panel is at most this wide (px)
 PREVIEW_WIDTH_PX = 480
 PREVIEWS = "views"
+#: with ``workers`` 0, no more processes than one per this many samples
+SAMPLES_PER_WORKER = 8
 
 
 @dataclass(frozen=True)
@@ -182,7 +185,8 @@ def _close() -> None:
 # ----- the whole run -----
 def score_run(data: ScoreData, asset_path: Path, options: ScoreOptions) -> list[dict[str, Any]]:
     """Every sample's result, in the samples' order (processes: ``options.workers``, 0 = min(2, cores))."""
-    workers = options.workers or min(2, os.cpu_count() or 1)
+    # a process costs seconds to start (imports, a GL context, the asset): one per SAMPLES_PER_WORKER samples
+    workers = options.workers or min(2, os.cpu_count() or 1, math.ceil(len(data.samples) / SAMPLES_PER_WORKER))
     args = (str(asset_path), data.header, str(data.folder), options)
     if workers <= 1 or len(data.samples) <= 1:
         _init(*args)
