@@ -61,9 +61,10 @@ class _Clock:
 
 def _stages(traces: Path) -> dict[str, tuple[float, float]]:
     from predictor.autoreg import fit_autoreg
-    from predictor.evaluate import _options, _predict_all, _score, load_traces
+    from predictor.evaluation.evaluate import _options, _predict_all, _score
     from predictor.registry import make_predictor
     from predictor.resample import resample_paper
+    from predictor.traces.loader import load_traces
 
     times: dict[str, tuple[float, float]] = {}
     with _Clock(times, "load + resample (10 traces)"):
@@ -86,7 +87,7 @@ def _stages(traces: Path) -> dict[str, tuple[float, float]]:
 
 def _online_calls(traces: Path, names: list[str]) -> dict[str, tuple[float, float]]:
     from predictor.registry import make_predictor
-    from predictor.trace import load_trace
+    from predictor.traces.loader import load_trace
 
     raw = load_trace(traces / "1.csv")
     out = {}

@@ -98,7 +98,8 @@ class Psnr:
 
 def _poses(trace_path: Path, frames: int):
     from predictor.pose import Pose
-    from predictor.trace import interpolate, load_trace
+    from predictor.traces.loader import load_trace
+    from predictor.traces.sampling import interpolate
     from server import protocol as p
 
     trace = load_trace(trace_path)

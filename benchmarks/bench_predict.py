@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from predictor.registry import make_predictor
-from predictor.trace import load_trace
+from predictor.traces.loader import load_trace
 
 DEFAULT_TRACE = Path(__file__).resolve().parents[2] / "shared/traces/hololens/1.csv"
 

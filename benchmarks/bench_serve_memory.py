@@ -38,7 +38,8 @@ def _status_kb(pid: int, key: str) -> int:
 
 def measure(asset: Path | None, trace: Path, seconds: float) -> dict:
     from headset import ReplayConfig, ReplaySession
-    from predictor.trace import interpolate, load_trace
+    from predictor.traces.loader import load_trace
+    from predictor.traces.sampling import interpolate
 
     port = _free_port()
     cmd = [sys.executable, "-m", "server.cli", "serve", "--host", "127.0.0.1", "--port", str(port)]

@@ -3,7 +3,7 @@ leave-one-trace-out folds (benchmarks.tune_kalman, benchmarks.fit_kalman_residua
 
 A *case* is one trace in one protocol, as ``vvcast eval`` scores it (docs/evaluation.md): ``online`` feeds the raw,
 unevenly spaced samples; ``resampled`` is the paper's 5 ms resampling. Its targets are, per look-ahead time, which
-samples' predictions are scored and the true pose they are scored against (predictor.evaluate.scored_truth).
+samples' predictions are scored and the true pose they are scored against (predictor.evaluation.evaluate.scored_truth).
 Leave-one-trace-out: each trace is scored with what was fitted on the other traces.
 """
 
@@ -16,9 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
-from predictor.evaluate import collect_trace_paths, scored_truth
+from predictor.evaluation.evaluate import scored_truth
 from predictor.resample import resample_paper
-from predictor.trace import Trace, load_trace
+from predictor.traces.loader import collect_trace_paths, load_trace
+from predictor.traces.types import Trace
 
 #: the protocols every fit scores, in the order their tables print
 PROTOCOLS = ("online", "resampled")

@@ -48,13 +48,14 @@ from pathlib import Path
 import numpy as np
 
 from predictor.cv import ConstantVelocityPredictor
-from predictor.evaluate import load_traces, scored_truth
+from predictor.evaluation.evaluate import scored_truth
 from predictor.kalman import VERTICAL_AXIS, AxisModel, KalmanParams, KalmanPredictor
 from predictor.noise_adaptation import NoiseAdaptation
 from predictor.quaternion import multiply as _qmul
 from predictor.quaternion import rotate
 from predictor.singer_covariance import q_key
-from predictor.trace import Trace
+from predictor.traces.loader import load_traces
+from predictor.traces.types import Trace
 
 LATS_S = (0.02, 0.04, 0.06, 0.08, 0.10)
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "traces"

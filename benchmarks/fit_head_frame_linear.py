@@ -35,7 +35,8 @@ from predictor.cv import ConstantVelocityPredictor
 from predictor.kalman import KalmanPredictor
 from predictor.kalman_paper import KalmanPaperPredictor
 from predictor.quaternion import rotate
-from predictor.trace import Trace, interpolate
+from predictor.traces.sampling import interpolate
+from predictor.traces.types import Trace
 
 BAR = {"online": ("cv", 0.85), "resampled": ("kalman-paper", 0.80)}  # issue 7's angle targets at 60 ms
 HISTORY_STEP_S = 1 / 60  # also the online samples' nominal spacing (--history samples)

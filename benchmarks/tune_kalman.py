@@ -35,7 +35,7 @@ from predictor import quaternion as quat
 from predictor.cv import ConstantVelocityPredictor
 from predictor.kalman import VERTICAL_AXIS, AxisModel, KalmanParams, KalmanPredictor
 from predictor.singer_covariance import q_key
-from predictor.trace import Trace
+from predictor.traces.types import Trace
 
 LEVER = "pivot_to_device_m"
 GROUPS = (LEVER, "pos_horizontal", "pos_vertical", "rot_horizontal", "rot_vertical")

@@ -55,7 +55,7 @@ def _size(text: str) -> tuple[int, int]:
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    from predictor.trace_options import add_trace_format_arguments
+    from predictor.traces.options import add_trace_format_arguments
 
     parser.add_argument(
         "trace",
@@ -218,8 +218,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     # Imported here so that `vvcast replay --help` stays fast.
     from headset import ReplayConfig, ReplayError, ReplaySession, format_summary, ws_url
-    from predictor.trace import TraceFormatError, interpolate
-    from predictor.trace_options import load_trace_from_args
+    from predictor.traces.options import load_trace_from_args
+    from predictor.traces.sampling import interpolate
+    from predictor.traces.types import TraceFormatError
 
     try:
         ws_url(args.url)

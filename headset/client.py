@@ -127,8 +127,8 @@ RECONNECT_BACKOFF_S = (0.25, 0.5, 1.0)
 class ReplaySession:
     """One replay of one trace against one server (build it, then ``await run()`` once).
 
-    ``trace`` is a ``predictor.trace.Trace`` (``name``, ``t_s``, ``position_m``, ``orientation_xyzw``);
-    ``true_poses(t_s)`` interpolates it (``predictor.trace.interpolate`` with the trace bound). With
+    ``trace`` is a ``predictor.traces.types.Trace`` (``name``, ``t_s``, ``position_m``, ``orientation_xyzw``);
+    ``true_poses(t_s)`` interpolates it (``predictor.traces.sampling.interpolate`` with the trace bound). With
     ``config.reconnect`` a lost session is replaced by a new one (jittered exponential backoff) and the trace goes
     on; the poses measured while no session is up are not sent, as a headset's would not be.
     """

@@ -77,7 +77,7 @@ def too_late_ms(
 
 
 #: ``true_poses(t_s (M,)) -> (position_m (M, 3), orientation_xyzw (M, 4))``: the trace interpolated at trace
-#: times (s), as ``predictor.trace.interpolate`` with the trace bound.
+#: times (s), as ``predictor.traces.sampling.interpolate`` with the trace bound.
 TruePoses = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
 
 

@@ -29,7 +29,7 @@ from predictor.base import Predictor
 from predictor.kalman_paper import from_components, to_components
 from predictor.pose import Pose
 from predictor.quaternion import normalise, slerp
-from predictor.trace import Trace
+from predictor.traces.types import Trace
 
 LAGS = 40
 
@@ -199,7 +199,7 @@ class AutoRegPredictor(Predictor):
                     f"{step_ms:g} ms and fitted with AutoReg lag {lags}) or model=AutoRegModel"
                 )
             from predictor.resample import resample_paper
-            from predictor.trace import load_trace
+            from predictor.traces.loader import load_trace
 
             trace = train_trace if isinstance(train_trace, Trace) else load_trace(train_trace)
             model = fit_autoreg(resample_paper(trace, step_ms, n_samples), lags)

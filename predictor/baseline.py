@@ -7,7 +7,7 @@ import numpy as np
 from predictor.base import Predictor
 from predictor.pose import Pose
 from predictor.quaternion import normalise
-from predictor.trace import Trace
+from predictor.traces.types import Trace
 
 
 class BaselinePredictor(Predictor):

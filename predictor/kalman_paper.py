@@ -25,7 +25,7 @@ import numpy as np
 from predictor.base import Predictor
 from predictor.pose import Pose
 from predictor.quaternion import normalise
-from predictor.trace import Trace
+from predictor.traces.types import Trace
 
 DT_S = 0.005
 VAR_R = 1e-6

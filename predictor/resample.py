@@ -8,7 +8,7 @@ Two procedures:
   after a time, so it leaks a little future data; it exists to reproduce the paper.
 - :func:`resample_interp` interpolates at the grid times: position linearly, orientation by SLERP (scipy).
 
-Both return a new :class:`~predictor.trace.Trace` with scalar-last quaternions.
+Both return a new :class:`~predictor.traces.types.Trace` with scalar-last quaternions.
 """
 
 from __future__ import annotations
@@ -18,7 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
-from predictor.trace import Trace, find_gaps, interpolate
+from predictor.traces.sampling import find_gaps, interpolate
+from predictor.traces.types import Trace
 
 
 def _check_step(step_s: float) -> None:

@@ -30,7 +30,8 @@ import numpy as np
 
 from headset.registration import geodesic_angle_deg, position_distance_m
 from predictor.registry import make_predictor
-from predictor.trace import interpolate, load_trace
+from predictor.traces.loader import load_trace
+from predictor.traces.sampling import interpolate
 
 
 def whatif(result_path: Path, trace_path: Path, predictor_name: str | None) -> dict[str, tuple[float, float]]:

@@ -17,7 +17,7 @@ from scipy.spatial.transform import Rotation
 
 from predictor import quaternion as qa
 from predictor import quaternion_floats as qf
-from predictor.trace import load_trace
+from predictor.traces.loader import load_trace
 from server.protocol import frametag
 
 from .harness import REPO_ROOT

@@ -19,7 +19,8 @@ from needs import require, require_root
 
 from headset import ReplayConfig, ReplaySession
 from headset.link import ReplayError
-from predictor.trace import interpolate, load_trace
+from predictor.traces.loader import load_trace
+from predictor.traces.sampling import interpolate
 
 pytestmark = [pytest.mark.docker, pytest.mark.fleet, pytest.mark.slow]
 

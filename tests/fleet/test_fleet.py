@@ -19,7 +19,8 @@ from needs import require
 
 from headset import ReplayConfig, ReplaySession
 from headset.link import ReplayError
-from predictor.trace import interpolate, load_trace
+from predictor.traces.loader import load_trace
+from predictor.traces.sampling import interpolate
 
 pytestmark = [pytest.mark.slow, pytest.mark.fleet, pytest.mark.timeout(300)]
 

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 from test_e2e_replay import _replay, _with_server
 
-from predictor.trace import load_trace
+from predictor.traces.loader import load_trace
 from server.config import ServerConfig
 from server.protocol.foveation import FoveationLayout, FoveationSettings
 

@@ -13,7 +13,8 @@ from aiohttp import web
 
 from assets.export import demo_frames, export
 from headset import ReplayConfig, ReplaySession
-from predictor.trace import interpolate, load_trace
+from predictor.traces.loader import load_trace
+from predictor.traces.sampling import interpolate
 from server.asset.importer import ImportOptions, import_sequence
 from server.config import ServerConfig
 from server.web.app import create_app

@@ -17,7 +17,9 @@ from aiohttp import web
 from scipy.spatial.transform import Rotation
 
 from headset import ReplayConfig, ReplayResult, ReplaySession
-from predictor.trace import Trace, interpolate, load_trace
+from predictor.traces.loader import load_trace
+from predictor.traces.sampling import interpolate
+from predictor.traces.types import Trace
 from server.config import ServerConfig
 from server.web.app import create_app
 

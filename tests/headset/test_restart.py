@@ -17,7 +17,8 @@ from pathlib import Path
 import pytest
 
 from headset import ReplayConfig, ReplaySession
-from predictor.trace import interpolate, load_trace
+from predictor.traces.loader import load_trace
+from predictor.traces.sampling import interpolate
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
 CLIENTS = 8

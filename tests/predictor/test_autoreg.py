@@ -14,7 +14,7 @@ from predictor.autoreg import (
 from predictor.kalman_paper import to_components
 from predictor.registry import make_predictor
 from predictor.resample import resample_paper
-from predictor.trace import load_trace
+from predictor.traces.loader import load_trace
 
 
 @pytest.fixture(scope="module")

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from benchmarks.fit_adaptive_kalman import LATS_S, START, Case, angle_maes, self_check, with_group
-from predictor.evaluate import load_traces
+from predictor.traces.loader import load_traces
 
 TARGETS = [(h, v) for h in (-0.2, -0.1, 0.0, 0.1) for v in (-0.3, -0.1, 0.1)]
 FIXED_STD = (1e-4, 3e-4, 1e-3)

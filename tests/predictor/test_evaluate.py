@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from predictor.evaluate import evaluate, summary_rows
-from predictor.trace import load_trace
+from predictor.evaluation.evaluate import evaluate, summary_rows
+from predictor.traces.loader import load_trace
 
 
 def test_step_and_length_options(hololens_dir):

@@ -12,8 +12,8 @@ import csv
 
 import pytest
 
-from predictor.evaluate import evaluate
-from predictor.metrics import SUMMARY_COLUMNS
+from predictor.evaluation.evaluate import evaluate
+from predictor.evaluation.metrics import SUMMARY_COLUMNS
 
 METHODS = ["baseline", "kalman-paper", "autoreg"]
 LATS = [20, 40, 60, 80, 100]

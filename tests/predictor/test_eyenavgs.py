@@ -1,4 +1,4 @@
-"""The EyeNavGS reader (predictor/eyenavgs.py): pairing of the eye rows, scale, gravity, timestamps, the frame
+"""The EyeNavGS reader (predictor/traces/eyenavgs.py): pairing of the eye rows, scale, gravity, timestamps, the frame
 convention, detection by load_trace, directories of scene folders, and every kind of bad file; then the real
 recordings in ../shared/traces/eyenavgs."""
 
@@ -12,16 +12,11 @@ import pytest
 from eyenavgs_files import HEADER, IPD_M, SETTINGS, eye_rows, simple_rows, write_dataset
 from scipy.spatial.transform import Rotation
 
-from predictor.evaluate import collect_trace_paths, load_traces
-from predictor.eyenavgs import (
-    find_scene_settings,
-    load_eyenavgs,
-    read_eyenavgs_frames,
-    read_scene_settings,
-    scene_settings_candidates,
-)
 from predictor.quaternion import rotate
-from predictor.trace import TraceFormatError, TraceWarning, load_trace
+from predictor.traces.eyenavgs import load_eyenavgs, read_eyenavgs_frames
+from predictor.traces.eyenavgs_scenes import find_scene_settings, read_scene_settings, scene_settings_candidates
+from predictor.traces.loader import collect_trace_paths, load_trace, load_traces
+from predictor.traces.types import TraceFormatError, TraceWarning
 
 UP = np.array([0.0, 1.0, 0.0])
 FORWARD = np.array([0.0, 0.0, 1.0])  # vvcast (Unity): the viewer looks down +z
@@ -394,10 +389,10 @@ def test_vvcast_eval_reads_a_dataset_of_scene_folders(tmp_path, capsys):
 def test_trace_options_for_other_commands(tmp_path):
     import argparse
 
-    from predictor import trace as trace_module
-    from predictor.trace_options import TRACE_FORMATS, add_trace_format_arguments, load_trace_from_args
+    from predictor.traces import formats
+    from predictor.traces.options import TRACE_FORMATS, add_trace_format_arguments, load_trace_from_args
 
-    assert TRACE_FORMATS == trace_module.TRACE_FORMATS == ("auto", "hololens", "vvcast", "eyenavgs")
+    assert TRACE_FORMATS == formats.TRACE_FORMATS == ("auto", "hololens", "vvcast", "eyenavgs")
     root = write_dataset(tmp_path / "ds", {"level/user1": simple_rows()})
     moved = tmp_path / "settings.csv"
     (root / "scene_setting.csv").rename(moved)

@@ -1,6 +1,6 @@
 """The targets for ``kalman`` on the real HoloLens traces 1-10 (../shared), both protocols, LAT 20-100 ms, geodesic
-angle, scored by predictor.evaluate (the same code as ``vvcast eval``): issue 7's that are met, and issue 14's for
-the HoloLens (tests/predictor/test_kalman_targets_quest.py has the Quest Pro's and the cross-headset check).
+angle, scored by predictor.evaluation.evaluate (the same code as ``vvcast eval``): issue 7's that are met, and issue
+14's for the HoloLens (tests/predictor/test_kalman_targets_quest.py has the Quest Pro's and the cross-headset check).
 
 Issue 7's two angle targets (0.85x cv online, 0.80x kalman-paper resampled, at 60 ms) were withdrawn by issue 14:
 the best causal predictors measured stop near 0.86x / 0.84x (no linear predictor of the orientation from its own
@@ -15,7 +15,7 @@ import warnings
 import numpy as np
 import pytest
 
-from predictor.evaluate import evaluate
+from predictor.evaluation.evaluate import evaluate
 
 LATS_MS = [20, 40, 60, 80, 100]
 METHODS = ["baseline", "cv", "kalman-paper", "kalman"]

@@ -1,6 +1,6 @@
 """Issue 14's targets for ``kalman`` on the 33 real EyeNavGS recordings (Meta Quest Pro, about 72 Hz, users 101-111
-in three scenes; ../shared/traces/eyenavgs), online protocol, geodesic angle, scored by predictor.evaluate (the same
-code as ``vvcast eval``). The HoloLens targets are in test_kalman_targets.py."""
+in three scenes; ../shared/traces/eyenavgs), online protocol, geodesic angle, scored by
+predictor.evaluation.evaluate (the same code as ``vvcast eval``). The HoloLens targets are in test_kalman_targets.py."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import warnings
 import numpy as np
 import pytest
 
-from predictor.evaluate import evaluate
+from predictor.evaluation.evaluate import evaluate
 
 LATS_MS = [20, 40, 60, 80, 100]
 METHODS = ["baseline", "cv", "kalman"]

@@ -8,13 +8,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from predictor.kinematics import (
-    angular_velocity_rad_s,
-    euler_angles_deg,
-    linear_velocity_m_s,
-    speeds,
-)
-from predictor.trace import load_trace
+from predictor.evaluation.kinematics import angular_velocity_rad_s, euler_angles_deg, linear_velocity_m_s, speeds
+from predictor.traces.loader import load_trace
 
 RNG = np.random.default_rng(20200812)
 

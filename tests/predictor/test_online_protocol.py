@@ -8,10 +8,12 @@ import pytest
 
 from predictor.autoreg import AutoRegPredictor, fit_autoreg
 from predictor.baseline import BaselinePredictor
-from predictor.evaluate import evaluate, online_targets
+from predictor.evaluation.evaluate import evaluate, online_targets
 from predictor.kalman_paper import KalmanPaperPredictor
 from predictor.resample import resample_paper
-from predictor.trace import Trace, find_gaps, interpolate, load_trace
+from predictor.traces.loader import load_trace
+from predictor.traces.sampling import find_gaps, interpolate
+from predictor.traces.types import Trace
 
 
 @pytest.fixture(scope="module")

@@ -11,7 +11,7 @@ from scipy.linalg import block_diag
 
 from predictor import kalman_paper as kp
 from predictor.resample import resample_paper
-from predictor.trace import load_trace
+from predictor.traces.loader import load_trace
 
 
 def _q(dt):

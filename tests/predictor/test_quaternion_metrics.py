@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from pyquaternion import Quaternion
 
-from predictor.metrics import angle_error_deg, summarise
+from predictor.evaluation.metrics import angle_error_deg, summarise
 from predictor.quaternion import geodesic_angle_rad, multiply, normalise, paper_angle_rad, rotate, sign_continuous
 
 

@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from predictor.evaluate import EvalResult, evaluate
-from predictor.figures import method_colour
-from predictor.report import choose_box_lat, write_all
-from predictor.ttest import COLUMNS
+from predictor.evaluation.evaluate import EvalResult, evaluate
+from predictor.evaluation.figures import method_colour
+from predictor.evaluation.report import choose_box_lat, write_all
+from predictor.evaluation.ttest import COLUMNS
 
 METHODS = ["baseline", "kalman-paper", "autoreg"]
 LATS = [20, 60, 100]

@@ -9,7 +9,8 @@ import pytest
 from scipy.spatial.transform import Rotation, Slerp
 
 from predictor.resample import gap_report, resample_interp, resample_paper
-from predictor.trace import Trace, load_trace
+from predictor.traces.loader import load_trace
+from predictor.traces.types import Trace
 
 
 def _pandas_reference(path):

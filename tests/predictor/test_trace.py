@@ -8,15 +8,10 @@ import numpy as np
 import pytest
 from bad_trace_cases import BAD_FILES, HEADER, ROWS
 
-from predictor.trace import (
-    Trace,
-    TraceFormatError,
-    TraceWarning,
-    find_gaps,
-    interpolate,
-    load_trace,
-    write_trace,
-)
+from predictor.traces.loader import load_trace
+from predictor.traces.pose_csv import write_trace
+from predictor.traces.sampling import find_gaps, interpolate
+from predictor.traces.types import Trace, TraceFormatError, TraceWarning
 
 
 def _write(tmp_path, lines, name="t.csv"):

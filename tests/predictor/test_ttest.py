@@ -11,14 +11,8 @@ import numpy as np
 import pytest
 from scipy.stats import ttest_ind
 
-from predictor.evaluate import EvalResult, RunErrors, evaluate
-from predictor.ttest import (
-    COLUMNS,
-    significance_mark,
-    ttests_against_baseline,
-    welch,
-    write_ttests_csv,
-)
+from predictor.evaluation.evaluate import EvalResult, RunErrors, evaluate
+from predictor.evaluation.ttest import COLUMNS, significance_mark, ttests_against_baseline, welch, write_ttests_csv
 
 RNG = np.random.default_rng(7)
 
