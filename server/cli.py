@@ -12,7 +12,7 @@ import sys
 
 #: subcommand -> (module, one-line description)
 COMMANDS: dict[str, tuple[str, str]] = {
-    "eval": ("predictor.eval_cli", "evaluate pose predictors offline on recorded traces"),
+    "eval": ("predictor.evaluation.cli", "evaluate pose predictors offline on recorded traces"),
     "serve": ("server.web.serve_cli", "run the render server (WebSocket + WebRTC)"),
     "replay": ("headset.cli", "replay a recorded trace as a fake headset against a server"),
     "report": ("headset.report.cli", "an HTML report (table and plots) of replays written with --json"),
