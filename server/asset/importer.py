@@ -26,6 +26,7 @@ from server.asset.importers import buildingvolumes, find_frames, read_frame
 from server.asset.importers.drc import VIDEO_TEXTURE, read_drc
 from server.asset.importers.sequence import find_texture_video
 from server.asset.importers.source import COLOURED, POINTS, TEXTURED, SourceFrame
+from server.asset.importers.summary import ImportSummary
 from server.asset.importers.textures import image_size, read_atlas
 from server.asset.pointcloud import encode_levels, estimate_spacing, plan_levels
 from server.asset.types import MeshFrame, PointFrame, bounds
@@ -35,6 +36,7 @@ from server.asset.writer import MeshVideoWriter, PointVideoWriter, staging
 #: to decode, convert and upload per frame than a 2-core server has at 30 fps (docs/assets.md)
 DEFAULT_MAX_ATLAS_PX = 1024
 MESH_POSITION_BITS, POINT_POSITION_BITS = 14, 11
+__all__ = ["ImportOptions", "ImportSummary", "import_sequence"]
 
 
 @dataclass(frozen=True)
@@ -57,66 +59,6 @@ class ImportOptions:
     preset: str = "veryfast"
     workers: int = 0  # 0: one per CPU
     force: bool = False  # replace an existing volumetric video at out
-
-
-@dataclass(frozen=True)
-class ImportSummary:
-    out: Path
-    kind: str
-    frames: int
-    fps: float
-    elements: tuple[int, int, int]  # vertices or points per frame: min, median, max
-    triangles: tuple[int, int, int]  # per frame (0 for point clouds)
-    bytes_per_frame: float  # mean, geometry + texture
-    texture_bytes: int
-    atlas_size: tuple[int, int] | None
-    levels: int
-    spacing_m: float | None
-    bounds_m: tuple[tuple[float, ...], tuple[float, ...]]
-    seconds: float
-    cpu_s: float = 0.0  # CPU time of the workers' conversions and the main process together
-    notes: tuple[str, ...] = ()  # what the user should know about the input (printed after the figures)
-
-    @property
-    def cpu_ms_per_frame(self) -> float:
-        return 1000.0 * self.cpu_s / self.frames
-
-    @property
-    def bitrate_mbps(self) -> float:
-        return self.bytes_per_frame * 8 * self.fps / 1e6
-
-    @property
-    def frames_per_s(self) -> float:
-        return self.frames / self.seconds if self.seconds > 0 else float("inf")
-
-    def lines(self) -> list[str]:
-        what = "points" if self.kind == POINTS else "vertices"
-        lo, hi = np.asarray(self.bounds_m[0]), np.asarray(self.bounds_m[1])
-        out = [
-            f"imported {self.frames} frames ({self.kind}) into {self.out} in {self.seconds:.1f} s "
-            f"({self.frames_per_s:.1f} frames/s; {self.cpu_ms_per_frame:.0f} ms CPU per frame)",
-            f"  {what} per frame: {self.elements[1]:,} (min {self.elements[0]:,}, max {self.elements[2]:,})",
-        ]
-        if self.kind != POINTS:
-            t = self.triangles
-            out.append(f"  triangles per frame: {t[1]:,} (min {t[0]:,}, max {t[2]:,})")
-        else:
-            out.append(f"  point spacing {self.spacing_m * 1000:.2f} mm, {self.levels} levels of detail")
-        if self.atlas_size is not None:
-            out.append(f"  texture atlas {self.atlas_size[0]}x{self.atlas_size[1]} H.264")
-        out.append(
-            f"  bytes per frame: {self.bytes_per_frame / 1e3:,.1f} kB; bitrate at {self.fps:g} fps: "
-            f"{self.bitrate_mbps:,.1f} Mbit/s"
-        )
-        size = hi - lo
-        out.append(
-            f"  bounds (m, Unity frame): {np.round(lo, 3).tolist()} .. {np.round(hi, 3).tolist()} "
-            f"(size {np.round(size, 3).tolist()})"
-        )
-        if not 0.1 <= float(size.max()) <= 5.0:
-            out.append(f"  note: {float(size.max()):.3g} m across; if the source is not in metres, pass --scale")
-        out.extend(f"  note: {note}" for note in self.notes)
-        return out
 
 
 @dataclass(frozen=True)
@@ -367,7 +309,7 @@ def import_sequence(
             texture_bytes = tex.stat().st_size if tex.is_file() else 0
         _check_written(manifest)
         box = (tuple(writer.bounds.lo.tolist()), tuple(writer.bounds.hi.tolist()))
-    notes = () if sequence is None else _bounds_notes(sequence, box, options.scale, offset)
+    notes = () if sequence is None else buildingvolumes.bounds_notes(sequence, box, options.scale, offset)
     stat = lambda xs: (int(min(xs)), int(np.median(xs)), int(max(xs)))  # noqa: E731
     return ImportSummary(
         out=out,
@@ -385,22 +327,6 @@ def import_sequence(
         seconds=time.perf_counter() - t0,
         cpu_s=time.process_time() - c0 + worker_cpu_s,
         notes=notes,
-    )
-
-
-def _bounds_notes(sequence: buildingvolumes.Sequence, box: tuple, scale: float, offset: np.ndarray) -> tuple[str, ...]:
-    """A note when the frames reach outside the box sequence.json states (which converters before 1.2.1 wrote
-    wrongly): the imported video's own bounds are the frames', so the stated box is only a check."""
-    if sequence.bounds_m is None:
-        return ()
-    lo = np.asarray(sequence.bounds_m[0]) * scale + offset
-    hi = np.asarray(sequence.bounds_m[1]) * scale + offset
-    slack = 0.01 * float((hi - lo).max()) + 1e-3
-    if (np.asarray(box[0]) >= lo - slack).all() and (np.asarray(box[1]) <= hi + slack).all():
-        return ()
-    return (
-        f"the frames reach outside sequence.json's bounds ({np.round(lo, 3).tolist()} .. {np.round(hi, 3).tolist()} m);"
-        " converters before 1.2.1 wrote them wrongly, and the frames' own are used",
     )
 
 

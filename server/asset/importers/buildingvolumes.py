@@ -345,3 +345,19 @@ def _check_texture(seq: Sequence, texture: Path | None, what: str) -> None:
             f"{what}: {size:,} bytes, but sequence.json says a {w}x{h} texture of {seq.texture_data_bytes:,} bytes "
             f"after the {DDS_HEADER_BYTES}-byte DDS header: all of a sequence's textures have one size and format",
         )
+
+
+def bounds_notes(sequence: Sequence, box: tuple, scale: float, offset: np.ndarray) -> tuple[str, ...]:
+    """A note when the frames reach outside the box sequence.json states (which converters before 1.2.1 wrote
+    wrongly): the imported video's own bounds are the frames', so the stated box is only a check."""
+    if sequence.bounds_m is None:
+        return ()
+    lo = np.asarray(sequence.bounds_m[0]) * scale + offset
+    hi = np.asarray(sequence.bounds_m[1]) * scale + offset
+    slack = 0.01 * float((hi - lo).max()) + 1e-3
+    if (np.asarray(box[0]) >= lo - slack).all() and (np.asarray(box[1]) <= hi + slack).all():
+        return ()
+    return (
+        f"the frames reach outside sequence.json's bounds ({np.round(lo, 3).tolist()} .. {np.round(hi, 3).tolist()} m);"
+        " converters before 1.2.1 wrote them wrongly, and the frames' own are used",
+    )
