@@ -37,6 +37,7 @@ from headset.report.runs import (  # noqa: F401 - the report's API is the runs' 
     run_from_json,
     timeline,
 )
+from headset.report.seen import seen_panel
 
 
 @dataclass(frozen=True)
@@ -164,6 +165,12 @@ ROWS: tuple[Row, ...] = (
         scale=1000.0,
         lower_is_better=True,
     ),
+    Row("seen.flip_mean", "seen picture: FLIP mean", digits=4, lower_is_better=True),
+    Row("seen.psnr_db", "seen picture: PSNR-Y (dB)", digits=2, lower_is_better=False),
+    Row("seen.holes_pct", "seen picture: holes (% of the content)", digits=2, lower_is_better=True),
+    Row("seen.reg_px_p50", "seen picture: registration p50 (px)", lower_is_better=True),
+    Row("seen.reg_px_p95", "seen picture: registration p95 (px)", lower_is_better=True),
+    Row("seen.frames_scored", "seen picture: samples scored", digits=0),
     Row("bitrate_kbps", "bitrate mean (kbit/s, server stats)", digits=0, derive=_mean_stats("bitrate_kbps")),
     Row("sessions", "sessions", digits=0, derive=_count("sessions")),
     Row("reconnects", "reconnects", digits=0, lower_is_better=True, derive=_count("reconnects")),
@@ -329,6 +336,7 @@ def render_html(runs: Sequence[Run], figures: dict[str, bytes], title: str | Non
             f'<figure id="fig-{fig_id}"><img id="img-{fig_id}" src="{src}" alt="{html.escape(fig_id)}">'
             f"<figcaption>{html.escape(caption)}</figcaption></figure>"
         )
+    parts.append(seen_panel(runs))
     parts.append("</body></html>")
     return "\n".join(parts) + "\n"
 
