@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from asset.buildingvolumes_kit import Frame, write_sequence
 from scipy.ndimage import binary_dilation, binary_erosion
 
 import assets
@@ -41,6 +42,13 @@ def imported(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
         export(kind, root / f"src-{kind}", frames, points=points)
         import_sequence(root / f"src-{kind}", root / kind, ImportOptions(workers=1))
         out[kind] = root / kind
+    # a BuildingVolumes converter folder of the same frames (DXT1 textures, positions already in Unity's frame)
+    write_sequence(
+        root / "src-bv",
+        [Frame(f.mesh.positions_m, uv=f.mesh.uv, faces=f.mesh.faces, texture=f.texture) for f in frames],
+    )
+    import_sequence(root / "src-bv", root / "bv", ImportOptions(workers=1))
+    out["bv"] = root / "bv"
     return out
 
 
@@ -104,4 +112,17 @@ def test_imported_textured_sequence_renders_like_the_demo(imported, demo_video: 
             a = r.render(pose, VIEW, t_s=i / 30)
             b = demo_video.render(pose, VIEW, t_s=i / 30)
             differ = (np.abs(a.astype(int) - b.astype(int)).max(axis=-1) > 40).mean()
+            assert differ < 0.003, (i, differ)
+
+
+def test_a_buildingvolumes_sequence_renders_like_the_demo(imported, demo_video: Renderer) -> None:
+    """Its frames stand where the demo's do, face the same way, and show their textures the right way up (the
+    DXT1 compression of the converter's textures aside)."""
+    pose = head_at(2.0)
+    with Renderer(imported["bv"], backend=BACKEND) as r:
+        for i in range(3):
+            a = r.render(pose, VIEW, t_s=i / 30)
+            b = demo_video.render(pose, VIEW, t_s=i / 30)
+            differ = (np.abs(a.astype(int) - b.astype(int)).max(axis=-1) > 40).mean()
+            print(f"frame {i}: {differ:.4f} of the pixels differ")
             assert differ < 0.003, (i, differ)
