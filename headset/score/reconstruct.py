@@ -5,8 +5,10 @@ textured quad into the eye's viewport: the quad's corners go through ``M = P_dis
 P^-1`` (rotation reprojection; the identity without it), each covered pixel samples the video texture at its
 perspective-correct quad coordinate, unpacked through the foveation layout (``packedFromEye``), clamped within the
 eye's half, with GL_LINEAR (texel centres at half pixels, clamp to edge, no mipmaps); the frame tag's strip (plus one
-block of margin) is drawn black; an alpha-blend display keys black to transparent (premultiplied alpha). This module
-does the same per output pixel, inverse-mapped and vectorised in numpy.
+block of margin) is drawn black; an alpha-blend display keys black to transparent (premultiplied alpha); the layer
+holds 8 bits a channel. This module does the same per output pixel, inverse-mapped and vectorised in numpy (the taps
+are numpy gathers: scipy.ndimage.map_coordinates matches GL_LINEAR at coordinate - 0.5 with mode "nearest", but ran
+several times slower, one channel at a time).
 
 Conventions: quaternions are ``(x, y, z, w)``, scalar last; ``EyeView.convention`` names their frame (``unity``,
 the fake headset's and the server's, or ``webxr``, the web client's); the rendered and the display orientation must
@@ -61,12 +63,12 @@ class EyeView:
 class ShownEye:
     """What the display shows for one eye, ``(height_px, width_px)``, row 0 at the top.
 
-    ``rgb``: float32 0..1. Opaque: the video where the quad covers, the background colour elsewhere. Alpha-blend:
-    premultiplied by ``alpha`` (the picture over a black passthrough, what the XR layer holds). Additive: as drawn
-    (the light added to the world; black adds nothing).
-    ``alpha``: float32 0..1, the content's coverage. Opaque: 1 where the quad covers, 0 where the background shows.
-    Alpha-blend: the client's key (0 where passthrough shows). Additive: the same key, which the display applies by
-    itself (black is see-through).
+    ``rgb``: float32 0..1, in steps of 1/255 as the XR layer (RGBA8) holds it. Opaque: the video where the quad
+    covers, the background colour elsewhere. Alpha-blend: premultiplied by ``alpha`` (the picture over a black
+    passthrough, what the XR layer holds). Additive: as drawn (the light added to the world; black adds nothing).
+    ``alpha``: float32 0..1 (steps of 1/255), the content's coverage. Opaque: 1 where the quad covers, 0 where the
+    background shows. Alpha-blend: the client's key (0 where passthrough shows). Additive: the same key, which the
+    display applies by itself (black is see-through).
     ``valid``: False on the pixels that sampled the frame tag's strip (drawn black), which no metric counts.
     """
 
@@ -214,25 +216,32 @@ class _Texture:
 
 
 def _composite(c: np.ndarray, covered: np.ndarray | None, mode: str, background_rgb: np.ndarray | None):
-    """Sampled RGB (0..255, tag already black) -> (rgb 0..1, alpha) for the display ``mode`` (ShownEye's meaning),
-    in place; ``covered`` None: the quad covers every pixel."""
-    c *= np.float32(1 / 255)
+    """Sampled RGB (0..255, tag already black) -> (rgb, alpha) 0..1 for the display ``mode`` (ShownEye's meaning),
+    in place, rounded to 8 bits as the XR layer (RGBA8) stores the shader's output; ``covered`` None: the quad covers
+    every pixel."""
+    ones = covered is None
     if mode == "opaque":
-        if covered is None:
+        np.rint(c, out=c)
+        c *= np.float32(1 / 255)
+        if ones:
             return c, np.ones(c.shape[:2], np.float32)
         c[~covered] = background_rgb
         return c, covered.astype(np.float32)
     key = np.maximum(np.maximum(c[..., 0], c[..., 1]), c[..., 2])
-    key -= np.float32(KEY_LOW)
-    key *= np.float32(1 / (KEY_HIGH - KEY_LOW))
+    key *= np.float32(1 / (255 * (KEY_HIGH - KEY_LOW)))
+    key -= np.float32(KEY_LOW / (KEY_HIGH - KEY_LOW))
     np.clip(key, 0.0, 1.0, out=key)
     alpha = key * key * (3.0 - 2.0 * key)  # GLSL smoothstep
-    if covered is not None:
-        alpha[~covered] = 0.0
     if mode == "alpha-blend":
-        c *= alpha[..., None]
-    elif covered is not None:
+        c *= alpha[..., None]  # premultiplied
+    if not ones:
+        alpha[~covered] = 0.0
         c[~covered] = 0.0
+    np.rint(c, out=c)
+    c *= np.float32(1 / 255)
+    alpha *= np.float32(255)
+    np.rint(alpha, out=alpha)
+    alpha *= np.float32(1 / 255)
     return c, alpha
 
 
@@ -286,7 +295,7 @@ def reconstruct_eye(
     ValueError (one line) on bad input."""
     _check_inputs(picture, eye, eyes, layout, view)
     mode = _blend_mode(view, background_rgba)
-    bg = None if background_rgba is None else np.asarray(background_rgba[:3], np.float32)
+    bg = None if background_rgba is None else np.rint(np.asarray(background_rgba[:3], np.float32) * 255) / 255
     texture = _Texture(picture, eye, eyes, layout)
     h3 = _homography(reprojection_matrix(view, method))
     x_ndc, y_ndc = _ndc(view.width_px), -_ndc(view.height_px)  # row 0 at the top

@@ -13,6 +13,8 @@ from server.protocol import foveation, frametag
 from server.protocol.foveation import FoveationLayout, FoveationSettings
 
 BLACK = (0.0, 0.0, 0.0, 1.0)
+#: the XR layer stores 8 bits a channel: a value within half a step of the exact one
+LSB = 1 / 255
 IDENTITY_Q = (0.0, 0.0, 0.0, 1.0)
 
 
@@ -81,17 +83,17 @@ def test_a_2x_upscale_is_gl_linear_with_texel_centres_at_half_pixels() -> None:
     picture[k : k + 2, m : m + 2, 0] = [[0, 160], [80, 240]]
     picture[-1, -1] = (255, 128, 0)  # the bottom-right corner texel: clamped to the edge
     shown = reconstruct_eye(picture, 0, 1, None, _view(2 * pic_w, 2 * pic_h), "none", BLACK)
-    red = shown.rgb[..., 0] * 255
+    red = shown.rgb[..., 0] * 255  # whole 8-bit steps, as the XR layer stores them
     # output pixel 2k+1 sits at texel coordinate k + 0.25: weights 0.75 / 0.25 along each axis
     assert red[2 * k + 1, 2 * m + 1] == pytest.approx(0.5625 * 0 + 0.1875 * 160 + 0.1875 * 80 + 0.0625 * 240, abs=1e-3)
     assert red[2 * k + 1, 2 * m + 1] == pytest.approx(60.0, abs=1e-3)
-    # 2k+2 sits at k + 0.75 (0.25 of row k, 0.75 of row k+1), 2m+2 at m + 0.75
+    # 2k+2 sits at k + 0.75 (0.25 of row k, 0.75 of row k+1), 2m+2 at m + 0.75: 180
     assert red[2 * k + 2, 2 * m + 2] == pytest.approx(0.0625 * 0 + 0.1875 * 160 + 0.1875 * 80 + 0.5625 * 240, abs=1e-3)
-    # the pixel before the patch: 0.25 of column m, 0.75 of m - 1 (black)
+    # the pixel before the patch: 0.25 of column m, 0.75 of m - 1 (black): 5
     assert red[2 * k + 1, 2 * m - 1] == pytest.approx(0.25 * (0.75 * 0 + 0.25 * 80), abs=1e-3)
     # the last output pixel maps to pic - 0.25, past the last texel centre: clamped to it, not blended with black
     assert shown.rgb[-1, -1] * 255 == pytest.approx([255, 128, 0], abs=1e-3)
-    assert shown.rgb[-2, -2] * 255 == pytest.approx(np.array([255, 128, 0]) * 0.75 * 0.75, abs=1e-3)
+    assert shown.rgb[-2, -2] * 255 == pytest.approx(np.rint(np.array([255, 128, 0]) * 0.75 * 0.75), abs=1e-3)
 
 
 def test_an_upscale_matches_an_independent_bilinear_everywhere_but_the_tag() -> None:
@@ -113,7 +115,7 @@ def test_an_upscale_matches_an_independent_bilinear_everywhere_but_the_tag() -> 
     ) / 255
     diff = np.abs(shown.rgb - expected)
     diff[~shown.valid] = 0
-    assert diff.max() < 1e-4
+    assert diff.max() <= LSB / 2 + 1e-6
     assert (~shown.valid).sum() > 0 and np.all(shown.rgb[~shown.valid] == 0)
 
 
@@ -182,7 +184,7 @@ def test_a_pure_yaw_shifts_the_picture_by_the_focal_length(convention: str, sign
     assert outside.sum() > 50
     middle = slice(h // 4, 3 * h // 4)
     assert np.all(shown.alpha[middle][:, inside] == 1.0) and np.all(shown.alpha[:, outside] == 0.0)
-    assert np.allclose(shown.rgb[:, outside], (0.2, 0.3, 0.4))
+    assert np.allclose(shown.rgb[:, outside], (0.2, 0.3, 0.4), atol=LSB / 2)
 
 
 def test_a_pitch_moves_the_picture_vertically_and_the_matrix_is_the_clients() -> None:
@@ -211,14 +213,14 @@ def test_alpha_blend_keys_black_and_is_premultiplied() -> None:
     assert shown.rgb[150, 150] == pytest.approx([0, 1, 0])
     t = (round(0.065 * 255) / 255 - 0.03) / 0.07
     key = t * t * (3 - 2 * t)
-    assert shown.alpha[150, 350] == pytest.approx(key, abs=1e-6)
-    assert shown.rgb[150, 350, 2] == pytest.approx(key * round(0.065 * 255) / 255, abs=1e-6), "premultiplied"
+    assert shown.alpha[150, 350] == pytest.approx(key, abs=LSB / 2)
+    assert shown.rgb[150, 350, 2] == pytest.approx(key * round(0.065 * 255) / 255, abs=LSB / 2), "premultiplied"
     # the tag strip is black, so keyed out too; and not valid
     assert np.all(shown.alpha[~shown.valid] == 0.0)
     # additive: drawn as it is (black adds no light), the key as the coverage
     additive = reconstruct_eye(picture, 0, 1, None, _view(w, h, blend_mode="additive"), "none", None)
     assert additive.rgb[150, 350, 2] == pytest.approx(round(0.065 * 255) / 255, abs=1e-6)
-    assert additive.alpha[150, 350] == pytest.approx(key, abs=1e-6)
+    assert additive.alpha[150, 350] == pytest.approx(key, abs=LSB / 2)
 
 
 def test_a_large_eye_reconstructs() -> None:
