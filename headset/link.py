@@ -182,6 +182,7 @@ class Link:
         from aiortc import RTCPeerConnection, RTCRtpReceiver, RTCSessionDescription
 
         from headset import video_recovery
+        from server.rtc.names import RtcSeamError
         from server.stream.ice import rtc_configuration
 
         params = {"token": token} if token else None
@@ -207,7 +208,10 @@ class Link:
                 self._lose(f"WebRTC connection {pc.connectionState}")
 
         transceiver = pc.addTransceiver("video", direction="recvonly")
-        self.recovery = video_recovery.install(transceiver.receiver)  # give up and re-ask sooner than aiortc
+        try:  # give up and re-ask sooner than aiortc; the seam checks the aiortc names it needs first
+            self.recovery = video_recovery.install(transceiver.receiver)
+        except RtcSeamError as exc:
+            raise ReplayError(str(exc)) from None
         transceiver.setCodecPreferences(
             [
                 c

@@ -47,10 +47,10 @@ class SeamReport:
 
 
 def install(settings: SeamSettings, *, allow_degraded: bool = False) -> SeamReport:
-    """Install every server-side reach-in into aiortc in the order of the module docstring. Idempotent; the last
-    call's settings win."""
-    if allow_degraded:
-        names.allow_degraded()
+    """Install every server-side reach-in into aiortc in the order of the module docstring. ``allow_degraded``: a
+    protection whose names are missing is switched off (logged, reported) instead of raising RtcSeamError; one
+    switched off stays off. Idempotent; the last call's settings win."""
+    names.allow_degraded(allow_degraded)
     names.check(names.SERVER_PROTECTIONS)
     dtls.cap_dtls_version(settings.dtls_max_version)
     for address in settings.loopback_addresses:

@@ -14,7 +14,7 @@ import importlib.metadata
 import inspect
 import logging
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 LOG = logging.getLogger("vvcast.rtc")
@@ -163,12 +163,15 @@ def error_message(missing: dict[str, tuple[str, ...]]) -> str:
 
 @dataclass
 class _State:
+    """This process's checks: whether degraded running is allowed, the protections checked whole, and those switched
+    off with their missing names."""
+
     allow_degraded: bool = False
-    checked: set[str] | None = None
-    off: dict[str, tuple[str, ...]] | None = None
+    checked: set[str] = field(default_factory=set)
+    off: dict[str, tuple[str, ...]] = field(default_factory=dict)
 
 
-_STATE = _State(False, set(), {})
+_STATE = _State()
 
 
 def allow_degraded(allowed: bool = True) -> None:
@@ -177,7 +180,6 @@ def allow_degraded(allowed: bool = True) -> None:
 
 
 def _switch_off(protection: str, names: tuple[str, ...]) -> None:
-    assert _STATE.off is not None
     if protection not in _STATE.off:
         _STATE.off[protection] = names
         LOG.warning(
@@ -192,20 +194,18 @@ def _switch_off(protection: str, names: tuple[str, ...]) -> None:
 def check(protections: tuple[str, ...] = SERVER_PROTECTIONS) -> tuple[str, ...]:
     """Check every name of ``protections`` at once: raises :class:`RtcSeamError` naming all that are missing, or
     (after :func:`allow_degraded`) switches their protections off. Returns the protections switched off."""
-    assert _STATE.checked is not None
-    missing = {p: names for p in protections if p not in (_STATE.off or {}) and (names := missing_names(p))}
+    missing = {p: names for p in protections if p not in _STATE.off and (names := missing_names(p))}
     if missing and not _STATE.allow_degraded:
         raise RtcSeamError(error_message(missing))
     for protection, names in missing.items():
         _switch_off(protection, names)
-    _STATE.checked.update(p for p in protections if p not in missing)
+    _STATE.checked.update(p for p in protections if p not in _STATE.off)
     return switched_off()
 
 
 def require(protection: str) -> bool:
     """Whether ``protection`` may be installed: True when its names are there (checked once), False when it was
     switched off; raises :class:`RtcSeamError` when a name is missing and degraded running was not allowed."""
-    assert _STATE.checked is not None and _STATE.off is not None
     if protection in _STATE.checked:
         return True
     if protection in _STATE.off:
@@ -216,12 +216,12 @@ def require(protection: str) -> bool:
 
 def switched_off() -> tuple[str, ...]:
     """The protections switched off in this process, in :data:`PROTECTIONS` order."""
-    return tuple(p for p in PROTECTIONS if p in (_STATE.off or {}))
+    return tuple(p for p in PROTECTIONS if p in _STATE.off)
 
 
 def forget_checks() -> None:
     """Check every name again at the next :func:`require` and switch nothing off (aiortc was changed under the
     seam: the contract test does so to see the error)."""
     _STATE.allow_degraded = False
-    _STATE.checked = set()
-    _STATE.off = {}
+    _STATE.checked.clear()
+    _STATE.off.clear()
