@@ -254,3 +254,38 @@ def test_bounds_the_frames_reach_outside_are_a_note(copy, tmp_path: Path) -> Non
     summary = import_sequence(src, tmp_path / "out", ImportOptions(workers=1))
     assert len(summary.notes) == 1 and "outside sequence.json's bounds" in summary.notes[0]
     assert any("note: the frames reach outside" in line for line in summary.lines())
+
+
+def test_an_older_converters_sequence_json(copy, tmp_path: Path) -> None:
+    """Before 1.2.0: no hasNormals (no normals), no version, no compression, the box as maxBounds (max x y z then
+    min x y z)."""
+    src = copy("points")
+    meta = json.loads((src / "sequence.json").read_text())
+    for name in ("sequenceVersion", "hasNormals", "useCompression", "boundsCenter", "boundsSize"):
+        del meta[name]
+    meta["maxBounds"] = [1.0, 2.0, 1.0, -1.0, -0.1, -1.0]
+    (src / "sequence.json").write_text(json.dumps(meta))
+    summary = import_sequence(src, tmp_path / "out", ImportOptions(workers=1))
+    assert summary.kind == "point cloud" and summary.frames == 2 and summary.notes == ()
+
+
+def test_another_tools_sequence_json_is_left_alone(tmp_path: Path) -> None:
+    p = np.random.default_rng(1).uniform(-0.5, 0.5, size=(500, 3)).astype("<f4")
+    src = tmp_path / "scan"
+    src.mkdir()
+    head = "ply\nformat binary_little_endian 1.0\nelement vertex 500\nproperty float x\nproperty float y\n"
+    head += "property float z\nproperty uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n"
+    rec = np.zeros(500, [("p", "<f4", (3,)), ("c", "u1", (3,))])
+    rec["p"], rec["c"] = p, 90
+    (src / "f_1.ply").write_bytes(head.encode() + rec.tobytes())
+    (src / "sequence.json").write_text(json.dumps({"name": "my scan", "fps": 30}))
+    assert import_sequence(src, tmp_path / "out", ImportOptions(workers=1)).kind == "point cloud"
+
+
+def test_the_command_line_imports_a_folder(written, tmp_path: Path, capsys) -> None:
+    from server.cli import main
+
+    assert main(["assets", "import", str(written["mesh"]), "--out", str(tmp_path / "out")]) == 0
+    captured = capsys.readouterr()
+    assert "imported 2 frames (textured mesh)" in captured.out + captured.err
+    assert main(["assets", "check", str(tmp_path / "out")]) == 0

@@ -91,14 +91,19 @@ def natural_key(path: Path) -> str:
     return re.sub(r"\d+", lambda m: m.group(0).zfill(9), path.name)
 
 
+#: the fields that make a sequence.json the converter's (another tool's file of that name is left alone)
+_SIGNATURE = ("verticeCounts", "headerSizes")
+
+
 def find_sequence(frames: list[Path]) -> Sequence | None:
-    """The converter folder the ``.ply`` frames are in, or None when there is no ``sequence.json`` beside them."""
+    """The converter folder the ``.ply`` frames are in, or None when there is no converter's ``sequence.json``
+    beside them."""
     if not frames or frames[0].suffix.lower() != ".ply":
         return None
     directory = frames[0].parent
     if not (directory / SEQUENCE_FILE).is_file():
         return None
-    return read_sequence(directory)
+    return read_sequence(directory, required=False)
 
 
 def _field(meta: dict, name: str, kind: type | tuple[type, ...], where: Path):
@@ -163,8 +168,9 @@ def _bounds(meta: dict, where: Path) -> tuple[tuple[float, float, float], tuple[
     return tuple(lo.tolist()), tuple(hi.tolist())  # type: ignore[return-value]
 
 
-def read_sequence(directory: Path) -> Sequence:
-    """Read and check ``sequence.json`` against the folder's files; AssetError (one line naming the file)."""
+def read_sequence(directory: Path, required: bool = True) -> Sequence | None:
+    """Read and check ``sequence.json`` against the folder's files; AssetError (one line naming the file). A JSON
+    object without the converter's per-frame lists is another tool's: None unless ``required``."""
     where = directory / SEQUENCE_FILE
     try:
         meta = json.loads(where.read_text(encoding="utf-8"))
@@ -174,6 +180,8 @@ def read_sequence(directory: Path) -> Sequence:
         raise AssetError(where, f"not JSON ({exc.msg} at line {exc.lineno} column {exc.colno})") from None
     if not isinstance(meta, dict):
         raise AssetError(where, "not a JSON object")
+    if not required and not any(name in meta for name in _SIGNATURE):
+        return None
     geometry = _field(meta, "geometryType", int, where)
     if geometry not in (POINT, MESH, TEXTURED_MESH):
         raise AssetError(where, f"geometryType {geometry} is none of 0 (points), 1 (mesh), 2 (textured mesh)")
