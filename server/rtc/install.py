@@ -9,6 +9,10 @@
 5. the encoder factory as aiortc's ``get_encoder`` (:func:`server.rtc.encoders.install_encoders`): codec choice,
    tuning, hardware, rate control.
 
+server/stream/process_setup.py calls it, then (``vvcast serve``) the hardware choice, which re-installs the factory's
+recipe with NVENC or libx264 for H.264 (server/stream/hwaccel.py's ``configure_encoders``); a later :func:`install`
+keeps that choice.
+
 The per-session reach-ins come later, per object: each sender's key-frame and retransmission handlers
 (:mod:`server.rtc.sender`, from server/stream/peer.py) and, in the fake headset, each receiver's jitter buffer
 (:mod:`server.rtc.receiver`)."""
