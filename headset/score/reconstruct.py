@@ -189,8 +189,9 @@ class _Texture:
         return (1.0 - v) * self.h - 0.5, (v >= 1.0 - self.tag_v) & (v <= 1.0)
 
     def sample(self, col: np.ndarray, row: np.ndarray) -> np.ndarray:
-        """At 2-D coordinates (col, row of one shape): the four taps gathered as packed 32-bit RGBX texels, which
-        numpy gathers several times faster than 3-byte rows; (*shape, 3)."""
+        """At 2-D coordinates (col, row of one shape): (*shape, 4) float32 RGBX, 0..255. The four taps are gathered
+        as packed 32-bit texels and filtered as four contiguous channels: numpy does both several times faster than
+        with 3-byte pixels."""
         if self._texels is None:
             rgbx = np.zeros((self.h * self.w, 4), np.uint8)
             rgbx[:, :3] = self.picture.reshape(-1, 3)
@@ -202,31 +203,38 @@ class _Texture:
         dc, dr = (1 if self.w > 1 else 0), (self.w if self.h > 1 else 0)
 
         def tap(offset: int) -> np.ndarray:
-            return texels[i00 + offset].view(np.uint8).reshape(*i00.shape, 4).astype(np.float32)
+            return np.take(texels, i00 + offset).view(np.uint8).reshape(*i00.shape, 4).astype(np.float32)
 
         fx, fy = fx[..., None], fy[..., None]
-        a = tap(0)
-        top = a + (tap(dc) - a) * fx
-        a = tap(dr)
-        bottom = a + (tap(dr + dc) - a) * fx
+        top = tap(0)
+        right = tap(dc)
+        right -= top
+        right *= fx
+        top += right
+        bottom = tap(dr)
+        right = tap(dr + dc)
+        right -= bottom
+        right *= fx
+        bottom += right
         bottom -= top
         bottom *= fy
         bottom += top
-        return bottom[..., :3]
+        return bottom
 
 
-def _composite(c: np.ndarray, covered: np.ndarray | None, mode: str, background_rgb: np.ndarray | None):
-    """Sampled RGB (0..255, tag already black) -> (rgb, alpha) 0..1 for the display ``mode`` (ShownEye's meaning),
-    in place, rounded to 8 bits as the XR layer (RGBA8) stores the shader's output; ``covered`` None: the quad covers
-    every pixel."""
-    ones = covered is None
+def _composite(c: np.ndarray, covered: np.ndarray | None, mode: str, background: np.ndarray | None) -> np.ndarray:
+    """Sampled RGBX (0..255, tag already black) -> RGBA 0..1 for the display ``mode`` (ShownEye's meaning), in
+    place, rounded to 8 bits as the XR layer (RGBA8) stores the shader's output; ``covered`` None: the quad covers
+    every pixel; ``background``: the opaque display's RGBA (alpha 1), 0..1."""
+    uncovered = None if covered is None or covered.all() else ~covered[..., None]
     if mode == "opaque":
         np.rint(c, out=c)
         c *= np.float32(1 / 255)
-        if ones:
-            return c, np.ones(c.shape[:2], np.float32)
-        c[~covered] = background_rgb
-        return c, covered.astype(np.float32)
+        c[..., 3] = 1.0
+        if uncovered is not None:
+            np.copyto(c, background, where=uncovered)
+            c[..., 3] = covered
+        return c
     key = np.maximum(np.maximum(c[..., 0], c[..., 1]), c[..., 2])
     key *= np.float32(1 / (255 * (KEY_HIGH - KEY_LOW)))
     key -= np.float32(KEY_LOW / (KEY_HIGH - KEY_LOW))
@@ -234,15 +242,12 @@ def _composite(c: np.ndarray, covered: np.ndarray | None, mode: str, background_
     alpha = key * key * (3.0 - 2.0 * key)  # GLSL smoothstep
     if mode == "alpha-blend":
         c *= alpha[..., None]  # premultiplied
-    if not ones:
-        alpha[~covered] = 0.0
-        c[~covered] = 0.0
+    c[..., 3] = alpha * 255
+    if uncovered is not None:
+        np.copyto(c, 0.0, where=uncovered)
     np.rint(c, out=c)
     c *= np.float32(1 / 255)
-    alpha *= np.float32(255)
-    np.rint(alpha, out=alpha)
-    alpha *= np.float32(1 / 255)
-    return c, alpha
+    return c
 
 
 #: output rows drawn at a time on the general (reprojected) path: keeps the temporaries in the CPU's cache
@@ -295,7 +300,7 @@ def reconstruct_eye(
     ValueError (one line) on bad input."""
     _check_inputs(picture, eye, eyes, layout, view)
     mode = _blend_mode(view, background_rgba)
-    bg = None if background_rgba is None else np.rint(np.asarray(background_rgba[:3], np.float32) * 255) / 255
+    bg = None if background_rgba is None else np.r_[np.rint(np.asarray(background_rgba[:3]) * 255) / 255, 1.0]
     texture = _Texture(picture, eye, eyes, layout)
     h3 = _homography(reprojection_matrix(view, method))
     x_ndc, y_ndc = _ndc(view.width_px), -_ndc(view.height_px)  # row 0 at the top
@@ -315,7 +320,9 @@ def reconstruct_eye(
             (col, tag_x), (row, tag_y) = texture.columns(u), texture.rows(v)
             tag = tag_x & tag_y & covered
         c = texture.sample(col, row)
-        c[tag] = 0.0
-        rgb[band], alpha[band] = _composite(c, covered, mode, bg)
+        if tag.any():
+            c[tag] = 0.0
+        c = _composite(c, covered, mode, bg)
+        rgb[band], alpha[band] = c[..., :3], c[..., 3]
         valid[band] = ~tag
     return ShownEye(rgb, alpha, valid)
