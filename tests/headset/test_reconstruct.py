@@ -10,6 +10,7 @@ import pytest
 
 from headset.score.reconstruct import EyeView, reconstruct_eye, reprojection_matrix
 from server.protocol import foveation, frametag
+from server.protocol.convention import WEBXR
 from server.protocol.foveation import FoveationLayout, FoveationSettings
 
 BLACK = (0.0, 0.0, 0.0, 1.0)
@@ -200,6 +201,23 @@ def test_a_pitch_moves_the_picture_vertically_and_the_matrix_is_the_clients() ->
     # reprojection.js: M = P R(conj(q_display) q_rendered) P^-1; with no change M is the identity
     assert np.allclose(reprojection_matrix(_view(w, h, _yaw(10), _yaw(10)), "rotation"), np.eye(4))
     assert np.array_equal(reprojection_matrix(view, "none"), np.eye(4))
+
+
+def test_unity_and_webxr_quaternions_of_the_same_poses_give_the_same_picture() -> None:
+    """The fake headset's Unity poses and the web client's WebXR ones (z mirrored, docs/conventions.md)."""
+    w, h = 400, 300
+    picture = _pattern(h, w, seed=5)
+    rng = np.random.default_rng(11)
+    for _ in range(3):
+        q_r = tuple(rng.normal(size=4))
+        q_d = tuple(np.asarray(q_r) + rng.normal(scale=0.05, size=4))
+        mirror = WEBXR.orientation_from_unity
+        unity = reconstruct_eye(picture, 0, 1, None, _view(w, h, q_r, q_d), "rotation", BLACK)
+        webxr = reconstruct_eye(
+            picture, 0, 1, None, _view(w, h, mirror(q_r), mirror(q_d), convention="webxr"), "rotation", BLACK
+        )
+        assert 0.5 < unity.alpha.mean() < 1.0
+        assert np.array_equal(unity.alpha, webxr.alpha) and np.abs(unity.rgb - webxr.rgb).max() <= LSB
 
 
 def test_alpha_blend_keys_black_and_is_premultiplied() -> None:
