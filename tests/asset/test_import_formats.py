@@ -235,3 +235,23 @@ def test_several_textures_but_no_material_named_by_the_faces(tmp_path: Path) -> 
     with pytest.raises(AssetError) as info:
         import_sequence(src, tmp_path / "out", ImportOptions(workers=1))
     assert "no face names a material (usemtl)" in str(info.value)
+
+
+def test_a_glb_whose_meshes_use_several_textures_is_packed_into_one(tmp_path: Path) -> None:
+    import trimesh
+
+    src = tmp_path / "src"
+    src.mkdir()
+    a, b = _textures(src)
+    scene = trimesh.Scene()
+    quad_faces = np.array([[0, 1, 2], [0, 2, 3]])
+    for lo, img in ((0, a), (2, b)):
+        material = trimesh.visual.material.PBRMaterial(baseColorTexture=Image.fromarray(img))
+        visual = trimesh.visual.TextureVisuals(uv=QUAD_UV, material=material)
+        scene.add_geometry(trimesh.Trimesh(QUAD + [lo, 0, 0], quad_faces, visual=visual, process=False))
+    scene.export(src / "frame_001.glb")
+    summary = import_sequence(src, tmp_path / "out", ImportOptions(workers=1))
+    assert summary.kind == "textured mesh" and summary.triangles[1] == 4
+    x, y, got = _centroid_texels(tmp_path / "out")  # glTF: mirrored in z only, so x and y are as written
+    _check_part(x, y, got, 0, a)
+    _check_part(x, y, got, 2, b)

@@ -1,6 +1,7 @@
 """GLB / glTF frames, read with trimesh: textured meshes (base-colour texture, plain or
 KHR_draco_mesh_compression), vertex-coloured meshes (COLOR_0) and point clouds (mode POINTS with COLOR_0).
-glTF is right-handed with +y up by its specification: the importer mirrors z into the Unity frame."""
+glTF is right-handed with +y up by its specification: the importer mirrors z into the Unity frame. Meshes with
+different textures are packed into one texture (packing.py)."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import numpy as np
 import trimesh
 
 from server.asset.errors import AssetError
+from server.asset.importers.packing import Cell, pack
 from server.asset.importers.source import SourceFrame, classify
 
 
@@ -54,13 +56,23 @@ def read_gltf(path: Path, what: str = "frame") -> SourceFrame:
         offset += len(m.vertices)
     if uvs and colours:
         raise AssetError(path, f"{what}: mixes textured and vertex-coloured meshes; one kind per frame")
-    if len({id(i) for i in images}) > 1 and len({i.tobytes() for i in images}) > 1:
-        raise AssetError(
-            path,
-            f"{what}: its meshes use {len(images)} different textures, and a frame holds one; bake them into one "
-            "texture (Blender: Bake), or export the frames as OBJ, whose materials vvcast packs into one",
-        )
-    texture = np.asarray(images[0].convert("RGB"), dtype=np.uint8) if images else None
+    by_id: dict[int, np.ndarray] = {}  # meshes often share one image object: decoded once
+    for image in images:
+        if id(image) not in by_id:
+            by_id[id(image)] = np.asarray(image.convert("RGB"), dtype=np.uint8)
+    decoded = [by_id[id(image)] for image in images]
+    keys = [(a.shape, a.tobytes()) if len(by_id) > 1 else id(a) for a in decoded]
+    distinct = list(dict.fromkeys(keys))
+    if len(distinct) > 1:  # one texture per frame: the meshes' textures packed into one (packing.py)
+        f = np.concatenate(faces)
+        cell = [distinct.index(k) for k in keys]
+        tri_cell = np.concatenate([np.full(len(x), c) for x, c in zip(faces, cell, strict=True)])
+        corners = f.ravel()
+        cells = [Cell(f"texture {c}", image=decoded[keys.index(k)]) for c, k in enumerate(distinct)]
+        p = np.concatenate(positions)
+        packed = pack(p, None, corners, np.concatenate(uvs)[corners], np.repeat(tri_cell, 3), cells, path, what)
+        return classify(path, what, packed.positions, packed.faces, packed.uv, None, packed.texture, True)
+    texture = decoded[0] if decoded else None
     return classify(
         path,
         what,

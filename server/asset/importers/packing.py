@@ -27,10 +27,11 @@ UV_SLACK = 1e-3
 
 @dataclass(frozen=True)
 class Cell:
-    """One material's part of the packed texture: an image, or a solid RGB colour (0..255)."""
+    """One material's part of the packed texture: an image (a file, or decoded (H, W, 3) uint8 RGB), or a solid
+    RGB colour (0..255)."""
 
     name: str
-    image: Path | None = None
+    image: Path | np.ndarray | None = None
     colour: tuple[int, int, int] = (204, 204, 204)  # the OBJ default diffuse 0.8 where no Kd is given
 
 
@@ -41,6 +42,13 @@ class PackedMesh:
     uv: np.ndarray  # (N, 2), in the packed texture
     colours: np.ndarray | None  # (N, 3) or None
     texture: np.ndarray  # (H, W, 3) uint8 RGB, row 0 at the top
+
+
+def _size(image: Path | np.ndarray, what: str) -> tuple[int, int]:
+    """(width, height) of a cell's image."""
+    if isinstance(image, np.ndarray):
+        return image.shape[1], image.shape[0]
+    return textures.image_size(image, what)
 
 
 def grid(count: int) -> tuple[int, int]:
@@ -62,7 +70,7 @@ def pack(
     """One vertex per distinct (vertex, coordinates, cell) of the triangles' corners (``corner_*``: 3 per
     triangle, in order), its coordinates moved into its cell of the packed texture."""
     cols, rows = grid(len(cells))
-    sizes = [textures.image_size(c.image, what) for c in cells if c.image is not None]
+    sizes = [_size(c.image, what) for c in cells if c.image is not None]
     cell_w = max([w for w, _ in sizes], default=8)
     cell_h = max([h for _, h in sizes], default=8)
     scale = min(1.0, MAX_PACKED_PX / (cols * cell_w), MAX_PACKED_PX / (rows * cell_h))
@@ -95,7 +103,8 @@ def pack(
         if c.image is None:
             block[:] = c.colour
         else:
-            block[:] = textures.read_atlas(c.image, (cell_w, cell_h), what, c.image)
+            name = c.image if isinstance(c.image, Path) else path
+            block[:] = textures.read_atlas(c.image, (cell_w, cell_h), what, name)
     return PackedMesh(
         positions[vertex],
         inverse.reshape(-1, 3),

@@ -191,7 +191,7 @@ def _ascii_elements(elements: list[_Element], text: bytes, path: Path, what: str
 
 def _bare_mismatch(bare: list[str], comments: list[str], what: str, held: int) -> str:
     """The one line for a header whose keyword-less property lines the data does not agree with."""
-    hint = "check how the file was written"
+    hint = "write it again with the 'property' keyword on every property line (as MeshLab, Open3D, CloudCompare do)"
     if any("Unity Geometry Streaming" in c for c in comments):
         hint = "it is a Geometry Sequence Converter frame: import its folder, whose sequence.json says what it holds"
     return (
