@@ -23,8 +23,10 @@ import numpy as np
 import pytest
 from aiortc import RTCPeerConnection, RTCRtpSender, VideoStreamTrack
 from aiortc.codecs import h264, vpx
+from aiortc.codecs.opus import OpusEncoder
 from aiortc.jitterbuffer import JitterBuffer, JitterFrame
 from aiortc.mediastreams import MediaStreamError
+from aiortc.rtcrtpparameters import RTCRtpCodecParameters
 from aiortc.rtcrtpreceiver import RTCRtpReceiver
 from aiortc.rtp import RtpPacket
 
@@ -33,7 +35,16 @@ from headset.video_recovery import HeadsetJitterBuffer
 from server.config import ServerConfig
 from server.rtc import dtls as rtc_dtls
 from server.rtc import names
-from server.rtc.encoders import TunedH264Encoder, TunedVp8Encoder, installed_factory, remb_bps, set_target
+from server.rtc.encoders import (
+    ControlledH264Encoder,
+    ControlledVp8Encoder,
+    TunedH264Encoder,
+    TunedVp8Encoder,
+    install_encoders,
+    installed_factory,
+    remb_bps,
+    set_target,
+)
 from server.rtc.install import SeamSettings, install
 from server.rtc.receiver import missing_packets, replace_jitter_buffer, send_nack
 from server.rtc.sender import history_packet_bytes, sender_encoder
@@ -49,10 +60,12 @@ pytestmark = pytest.mark.timeout(120)
 
 @pytest.fixture(autouse=True)
 def fresh_checks() -> Iterator[None]:
-    """Each test checks the names anew, and leaves nothing switched off behind it."""
+    """Each test checks the names anew, and leaves nothing switched off behind it (the factory tuned again)."""
     names.forget_checks()
     yield
     names.forget_checks()
+    if installed_factory() is not None:
+        install_encoders(recipe(), keep_hardware=True)
 
 
 def test_every_private_name_is_there_in_the_tested_aiortc() -> None:
@@ -252,3 +265,31 @@ def test_encoders_open_their_context_before_aiortcs_check() -> None:
         kept.append(encoder.codec)
     assert encoder.frame_rate() == 60 and encoder.codec.framerate == 60  # re-opened at the real rate (aiortc: 30)
     assert kept[0].framerate == 30 and kept[-1] is kept[-4]  # then kept
+
+
+def _codec(mime: str, clock_hz: int = 90000, **more) -> RTCRtpCodecParameters:
+    return RTCRtpCodecParameters(mimeType=mime, clockRate=clock_hz, payloadType=97, **more)
+
+
+def test_the_factory_makes_every_codecs_encoder() -> None:
+    install(_settings())
+    factory = installed_factory()
+    assert factory is not None
+    assert type(factory(_codec("video/VP8"))) is TunedVp8Encoder
+    assert type(factory(_codec("video/H264"))) is TunedH264Encoder
+    assert type(factory(_codec("audio/opus", 48000, channels=2))) is OpusEncoder  # aiortc's own
+
+
+def test_without_the_tuning_names_the_factory_makes_aiortcs_encoders_still_controlled(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.delattr(h264.H264Encoder, "_split_bitstream")
+    report = install(_settings(), allow_degraded=True)
+    assert report.switched_off == (names.ENCODER_TUNING,)
+    factory = installed_factory()
+    assert factory is not None
+    encoder = factory(_codec("video/H264"))
+    assert type(encoder) is ControlledH264Encoder and type(factory(_codec("video/VP8"))) is ControlledVp8Encoder
+    assert set_target(encoder, 700_000) and encoder.target_bitrate == 700_000
+    encoder.target_bitrate = 2_000_000  # a REMB: recorded, not applied
+    assert remb_bps(encoder) == 2_000_000 and encoder.target_bitrate == 700_000
