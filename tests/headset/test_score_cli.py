@@ -192,3 +192,24 @@ def test_bad_input_one_line_exit_2_nothing_written(
     ) in err
     assert not out.exists()
     assert (run.read_bytes() if run.exists() else None) == before
+
+
+def test_the_default_sampling_scores_40_display_periods_a_minute() -> None:
+    from headset.score.capture import default_every
+
+    assert default_every(60.0) == 90 and default_every(72.0) == 108  # one every 1.5 s: 40 a minute
+    assert default_every(0.5) == 1
+
+
+def test_replay_score_needs_json(hololens_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["replay", str(hololens_dir / "1.csv"), "--score"]) == 2
+    assert "--score needs --json" in _one_line_error(capsys)
+
+
+def test_replay_score_with_content_that_cannot_be_read(
+    hololens_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    args = ["replay", str(hololens_dir / "1.csv"), "--score", "--json", str(tmp_path / "r.json")]
+    assert main([*args, "--asset", str(tmp_path / "nothing.glb")]) == 2
+    assert "nothing.glb" in _one_line_error(capsys)
+    assert not (tmp_path / "r.score").exists()
