@@ -289,3 +289,20 @@ def test_the_command_line_imports_a_folder(written, tmp_path: Path, capsys) -> N
     captured = capsys.readouterr()
     assert "imported 2 frames (textured mesh)" in captured.out + captured.err
     assert main(["assets", "check", str(tmp_path / "out")]) == 0
+
+
+def test_a_folder_converted_without_texture_compression_uses_its_images(copy, demo, tmp_path: Path) -> None:
+    src = copy("mesh")
+    for p in [*src.glob("*.dds"), *src.glob("*.astc")]:
+        p.unlink()
+    for i in range(2):
+        Image.fromarray(demo[i].texture).save(src / f"baked_texture_{i:03d}.png")
+    _edit_meta(src, DDS=False, ASTC=False, textureSizeDDS=0, textureSizeASTC=0)
+    import_sequence(src, tmp_path / "out", ImportOptions(workers=1))
+    reader = load(tmp_path / "out").reader()
+    try:
+        assert [frametag.decode(reader.frame(i).texture) for i in range(2)] == [1, 2]
+    finally:
+        reader.close()
+    (src / "baked_texture_001.png").unlink()
+    _fails(src, tmp_path / "out2", "without its textures (.dds files, or 2 images)")

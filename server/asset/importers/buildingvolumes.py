@@ -27,6 +27,7 @@ import numpy as np
 
 from server.asset.errors import AssetError
 from server.asset.importers.source import SourceFrame, classify
+from server.asset.importers.textures import IMAGE_SUFFIXES
 
 SEQUENCE_FILE = "sequence.json"
 POINT, MESH, TEXTURED_MESH = 0, 1, 2  # sequence.json's geometryType
@@ -198,9 +199,7 @@ def read_sequence(directory: Path, required: bool = True) -> Sequence | None:
     headers = _counts(meta, "headerSizes", where)
     vertices = _counts(meta, "verticeCounts", where)
     indices = _counts(meta, "indiceCounts", where)
-    frames = tuple(
-        sorted((p for p in directory.glob("*") if p.suffix.lower() == ".ply" and p.is_file()), key=natural_key)
-    )
+    frames = _files(directory, (".ply",))
     if not (len(headers) == len(vertices) == len(indices) == len(frames)):
         raise AssetError(
             where,
@@ -237,17 +236,23 @@ def read_sequence(directory: Path, required: bool = True) -> Sequence | None:
 def _with_textures(seq: Sequence, meta: dict, where: Path) -> Sequence:
     if seq.texture_mode not in (TEXTURE_SINGLE, TEXTURE_PER_FRAME):
         raise AssetError(where, f"a textured mesh with textureMode {seq.texture_mode} (1: one texture, 2: per frame)")
-    dds = tuple(sorted((p for p in seq.directory.glob("*") if p.suffix.lower() == ".dds"), key=natural_key))
+    wanted = 1 if seq.texture_mode == TEXTURE_SINGLE else len(seq.frames)
+    dds = _files(seq.directory, (".dds",))
     if not dds:
-        astc = [p for p in seq.directory.glob("*") if p.suffix.lower() == ".astc"]
+        # converted without texture compression: the source images, where they are beside the frames
+        images = _files(seq.directory, tuple(s for s in IMAGE_SUFFIXES if s != ".dds"))
+        if len(images) == wanted:
+            return replace(seq, textures=images)
+        astc = _files(seq.directory, (".astc",))
         if astc:
             raise AssetError(
                 seq.directory,
                 f"holds its textures as ASTC only ({len(astc)} .astc files), which vvcast cannot decode: "
                 "convert the sequence again with DDS textures ticked (the player's desktop format)",
             )
-        raise AssetError(seq.directory, "a textured mesh sequence without its .dds textures")
-    wanted = 1 if seq.texture_mode == TEXTURE_SINGLE else len(seq.frames)
+        raise AssetError(
+            seq.directory, f"a textured mesh sequence without its textures (.dds files, or {wanted} images)"
+        )
     if len(dds) < wanted or (seq.texture_mode == TEXTURE_PER_FRAME and len(dds) != wanted):
         raise AssetError(
             seq.directory,
@@ -256,6 +261,13 @@ def _with_textures(seq: Sequence, meta: dict, where: Path) -> Sequence:
     size = (_number(meta, "textureWidth", 0, where), _number(meta, "textureHeight", 0, where))
     data = _number(meta, "textureSizeDDS", 0, where)
     return replace(seq, textures=dds, texture_size=size, texture_data_bytes=data)
+
+
+def _files(directory: Path, suffixes: tuple[str, ...]) -> tuple[Path, ...]:
+    """The folder's files with one of ``suffixes``, in the player's order."""
+    return tuple(
+        sorted((p for p in directory.iterdir() if p.suffix.lower() in suffixes and p.is_file()), key=natural_key)
+    )
 
 
 def _header_counts(data: bytes, path: Path, what: str) -> tuple[int, dict[str, int]]:
