@@ -1,31 +1,35 @@
 """Fit the ``kalman`` predictor's motion parameters on the HoloLens traces, with leave-one-trace-out cross-validation.
 
-    .venv/bin/python -m benchmarks.tune_kalman [TRACE_DIR] [--quick]        (from the repository root)
+    .venv/bin/python -m benchmarks.tune_kalman [TRACE_DIR] [--quick] [--save-folds PATH]   (from the repository root)
 
 What is fitted: the lever from the head's pivot to the headset, ``pivot_to_device_m`` (its forward and up
 components; the position filter tracks the pivot), and per group of axes (position x/z, position y, orientation
 about x/z, orientation about y; see predictor/kalman.py): the rate damping time constant ``velocity_tau_s``, the
 acceleration time constant ``accel_tau_s`` and the jerk noise density ``jerk_psd`` (relative to a fixed
-measurement noise: only their ratio matters to the gains). The reset, jump and horizon thresholds are physical
-limits, not fitted.
+measurement noise, not adapted: only their ratio matters to the gains; the noise adaptation is fitted on top of
+this fit by benchmarks/fit_adaptive_kalman.py). The reset, jump and horizon thresholds are physical limits, not
+fitted.
 
 How: every candidate of a fixed grid is run on every trace, in both protocols (online on the raw samples,
 resampled to 5 ms as the paper does), at LAT 20-100 ms; a candidate's score on a set of traces is the mean over
 protocols and LATs of its MAE divided by ``cv``'s MAE on the same traces. Grid search makes leave-one-trace-out
 exact and cheap: for each held-out trace the grid point that scores best on the other nine is chosen and scored on
 the held-out one. Groups are fitted one after another (coordinate descent, two rounds), each fold on its own.
-The table printed at the end is what docs/predictors.md reports. The candidates run through a numpy filter
-vectorised over candidates that mirrors predictor/kalman.py step for step (checked against it on one trace first).
+The table printed at the end is what docs/predictors.md reports; ``--save-folds`` writes every fold's parameters
+(tests/predictor/test_kalman_targets.py scores each held-out trace with its fold's). The candidates run through
+predictor/kalman_batch.py, the production filter vectorised over candidates.
 """
 
 from __future__ import annotations
 
 import argparse
 import itertools
+import json
 import math
 import sys
 import time
-from dataclasses import replace
+from dataclasses import asdict, replace
+from pathlib import Path
 
 import numpy as np
 
@@ -34,10 +38,13 @@ from benchmarks.crossval import LATS_S, PROTOCOLS
 from predictor import quaternion as quat
 from predictor.cv import ConstantVelocityPredictor
 from predictor.kalman import VERTICAL_AXIS, AxisModel, KalmanParams, KalmanPredictor
-from predictor.singer_covariance import q_key
+from predictor.kalman_batch import FilterCandidate, batch_predictions
 from predictor.traces.types import Trace
 
 LEVER = "pivot_to_device_m"
+#: what the fit starts from and holds fixed: the measurement noise, not adapted (the adaptation is fitted on top of
+#: this fit by benchmarks/fit_adaptive_kalman.py; only the noise's ratio to jerk_psd matters to the gains)
+START = KalmanParams(pos_noise=None, rot_noise=None)
 GROUPS = (LEVER, "pos_horizontal", "pos_vertical", "rot_horizontal", "rot_vertical")
 #: candidate levers (m, head frame: x right, y up, z forward): forward x up components
 LEVER_GRID = [(0.0, up, fw) for fw in (0.0, 0.04, 0.06, 0.08, 0.1, 0.12) for up in (-0.03, -0.015, 0.0, 0.015)]
@@ -74,167 +81,15 @@ def mae_of(case: Case, preds: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray
     return out
 
 
-# ---------------------------------------------------------------------------------------------------- batch filter
-# quaternions scalar last (x, y, z, w); quat.exp_rotvec and quat.log_shortest take the small-angle branches of the
-# plain-float functions KalmanPredictor calls (predictor.quaternion_floats), so that the batch filter gives its numbers
-class BatchFilter:
-    """KalmanPredictor's position or orientation filter for B candidate parameter sets at once.
-
-    ``axis_models[b]`` is the (horizontal, vertical) AxisModel pair of candidate b."""
-
-    def __init__(self, axis_models: list[tuple[AxisModel, AxisModel]], params: KalmanParams, manifold: bool):
-        self.pairs = axis_models
-        self.params = params
-        self.manifold = manifold
-        b = len(axis_models)
-        self.models = [(h.model(), v.model()) for h, v in axis_models]
-
-        # per candidate, per axis: measurement variance and priors
-        def per_axis(attr):
-            a = np.array([[getattr(h, attr), getattr(v, attr)] for h, v in axis_models])
-            return a[:, [0, 1, 0]] if VERTICAL_AXIS == 1 else np.repeat(a[:, :1], 3, 1)
-
-        self.rvar = per_axis("measurement_std") ** 2
-        self.v0 = per_axis("rate_var0")
-        self.a0 = per_axis("accel_var0")
-        self.B = b
-        self._f: dict[float, np.ndarray] = {}
-        self._q: dict[float, np.ndarray] = {}
-
-    def _axes(self, pair_values: list[tuple[tuple, tuple]]) -> np.ndarray:
-        a = np.array(pair_values)  # B, 2, n
-        return a[:, [0, 1, 0], :] if VERTICAL_AXIS == 1 else a[:, [0, 0, 0], :]
-
-    def _fq(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        f = self._f.get(dt)
-        if f is None:
-            f = self._f[dt] = self._axes([(h.transition(dt), v.transition(dt)) for h, v in self.models])
-        key = q_key(dt)
-        q = self._q.get(key)
-        if q is None:
-            q = self._q[key] = self._axes([(h.process_noise(key), v.process_noise(key)) for h, v in self.models])
-        return f, q
-
-    def run(self, t: np.ndarray, z: np.ndarray) -> np.ndarray:
-        """States after each sample: (N, B, 3 axes, 3 [value, rate, accel]) and, for orientation, q (N, B, 4)."""
-        n, B = len(t), self.B
-        x = np.zeros((B, 3, 3))
-        P = np.zeros((B, 3, 6))
-        q = np.zeros((B, 4))
-        xs = np.zeros((n, B, 3, 3))
-        qs = np.zeros((n, B, 4))
-        tp = None
-        jump2 = (self.params.jump_rad if self.manifold else self.params.jump_m) ** 2
-        for k in range(n):
-            zk = z[k]
-            if tp is None or t[k] - tp > self.params.gap_reset_s:
-                x[:] = 0.0
-                P[:] = 0.0
-                P[:, :, 0] = self.rvar
-                P[:, :, 3] = self.v0
-                P[:, :, 5] = self.a0
-                if self.manifold:
-                    q[:] = quat.normalise(zk)
-                else:
-                    x[:, :, 0] = zk
-            else:
-                dt = t[k] - tp
-                f, qn = self._fq(dt)
-                f01, f02, f11, f12, f22 = (f[:, :, i] for i in range(5))
-                p00, p01, p02, p11, p12, p22 = (P[:, :, i] for i in range(6))
-                a00 = p00 + f01 * p01 + f02 * p02
-                a01 = p01 + f01 * p11 + f02 * p12
-                a02 = p02 + f01 * p12 + f02 * p22
-                a11 = f11 * p11 + f12 * p12
-                a12 = f11 * p12 + f12 * p22
-                a22 = f22 * p22
-                Pn = (
-                    np.stack(
-                        [
-                            a00 + f01 * a01 + f02 * a02,
-                            f11 * a01 + f12 * a02,
-                            f22 * a02,
-                            f11 * a11 + f12 * a12,
-                            f22 * a12,
-                            f22 * a22,
-                        ],
-                        -1,
-                    )
-                    + qn
-                )
-                s, r_, a = x[:, :, 0], x[:, :, 1], x[:, :, 2]
-                moved = f01 * r_ + f02 * a
-                rate = f11 * r_ + f12 * a
-                acc = f22 * a
-                if self.manifold:
-                    q_pred = quat.multiply(quat.exp_rotvec(moved), q)
-                    resid = quat.log_shortest(quat.multiply(np.broadcast_to(zk, (B, 4)), quat.conjugate(q_pred)))
-                    value = np.zeros_like(s)
-                else:
-                    value = s + moved
-                    resid = zk - value
-                jump = np.sum(resid * resid, axis=1) > jump2
-                S = Pn[:, :, 0] + self.rvar
-                k0, k1, k2 = Pn[:, :, 0] / S, Pn[:, :, 1] / S, Pn[:, :, 2] / S
-                upd = np.stack(
-                    [
-                        Pn[:, :, 0] - k0 * Pn[:, :, 0],
-                        Pn[:, :, 1] - k0 * Pn[:, :, 1],
-                        Pn[:, :, 2] - k0 * Pn[:, :, 2],
-                        Pn[:, :, 3] - k1 * Pn[:, :, 1],
-                        Pn[:, :, 4] - k1 * Pn[:, :, 2],
-                        Pn[:, :, 5] - k2 * Pn[:, :, 2],
-                    ],
-                    -1,
-                )
-                jb = jump[:, None]
-                P = np.where(jb[:, :, None], Pn, upd)
-                x[:, :, 1] = np.where(jb, rate, rate + k1 * resid)
-                x[:, :, 2] = np.where(jb, acc, acc + k2 * resid)
-                if self.manifold:
-                    qc = quat.normalise(quat.multiply(quat.exp_rotvec(k0 * resid), q_pred))
-                    q = np.where(jb, quat.normalise(zk), qc)
-                else:
-                    x[:, :, 0] = np.where(jb, zk, value + k0 * resid)
-            tp = t[k]
-            xs[k] = x
-            qs[k] = q
-        return xs, qs
-
-    def predictions(self, xs: np.ndarray, qs: np.ndarray, lat: float) -> np.ndarray:
-        """(N, B, 3) positions or (N, B, 4) quaternions predicted ``lat`` s ahead."""
-        h = min(lat, self.params.max_horizon_s)
-        w = self._axes([(hm.displacement_weights(h), vm.displacement_weights(h)) for hm, vm in self.models])
-        d = w[None, :, :, 0] * xs[..., 1] + w[None, :, :, 1] * xs[..., 2]
-        if self.manifold:
-            return quat.normalise(quat.multiply(quat.exp_rotvec(d), qs))
-        return xs[..., 0] + d
-
-
-def batch_predictions(
-    bf: BatchFilter, trace: Trace, params: KalmanParams, q_pred: list[np.ndarray] | None
-) -> list[np.ndarray]:
-    """Per LAT, every candidate's predictions on ``trace``: (N, B, 4) quaternions or (N, B, 3) positions. Position:
-    the filters track the pivot (``params.pivot_to_device_m``) and the lever is swung by ``q_pred``, the production
-    KalmanPredictor's per-LAT predicted orientations (N, 4) with ``params``, as in KalmanPredictor (None for the
-    orientation filter, which does not use them)."""
-    if bf.manifold:
-        xs, qs = bf.run(trace.t_s, trace.orientation_xyzw)
-        return [bf.predictions(xs, qs, lat) for lat in LATS_S]
-    lever = np.array(params.pivot_to_device_m)
-    q_meas = quat.normalise(trace.orientation_xyzw)
-    xs, qs = bf.run(trace.t_s, trace.position_m - quat.rotate(q_meas, lever))
-    return [
-        bf.predictions(xs, qs, lat) + quat.rotate(q, lever)[:, None, :] for lat, q in zip(LATS_S, q_pred, strict=True)
-    ]
-
-
 def candidate_maes(cases: list[Case], pairs, params: KalmanParams, manifold: bool) -> np.ndarray:
-    """(len(cases), LAT, B) MAE (position m or angle deg) of every candidate pair on every case."""
-    bf = BatchFilter(pairs, params, manifold)
+    """(len(cases), LAT, B) MAE (position m or angle deg) of every candidate (horizontal, vertical) AxisModel pair
+    on every case: predictor/kalman_batch.py's filter with ``params``' limits, lever and noise adaptation."""
+    noise = params.rot_noise if manifold else params.pos_noise
+    cands = [FilterCandidate(h, v, noise) for h, v in pairs]
     out = np.zeros((len(cases), len(LATS_S), len(pairs)))
     for c, case in enumerate(cases):
-        preds = batch_predictions(bf, case.trace, params, None if manifold else case.predicted_orientations(params))
+        q_pred = None if manifold else case.predicted_orientations(params)
+        preds = batch_predictions(cands, case.trace, params, manifold, LATS_S, None, q_pred)
         for j, (k, p, q) in enumerate(case.targets):
             pred = preds[j][k]
             if manifold:
@@ -301,7 +156,7 @@ def fit(traces: list[Trace], quick: bool, rounds: int) -> tuple[list[KalmanParam
     }
     n = len(traces)
     folds = [train for _, train in crossval.folds(n)] + [np.arange(n)]
-    fitted = [KalmanParams() for _ in folds]
+    fitted = [START for _ in folds]
     for rnd in range(rounds):
         for group in GROUPS:
             t0 = time.time()
@@ -358,16 +213,17 @@ def evaluate_params(trace: Trace, params: KalmanParams) -> dict[str, np.ndarray]
 
 def self_check(trace: Trace) -> None:
     """The batch filter, pivot lever included, must give the production filter's numbers (on a 20 s piece of a
-    real trace, at every LAT)."""
+    real trace, at every LAT; tests/predictor/test_kalman_batch.py checks it step for step)."""
     piece = trace.slice(0, 1200)
-    params = KalmanParams()
+    params = START
     ref = KalmanPredictor(params).predict_trace_lats(piece, LATS_S)
     for manifold in (False, True):
         pairs = [
             (params.rot_horizontal, params.rot_vertical) if manifold else (params.pos_horizontal, params.pos_vertical)
         ]
         q_pred = None if manifold else [q for _, q in ref]
-        got = batch_predictions(BatchFilter(pairs, params, manifold), piece, params, q_pred)
+        noise = params.rot_noise if manifold else params.pos_noise
+        got = batch_predictions([FilterCandidate(*pairs[0], noise)], piece, params, manifold, LATS_S, None, q_pred)
         err = max(np.max(np.abs(g[:, 0] - r[1 if manifold else 0])) for g, r in zip(got, ref, strict=True))
         if err > 1e-9:
             raise SystemExit(f"self-check failed: the batch filter differs from KalmanPredictor by {err:g}")
@@ -418,6 +274,13 @@ def main(argv: list[str] | None = None) -> int:
     crossval.add_trace_dir_argument(ap)
     ap.add_argument("--quick", action="store_true", help="a coarse grid and one round (a smoke run)")
     ap.add_argument("--linear-bound", action="store_true", help="only the linear-predictor reference at 60 ms")
+    ap.add_argument(
+        "--save-folds",
+        type=Path,
+        default=None,
+        metavar="PATH",
+        help="write each fold's fit (by held-out trace) and the all-trace fit to PATH as JSON",
+    )
     args = ap.parse_args(argv)
     try:
         traces = crossval.load_traces(args.trace_dir)
@@ -435,6 +298,9 @@ def main(argv: list[str] | None = None) -> int:
     self_check(traces[0])
     t0 = time.time()
     per_fold, final = fit(traces, args.quick, 1 if args.quick else 2)
+    if args.save_folds:
+        saved = {"folds": {tr.name: asdict(p) for tr, p in zip(traces, per_fold, strict=True)}, "all": asdict(final)}
+        args.save_folds.write_text(json.dumps(saved, indent=1) + "\n")
     print(f"fitted in {time.time() - t0:.0f} s\n\nfitted on all traces:")
     for group in GROUPS:
         print(f"  {group}: {describe(getattr(final, group))}")

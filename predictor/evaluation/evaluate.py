@@ -15,7 +15,7 @@ Otherwise the evaluation calls ``update`` and ``predict`` per sample.
 from __future__ import annotations
 
 import warnings
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -173,6 +173,7 @@ def evaluate(
     gap_s: float = GAP_S,
     trace_format: str = "auto",
     scene_settings: Path | str | None = None,
+    method_options: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> EvalResult:
     """Evaluate ``methods`` on traces (files, directories of ``*.csv``, or :class:`Trace` objects).
 
@@ -188,6 +189,8 @@ def evaluate(
         trace_format, scene_settings: how trace files are read (:func:`predictor.traces.loader.load_trace`'s ``fmt``:
             ``auto`` detects each file's format from its header; ``scene_settings``: an EyeNavGS dataset's
             ``scene_setting.csv``, found beside the recordings by default).
+        method_options: per method, keyword arguments for its predictor beyond the protocol's (for example
+            ``{"kalman": {"params": KalmanParams(...)}}``: other parameters than the defaults).
     """
     if metric not in METRICS:
         raise ValueError(f"unknown metric {metric!r}; choose from {', '.join(METRICS)}")
@@ -221,7 +224,8 @@ def evaluate(
     lats_s = [x / 1e3 for x in lats]
     for method, name in tqdm(runs, desc="vvcast eval", unit="run", disable=None if progress else True):
         trace = prepared[name]
-        predictor = make_predictor(method, **_options(method, protocol, step_ms, autoreg_model))
+        options = {**_options(method, protocol, step_ms, autoreg_model), **(method_options or {}).get(method, {})}
+        predictor = make_predictor(method, **options)
         predictions = _predict_all(predictor, trace, lats_s)
         for lat, pred in zip(lats, predictions, strict=True):
             pos_err, ang_err, skipped = _score(protocol, trace, lat, step_ms, pred, metric, gap_s)

@@ -1,14 +1,15 @@
-"""The cross-headset property of ``kalman``'s noise adaptation (issue 14): what is fitted on one headset's
+"""The cross-headset property of ``kalman``'s noise adaptation: what is fitted on one headset's
 recordings holds on the other's, which a fixed measurement noise does not.
 
 The orientation filter's two target correlations (predictor/noise_adaptation.py) are chosen on a small grid from
-one headset's recordings, everything else at the fit's starting point (issue 7's HoloLens motion model), and
+one headset's recordings, everything else at the fit's starting point (the fixed-noise HoloLens motion model), and
 checked on the other headset's: HoloLens traces 1-10 -> the 11 Quest Pro recordings of the berlin scene (5 of them
 at 36 Hz), and the 11 of the truck scene -> HoloLens (the first 20 s of each). A fixed noise chosen the same way on
-the HoloLens (the filter as issue 7 shipped it, re-fitted) stays worse than ``cv`` on the Quest at 20 ms. Scored
-with the batch copy of the filter in benchmarks/fit_adaptive_kalman.py (checked here against predictor/kalman.py),
-online protocol, geodesic angle, ratios of mean MAEs to ``cv``'s. benchmarks/fit_adaptive_kalman.py fits
-everything this way, on whole recordings, for the table in docs/predictors.md."""
+the HoloLens (the fixed-noise filter, re-fitted) stays worse than ``cv`` on the Quest at 20 ms. Scored with the
+batch filter (predictor/kalman_batch.py, tests/predictor/test_kalman_batch.py checks it against predictor/kalman.py)
+through predictor/kalman_scoring.py, online protocol, geodesic angle, ratios of mean MAEs to ``cv``'s.
+benchmarks/fit_adaptive_kalman.py fits everything this way, on whole recordings, for the table in
+docs/predictors.md."""
 
 from __future__ import annotations
 
@@ -18,7 +19,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from benchmarks.fit_adaptive_kalman import LATS_S, START, Case, angle_maes, self_check, with_group
+from predictor.kalman_scoring import ADAPTIVE_START as START
+from predictor.kalman_scoring import LATS_S, Case, angle_maes, with_group
 from predictor.traces.loader import load_traces
 
 TARGETS = [(h, v) for h in (-0.2, -0.1, 0.0, 0.1) for v in (-0.3, -0.1, 0.1)]
@@ -39,8 +41,6 @@ def scored(hololens_dir, eyenavgs_dir):
         warnings.simplefilter("ignore")  # short last lines, lone last eye rows
         holo = list(load_traces([hololens_dir / f"{i}.csv" for i in range(1, 11)]).values())
         quest = list(load_traces([eyenavgs_dir / "berlin", eyenavgs_dir / "truck"]).values())
-    # the batch filter gives the production filter's predictions (trace 8 has a 2.8 m relocalisation at 27.9 s)
-    assert self_check(holo[7]) < 1e-9 and self_check(quest[0]) < 1e-9
     holo = [Case.of(first(t), "hololens") for t in holo]
     quest = [Case.of(first(t), "quest") for t in quest]
     candidates = [with_group(START, "rot_targets", tg) for tg in TARGETS]
