@@ -72,8 +72,8 @@ def test_overlay_plots_draw_and_move(vv_server, browser_ctx):
     log = PageLog(page)
     page.goto(vv_server.url + "/?stats=1")
     wait_stats(page, "s.connected && window.vvcast.ready", 60, log, "connected")
-    if TRACE.is_file():  # real head motion, so that every plot has something to show
-        page.evaluate("([text]) => window.vvcast.loadTrace(text, '2.csv')", [TRACE.read_text()])
+    assert TRACE.is_file(), f"{TRACE}: the real head motion every plot needs is missing (../shared)"
+    page.evaluate("([text]) => window.vvcast.loadTrace(text, '2.csv')", [TRACE.read_text()])
     wait_stats(
         page,
         "s.framesShown >= 90 && window.vvcast.graphs.series.stages.points.length >= 30 && "

@@ -1,9 +1,9 @@
 """`vvcast eval`'s numbers on ../shared/traces/hololens equal the published code's (../shared/anchors), all
 150 rows.
 
-The anchors hold 10 significant digits; the tolerance is relative 1e-6 for the real-valued columns and exact
-for
-the counts. The reference's Kalman rows are named ``kalman``; ours ``kalman-paper``.
+The anchors hold 10 significant digits; the tolerance is docs/evaluation.md's: relative 1e-9 for the real-valued
+columns, or absolute 1e-9 (deg, m) where a mean of nearly zero angles meets the arccos's resolution near 1 (one
+value, docs/evaluation.md), and exact for the counts. The reference's Kalman rows are named ``kalman``; ours ``kalman-paper``.
 """
 
 from __future__ import annotations
@@ -41,5 +41,5 @@ def test_results_equal_reference(hololens_dir, anchors_dir, metric):
             if col.startswith("n_"):
                 assert row[col] == int(ref[col]), (key, col)
             else:
-                assert row[col] == pytest.approx(float(ref[col]), rel=1e-6), (key, col)
+                assert row[col] == pytest.approx(float(ref[col]), rel=1e-9, abs=1e-9), (key, col)
     assert seen == set(reference)
