@@ -161,19 +161,22 @@ def run_condition(
     cwd: Path,
     network: Network | None = None,
     poses_over: str = "datachannel",
+    nice: bool = True,
 ) -> dict[str, Any]:
     """Serve on ``port`` (127.0.0.1 in the namespace), apply ``c``, replay ``trace`` for ``warmup_s +
     duration_s`` s, and :func:`measure` it; ``{"name", "what", "error"}`` when the replay wrote no JSON. The replay's
-    JSON goes to ``out_dir/NAME.json``, the server's log to ``NAME.serve.log``."""
+    JSON goes to ``out_dir/NAME.json``, the server's log to ``NAME.serve.log``. ``nice``: server and replay run
+    under ``nice`` (below this process, whose NFQUEUE delayer must keep its timing)."""
     net = network or Network()
     py = sys.executable
+    niced = ["nice"] if nice else []
     log = out_dir / f"{c.name}.serve.log"
     serve = subprocess.Popen(
         # the server's defaults (heartbeat 3 s, idle timeout 5 s): a 3 s blackout must not end the session
-        [*net.wrap, "nice", py, "-m", "server.cli", "serve", "--port", str(port), *c.serve],
+        [*net.wrap, *niced, py, "-m", "server.cli", "serve", "--port", str(port), *c.serve],
         cwd=cwd,
-        stdout=subprocess.DEVNULL,
-        stderr=log.open("w"),
+        stdout=log.open("w"),
+        stderr=subprocess.STDOUT,  # its "listening on" line is on stdout
     )
     try:
         _wait_listening(log, serve)
@@ -188,7 +191,7 @@ def run_condition(
                "--poses-over", poses_over, *c.replay]  # fmt: skip
         if c.predictor:
             cmd += ["--predictor", c.predictor]
-        replay = subprocess.Popen([*net.wrap, "nice", *cmd], cwd=cwd, stderr=subprocess.PIPE, text=True)
+        replay = subprocess.Popen([*net.wrap, *niced, *cmd], cwd=cwd, stderr=subprocess.PIPE, text=True)
         blackout_ms = None
         if c.blackout_at_s is not None:
             time.sleep(c.blackout_at_s)
@@ -238,6 +241,8 @@ def measure(c: Condition, data: dict[str, Any], blackout_ms: tuple[float, float]
         "what": c.what,
         "fps": s["fps"],
         "shown_fraction": s["frames"] / expected if expected else None,
+        # of the frames the server announced (their metadata came), how many were shown: the network's share alone
+        "shown_of_rendered": s["frames_received_total"] / max(s["frames_rendered_total"], 1),
         "m2p_p50": s["m2p_ms"]["p50"],
         "m2p_p95": s["m2p_ms"]["p95"],
         "max_gap_ms": s.get("max_gap_ms"),

@@ -1,0 +1,113 @@
+"""The stream under the network conditions of python -m benchmarks.network, CI-sized (10-20 s each): `vvcast serve`
+and `vvcast replay` in a loopback-only network namespace of their own (headset/network_faults.py makes the loss,
+cap and blackout and measures the replay), each against the behaviour it guards:
+
+- 2 % loss each way: no gap over 500 ms, >= 95 % of the frames the server sent shown (the video's loss recovery);
+- the poses on the unordered data channel under that loss: the oldest pose a frame was rendered from under 150 ms
+  (on the WebSocket's TCP one lost segment held every later pose until its retransmission);
+- a 3 s blackout: the same session back within 2 s of the network's return, no frame shown over 500 ms late;
+- a 3 Mbit/s cap on the HoloLens-2-class request: the bitrate under the cap within 10 s;
+- the quality controller with `adapt` on: a Quest-3-class request this box cannot hold steps down within 10 s, and
+  then >= 90 % of its rate is shown.
+
+Bounds are loose for a loaded 2-core CI box and still fail without the fix each guards (docs/measurements.md)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+from needs import require_root, tool
+
+from headset.network_faults import (
+    HOLOLENS2,
+    QUEST3,
+    Condition,
+    Network,
+    cap_rule,
+    loss_rule,
+    run_condition,
+    settle_s,
+)
+
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
+
+REPO = Path(__file__).resolve().parents[2]
+PORT = 18790  # inside the test's own namespace: nothing else listens there
+# the network conditions' stream: small enough that a loaded 2-core box renders, encodes and decodes it with time
+# to spare, so what the network does is what is measured
+SMALL = ["--width", "320", "--height", "240", "--codec", "vp8"]
+
+
+@pytest.fixture(scope="module")
+def network() -> Iterator[Network]:
+    """A network namespace with only ``lo``, up; commands run in it through ``ip netns exec``."""
+    require_root("a network namespace, iptables and tc need root")
+    for name in ("ip", "iptables", "tc"):
+        tool(name)
+    ns = f"vvcast-net-{os.getpid()}"
+    subprocess.run(["ip", "netns", "delete", ns], capture_output=True)  # a leftover from a killed run
+    subprocess.run(["ip", "netns", "add", ns], check=True, capture_output=True)
+    try:
+        subprocess.run(["ip", "-n", ns, "link", "set", "lo", "up"], check=True, capture_output=True)
+        yield Network(["ip", "netns", "exec", ns])
+    finally:
+        subprocess.run(["ip", "netns", "delete", ns], capture_output=True)
+
+
+def _replay(
+    network: Network, trace: Path, out: Path, c: Condition, duration_s: float, warmup_s: float, **kw: Any
+) -> dict[str, Any]:
+    # not niced below this test (no delayer here): at the priority the suite runs at
+    r = run_condition(c, trace, duration_s, warmup_s, out, port=PORT, cwd=REPO, network=network, nice=False, **kw)
+    assert "error" not in r, r
+    brief = {k: v for k, v in r.items() if k not in ("bitrate_series", "quality_series")}
+    print(c.name, brief, r.get("quality_series"), r.get("bitrate_series"))
+    return r
+
+
+@pytest.fixture(scope="module")
+def loss2(network: Network, hololens_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    c = Condition("loss2", "320x240 @ 30, 2% loss each way", SMALL, [loss_rule(0.02)])
+    return _replay(network, hololens_dir / "2.csv", tmp_path_factory.mktemp("loss2"), c, 12.0, 3.0)
+
+
+def test_two_percent_loss_keeps_the_video_coming(loss2: dict[str, Any]) -> None:
+    assert loss2["shown_of_rendered"] >= 0.95, loss2
+    assert loss2["max_gap_ms"] <= 500, loss2
+
+
+def test_poses_on_the_data_channel_stay_fresh_under_loss(loss2: dict[str, Any]) -> None:
+    via = loss2["poses_via"]
+    assert via["datachannel"] > 10 * via.get("websocket", 0), via
+    assert loss2["pose_to_encoder_max"] < 150, loss2
+
+
+def test_a_three_second_blackout_resumes_the_same_session(network: Network, hololens_dir: Path, tmp_path) -> None:
+    c = Condition("blackout", "320x240 @ 30, 3 s blackout", SMALL, blackout_at_s=8.0, blackout_s=3.0)
+    r = _replay(network, hololens_dir / "2.csv", tmp_path, c, 14.0, 2.0)
+    assert r["resume_ms"] is not None and r["resume_ms"] <= 2000, r
+    assert r["sessions"] == 1 and r["aborted"] is None, r
+    assert r["late_500_after_blackout"] == 0, r
+
+
+def test_the_bitrate_settles_under_a_three_mbit_cap(network: Network, hololens_dir: Path, tmp_path) -> None:
+    c = Condition("cap3", "2x 1440x936 @ 60, 3 Mbit/s cap", HOLOLENS2, [cap_rule(3)])
+    r = _replay(network, hololens_dir / "2.csv", tmp_path, c, 15.0, 0.0)
+    settle = settle_s(r, 3000.0)
+    assert settle is not None and settle <= 10, (settle, r["bitrate_series"])
+
+
+def test_the_controller_steps_a_request_down_and_holds_its_rate(network: Network, hololens_dir: Path, tmp_path) -> None:
+    c = Condition("quest3", "2x 2064x2208 @ 72, H.264", QUEST3)
+    r = _replay(network, hololens_dir / "2.csv", tmp_path, c, 10.0, 10.0)
+    series = r["quality_series"]
+    assert series, r
+    t0 = series[0][0]
+    down = [t for t, scale, fps, _ in series if (scale, fps) != (series[0][1], series[0][2])]
+    assert down and down[0] - t0 <= 10_000, series
+    assert r["shown_fraction"] >= 0.9, (r["fps"], r["stream"], series)
