@@ -14,10 +14,11 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from predictor.trace import interpolate, load_trace
 from server_testkit import running_server
 
 from headset import ReplayConfig, ReplaySession
+from predictor.traces.loader import load_trace
+from predictor.traces.sampling import interpolate
 from server.asset import load as load_asset
 from server.asset.default import default_asset_path
 from server.config import ServerConfig
