@@ -10,9 +10,11 @@ from __future__ import annotations
 
 import argparse
 import csv
+import math
 import os
 import sys
 import warnings
+from collections.abc import Callable
 from pathlib import Path
 
 # Small matrices on a shared 2-core machine: OpenBLAS's thread pool only adds contention. Set before numpy loads.
@@ -33,13 +35,32 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="trace files, or directories of *.csv trace files (or of scene folders of them: EyeNavGS)",
     )
     parser.add_argument(
-        "--method",
+        "--predictor",
+        dest="method",
         nargs="+",
         default=DEFAULT_METHODS,
         metavar="NAME",
         help="predictors to evaluate (baseline kalman-paper autoreg cv kalman; default: %(default)s)",
     )
-    parser.add_argument("--lat", nargs="+", type=int, default=DEFAULT_LATS, metavar="MS", help="look-ahead times in ms")
+    # the old names, kept for one release (docs/evaluation.md): the same options as serve's and replay's now
+    parser.add_argument("--method", dest="method", nargs="+", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
+    parser.add_argument(
+        "--lat-ms",
+        dest="lat",
+        nargs="+",
+        type=_number(int, 0, above=True),
+        default=DEFAULT_LATS,
+        metavar="MS",
+        help="look-ahead times in ms (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--lat",
+        dest="lat",
+        nargs="+",
+        type=_number(int, 0, above=True),
+        default=argparse.SUPPRESS,
+        help=argparse.SUPPRESS,
+    )
     parser.add_argument(
         "--metric",
         choices=["geodesic", "paper"],
@@ -52,11 +73,15 @@ def configure(parser: argparse.ArgumentParser) -> None:
         default="resampled",
         help="resampled: the paper's (5 ms grid); online: raw samples one by one, as a live server sees them",
     )
-    parser.add_argument("--step-ms", type=float, default=5.0, help="resampling step in ms (default 5)")
-    parser.add_argument("--samples", type=int, default=12001, help="samples kept after resampling (12001)")
+    parser.add_argument(
+        "--step-ms", type=_number(float, 0, above=True), default=5.0, help="resampling step in ms (default 5)"
+    )
+    parser.add_argument("--samples", type=_number(int, 2), default=12001, help="samples kept after resampling (12001)")
     parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
     parser.add_argument("--no-figures", action="store_true", help="skip the figures and report.html")
-    parser.add_argument("--box-lat", type=int, default=60, metavar="MS", help="LAT of the box plots (60)")
+    parser.add_argument(
+        "--box-lat", type=_number(int, 0, above=True), default=60, metavar="MS", help="LAT of the box plots (60)"
+    )
     parser.add_argument(
         "--autoreg-train",
         default=None,
@@ -64,10 +89,44 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="autoreg's training trace: a trace name among the inputs or a file (default: '3', the paper's)",
     )
     parser.add_argument(
-        "--gap-ms", type=float, default=100.0, help="online protocol: skip targets in gaps longer than this"
+        "--gap-ms",
+        type=_number(float, 0, above=True),
+        default=100.0,
+        help="online protocol: skip targets in gaps longer than this",
     )
-    parser.add_argument("--quiet", action="store_true", help="no progress bar or summary table")
+    parser.add_argument("--quiet", "-q", action="store_true", help="no progress bar or summary table")
     add_trace_format_arguments(parser)
+
+
+def _number(kind: type[int] | type[float], minimum: float, *, above: bool = False) -> Callable[[str], int | float]:
+    """An argparse ``type=``: a finite ``kind`` at least (with ``above``: more than) ``minimum``. The same rule as
+    server/cli_common.py's ``number``, which predictor/ may not import."""
+
+    def parse(text: str) -> int | float:
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"must be {'an integer' if kind is int else 'a number'}, got {text!r}"
+            ) from None
+        if not math.isfinite(value) or (value <= minimum if above else value < minimum):
+            raise argparse.ArgumentTypeError(f"must be {'>' if above else '>='} {minimum:g}, got {text!r}")
+        return value
+
+    return parse
+
+
+def _unwritable_dir(out: Path) -> str | None:
+    """Why ``out`` cannot be the output directory (it, or the nearest folder above it that exists, is not a
+    writable directory), or None; nothing is created."""
+    probe = out
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    if not probe.is_dir():
+        return "exists and is not a directory" if probe == out else f"{probe} is not a directory"
+    if not os.access(probe, os.W_OK | os.X_OK):
+        return f"{probe} is not writable"
+    return None
 
 
 def _error(message: str) -> int:
@@ -95,7 +154,11 @@ def run(args: argparse.Namespace) -> int:
 
     unknown = [m for m in args.method if m not in PREDICTORS]
     if unknown:
-        return _error(f"unknown method {', '.join(unknown)}; choose from {', '.join(PREDICTORS)}")
+        return _error(f"--predictor: unknown method {', '.join(unknown)}; choose from {', '.join(PREDICTORS)}")
+    out: Path = args.out
+    bad_out = _unwritable_dir(out)  # before the evaluation: a bad --out is said at once, not after minutes
+    if bad_out:
+        return _error(f"--out {out}: {bad_out}")
     previous = warnings.showwarning
     warnings.showwarning = _show_warning
     try:
@@ -120,11 +183,10 @@ def run(args: argparse.Namespace) -> int:
     finally:
         warnings.showwarning = previous
 
-    out: Path = args.out
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        return _error(f"{out}: cannot create the output directory ({exc.strerror})")
+        return _error(f"--out {out}: cannot create the output directory ({exc.strerror})")
     written = [_write_csv(out / "results.csv", RESULT_COLUMNS, result.rows)]
     summary = summary_rows(result)
     summary_columns = ["method", "lat_ms", "n_traces", *SUMMARY_COLUMNS, "n_scored", "n_skipped_gap"]
