@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 from assets import DEMO_DIR
+from server.cli_common import add_quiet, non_negative_int, on_terminal, positive_float, print_error, progress_bar
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -25,7 +26,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )
     i.add_argument("src", help="a directory of frame files, or a glob such as 'cap/frame_*.ply' (quote it)")
     i.add_argument("--out", type=Path, required=True, help="the volumetric video directory to write")
-    i.add_argument("--fps", type=float, default=30.0, help="frame rate of the sequence (default 30)")
+    i.add_argument("--fps", type=positive_float, default=30.0, help="frame rate of the sequence (default 30)")
     i.add_argument(
         "--frames",
         type=_frame_range,
@@ -55,7 +56,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
         metavar="WxH",
         help="texture atlas size (default: the first texture's, shrunk to fit 1024x1024)",
     )
-    i.add_argument("--scale", type=float, default=1.0, help="metres per source unit (e.g. 0.001 for millimetres)")
+    i.add_argument(
+        "--scale", type=positive_float, default=1.0, help="metres per source unit (e.g. 0.001 for millimetres)"
+    )
     i.add_argument(
         "--handedness",
         choices=("right", "left"),
@@ -71,7 +74,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )
     i.add_argument(
         "--point-spacing-mm",
-        type=float,
+        type=positive_float,
         default=None,
         help="point spacing of a point cloud (default: measured on the first frame)",
     )
@@ -83,8 +86,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )
     i.add_argument("--crf", type=int, default=18, help="H.264 quality of the atlas video (default 18)")
     i.add_argument("--preset", default="veryfast", help="x264 preset of the atlas video (default veryfast)")
-    i.add_argument("--workers", type=int, default=0, help="worker processes (default: one per CPU)")
+    i.add_argument("--workers", type=non_negative_int, default=0, help="worker processes (default: one per CPU)")
     i.add_argument("--force", action="store_true", help="replace --out if it is a volumetric video already")
+    add_quiet(i, "no progress bar or summary")
 
 
 def _frame_range(text: str) -> tuple[int | None, int | None]:
@@ -108,8 +112,6 @@ def _size(text: str) -> tuple[int, int]:
 
 
 def _import(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
-
     from server.asset import AssetError
     from server.asset.importer import ImportOptions, import_sequence
 
@@ -131,22 +133,15 @@ def _import(args: argparse.Namespace) -> int:
         workers=args.workers,
         force=args.force,
     )
-    tqdm.monitor_interval = 0  # no monitor thread: the importer forks its workers
-    bar = tqdm(total=0, unit="frame", desc="import", dynamic_ncols=True)
-
-    def progress(done: int, total: int) -> None:
-        if bar.total != total:
-            bar.total = total
-            bar.refresh()
-        bar.update(done - bar.n)
-
+    # the bar appears at the first frame written: after the importer has checked the options and read frame 0
     try:
-        summary = import_sequence(args.src, args.out, options, progress)
+        with progress_bar("import", "frame", on_terminal(args.quiet)) as progress:
+            summary = import_sequence(args.src, args.out, options, progress)
     except AssetError as exc:
-        bar.close()
-        print(f"vvcast assets import: error: {exc}")
+        print_error("vvcast assets import", exc)
         return 2
-    bar.close()
+    if args.quiet:
+        return 0
     for line in summary.lines():
         print(line)
     return 0

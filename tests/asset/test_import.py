@@ -212,7 +212,7 @@ def test_cli_imports_with_a_summary(tmp_path: Path, sources, capsys) -> None:
     assert "point cloud, 4 frames at 25 fps" in capsys.readouterr().out
     # an existing output is not overwritten without --force
     assert main(["assets", "import", str(sources["points"]), "--out", str(out)]) == 2
-    assert "--force" in capsys.readouterr().out
+    assert "--force" in capsys.readouterr().err
     assert main(["assets", "import", str(sources["obj"]), "--out", str(out), "--force", "--frames", "0:2"]) == 0
     assert load(out).frame_count == 2
 
@@ -328,8 +328,10 @@ def test_cli_error_has_no_traceback(copy, tmp_path: Path, capsys) -> None:
     src = copy("obj")
     (src / "frame_0001.png").unlink()
     assert main(["assets", "import", str(src), "--out", str(tmp_path / "out")]) == 2
-    out = capsys.readouterr().out
-    assert "error:" in out and "frame_0001.png" in out and "Traceback" not in out
+    captured = capsys.readouterr()
+    out = captured.err
+    assert out.startswith("vvcast assets import: error:") and "frame_0001.png" in out and "Traceback" not in out
+    assert captured.out == "" and len(out.splitlines()) == 1  # errors on stderr, no progress bar before them
 
 
 def test_malformed_obj_lines(copy, tmp_path: Path) -> None:
