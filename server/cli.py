@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.metadata
 import sys
+from typing import NoReturn
 
 #: subcommand -> (module, one-line description)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -21,12 +23,29 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with its usage errors on one line (``vvcast serve: error: ...``, exit 2) instead of the whole
+    usage first: a command with forty options would print forty lines before saying what was wrong."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} ('{self.prog} --help' lists the options)\n")
+
+
+def version() -> str:
+    """The installed package's version ("vvcast 0.1.0")."""
+    try:
+        return f"vvcast {importlib.metadata.version('vvcast')}"
+    except importlib.metadata.PackageNotFoundError:
+        return "vvcast (not installed: run pip install -e .)"
+
+
 def _top_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="vvcast",
         description="vvcast: cloud rendering for mixed reality with head-motion prediction.",
         epilog="Run 'vvcast COMMAND --help' for a command's options.",
     )
+    parser.add_argument("--version", action="version", version=version())
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (_, help_text) in COMMANDS.items():
         sub.add_parser(name, help=help_text, add_help=False)
@@ -40,14 +59,26 @@ def main(argv: list[str] | None = None) -> int:
         if not argv or argv[0] in ("-h", "--help"):
             parser.print_help()
             return 0 if argv else 2
+        if argv[0] == "--version":
+            print(version())
+            return 0
         parser.error(f"unknown command {argv[0]!r}; choose from {', '.join(COMMANDS)}")
     name = argv[0]
     module = importlib.import_module(COMMANDS[name][0])
     # no abbreviations: `--turn-secret X` must not be taken as `--turn-secret-file X` (and echo X in the error)
-    parser = argparse.ArgumentParser(prog=f"vvcast {name}", description=COMMANDS[name][1], allow_abbrev=False)
+    parser = _Parser(prog=f"vvcast {name}", description=COMMANDS[name][1], allow_abbrev=False)
     module.configure(parser)
     args = parser.parse_args(argv[1:])
-    return int(module.run(args) or 0)
+    from server.cli_common import RunFailure, UsageError, print_error
+
+    try:
+        return int(module.run(args) or 0)
+    except (UsageError, RunFailure) as exc:  # the convention of every command (server/cli_common.py)
+        print_error(parser.prog, exc)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print(f"{parser.prog}: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

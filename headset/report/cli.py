@@ -8,8 +8,9 @@ cannot be written.
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
+
+from server.cli_common import UsageError, add_quiet, check_output_file, print_error
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -23,25 +24,25 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="a run's name in the report, once per run in order (default: its predictor and what else differs)",
     )
     parser.add_argument("--title", default=None, help="the page's title")
+    add_quiet(parser, "no line saying what was written")
 
 
 def run(args: argparse.Namespace) -> int:
     from headset.report import ReportError, load_run, write_report  # matplotlib only when it runs
 
+    check_output_file(args.out, "--out", create_parents=True)
     labels = args.label or []
     if len(labels) > len(args.runs):
-        print(f"vvcast report: {len(labels)} --label for {len(args.runs)} runs", file=sys.stderr)
-        return 2
+        raise UsageError(f"{len(labels)} --label for {len(args.runs)} runs")
     try:
         runs = [load_run(path, labels[i] if i < len(labels) else None) for i, path in enumerate(args.runs)]
         out = write_report(runs, args.out, args.title)
     except ReportError as exc:
-        print(f"vvcast report: {exc}", file=sys.stderr)
-        return 2
+        raise UsageError(exc) from None
     except OSError as exc:
-        print(f"vvcast report: cannot write {args.out}: {exc.strerror or exc}", file=sys.stderr)
-        return 2
-    print(f"vvcast report: {len(runs)} run{'s' if len(runs) > 1 else ''} -> {out}")
+        raise UsageError(f"--out {args.out}: cannot write it: {exc.strerror or exc}") from None
+    if not args.quiet:
+        print(f"vvcast report: {len(runs)} run{'s' if len(runs) > 1 else ''} -> {out}")
     return 0
 
 
@@ -53,6 +54,6 @@ def write_replay_report(data: dict, out: Path, json_path: Path | None) -> bool:
     try:
         write_report([run_from_json(data, source=None if json_path is None else str(json_path))], out)
     except (ReportError, OSError) as exc:
-        print(f"vvcast replay: cannot write the report {out}: {getattr(exc, 'strerror', None) or exc}", file=sys.stderr)
+        print_error("vvcast replay", f"--report {out}: cannot write it: {getattr(exc, 'strerror', None) or exc}")
         return False
     return True

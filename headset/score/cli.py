@@ -8,8 +8,9 @@ other content than the asset, or an output that cannot be written (one line on s
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
+
+from server.cli_common import UsageError, add_quiet, check_output_file, non_negative_int
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -35,8 +36,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--no-flip", action="store_true", help="leave out FLIP (the costly metric)")
     parser.add_argument(
-        "--workers", type=int, default=0, metavar="N", help="scoring processes (default: min(2, cores))"
+        "--workers", type=non_negative_int, default=0, metavar="N", help="scoring processes (default: min(2, cores))"
     )
+    add_quiet(parser, "no summary of the scores")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -46,19 +48,17 @@ def run(args: argparse.Namespace) -> int:
     from headset.score.runfile import ScoreInputError
     from headset.score.scoring import ScoreOptions
 
-    if args.workers < 0:
-        print(f"vvcast score: --workers must be >= 0, got {args.workers}", file=sys.stderr)
-        return 2
+    check_output_file(args.out or args.run, "--out" if args.out else "RUN.json")
     options = ScoreOptions(reprojection=args.reprojection, flip=not args.no_flip, workers=args.workers)
     t0 = time.perf_counter()
     try:
         out = rescore(args.run, args.out, args.asset, options)
     except ScoreInputError as exc:
-        print(f"vvcast score: {exc}", file=sys.stderr)
-        return 2
+        raise UsageError(exc) from None
     except OSError as exc:
-        print(f"vvcast score: cannot write {args.out or args.run}: {exc.strerror or exc}", file=sys.stderr)
-        return 2
+        raise UsageError(f"cannot write {args.out or args.run}: {exc.strerror or exc}") from None
+    if args.quiet:
+        return 0
     print(format_seen(out["summary"]["seen"]))
     print(f"vvcast score: {args.run} -> {args.out or args.run} in {time.perf_counter() - t0:.1f} s")
     return 0
