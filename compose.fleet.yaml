@@ -47,7 +47,8 @@ x-render-env: &render-env
   # unset, these keep their defaults (docs/server.md, docs/docker.md)
   VVCAST_TOKEN:
   VVCAST_TURN_TTL_S:
-  VVCAST_ICE_SERVERS:
+  VVCAST_ICE_SERVER:
+  VVCAST_ICE_SERVERS:  # the old name of VVCAST_ICE_SERVER, still read (with a warning)
   VVCAST_ASSET:
   VVCAST_PREDICTOR:
   VVCAST_FPS:

@@ -17,7 +17,8 @@
 #                        time-limited credential for them, minted by the server from the TURN secret
 #   VVCAST_TURN_SECRET_FILE  the secret shared with the turn service (default /turn-secret/secret, its own
 #                        volume; made by whichever service starts first); VVCAST_TURN_SECRET instead of a file
-#   VVCAST_ICE_SERVERS   when set, passed to the server unchanged (the TURN variables above are then ignored)
+#   VVCAST_ICE_SERVER    when set (or the old name VVCAST_ICE_SERVERS), passed to the server unchanged (the TURN
+#                        variables above are then ignored)
 set -eu
 
 log() { echo "vvcast-entrypoint: $*" >&2; }
@@ -105,7 +106,7 @@ export VVCAST_TOKEN
 # The URLs go to the server without credentials; the server mints a time-limited one per session from the shared
 # secret (server/stream/turn_credentials.py). The secret is never in the environment of `vvcast serve` when it
 # comes from the file, and never on a command line.
-if [ -z "${VVCAST_ICE_SERVERS:-}" ] && [ -n "${VVCAST_TURN_URLS:-}" ]; then
+if [ -z "${VVCAST_ICE_SERVER:-}${VVCAST_ICE_SERVERS:-}" ] && [ -n "${VVCAST_TURN_URLS:-}" ]; then
   [ -z "${VVCAST_TURN_PASSWORD:-}" ] && [ -z "${VVCAST_TURN_USER:-}" ] \
     || die "VVCAST_TURN_USER/VVCAST_TURN_PASSWORD are gone: TURN credentials are minted per session from the shared secret (docs/docker.md)"
   if [ -z "${VVCAST_TURN_SECRET:-}" ]; then
@@ -120,10 +121,10 @@ if [ -z "${VVCAST_ICE_SERVERS:-}" ] && [ -n "${VVCAST_TURN_URLS:-}" ]; then
     unset VVCAST_TURN_SECRET_FILE
     where="VVCAST_TURN_SECRET"
   fi
-  VVCAST_ICE_SERVERS=$(python3 -c 'import json, sys
+  VVCAST_ICE_SERVER=$(python3 -c 'import json, sys
 urls = [u.strip() for u in sys.argv[1].split(",") if u.strip()]
 print(json.dumps([{"urls": urls}]))' "$VVCAST_TURN_URLS")
-  export VVCAST_ICE_SERVERS
+  export VVCAST_ICE_SERVER
   log "ICE: TURN $VVCAST_TURN_URLS, a credential per session valid ${VVCAST_TURN_TTL_S:-3600} s, minted from $where"
 fi
 

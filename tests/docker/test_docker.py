@@ -193,7 +193,14 @@ def test_compose_up_serves_a_replayed_trace(hololens_dir: Path, tmp_path: Path) 
         "VVCAST_PORT": str(port),
         "VVCAST_TURN_PORT": str(turn_port),
     }
-    for var in ("VVCAST_TOKEN", "VVCAST_TURN_SECRET", "VVCAST_ICE_SERVERS", "VVCAST_FPS", "VVCAST_CODEC"):
+    for var in (
+        "VVCAST_TOKEN",
+        "VVCAST_TURN_SECRET",
+        "VVCAST_ICE_SERVER",
+        "VVCAST_ICE_SERVERS",
+        "VVCAST_FPS",
+        "VVCAST_CODEC",
+    ):
         env.pop(var, None)  # "no configuration": the token and TURN secret must be generated
     args = [
         "bash",
@@ -237,7 +244,7 @@ def test_compose_up_serves_a_replayed_trace(hololens_dir: Path, tmp_path: Path) 
         assert "TLS: generated a self-signed certificate" in logs_text
         env_in = docker(sock, "exec", cid, "env").stdout
         assert "VVCAST_FPS=" not in env_in, "an unset compose variable reached the container as an empty one"
-        assert "VVCAST_ICE_SERVERS=" not in env_in  # set by the entrypoint for `vvcast serve` only
+        assert "VVCAST_ICE_SERVER=" not in env_in  # set by the entrypoint for `vvcast serve` only
         # TLS verifies against the generated certificate (SAN 127.0.0.1); /metrics needs the token
         context = ssl.create_default_context(cafile=str(cert))
         base = f"https://127.0.0.1:{port}"

@@ -242,7 +242,7 @@ def test_the_turn_secret_is_shared_through_its_own_volume_and_never_on_a_command
 
     # the server: the URLs without credentials, and the file to mint them from
     server_env = _env(out["vvcast"].stdout)
-    assert json.loads(server_env["VVCAST_ICE_SERVERS"]) == [{"urls": urls.split(",")}]
+    assert json.loads(server_env["VVCAST_ICE_SERVER"]) == [{"urls": urls.split(",")}]
     assert server_env["VVCAST_TURN_SECRET_FILE"] == str(secret_file)
     for result in out.values():
         assert secret not in result.stdout.replace(f"static-auth-secret={secret}", "") + result.stderr

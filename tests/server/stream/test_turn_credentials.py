@@ -102,8 +102,8 @@ def test_configuration_from_the_environment_and_its_errors(tmp_path: Path):
     for env, words in [
         ({"VVCAST_TURN_SECRET": "x" * 20, "VVCAST_TURN_SECRET_FILE": str(secret_file)}, "not both"),
         ({"VVCAST_TURN_SECRET": "short"}, "at least 16 characters"),
-        ({"VVCAST_TURN_SECRET_FILE": str(tmp_path / "missing")}, "turn_secret_file: cannot read"),
-        ({"VVCAST_TURN_TTL_S": "10"}, "turn_ttl_s: 10 is not in 60..604800"),
+        ({"VVCAST_TURN_SECRET_FILE": str(tmp_path / "missing")}, "missing cannot be read: No such file"),
+        ({"VVCAST_TURN_TTL_S": "10"}, "VVCAST_TURN_TTL_S: 10 is not in 60..604800"),
     ]:
         with pytest.raises(ConfigError) as info:
             from_env(env)

@@ -20,7 +20,8 @@ REPO = Path(__file__).resolve().parents[3]
 VVCAST = [sys.executable, "-m", "server.cli"]
 
 
-def start_serve(*args: str, env: dict | None = None) -> tuple[subprocess.Popen, str]:
+def start_serve(*args: str, env: dict | None = None) -> tuple[subprocess.Popen, str, str]:
+    """A `vvcast serve` on a free port: the process, its URL and what it printed before listening."""
     proc = subprocess.Popen(
         [*VVCAST, "serve", "--port", "0", *args],
         cwd=REPO,
@@ -38,7 +39,7 @@ def start_serve(*args: str, env: dict | None = None) -> tuple[subprocess.Popen, 
         lines.append(line)
         match = re.search(r"listening on (\S+?)/ ", line)
         if match:
-            return proc, match.group(1)
+            return proc, match.group(1), "".join(lines)
     proc.kill()
     raise AssertionError("vvcast serve did not start:\n" + "".join(lines))
 
@@ -51,7 +52,7 @@ def stop(proc: subprocess.Popen) -> str:
 
 
 def test_serve_listens_and_shuts_down_cleanly():
-    proc, url = start_serve("--token", "abc", env={"VVCAST_FPS": "24"})
+    proc, url, _ = start_serve("--token", "abc", env={"VVCAST_FPS": "24"})
     try:
         assert url.startswith("http://127.0.0.1:")
         with urllib.request.urlopen(url + "/healthz", timeout=10) as r:
@@ -91,7 +92,7 @@ def test_serve_over_tls(tmp_path):
     (tmp_path / "key.pem").write_bytes(
         key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8, serialization.NoEncryption())
     )
-    proc, url = start_serve("--cert", str(tmp_path / "cert.pem"), "--key", str(tmp_path / "key.pem"))
+    proc, url, _ = start_serve("--cert", str(tmp_path / "cert.pem"), "--key", str(tmp_path / "key.pem"))
     try:
         assert url.startswith("https://")
         import ssl
@@ -107,18 +108,46 @@ def test_serve_over_tls(tmp_path):
 @pytest.mark.parametrize(
     ("args", "env", "words"),
     [
-        (["--fps", "0"], {}, "fps: 0.0 is not in 1..240"),
-        ([], {"VVCAST_PORT": "x"}, "VVCAST_PORT: 'x' is not a valid int"),
-        (["--cert", "/nonexistent.pem", "--key", "/nonexistent.key"], {}, "--cert: /nonexistent.pem does not exist"),
-        (["--ice-server", "ftp://x"], {}, "not a stun:"),
+        (["--fps", "0"], {}, "--fps: 0 is not in 1..240"),
+        (["--port", "70000"], {}, "--port: 70000 is not in 0..65535"),
+        ([], {"VVCAST_PORT": "x"}, "VVCAST_PORT: 'x' is not a whole number"),
+        (["--lat-min-ms", "100", "--lat-max-ms", "50"], {}, "--lat-min-ms 100 is above --lat-max-ms 50"),
+        (["--cert", "/nonexistent.pem", "--key", "/nonexistent.key"], {}, "--cert: /nonexistent.pem: no such file"),
+        (["--ice-server", "ftp://x"], {}, "--ice-server: 'ftp://x' is not a stun:"),
+        (["--predictor", "nope"], {}, "--predictor: 'nope' is not a predictor that runs live; choose from"),
+        (["--loopback-ice", "maybe"], {}, "--loopback-ice: 'maybe' is not one of auto, on, off"),
+        (["--asset", "/nonexistent.glb"], {}, "--asset: /nonexistent.glb: no such file or directory"),
+        (["--port"], {}, "argument --port: expected one argument"),
+        (["--no-such-option"], {}, "unrecognized arguments: --no-such-option"),
     ],
 )
 def test_bad_configuration_is_one_clear_line(args, env, words):
     out = subprocess.run(
         [*VVCAST, "serve", *args], cwd=REPO, capture_output=True, text=True, timeout=60, env={**os.environ, **env}
     )
-    assert out.returncode == 2
-    assert words in out.stderr and "Traceback" not in out.stderr, out.stderr
+    assert out.returncode == 2, out.stderr
+    errors = [line for line in out.stderr.splitlines() if "error" in line]
+    assert len(errors) == 1 and errors[0].startswith("vvcast serve: error: "), out.stderr
+    assert words in errors[0] and "Traceback" not in out.stderr and "usage:" not in out.stderr, out.stderr
+
+
+def test_a_good_option_wins_over_a_bad_variable_and_misspelt_variables_are_named():
+    proc, url, said = start_serve(env={"VVCAST_PORT": "eighty", "VVCAST_FOVIATION": "false"})
+    try:
+        assert url.startswith("http://127.0.0.1:")  # --port 0 won over VVCAST_PORT
+    finally:
+        stop(proc)
+    assert "VVCAST_FOVIATION is not a vvcast serve option and is ignored (did you mean VVCAST_FOVEATION?)" in said
+
+
+def test_version_and_help():
+    from importlib.metadata import version
+
+    out = subprocess.run([*VVCAST, "--version"], cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0 and out.stdout == f"vvcast {version('vvcast')}\n", out
+    out = subprocess.run([*VVCAST, "serve", "--help"], cwd=REPO, capture_output=True, text=True, timeout=60)
+    text = " ".join(out.stdout.split())
+    assert out.returncode == 0 and "(default: 300 (or the target, if lower)" in text and "VVCAST_ICE_SERVER" in text
 
 
 NETNS_CLIENT = """
