@@ -74,7 +74,9 @@ def test_desktop_end_to_end(vv_server, browser_ctx, tmp_path):
     server_mean = float(np.mean([x[0] for x in samples]))
     assert local and abs(float(np.mean(local)) - server_mean) < max(30.0, 0.5 * server_mean), samples
     assert s["connected"] is True and s["connectionState"] == "connected"
-    assert s["fps"] > 5 and s["bitrateKbps"] and s["bitrateKbps"] > 0, s
+    # half the server's 30 fps, even on a loaded box (headless Chromium shows 27-29 a second of a 30 fps stream,
+    # ../shared/recipes/README.md), so a twofold regression fails
+    assert s["fps"] >= 15 and s["bitrateKbps"] and s["bitrateKbps"] > 0, s
     assert s["registrationErrorDeg"] is not None and s["predictor"] in s["predictors"], s
 
     # a screenshot shows the figure: lit, coloured pixels around the centre of the window

@@ -91,8 +91,9 @@ def test_recorded_trace_round_trip_frames_in_order_with_m2p(
     # on the poses' data channel once it is open (docs/protocol.md), which is before the first pose or nearly
     assert s["poses_via"]["datachannel"] >= len(segment) - 10 and sum(s["poses_via"].values()) == len(segment), s
     assert s["last_stats"]["poses"]["datachannel"] >= len(segment) // 2, s["last_stats"]  # up to 1 s before the end
-    # frames keep coming at a usable rate even on a busy 2-core box, and their tags decode in order
-    assert s["fps"] > 10, s
+    # 640x480 @ 30 (the server's default) holds its rate even on a loaded 2-core box (the claim: 30.0 fps, README),
+    # and the frames' tags decode in order
+    assert s["fps"] >= 25, s
     numbers = [r.frame for r in result.frames]
     assert numbers == sorted(numbers) and len(set(numbers)) == len(numbers)
     assert s["frames_out_of_order"] == 0
@@ -102,7 +103,8 @@ def test_recorded_trace_round_trip_frames_in_order_with_m2p(
     measured = [r for r in result.frames if lo <= r.shown_ms <= hi and r.m2p_ms is not None]
     assert len(measured) >= 0.9 * s["frames_measured"]
     assert s["m2p_ms"]["n"] == len(measured)
-    assert 0 < s["m2p_ms"]["p50"] <= s["m2p_ms"]["p95"] < 1000
+    # the claim is a p95 of about 37 ms (README); 120 leaves the loaded box its margin, a threefold regression fails
+    assert 0 < s["m2p_ms"]["p50"] <= s["m2p_ms"]["p95"] <= 120, s["m2p_ms"]
     for r in measured:
         assert r.m2p_ms == pytest.approx(r.shown_ms - r.pose_t_ms)
         assert r.angle_error_deg is not None and 0 <= r.angle_error_deg < 90

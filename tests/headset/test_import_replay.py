@@ -55,8 +55,9 @@ def test_replay_against_an_imported_capture(kind: str, imported, hololens_dir: P
     s = out["summary"]
     assert s["aborted"] is None and s["server_errors"] == {}, s
     assert (s["width"], s["height"]) == (640, 480)
-    # a usable rate even on a 2-core box busy with other jobs (the rate itself is benchmarks/bench_serve_memory.py's)
-    assert s["fps"] > 5, s
+    # half the claimed rate, even on a loaded 2-core box: `vvcast serve` plays imported captures at 30 fps
+    # (benchmarks/bench_serve_memory.py, README), so a twofold regression fails
+    assert s["fps"] >= 15, s
     numbers = out["frames"]
     assert len(numbers) > 15 and numbers == sorted(numbers) and len(set(numbers)) == len(numbers)
     assert s["frames_out_of_order"] == 0

@@ -26,6 +26,7 @@ from needs import require_root, tool
 from headset.network_faults import (
     HOLOLENS2,
     QUEST3,
+    VGA,
     Condition,
     Network,
     cap_rule,
@@ -38,7 +39,7 @@ pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
 
 REPO = Path(__file__).resolve().parents[2]
 PORT = 18790  # inside the test's own namespace: nothing else listens there
-# the network conditions' stream: small enough that a loaded 2-core box renders, encodes and decodes it with time
+# the blackout's stream: small enough that a loaded 2-core box renders, encodes and decodes it with time
 # to spare, so what the network does is what is measured
 SMALL = ["--width", "320", "--height", "240", "--codec", "vp8"]
 
@@ -72,7 +73,8 @@ def _replay(
 
 @pytest.fixture(scope="module")
 def loss2(network: Network, hololens_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    c = Condition("loss2", "320x240 @ 30, 2% loss each way", SMALL, [loss_rule(0.02)])
+    # 640x480: a few hundred packets a second, so that a lost retransmission (about one loss in 25) comes in 12 s
+    c = Condition("loss2", "640x480 @ 30, 2% loss each way", VGA, [loss_rule(0.02)])
     return _replay(network, hololens_dir / "2.csv", tmp_path_factory.mktemp("loss2"), c, 12.0, 3.0)
 
 
