@@ -52,7 +52,8 @@ services:
       # Set in your shell (or an .env file) to override; unset, they keep their defaults (docs/server.md).
       VVCAST_TOKEN:
       VVCAST_TURN_TTL_S:
-      VVCAST_ICE_SERVERS:
+      VVCAST_ICE_SERVER:
+      VVCAST_ICE_SERVERS:  # the old name of VVCAST_ICE_SERVER, still read (with a warning)
       VVCAST_CERT:
       VVCAST_KEY:
       VVCAST_ASSET:
