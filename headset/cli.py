@@ -1,7 +1,9 @@
 """``vvcast replay TRACE --url URL``: the fake headset (headset/) on the command line.
 
-Exit codes: 0 done; 1 the replay ran but the server ended it early; 2 bad arguments or a bad trace file; 3 the
-server could not be reached, refused the session or the video never connected.
+Exit codes: 0 done; 1 the replay ran but the server ended it early (its JSON is written, marked partial) or an
+output could not be written; 2 bad arguments, a bad trace file or an output path that cannot be written (said before
+connecting); 3 the server could not be reached, refused the session or the video never connected; 130 stopped by
+Ctrl-C (what was measured so far is written, marked partial).
 """
 
 from __future__ import annotations
@@ -10,37 +12,26 @@ import argparse
 import asyncio
 import json
 import logging
-import math
 import os
 import sys
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from server.cli_common import (
+    UsageError,
+    add_quiet,
+    check_output_dir,
+    check_output_file,
+    client_ssl_context,
+    non_negative_float,
+    on_terminal,
+    positive_float,
+    positive_int,
+    print_error,
+)
 from server.protocol.constants import CODECS, EYE_HEIGHT_M
 
-
-def _positive(kind: type[int] | type[float], name: str) -> Callable[[str], float]:
-    def parse(text: str) -> float:
-        try:
-            value = kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
-        if not math.isfinite(value) or value <= 0:
-            raise argparse.ArgumentTypeError(f"{name} must be > 0, got {text!r}")
-        return value
-
-    return parse
-
-
-def _non_negative(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
-    if not math.isfinite(value) or value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {text!r}")
-    return value
+PROG = "vvcast replay"
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -69,14 +60,14 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--duration",
-        type=_positive(float, "--duration"),
+        type=positive_float,
         default=None,
         metavar="S",
         help="seconds of trace to replay (default: to the trace's end; a shorter trace stops at its end)",
     )
     parser.add_argument(
         "--start",
-        type=_non_negative,
+        type=non_negative_float,
         default=0.0,
         metavar="S",
         help="start this many seconds into the trace (default 0)",
@@ -90,23 +81,23 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--codec", choices=CODECS, default=CODECS[0], help=f"video codec (default {CODECS[0]})")
     parser.add_argument(
         "--lat-ms",
-        type=_non_negative,
+        type=non_negative_float,
         default=None,
         metavar="MS",
         help="fix the look-ahead at MS instead of the measured M2P",
     )
-    parser.add_argument("--width", type=_positive(int, "--width"), default=640, help="frame width px (640)")
-    parser.add_argument("--height", type=_positive(int, "--height"), default=480, help="frame height px (480)")
+    parser.add_argument("--width", type=positive_int, default=640, help="frame width px (640)")
+    parser.add_argument("--height", type=positive_int, default=480, help="frame height px (480)")
     parser.add_argument(
         "--warmup",
-        type=_non_negative,
+        type=non_negative_float,
         default=1.0,
         metavar="S",
         help="leave frames shown in the first S seconds out of the summary (default 1)",
     )
     parser.add_argument(
         "--connect-timeout",
-        type=_positive(float, "--connect-timeout"),
+        type=positive_float,
         default=20.0,
         metavar="S",
         help="seconds to wait for the WebSocket and WebRTC to connect (default 20)",
@@ -169,7 +160,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "the frame is twice as wide)",
     )
     parser.add_argument(
-        "--fps", type=_positive(float, "--fps"), default=None, help="frame rate to ask for (default: the server's)"
+        "--fps", type=positive_float, default=None, help="frame rate to ask for (default: the server's)"
     )
     parser.add_argument(
         "--no-adapt",
@@ -185,7 +176,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--late-drop-ms",
-        type=_non_negative,
+        type=non_negative_float,
         default=150.0,
         metavar="MS",
         help="drop (do not show) a frame that arrives more than MS after the time it was rendered for (its "
@@ -199,7 +190,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--score-every",
-        type=_positive(int, "--score-every"),
+        type=positive_int,
         default=None,
         metavar="N",
         help="with --score: sample one display period in N (default: one every 1.5 s of the display rate asked for)",
@@ -212,37 +203,41 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="with --score: the content the server shows, for the references (default: the default asset, as a "
         "vvcast serve without --asset shows)",
     )
-    parser.add_argument("--quiet", action="store_true", help="no text summary")
+    parser.add_argument(
+        "--cacert",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="also trust this PEM certificate for an https:// or wss:// --url (the Docker server's self-signed "
+        "certificate; SSL_CERT_FILE replaces the trusted set instead)",
+    )
+    add_quiet(parser, "no live status line and no text summary")
 
 
-def run(args: argparse.Namespace) -> int:
-    # Imported here so that `vvcast replay --help` stays fast.
-    from headset import ReplayConfig, ReplayError, ReplaySession, format_summary, ws_url
-    from predictor.traces.options import load_trace_from_args
-    from predictor.traces.sampling import interpolate
-    from predictor.traces.types import TraceFormatError
+def _check_before_connecting(args: argparse.Namespace) -> None:
+    """Everything the replay will need, checked before it connects: the URL, the outputs' paths (a run is not lost
+    at its end for a folder that does not exist), --score's needs. UsageError (exit 2) otherwise."""
+    from headset import ws_url
 
     try:
         ws_url(args.url)
     except ValueError as exc:
-        print(f"vvcast replay: {exc}", file=sys.stderr)
-        return 2
+        raise UsageError(f"--url: {exc}") from None
     if args.score and args.json is None:
-        print("vvcast replay: --score needs --json OUT (its scoring data goes beside it, OUT.score/)", file=sys.stderr)
-        return 2
-    score = _score_setup(args) if args.score else None
-    if score is False:
-        return 2
-    logging.basicConfig(level=logging.ERROR, format="%(levelname)s %(name)s: %(message)s")
-    try:
-        trace = load_trace_from_args(args.trace, args)
-    except TraceFormatError as exc:
-        print(f"vvcast replay: bad trace: {exc}", file=sys.stderr)
-        return 2
-    except OSError as exc:
-        print(f"vvcast replay: cannot read trace {args.trace}: {exc.strerror or exc}", file=sys.stderr)
-        return 2
-    config = ReplayConfig(
+        raise UsageError("--score needs --json OUT (its scoring data goes beside it, OUT.score/)")
+    for option, path in (("--json", args.json), ("--report", args.report)):
+        if path is not None:
+            check_output_file(path, option)
+    if args.score:
+        from headset.score.capture import score_folder
+
+        check_output_dir(score_folder(args.json), "--score's folder")
+
+
+def _config(args: argparse.Namespace, score: Any) -> Any:
+    from headset import ReplayConfig
+
+    return ReplayConfig(
         url=args.url,
         token=args.token if args.token is not None else os.environ.get("VVCAST_TOKEN") or None,
         duration_s=args.duration,
@@ -262,48 +257,96 @@ def run(args: argparse.Namespace) -> int:
         reconnect=args.reconnect,
         relay_only=args.relay_only,
         pose_channel=args.poses_over == "datachannel",
-        score=score or None,
+        score=score,
+        ssl_context=client_ssl_context(args.cacert),
         **({"origin_m": tuple(args.origin)} if args.origin is not None else {}),
     )
+
+
+async def _replay(session: Any, status: bool, duration_s: float | None) -> Any:
+    """Run the session; the first Ctrl-C stops it with what was measured so far (a second one ends at once)."""
+    import signal
+
+    from headset.status import StatusLine
+
+    loop = asyncio.get_running_loop()
+
+    def interrupted() -> None:
+        loop.remove_signal_handler(signal.SIGINT)
+        session.stop("interrupted (Ctrl-C)")
+
+    loop.add_signal_handler(signal.SIGINT, interrupted)
+    line = StatusLine(session.live, duration_s) if status else None
+    if line is not None:
+        line.start()
+    try:
+        return await session.run()
+    finally:
+        loop.remove_signal_handler(signal.SIGINT)
+        if line is not None:
+            await line.stop()
+
+
+def run(args: argparse.Namespace) -> int:
+    # Imported here so that `vvcast replay --help` stays fast.
+    from headset import ReplayError, ReplaySession, format_summary
+    from predictor.traces.options import load_trace_from_args
+    from predictor.traces.sampling import interpolate
+    from predictor.traces.types import TraceFormatError
+
+    _check_before_connecting(args)
+    score = _score_setup(args) if args.score else None
+    logging.basicConfig(level=logging.ERROR, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        trace = load_trace_from_args(args.trace, args)
+    except TraceFormatError as exc:
+        raise UsageError(f"bad trace: {exc}") from None
+    except OSError as exc:
+        raise UsageError(f"cannot read trace {args.trace}: {exc.strerror or exc}") from None
+    config = _config(args, score)
     try:
         session = ReplaySession(trace, config, lambda t_s: interpolate(trace, t_s))
     except ValueError as exc:
-        print(f"vvcast replay: {args.trace}: {exc}", file=sys.stderr)
-        return 2
+        raise UsageError(f"{args.trace}: {exc}") from None
     try:
-        result = asyncio.run(session.run())
+        result = asyncio.run(_replay(session, on_terminal(args.quiet), args.duration))
     except ReplayError as exc:
-        print(f"vvcast replay: {exc}", file=sys.stderr)
+        hint = "; trust its certificate with --cacert FILE" if "CERTIFICATE_VERIFY_FAILED" in str(exc) else ""
+        print_error(PROG, f"{exc}{hint}")
         return exc.exit_code
-    if args.json is not None:
-        try:
-            args.json.parent.mkdir(parents=True, exist_ok=True)
-            args.json.write_text(json.dumps(result.as_json(), indent=1, allow_nan=False) + "\n")
-        except OSError as exc:
-            print(f"vvcast replay: cannot write {args.json}: {exc.strerror or exc}", file=sys.stderr)
-            return 2
     data = result.as_json()
-    if score:  # after the run, so that the live numbers are not disturbed
+    interrupted = str(result.summary.get("aborted") or "").startswith("interrupted")
+    if args.json is not None:  # a partial run too (Ctrl-C, a lost session): summary.partial says so
+        try:
+            args.json.write_text(json.dumps(data, indent=1, allow_nan=False) + "\n")
+        except OSError as exc:
+            print_error(PROG, f"--json {args.json}: cannot write it: {exc.strerror or exc}")
+            return 1
+    if score and not interrupted:  # after the run, so that the live numbers are not disturbed
         data = _score(args.json, data)
         if data is None:
-            return 2
+            return 1
     if args.report is not None:  # the run's HTML report (headset/report/page.py)
         from headset.report.cli import write_replay_report
 
         if not write_replay_report(data, args.report, args.json):
-            return 2
+            return 1
     if not args.quiet:
         print(format_summary(result.summary))
         if "seen" in data["summary"]:
             from headset.score.rescore import format_seen
 
             print(format_seen(data["summary"]["seen"]))
+    if result.summary.get("partial") and args.json is not None:
+        print(f"{PROG}: partial results (ended early: {result.summary['aborted']}) in {args.json}", file=sys.stderr)
+    if interrupted:
+        return 130
     return 1 if result.summary.get("aborted") else 0
 
 
 def _score_setup(args: argparse.Namespace) -> Any:
-    """``--score``'s setup (headset.score.wiring.ScoreSetup), or False after one line on stderr when the content
-    for the references cannot be read."""
+    """``--score``'s setup (headset.score.wiring.ScoreSetup); UsageError when the content for the references cannot
+    be read."""
     from headset.score.capture import score_folder
     from headset.score.reference import AssetIdentity
     from headset.score.wiring import ScoreSetup
@@ -314,8 +357,7 @@ def _score_setup(args: argparse.Namespace) -> Any:
         asset = args.asset if args.asset is not None else default_asset_path()
         AssetIdentity.of(asset)
     except (AssetError, OSError) as exc:
-        print(f"vvcast replay: --score: cannot read the content for the references: {exc}", file=sys.stderr)
-        return False
+        raise UsageError(f"--score: cannot read the content for the references: {exc}") from None
     return ScoreSetup(folder=score_folder(args.json), every=args.score_every, asset_path=asset)
 
 
@@ -330,7 +372,7 @@ def _score(json_path: Path, data: dict[str, Any]) -> dict[str, Any] | None:
     try:
         out = rescore(json_path, run=data)
     except (ScoreInputError, OSError) as exc:
-        print(f"vvcast replay: --score: {exc}", file=sys.stderr)
+        print_error(PROG, f"--score: {exc}")
         return None
     seen = out["summary"]["seen"]
     print(f"vvcast replay: scored {seen['frames_scored']} samples in {time.perf_counter() - t0:.1f} s")

@@ -22,13 +22,13 @@ from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from typing import TYPE_CHECKING, Any
-from urllib.parse import urlsplit, urlunsplit
 
 import aiohttp
 import numpy as np
 
-from headset.link import Link, ReplayError
+from headset.link import Link, ReplayError, ws_url
 from headset.records import FrameRecord, ShownFrame, TruePoses, build_records, finite_only, too_late_ms
+from headset.status import LiveStatus
 from headset.summary import link_counts, spread, stream_settled, summarize
 from headset.trace_clock import TraceClock, client_clock_ms, pose_schedule
 from server import protocol as p
@@ -89,22 +89,7 @@ class ReplayConfig:
     # wrong image); None: show every frame
     late_drop_ms: float | None = LATE_DROP_MS
     score: ScoreSetup | None = None  # --score: keep what the seen-picture score needs (headset.score.wiring)
-
-
-def ws_url(url: str) -> str:
-    """The session WebSocket URL for a server URL: ``http://h:p`` -> ``ws://h:p/ws`` (``https`` -> ``wss``).
-
-    A ``ws://``/``wss://`` URL is used as given (``/ws`` added when it has no path). Raises ``ValueError`` for
-    any other scheme or a URL without a host.
-    """
-    parts = urlsplit(url)
-    schemes = {"http": "ws", "https": "wss", "ws": "ws", "wss": "wss"}
-    if parts.scheme not in schemes or not parts.hostname:
-        raise ValueError(f"server URL {url!r}: need http://HOST:PORT (or https, ws, wss)")
-    path = parts.path.rstrip("/")
-    if parts.scheme in ("http", "https") or not path:
-        path = path + "/ws"
-    return urlunsplit((schemes[parts.scheme], parts.netloc, path, "", ""))
+    ssl_context: Any = None  # --cacert: an ssl.SSLContext trusting the server's certificate (None: the default)
 
 
 @dataclass
@@ -303,6 +288,18 @@ class ReplaySession:
             return link
         return None
 
+    def stop(self, reason: str = "interrupted") -> None:
+        """End the replay early (Ctrl-C): ``run()`` returns what was measured so far, marked aborted and partial."""
+        if self._aborted is None:
+            self._aborted = reason
+        self._stop.set()
+
+    def live(self) -> LiveStatus:
+        """What the live status line shows now (headset.status)."""
+        m2p = ((self._stats[-1] if self._stats else {}).get("m2p_ms") or {}).get("p50")
+        start_ms = None if self._clock is None else self._clock.client_start_ms
+        return LiveStatus(self._now(), start_ms, len(self._shown), m2p, len(self._reconnects), self._link is not None)
+
     # ----- the run -----
     async def run(self) -> ReplayResult:
         """Connect, replay, disconnect; the measurements. Raises :class:`ReplayError` when it cannot run."""
@@ -315,7 +312,8 @@ class ReplaySession:
         cfg = self._cfg
         timeout = aiohttp.ClientTimeout(total=None, connect=cfg.connect_timeout_s)
         pose_task: asyncio.Task[None] | None = None
-        async with aiohttp.ClientSession(timeout=timeout) as http:
+        connector = None if cfg.ssl_context is None else aiohttp.TCPConnector(ssl=cfg.ssl_context)
+        async with aiohttp.ClientSession(timeout=timeout, connector=connector) as http:
             try:
                 link = await self._open_link(http)
                 assert link.welcome is not None
@@ -332,14 +330,15 @@ class ReplaySession:
                 until_ms = end_ms + cfg.drain_s * 1000.0
                 current: Link | None = link
                 while current is not None and self._now() < until_ms:
-                    with contextlib.suppress(asyncio.TimeoutError):
-                        await asyncio.wait_for(current.lost.wait(), max(until_ms - self._now(), 0.0) / 1000.0)
-                    if not current.lost.is_set():
+                    await current.wait_lost(self._stop, max(until_ms - self._now(), 0.0) / 1000.0)
+                    if not current.lost.is_set() or self._stop.is_set():
                         break
                     if not cfg.reconnect:
                         self._aborted = current.reason
                         break
                     current = await self._reconnect(http, current, end_ms)
+                if self._stop.is_set():  # stop(): what was measured so far, up to now
+                    end_ms = max(start_ms, min(end_ms, self._now()))
                 self._stop.set()
                 predictor = welcome.predictor
                 if self._stats and self._stats[-1].get("predictor"):
@@ -386,6 +385,7 @@ class ReplaySession:
             "pose_send_late_ms": spread(self._pose_late_ms),  # how late this client sent poses after their time
             "server_errors": dict(self._server_errors),
             "aborted": self._aborted,
+            "partial": self._aborted is not None,  # ended early (stop(), a lost session): the results so far
             "last_stats": self._stats[-1] if self._stats else None,
             "stream": stream_settled(welcome, self._stats),
             "frames_dropped_late": len(self._dropped_late),  # arrived too late to show (late_drop_ms)

@@ -11,6 +11,7 @@ import logging
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from typing import TYPE_CHECKING, Any
+from urllib.parse import urlsplit, urlunsplit
 
 import aiohttp
 import numpy as np
@@ -30,6 +31,22 @@ class ReplayError(Exception):
     def __init__(self, message: str, exit_code: int = 3) -> None:
         super().__init__(message)
         self.exit_code = exit_code
+
+
+def ws_url(url: str) -> str:
+    """The session WebSocket URL for a server URL: ``http://h:p`` -> ``ws://h:p/ws`` (``https`` -> ``wss``).
+
+    A ``ws://``/``wss://`` URL is used as given (``/ws`` added when it has no path). Raises ``ValueError`` for
+    any other scheme or a URL without a host.
+    """
+    parts = urlsplit(url)
+    schemes = {"http": "ws", "https": "wss", "ws": "ws", "wss": "wss"}
+    if parts.scheme not in schemes or not parts.hostname:
+        raise ValueError(f"server URL {url!r}: need http://HOST:PORT (or https, ws, wss)")
+    path = parts.path.rstrip("/")
+    if parts.scheme in ("http", "https") or not path:
+        path = path + "/ws"
+    return urlunsplit((schemes[parts.scheme], parts.netloc, path, "", ""))
 
 
 class Link:
@@ -164,6 +181,13 @@ class Link:
                 await self.send(p.Shown(number, shown_ms))
 
     # ---- opening and closing ----------------------------------------------------------------------------------
+
+    async def wait_lost(self, stop: asyncio.Event, timeout_s: float) -> None:
+        """Until this link is lost, ``stop`` is set or ``timeout_s`` has passed, whichever comes first."""
+        waits = [asyncio.ensure_future(event.wait()) for event in (self.lost, stop)]
+        await asyncio.wait(waits, timeout=timeout_s, return_when=asyncio.FIRST_COMPLETED)
+        for wait in waits:
+            wait.cancel()
 
     async def open(
         self,

@@ -58,4 +58,4 @@ def test_bad_duration_is_an_argument_error(hololens_dir: Path, capsys: pytest.Ca
     with pytest.raises(SystemExit) as exc:
         main(["replay", str(hololens_dir / "1.csv"), "--duration", "-3"])
     assert exc.value.code == 2
-    assert "--duration must be > 0" in capsys.readouterr().err
+    assert "argument --duration: must be > 0" in capsys.readouterr().err
