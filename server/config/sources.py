@@ -8,7 +8,7 @@ from __future__ import annotations
 import difflib
 import os
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -71,7 +71,6 @@ class Loaded:
     config: ServerConfig
     labels: dict[str, str]  # field -> "--port", "VVCAST_PORT", or the flag when it is the default
     warnings: tuple[str, ...] = ()
-    from_default: frozenset[str] = field(default_factory=frozenset)
 
     def label(self, name: str) -> str:
         return self.labels[name]
@@ -139,7 +138,6 @@ def load(
     warnings: list[str] = []
     values = defaults()
     labels: dict[str, str] = {}
-    from_default = set()
     for name, spec in specs().items():
         raw = cli.get(name)
         if raw is not None and spec.flag is not None:
@@ -150,7 +148,6 @@ def load(
             values[name] = parse_text(field_types()[name], spec, text, label)
         else:
             labels[name] = spec.label
-            from_default.add(name)
             continue
         labels[name] = label
         if check_paths:
@@ -163,7 +160,7 @@ def load(
             f"serving on {config.host}, beyond loopback, without a token: anyone who reaches the port can open "
             "sessions (set --token or VVCAST_TOKEN)"
         )
-    return Loaded(config, labels, tuple(warnings), frozenset(from_default))
+    return Loaded(config, labels, tuple(warnings))
 
 
 def from_env(environ: Mapping[str, str] | None = None) -> ServerConfig:

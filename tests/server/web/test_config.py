@@ -248,4 +248,3 @@ def test_load_tells_where_each_value_came_from():
     assert (
         loaded.label("port") == "--port" and loaded.label("fps") == "VVCAST_FPS" and loaded.label("codec") == "--codec"
     )
-    assert "codec" in loaded.from_default and "port" not in loaded.from_default
