@@ -1,0 +1,77 @@
+"""The coarse depth grid sent with a frame (issue 28; wire format: docs/protocol.md ``frame.depth``): per eye, R x C
+cells covering the rendered box uniformly, row 0 at the top, each the NEAREST surface among its pixels as view-space
+distance along the eye's axis (-z in OpenGL eye space) in millimetres, uint16 little-endian (0: no surface),
+zlib-compressed (RFC 1950) and base64-encoded.
+
+Pure numpy: the renderer reads the depth buffer back (server/render/renderer.py) and hands it here.
+"""
+
+from __future__ import annotations
+
+import base64
+import zlib
+from dataclasses import dataclass
+
+import numpy as np
+
+from server.render.view import NEAR_M
+
+DEFAULT_ROWS = 32
+DEFAULT_COLS = 32
+FORMAT = "zlib-u16le-mm"
+MAX_MM = 65535
+
+
+@dataclass(frozen=True)
+class DepthGrids:
+    """One frame's grids: ``grids`` per eye drawn, each (rows, cols) uint16 mm (0: no surface)."""
+
+    rows: int
+    cols: int
+    grids: tuple[np.ndarray, ...]
+    near_m: float = NEAR_M
+
+    def to_json(self) -> dict[str, object]:
+        return {
+            "cols": self.cols,
+            "rows": self.rows,
+            "format": FORMAT,
+            "near_m": self.near_m,
+            "eyes": [encode(g) for g in self.grids],
+        }
+
+
+def linearise(depth01: np.ndarray, projection: np.ndarray) -> np.ndarray:
+    """View-space distance along the axis (m, float32) of window depths ``depth01`` in [0, 1] drawn with
+    ``projection`` (only its depth rows matter); inf where the depth is 1 (cleared: no surface)."""
+    p = np.asarray(projection, dtype=float)
+    z_ndc = 2.0 * depth01.astype(np.float64) - 1.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z_eye = (p[2, 3] - z_ndc * p[3, 3]) / (z_ndc * p[3, 2] - p[2, 2])
+    dist = (-z_eye).astype(np.float32)
+    dist[depth01 >= 1.0] = np.inf
+    return dist
+
+
+def reduce_nearest(distance_m: np.ndarray, rows: int, cols: int) -> np.ndarray:
+    """(rows, cols) uint16 mm grid of the nearest distance in each cell of ``distance_m`` ((H, W) m, row 0 on top,
+    inf: no surface); cells split the image uniformly (a cell narrower than a pixel takes the pixel it starts in)."""
+    h, w = distance_m.shape
+    r_idx = (np.arange(rows) * h) // rows
+    c_idx = (np.arange(cols) * w) // cols
+    cells = np.minimum.reduceat(np.minimum.reduceat(distance_m, r_idx, axis=0), c_idx, axis=1)
+    mm = np.where(np.isfinite(cells), np.clip(np.rint(cells * 1000.0), 1, MAX_MM), 0)
+    return mm.astype(np.uint16)
+
+
+def encode(grid_mm: np.ndarray) -> str:
+    """The wire form of one grid: uint16 little-endian bytes, zlib, base64."""
+    return base64.b64encode(zlib.compress(grid_mm.astype("<u2").tobytes())).decode("ascii")
+
+
+def decode(text: str, rows: int, cols: int) -> np.ndarray:
+    """One grid from its wire form; ValueError when it is not ``rows`` x ``cols`` uint16."""
+    raw = zlib.decompress(base64.b64decode(text, validate=True))
+    if len(raw) != rows * cols * 2:
+        raise ValueError(f"a {rows}x{cols} depth grid is {rows * cols * 2} bytes, got {len(raw)}")
+    return np.frombuffer(raw, dtype="<u2").reshape(rows, cols).astype(np.uint16)

@@ -1,0 +1,121 @@
+"""The content viewport's maths (server/render/content_box.py): a known cube at a known pose gives the expected
+pixel box; behind the viewer -> absent; partly outside -> clipped; the margin grows with the look-ahead; the boxes
+are laid side by side below the tag's strip; the off-axis projection maps the box onto the whole viewport."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from predictor.pose import Pose
+from server.asset.types import MeshFrame
+from server.render import content_box as cb
+from server.render.view import View
+
+CUBE = (np.array([-0.5, -0.5, -0.5]), np.array([0.5, 0.5, 0.5]))
+AHEAD = Pose(0.0, np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]))  # Unity: at the origin, looking +z
+BEHIND = Pose(0.0, np.zeros(3), np.array([0.0, 1.0, 0.0, 0.0]))  # turned 180 deg about +y
+F_PX = 240 / math.tan(math.radians(30))  # 60 deg vertical field of view at 480 rows (square pixels)
+
+
+def test_a_known_cube_gives_the_expected_box() -> None:
+    eye = View.mono(640, 480).eyes[0]
+    box = cb.content_box(CUBE, np.array([0.0, 0.0, 3.0]), AHEAD, eye, 640, 480, grow_px=0)
+    half = F_PX * 0.5 / 2.5  # the near face (z = 2.5 m) is the widest
+    assert box == cb.Rect(
+        math.floor(320 - half),
+        math.floor(240 - half),
+        math.ceil(320 + half) - math.floor(320 - half),
+        math.ceil(240 + half) - math.floor(240 - half),
+    )
+    grown = cb.content_box(CUBE, np.array([0.0, 0.0, 3.0]), AHEAD, eye, 640, 480, grow_px=10)
+    assert grown == cb.Rect(box.x - 10, box.y - 10, box.w + 20, box.h + 20)
+
+
+def test_content_above_and_right_lands_up_and_right() -> None:
+    eye = View.mono(640, 480).eyes[0]
+    box = cb.content_box(CUBE, np.array([1.0, 1.0, 5.0]), AHEAD, eye, 640, 480, grow_px=0)
+    assert box is not None and box.x > 320 and box.y + box.h < 240  # y down in pixels: up is smaller y
+
+
+def test_behind_the_viewer_or_outside_the_eye_is_absent() -> None:
+    eye = View.mono(640, 480).eyes[0]
+    assert cb.content_box(CUBE, np.array([0.0, 0.0, 3.0]), BEHIND, eye, 640, 480, grow_px=20) is None
+    assert cb.content_box(CUBE, np.array([10.0, 0.0, 3.0]), AHEAD, eye, 640, 480, grow_px=4) is None
+
+
+def test_partly_outside_is_clipped_and_around_the_viewer_is_the_whole_eye() -> None:
+    eye = View.mono(640, 480).eyes[0]
+    box = cb.content_box(CUBE, np.array([1.5, 0.0, 3.0]), AHEAD, eye, 640, 480, grow_px=4)
+    assert box is not None and box.x + box.w == 640 and box.x > 320 and box.inside(640, 480)
+    around = cb.content_box(CUBE, np.array([0.0, 0.0, 0.2]), AHEAD, eye, 640, 480, grow_px=4)
+    assert around == cb.Rect(0, 0, 640, 480)
+
+
+def test_the_margin_grows_with_the_lookahead_and_the_measured_error() -> None:
+    short, long = cb.expected_error_deg(20.0), cb.expected_error_deg(120.0)
+    assert short < long
+    assert cb.margin_px(F_PX, short) < cb.margin_px(F_PX, long)
+    assert cb.margin_px(F_PX, 0.0) == cb.MARGIN_FLOOR_PX
+    assert cb.expected_error_deg(20.0, registration_p95_deg=5.0) == 5.0  # a measured error above the prior wins
+    with_position = cb.expected_error_deg(20.0, registration_p95_deg=5.0, position_p95_m=0.02, content_distance_m=2)
+    assert with_position == pytest.approx(5.0 + math.degrees(0.01))
+    assert cb.margin_px(F_PX, 2.0) == cb.MARGIN_FLOOR_PX + math.ceil(F_PX * math.tan(math.radians(2.0)))
+
+
+def test_layout_side_by_side_below_the_tag_capped_to_fit() -> None:
+    boxes = [(0, cb.Rect(100, 50, 200, 300)), (1, cb.Rect(80, 50, 200, 300))]
+    plan = cb.layout(boxes, (640, 480), (640, 480), density=1.0, reserved_top_px=8)
+    assert [b.video for b in plan.boxes] == [cb.Rect(0, 8, 200, 300), cb.Rect(200, 8, 200, 300)]
+    assert plan.density == 1.0
+    capped = cb.layout(boxes, (640, 480), (320, 240), density=1.0, reserved_top_px=8)
+    assert capped.density < 1.0
+    for b in capped.boxes:
+        assert b.video.inside(320, 240) and b.video.y >= 8
+    assert capped.boxes[0].video.x + capped.boxes[0].video.w <= capped.boxes[1].video.x
+    assert abs(b.video.w / b.box.w - b.video.h / b.box.h) < 2 / b.box.h  # one density up to rounding
+    assert cb.layout([], (640, 480), (640, 480), 1.0, 8).boxes == ()
+    assert cb.layout(boxes, (640, 480), (640, 480), 1.0, 8).to_json()[1] == {
+        "eye": 1,
+        "box": [80, 50, 200, 300],
+        "video": [200, 8, 200, 300],
+    }
+
+
+def test_plan_one_box_per_eye_in_view_and_none_without_geometry() -> None:
+    view = View.stereo(1280, 480)
+    request = cb.ViewportRequest((1280, 480), 1.0, margin_deg=2.0, reserved_top_px=8)
+    plan = cb.plan(request, CUBE, np.array([0.0, 0.0, 3.0]), AHEAD, view.eyes, (640, 480))
+    assert [b.eye for b in plan.boxes] == [0, 1]
+    left, right = plan.boxes
+    assert left.box.x > right.box.x  # the left eye sees the content further right (parallax)
+    assert cb.plan(request, None, np.zeros(3), AHEAD, view.eyes, (640, 480)).boxes == ()
+    assert cb.plan(request, CUBE, np.array([0.0, 0.0, 3.0]), BEHIND, view.eyes, (640, 480)).boxes == ()
+
+
+def test_crop_projection_maps_the_box_onto_the_viewport() -> None:
+    eye = View.mono(640, 480).eyes[0]
+    box = cb.Rect(236, 100, 168, 200)
+    cropped = cb.crop_projection(eye.projection, box, 640, 480)
+    rng = np.random.default_rng(3)
+    points = np.c_[rng.uniform(-1, 1, (20, 2)), -rng.uniform(1, 5, 20), np.ones(20)]  # camera space, -z ahead
+
+    def pixels(p: np.ndarray, w: int, h: int) -> np.ndarray:
+        clip = points @ p.T
+        ndc = clip[:, :2] / clip[:, 3:4]
+        return np.c_[(ndc[:, 0] + 1) * w / 2, (1 - ndc[:, 1]) * h / 2]
+
+    in_eye = pixels(eye.projection, 640, 480)
+    in_box = pixels(cropped, 84, 100)  # drawn at density 0.5
+    np.testing.assert_allclose(in_box, (in_eye - [box.x, box.y]) * 0.5, atol=1e-9)
+    np.testing.assert_array_equal(cropped[2:], eye.projection[2:])  # depth unchanged
+
+
+def test_mesh_bounds_and_an_empty_mesh() -> None:
+    mesh = MeshFrame(np.array([[0, 0, 0], [1, 2, 3], [-1, 0, 1]], np.float32), None, np.array([[0, 1, 2]], np.uint32))
+    lo, hi = cb.mesh_bounds(mesh)
+    np.testing.assert_array_equal(lo, [-1, 0, 0])
+    np.testing.assert_array_equal(hi, [1, 2, 3])
+    assert cb.mesh_bounds(MeshFrame(mesh.positions_m, None, np.zeros((0, 3), np.uint32))) is None
