@@ -10,6 +10,11 @@ holds 8 bits a channel. This module does the same per output pixel, inverse-mapp
 are numpy gathers: scipy.ndimage.map_coordinates matches GL_LINEAR at coordinate - 0.5 with mode "nearest", but ran
 several times slower, one channel at a time).
 
+With a content viewport (issue 28; headset/score/viewport.py) the quad is the eye's box, at its place in the eye,
+sampling the box's rect of the video (clamped within it; no tag strip to mask: the server never places a box over
+it); an eye the viewport leaves out shows nothing. Method ``depth`` draws a grid mesh displaced by the frame's depth
+grid and moved by the whole pose change, rotation and translation (headset/score/depth_mesh.py), instead of the quad.
+
 Conventions: quaternions are ``(x, y, z, w)``, scalar last; ``EyeView.convention`` names their frame (``unity``,
 the fake headset's and the server's, or ``webxr``, the web client's); the rendered and the display orientation must
 be in the same one. The rotation is applied in the eye's OpenGL axes (WebXR: -z forward), as the client does: Unity
@@ -23,12 +28,14 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from server.protocol import frametag
+from headset.score.depth_mesh import EyePose, mesh_vertices, rasterise
+from headset.score.video_texture import VideoTexture
+from headset.score.viewport import Placement, ViewportError
 from server.protocol.convention import WEBXR
 from server.protocol.convention import convention as convention_named
-from server.protocol.foveation import AxisLayout, FoveationLayout
+from server.protocol.foveation import FoveationLayout
 
-METHODS = ("none", "rotation")
+METHODS = ("none", "rotation", "depth")
 BLEND_MODES = ("opaque", "alpha-blend", "additive")
 #: the alpha-blend key's smoothstep edges on max(r, g, b), 0..1 (xr_renderer.js ``u_key_black``)
 KEY_LOW, KEY_HIGH = 0.03, 0.10
@@ -47,6 +54,8 @@ class EyeView:
     ``display_projection``: the projection at the display time (None: the same as ``projection``).
     ``blend_mode``: the display's environment blend mode; None: ``opaque`` when a background colour is given,
     ``alpha-blend`` (passthrough AR) when not.
+    ``rendered_position_m``, ``display_position_m``: the head's position (m, ``convention``) at the two poses and
+    ``eye_offset_m`` the eye's offset in the head frame (hello's): used by method ``depth`` only.
     """
 
     width_px: int
@@ -57,6 +66,9 @@ class EyeView:
     convention: str = "unity"
     display_projection: np.ndarray | None = None
     blend_mode: str | None = None
+    rendered_position_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    display_position_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    eye_offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -107,6 +119,8 @@ def reprojection_matrix(view: EyeView, method: str) -> np.ndarray:
         raise _fail(f"method {method!r} is not one of {', '.join(METHODS)}")
     if method == "none":
         return np.eye(4)
+    if method == "depth":
+        raise _fail("method 'depth' draws a mesh, not a quad: it has no single reprojection matrix")
     if view.convention not in ("unity", "webxr"):
         raise _fail(f"view.convention {view.convention!r} is not 'unity' or 'webxr'")
     p_rendered = _projection(view.projection, "projection")
@@ -143,83 +157,6 @@ def _quad_coordinates(hi: np.ndarray, x_ndc: np.ndarray, y_ndc: np.ndarray) -> t
     u += np.float32(0.5)
     v += np.float32(0.5)
     return u, v, covered
-
-
-def _packed_from_eye(q: np.ndarray, axis: AxisLayout) -> np.ndarray:
-    """xr_renderer.js ``packedFromEye``: an eye coordinate (0..1) -> the packed one (0..1) along one axis."""
-    return (axis.packed_from_eye(q * axis.eye_px) / axis.packed_px).astype(q.dtype)
-
-
-def _taps(coord: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """GL_LINEAR with CLAMP_TO_EDGE along one axis of ``n`` texels at continuous coordinates (texel centres at
-    integers): the first tap's index and the second's weight (the second tap is the next texel)."""
-    t = np.clip(coord, 0.0, n - 1)
-    i0 = np.minimum(t.astype(np.intp), max(n - 2, 0))
-    return i0, (t - i0).astype(np.float32)
-
-
-class _Texture:
-    """The decoded picture as the client's video texture: sampled with GL_LINEAR in the eye's part, the tag strip
-    (plus one block of margin, as xr_renderer.js draws it) black. Results are float32 RGB 0..255."""
-
-    def __init__(self, picture: np.ndarray, eye: int, eyes: int, layout: FoveationLayout | None) -> None:
-        self.picture = picture
-        self.h, self.w = picture.shape[:2]
-        self.layout = layout
-        self.du = 1.0 / eyes
-        self.u0 = eye * self.du
-        b = frametag.block_side_px(self.h)
-        self.tag_u, self.tag_v = (frametag.N_BLOCKS + 1) * b / self.w, 2 * b / self.h
-        self._texels: np.ndarray | None = None
-
-    def columns(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Quad coordinates u -> (texel column, within the tag strip's columns) as the fragment shader maps them:
-        unpacked through the layout, into the eye's part, clamped within it; texel centres at integers."""
-        if self.layout is not None:
-            u = _packed_from_eye(u, self.layout.x)
-        lo, hi = self.u0 + 0.5 / self.w, self.u0 + self.du - 0.5 / self.w
-        tex_u = np.clip(self.u0 + u * self.du, lo, hi)
-        return tex_u * self.w - 0.5, tex_u < self.tag_u
-
-    def rows(self, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Quad coordinates v (up) -> (texel row from the top, within the tag strip's rows): the texture is uploaded
-        flipped, row 0 of the picture at v = 1."""
-        if self.layout is not None:
-            v = _packed_from_eye(v, self.layout.y)
-        return (1.0 - v) * self.h - 0.5, (v >= 1.0 - self.tag_v) & (v <= 1.0)
-
-    def sample(self, col: np.ndarray, row: np.ndarray) -> np.ndarray:
-        """At 2-D coordinates (col, row of one shape): (*shape, 4) float32 RGBX, 0..255. The four taps are gathered
-        as packed 32-bit texels and filtered as four contiguous channels: numpy does both several times faster than
-        with 3-byte pixels."""
-        if self._texels is None:
-            rgbx = np.zeros((self.h * self.w, 4), np.uint8)
-            rgbx[:, :3] = self.picture.reshape(-1, 3)
-            self._texels = rgbx.view(np.uint32).ravel()
-        texels = self._texels
-        r0, fy = _taps(row, self.h)
-        c0, fx = _taps(col, self.w)
-        i00 = r0 * self.w + c0
-        dc, dr = (1 if self.w > 1 else 0), (self.w if self.h > 1 else 0)
-
-        def tap(offset: int) -> np.ndarray:
-            return np.take(texels, i00 + offset).view(np.uint8).reshape(*i00.shape, 4).astype(np.float32)
-
-        fx, fy = fx[..., None], fy[..., None]
-        top = tap(0)
-        right = tap(dc)
-        right -= top
-        right *= fx
-        top += right
-        bottom = tap(dr)
-        right = tap(dr + dc)
-        right -= bottom
-        right *= fx
-        bottom += right
-        bottom -= top
-        bottom *= fy
-        bottom += top
-        return bottom
 
 
 def _composite(c: np.ndarray, covered: np.ndarray | None, mode: str, background: np.ndarray | None) -> np.ndarray:
@@ -284,6 +221,48 @@ def _blend_mode(view: EyeView, background_rgba: tuple[float, float, float, float
     return mode
 
 
+def _box_matrix(box: tuple[int, int, int, int], width_px: int, height_px: int) -> np.ndarray:
+    """The quad's corners (-1..1) -> the box's NDC in the eye (xr_renderer.js ``u_box``): the identity for the whole
+    eye."""
+    x, y, w, h = box
+    a = np.eye(4)
+    a[0, 0], a[0, 3] = w / width_px, (2 * x + w) / width_px - 1.0
+    a[1, 1], a[1, 3] = h / height_px, 1.0 - (2 * y + h) / height_px
+    return a
+
+
+def _mesh_coordinates(
+    view: EyeView, box: tuple[int, int, int, int], depth_m: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Method ``depth``: the displaced grid mesh drawn into the eye (depth_mesh.py): per pixel u, v, coverage."""
+    if view.convention not in ("unity", "webxr"):
+        raise _fail(f"view.convention {view.convention!r} is not 'unity' or 'webxr'")
+    p_rendered = _projection(view.projection, "projection")
+    p_display = p_rendered if view.display_projection is None else _projection(view.display_projection, "display")
+    conv = convention_named(view.convention)
+
+    def webxr(v: tuple[float, float, float]) -> tuple[float, float, float]:
+        return WEBXR.vector_from_unity(conv.vector_to_unity(tuple(float(c) for c in v)))
+
+    def pose(position: tuple[float, float, float], q: QuatXYZW, what: str) -> EyePose:
+        return EyePose(webxr(position), tuple(_rotation(q, view.convention, what).as_quat()), webxr(view.eye_offset_m))
+
+    rendered = pose(view.rendered_position_m, view.rendered_xyzw, "rendered_xyzw")
+    display = pose(view.display_position_m, view.display_xyzw, "display_xyzw")
+    size = (view.width_px, view.height_px)
+    clip, quad, tris = mesh_vertices(box, size, depth_m, p_rendered, rendered, p_display, display)
+    return tuple(np.ascontiguousarray(a) for a in rasterise(clip, quad, tris, view.width_px, view.height_px))
+
+
+def _nothing(view: EyeView, mode: str, bg: np.ndarray | None) -> ShownEye:
+    """An eye the viewport leaves out: the background (opaque) or passthrough, all of it valid."""
+    shape = (view.height_px, view.width_px)
+    rgb = np.zeros((*shape, 3), np.float32)
+    if mode == "opaque":
+        rgb[:] = bg[:3]
+    return ShownEye(rgb, np.zeros(shape, np.float32), np.ones(shape, bool))
+
+
 def reconstruct_eye(
     picture: np.ndarray,
     eye: int,
@@ -292,21 +271,44 @@ def reconstruct_eye(
     view: EyeView,
     method: str,
     background_rgba: tuple[float, float, float, float] | None,
+    viewport: dict[int, Placement] | None = None,
+    depth_m: np.ndarray | None = None,
 ) -> ShownEye:
     """What the display shows for ``eye`` (0 left, 1 right; mono 0) of the decoded ``picture`` ((H, W, 3) uint8 RGB,
     row 0 at the top, ``eyes`` side by side), unpacked through ``layout`` (None: a whole frame), scaled to the view's
-    size, reprojected by ``method`` (``none`` | ``rotation``) and composited for the display: ``background_rgba``
-    (0..1; its alpha is not used: an opaque display) where the quad leaves the eye uncovered, None on AR.
+    size, reprojected by ``method`` (``none`` | ``rotation`` | ``depth``) and composited for the display:
+    ``background_rgba`` (0..1; its alpha is not used: an opaque display) where the quad leaves the eye uncovered,
+    None on AR. ``viewport``: the frame's placements (viewport.parse_viewport; None: whole eyes; an eye absent from
+    it shows nothing); ``depth_m``: this eye's depth grid (viewport.parse_depth), needed by ``depth``.
     ValueError (one line) on bad input."""
     _check_inputs(picture, eye, eyes, layout, view)
+    if method not in METHODS:
+        raise _fail(f"method {method!r} is not one of {', '.join(METHODS)}")
     mode = _blend_mode(view, background_rgba)
     bg = None if background_rgba is None else np.r_[np.rint(np.asarray(background_rgba[:3]) * 255) / 255, 1.0]
-    texture = _Texture(picture, eye, eyes, layout)
-    h3 = _homography(reprojection_matrix(view, method))
+    placement = None
+    if viewport is not None:
+        if eye not in viewport:
+            return _nothing(view, mode, bg)
+        placement = viewport[eye]
+        x, y, w, h = placement.box
+        vx, vy, vw, vh = placement.video
+        if x + w > view.width_px or y + h > view.height_px or vx + vw > picture.shape[1] or vy + vh > picture.shape[0]:
+            raise ViewportError(f"reconstruct_eye: the placement {placement} does not fit the eye or the picture")
+    box = (0, 0, view.width_px, view.height_px) if placement is None else placement.box
+    texture = VideoTexture(picture, eye, eyes, layout, placement)
     x_ndc, y_ndc = _ndc(view.width_px), -_ndc(view.height_px)  # row 0 at the top
-    # the quad fills the viewport: coordinates in float64, so a picture at the eye's size comes back exactly
-    separable = np.allclose(h3, np.eye(3), rtol=0.0, atol=1e-12)
-    hi = np.linalg.inv(h3).astype(np.float32)
+    mesh = None
+    if method == "depth":
+        if depth_m is None or np.ndim(depth_m) != 2:
+            raise _fail("method 'depth' needs this eye's depth grid (rows, cols), the frame has none")
+        mesh = _mesh_coordinates(view, box, np.asarray(depth_m, np.float64))
+        separable = False
+    else:
+        h3 = _homography(reprojection_matrix(view, method) @ _box_matrix(box, view.width_px, view.height_px))
+        # the quad fills the viewport: coordinates in float64, so a picture at the eye's size comes back exactly
+        separable = np.allclose(h3, np.eye(3), rtol=0.0, atol=1e-12)
+        hi = np.linalg.inv(h3).astype(np.float32)
     shape = (view.height_px, view.width_px)
     rgb, alpha, valid = np.empty((*shape, 3), np.float32), np.empty(shape, np.float32), np.empty(shape, bool)
     for y0 in range(0, view.height_px, _BAND_ROWS):
@@ -316,7 +318,10 @@ def reconstruct_eye(
             col, row = np.broadcast_arrays(col[None, :], row[:, None])
             tag, covered = tag_x[None, :] & tag_y[:, None], None
         else:
-            u, v, covered = _quad_coordinates(hi, x_ndc, y_ndc[band])
+            if mesh is None:
+                u, v, covered = _quad_coordinates(hi, x_ndc, y_ndc[band])
+            else:
+                u, v, covered = (m[band] for m in mesh)
             (col, tag_x), (row, tag_y) = texture.columns(u), texture.rows(v)
             tag = tag_x & tag_y & covered
         c = texture.sample(col, row)
