@@ -43,6 +43,15 @@ class Framebuffer:
         GL.glReadPixels(0, 0, self.width, self.height, GL.GL_RGB, GL.GL_UNSIGNED_BYTE, out)
         return out
 
+    def read_depth(self, x: int, y: int, width: int, height: int) -> np.ndarray:
+        """A new (height, width) float32 array of the window depths [0, 1] of the rectangle at (x, y), rows in the
+        order drawn (top-first, as read_rgb)."""
+        out = np.empty((height, width), dtype=np.float32)
+        GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, self.fbo)
+        GL.glPixelStorei(GL.GL_PACK_ALIGNMENT, 1)
+        GL.glReadPixels(x, y, width, height, GL.GL_DEPTH_COMPONENT, GL.GL_FLOAT, out)
+        return out
+
     def delete(self) -> None:
         GL.glDeleteFramebuffers(1, [self.fbo])
         GL.glDeleteTextures([self.colour])

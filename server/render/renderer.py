@@ -21,6 +21,9 @@ from server.protocol import frametag
 from server.protocol.foveation import FoveationLayout
 from server.render.backend import RendererUnavailable, create_context, release_context, select_backend
 from server.render.camera import CONTENT_ANCHOR_M, model_matrix_gl, view_matrix_gl
+from server.render.content_box import ViewportPlan, ViewportRequest, crop_projection, mesh_bounds
+from server.render.content_box import plan as plan_viewport
+from server.render.depth_grid import DepthGrids, linearise, reduce_nearest
 from server.render.frame_cache import DecodedFrameCache
 from server.render.view import View
 
@@ -112,8 +115,14 @@ class Renderer:
         self._foveation_pass = None
         self._yuv_pass = None
         self._shown_index: int | None = None
+        #: the last render's eye draws: (projection, (x, y, w, h) in the framebuffer), for depth_grids
+        self._draws: list[tuple[np.ndarray, tuple[int, int, int, int]]] = []
         self._shown_levels = 0
         self._prefetch = None
+        #: asset-local bounds (lo, hi; Unity, m) of the geometry shown, None when it has none; the last render's
+        #: content viewports (None: whole eyes)
+        self._bounds_m: tuple[np.ndarray, np.ndarray] | None = None
+        self.last_viewport: ViewportPlan | None = None
         #: the volumetric video's frame index the last render drew (with ``wait_for_frames=False`` it may be older
         #: than the one its playback time asked for); None for a static mesh or before the first render
         self.last_content_frame: int | None = None
@@ -121,7 +130,10 @@ class Renderer:
         self.last_timings_s: dict[str, float] = {}
         #: a point cloud's last render: the levels and points drawn and their spacing (m)
         self.last_points: dict[str, float] = {}
+        if isinstance(self.asset, PointCloudVideo):
+            self._bounds_m = (np.asarray(self.asset.bounds_m[0]), np.asarray(self.asset.bounds_m[1]))
         if isinstance(self.asset, TexturedMesh):
+            self._bounds_m = mesh_bounds(self.asset.mesh)
             self._mesh.set_mesh(self.asset.mesh)
             self._mesh.set_texture(self.asset.texture)
         else:
@@ -151,6 +163,7 @@ class Renderer:
                 return
             frame = self._prefetch.get(index)
             if frame.index != self._shown_index:
+                self._bounds_m = mesh_bounds(frame.mesh)
                 self._mesh.set_mesh(frame.mesh)
                 if frame.texture is not None:
                     self._mesh.set_texture(frame.texture)
@@ -190,9 +203,29 @@ class Renderer:
             fb = self._framebuffer = Framebuffer(width, height)
         return fb
 
-    def output_size(self, view: View, foveation: FoveationLayout | None = None) -> tuple[int, int]:
-        """(width, height) of the frame ``render`` returns for ``view`` (the packed size when foveated)."""
+    def output_size(
+        self,
+        view: View,
+        foveation: FoveationLayout | None = None,
+        viewport: ViewportPlan | ViewportRequest | None = None,
+    ) -> tuple[int, int]:
+        """(width, height) of the frame ``render`` returns for ``view`` (the packed size when foveated, the video
+        size with content viewports)."""
+        if viewport is not None:
+            return viewport.video_size
         return foveation.packed_size if foveation is not None else (view.width, view.height)
+
+    def depth_grids(self, rows: int, cols: int) -> DepthGrids:
+        """The last render's depth as a grid per eye drawn (server/render/depth_grid.py), each covering what that
+        eye drew: its whole eye, or its content box."""
+        if self._framebuffer is None:
+            raise RuntimeError("Renderer.depth_grids before any render")
+        self._platform.make_current()
+        grids = []
+        for projection, (x, y, w, h) in self._draws:
+            depth = self._framebuffer.read_depth(x, y, w, h)
+            grids.append(reduce_nearest(linearise(depth, projection), rows, cols))
+        return DepthGrids(rows, cols, tuple(grids))
 
     def render(
         self,
@@ -201,6 +234,7 @@ class Renderer:
         t_s: float | None = None,
         frame_number: int | None = None,
         foveation: FoveationLayout | None = None,
+        viewport: ViewportPlan | ViewportRequest | None = None,
     ) -> np.ndarray:
         """The frame for ``pose`` (Unity frame, quaternion x, y, z, w): (view.height, view.width, 3) uint8, or with
         ``foveation`` the eyes rendered at the view's size and packed (``foveation.packed_size``; docs/foveation.md).
@@ -208,9 +242,11 @@ class Renderer:
         ``t_s``: volumetric playback time in seconds (loops at the video's own frame rate; None -> frame 0).
         ``frame_number``: stamped as the in-band tag (into the packed frame when foveated) when not None and tagging
         is on (and the frame is at least 32 blocks wide).
+        ``viewport``: draw only the eyes' content boxes into a video frame of its size (server/render/content_box.py;
+        a request is planned from the shown frame's bounds; not combined with ``foveation``; ``last_viewport``).
         """
         t0 = time.perf_counter()
-        fb, frame_s = self._draw(pose, view, t_s, foveation)
+        fb, frame_s = self._draw(pose, view, t_s, foveation, viewport)
         t2 = time.perf_counter()
         frame = fb.read_rgb()
         t3 = time.perf_counter()
@@ -227,13 +263,14 @@ class Renderer:
         t_s: float | None = None,
         frame_number: int | None = None,
         foveation: FoveationLayout | None = None,
+        viewport: ViewportPlan | ViewportRequest | None = None,
     ) -> None:
         """``render``'s frame converted to YUV 4:2:0 on the GPU (BT.601, video range; server/render/yuv_pass.py)
         and read into ``planes``: Y (H, >= W), U and V (H/2, >= W/2) uint8 rows, e.g. a PyAV ``yuv420p`` frame's
-        planes, for ``(W, H) = output_size(view, foveation)`` (both even). The tag is stamped as ``render`` stamps
-        it, in the planes (the same code values swscale gives the stamped RGB frame)."""
+        planes, for ``(W, H) = output_size(view, foveation, viewport)`` (both even). The tag is stamped as ``render``
+        stamps it, in the planes (the same code values swscale gives the stamped RGB frame)."""
         t0 = time.perf_counter()
-        fb, frame_s = self._draw(pose, view, t_s, foveation)
+        fb, frame_s = self._draw(pose, view, t_s, foveation, viewport)
         if self._yuv_pass is None:
             from server.render.yuv_pass import Yuv420Pass
 
@@ -246,11 +283,23 @@ class Renderer:
             frametag.stamp_yuv420(planes, fb.width, fb.height, frame_number)
         self.last_timings_s = {"frame": frame_s, "draw": t2 - t0 - frame_s, "read": t3 - t2}
 
-    def _draw(self, pose: Pose, view: View, t_s: float | None, foveation: FoveationLayout | None) -> tuple[Any, float]:
+    def _draw(
+        self,
+        pose: Pose,
+        view: View,
+        t_s: float | None,
+        foveation: FoveationLayout | None,
+        viewport: ViewportPlan | ViewportRequest | None = None,
+    ) -> tuple[Any, float]:
         """Draw the frame (and pack it when foveated): the framebuffer that holds it, and the seconds spent getting
         the asset's frame (decode wait + upload) before drawing."""
         if self._closed:
             raise RuntimeError("Renderer.render called after close()")
+        if viewport is not None and foveation is not None:
+            raise ValueError("Renderer.render: content viewports are not combined with foveation")
+        eye_size = (view.width // len(view.eyes), view.height)
+        if isinstance(viewport, ViewportPlan) and viewport.eye_size != eye_size:
+            raise ValueError(f"Renderer.render: viewport eye size {viewport.eye_size} does not match the view's eyes")
         if foveation is not None and (
             foveation.views != len(view.eyes) or foveation.eye_size != (view.width // len(view.eyes), view.height)
         ):
@@ -268,7 +317,20 @@ class Renderer:
             levels = min(levels, self._shown_levels)  # a frame decoded with fewer levels may be shown meanwhile
         frame_s = time.perf_counter() - t0
         self.last_content_frame = self._shown_index
-        fb = self._target(view.width, view.height)
+        if isinstance(viewport, ViewportRequest):
+            viewport = plan_viewport(viewport, self._bounds_m, self._anchor_m, pose, view.eyes, eye_size)
+        self.last_viewport = viewport
+        if viewport is None:
+            draws = [(e, e.projection, r) for e, r in zip(view.eyes, view.viewports(), strict=True)]
+            fb = self._target(view.width, view.height)
+        else:
+            ew, eh = viewport.eye_size
+            draws = [
+                (view.eyes[b.eye], crop_projection(view.eyes[b.eye].projection, b.box, ew, eh), b.video.as_tuple())
+                for b in viewport.boxes
+            ]
+            fb = self._target(*viewport.video_size)
+        self._draws = [(proj, rect) for _, proj, rect in draws]
         fb.bind()
         # The mirror S (Unity -> OpenGL) and the clip-space y flip each reverse the winding, so together
         # they keep it: a face counter-clockwise from outside on the stored coordinates is counter-clockwise
@@ -281,7 +343,7 @@ class Renderer:
             gl.glDisable(gl.GL_CULL_FACE)
         gl.glEnable(gl.GL_DEPTH_TEST)
         gl.glDepthFunc(gl.GL_LESS)
-        gl.glViewport(0, 0, view.width, view.height)
+        gl.glViewport(0, 0, fb.width, fb.height)
         gl.glClearColor(0.0, 0.0, 0.0, 1.0)
         gl.glClear(gl.GL_COLOR_BUFFER_BIT | gl.GL_DEPTH_BUFFER_BIT)
         gl.glUseProgram(self._program.id)
@@ -292,12 +354,12 @@ class Renderer:
             count = self.asset.points_up_to(self._shown_index, levels)
             spacing = self.asset.spacing_m[levels - 1]
             self.last_points = {"levels": levels, "points": count, "spacing_m": spacing}
-        for eye, (x, y, w, h) in zip(view.eyes, view.viewports(), strict=True):
-            mvp = _FLIP_Y @ eye.projection @ view_matrix_gl(pose, eye.eye_offset_m) @ self._model
+        for eye, projection, (x, y, w, h) in draws:
+            mvp = _FLIP_Y @ projection @ view_matrix_gl(pose, eye.eye_offset_m) @ self._model
             gl.glViewport(x, y, w, h)
             gl.glUniformMatrix4fv(self._program.mvp, 1, gl.GL_TRUE, mvp.astype(np.float32))
             if self._points:
-                f_px = abs(float(eye.projection[1, 1])) * h / 2.0
+                f_px = abs(float(projection[1, 1])) * h / 2.0
                 gl.glUniform1f(self._program.splat_px_m, SPLAT_SCALE * spacing * f_px)
                 gl.glUniform1f(self._program.max_splat_px, MAX_SPLAT_PX)
                 self._mesh.draw(count)

@@ -1,0 +1,16 @@
+"""Content viewports and depth grids on real Mesa EGL and OSMesa (gl_viewport.py, own process each)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from render.glrun import run_checks
+
+CHECKS = Path(__file__).with_name("gl_viewport.py")
+
+
+@pytest.mark.parametrize("backend", ["egl", "osmesa"])
+def test_viewport_render_checks(backend: str) -> None:
+    run_checks(CHECKS, backend)
