@@ -158,12 +158,16 @@ def _preview(folder: Path, picture: str, eye: int, ref: np.ndarray, shown: np.nd
     from matplotlib import colormaps
     from PIL import Image
 
-    panels = [ref, np.clip(shown, 0.0, 1.0)]
-    if error is not None:
-        panels.append(colormaps["magma"](np.clip(error, 0.0, 1.0))[..., :3])
     h, w = ref.shape[:2]
     size = (min(PREVIEW_WIDTH_PX, w), max(1, round(h * min(PREVIEW_WIDTH_PX, w) / w)))
-    images = [Image.fromarray((p * 255.0 + 0.5).astype(np.uint8)).resize(size, Image.BILINEAR) for p in panels]
+
+    def small(rgb: np.ndarray) -> Image.Image:
+        return Image.fromarray((np.clip(rgb, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)).resize(size, Image.BILINEAR)
+
+    images = [small(ref), small(shown)]
+    if error is not None:  # the map shrunk first, then coloured: the colour map on a full-size eye costs more
+        shrunk = np.asarray(Image.fromarray(error.astype(np.float32), mode="F").resize(size, Image.BILINEAR))
+        images.append(small(colormaps["magma"](np.clip(shrunk, 0.0, 1.0))[..., :3]))
     sheet = Image.new("RGB", (size[0] * len(images), size[1]))
     for i, image in enumerate(images):
         sheet.paste(image, (i * size[0], 0))
