@@ -81,12 +81,16 @@ async def serve(config: ServerConfig, stop: asyncio.Event | None = None, ready: 
 
     from server.asset import load as load_asset
     from server.asset.default import default_asset_path
+    from server.stream.malloc_tuning import tune_malloc
     from server.stream.process_setup import configure_process
     from server.web.app import STATE, close_sessions, create_app, drain
 
     ssl_ctx = _ssl_context(config)
+    # the asset (once, shared by sessions) before the rest of the set-up, so that a bad one is the only thing said;
+    # malloc's settings before it all the same (configure_process applies them again, which changes nothing)
+    tune_malloc()
+    asset = await asyncio.to_thread(load_asset, config.asset or default_asset_path())
     hardware = configure_process(config)
-    asset = await asyncio.to_thread(load_asset, config.asset or default_asset_path())  # once, shared by sessions
     LOG.info("renderer: %s", await _check_renderer(config, asset))
     app = create_app(config, asset=asset, hardware=hardware)
     # before the port is open (and said to be): a SIGTERM right after the 'listening' line drains
