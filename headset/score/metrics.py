@@ -12,7 +12,9 @@ count: False on the frame tag's pixels, which are left out of every metric.
   content (the union of the content masks), capped at PSNR_CAP_DB for equal pictures (JSON has no infinity).
 - holes: the share of the reference's content pixels that the shown picture leaves empty.
 - registration: the shift (px) that best aligns the shown content mask with the reference's
-  (``skimage.registration.phase_cross_correlation``, to a tenth of a pixel), its length.
+  (``skimage.registration.phase_cross_correlation``, to a tenth of a pixel), its length; both masks are taken
+  where the shown frame's quad covers the eye (``coverage``), so that content the frame never had (a border that
+  reprojection uncovered: a hole) does not pull the alignment.
 
 A pixel shows content when its largest channel exceeds CONTENT_MIN: the renderer clears to black, and the web client
 keys black away (client_web/js/xr_renderer.js ``u_key_black``, fully transparent below 0.03).
@@ -125,15 +127,16 @@ def registration_shift(
 
 
 def score_eye(
-    reference: np.ndarray, shown: np.ndarray, valid: np.ndarray, ppd: float | None
+    reference: np.ndarray, shown: np.ndarray, valid: np.ndarray, ppd: float | None, coverage: np.ndarray | None = None
 ) -> tuple[EyeScore, np.ndarray | None]:
-    """Every metric of one eye, and FLIP's error map (None when ``ppd`` is None: FLIP not asked for)."""
+    """Every metric of one eye, and FLIP's error map (None when ``ppd`` is None: FLIP not asked for).
+    ``coverage``: (H, W) bool, where the shown frame's quad covers the eye (None: everywhere)."""
     _check(reference, shown, valid)
     ref_content = content_mask(reference)
     shown_content = content_mask(shown)
     union = (ref_content | shown_content) & valid
     error = flip_map(reference, shown, valid, ppd) if ppd is not None else None
-    shift = registration_shift(ref_content, shown_content, valid)
+    shift = registration_shift(ref_content, shown_content, valid if coverage is None else valid & coverage)
     score = EyeScore(
         flip_mean=flip_mean(error, valid) if error is not None else None,
         psnr_db=psnr_y(reference, shown, union),

@@ -131,12 +131,32 @@ def score_sample(sample: dict[str, Any]) -> dict[str, Any]:
         ref = reference.astype(np.float32) / 255.0
         displayed = _displayed(shown)
         ppd = pixels_per_degree(spec.projection, spec.height_px) if options.flip else None
-        score, error = score_eye(ref, displayed, np.asarray(shown.valid, dtype=bool), ppd)
+        covered = quad_coverage(view, method)
+        score, error = score_eye(ref, displayed, np.asarray(shown.valid, dtype=bool), ppd, covered)
         row = _row(score)
         if options.previews:
             row["preview"] = _preview(state["folder"], sample["picture"], index, ref, displayed, error)
         scores.append(row)
     return out | {"eyes": scores, "method": method}
+
+
+def quad_coverage(view: Any, method: str) -> np.ndarray | None:
+    """(H, W) bool: the eye's pixels that the frame's quad covers after the client's reprojection (the quad's
+    corners through reconstruct.reprojection_matrix, as reconstruct draws it; None for ``none``: all of them)."""
+    from headset.score.reconstruct import reprojection_matrix
+
+    if method == "none":
+        return None
+    m = reprojection_matrix(view, method)
+    # the vertex shader's clip = M (ax, ay, 1, 1): x, y and w as a homography of the quad's (ax, ay, 1), inverted
+    hi = np.linalg.inv(np.array([[m[r, 0], m[r, 1], m[r, 2] + m[r, 3]] for r in (0, 1, 3)]))
+    xs = ((np.arange(view.width_px) + 0.5) * (2.0 / view.width_px) - 1.0)[None, :]
+    ys = -((np.arange(view.height_px) + 0.5) * (2.0 / view.height_px) - 1.0)[:, None]  # row 0 at the top
+    s = hi[2, 0] * xs + hi[2, 1] * ys + hi[2, 2]
+    safe = np.where(s > 0, s, 1.0)
+    ax = (hi[0, 0] * xs + hi[0, 1] * ys + hi[0, 2]) / safe
+    ay = (hi[1, 0] * xs + hi[1, 1] * ys + hi[1, 2]) / safe
+    return (s > 0) & (np.abs(ax) <= 1.0) & (np.abs(ay) <= 1.0)
 
 
 def _displayed(shown: Any) -> np.ndarray:

@@ -213,3 +213,39 @@ def test_replay_score_with_content_that_cannot_be_read(
     assert main([*args, "--asset", str(tmp_path / "nothing.glb")]) == 2
     assert "nothing.glb" in _one_line_error(capsys)
     assert not (tmp_path / "r.score").exists()
+
+
+def test_the_quads_coverage_is_where_the_reconstruction_draws_the_frame() -> None:
+    """scoring.quad_coverage (the registration's area) is where reconstruct_eye covers an opaque display."""
+    from headset.score.reconstruct import EyeView as ShownView
+    from headset.score.reconstruct import reconstruct_eye
+    from headset.score.scoring import quad_coverage
+
+    proj = perspective(60.0, EYE_W / EYE_H)
+    turned = _yaw(START_MS + 150.0)  # 6 deg of yaw, and a little pitch below
+    pitched = (turned + np.array([0.02, 0.0, 0.0, 0.0])) / np.linalg.norm(turned + np.array([0.02, 0.0, 0.0, 0.0]))
+    view = ShownView(EYE_W, EYE_H, proj, tuple(_yaw(START_MS)), tuple(pitched))
+    picture = np.full((EYE_H, 2 * EYE_W, 3), 200, np.uint8)
+    shown = reconstruct_eye(picture, 1, 2, None, view, "rotation", (0.1, 0.2, 0.3, 1.0))
+    covered = quad_coverage(view, "rotation")
+    assert covered is not None and 0.5 < covered.mean() < 0.98
+    drawn = shown.alpha > 0.5
+    assert (covered != drawn).mean() < 0.01  # the edges' pixels may round either way
+    assert quad_coverage(view, "none") is None
+
+
+def test_registration_counts_only_where_the_quad_covers() -> None:
+    from headset.score import metrics as m
+
+    ref = np.zeros((EYE_H, EYE_W, 3), np.float32)
+    ref[20:80, 10:30] = 0.8  # a figure cut by the quad's edge at x = 20 ...
+    ref[20:80, 60:90] = 0.6
+    shown = np.zeros_like(ref)
+    shown[20:80, 20:30] = 0.8  # ... the shown frame never had its left part: a hole, not a shift
+    shown[20:80, 60:90] = 0.6
+    covered = np.zeros((EYE_H, EYE_W), bool)
+    covered[:, 20:] = True
+    valid = np.ones((EYE_H, EYE_W), bool)
+    score, _ = m.score_eye(ref, shown, valid, ppd=None, coverage=covered)
+    assert score.reg_px == pytest.approx(0.0, abs=0.1)
+    assert score.holes_share == pytest.approx(10 * 60 / (20 * 60 + 30 * 60))
