@@ -92,8 +92,8 @@ def test_poses_on_the_data_channel_stay_fresh_under_loss(loss2: dict[str, Any]) 
 def test_a_three_second_blackout_resumes_the_same_session(network: Network, hololens_dir: Path, tmp_path) -> None:
     c = Condition("blackout", "320x240 @ 30, 3 s blackout", SMALL, blackout_at_s=8.0, blackout_s=3.0)
     r = _replay(network, hololens_dir / "2.csv", tmp_path, c, 14.0, 2.0)
-    assert r["resume_ms"] is not None and r["resume_ms"] <= 2000, r
-    assert r["sessions"] == 1 and r["aborted"] is None, r
+    assert r["sessions"] == 1 and r["aborted"] is None, r  # the session survived the blackout ...
+    assert r["resume_ms"] is not None and r["resume_ms"] <= 2000, r  # ... and its frames came back soon after
     assert r["late_500_after_blackout"] == 0, r
 
 
