@@ -91,6 +91,10 @@ class Hello:
     adapt: bool = True
     #: foveated encoding asked for (docs/foveation.md); None: whole frames
     foveation: FoveationSettings | None = None
+    #: only the content's box of each eye rendered and sent (docs/protocol.md, "Content viewport and depth")
+    content_viewport: bool = False
+    #: a coarse depth grid per eye with each frame (``frame.depth``)
+    depth: bool = False
 
     @classmethod
     def parse(cls, obj: dict[str, Any], limits: MessageLimits) -> Hello:
@@ -149,6 +153,8 @@ class Hello:
             raise f.bad("hello", "bitrate_min_kbps", f"{lo} is above bitrate_max_kbps {hi}")
         adapt = f.boolean(obj, "hello", "adapt", True)
         foveation = FoveationSettings.parse(obj.get("foveation"))
+        content_viewport = f.boolean(obj, "hello", "content_viewport", False)
+        depth = f.boolean(obj, "hello", "depth", False)
         return cls(
             version,
             client,
@@ -165,6 +171,8 @@ class Hello:
             bitrate_max_kbps=hi,
             adapt=adapt,
             foveation=foveation,
+            content_viewport=content_viewport,
+            depth=depth,
         )
 
     def to_json(self) -> dict[str, Any]:
@@ -191,6 +199,10 @@ class Hello:
             out["adapt"] = False
         if self.foveation is not None:
             out["foveation"] = self.foveation.to_json()
+        if self.content_viewport:
+            out["content_viewport"] = True
+        if self.depth:
+            out["depth"] = True
         return out
 
 

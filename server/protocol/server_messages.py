@@ -16,6 +16,7 @@ from server.protocol.errors import ProtocolError
 from server.protocol.fields import MessageLimits
 from server.protocol.foveation import FoveationLayout
 from server.protocol.ice_server import IceServer
+from server.protocol.viewport import DepthGrid, ViewportBox, parse_viewport
 
 #: the server's messages are not size-checked by their readers beyond this (a full ``stats`` is about 1 KB)
 _SERVER_LIMITS = MessageLimits(max_message_bytes=1 << 20)
@@ -146,6 +147,10 @@ class FrameMessage:
     foveation: FoveationLayout | None = None
     #: the volumetric video's frame index drawn (0-based); None: a static asset
     content_frame: int | None = None
+    #: the eyes' content boxes (server/protocol/viewport.py); None: whole eyes, an empty tuple: nothing to draw
+    viewport: tuple[ViewportBox, ...] | None = None
+    #: the coarse depth grid per eye, when the hello asked for ``depth``
+    depth: DepthGrid | None = None
 
     def to_json(self) -> dict[str, Any]:
         out: dict[str, Any] = {
@@ -162,6 +167,10 @@ class FrameMessage:
             out["server_ms"] = self.server_ms
         out["foveation"] = None if self.foveation is None else self.foveation.to_json()
         out["content_frame"] = self.content_frame
+        if self.viewport is not None:
+            out["viewport"] = [b.to_json() for b in self.viewport]
+        if self.depth is not None:
+            out["depth"] = self.depth.to_json()
         return out
 
     @classmethod
@@ -182,6 +191,8 @@ class FrameMessage:
             server_ms=f.number(obj, k, "server_ms", optional=True),
             foveation=None if obj.get("foveation") is None else FoveationLayout.parse(obj["foveation"]),
             content_frame=f.integer(obj, k, "content_frame", optional=True),
+            viewport=parse_viewport(obj.get("viewport")),
+            depth=DepthGrid.parse(obj.get("depth")),
         )
 
 

@@ -247,3 +247,17 @@ def mesh_bounds(mesh: MeshFrame) -> tuple[np.ndarray, np.ndarray] | None:
         return None
     lo, hi = bounds(mesh.positions_m)
     return lo.astype(float), hi.astype(float)
+
+
+def eye_draws(
+    eyes: tuple[EyeView, ...], whole_rects: list[tuple[int, int, int, int]], viewport: ViewportPlan | None
+) -> list[tuple[int, EyeView, np.ndarray, tuple[int, int, int, int]]]:
+    """What a frame draws: (eye index, eye, projection, (x, y, w, h) in the frame) per eye drawn: every eye into
+    ``whole_rects`` without a viewport, else each box off-axis into its video rectangle."""
+    if viewport is None:
+        return [(k, e, e.projection, r) for k, (e, r) in enumerate(zip(eyes, whole_rects, strict=True))]
+    ew, eh = viewport.eye_size
+    return [
+        (b.eye, eyes[b.eye], crop_projection(eyes[b.eye].projection, b.box, ew, eh), b.video.as_tuple())
+        for b in viewport.boxes
+    ]

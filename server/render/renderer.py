@@ -21,7 +21,7 @@ from server.protocol import frametag
 from server.protocol.foveation import FoveationLayout
 from server.render.backend import RendererUnavailable, create_context, release_context, select_backend
 from server.render.camera import CONTENT_ANCHOR_M, model_matrix_gl, view_matrix_gl
-from server.render.content_box import ViewportPlan, ViewportRequest, crop_projection, mesh_bounds
+from server.render.content_box import ViewportPlan, ViewportRequest, eye_draws, mesh_bounds
 from server.render.content_box import plan as plan_viewport
 from server.render.depth_grid import DepthGrids, linearise, reduce_nearest
 from server.render.frame_cache import DecodedFrameCache
@@ -115,8 +115,9 @@ class Renderer:
         self._foveation_pass = None
         self._yuv_pass = None
         self._shown_index: int | None = None
-        #: the last render's eye draws: (projection, (x, y, w, h) in the framebuffer), for depth_grids
-        self._draws: list[tuple[np.ndarray, tuple[int, int, int, int]]] = []
+        #: the last render's eyes and what it drew of them: (eye, projection, (x, y, w, h) in the framebuffer)
+        self._eye_count = 0
+        self._draws: list[tuple[int, np.ndarray, tuple[int, int, int, int]]] = []
         self._shown_levels = 0
         self._prefetch = None
         #: asset-local bounds (lo, hi; Unity, m) of the geometry shown, None when it has none; the last render's
@@ -216,15 +217,15 @@ class Renderer:
         return foveation.packed_size if foveation is not None else (view.width, view.height)
 
     def depth_grids(self, rows: int, cols: int) -> DepthGrids:
-        """The last render's depth as a grid per eye drawn (server/render/depth_grid.py), each covering what that
-        eye drew: its whole eye, or its content box."""
+        """The last render's depth as a grid per eye of its view (server/render/depth_grid.py), each covering what
+        that eye drew: its whole eye, or its content box; an eye not drawn (no box) has no surface anywhere."""
         if self._framebuffer is None:
             raise RuntimeError("Renderer.depth_grids before any render")
         self._platform.make_current()
-        grids = []
-        for projection, (x, y, w, h) in self._draws:
+        grids = [np.zeros((rows, cols), np.uint16) for _ in range(self._eye_count)]
+        for eye, projection, (x, y, w, h) in self._draws:
             depth = self._framebuffer.read_depth(x, y, w, h)
-            grids.append(reduce_nearest(linearise(depth, projection), rows, cols))
+            grids[eye] = reduce_nearest(linearise(depth, projection), rows, cols)
         return DepthGrids(rows, cols, tuple(grids))
 
     def render(
@@ -320,17 +321,10 @@ class Renderer:
         if isinstance(viewport, ViewportRequest):
             viewport = plan_viewport(viewport, self._bounds_m, self._anchor_m, pose, view.eyes, eye_size)
         self.last_viewport = viewport
-        if viewport is None:
-            draws = [(e, e.projection, r) for e, r in zip(view.eyes, view.viewports(), strict=True)]
-            fb = self._target(view.width, view.height)
-        else:
-            ew, eh = viewport.eye_size
-            draws = [
-                (view.eyes[b.eye], crop_projection(view.eyes[b.eye].projection, b.box, ew, eh), b.video.as_tuple())
-                for b in viewport.boxes
-            ]
-            fb = self._target(*viewport.video_size)
-        self._draws = [(proj, rect) for _, proj, rect in draws]
+        draws = eye_draws(view.eyes, view.viewports(), viewport)
+        fb = self._target(*(viewport.video_size if viewport is not None else (view.width, view.height)))
+        self._eye_count = len(view.eyes)
+        self._draws = [(k, proj, rect) for k, _, proj, rect in draws]
         fb.bind()
         # The mirror S (Unity -> OpenGL) and the clip-space y flip each reverse the winding, so together
         # they keep it: a face counter-clockwise from outside on the stored coordinates is counter-clockwise
@@ -354,7 +348,7 @@ class Renderer:
             count = self.asset.points_up_to(self._shown_index, levels)
             spacing = self.asset.spacing_m[levels - 1]
             self.last_points = {"levels": levels, "points": count, "spacing_m": spacing}
-        for eye, projection, (x, y, w, h) in draws:
+        for _, eye, projection, (x, y, w, h) in draws:
             mvp = _FLIP_Y @ projection @ view_matrix_gl(pose, eye.eye_offset_m) @ self._model
             gl.glViewport(x, y, w, h)
             gl.glUniformMatrix4fv(self._program.mvp, 1, gl.GL_TRUE, mvp.astype(np.float32))

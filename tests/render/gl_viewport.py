@@ -108,4 +108,5 @@ def test_no_geometry_gives_an_empty_frame() -> None:
         assert frametag.decode(frame) == 7
         frame[: frametag.block_side_px(480)] = 0
         assert not frame.any()
-        assert r.depth_grids(32, 32).grids == ()
+        grids = r.depth_grids(32, 32).grids
+        assert len(grids) == 2 and not any(g.any() for g in grids)
