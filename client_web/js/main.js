@@ -5,6 +5,7 @@
 import { clientToUnixMs, nowMs } from "./clock.js";
 import { Connection, socketUrl } from "./connection.js";
 import { DesktopControl } from "./desktop_control.js";
+import { DesktopViewport } from "./desktop_viewport.js";
 import { FrameWatcher } from "./frame_watcher.js";
 import { blockSidePx, N_BLOCKS } from "./frametag.js";
 import { GraphData } from "./graph_data.js";
@@ -15,6 +16,7 @@ import { RollingWindow } from "./rolling.js";
 import { createOverlay } from "./stats_overlay.js";
 import { EYE_HEIGHT_M } from "./protocol_constants.js";
 import { parseTrace, TracePlayer, TraceRecorder } from "./trace.js";
+import { decodeDepth } from "./viewport.js";
 import { supportedModes, XRMode } from "./xr_session.js";
 
 const params = new URLSearchParams(location.search);
@@ -34,6 +36,17 @@ function numParam(name, fallback) {
   const n = Number(v);
   if (!Number.isFinite(n)) throw new Error(`URL parameter ${name}=${v} is not a number`);
   return n;
+}
+
+/** The client's reprojection methods (issue 28): `?reprojection=` and the stats overlay. */
+export const REPROJECTION_METHODS = ["none", "rotation", "depth"];
+
+function reprojectionParam() {
+  const v = params.get("reprojection") ?? "rotation";
+  if (!REPROJECTION_METHODS.includes(v)) {
+    throw new Error(`URL parameter reprojection=${v} is not one of ${REPROJECTION_METHODS.join(", ")}`);
+  }
+  return v;
 }
 
 function even(x) {
@@ -75,6 +88,10 @@ class App {
       posesVia: { datachannel: 0, websocket: 0 }, // how the poses went (the data channel once it is open)
       pose: null,
       reprojection: true,
+      reprojectionMethod: "rotation",
+      framesRefused: 0, // frames whose content boxes or depth grid could not be used (issue 28): not drawn
+      lastRefusal: null,
+      viewport: false, // the frame shown has a content viewport
       hud: params.get("hud") === "1",
       blendMode: null,
       recording: false,
@@ -89,7 +106,13 @@ class App {
     this.recorder = new TraceRecorder();
     this.player = null;
     this.playerStartMs = 0;
-    this.reprojection = true;
+    this.reprojectionMethod = reprojectionParam();
+    this.reprojection = this.reprojectionMethod !== "none";
+    this.stats.reprojectionMethod = this.reprojectionMethod;
+    this.stats.reprojection = this.reprojection;
+    this.eyeSizePx = null; // one eye's size as hello asked it: the content viewport's eye pixels
+    this.streamEyes = 1;
+    this.helloDepth = false;
     this.freezeVideo = false;
     this.seq = 0;
     this.predictorChoice = params.get("predictor");
@@ -122,7 +145,7 @@ class App {
       on: {
         state: (state, detail) => this.onState(state, detail),
         welcome: (msg) => this.onWelcome(msg),
-        frame: (msg) => this.metaStore.add(msg),
+        frame: (msg) => this.onFrameMeta(msg),
         stats: (msg) => this.onServerStats(msg),
         error: (msg) => this.onError(msg),
         track: (stream) => this.onTrack(stream),
@@ -133,6 +156,25 @@ class App {
       },
     });
     this.overlay = createOverlay(this, params.get("stats") === "1");
+    this.desktopViewport = new DesktopViewport(this.video);
+  }
+
+  /** A frame message: kept for its video frame; its depth grid (issue 28) decoded as it arrives. */
+  onFrameMeta(msg) {
+    this.metaStore.add(msg);
+    if (msg.depth) {
+      decodeDepth(msg.depth, this.streamEyes).then(
+        (grids) => (msg.depthGrids = grids),
+        (e) => (msg.depthError = e.message),
+      );
+    }
+  }
+
+  /** Frame `n` was not drawn: its content boxes or depth grid could not be used (`reason`, one line). */
+  onFrameRefused(n, reason) {
+    this.stats.framesRefused++;
+    this.stats.lastRefusal = `frame ${n}: ${reason}`;
+    console.warn(`vvcast: frame ${n} refused: ${reason}`);
   }
 
   start() {
@@ -166,9 +208,17 @@ class App {
       if (xr.frameRate) hello.fps = xr.frameRate;
       // foveated encoding (docs/foveation.md), as ALVR and CloudXR clients do; `?foveation=0` asks for whole frames
       if (params.get("foveation") !== "0") hello.foveation = true;
+      this.eyeSizePx = [eyeW, eyeH];
+      this.streamEyes = Math.min(2, xr.views.length);
     } else {
       [hello.width, hello.height] = this.desktopSize;
+      this.eyeSizePx = this.desktopSize.slice();
+      this.streamEyes = 1;
     }
+    // issue 28: only the content's box of each eye (`?viewport=0`: whole eyes), its depth when reprojecting by it
+    if (params.get("viewport") !== "0") hello.content_viewport = true;
+    this.helloDepth = this.reprojectionMethod === "depth";
+    if (this.helloDepth) hello.depth = true;
     if (params.get("adapt") === "0") hello.adapt = false; // the asked size and rate, whatever the box can do
     return hello;
   }
@@ -264,6 +314,16 @@ class App {
       this.stats.tagsStale++;
       return;
     }
+    const meta = this.metaStore.get(info.frame);
+    try {
+      // a frame whose metadata is late in a session of boxes keeps the last one drawn, never the packed video
+      if (meta || !this.desktopViewport.active) this.desktopViewport.show(meta, ...this.eyeSizePx ?? this.desktopSize);
+    } catch (e) {
+      this.desktopViewport.canvas.hidden = false; // the previous frame stays
+      this.onFrameRefused(info.frame, e.message);
+      return;
+    }
+    this.stats.viewport = this.desktopViewport.active;
     this.reportShown(info.frame, info.displayMs, null);
   }
 
@@ -321,6 +381,8 @@ class App {
     s.bitrateKbps = this.connection.bitrateKbps;
     s.posesVia = { ...this.connection.posesVia };
     s.reprojection = this.reprojection;
+    s.reprojectionMethod = this.reprojectionMethod;
+    s.viewport = this.xr.session ? this.xr.currentPlacement !== null : this.desktopViewport.active;
     s.mode = this.xr.session ? this.xr.mode : "desktop";
     s.blendMode = this.xr.session ? this.xr.blendMode : null;
     this.graphs.onTick(now, { fps: s.fps, bitrateKbps: s.bitrateKbps, connected: s.connected });
@@ -333,9 +395,16 @@ class App {
     this.connection.send({ type: "set_predictor", name });
   }
 
+  /** Reprojection: a method name ("none" | "rotation" | "depth"), or true (rotation) / false (none). Depth needs
+   * the server's depth grids: a new session is started to ask for them. */
   setReprojection(on) {
-    this.reprojection = Boolean(on);
+    const method = typeof on === "string" ? on : on ? "rotation" : "none";
+    if (!REPROJECTION_METHODS.includes(method)) throw new Error(`reprojection ${method} is not one of ${REPROJECTION_METHODS.join(", ")}`);
+    this.reprojectionMethod = method;
+    this.reprojection = method !== "none";
     this.stats.reprojection = this.reprojection;
+    this.stats.reprojectionMethod = method;
+    if ((method === "depth") !== this.helloDepth && this.connection.ready) this.connection.restart();
     this.overlay.update();
   }
 
@@ -425,6 +494,7 @@ class App {
   // ---- XR mode callbacks (xr_session.js)
   onXRStart(info) {
     this.xrStartInfo = info;
+    this.desktopViewport.hide(); // the XR layer draws the boxes
     this.connection.restart(); // a new session whose hello carries the eye views
   }
 

@@ -50,7 +50,7 @@ export function createOverlay(app, visible) {
     if (e.key === "Escape" && app.player) app.stopTrace(); // back to mouse and keys, from where the trace ended
   });
   select.addEventListener("change", () => app.setPredictor(select.value));
-  reproject.addEventListener("change", () => app.setReprojection(reproject.checked));
+  reproject.addEventListener("change", () => app.setReprojection(reproject.value));
   hudBox.addEventListener("change", () => app.setHud(hudBox.checked));
 
   /** The rolling plots (plots.js) on the overlay's canvas, at the screen's pixel density. */
@@ -137,10 +137,11 @@ export function createOverlay(app, visible) {
       $("s-stream").textContent = q
         ? `${q.width}x${q.height}${packed} @ ${q.fps} Hz · ${q.bitrate_kbps} kbit/s · ${q.reason}`
         : "–";
-      $("s-frames").textContent = `${s.framesShown} (tag errors ${s.tagErrors}, out of order ${s.framesOutOfOrder})`;
+      $("s-frames").textContent = `${s.framesShown} (tag errors ${s.tagErrors}, out of order ${s.framesOutOfOrder}, `
+        + `refused ${s.framesRefused}${s.viewport ? ", content boxes" : ""})`;
       $("s-rtt").textContent = fmt(s.rttMs, 1, " ms");
       if (s.predictor && select.value !== s.predictor && document.activeElement !== select) select.value = s.predictor;
-      reproject.checked = s.reprojection;
+      if (document.activeElement !== reproject) reproject.value = s.reprojectionMethod;
       hudBox.checked = s.hud;
       drawPlots();
       const p = s.pose;

@@ -1,12 +1,17 @@
 // WebXR mode: an immersive session whose every XR frame sends the viewer pose (WebXR convention), reads which
 // video frame is current (its tag), reports it as `shown` at the XR frame's predicted display time, and draws
-// each eye's half of the side-by-side stereo video, reprojected from the rendered-for pose to the current one.
+// each eye's half of the side-by-side stereo video, reprojected from the rendered-for pose to the current one
+// (app.reprojectionMethod: "none", "rotation" or "depth"). A frame with a content viewport (issue 28) draws each
+// eye's box at its place and nothing elsewhere; a frame whose boxes or depth grid cannot be used is refused:
+// dropped (the previous frame stays), counted in stats.framesRefused and logged.
 
 import * as mat4 from "../node_modules/gl-matrix/esm/mat4.js";
 import * as vec3 from "../node_modules/gl-matrix/esm/vec3.js";
 import { decodeTag, stripSizePx } from "./frametag.js";
 import { EYE_HEIGHT_M } from "./protocol_constants.js"; // assumed where the device has no floor-level space
+import { meshVertices } from "./depth_mesh.js";
 import { identityMatrix, projectedCorners, reprojectionMatrix } from "./reprojection.js";
+import { checkDepthShape, parseViewport } from "./viewport.js";
 
 /** A video frame that could be shown only this long (ms) after the time it was rendered for (`target_t_ms`: its
  * pose's time + the look-ahead) is dropped: in MR a late frame is a wrong image (the previous one stays,
@@ -115,6 +120,7 @@ export class XRMode {
     }
     this.frameRate = session.frameRate ?? rate ?? null;
     this.framesDroppedLate = 0;
+    this.framesRefused = 0;
     this.session = session;
     this.mode = mode;
     this.blendMode = session.environmentBlendMode ?? (mode === "immersive-ar" ? "alpha-blend" : "opaque");
@@ -122,6 +128,7 @@ export class XRMode {
     this.renderer = this.renderer && this.renderer.gl === gl ? this.renderer : new XRVideoRenderer(gl);
     this.renderedViews = null;
     this.currentFrame = null;
+    this.currentPlacement = null;
     this.xrFrames = 0;
     session.addEventListener("end", () => {
       this.session = null;
@@ -151,6 +158,28 @@ export class XRMode {
   /** Resolve with what the next XR frame drew in each eye (readPixels must run inside the XR frame callback). */
   readBack() {
     return new Promise((resolve, reject) => this._readbacks.push({ resolve, reject }));
+  }
+
+  /**
+   * The placements of a new video frame's boxes (Map eye -> {box, video, eyeW, eyeH}), null for whole eyes; throws
+   * (one line) when the frame's viewport or depth grid cannot be used with the eyes asked for and this video size.
+   */
+  _placementFor(meta, video, eyeCount) {
+    if (!meta) return null;
+    if (meta.depth) checkDepthShape(meta.depth, eyeCount);
+    if (meta.depthError) throw new Error(meta.depthError);
+    const eye = this.app.eyeSizePx;
+    const boxes = parseViewport(meta.viewport, eyeCount, eye?.[0] ?? 0, eye?.[1] ?? 0, video.videoWidth, video.videoHeight);
+    if (!boxes) return null;
+    for (const p of boxes.values()) Object.assign(p, { eyeW: eye[0], eyeH: eye[1] });
+    return boxes;
+  }
+
+  _refuse(n, reason) {
+    if (n === this._lastRefused) return;
+    this._lastRefused = n;
+    this.framesRefused++;
+    this.app.onFrameRefused(n, reason);
   }
 
   _readTag(video) {
@@ -209,9 +238,21 @@ export class XRMode {
         if (n !== this._lastLate) this.framesDroppedLate++; // not shown: the previous frame stays
         this._lastLate = n;
       } else if (n !== null && (this.currentFrame === null || n > this.currentFrame)) {
-        this.renderer.upload(video);
-        this.currentFrame = n;
-        app.reportShown(n, timeMs, { position, orientation });
+        let placement = null;
+        let refused = null;
+        try {
+          placement = this._placementFor(late, video, Math.min(2, pose.views.length));
+        } catch (e) {
+          refused = e.message;
+        }
+        if (refused !== null) {
+          this._refuse(n, refused); // never drawn wrongly: the previous frame stays
+        } else {
+          this.renderer.upload(video);
+          this.currentFrame = n;
+          this.currentPlacement = placement;
+          app.reportShown(n, timeMs, { position, orientation });
+        }
       }
     }
     const meta = this.currentFrame === null ? null : app.metaStore.get(this.currentFrame);
@@ -224,21 +265,36 @@ export class XRMode {
       if (!vp || vp.width === 0) return;
       viewports.push({ x: vp.x, y: vp.y, width: vp.width, height: vp.height });
       let m = identityMatrix();
-      if (app.reprojection && meta && this.renderedViews[i]) {
-        m = reprojectionMatrix(
-          new Float32Array(this.renderedViews[i].projection), meta.orientation,
-          view.projectionMatrix, orientation);
+      const rendered = this.renderedViews[i];
+      const method = app.reprojectionMethod;
+      if (method !== "none" && meta && rendered) {
+        m = reprojectionMatrix(new Float32Array(rendered.projection), meta.orientation, view.projectionMatrix,
+          orientation);
       }
       if (i === 0) {
         this.lastReproject = Array.from(m);
         this.lastCorners = projectedCorners(m);
       }
-      this.renderer.drawEye(vp, Math.min(i, eyeCount - 1), eyeCount, m, this.blendMode, layout);
+      const eye = Math.min(i, eyeCount - 1);
+      const placement = this.currentPlacement ? this.currentPlacement.get(eye) : null;
+      if (this.currentPlacement && !placement) return; // nothing to draw in this eye this frame
+      let mesh = null;
+      const grid = meta?.depthGrids?.eyes[eye];
+      if (method === "depth" && grid && rendered && meta.position) {
+        const size = app.eyeSizePx ?? [vp.width, vp.height];
+        const box = placement ? placement.box : [0, 0, size[0], size[1]];
+        const offset = rendered.eye_offset_m ?? [0, 0, 0];
+        mesh = meshVertices(box, size[0], size[1], { rows: meta.depthGrids.rows, cols: meta.depthGrids.cols, grid },
+          rendered.projection, { position: meta.position, orientation: meta.orientation, offset },
+          view.projectionMatrix, { position, orientation, offset });
+      }
+      this.renderer.drawEye(vp, eye, eyeCount, m, this.blendMode, placement ? null : layout, placement ?? null, mesh);
     });
     this.hud?.draw(this.gl, frame, pose, layer); // the stats HUD (hud.js), when on: drawn over the video
     if (this._readbacks.length) {
       const result = { frame: this.currentFrame, eyes: this.renderer.readBack(viewports),
-        corners: this.lastCorners, reprojection: app.reprojection };
+        corners: this.lastCorners, reprojection: app.reprojection, method: app.reprojectionMethod,
+        placement: this.currentPlacement ? Object.fromEntries(this.currentPlacement) : null };
       this._readbacks.splice(0).forEach((r) => r.resolve(result));
     }
   }
