@@ -146,6 +146,9 @@ class ServerConfig:
     foveation: bool = opt(
         True, "send frames foveated when a client's hello asks; off: always whole (docs/foveation.md)"
     )
+    content_viewport: bool = opt(
+        True, "render only the content's box of each eye when a client's hello asks; off: always whole eyes"
+    )
     pose_sync: bool = opt(
         True, "render just after a client's poses arrive when they come at the frame rate; off: the server's clock"
     )

@@ -23,6 +23,7 @@ import numpy as np
 
 from predictor.pose import Pose
 from server.asset.types import MeshFrame, bounds
+from server.protocol.viewport import ViewportBox
 from server.render.camera import model_matrix_gl, view_matrix_gl
 from server.render.view import NEAR_M, EyeView
 
@@ -88,6 +89,10 @@ class ViewportPlan:
     def to_json(self) -> list[dict[str, object]]:
         return [b.to_json() for b in self.boxes]
 
+    def message(self) -> tuple[ViewportBox, ...]:
+        """The boxes as ``frame.viewport`` carries them."""
+        return tuple(ViewportBox(b.eye, b.box.as_tuple(), b.video.as_tuple()) for b in self.boxes)
+
 
 @dataclass(frozen=True)
 class ViewportRequest:
@@ -99,6 +104,8 @@ class ViewportRequest:
     density: float
     margin_deg: float
     reserved_top_px: int
+    #: the video pixels the boxes may take together (the quality controller's budget); None: no limit but the frame
+    pixel_budget: float | None = None
 
 
 def box_corners_m(lo_m: np.ndarray, hi_m: np.ndarray) -> np.ndarray:
@@ -238,7 +245,10 @@ def plan(
             box = content_box(bounds_m, anchor_m, pose, eye, ew, eh, grow)
             if box is not None:
                 boxes.append((k, box))
-    return layout(boxes, eye_size, request.video_size, request.density, request.reserved_top_px)
+    density = request.density
+    if request.pixel_budget is not None and boxes:
+        density = min(density, math.sqrt(request.pixel_budget / sum(b.w * b.h for _, b in boxes)))
+    return layout(boxes, eye_size, request.video_size, density, request.reserved_top_px)
 
 
 def mesh_bounds(mesh: MeshFrame) -> tuple[np.ndarray, np.ndarray] | None:

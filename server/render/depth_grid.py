@@ -14,11 +14,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from server.protocol.viewport import DEPTH_FORMAT as FORMAT  # noqa: F401 (the format this module writes)
+from server.protocol.viewport import DepthGrid
 from server.render.view import NEAR_M
 
 DEFAULT_ROWS = 32
 DEFAULT_COLS = 32
-FORMAT = "zlib-u16le-mm"
 MAX_MM = 65535
 
 
@@ -32,13 +33,11 @@ class DepthGrids:
     near_m: float = NEAR_M
 
     def to_json(self) -> dict[str, object]:
-        return {
-            "cols": self.cols,
-            "rows": self.rows,
-            "format": FORMAT,
-            "near_m": self.near_m,
-            "eyes": [encode(g) for g in self.grids],
-        }
+        return self.message().to_json()
+
+    def message(self) -> DepthGrid:
+        """The grids as ``frame.depth`` carries them (compressed and encoded now: call it off the event loop)."""
+        return DepthGrid(self.cols, self.rows, self.near_m, tuple(encode(g) for g in self.grids))
 
 
 def linearise(depth01: np.ndarray, projection: np.ndarray) -> np.ndarray:

@@ -23,6 +23,8 @@ import numpy as np
 
 from predictor.pose import Pose
 from server.protocol.foveation import FoveationLayout
+from server.protocol.viewport import DepthGrid, ViewportBox
+from server.render.content_box import ViewportRequest
 from server.render.frame_cache import DEFAULT_BUDGET_MB, DecodedFrameCache
 from server.render.view import View
 from server.render.yuv420 import fits as yuv420_fits
@@ -35,7 +37,8 @@ class RendererLike(Protocol):
     """What a session's render worker needs of a renderer (server/render/renderer.py's ``Renderer``).
 
     A renderer may also say which frame of a volumetric video its last render drew, as ``last_content_frame``
-    (int, or None for a static asset); one that does not is taken to draw static content."""
+    (int, or None for a static asset); one that does not is taken to draw static content. A job with a content
+    viewport or a depth grid needs the real renderer's ``viewport`` argument, ``last_viewport`` and ``depth_grids``."""
 
     backend_name: str
     gl_renderer: str
@@ -82,6 +85,10 @@ class RenderJob:
     t_s: float | None
     frame_number: int
     foveation: FoveationLayout | None = None
+    #: draw only the eyes' content boxes (server/render/content_box.py); None: whole eyes
+    viewport: ViewportRequest | None = None
+    #: (rows, cols) of the depth grid to read back per eye; None: none
+    depth_cells: tuple[int, int] | None = None
 
 
 @dataclass(frozen=True)
@@ -89,6 +96,8 @@ class RenderResult:
     video: av.VideoFrame  # yuv420p (converted on the GPU) or rgb24 (the encoder converts it)
     render_s: float  # render + read back (+ the conversion on the GPU) (s)
     content_frame: int | None = None  # the volumetric video's frame drawn; None: a static asset
+    viewport: tuple[ViewportBox, ...] | None = None  # the boxes drawn (frame.viewport); None: whole eyes
+    depth: DepthGrid | None = None  # the depth grid read back (frame.depth), encoded
 
 
 class DefaultRendererFactory:
@@ -153,18 +162,35 @@ class RenderWorker:
         assert self._renderer is not None and threading.current_thread() is self._thread
         renderer = self._renderer
         t0 = time.perf_counter()
+        extra = {} if job.viewport is None else {"viewport": job.viewport}  # renderers without viewports still work
+        frame = None
         if isinstance(renderer, Yuv420Renderer) and renderer.yuv_on_gpu:
-            width, height = renderer.output_size(job.view, job.foveation)
+            width, height = renderer.output_size(job.view, job.foveation, **extra)
             if yuv420_fits(width, height):
                 frame = av.VideoFrame(width, height, "yuv420p")
                 planes = tuple(np.frombuffer(p, np.uint8).reshape(p.height, p.line_size) for p in frame.planes)
                 renderer.render_yuv420(
-                    planes, job.pose, job.view, t_s=job.t_s, frame_number=job.frame_number, foveation=job.foveation
+                    planes,
+                    job.pose,
+                    job.view,
+                    t_s=job.t_s,
+                    frame_number=job.frame_number,
+                    foveation=job.foveation,
+                    **extra,
                 )
-                return RenderResult(frame, time.perf_counter() - t0, _content_frame(renderer))
-        rgb = renderer.render(job.pose, job.view, t_s=job.t_s, frame_number=job.frame_number, foveation=job.foveation)
-        frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(rgb), format="rgb24")
-        return RenderResult(frame, time.perf_counter() - t0, _content_frame(renderer))
+        if frame is None:
+            rgb = renderer.render(
+                job.pose, job.view, t_s=job.t_s, frame_number=job.frame_number, foveation=job.foveation, **extra
+            )
+            frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(rgb), format="rgb24")
+        viewport = None
+        if job.viewport is not None:
+            plan = getattr(renderer, "last_viewport", None)
+            viewport = None if plan is None else plan.message()
+        depth = None
+        if job.depth_cells is not None:
+            depth = renderer.depth_grids(*job.depth_cells).message()  # type: ignore[attr-defined]
+        return RenderResult(frame, time.perf_counter() - t0, _content_frame(renderer), viewport, depth)
 
     async def close(self) -> None:
         """Close the Renderer on its thread and join the thread. Idempotent."""

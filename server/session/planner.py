@@ -40,6 +40,7 @@ from server.protocol import (
     ProtocolError,
     Shown,
 )
+from server.protocol.viewport import DepthGrid, ViewportBox
 from server.session.clock import ClockOffsetEstimator
 from server.session.lookahead import LookaheadEstimator, tick_to_client_ms
 from server.session.pose_history import PoseHistory
@@ -90,6 +91,8 @@ class FrameRecord:
     target_t_ms: float | None = None  # the client time it was predicted for (pose_t_ms + lookahead_ms)
     foveation: FoveationLayout | None = None  # how its eyes are packed; None: a whole frame
     content_frame: int | None = None  # the volumetric video's frame drawn; None: a static asset (or not drawn yet)
+    viewport: tuple[ViewportBox, ...] | None = None  # the content boxes drawn; None: whole eyes
+    depth: DepthGrid | None = None  # the depth grid read back; None: not asked for
 
 
 @dataclass(frozen=True)
@@ -254,11 +257,20 @@ class FramePlanner:
         t_s = 0.0 if target_t_ms is None else target_t_ms / 1000.0
         return PlannedFrame(Pose(t_s, np.array(position), np.array(orientation)), self._message(number, record))
 
-    def rendered(self, number: int, content_frame: int | None) -> None:
-        """Frame ``number`` was drawn with the volumetric video's frame ``content_frame`` (None: a static asset)."""
+    def rendered(
+        self,
+        number: int,
+        content_frame: int | None,
+        viewport: tuple[ViewportBox, ...] | None = None,
+        depth: DepthGrid | None = None,
+    ) -> None:
+        """Frame ``number`` was drawn with the volumetric video's frame ``content_frame`` (None: a static asset),
+        into the content boxes ``viewport`` (None: whole eyes), with the depth grid ``depth`` read back."""
         record = self.frames.get(number)
         if record is not None:
             record.content_frame = content_frame
+            record.viewport = viewport
+            record.depth = depth
 
     def frame_message(self, number: int, server_ms: float | None = None) -> FrameMessage | None:
         """Frame ``number``'s ``frame`` message from its record, stamped with ``server_ms`` (the server's clock when
@@ -283,6 +295,8 @@ class FramePlanner:
             server_ms=server_ms,
             foveation=record.foveation,
             content_frame=record.content_frame,
+            viewport=record.viewport,
+            depth=record.depth,
         )
 
     def _predict(self, target_t_ms: float, position: Vec3, orientation: QuatXYZW) -> tuple[Vec3, QuatXYZW]:

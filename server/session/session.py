@@ -40,6 +40,7 @@ from server.session.rate_limit import RateLimiter, Verdict
 from server.session.release import release
 from server.session.statistics import SessionStatistics
 from server.session.stream_setup import HelloFailed, apply_quality
+from server.session.viewport import ContentViewport
 from server.stream.foveated_stream import FoveatedStream
 from server.stream.quality import QualityController
 from server.stream.session_quality import quality_stats, quality_step
@@ -90,6 +91,8 @@ class Session:
         self.view: View | None = None  # from the hello on: the eyes rendered, at the stream's size
         self.quality: QualityController | None = None  # from the hello on (server/stream/quality.py)
         self.foveation = FoveatedStream(None)  # asked for in hello and allowed (docs/foveation.md)
+        self.content_viewport: ContentViewport | None = None  # asked for in hello and allowed (docs/protocol.md)
+        self.depth_cells: tuple[int, int] | None = None  # the depth grid's (rows, cols) when hello asked for it
         self.lookahead = LookaheadEstimator(
             min_ms=self.config.lat_min_ms,
             max_ms=self.config.lat_max_ms,
@@ -221,7 +224,16 @@ class Session:
         layout = self.foveation.layout(self.view)
         # the tick, or later when the producer runs behind: what the frame's delay counts from
         planned = self.planner.plan(number, server_ms(), layout)
-        job = RenderJob(planned.pose, self.view, tick_s - self._first_tick_s, number, layout)
+        view, request = self.view, None
+        if self.content_viewport is not None:
+            scale = 1.0 if self.quality is None else self.quality.state.scale
+            view = self.content_viewport.view
+            lookahead_ms = planned.message.lookahead_ms
+            request = self.content_viewport.request(
+                scale, lookahead_ms, self.planner.registration, planned.pose.position_m
+            )
+        t_s = tick_s - self._first_tick_s
+        job = RenderJob(planned.pose, view, t_s, number, layout, viewport=request, depth_cells=self.depth_cells)
         try:
             result = await self.worker.render(job)
         except Exception as exc:
@@ -229,7 +241,7 @@ class Session:
             self.send_error(p.ProtocolError("unavailable", f"rendering failed: {exc}; closing the session"))
             self.request_close(WSCloseCode.INTERNAL_ERROR, "rendering failed")
             raise
-        self.planner.rendered(number, result.content_frame)
+        self.planner.rendered(number, result.content_frame, result.viewport, result.depth)
         self.metrics.frames_rendered.inc()
         render_s = result.render_s
         self.metrics.render_seconds.observe(render_s)
@@ -289,7 +301,10 @@ class Session:
     def stats(self) -> p.Stats:
         """The ``stats`` message now (after the hello)."""
         assert self.planner is not None
-        quality = None if self.quality is None else quality_stats(self.quality, self.foveation.layout(self.view))
+        video_size = None if self.content_viewport is None else self.content_viewport.video_size
+        quality = None
+        if self.quality is not None:
+            quality = quality_stats(self.quality, self.foveation.layout(self.view), video_size)
         message = self.statistics.message(server_ms(), self.planner, self.track)
         return replace(message, poses=self.poses.to_json(), quality=quality)
 

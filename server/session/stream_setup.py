@@ -13,6 +13,7 @@ from server import protocol as p
 from server.render.worker import RenderWorker
 from server.session.clock import server_ms
 from server.session.planner import FramePlanner
+from server.session.viewport import DEPTH_CELLS, content_viewport_for
 from server.session.views import view_for_hello
 from server.stream.bitrate import set_encoder_bitrate
 from server.stream.foveated_stream import FoveatedStream
@@ -46,13 +47,18 @@ async def on_hello(session: Session, msg: p.Hello) -> None:
         session.width, session.height = msg.width, msg.height
     # stream settings: the frame rate, scale and bitrate asked for, and the size to start at
     quality = session.quality = hello_stream(msg, config, session.width, session.height)
-    session.foveation = FoveatedStream(msg.foveation if config.foveation else None)
     try:
-        view = view_for_hello(msg, session.width, session.height, config.vfov_deg, client_convention)
+        full_view = view_for_hello(msg, session.width, session.height, config.vfov_deg, client_convention)
         session.width, session.height = quality.state.width, quality.state.height
-        view = session.view = replace(view, width=session.width, height=session.height)
+        view = session.view = replace(full_view, width=session.width, height=session.height)
     except ValueError as exc:
         raise HelloFailed("bad_field", f"hello.views: {exc}", "views") from None
+    # the content viewport (docs/protocol.md): not combined with foveation, which it wins over
+    viewport = session.content_viewport = content_viewport_for(
+        msg.content_viewport, config.content_viewport, full_view, (session.width, session.height)
+    )
+    session.foveation = FoveatedStream(msg.foveation if config.foveation and viewport is None else None)
+    session.depth_cells = DEPTH_CELLS if msg.depth else None
     worker = RenderWorker(session.ctx.renderer_factory, name=f"vvcast-render-{session.id}")
     session.worker = worker
     session.metrics.render_workers.inc()
@@ -99,7 +105,7 @@ async def on_hello(session: Session, msg: p.Hello) -> None:
             max_message_bytes=config.max_message_bytes,
             max_messages_per_s=config.max_messages_per_s,
             server_ms=server_ms(),
-            stream=welcome_stream(quality, session.foveation.layout(view) is not None),
+            stream=welcome_stream(quality, session.foveation.layout(view) is not None, viewport is not None),
         )
     )
     session.start_loops()
@@ -130,7 +136,8 @@ async def on_offer(session: Session, msg: p.Offer) -> None:
 def apply_quality(session: Session, decision: QualityDecision) -> None:
     """Run the session's stream as its quality controller decided: the view's size, the track's rate, the
     encoder's bitrate; and count it."""
-    if decision.size is not None and session.view is not None:
+    if decision.size is not None and session.view is not None and session.content_viewport is None:
+        # (with a content viewport the video frame keeps its size: the scale is the boxes' pixel budget)
         session.width, session.height = decision.size
         session.view = replace(session.view, width=session.width, height=session.height)
     if decision.fps is not None and session.track is not None:

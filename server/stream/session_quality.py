@@ -67,9 +67,10 @@ def hello_stream(msg: p.Hello, config: ServerConfig, width: int, height: int) ->
     )
 
 
-def welcome_stream(q: QualityController, foveated: bool = False) -> dict[str, Any]:
-    """``welcome.stream``: what was asked and what the stream starts at (``foveated``: its frames start packed)."""
-    return {
+def welcome_stream(q: QualityController, foveated: bool = False, content_viewport: bool = False) -> dict[str, Any]:
+    """``welcome.stream``: what was asked and what the stream starts at (``foveated``: its frames start packed;
+    ``content_viewport``: only the content's boxes are sent, and then no foveation; absent when not)."""
+    out: dict[str, Any] = {
         "full_width": q.full_width,
         "full_height": q.full_height,
         "views": q.views,
@@ -79,14 +80,23 @@ def welcome_stream(q: QualityController, foveated: bool = False) -> dict[str, An
         "adapt": q.adapt,
         "foveated": foveated,
     }
+    if content_viewport:
+        out["content_viewport"] = True
+    return out
 
 
-def quality_stats(q: QualityController, layout: FoveationLayout | None) -> dict[str, Any]:
+def quality_stats(
+    q: QualityController, layout: FoveationLayout | None, video_size: tuple[int, int] | None = None
+) -> dict[str, Any]:
     """``stats.quality``: the controller's state and what goes to the encoder: the packed frame when foveated
-    (``width``/``height`` are the rendered eyes')."""
+    (``width``/``height`` are the rendered eyes'), the fixed video frame with a content viewport (``video_size``;
+    then ``content_viewport`` is true and the scale is the boxes' pixel budget)."""
     out = q.to_json()
     out["foveated"] = layout is not None
     out["encoded"] = list(layout.packed_size) if layout is not None else [out["width"], out["height"]]
+    if video_size is not None:
+        out["content_viewport"] = True
+        out["encoded"] = list(video_size)
     return out
 
 

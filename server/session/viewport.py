@@ -1,0 +1,66 @@
+"""A session's content viewport (issue 28; docs/protocol.md, "Content viewport and depth"): what the hello asked and
+the server allows, and each frame's request to the renderer: the video frame's fixed size, the eye density the
+quality controller's budget buys for the boxes, and the margin for the prediction's expected error.
+
+The quality controller keeps choosing a scale as for whole eyes; with a viewport that scale is a pixel budget (the
+pixels a whole-eye frame at that scale would render), spent on the boxes instead, up to the eyes' own density (1
+video pixel per eye pixel) and capped so that both boxes fit the video frame
+(server/render/content_box.py ``plan``)."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+
+from server.protocol import frametag
+from server.render.camera import CONTENT_ANCHOR_M
+from server.render.content_box import ViewportRequest, expected_error_deg
+from server.render.depth_grid import DEFAULT_COLS, DEFAULT_ROWS
+from server.render.view import View
+
+#: where the content's middle is taken to be for the margin's position term (a standing figure's centre), Unity, m
+CONTENT_CENTRE_M = CONTENT_ANCHOR_M + np.array([0.0, 0.85, 0.0])
+#: registration errors needed before their p95 is used for the margin (else the a-priori error alone)
+MIN_REGISTRATIONS = 10
+DEPTH_CELLS = (DEFAULT_ROWS, DEFAULT_COLS)
+
+
+@dataclass(frozen=True)
+class ContentViewport:
+    """The stream of one session with content viewports: ``view`` is its eyes at the hello's full resolution (the
+    boxes' "eye pixels"); ``video_size`` the encoder's frame (width, height), fixed for the stream."""
+
+    view: View
+    video_size: tuple[int, int]
+
+    @property
+    def reserved_top_px(self) -> int:
+        """The rows above the boxes: the frame tag's strip (docs/frametag.md)."""
+        return frametag.block_side_px(self.video_size[1])
+
+    def request(
+        self,
+        scale: float,
+        lookahead_ms: float,
+        registration: Iterable[tuple[float, float]],
+        head_position_m: np.ndarray,
+    ) -> ViewportRequest:
+        """This frame's request: ``scale`` the quality controller's (0, 1], ``lookahead_ms`` the frame's, and the
+        session's recent registration errors (angle deg, position m) for the margin."""
+        recent = np.asarray(list(registration), dtype=float).reshape(-1, 2)
+        p95_deg = p95_m = None
+        if len(recent) >= MIN_REGISTRATIONS:
+            p95_deg, p95_m = (float(v) for v in np.percentile(recent, 95, axis=0))
+        distance_m = float(np.linalg.norm(np.asarray(head_position_m, dtype=float) - CONTENT_CENTRE_M))
+        margin_deg = expected_error_deg(lookahead_ms, p95_deg, p95_m, distance_m)
+        budget = scale * scale * self.view.width * self.view.height
+        return ViewportRequest(self.video_size, 1.0, margin_deg, self.reserved_top_px, pixel_budget=budget)
+
+
+def content_viewport_for(
+    asked: bool, allowed: bool, full_view: View, video_size: tuple[int, int]
+) -> ContentViewport | None:
+    """The session's content viewport when its hello asked for one and the server allows it, else None."""
+    return ContentViewport(full_view, video_size) if asked and allowed else None

@@ -1,0 +1,94 @@
+"""Content viewports and depth grids in a live session (docs/protocol.md, "Content viewport and depth"): a real
+server, renderer (Mesa) and aiortc peer. A hello that asks gets frames whose boxes lie inside the eyes and inside
+the constant-size video frame, with the content drawn there and nothing elsewhere, and a depth grid per eye; a
+hello that does not ask, or a server run with --no-content-viewport, gets today's whole eyes."""
+
+from __future__ import annotations
+
+import asyncio
+
+import numpy as np
+import pytest
+from server_testkit import Peer, running_server
+
+from server.config import ServerConfig
+from server.protocol import frametag
+from server.render import depth_grid
+
+pytestmark = pytest.mark.timeout(240)
+EYE_W, EYE_H = 320, 240
+
+
+async def session(config: ServerConfig, frames: int = 20, **hello: object) -> Peer:
+    async with running_server(config) as (url, _state):
+        peer = Peer(url, keep_pictures=True)
+        await peer.connect()
+        peer.messages["welcome_"] = [
+            await peer.hello(
+                width=2 * EYE_W,
+                height=EYE_H,
+                views=[
+                    {"vfov_deg": 60, "eye_offset_m": [-0.032, 0, 0]},
+                    {"vfov_deg": 60, "eye_offset_m": [0.032, 0, 0]},
+                ],
+                **hello,
+            )
+        ]
+        await peer.start_video()
+        await peer.wait_frames(frames)
+        await asyncio.sleep(0.3)
+        await peer.close()
+        return peer
+
+
+def test_a_session_with_the_viewport_gets_boxes_inside_the_eyes_and_a_constant_frame() -> None:
+    peer = asyncio.run(session(ServerConfig(fps=30, adapt=False), content_viewport=True, depth=True, scale=0.5))
+    welcome = peer.messages["welcome_"][0]
+    assert welcome["stream"].get("content_viewport") is True and welcome["stream"]["foveated"] is False
+    shapes = {f.shape for f in peer.frames}
+    assert len(shapes) == 1, f"the video frame's size changed: {shapes}"
+    ((video_h, video_w, _),) = shapes
+    assert (video_w, video_h) == (320, 120)  # the stream's size at scale 0.5
+    metas = {m["frame"]: m for m in peer.messages["frame"]}
+    checked = 0
+    for number, picture in peer.pictures.items():
+        meta = metas.get(number)
+        if meta is None:
+            continue
+        boxes = meta["viewport"]
+        assert [b["eye"] for b in boxes] == [0, 1], "the figure is in front of both eyes"
+        inside = np.zeros((video_h, video_w), bool)
+        for b in boxes:
+            x, y, w, h = b["box"]
+            assert 0 <= x and 0 <= y and x + w <= EYE_W and y + h <= EYE_H and w * h < EYE_W * EYE_H
+            vx, vy, vw, vh = b["video"]
+            assert vy >= frametag.block_side_px(video_h) and vx + vw <= video_w and vy + vh <= video_h
+            assert abs(vw / w - vh / h) <= 2.0 / min(w, h)  # one density up to rounding
+            inside[vy : vy + vh, vx : vx + vw] = True
+        assert boxes[0]["video"][0] + boxes[0]["video"][2] <= boxes[1]["video"][0], "side by side, left eye first"
+        luma = picture.astype(int).max(axis=-1)
+        luma[: frametag.block_side_px(video_h)] = 0
+        assert (luma[inside] > 60).mean() > 0.05, "the figure is drawn in its boxes"
+        assert (luma[~inside] > 60).mean() < 0.01, "nothing but coding noise outside the boxes"
+        depth = meta["depth"]
+        assert depth["rows"] == depth["cols"] == 32 and len(depth["eyes"]) == 2
+        for text in depth["eyes"]:
+            grid = depth_grid.decode(text, 32, 32)
+            near = grid[grid > 0]
+            assert (grid > 0).mean() > 0.2 and 500 < near.min() and near.max() < 4000, "the figure 1-3 m ahead"
+        checked += 1
+    assert checked >= 10, checked
+
+
+@pytest.mark.parametrize(
+    ("config", "hello"),
+    [
+        (ServerConfig(fps=30, adapt=False), {}),
+        (ServerConfig(fps=30, adapt=False, content_viewport=False), {"content_viewport": True}),
+    ],
+)
+def test_without_asking_or_when_switched_off_the_eyes_are_whole(config: ServerConfig, hello: dict) -> None:
+    peer = asyncio.run(session(config, frames=8, **hello))
+    assert "content_viewport" not in peer.messages["welcome_"][0]["stream"]
+    assert peer.messages["frame"] and all("viewport" not in m and "depth" not in m for m in peer.messages["frame"])
+    assert {f.shape for f in peer.frames} == {(EYE_H, 2 * EYE_W, 3)}
