@@ -22,12 +22,13 @@ axis and the x/z axes each have their own :class:`AxisModel` (the HoloLens/Unity
 
 Both filters use F and Q built from each sample's actual time step. A time step longer than ``gap_reset_s`` resets
 the filter to the new measurement (no stale velocity survives a long gap). A position innovation longer than
-``jump_m`` (a tracking relocalisation: the HoloLens moved its frame by 2.8 m between two samples in trace 8) or an
+``jump_m`` (a tracking relocalisation: the HoloLens can move its frame by metres between two samples) or an
 orientation innovation above ``jump_rad`` moves the estimate onto the measurement, keeping velocity and covariance.
 
-Parameters were fitted on the HoloLens traces with leave-one-trace-out cross-validation (benchmarks/tune_kalman.py,
-docs/predictors.md). The per-sample path is plain float arithmetic (no numpy): one update + predict takes tens of
-microseconds in CPython.
+Parameters were fitted on the HoloLens traces with leave-one-trace-out cross-validation (benchmarks/tune_kalman.py
+for the motion models and the lever, benchmarks/fit_adaptive_kalman.py for the noise adaptation; docs/predictors.md).
+The per-sample path is plain float arithmetic (no numpy), cheap enough to run once per pose in the live server;
+predictor/kalman_batch.py runs the same filter for many parameter sets at once, for the fits.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Online estimate of a Kalman filter's measurement noise from its own innovations (issue 14).
+"""Online estimate of a Kalman filter's measurement noise from its own innovations.
 
 A filter whose measurement noise ``R`` is too small for the data follows the noise: each correction overshoots and
 the next innovation comes back with the opposite sign, so consecutive innovations are negatively correlated. With
@@ -18,9 +18,9 @@ starting from the fitted ``R0`` (``AxisModel.measurement_std``). Everything is p
 carries over between sample rates. The target is not 0: the motion model is not exact, and what is best for
 predicting 20-100 ms ahead is not exactly white one-step innovations; it is fitted (benchmarks/fit_adaptive_kalman.py).
 
-Why: a HoloLens 2 reports poses with little noise (0.1 mrad), a Meta Quest Pro as recorded by EyeNavGS rounds every
-quaternion component to 0.001 (about 0.6 mrad of noise, correlated while the head moves slowly), and the runtime's
-own prediction makes its poses smoother or rougher than the filter expects. One fixed ``R`` cannot suit both
+Why: a HoloLens 2 reports poses with little noise, a Meta Quest Pro as recorded by EyeNavGS rounds every quaternion
+component to 0.001 (noise correlated while the head moves slowly), and the runtime's own prediction makes its poses
+smoother or rougher than the filter expects. One fixed ``R`` cannot suit both
 (docs/predictors.md); each session finds its own.
 """
 

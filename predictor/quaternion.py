@@ -6,7 +6,7 @@ convention, see docs/conventions.md). Arrays may have any leading shape; the las
 radians (axis times angle); angular velocities rad/s.
 
 :mod:`predictor.quaternion_floats` has the same operations on plain-float tuples, for the live filters that call
-them once per sample (numpy's per-call overhead is several microseconds); tests/predictor/test_quaternion_toolkit.py
+them once per sample (numpy's per-call overhead is too much there); tests/predictor/test_quaternion_toolkit.py
 checks the two against each other and against ``scipy.spatial.transform.Rotation``.
 """
 

@@ -1,8 +1,8 @@
 """Quaternion and pose helpers on plain floats: the scalar fast path of the project's quaternion toolkit.
 
 The same operations as :mod:`predictor.quaternion` (numpy arrays), for one quaternion at a time, for the live
-filters (``cv``, ``kalman``) that run once per sample and cannot pay numpy's per-call overhead (several
-microseconds a call, against tens of nanoseconds here). Quaternions are tuples of four floats in scalar-last
+filters (``cv``, ``kalman``) that run once per sample and cannot pay numpy's per-call overhead (far more than a
+float operation's). Quaternions are tuples of four floats in scalar-last
 order ``(x, y, z, w)`` (docs/conventions.md), vectors and rotation vectors tuples of three; any sequence of
 floats is accepted as input (a list, a tuple; not a numpy array, whose elements are slow to read one by one:
 ``.tolist()`` it first). Angles are radians unless a name ends in ``_deg``; angular velocities rad/s.

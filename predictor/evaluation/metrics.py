@@ -30,7 +30,7 @@ SUMMARY_COLUMNS = (
     "n_gt45",
 )
 
-#: results.csv's columns, exactly (issue 2): which run, then its summary
+#: results.csv's columns, exactly (docs/evaluation.md): which run, then its summary
 RESULT_COLUMNS = ("method", "trace", "lat_ms", *SUMMARY_COLUMNS)
 
 

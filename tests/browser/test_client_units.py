@@ -1,7 +1,7 @@
 """The web client's pure JavaScript parts: node's own unit tests, and cross-checks against the Python side.
 
 The JS frame-tag decoder must agree with server/protocol/frametag.py on frames the server's stamp wrote; the JS trace
-reader and writer must agree with predictor/trace.py on the real HoloLens traces (read in place); the JS quaternion
+reader and writer must agree with predictor/traces/ on the real HoloLens traces (read in place); the JS quaternion
 helpers (quat.js, and convention.js's mirror) must agree with the Python quaternion toolkit (predictor.quaternion,
 predictor.quaternion_floats) on random quaternions.
 """

@@ -1,5 +1,5 @@
 """Record in the page, download, replay: a real HoloLens trace played as the page's head motion is recorded back to
-a HoloLens raw trace (Unity convention, .NET ticks), downloaded through the browser, read by predictor/trace.py,
+a HoloLens raw trace (Unity convention, .NET ticks), downloaded through the browser, read by predictor/traces/,
 and replayed against the server by `vvcast replay`."""
 
 from __future__ import annotations
