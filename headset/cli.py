@@ -175,6 +175,19 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "client does, off with one view",
     )
     parser.add_argument(
+        "--reprojection",
+        choices=("none", "rotation", "depth"),
+        default="rotation",
+        help="the client's reprojection the seen-picture score rebuilds the shown picture with (default rotation, "
+        "as the web client); depth asks the server for each frame's depth grid (docs/replay.md)",
+    )
+    parser.add_argument(
+        "--no-content-viewport",
+        action="store_true",
+        help="ask for whole eyes, not only the content's box of each eye (default: ask for the box, as the web "
+        "client does; docs/protocol.md)",
+    )
+    parser.add_argument(
         "--late-drop-ms",
         type=non_negative_float,
         default=150.0,
@@ -251,6 +264,8 @@ def _config(args: argparse.Namespace, score: Any) -> Any:
         fps=args.fps,
         adapt=not args.no_adapt,
         foveation=args.foveation == "on" or (args.foveation == "auto" and args.views == 2),
+        content_viewport=not args.no_content_viewport,
+        depth=args.reprojection == "depth",
         late_drop_ms=args.late_drop_ms or None,
         warmup_s=args.warmup,
         connect_timeout_s=args.connect_timeout,
@@ -358,7 +373,9 @@ def _score_setup(args: argparse.Namespace) -> Any:
         AssetIdentity.of(asset)
     except (AssetError, OSError) as exc:
         raise UsageError(f"--score: cannot read the content for the references: {exc}") from None
-    return ScoreSetup(folder=score_folder(args.json), every=args.score_every, asset_path=asset)
+    return ScoreSetup(
+        folder=score_folder(args.json), every=args.score_every, asset_path=asset, reprojection=args.reprojection
+    )
 
 
 def _score(json_path: Path, data: dict[str, Any]) -> dict[str, Any] | None:

@@ -84,6 +84,8 @@ class ReplayConfig:
     fps: float | None = None
     adapt: bool = True
     foveation: bool = False  # hello.foveation: the server's default layout (docs/foveation.md)
+    content_viewport: bool = False  # hello.content_viewport: only each eye's content box (vvcast replay asks it)
+    depth: bool = False  # hello.depth: each frame's depth grid (--reprojection depth)
     vfov_deg: float = 60.0
     # a frame shown more than this long after its target time is dropped, not shown (a late frame in MR is a
     # wrong image); None: show every frame
@@ -235,6 +237,8 @@ class ReplaySession:
             fps=cfg.fps,
             adapt=cfg.adapt,
             foveation=p.FoveationSettings() if cfg.foveation else None,
+            content_viewport=cfg.content_viewport,
+            depth=cfg.depth,
         )
 
     async def _open_link(self, http: aiohttp.ClientSession) -> Link:

@@ -87,6 +87,8 @@ class ShownEye:
     rgb: np.ndarray
     alpha: np.ndarray
     valid: np.ndarray
+    #: where the quad (or the box, or depth's mesh) covers the eye, whatever the display's blend; None: everywhere
+    covered: np.ndarray | None = None
 
 
 def _fail(what: str) -> ValueError:
@@ -260,7 +262,7 @@ def _nothing(view: EyeView, mode: str, bg: np.ndarray | None) -> ShownEye:
     rgb = np.zeros((*shape, 3), np.float32)
     if mode == "opaque":
         rgb[:] = bg[:3]
-    return ShownEye(rgb, np.zeros(shape, np.float32), np.ones(shape, bool))
+    return ShownEye(rgb, np.zeros(shape, np.float32), np.ones(shape, bool), np.zeros(shape, bool))
 
 
 def reconstruct_eye(
@@ -311,6 +313,7 @@ def reconstruct_eye(
         hi = np.linalg.inv(h3).astype(np.float32)
     shape = (view.height_px, view.width_px)
     rgb, alpha, valid = np.empty((*shape, 3), np.float32), np.empty(shape, np.float32), np.empty(shape, bool)
+    coverage = None if separable else np.empty(shape, bool)
     for y0 in range(0, view.height_px, _BAND_ROWS):
         band = slice(y0, min(y0 + _BAND_ROWS, view.height_px))
         if separable:
@@ -330,4 +333,6 @@ def reconstruct_eye(
         c = _composite(c, covered, mode, bg)
         rgb[band], alpha[band] = c[..., :3], c[..., 3]
         valid[band] = ~tag
-    return ShownEye(rgb, alpha, valid)
+        if coverage is not None:
+            coverage[band] = covered
+    return ShownEye(rgb, alpha, valid, coverage)

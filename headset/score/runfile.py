@@ -12,7 +12,7 @@ from typing import Any
 from headset.score.capture import FORMAT_VERSION, FRAMES_FILE, score_folder
 
 #: the reprojection methods the score can rebuild (the web client's own: client_web/js/reprojection.js)
-METHODS = ("none", "rotation")
+METHODS = ("none", "rotation", "depth")
 
 
 class ScoreInputError(Exception):

@@ -94,6 +94,7 @@ def score_sample(sample: dict[str, Any]) -> dict[str, Any]:
     from PIL import Image
 
     from headset.score.reconstruct import EyeView, reconstruct_eye
+    from headset.score.viewport import ViewportError, parse_depth, parse_viewport
     from server.protocol.foveation import FoveationLayout
 
     state = _STATE
@@ -110,6 +111,14 @@ def score_sample(sample: dict[str, Any]) -> dict[str, Any]:
     background = header.get("background_rgba")
     eyes: list[EyeSpec] = state["eyes"]
     position_m, orientation_xyzw = content_pose(header, sample["true_position_m"], sample["true_orientation_xyzw"])
+    try:  # issue 28: the frame's content boxes and depth grid, refused as the client refuses them
+        video_size = (picture.shape[1], picture.shape[0])
+        viewport = parse_viewport(meta.get("viewport"), len(eyes), (eyes[0].width_px, eyes[0].height_px), video_size)
+        depth = parse_depth(meta.get("depth"), len(eyes))
+    except ViewportError as exc:
+        return out | {"skipped": f"refused: {exc}"}
+    if method == "depth" and depth is None:
+        return out | {"skipped": "no depth grid with the frame (the replay did not ask for depth)"}
     scores = []
     for index, spec in enumerate(eyes):
         try:
@@ -124,14 +133,25 @@ def score_sample(sample: dict[str, Any]) -> dict[str, Any]:
             tuple(sample["true_orientation_xyzw"]),
             convention=str(header.get("convention", "unity")),
             blend_mode=header.get("blend_mode"),
+            rendered_position_m=tuple(meta.get("position") or (0.0, 0.0, 0.0)),
+            display_position_m=tuple(sample["true_position_m"]),
+            eye_offset_m=tuple(spec.eye_offset_m),
         )
         shown = reconstruct_eye(
-            picture, index, len(eyes), layout, view, method, None if background is None else tuple(background)
+            picture,
+            index,
+            len(eyes),
+            layout,
+            view,
+            method,
+            None if background is None else tuple(background),
+            viewport=viewport,
+            depth_m=None if depth is None else depth[index],
         )
         ref = reference.astype(np.float32) / 255.0
         displayed = _displayed(shown)
         ppd = pixels_per_degree(spec.projection, spec.height_px) if options.flip else None
-        covered = quad_coverage(view, method)
+        covered = shown.covered if method == "depth" or viewport is not None else quad_coverage(view, method)
         score, error = score_eye(ref, displayed, np.asarray(shown.valid, dtype=bool), ppd, covered)
         row = _row(score)
         if options.previews:
