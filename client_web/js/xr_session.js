@@ -257,6 +257,7 @@ export class XRMode {
     }
     const meta = this.currentFrame === null ? null : app.metaStore.get(this.currentFrame);
     const layout = this._layoutFor(meta);
+    if (meta?.depthError) this._refuse(this.currentFrame, meta.depthError); // found after upload: drawn by rotation
     this.renderer.begin(layer.framebuffer, layer.framebufferWidth, layer.framebufferHeight, this.blendMode);
     const viewports = [];
     const eyeCount = Math.min(2, pose.views.length);
