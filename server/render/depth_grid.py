@@ -52,15 +52,31 @@ def linearise(depth01: np.ndarray, projection: np.ndarray) -> np.ndarray:
     return dist
 
 
-def reduce_nearest(distance_m: np.ndarray, rows: int, cols: int) -> np.ndarray:
-    """(rows, cols) uint16 mm grid of the nearest distance in each cell of ``distance_m`` ((H, W) m, row 0 on top,
-    inf: no surface); cells split the image uniformly (a cell narrower than a pixel takes the pixel it starts in)."""
-    h, w = distance_m.shape
+def _cell_min(values: np.ndarray, rows: int, cols: int) -> np.ndarray:
+    """(rows, cols) minimum of each cell of ``values`` ((H, W)), cells splitting it uniformly (a cell narrower than a
+    pixel takes the pixel it starts in)."""
+    h, w = values.shape
     r_idx = (np.arange(rows) * h) // rows
     c_idx = (np.arange(cols) * w) // cols
-    cells = np.minimum.reduceat(np.minimum.reduceat(distance_m, r_idx, axis=0), c_idx, axis=1)
-    mm = np.where(np.isfinite(cells), np.clip(np.rint(cells * 1000.0), 1, MAX_MM), 0)
+    return np.minimum.reduceat(np.minimum.reduceat(values, r_idx, axis=0), c_idx, axis=1)
+
+
+def _to_mm(distance_m: np.ndarray) -> np.ndarray:
+    mm = np.where(np.isfinite(distance_m), np.clip(np.rint(distance_m * 1000.0), 1, MAX_MM), 0)
     return mm.astype(np.uint16)
+
+
+def reduce_nearest(distance_m: np.ndarray, rows: int, cols: int) -> np.ndarray:
+    """(rows, cols) uint16 mm grid of the nearest distance in each cell of ``distance_m`` ((H, W) m, row 0 on top,
+    inf: no surface)."""
+    return _to_mm(_cell_min(distance_m, rows, cols))
+
+
+def grid_from_depth(depth01: np.ndarray, projection: np.ndarray, rows: int, cols: int) -> np.ndarray:
+    """The (rows, cols) uint16 mm grid of a depth buffer's window depths ``depth01`` ((H, W) in [0, 1], row 0 on top)
+    drawn with ``projection``: window depth grows with distance, so the nearest of a cell is its smallest depth,
+    and only the cells are linearised (the same grid as ``reduce_nearest(linearise(...))``, a fraction of the cost)."""
+    return _to_mm(linearise(_cell_min(depth01, rows, cols), projection))
 
 
 def encode(grid_mm: np.ndarray) -> str:

@@ -44,6 +44,17 @@ def test_reduce_takes_the_nearest_per_cell_and_zero_for_empty() -> None:
     assert tiny.shape == (32, 32) and (tiny == 1500).all()
 
 
+def test_reducing_window_depth_first_gives_the_same_grid() -> None:
+    projection = perspective(70, 1.2)
+    rng = np.random.default_rng(5)
+    distance = rng.uniform(0.3, 9.0, (90, 130))
+    depth = window_depth(distance, projection).astype(np.float32)
+    depth[:40, :60] = 1.0  # no surface
+    expected = dg.reduce_nearest(dg.linearise(depth, projection), 32, 32)
+    np.testing.assert_array_equal(dg.grid_from_depth(depth, projection, 32, 32), expected)
+    assert (expected[:14, :14] == 0).all() and (expected > 0).mean() > 0.7
+
+
 def test_wire_form_round_trips_and_is_checked() -> None:
     grid = np.arange(32 * 32, dtype=np.uint16).reshape(32, 32) * 7
     text = dg.encode(grid)
