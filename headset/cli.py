@@ -229,7 +229,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def _check_before_connecting(args: argparse.Namespace) -> None:
     """Everything the replay will need, checked before it connects: the URL, the outputs' paths (a run is not lost
-    at its end for a folder that does not exist), --score's needs. UsageError (exit 2) otherwise."""
+    at its end for an output that cannot be written; missing folders are made, under a writable one), --score's
+    needs. UsageError (exit 2) otherwise."""
     from headset import ws_url
 
     try:
@@ -240,7 +241,7 @@ def _check_before_connecting(args: argparse.Namespace) -> None:
         raise UsageError("--score needs --json OUT (its scoring data goes beside it, OUT.score/)")
     for option, path in (("--json", args.json), ("--report", args.report)):
         if path is not None:
-            check_output_file(path, option)
+            check_output_file(path, option, create_parents=True)
     if args.score:
         from headset.score.capture import score_folder
 
@@ -333,6 +334,7 @@ def run(args: argparse.Namespace) -> int:
     interrupted = str(result.summary.get("aborted") or "").startswith("interrupted")
     if args.json is not None:  # a partial run too (Ctrl-C, a lost session): summary.partial says so
         try:
+            args.json.parent.mkdir(parents=True, exist_ok=True)
             args.json.write_text(json.dumps(data, indent=1, allow_nan=False) + "\n")
         except OSError as exc:
             print_error(PROG, f"--json {args.json}: cannot write it: {exc.strerror or exc}")

@@ -68,7 +68,7 @@ def _cases(bad: dict[str, Path], trace: Path) -> dict[str, list[list[str]]]:
     """command -> bad invocations (argv after the command name)."""
     b = {k: str(v) for k, v in bad.items()}
     out = str(bad["root"] / "out")
-    no_dir = str(bad["missing"] / "out.json")
+    no_dir = str(bad["a_file"] / "sub" / "out.json")  # under a file: it cannot be made
     t = str(trace)
     return {
         "eval": [
@@ -235,7 +235,7 @@ def _numeric(bad: dict[str, Path], trace: Path) -> list[tuple[str, list[str], st
             ("replay", [missing], o)
             for o in ("--duration", "--start", "--fps", "--width", "--height", "--lat-ms", "--warmup", "--score-every")
         ],
-        ("replay", [t, "--json", str(bad["missing"] / "x.json")], "--late-drop-ms"),
+        ("replay", [t, "--json", str(bad["a_file"] / "x.json")], "--late-drop-ms"),
         ("score", [missing], "--workers"),
         *[
             ("assets", ["import", missing, "--out", out], o)

@@ -48,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
     from headset.score.runfile import ScoreInputError
     from headset.score.scoring import ScoreOptions
 
-    check_output_file(args.out or args.run, "--out" if args.out else "RUN.json")
+    check_output_file(args.out or args.run, "--out" if args.out else "RUN.json", create_parents=True)
     options = ScoreOptions(reprojection=args.reprojection, flip=not args.no_flip, workers=args.workers)
     t0 = time.perf_counter()
     try:
