@@ -15,9 +15,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="action", metavar="ACTION", required=True)
     b = sub.add_parser("build", help="generate the demo volumetric video and static meshes (deterministic)")
     b.add_argument("--out", type=Path, default=DEMO_DIR, help=f"output directory (default: {DEMO_DIR})")
+    add_quiet(b, "no list of the files written")
     c = sub.add_parser("check", help="load and validate assets (default: the demo files)")
     c.add_argument("paths", nargs="*", type=Path, help="asset files or volumetric manifests/directories")
     c.add_argument("--dir", type=Path, default=DEMO_DIR, help="demo directory to check when no paths are given")
+    add_quiet(c, "list only the assets that fail")
     i = sub.add_parser(
         "import",
         help="import a textured-mesh, vertex-coloured-mesh or point-cloud sequence (OBJ, PLY, GLB, DRC)",
@@ -147,7 +149,7 @@ def _import(args: argparse.Namespace) -> int:
     return 0
 
 
-def _check(paths: list[Path]) -> int:
+def _check(paths: list[Path], quiet: bool = False) -> int:
     from server.asset import AssetError, TexturedMesh, VolumetricVideo, load
 
     bad = 0
@@ -157,6 +159,8 @@ def _check(paths: list[Path]) -> int:
         except AssetError as exc:
             print(f"FAIL {exc}")
             bad += 1
+            continue
+        if quiet:
             continue
         if isinstance(asset, TexturedMesh):
             m = asset.mesh
@@ -183,13 +187,14 @@ def run(args: argparse.Namespace) -> int:
 
         t0 = time.perf_counter()
         files = build(args.out)
-        for f in files:
-            print(f"wrote {f} ({f.stat().st_size / 1024:.0f} KiB)")
-        print(f"built the demo assets in {time.perf_counter() - t0:.1f} s")
+        if not args.quiet:
+            for f in files:
+                print(f"wrote {f} ({f.stat().st_size / 1024:.0f} KiB)")
+            print(f"built the demo assets in {time.perf_counter() - t0:.1f} s")
         return 0
     if args.paths:
-        return _check(list(args.paths))
+        return _check(list(args.paths), args.quiet)
     from assets.demo import STATIC_NAMES, VIDEO_NAME
 
     demo = [args.dir / VIDEO_NAME, args.dir / STATIC_NAMES[0], args.dir / STATIC_NAMES[2]]
-    return _check(demo)
+    return _check(demo, args.quiet)
