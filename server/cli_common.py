@@ -1,4 +1,4 @@
-"""What every ``vvcast`` command shares (docs/server.md, "Every command's conventions").
+"""What every ``vvcast`` command shares (docs/cli.md).
 
 - Errors go to stderr as one line ``vvcast CMD: error: ...``; exit status 2 for bad usage or bad input (raise
   :class:`UsageError`), 1 for a failure while running (raise :class:`RunFailure`); server/cli.py's dispatcher
