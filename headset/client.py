@@ -221,10 +221,7 @@ class ReplaySession:
             views = mono_views(cfg.vfov_deg)
         if cfg.views == 2:
             width = 2 * cfg.width
-            views = (
-                p.ViewSpec(None, cfg.vfov_deg, (-HALF_IPD_M, 0.0, 0.0)),
-                p.ViewSpec(None, cfg.vfov_deg, (HALF_IPD_M, 0.0, 0.0)),
-            )
+            views = tuple(p.ViewSpec(None, cfg.vfov_deg, (side * HALF_IPD_M, 0.0, 0.0)) for side in (-1, 1))
         return p.Hello(
             client="replay",
             convention=p.UNITY.name,
