@@ -110,3 +110,39 @@ def test_no_geometry_gives_an_empty_frame() -> None:
         assert not frame.any()
         grids = r.depth_grids(32, 32).grids
         assert len(grids) == 2 and not any(g.any() for g in grids)
+
+
+@pytest.mark.parametrize("on_gpu", [True, False])
+def test_the_render_worker_hands_over_the_boxes_and_the_depth(on_gpu: bool) -> None:
+    """Through the session's render worker, with and without the GPU's colour conversion: the frame at the video's
+    size, the boxes as ``frame.viewport`` carries them, a depth grid per eye; on the GPU path the planes are the
+    RGB picture's conversion (within one level)."""
+    import asyncio
+
+    from server.render.worker import RenderJob, RenderWorker
+    from server.render.yuv420 import rgb_to_yuv420
+
+    view = View.stereo(1280, 480)
+    request = ViewportRequest((640, 480), 1.0, margin_deg=2.0, reserved_top_px=frametag.block_side_px(480))
+
+    async def run():
+        worker = RenderWorker(lambda: Renderer(assets.default_asset_path(), backend=BACKEND, yuv_on_gpu=on_gpu))
+        await worker.start()
+        try:
+            return await worker.render(RenderJob(HEAD, view, 0.0, 31, None, viewport=request, depth_cells=(32, 32)))
+        finally:
+            await worker.close()
+
+    result = asyncio.run(run())
+    assert (result.video.width, result.video.height) == (640, 480)
+    assert result.video.format.name == ("yuv420p" if on_gpu else "rgb24")
+    assert result.viewport is not None and [b.eye for b in result.viewport] == [0, 1]
+    assert result.depth is not None and len(result.depth.eyes) == 2 and result.depth.rows == 32
+    if on_gpu:
+        with Renderer(assets.default_asset_path(), backend=BACKEND, tag=True) as r:
+            rgb = r.render(HEAD, view, t_s=0.0, frame_number=31, viewport=request)
+        planes = [np.frombuffer(p, np.uint8).reshape(p.height, p.line_size) for p in result.video.planes]
+        want = rgb_to_yuv420(rgb)
+        for got, ref in zip(planes, want, strict=True):
+            h, w = ref.shape
+            assert np.abs(got[:h, :w].astype(int) - ref.astype(int)).max() <= 1

@@ -1,0 +1,60 @@
+"""A session's content viewport request (server/session/viewport.py) and the planner's record of what was drawn: the
+budget follows the quality controller's scale, the margin the look-ahead and then the measured registration error,
+and the boxes and depth grid drawn come back in the frame's message."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from predictor.registry import make_predictor
+from server.protocol import frametag
+from server.protocol.viewport import DepthGrid, ViewportBox
+from server.render.content_box import expected_error_deg
+from server.render.view import View
+from server.session.clock import ClockOffsetEstimator
+from server.session.lookahead import LookaheadEstimator
+from server.session.planner import FramePlanner
+from server.session.viewport import MIN_REGISTRATIONS, ContentViewport, content_viewport_for
+
+FULL = View.stereo(2 * 1032, 1104)
+HEAD_M = np.array([0.0, 1.6, 0.0])
+
+
+def test_only_when_asked_and_allowed() -> None:
+    assert content_viewport_for(True, True, FULL, (776, 414)) == ContentViewport(FULL, (776, 414))
+    assert content_viewport_for(True, False, FULL, (776, 414)) is None
+    assert content_viewport_for(False, True, FULL, (776, 414)) is None
+
+
+def test_the_budget_follows_the_scale_and_the_tag_keeps_its_rows() -> None:
+    cv = ContentViewport(FULL, (776, 414))
+    half, quarter = cv.request(0.5, 50.0, [], HEAD_M), cv.request(0.25, 50.0, [], HEAD_M)
+    assert half.pixel_budget == 0.25 * FULL.width * FULL.height
+    assert quarter.pixel_budget == half.pixel_budget / 4
+    assert half.video_size == (776, 414) and half.density == 1.0
+    assert half.reserved_top_px == frametag.block_side_px(414)
+
+
+def test_the_margin_grows_with_the_lookahead_then_follows_the_measured_error() -> None:
+    cv = ContentViewport(FULL, (776, 414))
+    assert cv.request(1.0, 20.0, [], HEAD_M).margin_deg < cv.request(1.0, 100.0, [], HEAD_M).margin_deg
+    assert cv.request(1.0, 60.0, [], HEAD_M).margin_deg == expected_error_deg(60.0)
+    few = [(9.0, 0.0)] * (MIN_REGISTRATIONS - 1)  # too few to trust: the prior alone
+    assert cv.request(1.0, 60.0, few, HEAD_M).margin_deg == expected_error_deg(60.0)
+    many = [(9.0, 0.0)] * MIN_REGISTRATIONS
+    assert cv.request(1.0, 60.0, many, HEAD_M).margin_deg == 9.0
+
+
+def test_the_planner_sends_what_was_drawn() -> None:
+    lookahead = LookaheadEstimator(min_ms=0, max_ms=250, init_ms=50, window=20, fixed_ms=50.0)
+    fp = FramePlanner(make_predictor("cv"), "cv", lookahead, ClockOffsetEstimator())
+    fp.plan(1, tick_server_ms=0.0)
+    fp.plan(2, tick_server_ms=33.0)
+    boxes = (ViewportBox(1, (10, 20, 30, 40), (0, 8, 30, 40)),)
+    depth = DepthGrid(32, 32, 0.05, ("eJw=", "eJw="))
+    fp.rendered(1, 4, boxes, depth)
+    fp.rendered(2, 5)
+    one, two = fp.frame_message(1), fp.frame_message(2)
+    assert one is not None and one.viewport == boxes and one.depth == depth and one.content_frame == 4
+    assert two is not None and two.viewport is None and two.depth is None
+    assert "viewport" not in two.to_json() and one.to_json()["viewport"][0]["eye"] == 1
