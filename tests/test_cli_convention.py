@@ -273,3 +273,20 @@ def test_status_line_text() -> None:
     line = format_status(LiveStatus(13_000.0, 1_000.0, 300, 44.4, 1, True), 29.84, 30.0)
     assert line == "replay 12.0/30 s  29.8 fps  M2P 44 ms  1 reconnect"
     assert format_status(LiveStatus(2_000.0, 1_000.0, 3, None, 0, False), None, None).endswith("(no session)")
+
+
+def test_eval_old_option_names_still_work_with_a_warning(
+    hololens_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """--method and --lat are kept for one release: the same results as --predictor and --lat-ms, and one warning
+    each that names the new option."""
+    common = ["eval", str(hololens_dir / "1.csv"), "--no-figures", "--quiet", "--samples", "2001"]
+    assert main([*common, "--predictor", "cv", "--lat-ms", "60", "--out", str(tmp_path / "new")]) == 0
+    assert capsys.readouterr().err == ""
+    assert main([*common, "--method", "cv", "--lat", "60", "--out", str(tmp_path / "old")]) == 0
+    warnings = capsys.readouterr().err.strip().splitlines()
+    assert warnings == [
+        "vvcast eval: warning: --method is now --predictor (the old name goes in the next release)",
+        "vvcast eval: warning: --lat is now --lat-ms (the old name goes in the next release)",
+    ]
+    assert (tmp_path / "old" / "summary.csv").read_text() == (tmp_path / "new" / "summary.csv").read_text()

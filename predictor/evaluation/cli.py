@@ -16,6 +16,7 @@ import sys
 import warnings
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 # Small matrices on a shared 2-core machine: OpenBLAS's thread pool only adds contention. Set before numpy loads.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -43,7 +44,15 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="predictors to evaluate (baseline kalman-paper autoreg cv kalman; default: %(default)s)",
     )
     # the old names, kept for one release (docs/evaluation.md): the same options as serve's and replay's now
-    parser.add_argument("--method", dest="method", nargs="+", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
+    parser.add_argument(
+        "--method",
+        dest="method",
+        nargs="+",
+        action=_Renamed,
+        new="--predictor",
+        default=argparse.SUPPRESS,
+        help=argparse.SUPPRESS,
+    )
     parser.add_argument(
         "--lat-ms",
         dest="lat",
@@ -57,6 +66,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "--lat",
         dest="lat",
         nargs="+",
+        action=_Renamed,
+        new="--lat-ms",
         type=_number(int, 0, above=True),
         default=argparse.SUPPRESS,
         help=argparse.SUPPRESS,
@@ -96,6 +107,20 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--quiet", "-q", action="store_true", help="no progress bar or summary table")
     add_trace_format_arguments(parser)
+
+
+class _Renamed(argparse.Action):
+    """An option's old name, kept for one release: it works as ``new`` does and says so on stderr."""
+
+    def __init__(self, *args: Any, new: str, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.new = new
+
+    def __call__(
+        self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: Any, option: Any = None
+    ) -> None:
+        setattr(namespace, self.dest, values)
+        print(f"{PROG}: warning: {option} is now {self.new} (the old name goes in the next release)", file=sys.stderr)
 
 
 def _number(kind: type[int] | type[float], minimum: float, *, above: bool = False) -> Callable[[str], int | float]:

@@ -23,10 +23,10 @@ def test_writes_results_and_summary(hololens_dir, tmp_path, capsys):
             "eval",
             str(hololens_dir / "5.csv"),
             str(hololens_dir / "6.csv"),
-            "--method",
+            "--predictor",
             "baseline",
             "kalman-paper",
-            "--lat",
+            "--lat-ms",
             "20",
             "60",
             "--out",
@@ -57,9 +57,9 @@ def test_online_protocol_writes_skipped_counts(hololens_dir, tmp_path):
         [
             "eval",
             str(hololens_dir / "8.csv"),
-            "--method",
+            "--predictor",
             "baseline",
-            "--lat",
+            "--lat-ms",
             "60",
             "--protocol",
             "online",
@@ -80,7 +80,7 @@ def test_bad_file_exit_2_one_line(tmp_path, capsys, case):
     lines, line, _ = BAD_FILES[case]
     path = tmp_path / "bad.csv"
     path.write_text("\n".join(lines) + "\n")
-    rc = main(["eval", str(path), "--method", "baseline", "--out", str(tmp_path / "o"), "--quiet"])
+    rc = main(["eval", str(path), "--predictor", "baseline", "--out", str(tmp_path / "o"), "--quiet"])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2
     assert len(err) == 1, err
@@ -97,9 +97,9 @@ def test_short_last_line_is_a_warning_not_an_error(hololens_dir, tmp_path, capsy
         [
             "eval",
             str(path),
-            "--method",
+            "--predictor",
             "baseline",
-            "--lat",
+            "--lat-ms",
             "20",
             "--out",
             str(tmp_path / "o"),
@@ -115,8 +115,8 @@ def test_short_last_line_is_a_warning_not_an_error(hololens_dir, tmp_path, capsy
 @pytest.mark.parametrize(
     "args, message",
     [
-        (["--method", "nosuch"], "unknown method nosuch"),
-        (["--lat", "22"], "not positive whole multiples of the 5 ms step"),
+        (["--predictor", "nosuch"], "unknown method nosuch"),
+        (["--lat-ms", "22"], "not positive whole multiples of the 5 ms step"),
     ],
 )
 def test_bad_options(hololens_dir, tmp_path, capsys, args, message):

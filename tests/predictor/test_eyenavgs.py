@@ -354,9 +354,9 @@ def _eval(args, out):
         [
             "eval",
             *args,
-            "--method",
+            "--predictor",
             "cv",
-            "--lat",
+            "--lat-ms",
             "20",
             "--protocol",
             "online",
