@@ -40,7 +40,6 @@ import json
 import math
 import time
 import warnings
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -254,39 +253,6 @@ def load_sets(hololens: Path, eyenavgs: Path) -> list[Case]:
     return [Case.of(t, "hololens") for t in holo.values()] + [Case.of(t, "quest") for t in quest.values()]
 
 
-def save_trace_folds(cases: list[Case], holo: np.ndarray, tuned: Path, out: Path, quick: bool, rounds: int) -> int:
-    """The HoloLens leave-one-trace-out fits: for each held-out trace, the adaptation fitted on the other traces on
-    top of the motion model and lever that tune_kalman fitted without it (``tuned``: its ``--save-folds`` file), and
-    the all-trace fit (the shipped default's procedure), written to ``out`` as ``{"folds": {trace: params}, "all":
-    params}`` (tests/predictor/test_kalman_targets.py scores each trace with its fold's)."""
-    saved = json.loads(tuned.read_text())
-    sub = [cases[i] for i in holo]
-    names = [c.trace.name for c in sub]
-    by_start: dict[KalmanParams, list[int | None]] = {}
-    for i, name in enumerate(names):
-        start = replace(params_from_json(saved["folds"][name]), pos_noise=START.pos_noise, rot_noise=START.rot_noise)
-        by_start.setdefault(start, []).append(i)
-    all_start = replace(params_from_json(saved["all"]), pos_noise=START.pos_noise, rot_noise=START.rot_noise)
-    by_start.setdefault(all_start, []).append(None)  # the all-trace fold last: the others are held at its fit
-    folds: dict[str, KalmanParams] = {}
-    result = {}
-    for start, held in by_start.items():
-        train = [np.array([j for j in range(len(sub)) if j != i]) for i in held]
-        print(f"fitting the adaptation for {', '.join('all' if i is None else names[i] for i in held)}", flush=True)
-        for i, params in zip(held, fit(sub, train, quick, rounds, ADAPTATION_GROUPS, start=start), strict=True):
-            if i is None:
-                result["all"] = params_to_json(params)
-            else:
-                folds[names[i]] = params
-    result["folds"] = {name: params_to_json(folds[name]) for name in names}
-    out.write_text(json.dumps(result, indent=1) + "\n")
-    print(
-        f"wrote {out}; the all-trace fit is {'' if result['all'] == params_to_json(KalmanParams()) else 'NOT '}"
-        "the shipped default"
-    )
-    return 0
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--hololens", type=Path, default=SHARED / "hololens")
@@ -302,15 +268,6 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--save", type=Path, default=None, metavar="DIR", help="write each fit to DIR/NAME.json")
     ap.add_argument(
-        "--trace-folds",
-        type=Path,
-        nargs=2,
-        default=None,
-        metavar=("TUNED", "OUT"),
-        help="instead of the table: the HoloLens leave-one-trace-out fits, each fold's adaptation on top of its "
-        "motion model and lever in TUNED (benchmarks.tune_kalman --save-folds), written to OUT",
-    )
-    ap.add_argument(
         "--load", type=Path, nargs="+", default=None, metavar="DIR", help="read the fits from DIR(s) instead of fitting"
     )
     args = ap.parse_args(argv)
@@ -322,8 +279,6 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{len(holo)} HoloLens traces, {len(quest)} Quest Pro recordings; loaded in {time.time() - t_start:.0f} s")
     worst = max(self_check(cases[holo[0]].trace), self_check(cases[quest[0]].trace))
     print(f"self-check: the batch filter gives KalmanPredictor's predictions to {worst:.1e}")
-    if args.trace_folds:
-        return save_trace_folds(cases, holo, *args.trace_folds, quick=args.quick, rounds=rounds)
     only = set(args.only or ["hololens", "quest", "louo"])
     fits: dict[str, KalmanParams] = {}
     louo: dict[str, KalmanParams] = {}

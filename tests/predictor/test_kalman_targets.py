@@ -1,36 +1,67 @@
 """The targets for ``kalman`` on the real HoloLens traces 1-10 (../shared), both protocols, LAT 20-100 ms, geodesic
-angle, scored by predictor.evaluation.evaluate (the same code as ``vvcast eval``): issue 7's that are met, and issue
-14's for the HoloLens (tests/predictor/test_kalman_targets_quest.py has the Quest Pro's and the cross-headset check).
+angle, scored by predictor.evaluation.evaluate (the same code as ``vvcast eval``), leave-one-trace-out: each trace
+is scored with parameters fitted without it (below). The HoloLens targets that are met; the Quest Pro's and the
+cross-headset check are in tests/predictor/test_kalman_targets_quest.py.
 
-Issue 7's two angle targets (0.85x cv online, 0.80x kalman-paper resampled, at 60 ms) were withdrawn by issue 14:
-the best causal predictors measured stop near 0.86x / 0.84x (no linear predictor of the orientation from its own
-history gets closer: benchmarks/tune_kalman.py --linear-bound; nor does a linear correction from orientation and
-position history: benchmarks/fit_head_frame_linear.py; docs/predictors.md). What the filter meets is asserted
-instead."""
+The folds' parameters are fixed in kalman_folds_hololens.json (``python -m benchmarks.fit_trace_folds``; minutes,
+not a test's time): each fold's noise adaptation fitted on the other nine traces, on top of the motion model and
+lever. Those are the all-trace fit's in every fold for now: their own folds (``benchmarks.tune_kalman
+--save-folds``, then ``fit_trace_folds --tuned``) take hours on the shared box; docs/predictors.md has their
+leave-one-trace-out table. The file's all-trace fit is ``KalmanParams()``, checked here: the folds come from the
+procedure that made the defaults.
+
+The angle targets 0.85x cv online and 0.80x kalman-paper resampled at 60 ms are withdrawn: the best causal
+predictors measured stop near 0.86x / 0.84x (no linear predictor of the orientation from its own history gets
+closer: benchmarks/tune_kalman.py --linear-bound; nor does a linear correction from orientation and position
+history: benchmarks/fit_head_frame_linear.py; docs/predictors.md). What the filter meets is asserted instead."""
 
 from __future__ import annotations
 
+import json
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from predictor.evaluation.evaluate import evaluate
+from predictor.kalman import KalmanParams
+from predictor.kalman_scoring import params_from_json
 
 LATS_MS = [20, 40, 60, 80, 100]
-METHODS = ["baseline", "cv", "kalman-paper", "kalman"]
+METHODS = ["baseline", "cv", "kalman-paper"]
+FOLDS = Path(__file__).with_name("kalman_folds_hololens.json")
 
 
 @pytest.fixture(scope="module")
-def results(hololens_dir):
+def folds() -> tuple[dict[str, KalmanParams], KalmanParams]:
+    saved = json.loads(FOLDS.read_text())
+    return {name: params_from_json(p) for name, p in saved["folds"].items()}, params_from_json(saved["all"])
+
+
+@pytest.fixture(scope="module")
+def results(hololens_dir, folds):
     paths = [hololens_dir / f"{i}.csv" for i in range(1, 11)]
+    per_fold, _ = folds
     out = {}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the short last lines of the recordings
         for protocol in ("online", "resampled"):
-            res = evaluate(paths, METHODS, LATS_MS, protocol=protocol, progress=False)
-            out[protocol] = {(r["method"], r["trace"], r["lat_ms"]): r for r in res.rows}
+            rows = evaluate(paths, METHODS, LATS_MS, protocol=protocol, progress=False).rows
+            for path in paths:  # kalman: each trace with what was fitted on the other nine
+                options = {"kalman": {"params": per_fold[path.stem]}}
+                rows += evaluate(
+                    [path], ["kalman"], LATS_MS, protocol=protocol, progress=False, method_options=options
+                ).rows
+            out[protocol] = {(r["method"], r["trace"], r["lat_ms"]): r for r in rows}
     return out
+
+
+def test_the_folds_come_from_the_defaults_procedure(folds):
+    per_fold, all_traces = folds
+    assert sorted(per_fold, key=int) == [str(i) for i in range(1, 11)]
+    assert all_traces == KalmanParams()
+    assert any(p != all_traces for p in per_fold.values())  # held-out traces do change what is fitted
 
 
 def mean(results, protocol: str, method: str, lat: int, col: str) -> float:
@@ -78,14 +109,14 @@ def test_position_target_resampled_at_60ms(results):
 
 
 def test_angle_online_at_60ms_hololens_no_worse_than_before(results):
-    """Issue 14's HoloLens target (the issue-7 target of 0.85x cv is withdrawn: the best causal predictors measured
-    stop near 0.86x, README): no worse than the previous default's 0.929x."""
+    """The HoloLens angle target online (the 0.85x cv target is withdrawn: the best causal predictors measured stop
+    near 0.86x, docs/predictors.md): no worse than the fixed-noise filter's 0.93x."""
     k = mean(results, "online", "kalman", 60, "mae_ang_deg")
     assert k <= 0.93 * mean(results, "online", "cv", 60, "mae_ang_deg")
 
 
 def test_angle_resampled_at_60ms_what_is_met(results):
-    """The issue-7 target of 0.80x kalman-paper resampled is withdrawn (the best causal predictor measured stops at
-    0.844x, README); what the filter meets, 0.895x, is held."""
+    """The 0.80x kalman-paper target resampled is withdrawn (the best causal predictor measured stops near 0.84x,
+    docs/predictors.md); what the filter meets, 0.90x, is held."""
     k = mean(results, "resampled", "kalman", 60, "mae_ang_deg")
     assert k <= 0.90 * mean(results, "resampled", "kalman-paper", 60, "mae_ang_deg")
