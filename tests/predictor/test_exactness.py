@@ -3,7 +3,8 @@
 
 The anchors hold 10 significant digits; the tolerance is docs/evaluation.md's: relative 1e-9 for the real-valued
 columns, or absolute 1e-9 (deg, m) where a mean of nearly zero angles meets the arccos's resolution near 1 (one
-value, docs/evaluation.md), and exact for the counts. The reference's Kalman rows are named ``kalman``; ours ``kalman-paper``.
+value, docs/evaluation.md), and exact for the counts. The reference's Kalman rows are named ``kalman``; ours
+``kalman-paper``.
 """
 
 from __future__ import annotations
