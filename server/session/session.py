@@ -41,6 +41,7 @@ from server.session.release import release
 from server.session.statistics import SessionStatistics
 from server.session.stream_setup import HelloFailed, apply_quality
 from server.session.viewport import ContentViewport
+from server.session.viewport import density as viewport_density
 from server.stream.foveated_stream import FoveatedStream
 from server.stream.quality import QualityController
 from server.stream.session_quality import quality_stats, quality_step
@@ -93,6 +94,7 @@ class Session:
         self.foveation = FoveatedStream(None)  # asked for in hello and allowed (docs/foveation.md)
         self.content_viewport: ContentViewport | None = None  # asked for in hello and allowed (docs/protocol.md)
         self.depth_cells: tuple[int, int] | None = None  # the depth grid's (rows, cols) when hello asked for it
+        self.viewport_density: float | None = None  # the last content boxes' density (video px per eye px)
         self.lookahead = LookaheadEstimator(
             min_ms=self.config.lat_min_ms,
             max_ms=self.config.lat_max_ms,
@@ -242,6 +244,8 @@ class Session:
             self.request_close(WSCloseCode.INTERNAL_ERROR, "rendering failed")
             raise
         self.planner.rendered(number, result.content_frame, result.viewport, result.depth)
+        if result.viewport:
+            self.viewport_density = viewport_density(result.viewport)
         self.metrics.frames_rendered.inc()
         render_s = result.render_s
         self.metrics.render_seconds.observe(render_s)
@@ -304,7 +308,7 @@ class Session:
         video_size = None if self.content_viewport is None else self.content_viewport.video_size
         quality = None
         if self.quality is not None:
-            quality = quality_stats(self.quality, self.foveation.layout(self.view), video_size)
+            quality = quality_stats(self.quality, self.foveation.layout(self.view), video_size, self.viewport_density)
         message = self.statistics.message(server_ms(), self.planner, self.track)
         return replace(message, poses=self.poses.to_json(), quality=quality)
 

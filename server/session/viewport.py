@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from server.protocol import frametag
+from server.protocol.viewport import ViewportBox
 from server.render.camera import CONTENT_ANCHOR_M
 from server.render.content_box import ViewportRequest, expected_error_deg
 from server.render.depth_grid import DEFAULT_COLS, DEFAULT_ROWS
@@ -57,6 +58,13 @@ class ContentViewport:
         margin_deg = expected_error_deg(lookahead_ms, p95_deg, p95_m, distance_m)
         budget = scale * scale * self.view.width * self.view.height
         return ViewportRequest(self.video_size, 1.0, margin_deg, self.reserved_top_px, pixel_budget=budget)
+
+
+def density(boxes: tuple[ViewportBox, ...] | None) -> float | None:
+    """The boxes' density (video pixels per eye pixel, the smaller of the two eyes' and axes'); None without boxes."""
+    if not boxes:
+        return None
+    return min(min(b.video[2] / b.box[2], b.video[3] / b.box[3]) for b in boxes)
 
 
 def content_viewport_for(

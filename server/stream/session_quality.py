@@ -86,17 +86,22 @@ def welcome_stream(q: QualityController, foveated: bool = False, content_viewpor
 
 
 def quality_stats(
-    q: QualityController, layout: FoveationLayout | None, video_size: tuple[int, int] | None = None
+    q: QualityController,
+    layout: FoveationLayout | None,
+    video_size: tuple[int, int] | None = None,
+    viewport_density: float | None = None,
 ) -> dict[str, Any]:
     """``stats.quality``: the controller's state and what goes to the encoder: the packed frame when foveated
     (``width``/``height`` are the rendered eyes'), the fixed video frame with a content viewport (``video_size``;
-    then ``content_viewport`` is true and the scale is the boxes' pixel budget)."""
+    then ``content_viewport`` is true, the scale is the boxes' pixel budget and ``viewport_density`` the last
+    boxes' video pixels per eye pixel, null before any)."""
     out = q.to_json()
     out["foveated"] = layout is not None
     out["encoded"] = list(layout.packed_size) if layout is not None else [out["width"], out["height"]]
     if video_size is not None:
         out["content_viewport"] = True
         out["encoded"] = list(video_size)
+        out["viewport_density"] = None if viewport_density is None else round(viewport_density, 4)
     return out
 
 

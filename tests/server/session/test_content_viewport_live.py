@@ -36,6 +36,7 @@ async def session(config: ServerConfig, frames: int = 20, **hello: object) -> Pe
         ]
         await peer.start_video()
         await peer.wait_frames(frames)
+        await peer.wait_for("stats", timeout_s=5.0)
         await asyncio.sleep(0.3)
         await peer.close()
         return peer
@@ -78,6 +79,9 @@ def test_a_session_with_the_viewport_gets_boxes_inside_the_eyes_and_a_constant_f
             assert (grid > 0).mean() > 0.2 and 500 < near.min() and near.max() < 4000, "the figure 1-3 m ahead"
         checked += 1
     assert checked >= 10, checked
+    quality = peer.messages["stats"][-1]["quality"]
+    assert quality["content_viewport"] is True and quality["encoded"] == [video_w, video_h]
+    assert 0.0 < quality["viewport_density"] <= 1.0
 
 
 @pytest.mark.parametrize(

@@ -58,3 +58,11 @@ def test_the_planner_sends_what_was_drawn() -> None:
     assert one is not None and one.viewport == boxes and one.depth == depth and one.content_frame == 4
     assert two is not None and two.viewport is None and two.depth is None
     assert "viewport" not in two.to_json() and one.to_json()["viewport"][0]["eye"] == 1
+
+
+def test_density_is_the_smallest_of_the_boxes() -> None:
+    from server.session.viewport import density
+
+    assert density(None) is None and density(()) is None
+    boxes = (ViewportBox(0, (0, 0, 100, 50), (0, 8, 50, 25)), ViewportBox(1, (0, 0, 100, 50), (50, 8, 40, 20)))
+    assert density(boxes) == 0.4
