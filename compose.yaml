@@ -3,7 +3,7 @@
 #   docker compose -f compose.yaml -f compose.gpu.yaml up
 # Then open https://localhost:8443/?token=TOKEN, where TOKEN is in the data volume (generated on first start;
 # the log says where, never the token itself): `docker compose exec vvcast cat /data/token`.
-# docs/docker.md has every variable, docs/security-relay.md what is protected how.
+# docs/docker.md has every variable, docs/security.md what is protected how (the TURN relay: "The TURN relay").
 #
 # Both services use the host's network: WebRTC media goes over UDP ports that aiortc picks at run time, which
 # a port mapping cannot publish, and coturn relays on a port range. So there is no `ports:` here: the server
