@@ -87,10 +87,34 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="a Draco sequence's texture atlas video (default: the one video beside the frames)",
     )
     i.add_argument("--crf", type=int, default=18, help="H.264 quality of the atlas video (default 18)")
-    i.add_argument("--preset", default="veryfast", help="x264 preset of the atlas video (default veryfast)")
+    i.add_argument(
+        "--preset",
+        default="veryfast",
+        choices=X264_PRESETS,
+        metavar="PRESET",
+        help=f"x264 preset of the atlas video ({', '.join(X264_PRESETS)}; default veryfast)",
+    )
     i.add_argument("--workers", type=non_negative_int, default=0, help="worker processes (default: one per CPU)")
     i.add_argument("--force", action="store_true", help="replace --out if it is a volumetric video already")
     add_quiet(i, "no progress bar or summary")
+
+
+#: libx264's speed presets (any other name fails only when the encoder opens, after frame 0 is read)
+X264_PRESETS = (
+    "ultrafast",
+    "superfast",
+    "veryfast",
+    "faster",
+    "fast",
+    "medium",
+    "slow",
+    "slower",
+    "veryslow",
+    "placebo",
+)
+#: the largest atlas side taken: larger than any headset's texture limit, and a 100000x100000 atlas would ask for
+#: tens of gigabytes before failing
+MAX_ATLAS_PX = 8192
 
 
 def _frame_range(text: str) -> tuple[int | None, int | None]:
@@ -110,6 +134,8 @@ def _size(text: str) -> tuple[int, int]:
         parts = parts * 2
     if len(parts) != 2 or min(parts) < 2 or parts[0] % 2 or parts[1] % 2:
         raise argparse.ArgumentTypeError(f"{text!r} is not WxH with even sizes (e.g. 1024x1024, or 1024)")
+    if max(parts) > MAX_ATLAS_PX:
+        raise argparse.ArgumentTypeError(f"{text!r}: at most {MAX_ATLAS_PX} pixels a side")
     return parts[0], parts[1]
 
 

@@ -24,6 +24,7 @@ from server.cli_common import (
     check_output_file,
     client_ssl_context,
     non_negative_float,
+    number,
     on_terminal,
     positive_float,
     positive_int,
@@ -118,7 +119,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--origin",
-        type=float,
+        type=number(float),
         nargs=3,
         default=None,
         metavar=("X", "Y", "Z"),
