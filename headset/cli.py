@@ -281,23 +281,30 @@ def _config(args: argparse.Namespace, score: Any) -> Any:
 
 
 async def _replay(session: Any, status: bool, duration_s: float | None) -> Any:
-    """Run the session; the first Ctrl-C stops it with what was measured so far (a second one ends at once)."""
+    """Run the session; the first Ctrl-C stops it with what was measured so far (a second one, or one while it is
+    still connecting, ends it at once: KeyboardInterrupt, nothing written)."""
     import signal
 
     from headset.status import StatusLine
 
     loop = asyncio.get_running_loop()
+    task = asyncio.ensure_future(session.run())
 
     def interrupted() -> None:
         loop.remove_signal_handler(signal.SIGINT)
-        session.stop("interrupted (Ctrl-C)")
+        if session.live().start_ms is None:  # nothing measured yet: do not wait out the connect timeout
+            task.cancel()
+        else:
+            session.stop("interrupted (Ctrl-C)")
 
     loop.add_signal_handler(signal.SIGINT, interrupted)
     line = StatusLine(session.live, duration_s) if status else None
     if line is not None:
         line.start()
     try:
-        return await session.run()
+        return await task
+    except asyncio.CancelledError:
+        raise KeyboardInterrupt from None
     finally:
         loop.remove_signal_handler(signal.SIGINT)
         if line is not None:
