@@ -179,3 +179,21 @@ def test_a_lost_server_still_leaves_the_runs_json(hololens_dir: Path, tmp_path: 
     summary = json.loads(out.read_text())["summary"]
     assert summary["partial"] is True and summary["aborted"], summary
     assert "partial results" in err
+
+
+def test_ctrl_c_while_connecting_ends_at_once(hololens_dir: Path) -> None:
+    """A server that accepts the connection and never answers: Ctrl-C does not wait out --connect-timeout."""
+    with socket.socket() as hole:
+        hole.bind(("127.0.0.1", 0))
+        hole.listen(0)
+        url = f"http://127.0.0.1:{hole.getsockname()[1]}"
+        cmd = [VVCAST, "replay", str(hololens_dir / "1.csv"), "--url", url, "--connect-timeout", "60"]
+        replay = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        hole.settimeout(60)
+        conn, _ = hole.accept()  # the replay is connecting: its request is never answered
+        replay.send_signal(signal.SIGINT)
+        t0 = time.monotonic()
+        _, err = replay.communicate(timeout=30)
+        conn.close()
+    assert replay.returncode == 130 and time.monotonic() - t0 < 10, err
+    assert err.strip().splitlines() == ["vvcast replay: interrupted"], err
