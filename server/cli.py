@@ -63,21 +63,22 @@ def main(argv: list[str] | None = None) -> int:
             print(version())
             return 0
         parser.error(f"unknown command {argv[0]!r}; choose from {', '.join(COMMANDS)}")
-    name = argv[0]
-    module = importlib.import_module(COMMANDS[name][0])
-    # no abbreviations: `--turn-secret X` must not be taken as `--turn-secret-file X` (and echo X in the error)
-    parser = _Parser(prog=f"vvcast {name}", description=COMMANDS[name][1], allow_abbrev=False)
-    module.configure(parser)
-    args = parser.parse_args(argv[1:])
     from server.cli_common import RunFailure, UsageError, print_error
 
+    name = argv[0]
+    prog = f"vvcast {name}"
     try:
+        module = importlib.import_module(COMMANDS[name][0])
+        # no abbreviations: `--turn-secret X` must not be taken as `--turn-secret-file X` (and echo X in the error)
+        parser = _Parser(prog=prog, description=COMMANDS[name][1], allow_abbrev=False)
+        module.configure(parser)
+        args = parser.parse_args(argv[1:])
         return int(module.run(args) or 0)
-    except (UsageError, RunFailure) as exc:  # the convention of every command (server/cli_common.py)
-        print_error(parser.prog, exc)
+    except (UsageError, RunFailure) as exc:  # the convention of every command (server/cli_common.py, docs/cli.md)
+        print_error(prog, exc)
         return exc.exit_code
-    except KeyboardInterrupt:
-        print(f"{parser.prog}: interrupted", file=sys.stderr)
+    except KeyboardInterrupt:  # Ctrl-C: one line, the shell's status for SIGINT
+        print(f"{prog}: interrupted", file=sys.stderr)
         return 130
 
 
