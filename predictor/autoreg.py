@@ -77,7 +77,7 @@ def fit_autoreg(trace: Trace, lags: int = LAGS) -> AutoRegModel:
     """Fit ``AutoReg(y, lags, trend='c')`` to each component of an evenly spaced trace.
 
     The least-squares problem is statsmodels' own (:func:`autoreg_design`), solved with LAPACK's QR (``gelsy``)
-    instead of statsmodels' SVD pseudo-inverse, which is slower and costs a slow import (docs/measurements.md);
+    instead of statsmodels' SVD pseudo-inverse, which is slower and needs statsmodels' slow import;
     tests/predictor/test_autoreg.py checks the coefficients against ``statsmodels.tsa.ar_model.AutoReg``.
     """
     from scipy.linalg import lstsq
