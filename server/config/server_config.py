@@ -216,6 +216,12 @@ class ServerConfig:
         None, "the web client served at /", metavar="DIR", exists="dir", default_text="client_web/"
     )
     log_level: str = opt("info", "log level", choices=LOG_LEVELS)
+    allow_degraded_rtc: bool = opt(
+        False,
+        "serve even when the installed aiortc lacks a private name the RTC seam (server/rtc) needs: each protection "
+        "that needs it is switched off, logged and listed in /readyz (rtc_degraded)",
+        more="Without it such an aiortc stops the server with the missing names; pin aiortc==1.17.2 (constraints.txt).",
+    )
 
     def __post_init__(self) -> None:
         self.validate()

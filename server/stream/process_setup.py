@@ -44,7 +44,7 @@ def configure_process(config: ServerConfig, *, hardware: bool = True, allow_degr
 
     tune_malloc()
     if allow_degraded is None:
-        allow_degraded = bool(getattr(config, "allow_degraded_rtc", False))
+        allow_degraded = config.allow_degraded_rtc
     lo, hi = config.bitrate_bounds_kbps
     bounds = bitrate_bounds(config.bitrate_kbps, lo, hi)
     address = loopback_address(config.host, config.loopback_ice)

@@ -151,7 +151,7 @@ def run(args: argparse.Namespace) -> int:
     except Exception as exc:  # the renderer could not start, the asset is bad, ...
         if type(exc).__name__ == "AssetError" and config.asset is not None:
             return _error(f"{loaded.label('asset')}: {exc}")
-        if type(exc).__name__ in ("RendererUnavailable", "AssetError"):
+        if type(exc).__name__ in ("RendererUnavailable", "AssetError", "RtcSeamError"):
             return _error(exc)
         raise
     return 0

@@ -246,7 +246,7 @@ def test_degraded_running_switches_off_logs_and_lists(
         import aiohttp
         from server_testkit import running_server
 
-        async with running_server(ServerConfig()) as (base, _state):
+        async with running_server(ServerConfig(allow_degraded_rtc=True)) as (base, _state):
             async with aiohttp.ClientSession() as http, http.get(f"{base}/readyz") as response:
                 return await response.json()
 
@@ -293,3 +293,24 @@ def test_without_the_tuning_names_the_factory_makes_aiortcs_encoders_still_contr
     assert set_target(encoder, 700_000) and encoder.target_bitrate == 700_000
     encoder.target_bitrate = 2_000_000  # a REMB: recorded, not applied
     assert remb_bps(encoder) == 2_000_000 and encoder.target_bitrate == 700_000
+
+
+def test_vvcast_serve_stops_with_one_line_or_is_told_to_serve_degraded(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import argparse
+
+    from server.web import serve_cli
+
+    parser = argparse.ArgumentParser()
+    serve_cli.configure(parser)
+    monkeypatch.delattr(RTCRtpSender, "_retransmit")
+    assert serve_cli.run(parser.parse_args(["--port", "0"])) == 2
+    errors = [line for line in capsys.readouterr().err.splitlines() if line.startswith("vvcast serve: error")]
+    assert len(errors) == 1, errors
+    assert errors[0].startswith("vvcast serve: error: the installed aiortc 1.17.2")
+    assert "retransmit-limit: aiortc.rtcrtpsender.RTCRtpSender._retransmit(self, sequence_number)" in errors[0]
+    assert errors[0].endswith("--allow-degraded-rtc to go on without retransmit-limit")
+    loaded = serve_cli.load_args(parser.parse_args(["--allow-degraded-rtc"]), {})
+    assert loaded.config.allow_degraded_rtc
+    assert serve_cli.load_args(parser.parse_args([]), {"VVCAST_ALLOW_DEGRADED_RTC": "on"}).config.allow_degraded_rtc
