@@ -348,7 +348,7 @@ def run(args: argparse.Namespace) -> int:
             print_error(PROG, f"--json {args.json}: cannot write it: {exc.strerror or exc}")
             return 1
     if score and not interrupted:  # after the run, so that the live numbers are not disturbed
-        data = _score(args.json, data)
+        data = _score(args.json, data, args.quiet)
         if data is None:
             return 1
     if args.report is not None:  # the run's HTML report (headset/report/page.py)
@@ -388,7 +388,7 @@ def _score_setup(args: argparse.Namespace) -> Any:
     )
 
 
-def _score(json_path: Path, data: dict[str, Any]) -> dict[str, Any] | None:
+def _score(json_path: Path, data: dict[str, Any], quiet: bool) -> dict[str, Any] | None:
     """Score the run just written (headset.score.rescore), printing the time taken; None after one line on stderr."""
     import time
 
@@ -402,5 +402,6 @@ def _score(json_path: Path, data: dict[str, Any]) -> dict[str, Any] | None:
         print_error(PROG, f"--score: {exc}")
         return None
     seen = out["summary"]["seen"]
-    print(f"vvcast replay: scored {seen['frames_scored']} samples in {time.perf_counter() - t0:.1f} s")
+    if not quiet:
+        print(f"vvcast replay: scored {seen['frames_scored']} samples in {time.perf_counter() - t0:.1f} s")
     return out
