@@ -304,11 +304,9 @@ class ReplaySession:
     # ----- the run -----
     async def run(self) -> ReplayResult:
         """Connect, replay, disconnect; the measurements. Raises :class:`ReplayError` when it cannot run."""
-        from server.stream.dtls import cap_dtls_at_1_2
-        from server.stream.ice import prepare_loopback_ice_for_url
+        from headset.link import prepare_process
 
-        cap_dtls_at_1_2()  # process-wide start-up configuration, idempotent (server/stream/dtls.py)
-        prepare_loopback_ice_for_url(self._cfg.url)  # 127.0.0.1 host candidates for a loopback server
+        prepare_process(self._cfg.url)
 
         cfg = self._cfg
         timeout = aiohttp.ClientTimeout(total=None, connect=cfg.connect_timeout_s)

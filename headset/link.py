@@ -49,6 +49,21 @@ def ws_url(url: str) -> str:
     return urlunsplit((schemes[parts.scheme], parts.netloc, path, "", ""))
 
 
+def prepare_process(url: str) -> None:
+    """The process-wide WebRTC set-up a replay needs, idempotent: DTLS capped at 1.2 (server/stream/dtls.py) and
+    127.0.0.1 host candidates for a loopback server (server/stream/ice.py). An aiortc without the private names
+    this needs is a :class:`ReplayError` (one line: the version, the names, what to do), not a traceback."""
+    from server.rtc.names import RtcSeamError
+    from server.stream.dtls import cap_dtls_at_1_2
+    from server.stream.ice import prepare_loopback_ice_for_url
+
+    try:
+        cap_dtls_at_1_2()
+        prepare_loopback_ice_for_url(url)
+    except RtcSeamError as exc:
+        raise ReplayError(str(exc)) from None
+
+
 class Link:
     """One session: ``await open(...)`` once, then ``send``; ``on_message(epoch, msg)`` hears the server's messages
     (after pings are answered here) and ``on_shown(epoch, number, shown_ms)`` each received video frame (``number``

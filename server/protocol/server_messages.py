@@ -230,6 +230,9 @@ class Stats:
     #: how the poses came: ``{"websocket", "datachannel", "late", "channel_open"}`` (server/session/pose_channel.py;
     #: None from a server that does not say)
     poses: dict[str, Any] | None = None
+    #: the RTC seam's protections that a server run with --allow-degraded-rtc switched off (server/rtc/names.py);
+    #: sent only when there are any
+    rtc_degraded: tuple[str, ...] = ()
     #: fields of a newer server that this version does not know, kept so that nothing is lost
     extra: dict[str, Any] = field(default_factory=dict)
 
@@ -253,8 +256,12 @@ class Stats:
     def to_json(self) -> dict[str, Any]:
         out: dict[str, Any] = {"type": self.TYPE}
         for name in self.__dataclass_fields__:
-            if name != "extra" and not (name in ("quality", "poses") and getattr(self, name) is None):
+            if name not in ("extra", "rtc_degraded") and not (
+                name in ("quality", "poses") and getattr(self, name) is None
+            ):
                 out[name] = getattr(self, name)
+        if self.rtc_degraded:
+            out["rtc_degraded"] = list(self.rtc_degraded)
         out.update(self.extra)
         return out
 
@@ -277,6 +284,10 @@ class Stats:
         values["server_ms"] = f.required_number(obj, k, "server_ms")
         values["quality"] = _optional_object(obj, k, "quality")
         values["poses"] = _optional_object(obj, k, "poses")
+        degraded = obj.get("rtc_degraded", [])
+        if not isinstance(degraded, list) or not all(isinstance(name, str) for name in degraded):
+            raise f.bad(k, "rtc_degraded", "expected a list of protection names")
+        values["rtc_degraded"] = tuple(degraded)
         known = set(cls.__dataclass_fields__) | {"type"}
         return cls(**values, extra={key: v for key, v in obj.items() if key not in known})
 

@@ -13,6 +13,7 @@ from typing import Any, Protocol
 from aiortc import RTCRtpSender
 
 from server.protocol import Stats
+from server.rtc.names import switched_off
 from server.session.lookahead import sorted_quantile
 from server.session.planner import FramePlanner
 from server.stream.video_track import SteadyRateVideoTrack
@@ -90,6 +91,7 @@ class SessionStatistics:
             bitrate_kbps=None if self.bitrate_kbps is None else round(self.bitrate_kbps, 1),
             registration_error=registration_summary(planner.registration),
             server_ms=now_server_ms,
+            rtc_degraded=switched_off(),
         )
 
 

@@ -287,3 +287,22 @@ def test_aiortcs_video_jitter_buffer_releases_a_frame_on_its_marker_bit(reorder:
         complete_at = max(i for i, _ in parts)  # the packet that completed the frame
         # in order: out with its marker packet; reordered: at the latest when the frame before it completes too
         assert k == complete_at if not reorder else complete_at <= k <= complete_at + 1, ts
+
+
+def test_an_aiortc_without_the_dtls_name_is_one_replay_error(monkeypatch):
+    from aiortc.rtcdtlstransport import RTCCertificate
+
+    from headset.link import ReplayError, prepare_process
+    from server.rtc import names
+
+    def renamed(self, profiles):  # the parameter renamed: the seam's wrap no longer fits
+        raise AssertionError("never called")
+
+    names.forget_checks()
+    monkeypatch.setattr(RTCCertificate, "_create_ssl_context", renamed)
+    try:
+        with pytest.raises(ReplayError, match=r"dtls-cap: .*RTCCertificate\._create_ssl_context.*Pin aiortc") as raised:
+            prepare_process("http://127.0.0.1:8080")
+        assert "\n" not in str(raised.value)
+    finally:
+        names.forget_checks()

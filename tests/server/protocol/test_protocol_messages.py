@@ -151,6 +151,16 @@ def test_stats_poses_is_a_typed_field():
         p.parse_server_message(json.dumps(obj | {"poses": [1, 2]}))
 
 
+def test_stats_rtc_degraded_lists_the_protections_switched_off():
+    obj = SERVER[5].to_json() | {"rtc_degraded": ["keyframe-throttle", "retransmit-limit"]}
+    stats = p.parse_server_message(json.dumps(obj))
+    assert isinstance(stats, p.Stats) and stats.rtc_degraded == ("keyframe-throttle", "retransmit-limit")
+    assert stats.to_json() == obj and not stats.extra
+    assert "rtc_degraded" not in SERVER[5].to_json()  # none switched off: left out
+    with pytest.raises(p.ProtocolError, match="rtc_degraded"):
+        p.parse_server_message(json.dumps(obj | {"rtc_degraded": "all"}))
+
+
 def test_hello_stream_settings_round_trip_and_bounds():
     hello = p.Hello(
         width=4128, height=2208, fps=72.0, scale=0.5, bitrate_min_kbps=500, bitrate_max_kbps=30000, adapt=False
