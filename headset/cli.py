@@ -280,40 +280,10 @@ def _config(args: argparse.Namespace, score: Any) -> Any:
     )
 
 
-async def _replay(session: Any, status: bool, duration_s: float | None) -> Any:
-    """Run the session; the first Ctrl-C stops it with what was measured so far (a second one, or one while it is
-    still connecting, ends it at once: KeyboardInterrupt, nothing written)."""
-    import signal
-
-    from headset.status import StatusLine
-
-    loop = asyncio.get_running_loop()
-    task = asyncio.ensure_future(session.run())
-
-    def interrupted() -> None:
-        loop.remove_signal_handler(signal.SIGINT)
-        if session.live().start_ms is None:  # nothing measured yet: do not wait out the connect timeout
-            task.cancel()
-        else:
-            session.stop("interrupted (Ctrl-C)")
-
-    loop.add_signal_handler(signal.SIGINT, interrupted)
-    line = StatusLine(session.live, duration_s) if status else None
-    if line is not None:
-        line.start()
-    try:
-        return await task
-    except asyncio.CancelledError:
-        raise KeyboardInterrupt from None
-    finally:
-        loop.remove_signal_handler(signal.SIGINT)
-        if line is not None:
-            await line.stop()
-
-
 def run(args: argparse.Namespace) -> int:
     # Imported here so that `vvcast replay --help` stays fast.
     from headset import ReplayError, ReplaySession, format_summary
+    from headset.status import run_interactive
     from predictor.traces.options import load_trace_from_args
     from predictor.traces.sampling import interpolate
     from predictor.traces.types import TraceFormatError
@@ -333,7 +303,7 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise UsageError(f"{args.trace}: {exc}") from None
     try:
-        result = asyncio.run(_replay(session, on_terminal(args.quiet), args.duration))
+        result = asyncio.run(run_interactive(session, on_terminal(args.quiet), args.duration))
     except ReplayError as exc:
         hint = "; trust its certificate with --cacert FILE" if "CERTIFICATE_VERIFY_FAILED" in str(exc) else ""
         print_error(PROG, f"{exc}{hint}")

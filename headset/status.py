@@ -1,14 +1,16 @@
 """``vvcast replay``'s live status line: elapsed time, frames shown per second and the server's M2P, redrawn in place
-on stderr while the replay runs (only on a terminal and without ``--quiet``: a log or a pipe gets nothing)."""
+on stderr while the replay runs (only on a terminal and without ``--quiet``: a log or a pipe gets nothing); and the
+run around it, where Ctrl-C keeps what was measured so far."""
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import signal
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TextIO
+from typing import Any, TextIO
 
 
 @dataclass(frozen=True)
@@ -82,3 +84,31 @@ class StatusLine:
         if self._width:
             self._stream.write("\r" + " " * self._width + "\r")
             self._stream.flush()
+
+
+async def run_interactive(session: Any, status: bool, duration_s: float | None) -> Any:
+    """``vvcast replay``'s run of a ReplaySession: the status line when ``status``; the first Ctrl-C stops it with
+    what was measured so far (a second one, or one while it is still connecting, ends it at once: KeyboardInterrupt,
+    nothing written)."""
+    loop = asyncio.get_running_loop()
+    task = asyncio.ensure_future(session.run())
+
+    def interrupted() -> None:
+        loop.remove_signal_handler(signal.SIGINT)
+        if session.live().start_ms is None:  # nothing measured yet: do not wait out the connect timeout
+            task.cancel()
+        else:
+            session.stop("interrupted (Ctrl-C)")
+
+    loop.add_signal_handler(signal.SIGINT, interrupted)
+    line = StatusLine(session.live, duration_s) if status else None
+    if line is not None:
+        line.start()
+    try:
+        return await task
+    except asyncio.CancelledError:
+        raise KeyboardInterrupt from None
+    finally:
+        loop.remove_signal_handler(signal.SIGINT)
+        if line is not None:
+            await line.stop()
