@@ -9,7 +9,6 @@
 // WebXR axes; matrices column-major (WebGL, WebXR); quaternions [x, y, z, w], scalar last; metres.
 
 import * as mat4 from "../node_modules/gl-matrix/esm/mat4.js";
-import { rotate } from "./quat.js";
 
 /** The depth a vertex takes where no cell of the grid has a surface (m). */
 export const FAR_M = 10.0;
@@ -49,16 +48,23 @@ function axisStops(n) {
   return out;
 }
 
-function normalized(q) {
+/** The 3x3 rotation of quaternion q ([x, y, z, w], normalised here), row-major. */
+function rotationMatrix(q) {
   const n = Math.hypot(q[0], q[1], q[2], q[3]);
-  return [q[0] / n, q[1] / n, q[2] / n, q[3] / n];
+  const [x, y, z, w] = [q[0] / n, q[1] / n, q[2] / n, q[3] / n];
+  return [
+    1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
+    2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
+    2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y),
+  ];
 }
 
 /**
  * The mesh for one eye.
  * @param {number[]} box  [x, y, w, h] in eye pixels (top-left origin)
  * @param {number} eyeW  @param {number} eyeH  the eye's size in pixels
- * @param {{rows, cols, grid}} depth  the eye's grid (metres, row-major, row 0 at the top)
+ * @param {{rows, cols, grid, filled}} depth  the eye's grid (metres, row-major, row 0 at the top; `filled`: its
+ *   filledDepth, when already computed)
  * @param {ArrayLike<number>} projRendered  the projection the frame was rendered with (column-major)
  * @param {{position, orientation, offset}} rendered  the head pose of the frame and the eye's offset (head axes)
  * @param {ArrayLike<number>} projDisplay  the display eye's projection
@@ -68,13 +74,18 @@ function normalized(q) {
  */
 export function meshVertices(box, eyeW, eyeH, depth, projRendered, rendered, projDisplay, display) {
   const { rows, cols } = depth;
-  const filled = filledDepth(depth.grid, rows, cols);
+  const filled = depth.filled ?? filledDepth(depth.grid, rows, cols);
   const su = axisStops(cols);
   const st = axisStops(rows);
   const inv = mat4.invert(new Float64Array(16), Float64Array.from(projRendered));
   if (!inv) throw new Error("depth reprojection: the rendered projection is singular");
-  const qr = normalized(rendered.orientation);
-  const qdConj = normalized(display.orientation).map((v, i) => (i < 3 ? -v : v));
+  const R = rotationMatrix(rendered.orientation);
+  const D = rotationMatrix(display.orientation); // its transpose takes world axes to the display eye's
+  const [ox, oy, oz] = rendered.offset;
+  const [dx, dy, dz] = display.offset;
+  const tx = rendered.position[0] - display.position[0];
+  const ty = rendered.position[1] - display.position[1];
+  const tz = rendered.position[2] - display.position[2];
   const n = (rows + 2) * (cols + 2);
   const clip = new Float32Array(4 * n);
   const quad = new Float32Array(2 * n);
@@ -87,16 +98,22 @@ export function meshVertices(box, eyeW, eyeH, depth, projRendered, rendered, pro
       const ci = Math.min(Math.max(j - 1, 0), cols - 1);
       const d = filled[ri * cols + ci];
       const ndcX = (2 * (box[0] + su[j] * box[2])) / eyeW - 1;
-      const h = [0, 0, 0, 0];
-      for (let r = 0; r < 4; r++) h[r] = inv[r] * ndcX + inv[4 + r] * ndcY - inv[8 + r] + inv[12 + r];
-      const s = d / -(h[2] / h[3]);
-      const p = [(h[0] / h[3]) * s + rendered.offset[0], (h[1] / h[3]) * s + rendered.offset[1],
-        (h[2] / h[3]) * s + rendered.offset[2]];
-      const pr = rotate(qr, p);
-      const world = [0, 1, 2].map((a) => rendered.position[a] + pr[a] - display.position[a]);
-      const ld = rotate(qdConj, world);
-      const local = [0, 1, 2].map((a) => ld[a] - display.offset[a]);
-      for (let r = 0; r < 4; r++) clip[4 * k + r] = P[r] * local[0] + P[4 + r] * local[1] + P[8 + r] * local[2] + P[12 + r];
+      // the near-plane point of the pixel's ray, then along the ray to view-space distance d
+      const hx = inv[0] * ndcX + inv[4] * ndcY - inv[8] + inv[12];
+      const hy = inv[1] * ndcX + inv[5] * ndcY - inv[9] + inv[13];
+      const hz = inv[2] * ndcX + inv[6] * ndcY - inv[10] + inv[14];
+      const s = d / -hz; // (h / hw) * d / -(hz / hw)
+      const px = hx * s + ox;
+      const py = hy * s + oy;
+      const pz = hz * s + oz;
+      // world, relative to the display head: R p + (rendered - display position)
+      const wx = R[0] * px + R[1] * py + R[2] * pz + tx;
+      const wy = R[3] * px + R[4] * py + R[5] * pz + ty;
+      const wz = R[6] * px + R[7] * py + R[8] * pz + tz;
+      const lx = D[0] * wx + D[3] * wy + D[6] * wz - dx;
+      const ly = D[1] * wx + D[4] * wy + D[7] * wz - dy;
+      const lz = D[2] * wx + D[5] * wy + D[8] * wz - dz;
+      for (let r = 0; r < 4; r++) clip[4 * k + r] = P[r] * lx + P[4 + r] * ly + P[8 + r] * lz + P[12 + r];
       quad[2 * k] = su[j];
       quad[2 * k + 1] = 1 - st[i];
       k++;

@@ -159,15 +159,21 @@ class App {
     this.desktopViewport = new DesktopViewport(this.video);
   }
 
-  /** A frame message: kept for its video frame; its depth grid (issue 28) decoded as it arrives. */
+  /** A frame message: kept for its video frame. */
   onFrameMeta(msg) {
     this.metaStore.add(msg);
-    if (msg.depth) {
-      decodeDepth(msg.depth, this.streamEyes).then(
-        (grids) => (msg.depthGrids = grids),
-        (e) => (msg.depthError = e.message),
-      );
-    }
+    this.lastMetaHasViewport = Array.isArray(msg.viewport);
+  }
+
+  /** Start decoding a frame's depth grid (issue 28) once, for a frame about to be drawn by depth: most frame
+   * messages are never drawn, and decoding every one kept a loaded page's event loop seconds behind. */
+  decodeDepthOf(msg) {
+    if (!msg?.depth || msg.depthDecoding) return;
+    msg.depthDecoding = true;
+    decodeDepth(msg.depth, this.streamEyes).then(
+      (grids) => (msg.depthGrids = grids),
+      (e) => (msg.depthError = e.message),
+    );
   }
 
   /** Frame `n` was not drawn: its content boxes or depth grid could not be used (`reason`, one line). */
@@ -317,7 +323,8 @@ class App {
     const meta = this.metaStore.get(info.frame);
     try {
       // a frame whose metadata is late in a session of boxes keeps the last one drawn, never the packed video
-      if (meta || !this.desktopViewport.active) this.desktopViewport.show(meta, ...this.eyeSizePx ?? this.desktopSize);
+      if (meta || !this.lastMetaHasViewport) this.desktopViewport.show(meta, ...this.eyeSizePx ?? this.desktopSize);
+      else this.desktopViewport.canvas.hidden = false;
     } catch (e) {
       this.desktopViewport.canvas.hidden = false; // the previous frame stays
       this.onFrameRefused(info.frame, e.message);
@@ -382,7 +389,7 @@ class App {
     s.posesVia = { ...this.connection.posesVia };
     s.reprojection = this.reprojection;
     s.reprojectionMethod = this.reprojectionMethod;
-    s.viewport = this.xr.session ? this.xr.currentPlacement !== null : this.desktopViewport.active;
+    s.viewport = this.xr.session ? Boolean(this.xr.currentPlacement) : this.desktopViewport.active;
     s.mode = this.xr.session ? this.xr.mode : "desktop";
     s.blendMode = this.xr.session ? this.xr.blendMode : null;
     this.graphs.onTick(now, { fps: s.fps, bitrateKbps: s.bitrateKbps, connected: s.connected });

@@ -129,6 +129,30 @@ export class XRVideoRenderer {
     this.hasFrame = true;
   }
 
+  /**
+   * Copy the video's current frame into a spare texture, kept aside until its metadata comes (a frame with content
+   * boxes cannot be placed without it): {texture, width, height}; show it with `adopt`.
+   */
+  stash(video, spare = null) {
+    const gl = this.gl;
+    const texture = spare?.texture ?? createTexture(gl);
+    gl.bindTexture(gl.TEXTURE_2D, texture);
+    gl.pixelStorei(gl.UNPACK_FLIP_Y_WEBGL, true);
+    gl.texImage2D(gl.TEXTURE_2D, 0, gl.RGBA, gl.RGBA, gl.UNSIGNED_BYTE, video);
+    gl.pixelStorei(gl.UNPACK_FLIP_Y_WEBGL, false);
+    return { texture, width: video.videoWidth ?? video.width, height: video.videoHeight ?? video.height };
+  }
+
+  /** Draw a stashed frame from now on; returns the texture it replaces, as a spare for the next `stash`. */
+  adopt(stashed) {
+    const old = { texture: this.texture };
+    this.texture = stashed.texture;
+    this.videoW = stashed.width;
+    this.videoH = stashed.height;
+    this.hasFrame = true;
+    return old;
+  }
+
   /** Clear the layer: black for opaque/additive displays, transparent for alpha-blend. */
   begin(framebuffer, width, height, blendMode) {
     const gl = this.gl;

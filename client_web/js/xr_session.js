@@ -9,7 +9,7 @@ import * as mat4 from "../node_modules/gl-matrix/esm/mat4.js";
 import * as vec3 from "../node_modules/gl-matrix/esm/vec3.js";
 import { decodeTag, stripSizePx } from "./frametag.js";
 import { EYE_HEIGHT_M } from "./protocol_constants.js"; // assumed where the device has no floor-level space
-import { meshVertices } from "./depth_mesh.js";
+import { filledDepth, meshVertices } from "./depth_mesh.js";
 import { identityMatrix, projectedCorners, reprojectionMatrix } from "./reprojection.js";
 import { checkDepthShape, parseViewport } from "./viewport.js";
 
@@ -20,6 +20,8 @@ export const LATE_DROP_MS = 150;
 /** Nor is one rendered from a pose older than this (ms) when shown: after an uplink stall (TCP's retransmission
  * backoff after a blackout) a frame can be on time for its target yet predicted far beyond any horizon. */
 export const MAX_POSE_AGE_MS = 500;
+/** At most this many video frames are kept aside waiting for their metadata (content boxes need it to be placed). */
+const STASHED = 3;
 
 /** The display rate to run at: `wanted` (`?fps=`) if the device offers it, else the highest it offers (at most
  * 120 Hz); null when the device does not say (the session runs at its default). */
@@ -129,6 +131,8 @@ export class XRMode {
     this.renderedViews = null;
     this.currentFrame = null;
     this.currentPlacement = null;
+    this._stashed = []; // video frames waiting for their metadata: {n, texture, width, height, eyeCount}
+    this._spares = this._spares ?? []; // textures to stash into
     this.xrFrames = 0;
     session.addEventListener("end", () => {
       this.session = null;
@@ -173,6 +177,34 @@ export class XRMode {
     if (!boxes) return null;
     for (const p of boxes.values()) Object.assign(p, { eyeW: eye[0], eyeH: eye[1] });
     return boxes;
+  }
+
+  /**
+   * A new video frame came before its metadata in a session of content boxes (the video can overtake the
+   * WebSocket): it is copied aside (at most STASHED of them) and shown when its metadata comes, placed by it (or
+   * refused); older ones are dropped then. Frames of a session without boxes are shown at once, as before.
+   */
+  _showStashed(timeMs, poseNow) {
+    const app = this.app;
+    for (let k = this._stashed.length - 1; k >= 0; k--) {
+      const s = this._stashed[k];
+      const meta = app.metaStore.get(s.n);
+      if (!meta) continue;
+      const dropped = this._stashed.splice(0, k + 1);
+      this._spares.push(...dropped.slice(0, -1));
+      if (this.currentFrame !== null && s.n <= this.currentFrame) return;
+      try {
+        const placement = this._placementFor(meta, { videoWidth: s.width, videoHeight: s.height }, s.eyeCount);
+        this._spares.push(this.renderer.adopt(s));
+        this.currentFrame = s.n;
+        this.currentPlacement = placement;
+        app.reportShown(s.n, timeMs, poseNow);
+      } catch (e) {
+        this._spares.push(s);
+        this._refuse(s.n, e.message);
+      }
+      return;
+    }
   }
 
   _refuse(n, reason) {
@@ -247,16 +279,25 @@ export class XRMode {
         }
         if (refused !== null) {
           this._refuse(n, refused); // never drawn wrongly: the previous frame stays
+        } else if (!late && app.lastMetaHasViewport) {
+          if (!this._stashed.some((s) => s.n === n)) { // placed when its metadata comes (_showStashed)
+            if (this._stashed.length >= STASHED) this._spares.push(this._stashed.shift());
+            const stashed = this.renderer.stash(video, this._spares.pop());
+            this._stashed.push({ ...stashed, n, eyeCount: Math.min(2, pose.views.length) });
+          }
         } else {
           this.renderer.upload(video);
           this.currentFrame = n;
           this.currentPlacement = placement;
+          this._stashed.splice(0).forEach((s) => this._spares.push(s));
           app.reportShown(n, timeMs, { position, orientation });
         }
       }
     }
+    if (this._stashed.length) this._showStashed(timeMs, { position, orientation });
     const meta = this.currentFrame === null ? null : app.metaStore.get(this.currentFrame);
     const layout = this._layoutFor(meta);
+    if (app.reprojectionMethod === "depth" && meta) app.decodeDepthOf(meta); // drawn by rotation until decoded
     if (meta?.depthError) this._refuse(this.currentFrame, meta.depthError); // found after upload: drawn by rotation
     this.renderer.begin(layer.framebuffer, layer.framebufferWidth, layer.framebufferHeight, this.blendMode);
     const viewports = [];
@@ -277,15 +318,19 @@ export class XRMode {
         this.lastCorners = projectedCorners(m);
       }
       const eye = Math.min(i, eyeCount - 1);
-      const placement = this.currentPlacement ? this.currentPlacement.get(eye) : null;
-      if (this.currentPlacement && !placement) return; // nothing to draw in this eye this frame
+      const boxes = this.currentPlacement;
+      const placement = boxes ? boxes.get(eye) : null;
+      if (boxes && !placement) return; // nothing to draw in this eye this frame
       let mesh = null;
       const grid = meta?.depthGrids?.eyes[eye];
       if (method === "depth" && grid && rendered && meta.position) {
         const size = app.eyeSizePx ?? [vp.width, vp.height];
         const box = placement ? placement.box : [0, 0, size[0], size[1]];
         const offset = rendered.eye_offset_m ?? [0, 0, 0];
-        mesh = meshVertices(box, size[0], size[1], { rows: meta.depthGrids.rows, cols: meta.depthGrids.cols, grid },
+        const g = meta.depthGrids;
+        g.filled ??= [];
+        g.filled[eye] ??= filledDepth(grid, g.rows, g.cols); // once per frame, not per XR frame
+        mesh = meshVertices(box, size[0], size[1], { rows: g.rows, cols: g.cols, grid, filled: g.filled[eye] },
           rendered.projection, { position: meta.position, orientation: meta.orientation, offset },
           view.projectionMatrix, { position, orientation, offset });
       }

@@ -37,7 +37,8 @@ def test_webxr_vr_and_ar_under_iwer(vv_server, browser_ctx, tmp_path):
     # eye_h=480 (the former fixed eye height, as the default full viewport would be too heavy for the CI box),
     # fps=80 (one of the emulated Quest 3's rates, not its default: the client must switch with
     # updateTargetFrameRate), adapt=0 (the stream keeps the size asked for, which this test compares)
-    page.goto(vv_server.url + "/?xr_emulator=metaQuest3&stats=1&eye_h=480&fps=80&adapt=0")
+    # whole eyes (viewport=0): this session checks the foveated frames, which content boxes go without
+    page.goto(vv_server.url + "/?xr_emulator=metaQuest3&stats=1&eye_h=480&fps=80&adapt=0&viewport=0")
     wait_stats(page, "s.connected && window.vvcast.ready", 60, log, "desktop session before XR")
     assert page.is_visible("#enter-vr") and page.is_visible("#enter-ar"), "the emulated Quest 3 offers VR and AR"
     desktop_session = stats(page)["session"]
@@ -195,7 +196,7 @@ def still_server(tmp_path_factory):
 def test_webxr_foveated_frames_unpack_to_the_whole_picture(still_server, browser_ctx):
     """The same still view with foveated encoding on and off: the unpacked picture matches the whole one (the figure
     covers the same pixels in each eye, same centroid), while the video the client got was the smaller packed frame."""
-    base = still_server.url + "/?xr_emulator=metaQuest3&stats=1&eye_h=480&fps=72&adapt=0"
+    base = still_server.url + "/?xr_emulator=metaQuest3&stats=1&eye_h=480&fps=72&adapt=0&viewport=0"
     whole, s_whole = _still_eyes(browser_ctx, base + "&foveation=0", "whole frames")
     packed, s_packed = _still_eyes(browser_ctx, base, "foveated frames")
     assert s_whole["server"]["quality"]["foveated"] is False
