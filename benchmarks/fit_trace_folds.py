@@ -5,7 +5,8 @@ adaptation groups), on top of a motion model and lever; and the all-trace fit, t
     .venv/bin/python -m benchmarks.fit_trace_folds OUT.json [--tuned TUNED.json] [--hololens DIR] [--quick]
 
 ``--tuned``: each fold's own motion model and lever, fitted without its trace (``python -m benchmarks.tune_kalman
---save-folds TUNED.json``); without it every fold starts from the all-trace fit's (the ``KalmanParams`` defaults).
+--save-folds TUNED.json``); without it, and for a fold that chose the all-trace fit, a fold starts from the
+``KalmanParams`` defaults (which hold the all-trace fit).
 Folds that start from the same parameters are fitted together, the others held at the last fold's fit (the
 all-trace fold's, where it is among them), as fit_adaptive_kalman fits its folds. OUT holds ``{"folds": {trace:
 params}, "all": params}`` (predictor.kalman_scoring.params_to_json).
@@ -32,13 +33,18 @@ def trace_folds(cases: list[Case], tuned: dict | None, quick: bool, rounds: int)
     docstring); ``tuned``: tune_kalman's ``--save-folds`` content, or None."""
     if tuned is None:
         tuned = {"folds": {c.trace.name: params_to_json(START) for c in cases}, "all": params_to_json(START)}
+    all_tuned = params_from_json(tuned["all"])
+
+    def start_of(p: KalmanParams) -> KalmanParams:
+        # a fold that chose the all-trace fit starts from the defaults, which hold that fit (as written there:
+        # jerk_psd to 4 digits)
+        return START if p == all_tuned else replace(p, pos_noise=START.pos_noise, rot_noise=START.rot_noise)
+
     names = [c.trace.name for c in cases]
     by_start: dict[KalmanParams, list[int | None]] = {}
     for i, name in enumerate(names):
-        start = replace(params_from_json(tuned["folds"][name]), pos_noise=START.pos_noise, rot_noise=START.rot_noise)
-        by_start.setdefault(start, []).append(i)
-    all_start = replace(params_from_json(tuned["all"]), pos_noise=START.pos_noise, rot_noise=START.rot_noise)
-    by_start.setdefault(all_start, []).append(None)  # the all-trace fold last: the others are held at its fit
+        by_start.setdefault(start_of(params_from_json(tuned["folds"][name])), []).append(i)
+    by_start.setdefault(START, []).append(None)  # the all-trace fold last: the others are held at its fit
     folds: dict[str, dict] = {}
     result: dict = {}
     for start, held in by_start.items():

@@ -3,12 +3,12 @@ angle, scored by predictor.evaluation.evaluate (the same code as ``vvcast eval``
 is scored with parameters fitted without it (below). The HoloLens targets that are met; the Quest Pro's and the
 cross-headset check are in tests/predictor/test_kalman_targets_quest.py.
 
-The folds' parameters are fixed in kalman_folds_hololens.json (``python -m benchmarks.fit_trace_folds``; minutes,
-not a test's time): each fold's noise adaptation fitted on the other nine traces, on top of the motion model and
-lever. Those are the all-trace fit's in every fold for now: their own folds are in
-kalman_motion_folds_hololens.json (``benchmarks.tune_kalman --save-folds``, an hour on the shared box; its table is
-docs/predictors.md's), and ``fit_trace_folds --tuned`` on them, not run yet, makes every fold fully held out. The
-file's all-trace fit is ``KalmanParams()``, checked here: the folds come from the procedure that made the defaults.
+The folds' parameters are fixed in kalman_folds_hololens.json (``python -m benchmarks.fit_trace_folds OUT --tuned
+kalman_motion_folds_hololens.json``; about an hour on the shared box, not a test's time): each fold's motion model
+and lever fitted on the other nine traces (``benchmarks.tune_kalman --save-folds``: folds 1-3 choose their own, the
+others the all-trace fit, which the defaults hold), and its noise adaptation fitted on the other nine on top of
+them. The file's all-trace fit is ``KalmanParams()``, checked here: the folds come from the procedure that made the
+defaults.
 
 The angle targets 0.85x cv online and 0.80x kalman-paper resampled at 60 ms are withdrawn: the best causal
 predictors measured stop near 0.86x / 0.84x (no linear predictor of the orientation from its own history gets
