@@ -183,10 +183,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "as the web client); depth asks the server for each frame's depth grid (docs/replay.md)",
     )
     parser.add_argument(
-        "--no-content-viewport",
-        action="store_true",
-        help="ask for whole eyes, not only the content's box of each eye (default: ask for the box, as the web "
-        "client does; docs/protocol.md)",
+        "--content-viewport",
+        action=argparse.BooleanOptionalAction,
+        default=False,
+        help="ask for only the content's box of each eye instead of whole eyes (default: whole eyes, as the web "
+        "client without ?viewport=1; docs/protocol.md)",
     )
     parser.add_argument(
         "--late-drop-ms",
@@ -266,7 +267,7 @@ def _config(args: argparse.Namespace, score: Any) -> Any:
         fps=args.fps,
         adapt=not args.no_adapt,
         foveation=args.foveation == "on" or (args.foveation == "auto" and args.views == 2),
-        content_viewport=not args.no_content_viewport,
+        content_viewport=args.content_viewport,
         depth=args.reprojection == "depth",
         late_drop_ms=args.late_drop_ms or None,
         warmup_s=args.warmup,

@@ -221,8 +221,9 @@ class App {
       this.eyeSizePx = this.desktopSize.slice();
       this.streamEyes = 1;
     }
-    // issue 28: only the content's box of each eye (`?viewport=0`: whole eyes), its depth when reprojecting by it
-    if (params.get("viewport") !== "0") hello.content_viewport = true;
+    // `?viewport=1`: only the content's box of each eye (docs/client.md; whole eyes until the seen-picture score
+    // says boxes serve the viewer better), with its depth when reprojecting by it
+    if (params.get("viewport") === "1") hello.content_viewport = true;
     this.helloDepth = this.reprojectionMethod === "depth";
     if (this.helloDepth) hello.depth = true;
     if (params.get("adapt") === "0") hello.adapt = false; // the asked size and rate, whatever the box can do

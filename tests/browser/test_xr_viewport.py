@@ -36,8 +36,8 @@ def _still_depth_eyes(browser_ctx, url: str) -> tuple[dict, dict]:
 def test_webxr_content_boxes_draw_the_figure_where_whole_eyes_do(still_server, browser_ctx) -> None:  # noqa: F811
     base = still_server.url + "/?xr_emulator=metaQuest3&stats=1&eye_h=480&fps=72&adapt=0"
     whole, s_whole = _still_eyes(browser_ctx, base + "&viewport=0", "whole eyes")
-    boxed, s_boxed = _still_eyes(browser_ctx, base, "content boxes")
-    deep, s_deep = _still_depth_eyes(browser_ctx, base + "&reprojection=depth")
+    boxed, s_boxed = _still_eyes(browser_ctx, base + "&viewport=1", "content boxes")
+    deep, s_deep = _still_depth_eyes(browser_ctx, base + "&viewport=1&reprojection=depth")
     assert whole["placement"] is None and s_whole["viewport"] is False
     assert s_boxed["framesRefused"] == 0, s_boxed["lastRefusal"]
     # seen: a depth session's early frame (frame 8) whose depth.eyes held not one grid per eye; the client refuses
