@@ -1,4 +1,4 @@
-"""Foveated encoding benchmark (issue 15, part 3): what packing saves and what the centre keeps.
+"""Foveated encoding benchmark: what packing saves and what the centre keeps.
 
     .venv/bin/python -m benchmarks.bench_foveation [--frames 40] [--trace ../shared/traces/hololens/1.csv]
 

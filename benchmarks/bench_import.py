@@ -1,4 +1,4 @@
-"""Import speed of ``vvcast assets import`` (issue 17 targets: >= 8 frames/s on 2 cores for 300 frames of 100k-
+"""Import speed of ``vvcast assets import`` (targets: >= 8 frames/s on 2 cores for 300 frames of 100k-
 triangle meshes with 2048 x 2048 textures, and for 300 frames of 500k-point clouds).
 
     .venv/bin/python -m benchmarks.bench_import [--frames 300] [--kinds ply obj points] [--texture jpg|png]

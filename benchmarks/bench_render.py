@@ -12,7 +12,7 @@ import). Rows:
 Columns: median wall-clock ms per frame, and median CPU ms per frame of the whole process (all threads, so
 llvmpipe's rasteriser threads and the decode worker count): on a machine shared with other jobs the CPU time
 is the steadier measure of the work a frame takes; wall time is what a session sees.
-Targets (issue 3, on a 2-core CPU): <= 12 ms at 640x480, <= 25 ms at 1280x720, whole volumetric frame <= 20 ms.
+Targets (on a 2-core CPU): <= 12 ms at 640x480, <= 25 ms at 1280x720, whole volumetric frame <= 20 ms.
 """
 
 from __future__ import annotations

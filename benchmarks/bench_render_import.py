@@ -1,4 +1,4 @@
-"""Render and playback cost of imported captures (issue 17 target: <= 20 ms per 640x480 frame for 100k triangles
+"""Render and playback cost of imported captures (targets: <= 20 ms per 640x480 frame for 100k triangles
 or 500k points, playing at 30 fps).
 
     .venv/bin/python -m benchmarks.bench_render_import [--backend egl|osmesa] [--frames 60] [--points 500000]

@@ -1,4 +1,4 @@
-"""The seen-picture score's cost per eye (issue 27; docs/replay.md, "Seen-picture score").
+"""The seen-picture score's cost per eye (docs/replay.md, "Seen-picture score").
 
     .venv/bin/python -m benchmarks.bench_score [--repeat 3] [--only "HoloLens 2"]
 

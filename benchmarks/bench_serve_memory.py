@@ -1,4 +1,4 @@
-"""Resident memory of ``vvcast serve`` playing an imported sequence, against the demo asset (issue 17 target: no
+"""Resident memory of ``vvcast serve`` playing an imported sequence, against the demo asset (targets: no
 more than 200 MB above the demo's for a 300-frame sequence), and the frame rate the fake headset gets.
 
     .venv/bin/python -m benchmarks.bench_serve_memory ASSET [ASSET ...] [--seconds 20] [--trace PATH]

@@ -1,4 +1,4 @@
-"""Content viewport and depth grid benchmark (issue 28): per frame, the whole-eye stereo render against the content
+"""Content viewport and depth grid benchmark: per frame, the whole-eye stereo render against the content
 viewport's at the same pixel budget and at the eyes' density, and the depth grid's cost (read back, nearest per
 cell, zlib + base64), on the demo's volumetric figure seen from the default head.
 

@@ -323,8 +323,8 @@ def main(argv: list[str] | None = None) -> int:
     print(row("cv, HoloLens", summary(cvm, cases, holo)))
     print(row("cv, Quest", summary(cvm, cases, quest)))
     old = production_maes(cases, KalmanParams(pos_noise=None, rot_noise=None))
-    print(row("issue 7 kalman, HoloLens", summary(old, cases, holo)))
-    print(row("issue 7 kalman, Quest", summary(old, cases, quest)))
+    print(row("fixed-noise kalman, HoloLens", summary(old, cases, holo)))
+    print(row("fixed-noise kalman, Quest", summary(old, cases, quest)))
     if "hololens" in fits:
         print(row("HoloLens -> Quest", summary(production_maes(cases, fits["hololens"]), cases, quest)))
     if "quest" in fits:

@@ -1,4 +1,4 @@
-"""Experiment: the best linear correction of ``kalman``'s orientation found (issue 7), scored by leave-one-trace-out.
+"""Experiment: the best linear correction of ``kalman``'s orientation found, scored by leave-one-trace-out.
 
     .venv/bin/python -m benchmarks.fit_head_frame_linear [TRACE_DIR] [--lat-ms 60] [--history times|samples]
 
@@ -38,7 +38,10 @@ from predictor.quaternion import rotate
 from predictor.traces.sampling import interpolate
 from predictor.traces.types import Trace
 
-BAR = {"online": ("cv", 0.85), "resampled": ("kalman-paper", 0.80)}  # issue 7's angle targets at 60 ms
+BAR = {
+    "online": ("cv", 0.85),
+    "resampled": ("kalman-paper", 0.80),
+}  # the withdrawn angle targets at 60 ms (docs/predictors.md)
 HISTORY_STEP_S = 1 / 60  # also the online samples' nominal spacing (--history samples)
 HISTORY_N = 12  # 200 ms
 MAX_STEP_S = 0.05

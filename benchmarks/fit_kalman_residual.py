@@ -1,4 +1,4 @@
-"""Experiment: a data-fitted residual correction on top of ``kalman`` (issue 7, step 1), scored by leave-one-trace-out.
+"""Experiment: a data-fitted residual correction on top of ``kalman``, scored by leave-one-trace-out.
 
     .venv/bin/python -m benchmarks.fit_kalman_residual [TRACE_DIR] [--mlp]        (from the repository root)
 

@@ -11,7 +11,7 @@ so a silent fallback to the CPU cannot pass.
     .venv/bin/python -m benchmarks.gpu_check                 # on the host, from the repository root
     docker compose -f compose.yaml -f compose.gpu.yaml run --rm vvcast python3 /app/benchmarks/gpu_check.py
     .venv/bin/python -m benchmarks.gpu_check --allow-cpu     # same measurement on a CPU box, for comparison
-    .venv/bin/python -m benchmarks.gpu_check --headset quest3     # a headset-class request (issue 15)
+    .venv/bin/python -m benchmarks.gpu_check --headset quest3     # a headset-class request
     .venv/bin/python -m benchmarks.gpu_check --headset all        # each headset class in turn
 
 Headset classes (two eyes side by side at the display's rate): ``quest3`` 2 x 2064x2208 @ 72, ``hololens2`` 2 x

@@ -1,4 +1,4 @@
-"""Networks that are not loopback-perfect (issue 15): `vvcast serve` + `vvcast replay` in a loopback-only network
+"""Networks that are not loopback-perfect: `vvcast serve` + `vvcast replay` in a loopback-only network
 namespace of their own, one condition at a time, and the issue's targets with PASS/FAIL.
 
     python -m benchmarks.network [--duration 60] [--warmup 5] [--only loss2,blackout] [--out DIR]

@@ -1,4 +1,4 @@
-"""The server under load and over time (issue 16's long targets); prints a table with PASS/FAIL.
+"""The server under load and over time (its long targets); prints a table with PASS/FAIL.
 
     python -m benchmarks.stress load [--duration 20]       # a client at the maximum allowed rate and size
     python -m benchmarks.stress soak [--minutes 20]         # 4 sessions at 640x480 @ 30 for 20 minutes

@@ -78,7 +78,7 @@ class ReplayConfig:
     relay_only: bool = False  # ICE through welcome's TURN relay only (iceTransportPolicy "relay")
     #: send the poses on the unordered poses' data channel once it is open (docs/protocol.md); False: WebSocket only
     pose_channel: bool = True
-    # the stream asked for (issue 15): None/1 view = one mono frame width x height; 2 views = two eyes of
+    # the stream asked for: None/1 view = one mono frame width x height; 2 views = two eyes of
     # width x height side by side (``--views 2 --eye-size WxH``); fps None: the server's
     views: int = 1
     fps: float | None = None

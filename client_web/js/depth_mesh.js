@@ -1,4 +1,4 @@
-// Depth reprojection's grid mesh (issue 28; pure maths, no GL): headset/score/depth_mesh.py is the same.
+// Depth reprojection's grid mesh (pure maths, no GL): headset/score/depth_mesh.py is the same.
 //
 // One vertex per depth cell's centre plus the box's border ((rows + 2) x (cols + 2)), each at its cell's depth
 // (empty cells take their nearest non-empty cell's, or FAR_M; a border vertex its nearest cell's). A vertex at eye

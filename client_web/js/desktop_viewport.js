@@ -1,4 +1,4 @@
-// The desktop page's content viewport (issue 28): a frame whose metadata places a box in the view is drawn on a
+// The desktop page's content viewport: a frame whose metadata places a box in the view is drawn on a
 // canvas over the <video> (the box's video rect scaled to its place in the view, the background black elsewhere);
 // a frame without one shows the <video> as before. A box that cannot be placed is refused by viewport.js: the
 // canvas keeps the previous frame. The canvas takes no pointer events: drag-to-look stays on the video.

@@ -38,7 +38,7 @@ function numParam(name, fallback) {
   return n;
 }
 
-/** The client's reprojection methods (issue 28): `?reprojection=` and the stats overlay. */
+/** The client's reprojection methods: `?reprojection=` and the stats overlay. */
 export const REPROJECTION_METHODS = ["none", "rotation", "depth"];
 
 function reprojectionParam() {
@@ -89,7 +89,7 @@ class App {
       pose: null,
       reprojection: true,
       reprojectionMethod: "rotation",
-      framesRefused: 0, // frames whose content boxes or depth grid could not be used (issue 28): not drawn
+      framesRefused: 0, // frames whose content boxes or depth grid could not be used: not drawn
       lastRefusal: null,
       viewport: false, // the frame shown has a content viewport
       hud: params.get("hud") === "1",
@@ -165,7 +165,7 @@ class App {
     this.lastMetaHasViewport = Array.isArray(msg.viewport);
   }
 
-  /** Start decoding a frame's depth grid (issue 28) once, for a frame about to be drawn by depth: most frame
+  /** Start decoding a frame's depth grid once, for a frame about to be drawn by depth: most frame
    * messages are never drawn, and decoding every one kept a loaded page's event loop seconds behind. */
   decodeDepthOf(msg) {
     if (!msg?.depth || msg.depthDecoding) return;
@@ -200,7 +200,7 @@ class App {
     if (this.predictorChoice) hello.predictor = this.predictorChoice;
     const xr = this.xrStartInfo;
     if (xr) {
-      // issue 15: the eyes at the XR viewport's full resolution (`?scale=` asks for less; `?eye_h=` a fixed
+      // the eyes at the XR viewport's full resolution (`?scale=` asks for less; `?eye_h=` a fixed
       // height, as before), the display's frame rate, adaptation on unless `?adapt=0`
       const eyeH = params.has("eye_h") ? this.eyeHeight : even(xr.viewportHeight);
       const minW = N_BLOCKS * blockSidePx(eyeH);

@@ -132,7 +132,7 @@ export function createOverlay(app, visible) {
       $("s-lookahead").textContent = fmt(s.lookAheadMs, 1, " ms");
       $("s-reg").textContent = `${fmt(s.registrationErrorDeg, 2, "°")} · ${fmt(s.registrationErrorM === null ? null : s.registrationErrorM * 1000, 1, " mm")}`;
       $("s-bitrate").textContent = fmt(s.bitrateKbps, 0, " kbit/s");
-      const q = s.server?.quality; // issue 15: the quality controller's state and its last reason
+      const q = s.server?.quality; // the quality controller's state and its last reason
       const packed = q?.foveated && q.encoded ? ` (foveated: ${q.encoded[0]}x${q.encoded[1]} encoded)` : "";
       $("s-stream").textContent = q
         ? `${q.width}x${q.height}${packed} @ ${q.fps} Hz · ${q.bitrate_kbps} kbit/s · ${q.reason}`

@@ -1,4 +1,4 @@
-// The frame message's content viewport and depth grid (issue 28; docs/protocol.md), checked against the eyes the
+// The frame message's content viewport and depth grid (docs/protocol.md), checked against the eyes the
 // page asked for and the decoded video frame: a box that cannot be placed is refused (an Error with one line),
 // never drawn wrongly. headset/score/viewport.py makes the same checks for the fake headset.
 // Pixels: integers, origin at the top-left, x right, y down.

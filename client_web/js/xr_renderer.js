@@ -4,7 +4,7 @@
 // alpha-blend (passthrough AR) keys out the black background into alpha. The tag strip (docs/frametag.md) is
 // masked so it never shows in the headset. A foveated frame (docs/foveation.md: each eye's centre at full density,
 // its periphery packed at 1/ratio) is unpacked here: each eye pixel samples the packed image where the layout the
-// frame's metadata names (frame.foveation) put it. A frame with a content viewport (issue 28) has a box per eye:
+// frame's metadata names (frame.foveation) put it. A frame with a content viewport has a box per eye:
 // drawn as a quad at its place in the eye, sampling the box's rect of the video, nothing elsewhere. Depth
 // reprojection draws a grid mesh (depth_mesh.js) instead of the quad, its vertices already in the display's clip space.
 

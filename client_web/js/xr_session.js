@@ -1,7 +1,7 @@
 // WebXR mode: an immersive session whose every XR frame sends the viewer pose (WebXR convention), reads which
 // video frame is current (its tag), reports it as `shown` at the XR frame's predicted display time, and draws
 // each eye's half of the side-by-side stereo video, reprojected from the rendered-for pose to the current one
-// (app.reprojectionMethod: "none", "rotation" or "depth"). A frame with a content viewport (issue 28) draws each
+// (app.reprojectionMethod: "none", "rotation" or "depth"). A frame with a content viewport draws each
 // eye's box at its place and nothing elsewhere; a frame whose boxes or depth grid cannot be used is refused:
 // dropped (the previous frame stays), counted in stats.framesRefused and logged.
 
@@ -110,7 +110,7 @@ export class XRMode {
     await gl.makeXRCompatible();
     session.updateRenderState({ baseLayer: new XRWebGLLayer(session, gl, { alpha: true, antialias: false }) });
     this.refSpace = await floorSpace(session);
-    // the display's own frame rate (issue 15): the highest offered, asked for where the browser lets us
+    // the display's own frame rate: the highest offered, asked for where the browser lets us
     const wanted = Number(new URLSearchParams(location.search).get("fps")) || null;
     const rate = pickFrameRate(session.supportedFrameRates, wanted);
     if (rate !== null && session.updateTargetFrameRate && rate !== session.frameRate) {

@@ -1,4 +1,4 @@
-"""Scoring the picture the viewer sees against a reference render at the true pose (issue 27; docs/replay.md,
+"""Scoring the picture the viewer sees against a reference render at the true pose (docs/replay.md,
 "Seen-picture score").
 
 - capture: during ``vvcast replay --score``, the sampled display periods' pictures and the frames file (RUN.score/);

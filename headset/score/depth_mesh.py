@@ -1,4 +1,4 @@
-"""Depth reprojection's grid mesh (issue 28), the same maths as client_web/js/depth_mesh.js, and its rasterisation
+"""Depth reprojection's grid mesh, the same maths as client_web/js/depth_mesh.js, and its rasterisation
 as the browser draws it (xr_renderer.js ``drawMesh``).
 
 One vertex per depth cell's centre plus the box's border ((rows + 2) x (cols + 2)), each at its cell's depth (empty

@@ -10,7 +10,7 @@ holds 8 bits a channel. This module does the same per output pixel, inverse-mapp
 are numpy gathers: scipy.ndimage.map_coordinates matches GL_LINEAR at coordinate - 0.5 with mode "nearest", but ran
 several times slower, one channel at a time).
 
-With a content viewport (issue 28; headset/score/viewport.py) the quad is the eye's box, at its place in the eye,
+With a content viewport (headset/score/viewport.py) the quad is the eye's box, at its place in the eye,
 sampling the box's rect of the video (clamped within it; no tag strip to mask: the server never places a box over
 it); an eye the viewport leaves out shows nothing. Method ``depth`` draws a grid mesh displaced by the frame's depth
 grid and moved by the whole pose change, rotation and translation (headset/score/depth_mesh.py), instead of the quad.

@@ -111,7 +111,7 @@ def score_sample(sample: dict[str, Any]) -> dict[str, Any]:
     background = header.get("background_rgba")
     eyes: list[EyeSpec] = state["eyes"]
     position_m, orientation_xyzw = content_pose(header, sample["true_position_m"], sample["true_orientation_xyzw"])
-    try:  # issue 28: the frame's content boxes and depth grid, refused as the client refuses them
+    try:  # the frame's content boxes and depth grid, refused as the client refuses them
         video_size = (picture.shape[1], picture.shape[0])
         viewport = parse_viewport(meta.get("viewport"), len(eyes), (eyes[0].width_px, eyes[0].height_px), video_size)
         depth = parse_depth(meta.get("depth"), len(eyes))

@@ -1,6 +1,6 @@
 """The decoded video frame as the web client's video texture (client_web/js/xr_renderer.js's fragment shader):
 GL_LINEAR with clamp to edge, texel centres at half pixels, no mipmaps, the picture uploaded flipped (row 0 at
-v = 1); an eye's part unpacked through the foveation layout, or a content box's video rect (issue 28).
+v = 1); an eye's part unpacked through the foveation layout, or a content box's video rect.
 headset/score/reconstruct.py draws with it."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The frame message's content viewport and depth grid (issue 28; docs/protocol.md) as a client reads them: checked
+"""The frame message's content viewport and depth grid (docs/protocol.md) as a client reads them: checked
 against the eyes it asked for and the decoded video frame, so a box it cannot place is refused (ViewportError, one
 line) and never drawn wrongly. The web client does the same checks (client_web/js/viewport.js).
 

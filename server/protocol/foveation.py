@@ -1,4 +1,4 @@
-"""Foveated encoding's frame layout (issue 15; docs/foveation.md).
+"""Foveated encoding's frame layout (docs/foveation.md).
 
 Each eye is rendered at its full resolution, then packed into a smaller image whose centre keeps every pixel and
 whose periphery keeps one pixel in ``ratio`` along each axis (the technique ALVR ships; here a separable,

@@ -1,4 +1,4 @@
-"""The content-sized viewport (issue 28; wire format: docs/protocol.md ``frame.viewport``): which part of each eye
+"""The content-sized viewport (wire format: docs/protocol.md ``frame.viewport``): which part of each eye
 the content covers at the predicted pose, grown by the prediction's expected error, and where each such box goes in
 the fixed-size video frame.
 

@@ -1,4 +1,4 @@
-"""The coarse depth grid sent with a frame (issue 28; wire format: docs/protocol.md ``frame.depth``): per eye, R x C
+"""The coarse depth grid sent with a frame (wire format: docs/protocol.md ``frame.depth``): per eye, R x C
 cells covering the rendered box uniformly, row 0 at the top, each the NEAREST surface among its pixels as view-space
 distance along the eye's axis (-z in OpenGL eye space) in millimetres, uint16 little-endian (0: no surface),
 zlib-compressed (RFC 1950) and base64-encoded.

@@ -30,7 +30,7 @@ class ServerMetrics:
         self.render_workers = Gauge("vvcast_render_workers", "Render worker threads (GL contexts) alive", registry=r)
         self.frames_rendered = Counter("vvcast_frames_rendered", "Frames rendered", registry=r)
         self.frames_sent = Counter("vvcast_frames_sent", "Frames handed to the encoder and sent", registry=r)
-        self.video_sent_bytes = Counter(  # issue 19: rate() * 8 is the bitrate (docker/grafana/vvcast-dashboard.json)
+        self.video_sent_bytes = Counter(  # rate() * 8 is the bitrate (docker/grafana/vvcast-dashboard.json)
             "vvcast_video_sent_bytes", "Video bytes sent over RTP (all sessions; from the senders' stats)", registry=r
         )
         self.frames_dropped = Counter(
@@ -40,7 +40,7 @@ class ServerMetrics:
             ["reason"],
             registry=r,
         )
-        for reason in ("stale", "late"):  # both exported from the start (issue 19: a dashboard shows 0, not no data)
+        for reason in ("stale", "late"):  # both exported from the start (a dashboard shows 0, not no data)
             self.frames_dropped.labels(reason)
         self.render_seconds = Histogram(
             "vvcast_render_seconds",

@@ -1,4 +1,4 @@
-"""A session's content viewport (issue 28; docs/protocol.md, "Content viewport and depth"): what the hello asked and
+"""A session's content viewport (docs/protocol.md, "Content viewport and depth"): what the hello asked and
 the server allows, and each frame's request to the renderer: the video frame's fixed size, the eye density the
 quality controller's budget buys for the boxes, and the margin for the prediction's expected error.
 
