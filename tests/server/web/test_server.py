@@ -347,6 +347,9 @@ def test_twenty_sessions_leave_nothing_behind():
     opened = []
     closed = []
     real = DefaultRendererFactory(default_asset_path())
+    # render threads of earlier tests still running (test_hardening's renderer that hangs for 30 s at close is left
+    # behind on purpose) are not this test's
+    earlier = {t.name for t in threading.enumerate()}
 
     def counting_factory():
         renderer = real()
@@ -380,7 +383,7 @@ def test_twenty_sessions_leave_nothing_behind():
 
     run(main())
     assert len(opened) == 20 and len(closed) == 20, "every GL context was closed"
-    leftover = [t.name for t in threading.enumerate() if t.name.startswith("vvcast-render")]
+    leftover = [t.name for t in threading.enumerate() if t.name.startswith("vvcast-render") and t.name not in earlier]
     assert not leftover, leftover
 
 
