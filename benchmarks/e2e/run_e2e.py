@@ -21,15 +21,15 @@ import json
 import os
 import shutil
 import signal
-import statistics
 import subprocess
 import sys
 import tempfile
 import time
 import urllib.error
 import urllib.request
-from dataclasses import dataclass
 from pathlib import Path
+
+from benchmarks.e2e.runs import Run, median_row, num, run_row, table, verdict
 
 REPO = Path(__file__).resolve().parents[2]
 DEFAULT_TRACES = REPO.parent / "shared" / "traces" / "hololens"
@@ -41,20 +41,6 @@ TARGET_M2P_P50_MS = 50.0
 TARGET_M2P_P95_MS = 80.0
 TARGET_RATIO = 0.5
 TARGET_CONCURRENT_P95_MS = 120.0
-
-
-@dataclass
-class Run:
-    """One replay's outcome (its --json summary) and the CPU it and the server used."""
-
-    label: str
-    trace: str
-    predictor: str
-    summary: dict
-    replay_cpu_pct: float
-    server_cpu_pct: float
-    server_cpu_ms_per_frame: float | None  # server CPU time per frame it rendered (all sessions of the step)
-    load_1min: float  # the box's 1-minute load average at the end (other jobs show here)
 
 
 def _cpu_s(pid: int) -> float:
@@ -195,135 +181,6 @@ def _replays(server: Server, jobs: list[tuple[str, Path, str]], args: argparse.N
     return runs
 
 
-def _num(v: float | None, spec: str = ".1f") -> str:
-    return "-" if v is None else format(v, spec)
-
-
-def _row(r: Run) -> list[str]:
-    s = r.summary
-    reg = s["registration_error"]
-    split = s.get("m2p_split_ms") or {}
-    stats = s.get("last_stats") or {}
-    pos_mean = reg["position_m"]["mean"]
-    return [
-        r.label,
-        r.predictor,
-        str(s["frames"]),
-        _num(s["fps"]),
-        _num(s["m2p_ms"]["p50"]),
-        _num(s["m2p_ms"]["p95"]),
-        _num((split.get("pose_to_encoder") or {}).get("p50")),
-        _num((split.get("encoder_to_shown") or {}).get("p50")),
-        _num(reg["angle_deg"]["mean"], ".3f"),
-        _num(reg["angle_deg"]["p95"], ".3f"),
-        _num((s.get("prediction_error") or {}).get("angle_deg", {}).get("mean"), ".3f"),
-        _num(None if pos_mean is None else pos_mean * 1000, ".2f"),
-        _num((stats.get("render_ms") or {}).get("p50")),
-        _num((stats.get("encode_ms") or {}).get("p50")),
-        _num(stats.get("lookahead_ms")),
-        _num((s.get("pose_send_late_ms") or {}).get("p95")),
-        _num(r.server_cpu_pct, ".0f"),
-        _num(r.server_cpu_ms_per_frame),
-        _num(r.replay_cpu_pct, ".0f"),
-        _num(r.load_1min),
-    ]
-
-
-HEADER = [
-    "run",
-    "predictor",
-    "frames",
-    "fps",
-    "m2p p50",
-    "m2p p95",
-    "->enc p50",
-    "enc->shown p50",
-    "ang mean",
-    "ang p95",
-    "pred ang",
-    "pos mean mm",
-    "render p50",
-    "encode p50",
-    "lookahead",
-    "late p95",
-    "srv cpu%",
-    "srv ms/frame",
-    "rep cpu%",
-    "load",
-]
-
-
-def _table(rows: list[list[str]]) -> str:
-    widths = [max(len(r[i]) for r in [HEADER, *rows]) for i in range(len(HEADER))]
-    lines = ["  ".join(h.rjust(w) for h, w in zip(HEADER, widths, strict=True))]
-    lines += ["  ".join(c.rjust(w) for c, w in zip(r, widths, strict=True)) for r in rows]
-    return "\n".join(lines)
-
-
-def _median(values: list[float | None]) -> float | None:
-    vals = [v for v in values if v is not None]
-    return statistics.median(vals) if vals else None
-
-
-def _median_row(label: str, predictor: str, runs: list[Run]) -> tuple[list[str], dict]:
-    def pick(path: list[str]) -> float | None:
-        vals = []
-        for r in runs:
-            v = r.summary
-            for key in path:
-                v = v.get(key) if isinstance(v, dict) else None
-            vals.append(v)
-        return _median(vals)
-
-    med = {
-        "frames": pick(["frames"]),
-        "fps": pick(["fps"]),
-        "m2p_p50": pick(["m2p_ms", "p50"]),
-        "m2p_p95": pick(["m2p_ms", "p95"]),
-        "to_encoder_p50": pick(["m2p_split_ms", "pose_to_encoder", "p50"]),
-        "to_shown_p50": pick(["m2p_split_ms", "encoder_to_shown", "p50"]),
-        "angle_mean": pick(["registration_error", "angle_deg", "mean"]),
-        "angle_p95": pick(["registration_error", "angle_deg", "p95"]),
-        "pred_angle_mean": pick(["prediction_error", "angle_deg", "mean"]),
-        "pos_mean": pick(["registration_error", "position_m", "mean"]),
-        "render": pick(["last_stats", "render_ms", "p50"]),
-        "encode": pick(["last_stats", "encode_ms", "p50"]),
-        "lookahead": pick(["last_stats", "lookahead_ms"]),
-        "late_p95": pick(["pose_send_late_ms", "p95"]),
-        "srv": _median([r.server_cpu_pct for r in runs]),
-        "srv_ms_per_frame": _median([r.server_cpu_ms_per_frame for r in runs]),
-        "rep": _median([r.replay_cpu_pct for r in runs]),
-        "load": _median([r.load_1min for r in runs]),
-    }
-    row = [
-        label,
-        predictor,
-        _num(med["frames"], ".0f"),
-        _num(med["fps"]),
-        _num(med["m2p_p50"]),
-        _num(med["m2p_p95"]),
-        _num(med["to_encoder_p50"]),
-        _num(med["to_shown_p50"]),
-        _num(med["angle_mean"], ".3f"),
-        _num(med["angle_p95"], ".3f"),
-        _num(med["pred_angle_mean"], ".3f"),
-        _num(None if med["pos_mean"] is None else med["pos_mean"] * 1000, ".2f"),
-        _num(med["render"]),
-        _num(med["encode"]),
-        _num(med["lookahead"]),
-        _num(med["late_p95"]),
-        _num(med["srv"], ".0f"),
-        _num(med["srv_ms_per_frame"]),
-        _num(med["rep"], ".0f"),
-        _num(med["load"]),
-    ]
-    return row, med
-
-
-def _verdict(ok: bool | None) -> str:
-    return "n/a" if ok is None else ("PASS" if ok else "MISS")
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument(
@@ -363,10 +220,11 @@ def main(argv: list[str] | None = None) -> int:
             'ip link set lo up && exec "$@"',
             "sh",
             sys.executable,
-            str(Path(__file__).resolve()),
+            "-m",
+            "benchmarks.e2e.run_e2e",
             *(argv if argv is not None else sys.argv[1:]),
         ]
-        return subprocess.call(cmd, env=env)
+        return subprocess.call(cmd, env=env, cwd=REPO)
 
     traces = args.traces or [DEFAULT_TRACES / f"{i}.csv" for i in (1, 2, 3)]
     missing = [str(t) for t in traces if not t.is_file()]
@@ -390,7 +248,7 @@ def main(argv: list[str] | None = None) -> int:
                 label = f"{trace.stem}-{predictor}"
                 (run,) = _replays(server, [(label, trace, predictor)], args, out)
                 runs.append(run)
-                print(_table([_row(run)]).splitlines()[-1], flush=True)
+                print(table([run_row(run)]).splitlines()[-1], flush=True)
         if args.concurrent > 1:
             jobs = [
                 (
@@ -405,40 +263,38 @@ def main(argv: list[str] | None = None) -> int:
         server.close()
 
     print("\nper run (ms; angle deg; position mm; cpu % of one core):")
-    print(_table([_row(r) for r in runs + concurrent]))
+    print(table([run_row(r) for r in runs + concurrent]))
     print("\nmedians over traces:")
     med_rows, meds = [], {}
     for predictor in predictors:
-        row, med = _median_row("median", predictor, [r for r in runs if r.predictor == predictor])
+        row, med = median_row("median", predictor, [r for r in runs if r.predictor == predictor])
         med_rows.append(row)
         meds[predictor] = med
     if concurrent:
-        row, med = _median_row(f"x{args.concurrent} sessions", predictors[0], concurrent)
+        row, med = median_row(f"x{args.concurrent} sessions", predictors[0], concurrent)
         med_rows.append(row)
         meds["concurrent"] = med
-    print(_table(med_rows))
+    print(table(med_rows))
 
     main_pred = meds.get(predictors[0], {})
     print(f"\ntargets ({predictors[0]}, single session):")
     fps_ok = None if main_pred.get("fps") is None else main_pred["fps"] >= TARGET_FPS
     p50_ok = None if main_pred.get("m2p_p50") is None else main_pred["m2p_p50"] <= TARGET_M2P_P50_MS
     p95_ok = None if main_pred.get("m2p_p95") is None else main_pred["m2p_p95"] <= TARGET_M2P_P95_MS
-    print(f"  fps >= {TARGET_FPS:.0f}: {_num(main_pred.get('fps'))} {_verdict(fps_ok)}")
-    print(f"  M2P p50 <= {TARGET_M2P_P50_MS:.0f} ms: {_num(main_pred.get('m2p_p50'))} {_verdict(p50_ok)}")
-    print(f"  M2P p95 <= {TARGET_M2P_P95_MS:.0f} ms: {_num(main_pred.get('m2p_p95'))} {_verdict(p95_ok)}")
+    print(f"  fps >= {TARGET_FPS:.0f}: {num(main_pred.get('fps'))} {verdict(fps_ok)}")
+    print(f"  M2P p50 <= {TARGET_M2P_P50_MS:.0f} ms: {num(main_pred.get('m2p_p50'))} {verdict(p50_ok)}")
+    print(f"  M2P p95 <= {TARGET_M2P_P95_MS:.0f} ms: {num(main_pred.get('m2p_p95'))} {verdict(p95_ok)}")
     if "kalman" in meds and "baseline" in meds:
         for key, name in (("angle_mean", "angle"), ("pos_mean", "position")):
             k, b = meds["kalman"].get(key), meds["baseline"].get(key)
             ratio = k / b if k is not None and b else None
             ok = None if ratio is None else ratio <= TARGET_RATIO
-            print(
-                f"  registration error {name}, kalman/baseline <= {TARGET_RATIO}: {_num(ratio, '.3f')} {_verdict(ok)}"
-            )
+            print(f"  registration error {name}, kalman/baseline <= {TARGET_RATIO}: {num(ratio, '.3f')} {verdict(ok)}")
     if concurrent:
         p95 = max((r.summary["m2p_ms"]["p95"] or float("inf")) for r in concurrent)
         print(
             f"  {args.concurrent} sessions, worst p95 M2P <= {TARGET_CONCURRENT_P95_MS:.0f} ms: {p95:.1f} "
-            f"{_verdict(p95 <= TARGET_CONCURRENT_P95_MS)}"
+            f"{verdict(p95 <= TARGET_CONCURRENT_P95_MS)}"
         )
     (out / "runs.json").write_text(
         json.dumps(
