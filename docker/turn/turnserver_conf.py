@@ -8,28 +8,9 @@ coturn, nothing of the project.
 
     turnserver_conf.py --out FILE      # read the environment, create or read the secret, write FILE
 
-Environment (defaults in brackets; docs/docker.md):
-  VVCAST_TURN_SECRET_FILE     the shared secret [/turn-secret/secret]; created (192 bits, hex) when missing,
-                              atomically, so the vvcast service and this one may race for it
-  VVCAST_TURN_PORT            listening port, UDP and TCP [3478]
-  VVCAST_TURN_MIN_PORT/MAX_PORT   relay ports [49160-49200]
-  VVCAST_TURN_REALM           [vvcast]
-  VVCAST_TURN_EXTERNAL_IP     PUBLIC[/PRIVATE] when the host is behind 1:1 NAT (coturn's external-ip) []
-  VVCAST_TURN_LISTEN_IPS      addresses to listen on, comma separated [] (empty: all of the host's)
-  VVCAST_TURN_RELAY_IPS       addresses to relay from, comma separated [] (empty: coturn picks)
-  VVCAST_TURN_PEERS           which peers a relay allocation may reach: "server" (default): the allowed peers
-                              below only, i.e. the render server; "public": any address but the special-purpose
-                              ranges of DENIED_PEER_NETWORKS (loopback, private, link-local and metadata, CGNAT,
-                              multicast, their IPv6 and IPv4-mapped forms), the allowed peers still allowed
-  VVCAST_TURN_ALLOWED_PEER_IPS  the render server's own address(es): IPs, CIDRs or FIRST-LAST ranges, comma
-                              separated; "auto" (the default) = the addresses of this host's default-route
-                              interfaces (both services run on the host's network); "none" = none
-  VVCAST_TURN_USER_QUOTA      concurrent allocations per username, i.e. per session [10]
-  VVCAST_TURN_TOTAL_QUOTA     concurrent allocations in all [100]
-  VVCAST_TURN_MAX_BPS         bytes/s per allocation and direction [12500000, 100 Mbit/s]; 0 = no limit
-  VVCAST_TURN_PIDFILE, VVCAST_TURN_USERDB   coturn's pid file and (empty) SQLite database [/tmp/turnserver.pid,
-                              /tmp/turndb]: on the container's tmpfs, its root file system is read-only
-(the entrypoint's VVCAST_TURN_CONFIG_FILE, default /tmp/turnserver.conf, is the --out file.)
+Environment: the VVCAST_TURN_* variables of docs/docker.md's table (their defaults and meaning are written there
+once); the secret file is created (192 bits, hex) when missing, atomically, so the vvcast service and this one may
+race for it. The entrypoint's VVCAST_TURN_CONFIG_FILE (default /tmp/turnserver.conf) is the --out file.
 """
 
 from __future__ import annotations
