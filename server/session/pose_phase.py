@@ -3,10 +3,8 @@
 A session renders on its own clock (server/stream/video_track.py) from the newest pose it has. When the client
 sends poses at the frame rate or a multiple of it (a headset at its display rate; the fake headset at the trace's
 60 Hz for a 30 or 60 fps stream), the newest pose is, at a tick of arbitrary phase, anywhere from 0 to one pose
-interval old: 7-10 ms at the median (measured: `stats.pose_age_ms`, 60 Hz poses), all of it motion-to-photon
-latency and prediction horizon. Ticks that come just after the poses arrive render younger ones: 5.4-6.2 ms at
-640x480 @ 30 and 6.3-8.0 ms for the HoloLens 2 class with the fake headset, whose poses arrive within about +-3 ms
-of their 60 Hz grid (docs/measurements.md, 2026-12-18 12:40-13:00 UTC).
+interval old (`stats.pose_age_ms`), all of it motion-to-photon latency and prediction horizon. Ticks that come just
+after the poses arrive render younger ones (docs/measurements.md has the ages measured both ways).
 
 :class:`PosePhase` is a phase-locked loop on the pose arrivals (server monotonic time, s): it keeps the last
 :data:`WINDOW` arrivals, estimates the pose interval (median gap) and where in that interval the arrivals fall

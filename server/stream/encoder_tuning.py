@@ -1,11 +1,11 @@
 """Encoder settings for rendered frames: VP8 without the denoiser, H.264 with a bounded frame size.
 
-aiortc 1.16's Vp8Encoder opens libvpx with ``noise-sensitivity=4`` (the temporal denoiser, meant for camera
+aiortc's Vp8Encoder opens libvpx with ``noise-sensitivity=4`` (the temporal denoiser, meant for camera
 noise) and ``static-thresh=1``. On rendered frames, which have no noise, the denoiser smears small changes in
-otherwise static blocks: the in-band frame tag (docs/frametag.md) then fails to decode on about 4-6 % of
-frames at 640x480 (measured: 7 of 120 frames of the demo asset). :func:`open_vp8_codec` opens libvpx with the same
-options except the denoiser off (0 failures in the same frames; tests/server/stream/test_encoder_tuning.py keeps
-aiortc's own settings as the failing reference).
+otherwise static blocks, and the in-band frame tag (docs/frametag.md) then fails to decode on some frames.
+:func:`open_vp8_codec` opens libvpx with the same options except the denoiser off
+(tests/server/stream/test_encoder_tuning.py keeps aiortc's own settings as the failing reference; the counts are in
+docs/measurements.md).
 
 H.264 (libx264): aiortc opens it in average-bitrate mode with no VBV, so a frame may be any size. Rendered
 content is often still, the P frames then cost next to nothing and the rate control spends what is left on the
@@ -47,7 +47,7 @@ def yuv420p_frame(frame: av.VideoFrame) -> av.VideoFrame:
 
 
 def vp8_options(bitrate_bps: int, noise_sensitivity: int = 0) -> dict[str, str]:
-    """aiortc 1.16's libvpx options (aiortc/codecs/vpx.py), with the denoiser setting as given."""
+    """aiortc's libvpx options (aiortc/codecs/vpx.py), with the denoiser setting as given."""
     return {
         "bufsize": str(bitrate_bps),
         "cpu-used": "-6",
@@ -89,11 +89,9 @@ def must_reopen(codec: Any, frame: av.VideoFrame, target_bps: int, fps: int | No
     )
 
 
-#: x264's speed preset. aiortc sets none, so x264 ran its default ("medium"): at a Quest-3-class 776x414 frame that
-#: took 10.6 ms of CPU a frame (all of x264's threads), the largest single cost of a 72 fps stream on a 2-core box
-#: (perf: 23 % of the server's CPU). "superfast", the software-encoding default of game streaming (Sunshine),
-#: takes 1.9 ms; the picture it gives at the same bitrate (the demo, rendered and foveated): PSNR-Y 45.6 against
-#: 52.0 dB at 2.5 Mbit/s, 36.2 against 39.7 at 700 kbit/s (docs/measurements.md, 2026-12-18 18:55)
+#: x264's speed preset. aiortc sets none, so x264 ran its default ("medium"), the largest single cost of a 72 fps
+#: stream on a 2-core box; "superfast", the software-encoding default of game streaming (Sunshine), costs a fifth
+#: of it for a little less picture at the same bitrate (docs/measurements.md, "x264's preset")
 X264_PRESET = "superfast"
 
 #: x264's VBV buffer, in seconds of the target bitrate: a frame (a key frame too) is at most about this much of it

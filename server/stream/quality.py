@@ -56,10 +56,9 @@ from typing import Any
 
 from server.protocol import frametag
 
-#: the smallest scale the controller goes to before it lowers the frame rate (a Quest 3's eye: 258x276). It was 0.25
-#: while the geometry's cost made smaller frames no cheaper on llvmpipe (19-22 ms at 512x272 as at 720x384, before
-#: the decoded-frame cache and x264's faster preset); now a Quest-3-class frame at 2x 312x336 (scale 0.15) renders in
-#: 4.9-6.2 ms live and holds 72 fps where 2x 516x552 (0.25) held 55-63 (docs/measurements.md, 2026-12-18 18:55)
+#: the smallest scale the controller goes to before it lowers the frame rate (a Quest 3's eye: 258x276): with the
+#: decoded-frame cache and x264's faster preset smaller frames are cheaper on llvmpipe, and a Quest-3-class request
+#: holds 72 fps there where a floor of 0.25 did not (docs/measurements.md, "a smaller floor")
 MIN_SCALE = 0.125
 SCALE_STEP_UP = 1.1
 MAX_STEP_DOWN = 0.35  # the largest step down, as a factor of the scale (a 12x overload: about 1/8 of the pixels)
