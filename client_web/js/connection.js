@@ -29,6 +29,7 @@ export class Connection {
     this.helloBuilder = hello;
     this.on = on;
     this.state = "idle"; // idle | connecting | connected | reconnecting | closed
+    this._lostReason = ""; // why the last session was lost (the detail of "reconnecting")
     this.welcome = null;
     this.ws = null;
     this.pc = null;
@@ -119,7 +120,9 @@ export class Connection {
 
   _open() {
     const gen = ++this._generation;
-    this._setState(this.reconnects > 0 || this._attempt > 0 ? "reconnecting" : "connecting");
+    // while reconnecting, the state keeps saying why the last session was lost until the new one is up
+    const again = this.reconnects > 0 || this._attempt > 0;
+    this._setState(again ? "reconnecting" : "connecting", again ? this._lostReason : "");
     let ws;
     try {
       ws = new WebSocket(this.url);
@@ -291,6 +294,7 @@ export class Connection {
     const delay = Math.round(base * (0.5 + Math.random()));
     this._attempt++;
     this.reconnects++;
+    this._lostReason = reason;
     this._setState("reconnecting", `${reason}; retrying in ${delay} ms`);
     this._timer = setTimeout(() => this._open(), delay);
   }
