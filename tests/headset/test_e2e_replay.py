@@ -5,12 +5,7 @@ from __future__ import annotations
 
 import asyncio
 import json
-import signal
-import socket
 import subprocess
-import sys
-import time
-import urllib.request
 from collections.abc import Awaitable, Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -19,6 +14,7 @@ import numpy as np
 import pytest
 from aiohttp import web
 from scipy.spatial.transform import Rotation
+from serve_kit import VVCAST, serve_subprocess
 
 from headset import ReplayConfig, ReplayError, ReplayResult, ReplaySession
 from predictor.traces.loader import load_trace
@@ -31,7 +27,6 @@ from server.web.app import create_app
 pytestmark = pytest.mark.slow
 
 SEGMENT_S = 5.0
-VVCAST = str(Path(sys.executable).with_name("vvcast"))
 
 
 def _fastest_segment(trace: Trace, length_s: float) -> float:
@@ -144,39 +139,11 @@ def test_bad_token_is_refused_with_a_clear_error(moving_segment: tuple[Trace, fl
         assert "refused the token (HTTP 401)" in message
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture(scope="module")
 def serve_process() -> Iterator[str]:
     """`vvcast serve` as its own process on a free 127.0.0.1 port, with a token; yields its URL."""
-    port = _free_port()
-    cmd = [VVCAST, "serve", "--port", str(port), "--token", "s3cret", "--log-level", "warning"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    url = f"http://127.0.0.1:{port}"
-    try:
-        deadline = time.monotonic() + 60
-        while True:
-            try:
-                with urllib.request.urlopen(url + "/healthz", timeout=1) as resp:
-                    if resp.status == 200:
-                        break
-            except OSError:
-                pass
-            if proc.poll() is not None or time.monotonic() > deadline:
-                raise AssertionError(f"vvcast serve did not come up: {proc.communicate()[0][-2000:]}")
-            time.sleep(0.2)
+    with serve_subprocess("--token", "s3cret") as url:
         yield url
-    finally:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
 
 
 def test_cli_replays_a_hololens_file_and_writes_json(

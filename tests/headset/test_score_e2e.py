@@ -6,58 +6,25 @@ where the true pose's reference has it than no reprojection does (the head turns
 from __future__ import annotations
 
 import json
-import signal
-import socket
 import subprocess
-import sys
-import time
-import urllib.request
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from serve_kit import VVCAST, serve_subprocess
 
 pytestmark = pytest.mark.slow
 
-VVCAST = str(Path(sys.executable).with_name("vvcast"))
 EYE = "320x208"  # a small HoloLens-2-shaped eye: a few seconds of FLIP for the whole run
 DURATION_S = 12.0
 EVERY = 30  # one display period in 30 at 60 Hz: two samples a second
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture(scope="module")
 def server() -> Iterator[str]:
     """`vvcast serve` on a free 127.0.0.1 port (the default content: the demo); yields its URL."""
-    port = _free_port()
-    cmd = [VVCAST, "serve", "--port", str(port), "--log-level", "warning"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    url = f"http://127.0.0.1:{port}"
-    try:
-        deadline = time.monotonic() + 60
-        while True:
-            try:
-                with urllib.request.urlopen(url + "/healthz", timeout=1) as resp:
-                    if resp.status == 200:
-                        break
-            except OSError:
-                pass
-            if proc.poll() is not None or time.monotonic() > deadline:
-                raise AssertionError(f"vvcast serve did not come up: {proc.communicate()[0][-2000:]}")
-            time.sleep(0.2)
+    with serve_subprocess() as url:
         yield url
-    finally:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
 
 
 def test_scored_replay_then_rescored_without_reprojection(server: str, hololens_dir: Path, tmp_path: Path) -> None:
