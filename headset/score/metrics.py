@@ -69,17 +69,59 @@ def _check(reference: np.ndarray, shown: np.ndarray, valid: np.ndarray) -> None:
         raise ValueError(f"valid mask {valid.shape} does not match the pictures {reference.shape[:2]}")
 
 
+def flip_margin_px(ppd: float) -> int:
+    """How far (px) FLIP's error at a pixel can reach from where the two pictures differ: LDR-FLIP filters each
+    picture once, with its colour (CSF) filter of radius ceil(3 sqrt(0.04 / (2 pi^2)) ppd) and its feature
+    detectors of radius ceil(3 * 0.5 * 0.082 ppd), then compares them pixel by pixel, with no global normalisation. A
+    pixel farther than one radius from every difference sees equal filtered values (error exactly 0), and one
+    within it sees only pixels within two radii: twice the larger radius, plus a guard."""
+    spatial = math.ceil(3.0 * math.sqrt(0.04 / (2.0 * math.pi**2)) * ppd)
+    feature = math.ceil(3.0 * 0.5 * 0.082 * ppd)
+    return 2 * max(spatial, feature) + 4
+
+
+def difference_box(reference: np.ndarray, test: np.ndarray, margin_px: int) -> tuple[int, int, int, int] | None:
+    """(top, bottom, left, right), exclusive ends: the box around every pixel where the pictures differ, grown by
+    ``margin_px`` and clipped to the picture; None when they are equal."""
+    differs = np.any(reference != test, axis=2)
+    rows = np.flatnonzero(differs.any(axis=1))
+    if rows.size == 0:
+        return None
+    cols = np.flatnonzero(differs.any(axis=0))
+    h, w = differs.shape
+    return (
+        max(0, int(rows[0]) - margin_px),
+        min(h, int(rows[-1]) + 1 + margin_px),
+        max(0, int(cols[0]) - margin_px),
+        min(w, int(cols[-1]) + 1 + margin_px),
+    )
+
+
 def flip_map(reference: np.ndarray, shown: np.ndarray, valid: np.ndarray, ppd: float) -> np.ndarray:
-    """FLIP's (H, W) float32 error map (0..1) of ``shown`` against ``reference``; the invalid pixels are 0."""
+    """FLIP's (H, W) float32 error map (0..1) of ``shown`` against ``reference``; the invalid pixels are 0.
+
+    FLIP runs on the box where the pictures differ grown by :func:`flip_margin_px`; outside it the map is exactly 0,
+    as FLIP over the whole eye gives there (tests/headset/test_score_metrics.py checks the two equal). A figure
+    covers a small part of a headset's eye, so this is most of FLIP's cost saved on the same full-size pictures."""
     import flip_evaluator
 
     _check(reference, shown, valid)
     test = np.where(valid[..., None], shown, reference).astype(np.float32)
-    ref = np.ascontiguousarray(reference, dtype=np.float32)
+    ref = np.asarray(reference, dtype=np.float32)
+    out = np.zeros(valid.shape, dtype=np.float32)
+    box = difference_box(ref, test, flip_margin_px(ppd))
+    if box is None:
+        return out
+    top, bottom, left, right = box
     error, _, _ = flip_evaluator.evaluate(
-        ref, test, "LDR", applyMagma=False, computeMeanError=False, parameters={"ppd": float(ppd)}
+        np.ascontiguousarray(ref[top:bottom, left:right]),
+        np.ascontiguousarray(test[top:bottom, left:right]),
+        "LDR",
+        applyMagma=False,
+        computeMeanError=False,
+        parameters={"ppd": float(ppd)},
     )
-    out = np.asarray(error, dtype=np.float32).reshape(valid.shape)
+    out[top:bottom, left:right] = np.asarray(error, dtype=np.float32).reshape(bottom - top, right - left)
     return np.where(valid, out, 0.0).astype(np.float32)
 
 

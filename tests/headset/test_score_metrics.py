@@ -108,3 +108,53 @@ def test_nothing_to_measure_is_none_not_zero() -> None:
 def test_pictures_of_different_sizes_are_refused() -> None:
     with pytest.raises(ValueError, match="one size"):
         m.score_eye(_content(), np.zeros((H, W + 2, 3), np.float32), _valid(), ppd=None)
+
+
+@pytest.mark.parametrize("ppd", [17.0, 31.5, 60.0])
+def test_flip_on_the_difference_box_equals_flip_over_the_whole_eye(ppd: float) -> None:
+    """flip_map runs FLIP only around the pixels that differ; the map must be FLIP's own over the whole picture,
+    bit for bit (a margin too small for FLIP's filters would change the pixels near the box's edge)."""
+    import flip_evaluator
+
+    h, w = 360, 480
+    rng = np.random.default_rng(3)
+    reference = np.zeros((h, w, 3), np.float32)
+    reference[120:220, 200:290] = rng.random((100, 90, 3))
+    shown = np.roll(reference, (3, -5), axis=(0, 1)).copy()
+    shown[150:160, 230:250] = 0.2  # a blemish inside the figure
+    valid = np.ones((h, w), bool)
+    valid[:8, :64] = False  # a frame tag's pixels
+    box = m.difference_box(reference, np.where(valid[..., None], shown, reference), m.flip_margin_px(ppd))
+    assert box is not None and (box[1] - box[0]) * (box[3] - box[2]) < h * w  # the box saves work here
+    cropped = m.flip_map(reference, shown, valid, ppd)
+    test = np.where(valid[..., None], shown, reference).astype(np.float32)
+    whole, _, _ = flip_evaluator.evaluate(
+        reference, test, "LDR", applyMagma=False, computeMeanError=False, parameters={"ppd": ppd}
+    )
+    whole = np.where(valid, np.asarray(whole, np.float32).reshape(h, w), 0.0)
+    assert float(np.abs(cropped - whole).max()) == 0.0
+    assert float(whole.max()) > 0.1  # the pictures do differ
+
+
+def test_flip_margin_shrunk_changes_the_map() -> None:
+    """The margin is what makes the box exact: half of it leaves a different map near the box's edge (so the
+    equality test above can fail)."""
+    import flip_evaluator
+
+    ppd = 31.5
+    h, w = 200, 200
+    reference = np.zeros((h, w, 3), np.float32)
+    reference[90:110, 90:110] = 0.9
+    shown = reference.copy()
+    shown[95:105, 95:105] = 0.1
+    top, bottom, left, right = m.difference_box(reference, shown, m.flip_margin_px(ppd) // 4)  # type: ignore[misc]
+    small, _, _ = flip_evaluator.evaluate(
+        np.ascontiguousarray(reference[top:bottom, left:right]),
+        np.ascontiguousarray(shown[top:bottom, left:right]),
+        "LDR",
+        applyMagma=False,
+        computeMeanError=False,
+        parameters={"ppd": ppd},
+    )
+    whole = m.flip_map(reference, shown, np.ones((h, w), bool), ppd)[top:bottom, left:right]
+    assert float(np.abs(np.asarray(small).reshape(whole.shape) - whole).max()) > 1e-4
