@@ -35,6 +35,16 @@ from server.protocol.constants import CODECS, EYE_HEIGHT_M
 PROG = "vvcast replay"
 
 
+def _scale(text: str) -> float:
+    """``--scale``: a number in hello.scale's range (docs/protocol.md)."""
+    from server.protocol.client_messages import MIN_SCALE
+
+    value = number(float)(text)
+    if not MIN_SCALE <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"{text} is not in {MIN_SCALE:g}..1")
+    return float(value)
+
+
 def _size(text: str) -> tuple[int, int]:
     w, sep, h = text.lower().partition("x")
     try:
@@ -164,6 +174,14 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "--fps", type=positive_float, default=None, help="frame rate to ask for (default: the server's)"
     )
     parser.add_argument(
+        "--scale",
+        type=_scale,
+        default=1.0,
+        metavar="S",
+        help="resolution scale to ask for, 0.1..1 (hello.scale: the stream's frame is the size asked for times S; "
+        "with adapt the ceiling the server may step up to, with --no-adapt the size it streams at; default 1)",
+    )
+    parser.add_argument(
         "--no-adapt",
         action="store_true",
         help="ask the server not to adapt resolution, frame rate or bitrate (default: it adapts)",
@@ -265,6 +283,7 @@ def _config(args: argparse.Namespace, score: Any) -> Any:
         height=args.eye_size[1] if args.eye_size else args.height,
         views=args.views,
         fps=args.fps,
+        scale=args.scale,
         adapt=not args.no_adapt,
         foveation=args.foveation == "on" or (args.foveation == "auto" and args.views == 2),
         content_viewport=args.content_viewport,

@@ -82,6 +82,7 @@ class ReplayConfig:
     # width x height side by side (``--views 2 --eye-size WxH``); fps None: the server's
     views: int = 1
     fps: float | None = None
+    scale: float = 1.0  # hello.scale: the resolution scale asked for (with adapt: the ceiling)
     adapt: bool = True
     foveation: bool = False  # hello.foveation: the server's default layout (docs/foveation.md)
     content_viewport: bool = False  # hello.content_viewport: only each eye's content box (vvcast replay asks it)
@@ -232,6 +233,7 @@ class ReplaySession:
             codec=cfg.codec,
             origin_m=cfg.origin_m,
             fps=cfg.fps,
+            scale=cfg.scale,
             adapt=cfg.adapt,
             foveation=p.FoveationSettings() if cfg.foveation else None,
             content_viewport=cfg.content_viewport,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import socket
 from pathlib import Path
 
@@ -59,3 +60,30 @@ def test_bad_duration_is_an_argument_error(hololens_dir: Path, capsys: pytest.Ca
         main(["replay", str(hololens_dir / "1.csv"), "--duration", "-3"])
     assert exc.value.code == 2
     assert "argument --duration: must be > 0" in capsys.readouterr().err
+
+
+def test_scale_out_of_range_is_an_argument_error(hololens_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["replay", str(hololens_dir / "1.csv"), "--scale", "0.05"])
+    assert exc.value.code == 2
+    assert "argument --scale: 0.05 is not in 0.1..1" in capsys.readouterr().err
+
+
+def test_scale_goes_into_the_hello(hololens_dir: Path) -> None:
+    """--scale is hello.scale, as the server reads it: with --no-adapt the size streamed (the seen-picture grid's
+    fixed settings)."""
+    import argparse
+
+    from headset.cli import _config, configure
+    from headset.client import ReplaySession
+    from predictor.traces.loader import load_trace
+    from predictor.traces.sampling import interpolate
+    from server.protocol import client_messages
+
+    parser = argparse.ArgumentParser()
+    configure(parser)
+    args = parser.parse_args(["t.csv", "--views", "2", "--eye-size", "1440x936", "--scale", "0.25", "--no-adapt"])
+    trace = load_trace(hololens_dir / "1.csv")
+    session = ReplaySession(trace, _config(args, None), lambda t_s: interpolate(trace, t_s))
+    hello = client_messages.parse_client_message(json.dumps(session._hello().to_json()))
+    assert (hello.scale, hello.adapt, hello.width, hello.height) == (0.25, False, 2880, 936)
