@@ -226,7 +226,16 @@ def configure(parser: argparse.ArgumentParser) -> None:
         type=positive_int,
         default=None,
         metavar="N",
-        help="with --score: sample one display period in N (default: one every 1.5 s of the display rate asked for)",
+        help="with --score: sample one display period in N (default: one every 1.5 s of the display rate)",
+    )
+    parser.add_argument(
+        "--display-hz",
+        type=positive_float,
+        default=None,
+        metavar="HZ",
+        help="with --score: the headset display's refresh rate, at which the shown picture is sampled and "
+        "reprojected (default: the frame rate asked for; a stream asked at 36 fps for a 72 Hz display holds each "
+        "frame two refreshes)",
     )
     parser.add_argument(
         "--asset",
@@ -374,7 +383,11 @@ def _score_setup(args: argparse.Namespace) -> Any:
     except (AssetError, OSError) as exc:
         raise UsageError(f"--score: cannot read the content for the references: {exc}") from None
     return ScoreSetup(
-        folder=score_folder(args.json), every=args.score_every, asset_path=asset, reprojection=args.reprojection
+        folder=score_folder(args.json),
+        every=args.score_every,
+        asset_path=asset,
+        reprojection=args.reprojection,
+        display_hz=args.display_hz,
     )
 
 

@@ -16,13 +16,15 @@ from server import protocol as p
 class ScoreSetup:
     """``--score``: where the samples go (``RUN.score/``), one display period in ``every`` sampled (None: the
     default for the display rate, headset.score.capture.default_every), the content the server shows (for the
-    references; None: the server's default asset), and the client the headset stands for."""
+    references; None: the server's default asset), the client the headset stands for, and its display's refresh
+    rate (None: the frame rate asked for)."""
 
     folder: Path
     every: int | None = None
     asset_path: Path | None = None
     reprojection: str = "rotation"
     background_rgba: tuple[float, float, float, float] | None = None  # VR background; None: AR passthrough
+    display_hz: float | None = None  # the display's refresh rate (Hz); None: the frame rate asked for
 
 
 def eyes_json(views: tuple[p.ViewSpec, ...], eye_width_px: int, height_px: int) -> list[dict[str, Any]]:
@@ -62,7 +64,7 @@ def start_capture(setup: ScoreSetup, hello: p.Hello, welcome: p.Welcome) -> Scor
     asset = setup.asset_path if setup.asset_path is not None else default_asset_path()
     views = hello.views or ()
     stream = welcome.stream or {}
-    display_hz = float(hello.fps or stream.get("fps_asked") or welcome.fps)
+    display_hz = float(setup.display_hz or hello.fps or stream.get("fps_asked") or welcome.fps)
     settings = CaptureSettings(
         folder=setup.folder,
         every=setup.every or default_every(display_hz),
