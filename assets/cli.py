@@ -96,6 +96,24 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )
     i.add_argument("--workers", type=non_negative_int, default=0, help="worker processes (default: one per CPU)")
     i.add_argument("--force", action="store_true", help="replace --out if it is a volumetric video already")
+    i.add_argument(
+        "--audio",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="the capture's sound: WAV, FLAC, MP3, AAC, Opus or a video file's audio (stored as Opus)",
+    )
+    i.add_argument(
+        "--audio-offset-ms",
+        type=float,
+        default=0.0,
+        help="drop this much of the sound's start (negative: put this much silence before it)",
+    )
+    i.add_argument(
+        "--audio-trim",
+        action="store_true",
+        help="cut a sound longer than the frames at their end, pad a shorter one with silence",
+    )
     add_quiet(i, "no progress bar or summary")
 
 
@@ -141,6 +159,7 @@ def _size(text: str) -> tuple[int, int]:
 
 def _import(args: argparse.Namespace) -> int:
     from server.asset import AssetError
+    from server.asset.audio import AudioFit
     from server.asset.importer import ImportOptions, import_sequence
 
     options = ImportOptions(
@@ -160,6 +179,8 @@ def _import(args: argparse.Namespace) -> int:
         preset=args.preset,
         workers=args.workers,
         force=args.force,
+        audio=args.audio,
+        audio_fit=AudioFit(args.audio_offset_ms, args.audio_trim),
     )
     # the bar appears at the first frame written: after the importer has checked the options and read frame 0
     try:
@@ -177,11 +198,16 @@ def _import(args: argparse.Namespace) -> int:
 
 def _check(paths: list[Path], quiet: bool = False) -> int:
     from server.asset import AssetError, TexturedMesh, VolumetricVideo, load
+    from server.asset.audio import check_audio
 
     bad = 0
     for p in paths:
         try:
             asset = load(p)
+            track = getattr(asset, "audio", None)
+            sound = "" if track is None else f", {track.duration_s:.2f} s of {track.channels}-channel Opus sound"
+            if track is not None:
+                check_audio(track)
         except AssetError as exc:
             print(f"FAIL {exc}")
             bad += 1
@@ -194,13 +220,13 @@ def _check(paths: list[Path], quiet: bool = False) -> int:
             print(f"ok   {p}: {len(m.faces)} triangles, {len(m.positions_m)} vertices, texture {w}x{h}")
         elif isinstance(asset, VolumetricVideo) and asset.texture_size is not None:
             w, h = asset.texture_size
-            print(f"ok   {p}: volumetric, {asset.frame_count} frames at {asset.fps:g} fps, atlas {w}x{h}")
+            print(f"ok   {p}: volumetric, {asset.frame_count} frames at {asset.fps:g} fps, atlas {w}x{h}{sound}")
         elif isinstance(asset, VolumetricVideo):
-            print(f"ok   {p}: volumetric, {asset.frame_count} frames at {asset.fps:g} fps, vertex colours")
+            print(f"ok   {p}: volumetric, {asset.frame_count} frames at {asset.fps:g} fps, vertex colours{sound}")
         else:
             print(
                 f"ok   {p}: point cloud, {asset.frame_count} frames at {asset.fps:g} fps, "
-                f"{asset.points_up_to(0, asset.levels):,} points in frame 0, {asset.levels} levels of detail"
+                f"{asset.points_up_to(0, asset.levels):,} points in frame 0, {asset.levels} levels of detail{sound}"
             )
     return 1 if bad else 0
 

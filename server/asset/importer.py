@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from server.asset.audio import AudioFit, add_to_manifest, decode, fit, write_opus
 from server.asset.draco import encode_mesh
 from server.asset.errors import AssetError
 from server.asset.importers import buildingvolumes, find_frames, read_frame
@@ -36,6 +37,7 @@ from server.asset.writer import MeshVideoWriter, PointVideoWriter, staging
 #: to decode, convert and upload per frame than a 2-core server has at 30 fps (docs/assets.md)
 DEFAULT_MAX_ATLAS_PX = 1024
 MESH_POSITION_BITS, POINT_POSITION_BITS = 14, 11
+AUDIO_FILE = "audio.ogg"
 __all__ = ["ImportOptions", "ImportSummary", "import_sequence"]
 
 
@@ -59,6 +61,8 @@ class ImportOptions:
     preset: str = "veryfast"
     workers: int = 0  # 0: one per CPU
     force: bool = False  # replace an existing volumetric video at out
+    audio: Path | None = None  # the soundtrack: any file with an audio stream (server/asset/audio.py)
+    audio_fit: AudioFit = AudioFit()  # how the soundtrack is fitted to the frames' length
 
 
 @dataclass(frozen=True)
@@ -221,6 +225,9 @@ def import_sequence(
     if not chosen:
         raise AssetError(Path(str(src)), f"the frame range {start}:{stop} selects none of its {len(files)} frames")
     first_index = files.index(chosen[0])
+    sound = None  # read and fitted before any frame: a bad soundtrack fails at once
+    if options.audio is not None:
+        sound = fit(decode(options.audio), len(chosen) / options.fps, 1 / options.fps, options.audio_fit, options.audio)
     video = options.texture_video
     if video is None and chosen[0].suffix.lower() == ".drc":
         video = find_texture_video(chosen[0].parent)
@@ -298,6 +305,8 @@ def import_sequence(
                     if progress is not None:
                         progress(done, len(chosen))
                 manifest = writer.finish()
+                if sound is not None:
+                    add_to_manifest(manifest, write_opus(tmp / AUDIO_FILE, sound))
             except BaseException:
                 writer.close()
                 raise
@@ -310,6 +319,8 @@ def import_sequence(
         _check_written(manifest)
         box = (tuple(writer.bounds.lo.tolist()), tuple(writer.bounds.hi.tolist()))
     notes = () if sequence is None else buildingvolumes.bounds_notes(sequence, box, options.scale, offset)
+    if sound is not None:
+        notes += (f"audio: {sound.duration_s:.3f} s, {sound.channels} channel(s), stored as Opus ({AUDIO_FILE})",)
     stat = lambda xs: (int(min(xs)), int(np.median(xs)), int(max(xs)))  # noqa: E731
     return ImportSummary(
         out=out,

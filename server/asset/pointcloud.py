@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from server.asset.audio import AudioTrack, read_audio
 from server.asset.draco import decode_points, encode_points
 from server.asset.errors import AssetError
 from server.asset.manifest import cached, field, file_sha256, remember
@@ -44,6 +45,7 @@ class PointCloudVideo:
     sizes: tuple[tuple[int, ...], ...]  # [frame][level] byte length (0: the level is empty in that frame)
     counts: tuple[tuple[int, ...], ...]  # [frame][level] number of points
     bounds_m: tuple[tuple[float, float, float], tuple[float, float, float]]  # (min, max) over all frames
+    audio: AudioTrack | None = None  # the soundtrack (server/asset/audio.py), None: silent
 
     @property
     def levels(self) -> int:
@@ -303,6 +305,7 @@ def load_pointcloud(mpath: Path, manifest: dict, validate: bool = True) -> Point
         sizes=sizes,
         counts=counts,
         bounds_m=(tuple(b[0].tolist()), tuple(b[1].tolist())),  # type: ignore[arg-type]
+        audio=read_audio(manifest, mpath, count / fps, 1.0 / fps),
     )
     files = [mpath, points_file]
     if validate and cached(files) == video:

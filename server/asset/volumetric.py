@@ -23,6 +23,7 @@ import av
 import numpy as np
 
 from server.asset import atomic
+from server.asset.audio import AudioTrack, read_audio
 from server.asset.draco import decode_mesh, encode_mesh
 from server.asset.errors import AssetError
 from server.asset.manifest import (
@@ -39,18 +40,8 @@ from server.asset.manifest import (
 )
 from server.asset.types import MeshFrame
 
-__all__ = [
-    "FORMAT_NAME",
-    "FORMAT_VERSION",
-    "MANIFEST",
-    "AtlasEncoder",
-    "VolumetricFrame",
-    "VolumetricReader",
-    "VolumetricVideo",
-    "load_volumetric",
-    "manifest_path",
-    "write_volumetric",
-]
+__all__ = ["FORMAT_NAME", "FORMAT_VERSION", "MANIFEST", "AtlasEncoder", "VolumetricFrame", "VolumetricReader"]
+__all__ += ["VolumetricVideo", "load_volumetric", "manifest_path", "write_volumetric"]
 
 
 @dataclass(frozen=True)
@@ -70,6 +61,7 @@ class VolumetricVideo:
     mesh_offsets: tuple[int, ...]
     mesh_sizes: tuple[int, ...]
     colour: str = "texture"
+    audio: AudioTrack | None = None  # the soundtrack (server/asset/audio.py), None: silent
 
     @property
     def duration_s(self) -> float:
@@ -218,6 +210,7 @@ def load_volumetric(path: Path, validate: bool = True):  # -> VolumetricVideo | 
         mesh_offsets=offsets,
         mesh_sizes=tuple(sizes),
         colour=colour,
+        audio=read_audio(manifest, mpath, count / fps, 1.0 / fps),
     )
     files = [mpath, mesh_file] + ([tex_file] if tex_file is not None else [])
     if validate and cached(files) == video:
