@@ -19,16 +19,23 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import shutil
 import socket
-import subprocess
 import sys
 import tempfile
 from pathlib import Path
 from typing import Any
 
-from headset.network_faults import HOLOLENS2, QUEST3, VGA, Condition, Network, cap_rule, loss_rule, run_condition
+from headset.network_faults import (
+    HOLOLENS2,
+    QUEST3,
+    VGA,
+    Condition,
+    Network,
+    cap_rule,
+    loss_rule,
+    reexec_in_namespace,
+    run_condition,
+)
 from headset.network_faults import settle_s as _settle_s
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -133,14 +140,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--out", type=Path, default=None, help="where the replay JSONs go (default: a temporary dir)")
     args = ap.parse_args(argv)
-    if os.environ.get("VVCAST_NETNS") != "1":
-        if os.geteuid() != 0 or shutil.which("unshare") is None:
-            print("benchmarks.network: needs root and unshare (a loopback-only network namespace)", file=sys.stderr)
-            return 2
-        env = dict(os.environ, VVCAST_NETNS="1")
-        script = 'ip link set lo up && exec "$@"'
-        cmd = ["unshare", "-n", "sh", "-c", script, "sh", sys.executable, "-m", "benchmarks.network", *sys.argv[1:]]
-        return subprocess.call(cmd, env=env, cwd=ROOT)
+    code = reexec_in_namespace("benchmarks.network", sys.argv[1:], ROOT)
+    if code is not None:
+        return code
     out_dir = args.out or Path(tempfile.mkdtemp(prefix="vvcast-net-"))
     out_dir.mkdir(parents=True, exist_ok=True)
     wanted = set(args.only.split(",")) if args.only else None

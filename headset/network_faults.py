@@ -20,7 +20,9 @@ from __future__ import annotations
 import contextlib
 import heapq
 import json
+import os
 import random
+import shutil
 import subprocess
 import sys
 import threading
@@ -139,6 +141,22 @@ class Delayer:
             pkt.accept()
 
 
+def reexec_in_namespace(module: str, argv: list[str], cwd: Path) -> int | None:
+    """Run ``python -m module argv`` again in a loopback-only network namespace of its own (``unshare -n``, ``lo``
+    brought up; every rule added there goes with it) and return its exit code; None when this process already is
+    that run (``VVCAST_NETNS=1``); 2, after one line on stderr, without root or ``unshare``."""
+    if os.environ.get("VVCAST_NETNS") == "1":
+        return None
+    if os.geteuid() != 0 or shutil.which("unshare") is None:
+        print(f"{module}: needs root and unshare (a loopback-only network namespace)", file=sys.stderr)
+        return 2
+    env = dict(os.environ, VVCAST_NETNS="1")
+    script = 'ip link set lo up && exec "$@"'
+    return subprocess.call(
+        ["unshare", "-n", "sh", "-c", script, "sh", sys.executable, "-m", module, *argv], env=env, cwd=cwd
+    )
+
+
 def _wait_listening(log: Path, serve: subprocess.Popen, timeout_s: float = 60.0) -> None:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
@@ -162,11 +180,13 @@ def run_condition(
     network: Network | None = None,
     poses_over: str = "datachannel",
     nice: bool = True,
+    after_s: float = 90.0,
 ) -> dict[str, Any]:
     """Serve on ``port`` (127.0.0.1 in the namespace), apply ``c``, replay ``trace`` for ``warmup_s +
     duration_s`` s, and :func:`measure` it; ``{"name", "what", "error"}`` when the replay wrote no JSON. The replay's
     JSON goes to ``out_dir/NAME.json``, the server's log to ``NAME.serve.log``. ``nice``: server and replay run
-    under ``nice`` (below this process, whose NFQUEUE delayer must keep its timing)."""
+    under ``nice`` (below this process, whose NFQUEUE delayer must keep its timing). ``after_s``: how long the
+    replay may take past its trace (connecting, and a ``--score`` run's scoring) before it is killed."""
     net = network or Network()
     py = sys.executable
     niced = ["nice"] if nice else []
@@ -201,7 +221,7 @@ def run_condition(
             net.run(UNBLOCK_ALL)
             blackout_ms = (start, time.monotonic() * 1000.0)
         try:
-            _, err = replay.communicate(timeout=duration_s + warmup_s + 90)
+            _, err = replay.communicate(timeout=duration_s + warmup_s + after_s)
         except subprocess.TimeoutExpired:
             replay.kill()
             _, err = replay.communicate()

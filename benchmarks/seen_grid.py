@@ -1,0 +1,250 @@
+"""Which stream serves the viewer best: the seen-picture score (docs/replay.md) of the adaptive stream against a grid
+of fixed settings, and of the predictors and reprojection methods, for the headset classes.
+
+    python -m benchmarks.seen_grid [--classes quest3,hololens2] [--parts grid,adaptive,predictors]
+        [--duration 16] [--warmup 4] [--samples 12] [--scales 0.125,0.25,0.5] [--foveation on,off] [--out DIR]
+
+As root: like benchmarks.network it re-runs itself in a loopback-only network namespace (the 80 ms round trip of the
+predictor part is made there, headset/network_faults.py). Each run is a fresh ``vvcast serve`` and one ``vvcast
+replay --score`` of ``--warmup + --duration`` s of HoloLens trace 2 (the trace the network benchmark uses) at the
+class's request (two eyes, H.264), scored after the live part with ``--samples`` samples of the window at the
+display's refresh rate (``--display-hz``: a fixed cell at a lower frame rate holds each frame for several refreshes,
+as the headset does). Parts:
+
+- ``grid``: ``--no-adapt`` at each frame rate of the class (the display rate, 3/4 and 1/2 of it) x each ``--scales``
+  x foveation on / off;
+- ``adaptive``: the quality controller's own choice (adapt on, foveation as a headset asks: on);
+- ``predictors``: the HoloLens 2 class's adaptive stream with ``kalman``, ``baseline`` and ``cv``, at the default
+  network and at 80 ms round trip (+- 10 ms), each scored with rotation reprojection and rescored without any
+  (``vvcast score --reprojection none``).
+
+The table gives per run the frames shown per second, the stream, and the score (FLIP mean, PSNR-Y, holes, the
+registration p50 / p95); then, per class, the best fixed setting that holds the headset's own reprojection floor
+(half the display rate), and whether the adaptive stream comes within 10 % of its FLIP mean. Run JSONs go to
+``--out``; ``results.json`` has every row.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import socket
+import subprocess
+import sys
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from headset.network_faults import HOLOLENS2, QUEST3, Condition, Network, reexec_in_namespace, run_condition
+
+ROOT = Path(__file__).resolve().parent.parent
+TRACE = ROOT.parent / "shared" / "traces" / "hololens" / "2.csv"
+#: the adaptive stream must come within this factor of the best fixed setting's FLIP mean
+WITHIN = 1.10
+#: a fixed setting counts only when it shows at least this share of the display rate (the headset's reprojection
+#: needs half of it)
+FLOOR_SHARE = 0.5
+PREDICTORS = ("kalman", "baseline", "cv")
+
+
+@dataclass(frozen=True)
+class HeadsetClass:
+    """A headset class's request: the replay options (two eyes, H.264, the display rate) and the display rate."""
+
+    name: str
+    replay: list[str]
+    display_hz: float
+
+    def fps_levels(self) -> list[float]:
+        return [self.display_hz, self.display_hz * 0.75, self.display_hz * 0.5]
+
+
+CLASSES = {"quest3": HeadsetClass("Quest 3", QUEST3, 72.0), "hololens2": HeadsetClass("HoloLens 2", HOLOLENS2, 60.0)}
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _score_args(k: HeadsetClass, duration_s: float, samples: int) -> list[str]:
+    every = max(1, round(duration_s * k.display_hz / samples))
+    return ["--score", "--score-every", str(every), "--display-hz", f"{k.display_hz:g}"]
+
+
+def conditions(
+    key: str, parts: set[str], scales: list[float], foveation: list[str], duration_s: float, samples: int, repeat: int
+) -> list[tuple[str, Condition]]:
+    """(part, condition) of one class, in the order they run."""
+    k = CLASSES[key]
+    score = _score_args(k, duration_s, samples)
+    out: list[tuple[str, Condition]] = []
+    if "grid" in parts:
+        for fps in k.fps_levels():
+            for scale in scales:
+                for fov in foveation:
+                    name = f"{key}-{fps:g}fps-s{scale:g}-fov{fov}"
+                    what = f"{k.name} fixed {fps:g} fps, scale {scale:g}, foveation {fov}"
+                    replay = [*k.replay, "--fps", f"{fps:g}", "--scale", f"{scale:g}", "--no-adapt"]
+                    out.append(("grid", Condition(name, what, [*replay, "--foveation", fov, *score])))
+    if "adaptive" in parts:
+        for i in range(repeat):
+            name = f"{key}-adaptive" + (f"-{i + 1}" if i else "")
+            out.append(("adaptive", Condition(name, f"{k.name} adaptive", [*k.replay, *score])))
+    if "predictors" in parts and key == "hololens2":
+        for predictor in PREDICTORS:
+            here = Condition(f"{key}-{predictor}", f"{k.name} {predictor}", [*k.replay, *score], predictor=predictor)
+            out.append(("predictors", here))
+            rtt = Condition(
+                f"{key}-{predictor}-rtt80",
+                f"{k.name} {predictor}, RTT 80 +- 10 ms",
+                [*k.replay, *score],
+                delay_ms=40.0,
+                jitter_ms=5.0,
+                predictor=predictor,
+            )
+            out.append(("predictors", rtt))
+    return out
+
+
+def seen_row(part: str, c: Condition, measured: dict[str, Any], run: Path) -> dict[str, Any]:
+    """One table row: what the replay measured and its summary.seen."""
+    row: dict[str, Any] = {"part": part, "name": c.name, "what": c.what}
+    if "error" in measured:
+        return row | {"error": measured["error"]}
+    data = json.loads(run.read_text())
+    seen = data["summary"].get("seen") or {}
+    row |= {k: measured.get(k) for k in ("fps", "stream", "scale", "m2p_p50", "m2p_p95", "dropped_late")}
+    row |= {k: seen.get(k) for k in ("flip_mean", "psnr_db", "holes_pct", "reg_px_p50", "reg_px_p95")}
+    row |= {"frames_scored": seen.get("frames_scored"), "score_s": seen.get("score_s")}
+    return row
+
+
+def rescore_none(run: Path) -> dict[str, Any]:
+    """The run rescored without reprojection (``vvcast score --reprojection none``), its summary.seen."""
+    out = run.with_name(run.stem + "-none.json")
+    cmd = [sys.executable, "-m", "server.cli", "score", str(run), "--reprojection", "none", "--out", str(out), "-q"]
+    subprocess.run(cmd, check=True, cwd=ROOT)
+    return json.loads(out.read_text())["summary"]["seen"]
+
+
+def best_fixed(rows: list[dict[str, Any]], key: str) -> dict[str, Any] | None:
+    """The grid cell of class ``key`` with the lowest FLIP mean among those that hold the reprojection floor."""
+    k = CLASSES[key]
+    cells = [
+        r
+        for r in rows
+        if r["part"] == "grid"
+        and r["name"].startswith(key + "-")
+        and r.get("flip_mean") is not None
+        and (r.get("fps") or 0.0) >= FLOOR_SHARE * k.display_hz
+    ]
+    return min(cells, key=lambda r: r["flip_mean"], default=None)
+
+
+def _fmt(v: Any, spec: str) -> str:
+    return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, spec)
+
+
+def print_table(rows: list[dict[str, Any]]) -> None:
+    print(
+        f"\n{'run':34} {'fps':>5} {'stream':>24} {'FLIP':>7} {'PSNR':>6} {'holes':>6} {'reg50':>6} {'reg95':>6} "
+        f"{'n':>3} {'score s':>7}"
+    )
+    for r in rows:
+        if "error" in r:
+            print(f"{r['name']:34} ERROR {r['error']}")
+            continue
+        print(
+            f"{r['name']:34} {_fmt(r['fps'], '5.1f')} {str(r['stream']):>24} {_fmt(r['flip_mean'], '7.4f')} "
+            f"{_fmt(r['psnr_db'], '6.2f')} {_fmt(r['holes_pct'], '6.2f')} {_fmt(r['reg_px_p50'], '6.1f')} "
+            f"{_fmt(r['reg_px_p95'], '6.1f')} {_fmt(r['frames_scored'], '3d')} {_fmt(r['score_s'], '7.1f')}"
+        )
+        if "none" in r:
+            n = r["none"]
+            print(
+                f"{'  ... no reprojection':34} {'':5} {'':>24} {_fmt(n.get('flip_mean'), '7.4f')} "
+                f"{_fmt(n.get('psnr_db'), '6.2f')} {_fmt(n.get('holes_pct'), '6.2f')} "
+                f"{_fmt(n.get('reg_px_p50'), '6.1f')} {_fmt(n.get('reg_px_p95'), '6.1f')}"
+            )
+
+
+def verdicts(rows: list[dict[str, Any]], keys: list[str]) -> int:
+    """Per class: the best fixed cell and the adaptive stream against it; the count of failures."""
+    failed = 0
+    print()
+    for key in keys:
+        best = best_fixed(rows, key)
+        adaptive = [
+            r for r in rows if r["part"] == "adaptive" and r["name"].startswith(key) and r.get("flip_mean") is not None
+        ]
+        if best is None or not adaptive:
+            continue
+        floor = FLOOR_SHARE * CLASSES[key].display_hz
+        for a in adaptive:
+            ok = a["flip_mean"] <= WITHIN * best["flip_mean"] and (a.get("fps") or 0.0) >= floor
+            failed += not ok
+            print(
+                f"{'PASS' if ok else 'FAIL'}  {CLASSES[key].name}: adaptive FLIP {a['flip_mean']:.4f} at "
+                f"{a['fps']:.1f} fps against the best fixed {best['name']} {best['flip_mean']:.4f} at "
+                f"{best['fps']:.1f} fps ({a['flip_mean'] / best['flip_mean']:.2f}x; within {WITHIN:.2f}x, "
+                f">= {floor:g} fps)"
+            )
+    return failed
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--classes", default="quest3,hololens2", help="comma-separated: quest3, hololens2")
+    ap.add_argument("--parts", default="grid,adaptive,predictors", help="comma-separated: grid, adaptive, predictors")
+    ap.add_argument("--duration", type=float, default=16.0, help="measured seconds per run (16)")
+    ap.add_argument("--warmup", type=float, default=4.0, help="settle seconds left out (4)")
+    ap.add_argument("--samples", type=int, default=12, help="scored samples per run (12)")
+    ap.add_argument("--scales", default="0.125,0.25,0.5", help="the grid's scales (0.125,0.25,0.5)")
+    ap.add_argument("--foveation", default="on,off", help="the grid's foveation settings (on,off)")
+    ap.add_argument("--repeat", type=int, default=1, help="runs of the adaptive stream per class (1)")
+    ap.add_argument("--only", default=None, help="comma-separated run names (after the other selections)")
+    ap.add_argument("--trace", type=Path, default=TRACE)
+    ap.add_argument("--out", type=Path, default=None, help="where the run JSONs go (default: a temporary dir)")
+    args = ap.parse_args(argv)
+    code = reexec_in_namespace("benchmarks.seen_grid", sys.argv[1:] if argv is None else argv, ROOT)
+    if code is not None:
+        return code
+    keys = [k for k in args.classes.split(",") if k]
+    unknown = [k for k in keys if k not in CLASSES]
+    if unknown:
+        print(f"benchmarks.seen_grid: --classes: unknown {', '.join(unknown)} (choose from quest3, hololens2)")
+        return 2
+    out_dir = args.out or Path(tempfile.mkdtemp(prefix="vvcast-seen-"))
+    out_dir.mkdir(parents=True, exist_ok=True)
+    parts = set(args.parts.split(","))
+    scales = [float(s) for s in args.scales.split(",")]
+    foveation = args.foveation.split(",")
+    only = set(args.only.split(",")) if args.only else None
+    rows: list[dict[str, Any]] = []
+    for key in keys:
+        for part, c in conditions(key, parts, scales, foveation, args.duration, args.samples, args.repeat):
+            if only and c.name not in only:
+                continue
+            name = c.name
+            Network().clear()
+            measured = run_condition(
+                c, args.trace, args.duration, args.warmup, out_dir, port=_free_port(), cwd=ROOT, nice=False, after_s=600
+            )
+            row = seen_row(part, c, measured, out_dir / f"{name}.json")
+            if part == "predictors" and "error" not in row:
+                row["none"] = rescore_none(out_dir / f"{name}.json")
+            rows.append(row)
+            print(json.dumps(row, default=str), flush=True)
+            (out_dir / "results.json").write_text(json.dumps(rows, indent=1, default=str))
+    print_table(rows)
+    failed = verdicts(rows, keys)
+    print(f"\n(run JSONs in {out_dir})")
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
