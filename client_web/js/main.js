@@ -111,7 +111,12 @@ class App {
     this.stats.reprojectionMethod = this.reprojectionMethod;
     this.stats.reprojection = this.reprojection;
     this.eyeSizePx = null; // one eye's size as hello asked it: the content viewport's eye pixels
-    this.streamEyes = 1;
+    this.streamEyes = 1; // the eyes of the session asked for last (its hello): its frame messages' eye count
+    // Which session the <video>'s stream belongs to: the generation is bumped for every new session (its hello, or
+    // a restart about to send one) and the track takes it when it comes; until then the element still shows the
+    // last session's frozen frames, rendered for other eyes and numbered from another count (videoIsCurrent).
+    this.streamGeneration = 0;
+    this.trackGeneration = -1;
     this.helloDepth = false;
     this.freezeVideo = false;
     this.seq = 0;
@@ -159,21 +164,32 @@ class App {
     this.desktopViewport = new DesktopViewport(this.video);
   }
 
-  /** A frame message: kept for its video frame. */
+  /** A frame message: kept for its video frame, with the eye count of the session that sent it. */
   onFrameMeta(msg) {
+    msg.eyes = this.streamEyes;
     this.metaStore.add(msg);
     this.lastMetaHasViewport = Array.isArray(msg.viewport);
   }
 
-  /** Start decoding a frame's depth grid once, for a frame about to be drawn by depth: most frame
-   * messages are never drawn, and decoding every one kept a loaded page's event loop seconds behind. */
+  /** Decode a frame's depth grid once, when the frame is about to be drawn by depth (most frame messages are never
+   * drawn): synchronous, so the grids are there for this XR frame (`msg.depthGrids`), or `msg.depthError`. */
   decodeDepthOf(msg) {
-    if (!msg?.depth || msg.depthDecoding) return;
-    msg.depthDecoding = true;
-    decodeDepth(msg.depth, this.streamEyes).then(
-      (grids) => (msg.depthGrids = grids),
-      (e) => (msg.depthError = e.message),
-    );
+    if (!msg?.depth || msg.depthGrids || msg.depthError) return;
+    try {
+      msg.depthGrids = decodeDepth(msg.depth, msg.eyes ?? this.streamEyes);
+    } catch (e) {
+      msg.depthError = e.message;
+    }
+  }
+
+  /** A new session is about to be asked for: the <video> shows the last one's frames until its track comes. */
+  newStreamGeneration() {
+    this.streamGeneration++;
+  }
+
+  /** Whether the <video>'s frames are the current session's (its track came after its hello). */
+  videoIsCurrent() {
+    return this.trackGeneration === this.streamGeneration;
   }
 
   /** Frame `n` was not drawn: its content boxes or depth grid could not be used (`reason`, one line). */
@@ -196,6 +212,7 @@ class App {
   }
 
   buildHello() {
+    this.newStreamGeneration();
     const hello = { client: "browser", convention: "webxr", codec: params.get("codec") ?? "vp8" };
     if (this.predictorChoice) hello.predictor = this.predictorChoice;
     const xr = this.xrStartInfo;
@@ -270,6 +287,7 @@ class App {
   }
 
   onTrack(stream) {
+    this.trackGeneration = this.streamGeneration;
     this.video.srcObject = stream;
     this.video.onresize = () => this.overlay.placeTagMask();
     this.watcher.resetCounters();
@@ -412,7 +430,10 @@ class App {
     this.reprojection = method !== "none";
     this.stats.reprojection = this.reprojection;
     this.stats.reprojectionMethod = method;
-    if ((method === "depth") !== this.helloDepth && this.connection.ready) this.connection.restart();
+    if ((method === "depth") !== this.helloDepth && this.connection.ready) {
+      this.newStreamGeneration();
+      this.connection.restart();
+    }
     this.overlay.update();
   }
 
@@ -503,12 +524,14 @@ class App {
   onXRStart(info) {
     this.xrStartInfo = info;
     this.desktopViewport.hide(); // the XR layer draws the boxes
+    this.newStreamGeneration(); // the desktop session's frames are not drawn in the headset
     this.connection.restart(); // a new session whose hello carries the eye views
   }
 
   onXREnd() {
     this.xrStartInfo = null;
     this.hud.cancelReadBacks("the XR session ended");
+    this.newStreamGeneration();
     this.connection.restart();
     this.overlay.update();
   }

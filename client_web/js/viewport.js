@@ -2,6 +2,11 @@
 // page asked for and the decoded video frame: a box that cannot be placed is refused (an Error with one line),
 // never drawn wrongly. headset/score/viewport.py makes the same checks for the fake headset.
 // Pixels: integers, origin at the top-left, x right, y down.
+// Depth grids are inflated synchronously with fflate, so that a frame's grid is ready in the XR frame that first
+// draws it (the browser's DecompressionStream is asynchronous: on a loaded page its promise could resolve after the
+// frame had been replaced, and the frame was drawn by rotation meanwhile).
+
+import { unzlibSync } from "../node_modules/fflate/esm/browser.js";
 
 export const DEPTH_FORMAT = "zlib-u16le-mm";
 /** The largest depth grid accepted along either axis (cells). */
@@ -57,9 +62,30 @@ function fromBase64(b64) {
   return out;
 }
 
-async function inflate(bytes) {
-  const stream = new Blob([bytes]).stream().pipeThrough(new DecompressionStream("deflate"));
-  return new Uint8Array(await new Response(stream).arrayBuffer());
+/** The zlib stream's Adler-32 (RFC 1950), which fflate does not check: a corrupted grid is refused as Python's
+ * zlib refuses it. */
+function adler32(bytes) {
+  let a = 1;
+  let b = 0;
+  for (let i = 0; i < bytes.length; i += 3800) { // sums stay below 2^53 between the reductions
+    const end = Math.min(bytes.length, i + 3800);
+    for (let k = i; k < end; k++) {
+      a += bytes[k];
+      b += a;
+    }
+    a %= 65521;
+    b %= 65521;
+  }
+  return ((b << 16) | a) >>> 0;
+}
+
+function inflate(zlib) {
+  const n = zlib.length;
+  if (n < 6) throw new Error("too short for zlib");
+  const bytes = unzlibSync(zlib);
+  const stored = ((zlib[n - 4] << 24) | (zlib[n - 3] << 16) | (zlib[n - 2] << 8) | zlib[n - 1]) >>> 0;
+  if (stored !== adler32(bytes)) throw new Error("bad checksum");
+  return bytes;
 }
 
 /** Throws (one line) unless `frame.depth` is a grid this client reads: the format, sizes and one grid per eye (the
@@ -78,16 +104,17 @@ export function checkDepthShape(raw, eyes) {
 
 /**
  * `frame.depth` -> {cols, rows, eyes: [Float64Array(rows * cols) in metres, row 0 at the top, 0 = no surface]},
- * or null when absent. Rejects a grid of the wrong size, another format or bytes that do not decode.
+ * or null when absent; synchronous (zlib, RFC 1950, inflated by fflate). Throws (one line) on a grid of the wrong
+ * size or eye count, another format or bytes that do not decode.
  */
-export async function decodeDepth(raw, eyes) {
+export function decodeDepth(raw, eyes) {
   if (raw === undefined || raw === null) return null;
   checkDepthShape(raw, eyes);
   const grids = [];
   for (let i = 0; i < eyes; i++) {
     let bytes;
     try {
-      bytes = await inflate(fromBase64(raw.eyes[i]));
+      bytes = inflate(fromBase64(raw.eyes[i]));
     } catch {
       throw new Error(`depth.eyes[${i}] is not base64 of zlib data`);
     }

@@ -3,7 +3,9 @@
 // each eye's half of the side-by-side stereo video, reprojected from the rendered-for pose to the current one
 // (app.reprojectionMethod: "none", "rotation" or "depth"). A frame with a content viewport draws each
 // eye's box at its place and nothing elsewhere; a frame whose boxes or depth grid cannot be used is refused:
-// dropped (the previous frame stays), counted in stats.framesRefused and logged.
+// dropped (the previous frame stays), counted in stats.framesRefused and logged. Only the current session's video
+// frames are drawn: after a restart (entering XR is one) the <video> shows the last session's frozen frames until the
+// new track comes, and they were rendered for other eyes (a desktop session's one eye, its depth grid one grid).
 
 import * as mat4 from "../node_modules/gl-matrix/esm/mat4.js";
 import * as vec3 from "../node_modules/gl-matrix/esm/vec3.js";
@@ -171,6 +173,7 @@ export class XRMode {
   _placementFor(meta, video, eyeCount) {
     if (!meta) return null;
     if (meta.depth) checkDepthShape(meta.depth, eyeCount);
+    if (this.app.reprojectionMethod === "depth") this.app.decodeDepthOf(meta); // synchronous: refused before drawn
     if (meta.depthError) throw new Error(meta.depthError);
     const eye = this.app.eyeSizePx;
     const boxes = parseViewport(meta.viewport, eyeCount, eye?.[0] ?? 0, eye?.[1] ?? 0, video.videoWidth, video.videoHeight);
@@ -259,7 +262,7 @@ export class XRMode {
     } else if (!(timeMs - this._lastCallbackMs < RVFC_SILENT_MS)) {
       newVideoFrame = true;
     }
-    if (newVideoFrame && !app.freezeVideo && video.readyState >= 2) {
+    if (newVideoFrame && !app.freezeVideo && video.readyState >= 2 && app.videoIsCurrent()) {
       const n = this._readTag(video);
       const late = n === null ? null : app.metaStore.get(n);
       // no metadata while the WebSocket has been silent this long: after an outage the video (UDP) is back before
@@ -297,10 +300,11 @@ export class XRMode {
     if (this._stashed.length) this._showStashed(timeMs, { position, orientation });
     const meta = this.currentFrame === null ? null : app.metaStore.get(this.currentFrame);
     const layout = this._layoutFor(meta);
-    if (app.reprojectionMethod === "depth" && meta) app.decodeDepthOf(meta); // drawn by rotation until decoded
-    if (meta?.depthError) this._refuse(this.currentFrame, meta.depthError); // found after upload: drawn by rotation
+    if (app.reprojectionMethod === "depth" && meta) app.decodeDepthOf(meta); // (a frame shown before its method was)
+    if (meta?.depthError) this._refuse(this.currentFrame, meta.depthError); // then drawn by rotation
     this.renderer.begin(layer.framebuffer, layer.framebufferWidth, layer.framebufferHeight, this.blendMode);
     const viewports = [];
+    let meshEyes = 0; // the eyes drawn by depth's mesh this XR frame (the others by the quad)
     const eyeCount = Math.min(2, pose.views.length);
     pose.views.forEach((view, i) => {
       const vp = layer.getViewport(view);
@@ -333,13 +337,14 @@ export class XRMode {
         mesh = meshVertices(box, size[0], size[1], { rows: g.rows, cols: g.cols, grid, filled: g.filled[eye] },
           rendered.projection, { position: meta.position, orientation: meta.orientation, offset },
           view.projectionMatrix, { position, orientation, offset });
+        meshEyes++;
       }
       this.renderer.drawEye(vp, eye, eyeCount, m, this.blendMode, placement ? null : layout, placement ?? null, mesh);
     });
     this.hud?.draw(this.gl, frame, pose, layer); // the stats HUD (hud.js), when on: drawn over the video
     if (this._readbacks.length) {
       const result = { frame: this.currentFrame, eyes: this.renderer.readBack(viewports),
-        corners: this.lastCorners, reprojection: app.reprojection, method: app.reprojectionMethod,
+        corners: this.lastCorners, reprojection: app.reprojection, method: app.reprojectionMethod, meshEyes,
         placement: this.currentPlacement ? Object.fromEntries(this.currentPlacement) : null };
       this._readbacks.splice(0).forEach((r) => r.resolve(result));
     }

@@ -1,8 +1,8 @@
-"""The web client's files, and nothing else: ``/`` is client_web/index.html; ``/css/``, ``/js/`` and the two
-package folders the client loads from node_modules/ (gl-matrix's ES modules, iwer's build) are served as static
-files, without following symbolic links and without dot files. Every response says ``Referrer-Policy:
-no-referrer`` (the page's URL may carry the token until the page drops it) and ``X-Content-Type-Options:
-nosniff``."""
+"""The web client's files, and nothing else: ``/`` is client_web/index.html; ``/css/``, ``/js/`` and the three
+package folders the client loads from node_modules/ (gl-matrix's ES modules, iwer's build, fflate's ES module)
+are served as static files, without following symbolic links and without dot files. Every response says
+``Referrer-Policy: no-referrer`` (the page's URL may carry the token until the page drops it) and
+``X-Content-Type-Options: nosniff``."""
 
 from __future__ import annotations
 
@@ -22,6 +22,7 @@ SERVED_FOLDERS = {
     "/js": "js",
     "/node_modules/gl-matrix/esm": "node_modules/gl-matrix/esm",
     "/node_modules/iwer/build": "node_modules/iwer/build",
+    "/node_modules/fflate/esm": "node_modules/fflate/esm",
 }
 SECURITY_HEADERS = {"Referrer-Policy": "no-referrer", "X-Content-Type-Options": "nosniff"}
 

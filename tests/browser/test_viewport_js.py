@@ -39,6 +39,13 @@ VIEWPORTS = [
 ]
 
 
+def _bad_checksum(raw: bytes) -> str:
+    """``raw`` zlib-compressed with its Adler-32 (the last four bytes) wrong: inflates, but is not the data sent."""
+    z = bytearray(zlib.compress(raw))
+    z[-1] ^= 0x01
+    return base64.b64encode(bytes(z)).decode()
+
+
 def _depth(**kw) -> dict:
     return {**encode_depth([np.arange(12.0).reshape(4, 3) * 0.25, np.full((4, 3), 2.0)]), **kw}
 
@@ -52,6 +59,8 @@ DEPTHS = [
     (_depth(eyes=["!!", "!!"]), "depth.eyes[0] is not base64 of zlib data"),
     (_depth(eyes=[base64.b64encode(b"raw").decode()] * 2), "is not base64 of zlib data"),
     (_depth(eyes=[base64.b64encode(zlib.compress(b"\0" * 25)).decode()] * 2), "holds 25 bytes"),
+    (_depth(eyes=[_bad_checksum(np.full(12, 1500, "<u2").tobytes())] * 2), "is not base64 of zlib data"),
+    (_depth(eyes=[base64.b64encode(zlib.compress(b"\0" * 24)[:-6]).decode()] * 2), "is not base64 of zlib data"),
 ]
 
 

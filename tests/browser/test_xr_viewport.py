@@ -23,8 +23,6 @@ def _still_depth_eyes(browser_ctx, url: str) -> tuple[dict, dict]:
     page.click("#enter-vr")
     s = wait_stats(page, "s.mode === 'immersive-vr' && s.connected && s.framesShown > 0", 60, log, "depth session")
     wait_stats(page, f"s.framesShown >= {s['framesShown'] + 3}", 120, log, "3 frames drawn (depth)")
-    # the frame's depth grid is decoded when it is about to be drawn; on a loaded box the decode (the browser's
-    # DecompressionStream) can take longer than the frame is up, and the frame is drawn by rotation meanwhile
     r = _read_back(page)
     s = stats(page)
     page.evaluate("() => window.vvcast.exitXR()")
@@ -40,18 +38,16 @@ def test_webxr_content_boxes_draw_the_figure_where_whole_eyes_do(still_server, b
     deep, s_deep = _still_depth_eyes(browser_ctx, base + "&viewport=1&reprojection=depth")
     assert whole["placement"] is None and s_whole["viewport"] is False
     assert s_boxed["framesRefused"] == 0, s_boxed["lastRefusal"]
-    # seen: a depth session's early frame (frame 8) whose depth.eyes held not one grid per eye; the client refuses
-    # it, as it must (docs/protocol.md: one grid per eye of the stream); anything else refused is a failure here
-    assert s_deep["framesRefused"] <= 2, s_deep["lastRefusal"]
-    if s_deep["framesRefused"]:
-        frame, reason = s_deep["lastRefusal"].split(": ", 1)
-        assert int(frame.split()[1]) < 30 and reason.startswith("depth.eyes must list one grid"), s_deep["lastRefusal"]
+    # the desktop session's frames (one eye, one depth grid) are never drawn in the headset after entering XR: the
+    # <video> shows them, frozen, until the XR session's track comes (they were once refused for their one grid)
+    assert s_deep["framesRefused"] == 0, s_deep["lastRefusal"]
     for r, s in ((boxed, s_boxed), (deep, s_deep)):
         assert s["viewport"] is True
         assert sorted(r["placement"]) == ["0", "1"], r["placement"]  # both eyes have a box
         for placed in r["placement"].values():
             assert placed["box"][2] * placed["box"][3] < 0.8 * placed["eyeW"] * placed["eyeH"], placed  # not the eye
     assert deep["method"] == "depth" and s_deep["reprojectionMethod"] == "depth"
+    assert deep["meshEyes"] == 2, deep  # the grids are decoded in the XR frame that draws them: no rotation meanwhile
     for a, b, c in zip(whole["eyes"], boxed["eyes"], deep["eyes"], strict=True):
         for what, other in (("boxes", b), ("depth", c)):
             assert (a["width"], a["height"]) == (other["width"], other["height"])

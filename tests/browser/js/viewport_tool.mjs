@@ -25,7 +25,8 @@ const viewports = input.viewports.map((c) =>
 const depths = [];
 for (const c of input.depths) {
   try {
-    const d = await decodeDepth(c.raw, c.eyes);
+    const d = decodeDepth(c.raw, c.eyes);
+    if (d instanceof Promise) throw new Error("decodeDepth returned a promise: it must decode synchronously");
     depths.push({ ok: d === null ? null : { rows: d.rows, cols: d.cols, eyes: d.eyes.map((g) => Array.from(g)) } });
   } catch (e) {
     depths.push({ error: e.message });
