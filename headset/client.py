@@ -27,6 +27,7 @@ import aiohttp
 import numpy as np
 
 from headset.link import Link, ReplayError, ws_url
+from headset.reconnect import RECONNECT
 from headset.records import FrameRecord, ShownFrame, TruePoses, build_records, finite_only, too_late_ms
 from headset.status import LiveStatus
 from headset.summary import link_counts, spread, stream_settled, summarize
@@ -73,7 +74,7 @@ class ReplayConfig:
     warmup_s: float = 1.0
     connect_timeout_s: float = 20.0
     drain_s: float = 0.3
-    reconnect: bool = False  # after a lost session, open a new one and go on (RECONNECT_BACKOFF_S)
+    reconnect: bool = False  # after a lost session, open a new one and go on (headset.reconnect)
     origin_m: tuple[float, float, float] = STANDING_ORIGIN_M  # hello.origin_m (docs/protocol.md)
     relay_only: bool = False  # ICE through welcome's TURN relay only (iceTransportPolicy "relay")
     #: send the poses on the unordered poses' data channel once it is open (docs/protocol.md); False: WebSocket only
@@ -106,10 +107,6 @@ class ReplayResult:
     def as_json(self) -> dict[str, Any]:
         """JSON-ready (non-finite numbers become ``None``: JSON has no NaN)."""
         return finite_only({"frames": [asdict(r) for r in self.frames], "summary": self.summary, "stats": self.stats})
-
-
-#: waits (s) before reconnect attempts, doubling and capped; each jittered by +-50% (docs/replay.md)
-RECONNECT_BACKOFF_S = (0.25, 0.5, 1.0)
 
 
 class ReplaySession:
@@ -269,18 +266,20 @@ class ReplaySession:
     async def _reconnect(self, http: aiohttp.ClientSession, lost: Link, until_ms: float) -> Link | None:
         """Replace ``lost`` with a new session, waiting between attempts; None when the replay ends first."""
         lost_ms = self._now()
-        event: dict[str, Any] = {"lost_ms": lost_ms, "reason": lost.reason, "attempts": 0, "back_ms": None}
+        # tried_ms: when the last attempt began; back_ms: when its session was up (WebRTC connected)
+        event: dict[str, Any] = {"lost_ms": lost_ms, "reason": lost.reason, "attempts": 0, "tried_ms": None}
+        event["back_ms"] = None
         self._reconnects.append(event)
         self._link = None
         await lost.close()
         attempt = 0
         while self._now() < until_ms and not self._stop.is_set():
-            base = RECONNECT_BACKOFF_S[min(attempt, len(RECONNECT_BACKOFF_S) - 1)]
-            delay_s = base * (0.5 + self._rng.random())  # jittered: a restarted server's clients spread out
+            delay_s = RECONNECT.wait_s(attempt, self._rng.random())  # jittered: a restarted server's clients spread out
             with contextlib.suppress(asyncio.TimeoutError):
                 await asyncio.wait_for(self._stop.wait(), delay_s)
             attempt += 1
             event["attempts"] = attempt
+            event["tried_ms"] = self._now()
             try:
                 link = await self._open_link(http)
             except (ReplayError, TimeoutError) as exc:

@@ -7,7 +7,19 @@ import { POSE_CHANNEL_LABEL, PROTOCOL_VERSION } from "./protocol_constants.js";
 
 const SILENCE_LIMIT_MS = 4000; // no message for this long while connected: the network dropped
 const ICE_GATHER_LIMIT_MS = 5000;
-const BACKOFF_MS = [250, 500, 1000, 2000, 4000, 8000]; // doubling, capped; each wait jittered by +-50%
+/**
+ * The reconnect schedule, the fake headset's too (headset/reconnect.py; tests/browser/test_client_units.py checks
+ * that the two agree): waits from firstMs doubling up to capMs, each times a factor uniform in [1 - jitter,
+ * 1 + jitter], so that the clients of a restarted server come back spread out. While the server is down each
+ * attempt is refused at once, so the page keeps trying at the cap's pace and sees the server back soon.
+ */
+export const RECONNECT = Object.freeze({ firstMs: 250, factor: 2, capMs: 500, jitter: 0.5 });
+
+/** The wait (ms) before reconnect attempt `attempt` (0: the first after the loss); `u` uniform in [0, 1). */
+export function reconnectWaitMs(attempt, u) {
+  const base = Math.min(RECONNECT.firstMs * RECONNECT.factor ** Math.max(attempt, 0), RECONNECT.capMs);
+  return Math.round(base * (1 - RECONNECT.jitter + 2 * RECONNECT.jitter * u));
+}
 
 /** ws:// or wss:// URL of the session socket on the server that served the page, with the token if any. */
 export function socketUrl(loc, token) {
@@ -290,8 +302,7 @@ export class Connection {
     if (this._closed) return;
     this._teardown();
     // jittered, so that the clients of a restarted server do not all come back in the same instant
-    const base = BACKOFF_MS[Math.min(this._attempt, BACKOFF_MS.length - 1)];
-    const delay = Math.round(base * (0.5 + Math.random()));
+    const delay = reconnectWaitMs(this._attempt, Math.random());
     this._attempt++;
     this.reconnects++;
     this._lostReason = reason;

@@ -125,6 +125,31 @@ def test_js_protocol_constants_agree_with_the_servers(node_bin):
     }
 
 
+def test_js_reconnect_schedule_is_the_fake_headsets(node_bin):
+    """connection.js's RECONNECT and its waits equal headset/reconnect.py's, at every attempt and jitter draw."""
+    from headset.reconnect import RECONNECT
+
+    attempts = list(range(8))
+    draws = [0.0, 0.25, 0.5, 0.75, 0.999]
+    script = (
+        "import('./js/connection.js').then(c => console.log(JSON.stringify({schedule: c.RECONNECT, "
+        f"waits: {attempts}.map(a => {draws}.map(u => c.reconnectWaitMs(a, u)))}})))"
+    )
+    r = _node(node_bin, "--input-type=module", "-e", script)
+    assert r.returncode == 0, r.stderr
+    js = json.loads(r.stdout)
+    assert js["schedule"] == {
+        "firstMs": RECONNECT.first_s * 1000.0,
+        "factor": RECONNECT.factor,
+        "capMs": RECONNECT.cap_s * 1000.0,
+        "jitter": RECONNECT.jitter,
+    }
+    python_ms = np.array([[RECONNECT.wait_s(a, u) * 1000.0 for u in draws] for a in attempts])
+    np.testing.assert_allclose(js["waits"], python_ms, atol=0.5)  # connection.js rounds to whole ms for setTimeout
+    # the waits grow and then stay at the cap: a client that keeps failing (refused at once) never waits longer
+    assert js["waits"][-1] == js["waits"][-2] and np.max(js["waits"]) <= RECONNECT.longest_wait_s * 1000.0
+
+
 def test_js_quaternions_agree_with_the_python_toolkit(node_bin, tmp_path):
     """quat.js on random quaternions (scalar last, as on the wire) against predictor.quaternion(_floats)."""
     rng = np.random.default_rng(7)
