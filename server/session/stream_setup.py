@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING
 
 from server import protocol as p
 from server.render.worker import RenderWorker
+from server.session.audio import new_track, soundtrack_for
 from server.session.clock import server_ms
 from server.session.planner import FramePlanner
 from server.session.viewport import DEPTH_CELLS, content_viewport_for
@@ -22,6 +23,7 @@ from server.stream.session_quality import QualityDecision, hello_stream, welcome
 from server.stream.video_track import SteadyRateVideoTrack
 
 if TYPE_CHECKING:
+    from server.render.view import View
     from server.session.session import Session
 
 LOG = logging.getLogger("vvcast.session")
@@ -53,11 +55,15 @@ async def on_hello(session: Session, msg: p.Hello) -> None:
         view = session.view = replace(full_view, width=session.width, height=session.height)
     except ValueError as exc:
         raise HelloFailed("bad_field", f"hello.views: {exc}", "views") from None
-    # the content viewport (docs/protocol.md): not combined with foveation, which it wins over
+    # the content viewport (docs/protocol.md): not combined with foveation, which it wins over (docs/foveation.md,
+    # "With content boxes": the boxes already leave the periphery's background out, at one density)
     viewport = session.content_viewport = content_viewport_for(
         msg.content_viewport, config.content_viewport, full_view, (session.width, session.height)
     )
     session.foveation = FoveatedStream(msg.foveation if config.foveation and viewport is None else None)
+    foveation_off = None  # why a hello's foveation is not applied: welcome.stream.foveation_off
+    if msg.foveation is not None:
+        foveation_off = "server" if not config.foveation else "content_viewport" if viewport is not None else None
     session.depth_cells = DEPTH_CELLS if msg.depth else None
     worker = RenderWorker(session.ctx.renderer_factory, name=f"vvcast-render-{session.id}")
     session.worker = worker
@@ -78,6 +84,7 @@ async def on_hello(session: Session, msg: p.Hello) -> None:
         label=session.id,
     )
     session.hello = msg
+    session.soundtrack = soundtrack_for(session, msg)
     LOG.info(
         "session %s: hello from %s (%s, %dx%d, %d view(s), %s, %s) renderer %s [%s]",
         session.id,
@@ -105,10 +112,23 @@ async def on_hello(session: Session, msg: p.Hello) -> None:
             max_message_bytes=config.max_message_bytes,
             max_messages_per_s=config.max_messages_per_s,
             server_ms=server_ms(),
-            stream=welcome_stream(quality, session.foveation.layout(view) is not None, viewport is not None),
+            audio=None if session.soundtrack is None else session.soundtrack.welcome(),
+            stream=_welcome_stream(session, view, foveation_off),
         )
     )
     session.start_loops()
+
+
+def _welcome_stream(session: Session, view: View, foveation_off: str | None) -> dict[str, object]:
+    """``welcome.stream``, with ``foveation_off`` (docs/protocol.md) when the hello asked for foveation and the
+    stream is not foveated for a reason known now: ``"server"`` (``--no-foveation``) or ``"content_viewport"``."""
+    assert session.quality is not None
+    stream = welcome_stream(
+        session.quality, session.foveation.layout(view) is not None, session.content_viewport is not None
+    )
+    if foveation_off is not None:
+        stream["foveation_off"] = foveation_off
+    return stream
 
 
 async def on_offer(session: Session, msg: p.Offer) -> None:
@@ -122,14 +142,27 @@ async def on_offer(session: Session, msg: p.Offer) -> None:
     fps = session.quality.state.fps if session.quality else session.config.fps
     phase = session.pose_phase.adjustment_s if session.pose_phase is not None else None
     track = SteadyRateVideoTrack(session, fps, phase=phase)
+    sound = None if session.soundtrack is None else new_track(session, session.soundtrack)
     try:
         peer = await answer_offer(
-            msg.sdp, track, session.codec, session.ice_servers, session.peer_state_changed, session.datachannel_opened
+            msg.sdp,
+            track,
+            session.codec,
+            session.ice_servers,
+            session.peer_state_changed,
+            session.datachannel_opened,
+            audio_track=sound,
         )
     except p.ProtocolError:
         track.stop()
+        if sound is not None:
+            sound.stop()
         raise
     session.track, session.pc, session.sender = track, peer.pc, peer.sender
+    if sound is not None and peer.audio_sender is None:  # the offer has no audio m-line: no sound
+        sound.stop()
+        sound = None
+    session.audio_track = sound
     session.send(p.Answer(peer.answer_sdp))
 
 

@@ -1,7 +1,9 @@
 """Content viewports and depth grids in a live session (docs/protocol.md, "Content viewport and depth"): a real
 server, renderer (Mesa) and aiortc peer. A hello that asks gets frames whose boxes lie inside the eyes and inside
 the constant-size video frame, with the content drawn there and nothing elsewhere, and a depth grid per eye; a
-hello that does not ask, or a server run with --no-content-viewport, gets today's whole eyes."""
+hello that does not ask, or a server run with --no-content-viewport, gets today's whole eyes. A hello that asks for
+boxes and foveation gets boxes and is told why not foveation; every frame's depth has one grid per eye of its
+stream, mono or stereo, boxes, whole or packed eyes."""
 
 from __future__ import annotations
 
@@ -17,22 +19,16 @@ from server.render import depth_grid
 
 pytestmark = pytest.mark.timeout(240)
 EYE_W, EYE_H = 320, 240
+STEREO = [{"vfov_deg": 60, "eye_offset_m": [-0.032, 0, 0]}, {"vfov_deg": 60, "eye_offset_m": [0.032, 0, 0]}]
 
 
 async def session(config: ServerConfig, frames: int = 20, **hello: object) -> Peer:
+    """A session of ``frames`` frames; the hello's fields default to two eyes of EYE_W x EYE_H side by side."""
     async with running_server(config) as (url, _state):
         peer = Peer(url, keep_pictures=True)
         await peer.connect()
         peer.messages["welcome_"] = [
-            await peer.hello(
-                width=2 * EYE_W,
-                height=EYE_H,
-                views=[
-                    {"vfov_deg": 60, "eye_offset_m": [-0.032, 0, 0]},
-                    {"vfov_deg": 60, "eye_offset_m": [0.032, 0, 0]},
-                ],
-                **hello,
-            )
+            await peer.hello(**({"width": 2 * EYE_W, "height": EYE_H, "views": STEREO} | hello))
         ]
         await peer.start_video()
         await peer.wait_frames(frames)
@@ -96,3 +92,44 @@ def test_without_asking_or_when_switched_off_the_eyes_are_whole(config: ServerCo
     assert "content_viewport" not in peer.messages["welcome_"][0]["stream"]
     assert peer.messages["frame"] and all("viewport" not in m and "depth" not in m for m in peer.messages["frame"])
     assert {f.shape for f in peer.frames} == {(EYE_H, 2 * EYE_W, 3)}
+
+
+def test_boxes_and_foveation_asked_together_give_boxes_and_the_welcome_says_why() -> None:
+    peer = asyncio.run(
+        session(ServerConfig(fps=30, adapt=False), frames=8, content_viewport=True, foveation=True, depth=True)
+    )
+    stream = peer.messages["welcome_"][0]["stream"]
+    assert stream["content_viewport"] is True and stream["foveated"] is False
+    assert stream["foveation_off"] == "content_viewport"
+    frames = peer.messages["frame"]
+    assert frames and all(m["foveation"] is None and isinstance(m["viewport"], list) for m in frames)
+    assert all(len(m["depth"]["eyes"]) == 2 for m in frames)
+
+
+def test_foveation_switched_off_by_the_server_is_said_too() -> None:
+    peer = asyncio.run(session(ServerConfig(fps=30, adapt=False, foveation=False), frames=4, foveation=True))
+    stream = peer.messages["welcome_"][0]["stream"]
+    assert stream["foveated"] is False and stream["foveation_off"] == "server"
+
+
+@pytest.mark.parametrize(
+    ("hello", "eyes"),
+    [
+        ({"width": EYE_W, "height": EYE_H, "views": None}, 1),  # the server's mono view
+        ({"width": EYE_W, "height": EYE_H, "views": None, "content_viewport": True}, 1),
+        ({"foveation": True}, 2),  # packed eyes: the grids cover the unpacked eyes
+    ],
+    ids=["mono", "mono-boxes", "stereo-foveated"],
+)
+def test_every_frame_has_one_depth_grid_per_eye_of_its_stream(hello: dict, eyes: int) -> None:
+    peer = asyncio.run(session(ServerConfig(fps=30, adapt=False), frames=8, depth=True, **hello))
+    welcome = peer.messages["welcome_"][0]
+    assert welcome["stream"]["views"] == eyes
+    frames = peer.messages["frame"]
+    assert len(frames) >= 8
+    for meta in frames:
+        assert len(meta["depth"]["eyes"]) == eyes, meta["frame"]
+        grids = [depth_grid.decode(text, 32, 32) for text in meta["depth"]["eyes"]]
+        assert all((g > 0).any() for g in grids), "the figure is in every eye"
+    if "foveation" in hello:
+        assert welcome["stream"]["foveated"] is True and all(m["foveation"] for m in frames)
