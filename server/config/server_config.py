@@ -152,6 +152,15 @@ class ServerConfig:
     pose_sync: bool = opt(
         True, "render just after a client's poses arrive when they come at the frame rate; off: the server's clock"
     )
+    audio: bool = opt(
+        True, "send the content's sound where it has some and a client's hello does not say no (docs/server.md)"
+    )
+    audio_delay_ms: float = opt(
+        40.0,
+        "the sound's own path to the client's ears (encode, network, the receiver's jitter buffer)",
+        check=at_least(0),
+        more="the sound of content time c is sent this much before the frame of c is shown",
+    )
     frame_cache_mb: float = opt(
         256.0,
         "keep a volumetric video's decoded frames once for every session when the whole video fits in this many MB",

@@ -95,6 +95,8 @@ class Hello:
     content_viewport: bool = False
     #: a coarse depth grid per eye with each frame (``frame.depth``)
     depth: bool = False
+    #: the content's sound on the offer's audio m-line, where the content has sound (docs/protocol.md)
+    audio: bool = True
 
     @classmethod
     def parse(cls, obj: dict[str, Any], limits: MessageLimits) -> Hello:
@@ -155,6 +157,7 @@ class Hello:
         foveation = FoveationSettings.parse(obj.get("foveation"))
         content_viewport = f.boolean(obj, "hello", "content_viewport", False)
         depth = f.boolean(obj, "hello", "depth", False)
+        audio = f.boolean(obj, "hello", "audio", True)
         return cls(
             version,
             client,
@@ -173,6 +176,7 @@ class Hello:
             foveation=foveation,
             content_viewport=content_viewport,
             depth=depth,
+            audio=audio,
         )
 
     def to_json(self) -> dict[str, Any]:
@@ -203,6 +207,8 @@ class Hello:
             out["content_viewport"] = True
         if self.depth:
             out["depth"] = True
+        if not self.audio:
+            out["audio"] = False
         return out
 
 

@@ -44,11 +44,16 @@ class Welcome:
     #: size asked for, the scale the frame is of it, the frame rate asked for, the bitrate range and start (kbit/s),
     #: and whether the server adapts them (docs/protocol.md, ``welcome``)
     stream: dict[str, Any] | None = None
+    #: the content's sound as the session sends it on the offer's audio m-line: ``{"codec", "sample_rate",
+    #: "channels"}``; None: no sound (the content has none, the hello or the server said no)
+    audio: dict[str, Any] | None = None
 
     def to_json(self) -> dict[str, Any]:
         out = self._base_json()
         if self.stream is not None:
             out["stream"] = self.stream
+        if self.audio is not None:
+            out["audio"] = self.audio
         return out
 
     def _base_json(self) -> dict[str, Any]:
@@ -95,6 +100,7 @@ class Welcome:
             server_ms=f.required_number(obj, k, "server_ms"),
             version=f.required_integer(obj, k, "version"),
             stream=_optional_object(obj, k, "stream"),
+            audio=_optional_object(obj, k, "audio"),
         )
 
 
@@ -230,6 +236,9 @@ class Stats:
     #: how the poses came: ``{"websocket", "datachannel", "late", "channel_open"}`` (server/session/pose_channel.py;
     #: None from a server that does not say)
     poses: dict[str, Any] | None = None
+    #: the sound sent: ``{"frames_sent", "silent", "resyncs", "offset_ms"}`` (server/stream/audio_track.py; None
+    #: when the session sends none)
+    audio: dict[str, Any] | None = None
     #: the RTC seam's protections that a server run with --allow-degraded-rtc switched off (server/rtc/names.py);
     #: sent only when there are any
     rtc_degraded: tuple[str, ...] = ()
@@ -257,7 +266,7 @@ class Stats:
         out: dict[str, Any] = {"type": self.TYPE}
         for name in self.__dataclass_fields__:
             if name not in ("extra", "rtc_degraded") and not (
-                name in ("quality", "poses") and getattr(self, name) is None
+                name in ("quality", "poses", "audio") and getattr(self, name) is None
             ):
                 out[name] = getattr(self, name)
         if self.rtc_degraded:
@@ -284,6 +293,7 @@ class Stats:
         values["server_ms"] = f.required_number(obj, k, "server_ms")
         values["quality"] = _optional_object(obj, k, "quality")
         values["poses"] = _optional_object(obj, k, "poses")
+        values["audio"] = _optional_object(obj, k, "audio")
         degraded = obj.get("rtc_degraded", [])
         if not isinstance(degraded, list) or not all(isinstance(name, str) for name in degraded):
             raise f.bad(k, "rtc_degraded", "expected a list of protection names")

@@ -118,6 +118,19 @@ class ServerMetrics:
             "Bytes of the asset's decoded frames kept for all sessions (server/render/frame_cache.py; 0: none kept)",
             registry=r,
         )
+        self.audio_frames_sent = Counter(
+            "vvcast_audio_frames_sent",
+            "20 ms audio frames sent (all sessions): 'sound' = the content's, 'silence' = before the first frame",
+            ["content"],
+            registry=r,
+        )
+        for content in ("sound", "silence"):
+            self.audio_frames_sent.labels(content)
+        self.audio_resyncs = Counter(
+            "vvcast_audio_resyncs",
+            "Times a session's sound jumped to where the frames' clock put it (drift beyond 15 ms)",
+            registry=r,
+        )
         self.hardware = Info("vvcast_hardware", "GPU, render backend and H.264 encoder picked at start-up", registry=r)
 
     def set_hardware(self, info: Any) -> None:

@@ -27,6 +27,7 @@ from server import protocol as p
 from server.config import ServerConfig
 from server.render.view import View
 from server.render.worker import RendererLike, RenderJob, RenderWorker
+from server.session.audio import Soundtrack
 from server.session.clock import ClockOffsetEstimator, server_ms
 from server.session.handlers import HANDLERS, on_pose
 from server.session.lookahead import LookaheadEstimator
@@ -42,6 +43,7 @@ from server.session.statistics import SessionStatistics
 from server.session.stream_setup import HelloFailed, apply_quality
 from server.session.viewport import ContentViewport
 from server.session.viewport import density as viewport_density
+from server.stream.audio_track import SoundtrackTrack
 from server.stream.foveated_stream import FoveatedStream
 from server.stream.quality import QualityController
 from server.stream.session_quality import quality_stats, quality_step
@@ -64,6 +66,7 @@ class SessionContext:
     renderer_factory: Callable[[], RendererLike]
     make_predictor: Callable[[str], Predictor]
     predictor_names: Callable[[], list[str]]
+    soundtrack: Soundtrack | None = None  # the content's sound, decoded once (None: silent, or --no-audio)
 
 
 class Session:
@@ -109,6 +112,8 @@ class Session:
         self.worker: RenderWorker | None = None
         self.pc: RTCPeerConnection | None = None
         self.track: SteadyRateVideoTrack | None = None
+        self.soundtrack: Soundtrack | None = None  # the content's sound, when this session gets it (session/audio.py)
+        self.audio_track: SoundtrackTrack | None = None  # from the offer on, when the offer has an audio m-line
         #: the pose arrivals the ticks follow (server/session/pose_phase.py); None: ticks on the server's clock only
         self.pose_phase = PosePhase() if self.config.pose_sync else None
         self.poses = PoseIntake()  # how the poses came: WebSocket or data channel (server/session/pose_channel.py)
@@ -123,6 +128,11 @@ class Session:
         self._closing: asyncio.Task[None] | None = None
         self.hello_received = False
         self._watchdog = asyncio.ensure_future(self._watch())
+
+    @property
+    def first_tick_s(self) -> float | None:
+        """The server monotonic time (s) of the stream's first frame: content time 0; None before it."""
+        return self._first_tick_s
 
     @property
     def predictor_name(self) -> str:
@@ -310,7 +320,8 @@ class Session:
         if self.quality is not None:
             quality = quality_stats(self.quality, self.foveation.layout(self.view), video_size, self.viewport_density)
         message = self.statistics.message(server_ms(), self.planner, self.track)
-        return replace(message, poses=self.poses.to_json(), quality=quality)
+        audio = None if self.audio_track is None else self.audio_track.stats()
+        return replace(message, poses=self.poses.to_json(), quality=quality, audio=audio)
 
     async def _watch(self) -> None:
         """End a session whose client never says hello (``hello_timeout_s``) or goes silent (``idle_timeout_s``:
@@ -352,6 +363,8 @@ class Session:
             task.cancel()
         if self.track is not None:
             await self._release("video track", self.track.wait_stopped())
+        if self.audio_track is not None:
+            self.audio_track.stop()
         if self.pc is not None:
             await self._release("peer connection", self.pc.close())
         if self.worker is not None:

@@ -1,5 +1,6 @@
 """The server's side of one WebRTC peer connection: answer a client's complete offer with one video track in the
-session's codec (no trickle ICE: the answer carries every candidate)."""
+session's codec, and the content's sound where the offer has an audio m-line (no trickle ICE: the answer carries
+every candidate)."""
 
 from __future__ import annotations
 
@@ -22,6 +23,7 @@ class AnsweredPeer:
     pc: Any
     sender: Any
     answer_sdp: str
+    audio_sender: Any = None  # the sound's RTP sender; None: no audio track (none given, or no audio m-line)
 
 
 async def answer_offer(
@@ -31,11 +33,13 @@ async def answer_offer(
     ice_servers: tuple[IceServer, ...],
     on_state: Callable[[str], None],
     on_datachannel: Callable[[Any], None] | None = None,
+    audio_track: Any = None,
 ) -> AnsweredPeer:
     """Answer ``offer_sdp`` sending ``track`` with ``codec`` (``vp8`` or ``h264``); ``on_state(state)`` hears the
     connection's state changes, ``on_datachannel(channel)`` each data channel the client opens (an offer may carry
     an SCTP m-line for the poses' channel, docs/protocol.md). ProtocolError ``bad_field`` (ref ``sdp``) for an
-    offer that cannot be answered; the peer connection is closed then."""
+    offer that cannot be answered; the peer connection is closed then. ``audio_track`` (optional) is sent in Opus
+    on the offer's audio m-line when it has one."""
     from aiortc import RTCPeerConnection, RTCRtpSender, RTCSessionDescription
 
     from server.stream.ice import rtc_configuration
@@ -64,6 +68,12 @@ async def answer_offer(
         transceiver.setCodecPreferences(
             [c for c in RTCRtpSender.getCapabilities("video").codecs if c.mimeType.lower() == mime]
         )
+        audio_sender = None
+        if audio_track is not None and any(t.kind == "audio" for t in pc.getTransceivers()):
+            audio_sender = pc.addTrack(audio_track)
+            audio = next(t for t in pc.getTransceivers() if t.sender is audio_sender)
+            opus = [c for c in RTCRtpSender.getCapabilities("audio").codecs if c.mimeType.lower() == "audio/opus"]
+            audio.setCodecPreferences(opus)
         try:
             await pc.setLocalDescription(await pc.createAnswer())
         except Exception as exc:
@@ -71,4 +81,4 @@ async def answer_offer(
     except ProtocolError:
         await pc.close()
         raise
-    return AnsweredPeer(pc, sender, pc.localDescription.sdp)
+    return AnsweredPeer(pc, sender, pc.localDescription.sdp, audio_sender)

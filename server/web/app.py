@@ -22,6 +22,7 @@ from server.asset import load as load_asset
 from server.asset.default import default_asset_path
 from server.config import ServerConfig
 from server.render.worker import DefaultRendererFactory, RendererLike
+from server.session.audio import load_soundtrack
 from server.session.metrics import ServerMetrics
 from server.session.session import Session, SessionContext
 from server.stream.process_setup import configure_process
@@ -65,6 +66,7 @@ def create_app(
         renderer_factory=renderer_factory,
         make_predictor=make_predictor,
         predictor_names=predictor_names,
+        soundtrack=load_soundtrack(asset, config.audio),  # decoded once for every session
     )
     state = AppState(config, metrics, context, hardware=hardware)
     if hardware is not None:

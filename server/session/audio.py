@@ -1,0 +1,78 @@
+"""A session's sound (docs/server.md, "Sound"): whether it gets the content's soundtrack (the content has one,
+``vvcast serve`` does not say ``--no-audio``, the hello does not say ``audio: false``, the offer has an audio
+m-line), and where in the content the sound sent now must be.
+
+The frames' clock: the server renders content time ``c = tick_s - first_tick_s`` (server/session/session.py) and
+that frame is shown about ``tick_to_shown`` later (the session's look-ahead measures it from the client's
+``shown`` reports). A sound sent now reaches the listener's ears ``audio_delay_ms`` later (encoding, network, the
+receiver's jitter buffer). So the sound sent at ``now`` is that of ``c = now - first_tick_s - tick_to_shown +
+audio_delay``: it plays when the frame of ``c`` is shown.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+from server import protocol as p
+from server.asset.audio import CODEC, Pcm, check_audio
+from server.stream.audio_track import SoundtrackTrack
+
+if TYPE_CHECKING:
+    from server.session.session import Session
+
+
+@dataclass(frozen=True)
+class Soundtrack:
+    """The content's sound, decoded once for every session: the PCM and the frames' loop length (s)."""
+
+    pcm: Pcm
+    loop_s: float
+
+    def welcome(self) -> dict:
+        """``welcome.audio``."""
+        return {"codec": CODEC, "sample_rate": self.pcm.sample_rate, "channels": self.pcm.channels}
+
+
+def load_soundtrack(asset: object, enabled: bool) -> Soundtrack | None:
+    """The soundtrack of ``asset`` (a volumetric video with ``audio``), decoded and checked; None when it has none
+    or ``enabled`` is False (``--no-audio``)."""
+    track = getattr(asset, "audio", None)
+    if not enabled or track is None:
+        return None
+    return Soundtrack(check_audio(track), float(asset.duration_s))  # type: ignore[attr-defined]
+
+
+def soundtrack_for(session: Session, hello: p.Hello) -> Soundtrack | None:
+    """The soundtrack this session gets (None: silent), from the hello and the server's."""
+    return session.ctx.soundtrack if hello.audio else None
+
+
+def content_position(session: Session) -> Callable[[float], float | None]:
+    """The content time (s) whose sound is to be sent at server monotonic time ``now_s``; None before the first
+    frame's tick. Until the first ``shown`` report the tick -> shown delay is the look-ahead's starting value."""
+    delay_s = session.config.audio_delay_ms / 1000.0
+
+    def position(now_s: float) -> float | None:
+        first = session.first_tick_s
+        if first is None:
+            return None
+        shown_ms = session.lookahead.tick_to_shown_ms
+        if shown_ms is None:
+            shown_ms = session.lookahead.value_ms
+        return now_s - first - shown_ms / 1000.0 + delay_s
+
+    return position
+
+
+def new_track(session: Session, soundtrack: Soundtrack) -> SoundtrackTrack:
+    """The session's audio track, counted in /metrics."""
+    metrics = session.metrics
+
+    def counted(sound: bool, resynced: bool) -> None:
+        metrics.audio_frames_sent.labels("sound" if sound else "silence").inc()
+        if resynced:
+            metrics.audio_resyncs.inc()
+
+    return SoundtrackTrack(soundtrack.pcm, soundtrack.loop_s, content_position(session), on_frame=counted)

@@ -1,0 +1,113 @@
+"""The session's sound: the content's soundtrack as an aiortc audio track (Opus on the wire), timed on the
+volumetric frames' clock so that the sound of content time ``c`` plays when the frame rendered for ``c`` is shown.
+
+Each 20 ms frame is emitted at its own time (the track paces itself: aiortc's sender sends what ``recv`` returns
+at once). What it holds is asked of ``position(now_s)``: the content time (s) whose sound should start now
+(the session's: the frames' clock, less the tick -> shown delay it measures, plus the sound's own path delay,
+server/session/audio.py), or None for silence (before the first frame). The track plays on from where it is
+while that stays within ``RESYNC_S`` of where it should be, and jumps there when it does not (counted in
+``resyncs``: a late estimate at the start, a long stall); the sound loops with the frames (``loop_s``).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import fractions
+import time
+from collections.abc import Callable
+
+import av
+import numpy as np
+from aiortc.mediastreams import MediaStreamError, MediaStreamTrack
+
+from server.asset.audio import Pcm
+
+FRAME_S = 0.02  # each audio frame's length (one Opus frame)
+RESYNC_S = 0.015  # drift from where the sound should be before the track jumps
+
+
+class SoundtrackTrack(MediaStreamTrack):
+    kind = "audio"
+
+    def __init__(
+        self,
+        pcm: Pcm,
+        loop_s: float,
+        position: Callable[[float], float | None],
+        clock: Callable[[], float] = time.monotonic,
+        on_frame: Callable[[bool, bool], None] | None = None,
+    ) -> None:
+        """``on_frame(sound, resynced)`` hears each frame sent (``sound`` False: silence), e.g. for /metrics."""
+        super().__init__()
+        if not loop_s > 0:
+            raise ValueError(f"loop_s must be > 0, got {loop_s}")
+        self.rate = pcm.sample_rate
+        self.frame_n = int(round(FRAME_S * self.rate))
+        self.layout = "mono" if pcm.channels == 1 else "stereo"
+        loop_n = int(round(loop_s * self.rate))
+        samples = pcm.samples[:loop_n]
+        if len(samples) < loop_n:  # shorter than the frames (by less than a frame): silence to the loop's end
+            samples = np.concatenate([samples, np.zeros((loop_n - len(samples), pcm.channels), np.int16)])
+        self._loop = samples
+        self._silence = np.zeros((self.frame_n, pcm.channels), np.int16)
+        self._position = position
+        self._clock = clock
+        self._on_frame = on_frame
+        self._start_s: float | None = None
+        self._pts = 0
+        self._at_s: float | None = None  # the content time the next frame starts at; None: silent
+        self.frames_sent = 0
+        self.frames_silent = 0
+        self.resyncs = 0
+        self.last_error_s: float | None = None  # where the sound was less where it should be, at the last frame
+
+    def stats(self) -> dict:
+        """``stats.audio`` (docs/protocol.md)."""
+        error = None if self.last_error_s is None else round(self.last_error_s * 1000.0, 2)
+        return {
+            "frames_sent": self.frames_sent,
+            "silent": self.frames_silent,
+            "resyncs": self.resyncs,
+            "offset_ms": error,
+        }
+
+    def _samples(self, target_s: float | None) -> np.ndarray:
+        if target_s is None or target_s < 0:
+            self._at_s, self.last_error_s = None, None
+            self.frames_silent += 1
+            return self._silence
+        if self._at_s is None or abs(self._at_s - target_s) > RESYNC_S:
+            if self._at_s is not None:
+                self.resyncs += 1
+            self._at_s = target_s
+        self.last_error_s = self._at_s - target_s
+        loop_n = len(self._loop)
+        start = int(round(self._at_s * self.rate)) % loop_n
+        idx = (start + np.arange(self.frame_n)) % loop_n
+        self._at_s += FRAME_S
+        return self._loop[idx]
+
+    async def recv(self) -> av.AudioFrame:
+        if self.readyState != "live":
+            raise MediaStreamError
+        now = self._clock()
+        if self._start_s is None:
+            self._start_s = now
+        due = self._start_s + self._pts / self.rate
+        if due > now:
+            await asyncio.sleep(due - now)
+        elif now - due > 0.5:  # the sender stalled: start the timeline again rather than send a burst
+            self._start_s = now - self._pts / self.rate
+        resyncs = self.resyncs
+        samples = self._samples(self._position(self._clock()))
+        if self._on_frame is not None:
+            self._on_frame(self._at_s is not None, self.resyncs != resyncs)
+        frame = av.AudioFrame.from_ndarray(
+            np.ascontiguousarray(samples).reshape(1, -1), format="s16", layout=self.layout
+        )
+        frame.sample_rate = self.rate
+        frame.pts = self._pts
+        frame.time_base = fractions.Fraction(1, self.rate)
+        self._pts += self.frame_n
+        self.frames_sent += 1
+        return frame
