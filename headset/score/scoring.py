@@ -154,10 +154,39 @@ def score_sample(sample: dict[str, Any]) -> dict[str, Any]:
         covered = shown.covered if method == "depth" or viewport is not None else quad_coverage(view, method)
         score, error = score_eye(ref, displayed, np.asarray(shown.valid, dtype=bool), ppd, covered)
         row = _row(score)
+        row["content_density"] = content_density(picture, index, len(eyes), layout, viewport, spec, ref, shown.valid)
         if options.previews:
             row["preview"] = _preview(state["folder"], sample["picture"], index, ref, displayed, error)
         scores.append(row)
     return out | {"eyes": scores, "method": method}
+
+
+def content_density(
+    picture: np.ndarray,
+    eye: int,
+    eyes: int,
+    layout: Any,
+    viewport: dict[int, Any] | None,
+    spec: EyeSpec,
+    reference: np.ndarray,
+    valid: np.ndarray,
+) -> float | None:
+    """The shown picture's pixel density on the content: video pixels per eye pixel of area (1: full resolution),
+    as the frame unpacks them (foveation layout, content box) at the reference's content pixels, averaged over
+    them; content outside the frame's box counts 0. None when the reference shows no content."""
+    from headset.score.metrics import content_mask
+    from headset.score.video_texture import VideoTexture
+
+    wanted = content_mask(reference) & np.asarray(valid, dtype=bool)
+    if not wanted.any():
+        return None
+    if viewport is not None and eye not in viewport:
+        return 0.0
+    placement = None if viewport is None else viewport[eye]
+    box = (0, 0, spec.width_px, spec.height_px) if placement is None else placement.box
+    cols, rows = VideoTexture(picture, eye, eyes, layout, placement).axis_density(box, spec.width_px, spec.height_px)
+    ys, xs = np.nonzero(wanted)
+    return float(np.mean(rows[ys] * cols[xs]))
 
 
 def quad_coverage(view: Any, method: str) -> np.ndarray | None:
@@ -269,6 +298,7 @@ def summarize_seen(
         "flip_mean": _mean([e["flip_mean"] for e in eyes if e["flip_mean"] is not None]),
         "psnr_db": _mean([e["psnr_db"] for e in eyes if e["psnr_db"] is not None]),
         "holes_pct": _mean([e["holes_pct"] for e in eyes if e["holes_pct"] is not None]),
+        "content_density": _mean([e["content_density"] for e in eyes if e.get("content_density") is not None]),
         "reg_px_p50": _pct(regs, 50),
         "reg_px_p95": _pct(regs, 95),
         "frames_scored": scored,

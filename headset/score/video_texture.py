@@ -5,6 +5,8 @@ headset/score/reconstruct.py draws with it."""
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from headset.score.viewport import Placement
@@ -67,6 +69,23 @@ class VideoTexture:
             tex_v = np.clip(self.v0 + v * self.dv, self.v0 + 0.5 / self.h, self.v0 + self.dv - 0.5 / self.h)
             return (1.0 - tex_v) * self.h - 0.5, np.zeros(np.shape(v), bool)
         return (1.0 - v) * self.h - 0.5, (v >= 1.0 - self.tag_v) & (v <= 1.0)
+
+    def axis_density(self, box: tuple[int, int, int, int], width_px: int, height_px: int) -> tuple[np.ndarray, ...]:
+        """Video texels per eye pixel along each axis, per eye column (width_px,) and row (height_px,), where the
+        frame's quad is drawn at ``box`` (x, y, w, h eye px; the whole eye without a viewport) before any
+        reprojection (which moves the picture, not its density), 0 outside it. The unpacking is separable, so the
+        texels per eye pixel of area at (row, col) is the product of the two."""
+
+        def along(n: int, start: int, size: int, texels: Any) -> np.ndarray:
+            px = np.arange(n, dtype=np.float64)
+            inside = (px >= start) & (px < start + size)
+            coord = texels((px + 0.5 - start) / size)[0]
+            return np.where(inside, np.abs(np.gradient(coord)), 0.0)
+
+        x, y, w, h = box
+        cols = along(width_px, x, w, self.columns)
+        rows = along(height_px, y, h, lambda v: self.rows(1.0 - v))  # v runs up, rows down
+        return cols, rows
 
     def sample(self, col: np.ndarray, row: np.ndarray) -> np.ndarray:
         """At 2-D coordinates (col, row of one shape): (*shape, 4) float32 RGBX, 0..255. The four taps are gathered
