@@ -172,6 +172,9 @@ export class XRMode {
    */
   _placementFor(meta, video, eyeCount) {
     if (!meta) return null;
+    if (Array.isArray(meta.viewport) && meta.foveation) {
+      throw new Error("frame.viewport comes with frame.foveation: content boxes are never packed (docs/foveation.md)");
+    }
     if (meta.depth) checkDepthShape(meta.depth, eyeCount);
     if (this.app.reprojectionMethod === "depth") this.app.decodeDepthOf(meta); // synchronous: refused before drawn
     if (meta.depthError) throw new Error(meta.depthError);
