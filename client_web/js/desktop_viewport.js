@@ -27,7 +27,7 @@ export class DesktopViewport {
    */
   show(meta, viewW, viewH) {
     const video = this.video;
-    const boxes = parseViewport(meta?.viewport, 1, viewW, viewH, video.videoWidth, video.videoHeight);
+    const boxes = parseViewport(meta?.viewport, 1, viewW, viewH, video.videoWidth, video.videoHeight, meta?.foveation);
     if (!boxes) {
       this.active = false;
       this.canvas.hidden = true;

@@ -27,11 +27,15 @@ function rect(raw, what) {
 /**
  * `frame.viewport` -> Map(eye -> {box: [x, y, w, h], video: [x, y, w, h]}) (an eye absent: nothing to draw), or
  * null when the frame has none (whole eyes). Throws on a box that is malformed, outside its eye, a video rect
- * outside the decoded frame, or sizes that do not keep one density (up to a pixel of rounding).
+ * outside the decoded frame, or sizes that do not keep one density (up to a pixel of rounding); and on boxes with
+ * a `foveation` layout (the frame's `frame.foveation`): content boxes are never packed.
  */
-export function parseViewport(raw, eyes, eyeW, eyeH, videoW, videoH) {
+export function parseViewport(raw, eyes, eyeW, eyeH, videoW, videoH, foveation = null) {
   if (raw === undefined || raw === null) return null;
   if (!Array.isArray(raw)) throw new Error(`viewport ${JSON.stringify(raw)} is not a list`);
+  if (foveation !== undefined && foveation !== null) {
+    throw new Error("frame.viewport comes with frame.foveation: content boxes are never packed");
+  }
   const out = new Map();
   raw.forEach((entry, i) => {
     const where = `viewport[${i}]`;

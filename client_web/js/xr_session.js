@@ -172,14 +172,12 @@ export class XRMode {
    */
   _placementFor(meta, video, eyeCount) {
     if (!meta) return null;
-    if (Array.isArray(meta.viewport) && meta.foveation) {
-      throw new Error("frame.viewport comes with frame.foveation: content boxes are never packed (docs/foveation.md)");
-    }
     if (meta.depth) checkDepthShape(meta.depth, eyeCount);
     if (this.app.reprojectionMethod === "depth") this.app.decodeDepthOf(meta); // synchronous: refused before drawn
     if (meta.depthError) throw new Error(meta.depthError);
     const eye = this.app.eyeSizePx;
-    const boxes = parseViewport(meta.viewport, eyeCount, eye?.[0] ?? 0, eye?.[1] ?? 0, video.videoWidth, video.videoHeight);
+    const boxes = parseViewport(meta.viewport, eyeCount, eye?.[0] ?? 0, eye?.[1] ?? 0, video.videoWidth, video.videoHeight,
+      meta.foveation);
     if (!boxes) return null;
     for (const p of boxes.values()) Object.assign(p, { eyeW: eye[0], eyeH: eye[1] });
     return boxes;

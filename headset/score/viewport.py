@@ -53,16 +53,19 @@ def _rect(raw: Any, what: str) -> Rect:
 
 
 def parse_viewport(
-    raw: Any, eyes: int, eye_size_px: tuple[int, int], video_size_px: tuple[int, int]
+    raw: Any, eyes: int, eye_size_px: tuple[int, int], video_size_px: tuple[int, int], foveation: Any = None
 ) -> dict[int, Placement] | None:
     """``frame.viewport`` -> {eye: Placement} (an eye absent: nothing to draw there); None when the frame has no
     viewport (whole eyes). ``eye_size_px``: (width, height) of one eye as asked; ``video_size_px``: the decoded
-    frame's (width, height). ViewportError when a box is malformed, outside its eye, its video rect outside the
-    frame, or the two sizes do not keep one density (up to a pixel of rounding)."""
+    frame's (width, height); ``foveation``: the frame's ``frame.foveation`` (content boxes are never packed, so boxes
+    with a layout are refused, as the web client refuses them). ViewportError when a box is malformed, outside its
+    eye, its video rect outside the frame, or the two sizes do not keep one density (up to a pixel of rounding)."""
     if raw is None:
         return None
     if not isinstance(raw, list):
         raise ViewportError(f"viewport {raw!r} is not a list")
+    if foveation is not None:
+        raise ViewportError("frame.viewport comes with frame.foveation: content boxes are never packed")
     (eye_w, eye_h), (video_w, video_h) = eye_size_px, video_size_px
     out: dict[int, Placement] = {}
     for i, entry in enumerate(raw):

@@ -21,6 +21,7 @@ from .harness import REPO_ROOT
 
 TOOL = REPO_ROOT / "tests" / "browser" / "js" / "viewport_tool.mjs"
 GOOD = {"eye": 0, "box": [10, 10, 40, 30], "video": [64, 0, 40, 30]}
+LAYOUT = {"views": 2, "eye": [320, 240], "centre": [160, 120], "packed": [240, 180]}  # a frame.foveation
 #: (raw viewport, a phrase both refusals say); None: accepted
 VIEWPORTS = [
     ([GOOD, {"eye": 1, "box": [0, 0, 80, 60], "video": [110, 0, 80, 60]}], None),
@@ -94,13 +95,17 @@ def test_the_js_and_python_checks_refuse_the_same_boxes_and_grids(node_bin, tmp_
         node_bin,
         tmp_path,
         {
-            "viewports": [{"raw": raw, "eyes": 2, "eye": [320, 240], "video": [224, 120]} for raw, _ in VIEWPORTS],
+            "viewports": [{"raw": raw, "eyes": 2, "eye": [320, 240], "video": [224, 120]} for raw, _ in VIEWPORTS]
+            + [{"raw": [GOOD], "eyes": 2, "eye": [320, 240], "video": [224, 120], "foveation": LAYOUT}],
             "depths": [{"raw": raw, "eyes": 2} for raw, _ in DEPTHS],
             "meshes": [],
             "fills": [],
         },
     )
-    for (raw, phrase), js in zip(VIEWPORTS, got["viewports"], strict=True):
+    packed = got["viewports"][len(VIEWPORTS)]
+    py = _python(lambda: parse_viewport([GOOD], 2, (320, 240), (224, 120), foveation=LAYOUT))
+    assert "never packed" in packed.get("error", "") and "never packed" in py.get("error", ""), (packed, py)
+    for (raw, phrase), js in zip(VIEWPORTS, got["viewports"][: len(VIEWPORTS)], strict=True):
         py = _python(lambda raw=raw: parse_viewport(raw, 2, (320, 240), (224, 120)))
         if phrase is None:
             assert "ok" in js and "ok" in py, (raw, js, py)

@@ -195,12 +195,26 @@ def test_a_box_that_cannot_be_placed_is_refused_in_one_line(raw, message: str) -
     assert message in str(err.value) and "\n" not in str(err.value), str(err.value)
 
 
+def test_boxes_with_a_foveation_layout_are_refused_as_the_web_client_refuses_them() -> None:
+    layout = {"views": 2, "eye": [320, 240], "centre": [160, 120], "packed": [240, 180]}
+    with pytest.raises(ViewportError, match="content boxes are never packed"):
+        parse_viewport([GOOD], 2, (320, 240), (224, 120), foveation=layout)
+    assert parse_viewport(None, 2, (320, 240), (224, 120), foveation=layout) is None  # whole packed eyes
+
+
 def test_a_good_viewport_parses_and_absent_is_none() -> None:
     assert parse_viewport(None, 2, (320, 240), (224, 120)) is None
     got = parse_viewport(
         [GOOD, {**GOOD, "eye": 1, "video": [110, 0, 80, 60], "box": [0, 0, 80, 60]}], 2, (320, 240), (224, 120)
     )
     assert got[0] == Placement((10, 10, 40, 30), (64, 0, 40, 30)) and got[1].video == (110, 0, 80, 60)
+
+
+def _bad_checksum(raw: bytes) -> str:
+    """``raw`` zlib-compressed with a wrong Adler-32 (its last four bytes)."""
+    z = bytearray(zlib.compress(raw))
+    z[-1] ^= 0x01
+    return base64.b64encode(bytes(z)).decode()
 
 
 def _depth_raw(**kw) -> dict:
@@ -218,6 +232,7 @@ def _depth_raw(**kw) -> dict:
         (_depth_raw(eyes=["!!", "!!"]), "depth.eyes[0] is not base64 of zlib data"),
         (_depth_raw(eyes=[base64.b64encode(b"raw").decode()] * 2), "is not base64 of zlib data"),
         (_depth_raw(eyes=[base64.b64encode(zlib.compress(b"\0" * 25)).decode()] * 2), "holds 25 bytes"),
+        (_depth_raw(eyes=[_bad_checksum(b"\1" * 24)] * 2), "is not base64 of zlib data"),
     ],
 )
 def test_a_depth_grid_of_the_wrong_size_is_refused_in_one_line(raw, message: str) -> None:

@@ -18,7 +18,7 @@ const attempt = (f) => {
 };
 const viewports = input.viewports.map((c) =>
   attempt(() => {
-    const m = parseViewport(c.raw, c.eyes, c.eye[0], c.eye[1], c.video[0], c.video[1]);
+    const m = parseViewport(c.raw, c.eyes, c.eye[0], c.eye[1], c.video[0], c.video[1], c.foveation ?? null);
     return m === null ? null : Object.fromEntries(m);
   }),
 );
