@@ -20,7 +20,7 @@ from server.protocol import frametag
 
 from .harness import PageLog
 from .test_reconstruct_matches_xr import _psnr_db, _scene, xr_page  # noqa: F401 (xr_page: the fixture)
-from .test_viewport_js import DEPTHS, VIEWPORTS
+from .test_viewport_js import DEPTHS, GOOD, LAYOUT, VIEWPORTS
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -184,10 +184,13 @@ def test_the_browser_refuses_what_the_fake_headset_refuses(xr_page) -> None:  # 
     got = page.evaluate(
         "(args) => window.checkRefusals(args)",
         {
-            "viewports": [{"raw": raw, "eyes": 2, "eye": [320, 240], "video": [224, 120]} for raw, _ in VIEWPORTS],
+            "viewports": [{"raw": raw, "eyes": 2, "eye": [320, 240], "video": [224, 120]} for raw, _ in VIEWPORTS]
+            + [{"raw": [GOOD], "eyes": 2, "eye": [320, 240], "video": [224, 120], "foveation": LAYOUT}],
             "depths": [{"raw": raw, "eyes": 2} for raw, _ in DEPTHS],
         },
     )
+    packed = got["viewports"].pop()  # boxes are never packed: refused as the fake headset refuses them
+    assert "content boxes are never packed" in packed.get("error", ""), packed
     for (raw, phrase), js in zip(VIEWPORTS + DEPTHS, got["viewports"] + got["depths"], strict=True):
         if phrase is None:
             assert "ok" in js, (raw, js)
