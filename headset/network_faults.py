@@ -60,7 +60,10 @@ class Condition:
     name: str
     what: str
     replay: list[str]
-    setup: list[list[str]] = field(default_factory=list)  # commands before the replay
+    setup: list[list[str]] = field(default_factory=list)  # commands before the replay (or at ``setup_at_s``)
+    #: when ``setup`` applies, s after the replay starts (a loss that must not meet the session's set-up); None:
+    #: before the replay starts
+    setup_at_s: float | None = None
     delay_ms: float | None = None  # NFQUEUE one-way delay (each direction)
     jitter_ms: float = 0.0
     blackout_at_s: float | None = None
@@ -200,8 +203,9 @@ def run_condition(
     )
     try:
         _wait_listening(log, serve)
-        for cmd in c.setup:
-            net.run(cmd)
+        if c.setup_at_s is None:
+            for cmd in c.setup:
+                net.run(cmd)
         if c.delay_ms is not None:
             Delayer.get(c.delay_ms, c.jitter_ms)
             net.run(["iptables", "-A", "INPUT", "-i", "lo", "-j", "NFQUEUE", "--queue-num", "1"])
@@ -212,9 +216,14 @@ def run_condition(
         if c.predictor:
             cmd += ["--predictor", c.predictor]
         replay = subprocess.Popen([*net.wrap, *niced, *cmd], cwd=cwd, stderr=subprocess.PIPE, text=True)
+        started = time.monotonic()
         blackout_ms = None
+        if c.setup_at_s is not None:
+            time.sleep(c.setup_at_s)
+            for rule in c.setup:
+                net.run(rule)
         if c.blackout_at_s is not None:
-            time.sleep(c.blackout_at_s)
+            time.sleep(max(0.0, started + c.blackout_at_s - time.monotonic()))
             start = time.monotonic() * 1000.0
             net.run(BLOCK_ALL)
             time.sleep(c.blackout_s)

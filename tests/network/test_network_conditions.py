@@ -3,8 +3,10 @@ and `vvcast replay` in a loopback-only network namespace of their own (headset/n
 cap and blackout and measures the replay), each against the behaviour it guards:
 
 - 2 % loss each way: no gap over 500 ms, >= 95 % of the frames the server sent shown (the video's loss recovery);
-- the poses on the unordered data channel under that loss: the oldest pose a frame was rendered from under 150 ms
-  (on the WebSocket's TCP one lost segment held every later pose until its retransmission);
+- the poses on the unordered data channel under 10 % loss each way (from 4 s in, once the session is up): the
+  oldest pose a frame was rendered from under 150 ms (on the WebSocket's TCP a lost segment whose retransmission is
+  lost too holds every later pose for the retransmission timeout, 200 ms at least and doubling: at 60 poses a second
+  that comes several times in 12 s at 10 %, and about once in 40 s at 2 %);
 - a 3 s blackout: the same session back within 2 s of the network's return, no frame shown over 500 ms late;
 - a 3 Mbit/s cap on the HoloLens-2-class request: the bitrate under the cap within 10 s;
 - the quality controller with `adapt` on: a Quest-3-class request this box cannot hold steps down within 10 s, and
@@ -39,8 +41,8 @@ pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
 
 REPO = Path(__file__).resolve().parents[2]
 PORT = 18790  # inside the test's own namespace: nothing else listens there
-# the blackout's stream: small enough that a loaded 2-core box renders, encodes and decodes it with time
-# to spare, so what the network does is what is measured
+# the blackout's and the pose test's stream: small enough that a loaded 2-core box renders, encodes and decodes it
+# with time to spare, so what the network does is what is measured
 SMALL = ["--width", "320", "--height", "240", "--codec", "vp8"]
 
 
@@ -83,10 +85,15 @@ def test_two_percent_loss_keeps_the_video_coming(loss2: dict[str, Any]) -> None:
     assert loss2["max_gap_ms"] <= 500, loss2
 
 
-def test_poses_on_the_data_channel_stay_fresh_under_loss(loss2: dict[str, Any]) -> None:
-    via = loss2["poses_via"]
+def test_poses_on_the_data_channel_stay_fresh_under_loss(network: Network, hololens_dir: Path, tmp_path) -> None:
+    # the loss starts once the session and its data channel are up: what is measured is a running session's poses,
+    # not how soon a data channel opens under 10 % loss (the fake headset sends on the WebSocket until it is open)
+    c = Condition("loss10", "320x240 @ 30, 10% loss each way from 4 s", SMALL, [loss_rule(0.10)], setup_at_s=4.0)
+    r = _replay(network, hololens_dir / "2.csv", tmp_path, c, 12.0, 4.0)
+    oldest = r["pose_to_encoder_max"]
+    assert oldest is not None and oldest < 150, r
+    via = r["poses_via"]
     assert via["datachannel"] > 10 * via.get("websocket", 0), via
-    assert loss2["pose_to_encoder_max"] < 150, loss2
 
 
 def test_a_three_second_blackout_resumes_the_same_session(network: Network, hololens_dir: Path, tmp_path) -> None:
