@@ -151,12 +151,13 @@ def run_once(args: argparse.Namespace, work: Path, n: int) -> Run:
     port = _free_port()
     options = ["--fps", str(args.fps), "--max-sessions", str(max(8, args.clients)), "--log-level", "warning"]
     log = work / f"serve-{n}.log"
-    server = Server(port, log, options)
-    server.ready_ms()
     traces = [TRACES / f"{1 + i % 10}.csv" for i in range(args.clients)]
     outs = [work / f"run{n}-headset{i}.json" for i in range(args.clients)]
-    replays = [_replay(server.url, t, o, args) for t, o in zip(traces, outs, strict=True)]
+    replays: list[subprocess.Popen] = []
+    server = Server(port, log, options)
     try:
+        server.ready_ms()
+        replays = [_replay(server.url, t, o, args) for t, o in zip(traces, outs, strict=True)]
         if not _wait(lambda: server.sessions() >= args.clients, 120.0, 0.2):
             raise SystemExit(f"the {args.clients} headsets did not all get a session (log: {log})")
         time.sleep(args.settle)
@@ -168,7 +169,7 @@ def run_once(args: argparse.Namespace, work: Path, n: int) -> Run:
         ready = server.ready_ms()
         _wait(lambda: server.sessions() >= args.clients, 60.0, 0.2)
         time.sleep(args.settle)
-    finally:
+    finally:  # Ctrl-C and every error too: nothing is left running
         for proc in replays:
             if proc.poll() is None:
                 proc.send_signal(signal.SIGINT)
@@ -196,8 +197,7 @@ def print_run(n: int, run: Run) -> None:
     print("| --- | --- | --- | --- | --- |")
     for a in sorted(run.arrivals, key=lambda a: float("inf") if a.shown_ms is None else a.shown_ms):
         print(f"| {a.trace} | {a.attempts or '-'} | {_ms(a.tried_ms)} | {_ms(a.session_ms)} | {_ms(a.shown_ms)} |")
-    print(f"/readyz to the last headset streaming: {run.last_s:.2f} s")
-    print()
+    print(f"/readyz to the last headset streaming: {run.last_s:.2f} s\n", flush=True)
 
 
 def main(argv: list[str] | None = None) -> int:
