@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING, Any
 import aiohttp
 import numpy as np
 
-from headset.link import Link, ReplayError, ws_url
+from headset.link import Link, ReplayError, audio_summary, ws_url
 from headset.reconnect import RECONNECT
 from headset.records import FrameRecord, ShownFrame, TruePoses, build_records, finite_only, too_late_ms
 from headset.status import LiveStatus
@@ -390,6 +390,7 @@ class ReplaySession:
             "stream": stream_settled(welcome, self._stats),
             "frames_dropped_late": len(self._dropped_late),  # arrived too late to show (late_drop_ms)
             "late_drop_ms": cfg.late_drop_ms,
+            "audio": audio_summary(welcome, self._links, self._shown, self._metas, warmup_end_ms),  # the sound's sync
         }
         if self._capture is not None:  # the pictures were written during the run; the frames file now
             extra["score_data"] = str(self._capture.finish(end_ms, self._metas, self._clock, self._true_poses, span))

@@ -1,11 +1,14 @@
 """One session of the fake headset with the server: its WebSocket, ``hello`` -> ``welcome``, the peer connection
-that receives the video, and the video's receive loop. A replay holds one link at a time; with ``--reconnect`` it
-opens a new one when this one is lost (``lost`` is set, ``reason`` says why)."""
+that receives the video (and the content's sound, into ``audio``), and the video's receive loop. A replay holds one
+link at a time; with ``--reconnect`` it opens a new one when this one is lost (``lost`` is set, ``reason`` says
+why)."""
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import dataclasses
+import functools
 import json
 import logging
 from collections.abc import Callable
@@ -16,8 +19,11 @@ from urllib.parse import urlsplit, urlunsplit
 import aiohttp
 import numpy as np
 
+from headset.audio_sync import PLAYOUT_DELAY_MS, AudioSync, audio_summary, receive_audio
 from server import protocol as p
 from server.protocol import frametag
+
+__all__ = ["Link", "ReplayError", "audio_summary", "ws_url"]  # audio_summary: the replay's summary.audio
 
 if TYPE_CHECKING:
     from headset.video_recovery import VideoRecovery
@@ -96,6 +102,7 @@ class Link:
         self.poses_via: dict[str, int] = {"datachannel": 0, "websocket": 0}
         #: ``(epoch, number, shown_ms, frame)`` for each frame put on the display (the seen-picture score's capture)
         self.on_picture: Callable[[int, int | None, float, Any], None] | None = None
+        self.audio = AudioSync()  # the server's sound as heard on this link (headset/audio_sync.py)
 
     # ---- sending and receiving ------------------------------------------------------------------------------
 
@@ -195,6 +202,11 @@ class Link:
             if number is not None and shown is not False:
                 await self.send(p.Shown(number, shown_ms))
 
+    def _hear(self, track: Any) -> None:
+        if track.kind == "audio":
+            on_frame = functools.partial(self.audio.on_frame, self.epoch)
+            self._tasks.append(asyncio.ensure_future(receive_audio(track, on_frame, self._now, self.lost)))
+
     # ---- opening and closing ----------------------------------------------------------------------------------
 
     async def wait_lost(self, stop: asyncio.Event, timeout_s: float) -> None:
@@ -234,6 +246,8 @@ class Link:
         except (TimeoutError, aiohttp.ClientError, OSError) as exc:
             raise ReplayError(f"{url}: cannot reach the server ({exc or type(exc).__name__})") from None
         self._tasks.append(asyncio.ensure_future(self._read()))
+        if hello.audio and hello.audio_delay_ms is None:  # what this headset's playout adds to the sound's path
+            hello = dataclasses.replace(hello, audio_delay_ms=PLAYOUT_DELAY_MS)
         await self.send(hello)
         self.welcome = welcome = await asyncio.wait_for(self._welcome, timeout_s)
         if relay_only and not any(u.startswith("turn") for s in welcome.ice_servers for u in s.urls):
@@ -260,8 +274,10 @@ class Link:
         )
         if pose_channel:
             self.pose_channel = pc.createDataChannel(p.POSE_CHANNEL_LABEL, ordered=False, maxRetransmits=0)
+        if welcome.audio is not None:  # the content's sound (docs/protocol.md, hello.audio)
+            pc.addTransceiver("audio", direction="recvonly")
         tracks: asyncio.Queue[Any] = asyncio.Queue()
-        pc.on("track", lambda track: tracks.put_nowait(track) if track.kind == "video" else None)
+        pc.on("track", lambda track: tracks.put_nowait(track) if track.kind == "video" else self._hear(track))
         await pc.setLocalDescription(await pc.createOffer())
         await self.send(p.Offer(pc.localDescription.sdp))
         answer = await asyncio.wait_for(self._answer, timeout_s)

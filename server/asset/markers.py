@@ -12,7 +12,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import butter, sosfilt, sosfilt_zi
 
 from server.asset.audio import SAMPLE_RATE_HZ, Pcm
 
@@ -64,16 +63,14 @@ class Marker:
 
 class MarkerDetector:
     """Finds the markers in a stream of mono samples fed in pieces of any size (:meth:`feed`), each piece with
-    the time of its first sample: a high-pass (that takes the hum out), an onset where the level first crosses
-    a third of the burst's, and the pitch from the spectrum of the burst's first ``BURST_S / 2`` s."""
+    the time of its first sample: an onset where the level first crosses a third of the burst's (the hum, a tenth
+    of the burst, never does), and the pitch from the spectrum of the burst's first ``BURST_S / 2`` s."""
 
     THRESHOLD = BURST_LEVEL / 3
     REFRACTORY_S = 2 * BURST_S
 
     def __init__(self, sample_rate: int = SAMPLE_RATE_HZ) -> None:
         self.rate = sample_rate
-        self._sos = butter(4, 450.0, "highpass", fs=sample_rate, output="sos")
-        self._zi = sosfilt_zi(self._sos) * 0.0
         self._last_onset_s = -np.inf
         self._pending: tuple[float, list[np.ndarray]] | None = None  # an onset waiting for its burst's samples
 
@@ -82,7 +79,6 @@ class MarkerDetector:
         x = np.asarray(samples, dtype=np.float64).reshape(-1)
         if samples.dtype == np.int16:
             x = x / 32768.0
-        hp, self._zi = sosfilt(self._sos, x, zi=self._zi)
         found: list[Marker] = []
         start = 0
         while start < len(x):
@@ -95,7 +91,7 @@ class MarkerDetector:
                     found.append(Marker(onset_s, self._pitch(np.concatenate(parts))))
                     self._pending = None
                 continue
-            above = np.flatnonzero(np.abs(hp[start:]) > self.THRESHOLD)
+            above = np.flatnonzero(np.abs(x[start:]) > self.THRESHOLD)
             hit = next(
                 (
                     int(i) + start

@@ -19,6 +19,7 @@ MIN_FPS = 1.0
 MAX_FPS = 240.0
 MIN_SCALE = 0.1
 MAX_BITRATE_KBPS = 500_000
+MAX_AUDIO_DELAY_MS = 1000.0
 
 
 @dataclass(frozen=True)
@@ -97,6 +98,9 @@ class Hello:
     depth: bool = False
     #: the content's sound on the offer's audio m-line, where the content has sound (docs/protocol.md)
     audio: bool = True
+    #: how long the client's sound takes from the server to its ears (ms: network, jitter buffer, output); None:
+    #: the server's ``--audio-delay-ms``
+    audio_delay_ms: float | None = None
 
     @classmethod
     def parse(cls, obj: dict[str, Any], limits: MessageLimits) -> Hello:
@@ -158,6 +162,9 @@ class Hello:
         content_viewport = f.boolean(obj, "hello", "content_viewport", False)
         depth = f.boolean(obj, "hello", "depth", False)
         audio = f.boolean(obj, "hello", "audio", True)
+        audio_delay = f.number(obj, "hello", "audio_delay_ms", optional=True)
+        if audio_delay is not None and not 0 <= audio_delay <= MAX_AUDIO_DELAY_MS:
+            raise f.bad("hello", "audio_delay_ms", f"{audio_delay} is not in 0..{MAX_AUDIO_DELAY_MS:g}")
         return cls(
             version,
             client,
@@ -177,6 +184,7 @@ class Hello:
             content_viewport=content_viewport,
             depth=depth,
             audio=audio,
+            audio_delay_ms=audio_delay,
         )
 
     def to_json(self) -> dict[str, Any]:
@@ -209,6 +217,8 @@ class Hello:
             out["depth"] = True
         if not self.audio:
             out["audio"] = False
+        if self.audio_delay_ms is not None:
+            out["audio_delay_ms"] = self.audio_delay_ms
         return out
 
 

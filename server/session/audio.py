@@ -2,11 +2,13 @@
 ``vvcast serve`` does not say ``--no-audio``, the hello does not say ``audio: false``, the offer has an audio
 m-line), and where in the content the sound sent now must be.
 
-The frames' clock: the server renders content time ``c = tick_s - first_tick_s`` (server/session/session.py) and
-that frame is shown about ``tick_to_shown`` later (the session's look-ahead measures it from the client's
-``shown`` reports). A sound sent now reaches the listener's ears ``audio_delay_ms`` later (encoding, network, the
-receiver's jitter buffer). So the sound sent at ``now`` is that of ``c = now - first_tick_s - tick_to_shown +
-audio_delay``: it plays when the frame of ``c`` is shown.
+The frames' clock: the server renders content time ``c = tick_s - first_tick_s`` (server/session/session.py),
+starting the render ``render_lag`` after the tick (more when the producer runs behind: the session keeps the
+median), and that frame is shown about ``tick_to_shown`` after its render start (the session's look-ahead measures
+it from the client's ``shown`` reports). A sound sent now reaches the listener's ears ``audio_delay_ms`` later
+(encoding, network, the receiver's jitter buffer; ``hello.audio_delay_ms`` when the client says). So the sound
+sent at ``now`` is that of ``c = now - first_tick_s - render_lag - tick_to_shown + audio_delay``: it plays when the
+frame of ``c`` is shown.
 """
 
 from __future__ import annotations
@@ -51,8 +53,13 @@ def soundtrack_for(session: Session, hello: p.Hello) -> Soundtrack | None:
 
 def content_position(session: Session) -> Callable[[float], float | None]:
     """The content time (s) whose sound is to be sent at server monotonic time ``now_s``; None before the first
-    frame's tick. Until the first ``shown`` report the tick -> shown delay is the look-ahead's starting value."""
-    delay_s = session.config.audio_delay_ms / 1000.0
+    frame's tick. Until the first ``shown`` report the tick -> shown delay is the look-ahead's starting value.
+    Made at the offer, after the hello."""
+    hello = session.hello
+    delay_ms = session.config.audio_delay_ms
+    if hello is not None and hello.audio_delay_ms is not None:
+        delay_ms = hello.audio_delay_ms
+    delay_s = delay_ms / 1000.0
 
     def position(now_s: float) -> float | None:
         first = session.first_tick_s
@@ -61,7 +68,8 @@ def content_position(session: Session) -> Callable[[float], float | None]:
         shown_ms = session.lookahead.tick_to_shown_ms
         if shown_ms is None:
             shown_ms = session.lookahead.value_ms
-        return now_s - first - shown_ms / 1000.0 + delay_s
+        lag_ms = session.render_lag.quantile(0.5) or 0.0
+        return now_s - first - (lag_ms + shown_ms) / 1000.0 + delay_s
 
     return position
 

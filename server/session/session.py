@@ -30,7 +30,7 @@ from server.render.worker import RendererLike, RenderJob, RenderWorker
 from server.session.audio import Soundtrack
 from server.session.clock import ClockOffsetEstimator, server_ms
 from server.session.handlers import HANDLERS, on_pose
-from server.session.lookahead import LookaheadEstimator
+from server.session.lookahead import LookaheadEstimator, SlidingQuantile
 from server.session.metrics import ServerMetrics
 from server.session.outbox import Outbox, Serialisable
 from server.session.planner import FramePlanner
@@ -114,6 +114,7 @@ class Session:
         self.track: SteadyRateVideoTrack | None = None
         self.soundtrack: Soundtrack | None = None  # the content's sound, when this session gets it (session/audio.py)
         self.audio_track: SoundtrackTrack | None = None  # from the offer on, when the offer has an audio m-line
+        self.render_lag = SlidingQuantile(self.config.lat_window)  # ms from each frame's tick to its render start
         #: the pose arrivals the ticks follow (server/session/pose_phase.py); None: ticks on the server's clock only
         self.pose_phase = PosePhase() if self.config.pose_sync else None
         self.poses = PoseIntake()  # how the poses came: WebSocket or data channel (server/session/pose_channel.py)
@@ -235,7 +236,9 @@ class Session:
             self._first_tick_s = tick_s
         layout = self.foveation.layout(self.view)
         # the tick, or later when the producer runs behind: what the frame's delay counts from
-        planned = self.planner.plan(number, server_ms(), layout)
+        start_ms = server_ms()
+        planned = self.planner.plan(number, start_ms, layout)
+        self.render_lag.add(start_ms - tick_s * 1000.0)  # the content clock's part of the delay (session/audio.py)
         view, request = self.view, None
         if self.content_viewport is not None:
             scale = 1.0 if self.quality is None else self.quality.state.scale

@@ -1,0 +1,68 @@
+"""The fake headset's ears (headset/audio_sync.py): the demo soundtrack's frames handed over as a receiver would,
+their playout timeline, the markers found and matched with the shown frames of their content frames (the live
+replays are test_audio_replay.py)."""
+
+from __future__ import annotations
+
+import av
+import numpy as np
+
+from headset.audio_sync import OUTPUT_SLACK_MS, AudioSync
+from server.asset.markers import EVERY_FRAMES, soundtrack
+
+FPS = 30.0
+FRAMES = 60  # the demo's: four markers a loop
+
+
+def _frames(pcm: np.ndarray, start_pts: int = 0) -> list[av.AudioFrame]:
+    out = []
+    for i in range(0, len(pcm), 960):
+        frame = av.AudioFrame.from_ndarray(pcm[i : i + 960].reshape(1, -1), format="s16", layout="mono")
+        frame.sample_rate, frame.pts = 48000, start_pts + i
+        out.append(frame)
+    return out
+
+
+def _shown(loops: int, shown_at_ms, session: int = 0) -> list[tuple[int, float, int]]:
+    """Every content frame of ``loops`` loops, content frame c of loop n shown at ``shown_at_ms(n, c)``."""
+    return [(session, shown_at_ms(n, c), c) for n in range(loops) for c in range(FRAMES)]
+
+
+def test_markers_in_sync_give_offsets_near_zero_and_no_drift() -> None:
+    pcm = np.concatenate([soundtrack(FRAMES, FPS).samples[:, 0]] * 3)  # three loops, 6 s
+    sync = AudioSync()
+    t0_ms = 1000.0  # the first frame is handed over then, and plays OUTPUT_SLACK_MS later
+    for frame in _frames(pcm):
+        sync.on_frame(0, frame, t0_ms + frame.pts / 48.0 - 5.0 * (frame.pts > 0))  # the others 5 ms early
+    play0 = t0_ms + OUTPUT_SLACK_MS
+    late_ms = 12.0  # the video shows each frame 12 ms after its sound plays: the sound is 12 ms early
+    summary = sync.summary(_shown(3, lambda n, c: play0 + (n * FRAMES + c) * 1000 / FPS + late_ms))
+    assert summary["received"] == len(pcm) // 960 and summary["gaps"] == 0
+    assert summary["markers"] == 3 * FRAMES // EVERY_FRAMES == summary["matched"]
+    assert abs(summary["offset_ms_p50"] + late_ms) < 3 and abs(summary["abs_offset_ms_p95"] - late_ms) < 3
+    assert abs(summary["drift_ms"]) < 1
+
+
+def test_a_late_hand_over_re_anchors_and_drift_is_seen() -> None:
+    pcm = np.concatenate([soundtrack(FRAMES, FPS).samples[:, 0]] * 4)
+    sync = AudioSync()
+    stall_pts = 2 * 96000  # after two loops the receiver hands frames over 60 ms late (a stall): a gap
+    for frame in _frames(pcm):
+        late = 60.0 if frame.pts >= stall_pts else 0.0
+        sync.on_frame(0, frame, 1000.0 + frame.pts / 48.0 + late)
+    assert sync.gaps == 1
+    play0 = 1000.0 + OUTPUT_SLACK_MS
+    summary = sync.summary(_shown(4, lambda n, c: play0 + (n * FRAMES + c) * 1000 / FPS))
+    assert summary["matched"] == 16
+    # the second half plays 60 ms later than the first (re-anchored with the slack again): the drift
+    assert abs(summary["drift_ms"] - 60.0) < 3
+
+
+def test_markers_far_from_any_showing_are_not_matched_nor_before_the_warm_up() -> None:
+    pcm = soundtrack(FRAMES, FPS).samples[:, 0]
+    sync = AudioSync()
+    for frame in _frames(pcm):
+        sync.on_frame(0, frame, 1000.0 + frame.pts / 48.0)
+    assert sync.summary(_shown(1, lambda n, c: 1000.0 + c * 1000 / FPS + 400.0))["matched"] == 0
+    assert sync.summary(_shown(1, lambda n, c: 1000.0 + c * 1000 / FPS), since_ms=1600.0)["matched"] == 2
+    assert sync.summary([(1, 1000.0, 0)])["matched"] == 0  # another session's frames
