@@ -16,7 +16,12 @@ as the headset does). Parts:
 - ``adaptive``: the quality controller's own choice (adapt on, foveation as a headset asks: on);
 - ``predictors``: the HoloLens 2 class's adaptive stream with ``kalman``, ``baseline`` and ``cv``, at the default
   network and at 80 ms round trip (+- 10 ms), each scored with rotation reprojection and rescored without any
-  (``vvcast score --reprojection none``).
+  (``vvcast score --reprojection none``);
+- ``viewport``: the adaptive stream with whole eyes against content boxes (``--content-viewport``), ``--repeat``
+  interleaved pairs: frame rate, content density (video pixels per eye pixel of area on the content), FLIP;
+- ``depth``: content boxes with depth reprojection (``--reprojection depth``), ``kalman`` and ``baseline``, at the
+  default network and at 80 ms round trip, each rescored with rotation reprojection (the same frames);
+- ``cap``: whole eyes against content boxes under a 3 Mbit/s cap on the link.
 
 The table gives per run the frames shown per second, the stream, and the score (FLIP mean, PSNR-Y, holes, the
 registration p50 / p95); then, per class, the best fixed setting that holds the headset's own reprojection floor
@@ -30,6 +35,7 @@ import argparse
 import json
 import math
 import socket
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -37,7 +43,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from headset.network_faults import HOLOLENS2, QUEST3, Condition, Network, reexec_in_namespace, run_condition
+from headset.network_faults import (
+    HOLOLENS2,
+    QUEST3,
+    Condition,
+    Network,
+    cap_rule,
+    reexec_in_namespace,
+    run_condition,
+)
 
 ROOT = Path(__file__).resolve().parent.parent
 TRACE = ROOT.parent / "shared" / "traces" / "hololens" / "2.csv"
@@ -47,6 +61,8 @@ WITHIN = 1.10
 #: needs half of it)
 FLOOR_SHARE = 0.5
 PREDICTORS = ("kalman", "baseline", "cv")
+#: the parts whose runs are rescored with another reprojection method, and which
+RESCORE = {"predictors": "none", "depth": "rotation"}
 
 
 @dataclass(frozen=True)
@@ -107,6 +123,31 @@ def conditions(
                 predictor=predictor,
             )
             out.append(("predictors", rtt))
+    if "viewport" in parts:
+        for i in range(repeat):
+            n = f"-{i + 1}" if i else ""
+            out.append(("viewport", Condition(f"{key}-eyes{n}", f"{k.name} whole eyes", [*k.replay, *score])))
+            boxes = [*k.replay, "--content-viewport", *score]
+            out.append(("viewport", Condition(f"{key}-boxes{n}", f"{k.name} content boxes", boxes)))
+    if "depth" in parts:
+        depth = [*k.replay, "--content-viewport", "--reprojection", "depth", *score]
+        for predictor in ("kalman", "baseline"):
+            what = f"{k.name} boxes, depth, {predictor}"
+            out.append(("depth", Condition(f"{key}-depth-{predictor}", what, depth, predictor=predictor)))
+            rtt = Condition(
+                f"{key}-depth-{predictor}-rtt80",
+                f"{what}, RTT 80",
+                depth,
+                delay_ms=40.0,
+                jitter_ms=5.0,
+                predictor=predictor,
+            )
+            out.append(("depth", rtt))
+    if "cap" in parts:
+        cap = [cap_rule(3)]
+        out.append(("cap", Condition(f"{key}-eyes-cap3", f"{k.name} whole eyes, 3 Mbit/s", [*k.replay, *score], cap)))
+        boxes = [*k.replay, "--content-viewport", *score]
+        out.append(("cap", Condition(f"{key}-boxes-cap3", f"{k.name} content boxes, 3 Mbit/s", boxes, cap)))
     return out
 
 
@@ -119,14 +160,15 @@ def seen_row(part: str, c: Condition, measured: dict[str, Any], run: Path) -> di
     seen = data["summary"].get("seen") or {}
     row |= {k: measured.get(k) for k in ("fps", "stream", "scale", "m2p_p50", "m2p_p95", "dropped_late")}
     row |= {k: seen.get(k) for k in ("flip_mean", "psnr_db", "holes_pct", "reg_px_p50", "reg_px_p95")}
+    row["content_density"] = seen.get("content_density")
     row |= {"frames_scored": seen.get("frames_scored"), "score_s": seen.get("score_s")}
     return row
 
 
-def rescore_none(run: Path) -> dict[str, Any]:
-    """The run rescored without reprojection (``vvcast score --reprojection none``), its summary.seen."""
-    out = run.with_name(run.stem + "-none.json")
-    cmd = [sys.executable, "-m", "server.cli", "score", str(run), "--reprojection", "none", "--out", str(out), "-q"]
+def rescore(run: Path, method: str) -> dict[str, Any]:
+    """The run rescored with another reprojection method (``vvcast score --reprojection``), its summary.seen."""
+    out = run.with_name(f"{run.stem}-{method}.json")
+    cmd = [sys.executable, "-m", "server.cli", "score", str(run), "--reprojection", method, "--out", str(out), "-q"]
     subprocess.run(cmd, check=True, cwd=ROOT)
     return json.loads(out.read_text())["summary"]["seen"]
 
@@ -152,7 +194,7 @@ def _fmt(v: Any, spec: str) -> str:
 def print_table(rows: list[dict[str, Any]]) -> None:
     print(
         f"\n{'run':34} {'fps':>5} {'stream':>24} {'FLIP':>7} {'PSNR':>6} {'holes':>6} {'reg50':>6} {'reg95':>6} "
-        f"{'n':>3} {'score s':>7}"
+        f"{'n':>3} {'score s':>7} {'density':>7}"
     )
     for r in rows:
         if "error" in r:
@@ -161,12 +203,13 @@ def print_table(rows: list[dict[str, Any]]) -> None:
         print(
             f"{r['name']:34} {_fmt(r['fps'], '5.1f')} {str(r['stream']):>24} {_fmt(r['flip_mean'], '7.4f')} "
             f"{_fmt(r['psnr_db'], '6.2f')} {_fmt(r['holes_pct'], '6.2f')} {_fmt(r['reg_px_p50'], '6.1f')} "
-            f"{_fmt(r['reg_px_p95'], '6.1f')} {_fmt(r['frames_scored'], '3d')} {_fmt(r['score_s'], '7.1f')}"
+            f"{_fmt(r['reg_px_p95'], '6.1f')} {_fmt(r['frames_scored'], '3d')} {_fmt(r['score_s'], '7.1f')} "
+            f"{_fmt(r.get('content_density'), '7.4f')}"
         )
-        if "none" in r:
-            n = r["none"]
+        if "rescored" in r:
+            n = r["rescored"]
             print(
-                f"{'  ... no reprojection':34} {'':5} {'':>24} {_fmt(n.get('flip_mean'), '7.4f')} "
+                f"{'  ... rescored: ' + n['method']:34} {'':5} {'':>24} {_fmt(n.get('flip_mean'), '7.4f')} "
                 f"{_fmt(n.get('psnr_db'), '6.2f')} {_fmt(n.get('holes_pct'), '6.2f')} "
                 f"{_fmt(n.get('reg_px_p50'), '6.1f')} {_fmt(n.get('reg_px_p95'), '6.1f')}"
             )
@@ -196,16 +239,81 @@ def verdicts(rows: list[dict[str, Any]], keys: list[str]) -> int:
     return failed
 
 
+#: content boxes' targets: frame rate (fps) per class, density and FLIP against whole eyes
+BOX_FPS = {"quest3": 68.0, "hololens2": 57.0}
+BOX_DENSITY = 3.0
+BOX_FLIP = 0.7
+
+
+def _median(values: list[Any]) -> float | None:
+    present = [v for v in values if v is not None]
+    return float(statistics.median(present)) if present else None
+
+
+def viewport_verdicts(rows: list[dict[str, Any]], keys: list[str]) -> list[tuple[str, bool]]:
+    """Content boxes against whole eyes (medians over the pairs), depth against rotation, kalman against
+    baseline, the holes, and the bitrate cap: (what, held) for each measured."""
+    out: list[tuple[str, bool]] = []
+    ok_rows = [r for r in rows if "error" not in r]
+
+    def med(prefix: str, field: str) -> float | None:
+        return _median([r.get(field) for r in ok_rows if r["name"] == prefix or r["name"].startswith(prefix + "-")])
+
+    def get(name: str) -> dict[str, Any] | None:
+        return next((r for r in ok_rows if r["name"] == name), None)
+
+    def ratio(what: str, a: float | None, b: float | None, bound: float, above: bool = False) -> None:
+        if a is None or not b:
+            return
+        r = a / b
+        held = r >= bound if above else r <= bound
+        out.append((f"{what}: {a:.4f} / {b:.4f} = {r:.2f}x {'>=' if above else '<='} {bound:g}x", held))
+
+    for key in keys:
+        label = CLASSES[key].name
+        fps = med(f"{key}-boxes", "fps")
+        if fps is not None:
+            out.append((f"{label} boxes {fps:.1f} fps >= {BOX_FPS[key]:g}", fps >= BOX_FPS[key]))
+        density = (med(f"{key}-boxes", "content_density"), med(f"{key}-eyes", "content_density"))
+        ratio(f"{label} content density, boxes / whole eyes", *density, BOX_DENSITY, above=True)
+        flip = (med(f"{key}-boxes", "flip_mean"), med(f"{key}-eyes", "flip_mean"))
+        ratio(f"{label} FLIP, boxes / whole eyes", *flip, BOX_FLIP)
+        for net, holes_max in (("", 1.0), ("-rtt80", 3.0)):
+            k_run, b_run = get(f"{key}-depth-kalman{net}"), get(f"{key}-depth-baseline{net}")
+            where = f"{label} {'80 ms RTT' if net else 'default network'}"
+            if k_run is None:
+                continue
+            if net:
+                rot = k_run["rescored"]
+                ratio(
+                    f"{where}: registration p95, depth / rotation", k_run.get("reg_px_p95"), rot.get("reg_px_p95"), 0.6
+                )
+                ratio(f"{where}: FLIP, depth / rotation", k_run.get("flip_mean"), rot.get("flip_mean"), 0.85)
+            if b_run is not None:
+                ratio(f"{where}: depth FLIP, kalman / baseline", k_run.get("flip_mean"), b_run.get("flip_mean"), 1.0)
+            holes = k_run.get("holes_pct")
+            if holes is not None:
+                out.append((f"{where}: holes {holes:.2f} % <= {holes_max:g} %", holes <= holes_max))
+        e_cap, b_cap = get(f"{key}-eyes-cap3"), get(f"{key}-boxes-cap3")
+        if e_cap is not None and b_cap is not None:
+            ratio(f"{label} 3 Mbit/s: FLIP, boxes / whole eyes", b_cap.get("flip_mean"), e_cap.get("flip_mean"), 1.0)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--classes", default="quest3,hololens2", help="comma-separated: quest3, hololens2")
-    ap.add_argument("--parts", default="grid,adaptive,predictors", help="comma-separated: grid, adaptive, predictors")
+    ap.add_argument(
+        "--parts",
+        default="grid,adaptive,predictors",
+        help="comma-separated: grid, adaptive, predictors, viewport, depth, cap (default grid,adaptive,predictors)",
+    )
     ap.add_argument("--duration", type=float, default=16.0, help="measured seconds per run (16)")
     ap.add_argument("--warmup", type=float, default=4.0, help="settle seconds left out (4)")
     ap.add_argument("--samples", type=int, default=12, help="scored samples per run (12)")
     ap.add_argument("--scales", default="0.125,0.25,0.5", help="the grid's scales (0.125,0.25,0.5)")
     ap.add_argument("--foveation", default="on,off", help="the grid's foveation settings (on,off)")
-    ap.add_argument("--repeat", type=int, default=1, help="runs of the adaptive stream per class (1)")
+    ap.add_argument("--repeat", type=int, default=1, help="runs of the adaptive stream, pairs of viewport (1)")
     ap.add_argument("--only", default=None, help="comma-separated run names (after the other selections)")
     ap.add_argument("--trace", type=Path, default=TRACE)
     ap.add_argument("--out", type=Path, default=None, help="where the run JSONs go (default: a temporary dir)")
@@ -235,13 +343,16 @@ def main(argv: list[str] | None = None) -> int:
                 c, args.trace, args.duration, args.warmup, out_dir, port=_free_port(), cwd=ROOT, nice=False, after_s=600
             )
             row = seen_row(part, c, measured, out_dir / f"{name}.json")
-            if part == "predictors" and "error" not in row:
-                row["none"] = rescore_none(out_dir / f"{name}.json")
+            if part in RESCORE and "error" not in row:
+                row["rescored"] = {"method": RESCORE[part]} | rescore(out_dir / f"{name}.json", RESCORE[part])
             rows.append(row)
             print(json.dumps(row, default=str), flush=True)
             (out_dir / "results.json").write_text(json.dumps(rows, indent=1, default=str))
     print_table(rows)
     failed = verdicts(rows, keys)
+    for what, held in viewport_verdicts(rows, keys):
+        failed += not held
+        print(f"{'PASS' if held else 'FAIL'}  {what}")
     print(f"\n(run JSONs in {out_dir})")
     return 1 if failed else 0
 
