@@ -179,6 +179,17 @@ def test_an_eye_left_out_shows_nothing(xr_page) -> None:  # noqa: F811
     assert scores[0]["covered_share"] == 0.0 and scores[1]["covered_share"] > 0.1
 
 
+def test_a_frame_with_no_box_shows_nothing_in_either_eye(xr_page) -> None:  # noqa: F811
+    """A content frame with no geometry (or content behind the viewer) comes with ``viewport: []``: the server's frame
+    is empty, and both clients draw nothing in either eye (the background colour here, VR)."""
+    picture, _ = _video_with_boxes(BOXES, 280, 400)
+    page, log = xr_page(stereo=True)
+    result = _draw(page, picture, 2, "immersive-vr", "rotation", [], None)
+    scores = _compare(result, picture, 2, "rotation", [], None, BLACK)
+    _check(scores, log)
+    assert scores[0]["covered_share"] == scores[1]["covered_share"] == 0.0
+
+
 def test_the_browser_refuses_what_the_fake_headset_refuses(xr_page) -> None:  # noqa: F811
     page, _ = xr_page(stereo=True)
     got = page.evaluate(
