@@ -13,7 +13,8 @@ as the headset does). Parts:
 
 - ``grid``: ``--no-adapt`` at each frame rate of the class (the display rate, 3/4 and 1/2 of it) x each ``--scales``
   x foveation on / off;
-- ``adaptive``: the quality controller's own choice (adapt on, foveation as a headset asks: on);
+- ``adaptive``: the quality controller's own choice (adapt on, ``--prefer`` framerate or resolution, foveation
+  ``--adaptive-foveation``, default as a headset asks: on; these two apply to every adapting run below);
 - ``predictors``: the HoloLens 2 class's adaptive stream with ``kalman``, ``baseline`` and ``cv``, at the default
   network and at 80 ms round trip (+- 10 ms), each scored with rotation reprojection and rescored without any
   (``vvcast score --reprojection none``);
@@ -91,12 +92,33 @@ def _score_args(k: HeadsetClass, duration_s: float, samples: int) -> list[str]:
     return ["--score", "--score-every", str(every), "--display-hz", f"{k.display_hz:g}"]
 
 
+@dataclass(frozen=True)
+class Adaptive:
+    """How the adapting runs ask: ``hello.prefer`` and the foveation (auto: on, as a headset asks)."""
+
+    prefer: str = "framerate"
+    foveation: str = "auto"
+
+    def args(self) -> list[str]:
+        return ["--prefer", self.prefer, "--foveation", self.foveation]
+
+    def tag(self) -> str:
+        return f"{self.prefer}" + ("" if self.foveation == "auto" else f"-fov{self.foveation}")
+
+
 def conditions(
-    key: str, parts: set[str], scales: list[float], foveation: list[str], duration_s: float, samples: int, repeat: int
+    key: str,
+    parts: set[str],
+    scales: list[float],
+    foveation: list[str],
+    duration_s: float,
+    samples: int,
+    repeat: int,
+    adaptive: Adaptive = Adaptive(),
 ) -> list[tuple[str, Condition]]:
     """(part, condition) of one class, in the order they run."""
     k = CLASSES[key]
-    score = _score_args(k, duration_s, samples)
+    score = _score_args(k, duration_s, samples) + adaptive.args()
     out: list[tuple[str, Condition]] = []
     if "grid" in parts:
         for fps in k.fps_levels():
@@ -105,11 +127,13 @@ def conditions(
                     name = f"{key}-{fps:g}fps-s{scale:g}-fov{fov}"
                     what = f"{k.name} fixed {fps:g} fps, scale {scale:g}, foveation {fov}"
                     replay = [*k.replay, "--fps", f"{fps:g}", "--scale", f"{scale:g}", "--no-adapt"]
-                    out.append(("grid", Condition(name, what, [*replay, "--foveation", fov, *score])))
+                    grid_score = _score_args(k, duration_s, samples)
+                    out.append(("grid", Condition(name, what, [*replay, "--foveation", fov, *grid_score])))
     if "adaptive" in parts:
         for i in range(repeat):
-            name = f"{key}-adaptive" + (f"-{i + 1}" if i else "")
-            out.append(("adaptive", Condition(name, f"{k.name} adaptive", [*k.replay, *score])))
+            name = f"{key}-adaptive-{adaptive.tag()}" + (f"-{i + 1}" if i else "")
+            what = f"{k.name} adaptive, prefer {adaptive.prefer}, foveation {adaptive.foveation}"
+            out.append(("adaptive", Condition(name, what, [*k.replay, *score])))
     if "predictors" in parts and key == "hololens2":
         for predictor in PREDICTORS:
             here = Condition(f"{key}-{predictor}", f"{k.name} {predictor}", [*k.replay, *score], predictor=predictor)
@@ -314,7 +338,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scales", default="0.125,0.25,0.5", help="the grid's scales (0.125,0.25,0.5)")
     ap.add_argument("--foveation", default="on,off", help="the grid's foveation settings (on,off)")
     ap.add_argument("--repeat", type=int, default=1, help="runs of the adaptive stream, pairs of viewport (1)")
+    ap.add_argument(
+        "--prefer", choices=("framerate", "resolution"), default="framerate", help="the adapting runs' hello.prefer"
+    )
+    ap.add_argument(
+        "--adaptive-foveation", choices=("auto", "on", "off"), default="auto", help="the adapting runs' foveation"
+    )
     ap.add_argument("--only", default=None, help="comma-separated run names (after the other selections)")
+    ap.add_argument(
+        "--with", dest="earlier", type=Path, action="append", default=[],
+        help="an earlier run's results.json whose rows join the table and the verdicts (e.g. the grid's)",
+    )  # fmt: skip
     ap.add_argument("--trace", type=Path, default=TRACE)
     ap.add_argument("--out", type=Path, default=None, help="where the run JSONs go (default: a temporary dir)")
     args = ap.parse_args(argv)
@@ -332,9 +366,11 @@ def main(argv: list[str] | None = None) -> int:
     scales = [float(s) for s in args.scales.split(",")]
     foveation = args.foveation.split(",")
     only = set(args.only.split(",")) if args.only else None
+    earlier = [r for path in args.earlier for r in json.loads(path.read_text())]
     rows: list[dict[str, Any]] = []
     for key in keys:
-        for part, c in conditions(key, parts, scales, foveation, args.duration, args.samples, args.repeat):
+        adaptive = Adaptive(args.prefer, args.adaptive_foveation)
+        for part, c in conditions(key, parts, scales, foveation, args.duration, args.samples, args.repeat, adaptive):
             if only and c.name not in only:
                 continue
             name = c.name
@@ -348,6 +384,7 @@ def main(argv: list[str] | None = None) -> int:
             rows.append(row)
             print(json.dumps(row, default=str), flush=True)
             (out_dir / "results.json").write_text(json.dumps(rows, indent=1, default=str))
+    rows = earlier + rows
     print_table(rows)
     failed = verdicts(rows, keys)
     for what, held in viewport_verdicts(rows, keys):

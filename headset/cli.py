@@ -182,6 +182,14 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "with adapt the ceiling the server may step up to, with --no-adapt the size it streams at; default 1)",
     )
     parser.add_argument(
+        "--prefer",
+        choices=("framerate", "resolution"),
+        default="framerate",
+        help="when the server cannot keep up, what it keeps (hello.prefer): framerate (default: the resolution gives "
+        "way) or resolution (the frame rate gives way, down to half the rate asked for, which a headset's own "
+        "reprojection covers)",
+    )
+    parser.add_argument(
         "--no-adapt",
         action="store_true",
         help="ask the server not to adapt resolution, frame rate or bitrate (default: it adapts)",
@@ -294,6 +302,7 @@ def _config(args: argparse.Namespace, score: Any) -> Any:
         fps=args.fps,
         scale=args.scale,
         adapt=not args.no_adapt,
+        prefer=args.prefer,
         foveation=args.foveation == "on" or (args.foveation == "auto" and args.views == 2),
         content_viewport=args.content_viewport,
         depth=args.reprojection == "depth",

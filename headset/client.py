@@ -85,6 +85,7 @@ class ReplayConfig:
     fps: float | None = None
     scale: float = 1.0  # hello.scale: the resolution scale asked for (with adapt: the ceiling)
     adapt: bool = True
+    prefer: str = "framerate"  # hello.prefer: what the server keeps when it cannot keep up
     foveation: bool = False  # hello.foveation: the server's default layout (docs/foveation.md)
     content_viewport: bool = False  # hello.content_viewport: only each eye's content box (vvcast replay asks it)
     depth: bool = False  # hello.depth: each frame's depth grid (--reprojection depth)
@@ -232,6 +233,7 @@ class ReplaySession:
             fps=cfg.fps,
             scale=cfg.scale,
             adapt=cfg.adapt,
+            prefer=cfg.prefer,
             foveation=p.FoveationSettings() if cfg.foveation else None,
             content_viewport=cfg.content_viewport,
             depth=cfg.depth,

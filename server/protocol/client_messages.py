@@ -18,6 +18,8 @@ from server.protocol.foveation import FoveationSettings
 MIN_FPS = 1.0
 MAX_FPS = 240.0
 MIN_SCALE = 0.1
+#: hello.prefer's values (server/stream/quality.py PREFERENCES)
+PREFER = ("framerate", "resolution")
 MAX_BITRATE_KBPS = 500_000
 MAX_AUDIO_DELAY_MS = 1000.0
 
@@ -90,6 +92,9 @@ class Hello:
     bitrate_max_kbps: int | None = None
     #: whether the server may step resolution, frame rate and bitrate to keep up (docs/protocol.md, quality)
     adapt: bool = True
+    #: which gives way first when the box cannot keep up: "framerate" (the resolution gives way; the default) or
+    #: "resolution" (the frame rate, down to half the rate asked for; docs/protocol.md, quality)
+    prefer: str = "framerate"
     #: foveated encoding asked for (docs/foveation.md); None: whole frames
     foveation: FoveationSettings | None = None
     #: only the content's box of each eye rendered and sent (docs/protocol.md, "Content viewport and depth")
@@ -158,6 +163,9 @@ class Hello:
         if lo is not None and hi is not None and lo > hi:
             raise f.bad("hello", "bitrate_min_kbps", f"{lo} is above bitrate_max_kbps {hi}")
         adapt = f.boolean(obj, "hello", "adapt", True)
+        prefer = f.string(obj, "hello", "prefer", optional=True, max_len=20) or "framerate"
+        if prefer not in PREFER:
+            raise f.bad("hello", "prefer", f"{prefer!r} is not one of {', '.join(PREFER)}")
         foveation = FoveationSettings.parse(obj.get("foveation"))
         content_viewport = f.boolean(obj, "hello", "content_viewport", False)
         depth = f.boolean(obj, "hello", "depth", False)
@@ -180,6 +188,7 @@ class Hello:
             bitrate_min_kbps=lo,
             bitrate_max_kbps=hi,
             adapt=adapt,
+            prefer=prefer,
             foveation=foveation,
             content_viewport=content_viewport,
             depth=depth,
@@ -209,6 +218,8 @@ class Hello:
             out["bitrate_max_kbps"] = self.bitrate_max_kbps
         if not self.adapt:
             out["adapt"] = False
+        if self.prefer != "framerate":
+            out["prefer"] = self.prefer
         if self.foveation is not None:
             out["foveation"] = self.foveation.to_json()
         if self.content_viewport:

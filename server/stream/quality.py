@@ -27,6 +27,14 @@ Compute (the asked frame rate is kept first, as a headset's compositor needs it;
   back its ramp-ups after an overuse in the same spirit. A minute without busy content and it climbs again;
 - after a change it waits :data:`SETTLE` intervals before the next (the samples are of the new size by then).
 
+``prefer`` (``hello.prefer``) says which gives way first. ``framerate`` (the default, above): the resolution, the
+frame rate only at the smallest scale. ``resolution``: the frame rate first, down to the lowest of
+:func:`fps_levels` (half the rate asked for: the floor a headset's own reprojection needs, as it re-shows each frame
+at the display's rate), and the scale only for the overload the frame rate cannot cover (one change that does
+both); under budget the scale steps up first, the frame rate once the scale is at its ceiling. The seen-picture
+score finds the picture's error set by the resolution and nearly blind to the frame rate down to that floor
+(docs/measurements.md, the grid of fixed settings), so a headset that reprojects is better served this way.
+
 Bitrate (when ``adapt``): loss-based like WebRTC's GCC: RTCP loss (smoothed over intervals) over 10 % cuts the
 target by half the loss
 fraction and (when the encoder was sending about its target) to 95 % of what got through (sent x (1 - loss): the
@@ -93,6 +101,9 @@ RTT_QUEUE_MS = 60.0
 RTT_BACKOFF = 0.85
 RTT_WINDOW = 10
 BITS_PER_PIXEL_CEILING = 0.2
+PREFER_FRAMERATE = "framerate"
+PREFER_RESOLUTION = "resolution"
+PREFERENCES = (PREFER_FRAMERATE, PREFER_RESOLUTION)
 #: the bitrate range when neither the hello nor the server's configuration gives one (kbit/s)
 DEFAULT_MIN_KBPS = 300
 DEFAULT_MAX_KBPS = 50_000
@@ -168,6 +179,9 @@ class QualityController:
     start_kbps: int
     scale: float = 1.0
     adapt: bool = True
+    #: which gives way first when over budget: "framerate" (the resolution gives way) or "resolution" (the frame
+    #: rate, down to the lowest level); see the module docstring
+    prefer: str = PREFER_FRAMERATE
     #: the largest frame the server renders (scales down from the start to fit)
     max_size: tuple[int, int] | None = None
     state: QualityState = field(init=False)
@@ -191,6 +205,8 @@ class QualityController:
         lo, hi = self.bitrate_range_kbps
         if not 0 < lo <= hi:
             raise ValueError(f"bitrate range {lo}..{hi} kbit/s")
+        if self.prefer not in PREFERENCES:
+            raise ValueError(f"prefer {self.prefer!r}: choose from {', '.join(PREFERENCES)}")
         self.max_scale = self.scale
         if self.max_size is not None:  # scale down until the frame fits
             mw, mh = self.max_size
@@ -274,6 +290,8 @@ class QualityController:
             self._over = 0
             overload = max(load / (OVER_LOAD * 0.9), s.fps / max(fps_sent, 1.0) if behind else 0.0)
             why = f"{fps_sent:.1f} of {s.fps:g} fps" if behind else f"frame time {load * 100:.0f}% of the period"
+            if self.prefer == PREFER_RESOLUTION and self._fps_level + 1 < len(self.levels):
+                return self._rate_first_down(s, overload, why, severe)
             if s.scale > MIN_SCALE + 1e-6:
                 factor = min(0.9, max(MAX_STEP_DOWN, math.sqrt(1.0 / overload)))
                 scale = max(MIN_SCALE, s.scale * factor)
@@ -289,7 +307,12 @@ class QualityController:
             self._under += 1
             if self._under >= UP_AFTER:
                 self._under = 0
-                if self._fps_level > 0:
+                if self.prefer == PREFER_RESOLUTION and s.scale < self.max_scale - 1e-6:
+                    scale = min(self.max_scale, s.scale * SCALE_STEP_UP)
+                    if self.peak_load(scale, s.fps) <= OVER_LOAD:
+                        why = f"up: load {load * 100:.0f}%: scale {s.scale:.2f} -> {scale:.2f}"
+                        return self._changed(s, scale, s.fps, why)
+                elif self._fps_level > 0:
                     fps = self.levels[self._fps_level - 1]
                     if self.peak_load(s.scale, fps) <= OVER_LOAD:
                         self._fps_level -= 1
@@ -303,6 +326,22 @@ class QualityController:
         else:
             self._under = 0
         return s
+
+    def _rate_first_down(self, s: QualityState, overload: float, why: str, severe: bool) -> QualityState:
+        """``prefer`` resolution, over budget: the frame rate down to the level that covers ``overload`` (cost taken
+        as proportional to the rate), at most to the lowest; the scale only for what remains."""
+        level = self._fps_level + 1
+        while level + 1 < len(self.levels) and s.fps / self.levels[level] < overload:
+            level += 1
+        self._fps_level = level
+        fps = self.levels[level]
+        remaining = overload * fps / s.fps
+        scale = s.scale
+        if remaining > 1.0 / 0.9 and s.scale > MIN_SCALE + 1e-6:
+            scale = max(MIN_SCALE, s.scale * min(0.9, max(MAX_STEP_DOWN, math.sqrt(1.0 / remaining))))
+        size = f", scale {s.scale:.2f} -> {scale:.2f}" if scale != s.scale else ""
+        why = f"down: {why}: {s.fps:g} -> {fps:g} fps{size}"
+        return self._changed(s, scale, fps, why, settle=SEVERE_SETTLE if severe else SETTLE)
 
     def _changed(self, s: QualityState, scale: float, fps: float, reason: str, settle: int = SETTLE) -> QualityState:
         self._settle = settle
@@ -365,6 +404,7 @@ class QualityController:
         out = self.state.to_json()
         out.update(
             adapt=self.adapt,
+            prefer=self.prefer,
             asked={
                 "width": self.full_width,
                 "height": self.full_height,

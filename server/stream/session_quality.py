@@ -63,6 +63,7 @@ def hello_stream(msg: p.Hello, config: ServerConfig, width: int, height: int) ->
         start_kbps=min(max(config.bitrate_kbps, lo), hi),
         scale=msg.scale,
         adapt=msg.adapt and config.adapt,
+        prefer=msg.prefer,
         max_size=(config.max_width, config.max_height),
     )
 
@@ -78,6 +79,7 @@ def welcome_stream(q: QualityController, foveated: bool = False, content_viewpor
         "fps_asked": q.asked_fps,
         "bitrate_kbps": {"min": q.bitrate_range_kbps[0], "max": q.bitrate_range_kbps[1], "start": q.state.bitrate_kbps},
         "adapt": q.adapt,
+        "prefer": q.prefer,
         "foveated": foveated,
     }
     if content_viewport:

@@ -166,6 +166,9 @@ def test_hello_stream_settings_round_trip_and_bounds():
         width=4128, height=2208, fps=72.0, scale=0.5, bitrate_min_kbps=500, bitrate_max_kbps=30000, adapt=False
     )
     assert p.parse_client_message(json.dumps(hello.to_json())) == hello
+    rate_last = p.Hello(prefer="resolution")
+    assert rate_last.to_json()["prefer"] == "resolution" and "prefer" not in hello.to_json()
+    assert p.parse_client_message(json.dumps(rate_last.to_json())) == rate_last
     base = {"type": "hello", "version": 1}
     for bad in (
         {"fps": 0},
@@ -173,6 +176,8 @@ def test_hello_stream_settings_round_trip_and_bounds():
         {"scale": 0},
         {"scale": 1.5},
         {"adapt": "yes"},
+        {"prefer": "speed"},
+        {"prefer": 1},
         {"bitrate_min_kbps": 9000, "bitrate_max_kbps": 1000},
     ):
         with pytest.raises(p.ProtocolError) as err:
