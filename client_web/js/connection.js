@@ -34,7 +34,7 @@ export class Connection {
    * @param {string} opts.url            WebSocket URL (socketUrl())
    * @param {() => object} opts.hello    builds the `hello` message (called at every (re)connect)
    * @param {object} opts.on             callbacks: state(state, detail), welcome(msg), frame(msg), stats(msg),
-   *                                     error(msg), track(MediaStream), rtt(ms, offsetMs)
+   *                                     error(msg), track(MediaStream), audio(MediaStream), rtt(ms, offsetMs)
    */
   constructor({ url, hello, on }) {
     this.url = url;
@@ -234,9 +234,12 @@ export class Connection {
     const transceiver = pc.addTransceiver("video", { direction: "recvonly" });
     preferCodec(transceiver, welcome.codec);
     this.poseChannel = pc.createDataChannel(POSE_CHANNEL_LABEL, { ordered: false, maxRetransmits: 0 });
+    if (welcome.audio) pc.addTransceiver("audio", { direction: "recvonly" }); // the content's sound (audio.js)
     pc.ontrack = (ev) => {
       if (gen !== this._generation) return;
-      this.on.track?.(ev.streams[0] ?? new MediaStream([ev.track]));
+      const stream = ev.streams[0] ?? new MediaStream([ev.track]);
+      if (ev.track.kind === "audio") this.on.audio?.(new MediaStream([ev.track]));
+      else this.on.track?.(stream);
     };
     pc.onconnectionstatechange = () => {
       if (gen !== this._generation) return;

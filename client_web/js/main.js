@@ -2,6 +2,8 @@
 // overlay, trace recording and replay. Everything a script or test may read or drive is on window.vvcast
 // (see docs/client.md). Clock: performance.now() ms for every t_ms sent (clock.js).
 
+import { SpatialAudio } from "./audio.js";
+import { wireAudioControls } from "./audio_controls.js";
 import { clientToUnixMs, nowMs } from "./clock.js";
 import { Connection, socketUrl } from "./connection.js";
 import { DesktopControl } from "./desktop_control.js";
@@ -144,6 +146,7 @@ class App {
     this.hud.set(this.stats.hud);
     this.xr.hud = this.hud;
     this.watcher = new FrameWatcher(this.video, (info) => this.onVideoFrame(info));
+    this.audio = new SpatialAudio(); // the content's sound at the figure (audio.js)
     this.connection = new Connection({
       url: socketUrl(location, params.get("token")),
       hello: () => this.buildHello(),
@@ -154,6 +157,7 @@ class App {
         stats: (msg) => this.onServerStats(msg),
         error: (msg) => this.onError(msg),
         track: (stream) => this.onTrack(stream),
+        audio: (stream) => this.audio.attach(stream),
         rtt: (rtt, offset) => {
           this.stats.rttMs = rtt;
           this.stats.clockOffsetMs = offset;
@@ -162,6 +166,7 @@ class App {
     });
     this.overlay = createOverlay(this, params.get("stats") === "1");
     this.desktopViewport = new DesktopViewport(this.video);
+    this.refreshSound = wireAudioControls(this.audio);
   }
 
   /** A frame message: kept for its video frame, with the eye count of the session that sent it. */
@@ -257,6 +262,7 @@ class App {
   }
 
   onWelcome(msg) {
+    this.audio.onWelcome(msg);
     this.stats.session = msg.session;
     this.stats.sessions++;
     this.stats.predictor = msg.predictor ?? null;
@@ -296,6 +302,7 @@ class App {
 
   // ---- poses
   sendPose(tMs, position, orientation) {
+    this.audio.setListener(position, orientation); // the sound follows the head at once (audio.js)
     this.history.add(tMs, position, orientation);
     this.stats.pose = { position, orientation };
     if (this.stats.recording && this.recorder.add(clientToUnixMs(tMs), position, orientation)) {
@@ -406,6 +413,7 @@ class App {
     s.registrationErrorM = this.windows.regM.median(now);
     s.bitrateKbps = this.connection.bitrateKbps;
     s.posesVia = { ...this.connection.posesVia };
+    s.sound = this.audio.state; // "none", "waiting", "blocked", "muted" or "playing" (audio.js)
     s.reprojection = this.reprojection;
     s.reprojectionMethod = this.reprojectionMethod;
     s.viewport = this.xr.session ? Boolean(this.xr.currentPlacement) : this.desktopViewport.active;
@@ -511,6 +519,7 @@ class App {
   }
 
   async enterXR(mode) {
+    this.audio.resume(); // in the gesture that enters XR: the browser lets the sound start
     let canvas = this.xrCanvas;
     if (!canvas) canvas = this.xrCanvas = document.createElement("canvas");
     await this.xr.enter(mode, canvas);
@@ -581,6 +590,7 @@ async function boot() {
       xr: app.xr,
       control: app.control,
       connection: app.connection,
+      audio: app.audio,
     });
     app.start();
     app.overlay.xrButtons(await supportedModes());

@@ -35,6 +35,7 @@ class AudioTrack:
     sample_rate: int
     channels: int
     duration_s: float
+    manifest: Path | None = None  # the manifest that names it (None: not yet in one)
 
     def to_json(self) -> dict:
         return {
@@ -178,7 +179,8 @@ def read_audio(manifest: dict, mpath: Path, frames_s: float, frame_s: float) -> 
             f"audio is {entry['codec']} {entry['sample_rate']} Hz, {entry['channels']} channel(s): "
             f"only {CODEC} {SAMPLE_RATE_HZ} Hz, 1 or 2 channels",
         )
-    track = AudioTrack(mpath.parent / entry["file"], CODEC, SAMPLE_RATE_HZ, entry["channels"], entry["duration_s"])
+    file = mpath.parent / entry["file"]
+    track = AudioTrack(file, CODEC, SAMPLE_RATE_HZ, entry["channels"], entry["duration_s"], mpath)
     if not track.file.is_file():
         raise AssetError(track.file, "audio file named in the manifest not found")
     if abs(track.duration_s - frames_s) > frame_s + 1e-9:

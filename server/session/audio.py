@@ -17,8 +17,12 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from server import protocol as p
 from server.asset.audio import CODEC, Pcm, check_audio
+from server.asset.manifest import read_manifest
+from server.render.camera import CONTENT_ANCHOR_M
 from server.stream.audio_track import SoundtrackTrack
 
 if TYPE_CHECKING:
@@ -27,14 +31,25 @@ if TYPE_CHECKING:
 
 @dataclass(frozen=True)
 class Soundtrack:
-    """The content's sound, decoded once for every session: the PCM and the frames' loop length (s)."""
+    """The content's sound, decoded once for every session: the PCM, the frames' loop length (s) and where the
+    sound comes from (``source_m``: the centre of the content's bounds where the renderer places it, Unity, m)."""
 
     pcm: Pcm
     loop_s: float
+    source_m: tuple[float, float, float]
 
-    def welcome(self) -> dict:
-        """``welcome.audio``."""
-        return {"codec": CODEC, "sample_rate": self.pcm.sample_rate, "channels": self.pcm.channels}
+    def welcome(self, hello: p.Hello) -> dict:
+        """``welcome.audio``: the codec, rate and channels, and ``position_m``: the source in the client's
+        convention and tracking space (less its ``origin_m``), where the client places the sound."""
+        c = p.convention(hello.convention)
+        origin = c.vector_to_unity(hello.origin_m)
+        at = c.vector_to_unity(tuple(s - o for s, o in zip(self.source_m, origin, strict=True)))  # an involution
+        return {
+            "codec": CODEC,
+            "sample_rate": self.pcm.sample_rate,
+            "channels": self.pcm.channels,
+            "position_m": [round(v, 4) for v in at],
+        }
 
 
 def load_soundtrack(asset: object, enabled: bool) -> Soundtrack | None:
@@ -43,7 +58,13 @@ def load_soundtrack(asset: object, enabled: bool) -> Soundtrack | None:
     track = getattr(asset, "audio", None)
     if not enabled or track is None:
         return None
-    return Soundtrack(check_audio(track), float(asset.duration_s))  # type: ignore[attr-defined]
+    _, manifest = read_manifest(track.manifest or track.file.parent)
+    return Soundtrack(check_audio(track), float(asset.duration_s), _centre(manifest))  # type: ignore[attr-defined]
+
+
+def _centre(manifest: dict) -> tuple[float, float, float]:
+    lo, hi = np.asarray(manifest.get("bounds_m", [[0, 0, 0], [0, 0, 0]]), dtype=float)
+    return tuple(float(v) for v in CONTENT_ANCHOR_M + (lo + hi) / 2)  # type: ignore[return-value]
 
 
 def soundtrack_for(session: Session, hello: p.Hello) -> Soundtrack | None:

@@ -112,7 +112,7 @@ async def on_hello(session: Session, msg: p.Hello) -> None:
             max_message_bytes=config.max_message_bytes,
             max_messages_per_s=config.max_messages_per_s,
             server_ms=server_ms(),
-            audio=None if session.soundtrack is None else session.soundtrack.welcome(),
+            audio=None if session.soundtrack is None else session.soundtrack.welcome(msg),
             stream=_welcome_stream(session, view, foveation_off),
         )
     )

@@ -131,7 +131,9 @@ def test_a_session_hears_the_demo_soundtrack_in_order_and_counts_it() -> None:
                 await peer.close()
 
     welcome, video, audio, stats, metrics = asyncio.run(main())
+    position = welcome["audio"].pop("position_m")  # the figure's centre, in the hello's (unity) convention
     assert welcome["audio"] == {"codec": "opus", "sample_rate": 48000, "channels": 1}
+    assert abs(position[2] - 2.0) < 0.2 and 1.4 < position[1] < 1.9, position
     assert len(audio) >= 150 and video, (len(audio), len(video))
     heard = _markers(audio)
     assert len(heard) >= 5, heard
