@@ -115,10 +115,16 @@ def conditions(
     samples: int,
     repeat: int,
     adaptive: Adaptive = Adaptive(),
+    window: tuple[float, float] = (3.0, 5.0),
 ) -> list[tuple[str, Condition]]:
-    """(part, condition) of one class, in the order they run."""
+    """(part, condition) of one class, in the order they run. ``window``: (warm-up, settle) s: a fixed cell starts
+    ``settle`` s into the trace, an adapting run at its start with ``settle`` s more warm-up to find its setting, so
+    that every run scores the same stretch of the trace."""
     k = CLASSES[key]
-    score = _score_args(k, duration_s, samples) + adaptive.args()
+    warmup_s, settle_s = window
+    # the later --duration / --warmup win over run_condition's own (argparse keeps the last)
+    settle = ["--duration", f"{duration_s + warmup_s + settle_s:g}", "--warmup", f"{warmup_s + settle_s:g}"]
+    score = _score_args(k, duration_s, samples) + adaptive.args() + settle
     out: list[tuple[str, Condition]] = []
     if "grid" in parts:
         for fps in k.fps_levels():
@@ -127,7 +133,7 @@ def conditions(
                     name = f"{key}-{fps:g}fps-s{scale:g}-fov{fov}"
                     what = f"{k.name} fixed {fps:g} fps, scale {scale:g}, foveation {fov}"
                     replay = [*k.replay, "--fps", f"{fps:g}", "--scale", f"{scale:g}", "--no-adapt"]
-                    grid_score = _score_args(k, duration_s, samples)
+                    grid_score = [*_score_args(k, duration_s, samples), "--start", f"{settle_s:g}"]
                     out.append(("grid", Condition(name, what, [*replay, "--foveation", fov, *grid_score])))
     if "adaptive" in parts:
         for i in range(repeat):
@@ -335,6 +341,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--duration", type=float, default=16.0, help="measured seconds per run (16)")
     ap.add_argument("--warmup", type=float, default=4.0, help="settle seconds left out (4)")
     ap.add_argument("--samples", type=int, default=12, help="scored samples per run (12)")
+    ap.add_argument(
+        "--settle", type=float, default=5.0,
+        help="adapting runs' extra warm-up, and how far into the trace the fixed cells start (5): the same stretch",
+    )  # fmt: skip
     ap.add_argument("--scales", default="0.125,0.25,0.5", help="the grid's scales (0.125,0.25,0.5)")
     ap.add_argument("--foveation", default="on,off", help="the grid's foveation settings (on,off)")
     ap.add_argument("--repeat", type=int, default=1, help="runs of the adaptive stream, pairs of viewport (1)")
@@ -370,7 +380,10 @@ def main(argv: list[str] | None = None) -> int:
     rows: list[dict[str, Any]] = []
     for key in keys:
         adaptive = Adaptive(args.prefer, args.adaptive_foveation)
-        for part, c in conditions(key, parts, scales, foveation, args.duration, args.samples, args.repeat, adaptive):
+        window = (args.warmup, args.settle)
+        for part, c in conditions(
+            key, parts, scales, foveation, args.duration, args.samples, args.repeat, adaptive, window
+        ):
             if only and c.name not in only:
                 continue
             name = c.name
