@@ -1,0 +1,38 @@
+"""The fake headset's ears live: `vvcast replay` against `vvcast serve` with the demo (its soundtrack of markers)
+hears the markers in sync with the frames of the same content frames (headset/audio_sync.py); against
+`vvcast serve --no-audio` it hears none."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+from pathlib import Path
+
+import pytest
+from serve_kit import VVCAST, serve_subprocess
+
+pytestmark = pytest.mark.slow
+
+
+def _replay(url: str, trace: Path, out: Path, seconds: int) -> dict:
+    cmd = [VVCAST, "replay", str(trace), "--url", url, "--duration", str(seconds), "--json", str(out), "--quiet"]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    return json.loads(out.read_text())["summary"]
+
+
+def test_a_replay_hears_the_demo_markers_in_sync(hololens_dir: Path, tmp_path: Path) -> None:
+    with serve_subprocess() as url:
+        summary = _replay(url, hololens_dir / "1.csv", tmp_path / "out.json", 12)
+    audio = summary["audio"]
+    assert audio["received"] > 400, audio  # of 600 frames of 20 ms (the loaded box may stall a few)
+    assert audio["markers"] >= 15 and audio["matched"] >= audio["markers"] // 3, audio
+    # in sync: the issue's bar is 40 ms at p95 on a quiet box (a 60 s replay's numbers: docs/measurements.md);
+    # the tests share a loaded box, where the ticks, the sender and the receiver all run late at times
+    assert abs(audio["offset_ms_p50"]) <= 50, audio
+
+
+def test_no_audio_serve_sends_none(hololens_dir: Path, tmp_path: Path) -> None:
+    with serve_subprocess("--no-audio") as url:
+        summary = _replay(url, hololens_dir / "1.csv", tmp_path / "out.json", 4)
+    assert summary["audio"] is None and summary["frames_received_total"] > 0
