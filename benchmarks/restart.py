@@ -125,25 +125,27 @@ def _replay(url: str, trace: Path, out: Path, args: argparse.Namespace) -> subpr
     return subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
 
 
-def _arrival(trace: str, out: Path, ready_ms: float) -> Arrival:
+def _arrival(trace: str, out: Path, stopped_ms: float, ready_ms: float) -> Arrival:
+    """One headset's way back through the restart: its first loss after the stop signal (a later loss, e.g. a
+    connection that failed under load, is another story: ``sessions`` shows it) and the first frame shown after."""
     got = Arrival(trace)
     if not out.is_file():
         return got
     data = json.loads(out.read_text())
     s = data["summary"]
     got.sessions = len(s["sessions"])
-    if not s["reconnects"] or got.sessions < 2:
+    losses = [e for e in s["reconnects"] if e["lost_ms"] >= stopped_ms]
+    if not losses:
         return got
-    back = s["reconnects"][-1]
+    back = losses[0]
     got.attempts = back["attempts"]
     if back.get("tried_ms") is not None:
         got.tried_ms = back["tried_ms"] - ready_ms
     if back["back_ms"] is not None:
         got.session_ms = back["back_ms"] - ready_ms
-    last = max(f["session"] for f in data["frames"]) if data["frames"] else None
-    shown = [f["shown_ms"] for f in data["frames"] if f["session"] == last and back["back_ms"] is not None]
-    if shown:
-        got.shown_ms = min(shown) - ready_ms
+        shown = [f["shown_ms"] for f in data["frames"] if f["shown_ms"] >= back["back_ms"]]
+        if shown:
+            got.shown_ms = min(shown) - ready_ms
     return got
 
 
@@ -180,7 +182,7 @@ def run_once(args: argparse.Namespace, work: Path, n: int) -> Run:
                 proc.kill()
         server.stop(signal.SIGTERM)
     run = Run(stopped - ready, down - ready, started - ready)
-    run.arrivals = [_arrival(t.stem, o, ready) for t, o in zip(traces, outs, strict=True)]
+    run.arrivals = [_arrival(t.stem, o, stopped, ready) for t, o in zip(traces, outs, strict=True)]
     return run
 
 
@@ -193,10 +195,11 @@ def print_run(n: int, run: Run) -> None:
         f"run {n}: stop signal at {_ms(run.stopped_ms)} ms, old server gone at {_ms(run.down_ms)} ms, new one "
         f"launched at {_ms(run.started_ms)} ms, /readyz answered at 0 ms (down -> up {-run.stopped_ms / 1000:.2f} s)"
     )
-    print("| headset (trace) | attempts | successful attempt began ms | session up ms | first frame shown ms |")
-    print("| --- | --- | --- | --- | --- |")
+    print("| headset (trace) | attempts | successful attempt ms | session up ms | first frame ms | sessions |")
+    print("| --- | --- | --- | --- | --- | --- |")
     for a in sorted(run.arrivals, key=lambda a: float("inf") if a.shown_ms is None else a.shown_ms):
-        print(f"| {a.trace} | {a.attempts or '-'} | {_ms(a.tried_ms)} | {_ms(a.session_ms)} | {_ms(a.shown_ms)} |")
+        cells = [a.trace, str(a.attempts or "-"), _ms(a.tried_ms), _ms(a.session_ms), _ms(a.shown_ms), str(a.sessions)]
+        print("| " + " | ".join(cells) + " |")
     print(f"/readyz to the last headset streaming: {run.last_s:.2f} s\n", flush=True)
 
 
