@@ -27,7 +27,7 @@ from predictor.traces.sampling import interpolate
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
 CLIENTS = 8
 FPS = 10
-DURATION_S = 120.0  # at most: the replays are ended STREAM_ON_S after the last is back
+DURATION_S = 120.0  # at most (trace 1 ends sooner): the replays are ended STREAM_ON_S after the last is back
 STREAM_ON_S = 5.0
 DONE = "the restart test is done"
 #: how late after /readyz a headset's successful attempt may begin: the schedule's longest wait, and the event
