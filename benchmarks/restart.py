@@ -122,7 +122,16 @@ class Server:
 def _replay(url: str, trace: Path, out: Path, args: argparse.Namespace) -> subprocess.Popen:
     cmd = [sys.executable, "-m", "server.cli", "replay", str(trace), "--url", url, "--reconnect", "--quiet"]
     cmd += ["--json", str(out), "--width", str(args.width), "--height", str(args.height), "--warmup", "0"]
-    return subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
+    return subprocess.Popen(cmd, cwd=REPO, stdout=out.with_suffix(".log").open("wb"), stderr=subprocess.STDOUT)
+
+
+def _all_streaming(server: Server, replays: list[subprocess.Popen], outs: list[Path], clients: int) -> bool:
+    """True once the server holds ``clients`` sessions; SystemExit when a replay ended before (its last lines)."""
+    for proc, out in zip(replays, outs, strict=True):
+        if proc.poll() is not None:
+            tail = out.with_suffix(".log").read_text(errors="replace")[-600:]
+            raise SystemExit(f"a replay ended (exit {proc.returncode}) before the restart: {tail}")
+    return server.sessions() >= clients
 
 
 def _arrival(trace: str, out: Path, stopped_ms: float, ready_ms: float) -> Arrival:
@@ -160,7 +169,7 @@ def run_once(args: argparse.Namespace, work: Path, n: int) -> Run:
     try:
         server.ready_ms()
         replays = [_replay(server.url, t, o, args) for t, o in zip(traces, outs, strict=True)]
-        if not _wait(lambda: server.sessions() >= args.clients, 120.0, 0.2):
+        if not _wait(lambda: _all_streaming(server, replays, outs, args.clients), 120.0, 0.2):
             raise SystemExit(f"the {args.clients} headsets did not all get a session (log: {log})")
         time.sleep(args.settle)
         stopped = _now_ms()
