@@ -7,8 +7,9 @@ Each run starts `vvcast serve` as its own process on a free 127.0.0.1 port and `
 ../shared/traces/hololens), waits until all of them have a session and stream, stops the server with ``--signal``
 (SIGTERM: it drains, asking the clients to move, as an orchestrator's stop does; SIGINT: the same from a terminal)
 and starts it again on the same port. Then it waits until every headset is back (a session each, and
-``--settle`` seconds more of streaming), ends the replays with SIGINT (they write what they measured) and reads
-their records. All times are CLOCK_MONOTONIC (ms), which the replays' own clock is, so the processes' times compare.
+``--after`` seconds more: a session is counted from its WebSocket, before WebRTC and the first frame), ends the
+replays with SIGINT (they write what they measured) and reads their records. All times are CLOCK_MONOTONIC (ms),
+which the replays' own clock is, so the processes' times compare.
 
 Per run a table: each headset's reconnect attempts, when its successful attempt began (the backoff's part), when
 it had its new session (WebSocket, hello and WebRTC connected), and its arrival: the first frame shown of its new
@@ -179,7 +180,7 @@ def run_once(args: argparse.Namespace, work: Path, n: int) -> Run:
         started = _now_ms()
         ready = server.ready_ms()
         _wait(lambda: server.sessions() >= args.clients, 60.0, 0.2)
-        time.sleep(args.settle)
+        time.sleep(args.after)
     finally:  # Ctrl-C and every error too: nothing is left running
         for proc in replays:
             if proc.poll() is None:
@@ -220,7 +221,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--fps", type=int, default=10, help="the server's frame rate (default 10)")
     parser.add_argument("--width", type=int, default=320, help="each headset's frame width px (default 320)")
     parser.add_argument("--height", type=int, default=240, help="each headset's frame height px (default 240)")
-    parser.add_argument("--settle", type=float, default=3.0, help="seconds of streaming before the stop and after")
+    parser.add_argument("--settle", type=float, default=3.0, help="seconds of streaming before the stop (default 3)")
+    parser.add_argument(
+        "--after", type=float, default=8.0, help="seconds after every headset has a session again (default 8)"
+    )
     args = parser.parse_args(argv)
     if not TRACES.is_dir():
         print(f"benchmarks.restart: error: no HoloLens traces in {TRACES}", file=sys.stderr)
