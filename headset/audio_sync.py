@@ -29,6 +29,7 @@ OUTPUT_SLACK_MS = 20.0
 PLAYOUT_DELAY_MS = PREFETCH_FRAMES * 20.0 + OUTPUT_SLACK_MS
 CATCH_UP_FRAMES, CATCH_UP_MS = 50, 10.0  # a second of frames all this much earlier than the slack: play sooner
 MATCH_WINDOW_MS = 250.0  # a marker and a shown frame further apart than this are not taken as the same
+MAX_SKIPPED = 3  # a marker's frame not shown is placed between its neighbours when they are this close
 DRIFT_EDGE = 0.25  # drift: the median offset of the last quarter of the markers less that of the first
 
 
@@ -84,15 +85,27 @@ class AudioSync:
     def summary(self, shown: list[tuple[int, float, int]], since_ms: float = -np.inf) -> dict[str, Any]:
         """``summary.audio``: ``shown`` is (session, shown_ms, content_frame) of every shown frame in order; each
         marker played after ``since_ms`` (the warm-up's end) is matched with the nearest first showing of a content
-        frame it can be (same pitch), within ``MATCH_WINDOW_MS``. offset = play - shown (ms; > 0: the sound is
-        late)."""
+        frame it can be (same pitch), within ``MATCH_WINDOW_MS``; a marker frame the stream skipped (a lower frame
+        rate, a loss) is placed in time between the frames shown around it, when they are ``MAX_SKIPPED`` apart.
+        offset = play - shown (ms; > 0: the sound is late)."""
         firsts: dict[tuple[int, int], list[float]] = {}  # (session, pitch) -> shown ms of marker frames' firsts
-        last: dict[int, int] = {}
+        last: dict[int, tuple[int, float]] = {}  # session -> (content frame, shown ms) of the frame before
         for session, shown_ms, content in shown:
-            if content % EVERY_FRAMES == 0 and last.get(session) != content:
-                pitch = (content // EVERY_FRAMES) % len(PITCHES_HZ)
-                firsts.setdefault((session, pitch), []).append(shown_ms)
-            last[session] = content
+            prev = last.get(session)
+            last[session] = (content, shown_ms)
+            if prev is not None and prev[0] == content:
+                continue  # the same content frame again (a faster stream)
+            if content % EVERY_FRAMES == 0:
+                marked, at_ms = content, shown_ms
+            elif prev is not None and prev[0] < (marked := (prev[0] // EVERY_FRAMES + 1) * EVERY_FRAMES) <= content:
+                if content - prev[0] > MAX_SKIPPED:
+                    continue
+                # the marker's frame was not shown (skipped or lost): when it would have been, between its neighbours
+                at_ms = prev[1] + (shown_ms - prev[1]) * (marked - prev[0]) / (content - prev[0])
+            else:
+                continue
+            pitch = (marked // EVERY_FRAMES) % len(PITCHES_HZ)
+            firsts.setdefault((session, pitch), []).append(at_ms)
         offsets, times = [], []
         for marker in self.markers:
             if marker.play_ms < since_ms:

@@ -128,7 +128,7 @@ class ServerMetrics:
             self.audio_frames_sent.labels(content)
         self.audio_resyncs = Counter(
             "vvcast_audio_resyncs",
-            "Times a session's sound jumped to where the frames' clock put it (drift beyond 15 ms)",
+            "Times a session's sound jumped to where the frames' clock put it (beyond 15 ms for 100 ms, or 100 ms)",
             registry=r,
         )
         self.hardware = Info("vvcast_hardware", "GPU, render backend and H.264 encoder picked at start-up", registry=r)

@@ -5,8 +5,9 @@ Each 20 ms frame is emitted at its own time (the track paces itself: aiortc's se
 at once). What it holds is asked of ``position(now_s)``: the content time (s) whose sound should start now
 (the session's: the frames' clock, less the tick -> shown delay it measures, plus the sound's own path delay,
 server/session/audio.py), or None for silence (before the first frame). The track plays on from where it is
-while that stays within ``RESYNC_S`` of where it should be, and jumps there when it does not (counted in
-``resyncs``: a late estimate at the start, a long stall); the sound loops with the frames (``loop_s``).
+while that stays within ``RESYNC_S`` of where it should be, and jumps there when it has not for ``RESYNC_FRAMES``
+frames, or at once when it is ``JUMP_S`` off (counted in ``resyncs``: the estimates settling at the start, a
+stalled sender); the sound loops with the frames (``loop_s``).
 """
 
 from __future__ import annotations
@@ -23,7 +24,9 @@ from aiortc.mediastreams import MediaStreamError, MediaStreamTrack
 from server.asset.audio import Pcm
 
 FRAME_S = 0.02  # each audio frame's length (one Opus frame)
-RESYNC_S = 0.015  # drift from where the sound should be before the track jumps
+RESYNC_S = 0.015  # drift from where the sound should be before the track jumps...
+RESYNC_FRAMES = 5  # ...once it has lasted this many frames (the estimates it follows jitter: each jump is heard)
+JUMP_S = 0.1  # or at once, when it is this far off
 
 
 class SoundtrackTrack(MediaStreamTrack):
@@ -56,6 +59,7 @@ class SoundtrackTrack(MediaStreamTrack):
         self._start_s: float | None = None
         self._pts = 0
         self._at_s: float | None = None  # the content time the next frame starts at; None: silent
+        self._off = 0  # frames in a row more than RESYNC_S from where the sound should be
         self.frames_sent = 0
         self.frames_silent = 0
         self.resyncs = 0
@@ -76,10 +80,12 @@ class SoundtrackTrack(MediaStreamTrack):
             self._at_s, self.last_error_s = None, None
             self.frames_silent += 1
             return self._silence
-        if self._at_s is None or abs(self._at_s - target_s) > RESYNC_S:
-            if self._at_s is not None:
+        error = None if self._at_s is None else abs(self._at_s - target_s)
+        self._off = self._off + 1 if error is not None and error > RESYNC_S else 0
+        if error is None or error > JUMP_S or self._off >= RESYNC_FRAMES:
+            if error is not None:
                 self.resyncs += 1
-            self._at_s = target_s
+            self._at_s, self._off = target_s, 0
         self.last_error_s = self._at_s - target_s
         loop_n = len(self._loop)
         start = int(round(self._at_s * self.rate)) % loop_n

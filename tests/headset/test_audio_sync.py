@@ -66,3 +66,16 @@ def test_markers_far_from_any_showing_are_not_matched_nor_before_the_warm_up() -
     assert sync.summary(_shown(1, lambda n, c: 1000.0 + c * 1000 / FPS + 400.0))["matched"] == 0
     assert sync.summary(_shown(1, lambda n, c: 1000.0 + c * 1000 / FPS), since_ms=1600.0)["matched"] == 2
     assert sync.summary([(1, 1000.0, 0)])["matched"] == 0  # another session's frames
+
+
+def test_a_marker_frame_the_stream_skipped_is_placed_between_its_neighbours() -> None:
+    pcm = np.concatenate([soundtrack(FRAMES, FPS).samples[:, 0]] * 2)
+    sync = AudioSync()
+    for frame in _frames(pcm):
+        sync.on_frame(0, frame, 1000.0 + frame.pts / 48.0)
+    play0 = 1000.0 + OUTPUT_SLACK_MS
+    every_other = [s for s in _shown(2, lambda n, c: play0 + (n * FRAMES + c) * 1000 / FPS) if s[2] % 2 == 0]
+    summary = sync.summary(every_other)  # frames 15 and 45 never shown: a 15 fps stream of 30 fps content
+    assert summary["matched"] == 8 and abs(summary["offset_ms_p50"]) < 3 and summary["abs_offset_ms_p95"] < 3
+    far = [s for s in every_other if not 10 < s[2] < 20]  # frame 15's neighbours too far apart: not placed
+    assert sync.summary(far)["matched"] == 6
