@@ -189,6 +189,13 @@ def format_summary(summary: dict[str, Any]) -> str:
             f"dropped as late {summary.get('frames_dropped_late', 0)}; longest gap "
             f"{_fmt(summary.get('max_gap_ms'), '.0f')} ms"
         )
+    audio = summary.get("audio")
+    if audio:
+        lines.append(
+            f"  sound: {audio['received']} frames ({audio['gaps']} gaps), markers {audio['matched']} of "
+            f"{audio['markers']} matched: offset p50 {_fmt(audio['offset_ms_p50'], '.1f')} ms, |offset| p95 "
+            f"{_fmt(audio['abs_offset_ms_p95'], '.1f')} ms, drift {_fmt(audio['drift_ms'], '.1f')} ms (> 0: late)"
+        )
     errors = summary.get("server_errors") or {}
     if errors:
         lines.append("  server errors: " + ", ".join(f"{k} x{v}" for k, v in sorted(errors.items())))

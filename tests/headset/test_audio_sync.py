@@ -79,3 +79,25 @@ def test_a_marker_frame_the_stream_skipped_is_placed_between_its_neighbours() ->
     assert summary["matched"] == 8 and abs(summary["offset_ms_p50"]) < 3 and summary["abs_offset_ms_p95"] < 3
     far = [s for s in every_other if not 10 < s[2] < 20]  # frame 15's neighbours too far apart: not placed
     assert sync.summary(far)["matched"] == 6
+
+
+def test_the_sound_is_in_the_text_summary_and_the_report(tmp_path) -> None:
+    from test_report_units import _run
+
+    from headset.report.page import write_report
+    from headset.report.runs import run_from_json
+    from headset.summary import format_summary
+
+    data = _run()
+    pcm = np.concatenate([soundtrack(FRAMES, FPS).samples[:, 0]] * 3)
+    sync = AudioSync()
+    for frame in _frames(pcm):
+        sync.on_frame(0, frame, 1000.0 + frame.pts / 48.0)
+    play0 = 1000.0 + OUTPUT_SLACK_MS
+    data["summary"]["audio"] = sync.summary(_shown(3, lambda n, c: play0 + (n * FRAMES + c) * 1000 / FPS - 30.0))
+    for key in ("frames_without_metadata", "frames_out_of_order", "frames_untagged", "frames_measured"):
+        data["summary"].setdefault(key, 0)  # the report's test run has none of these
+    screen = format_summary(data["summary"])
+    assert "sound: 300 frames (0 gaps), markers 12 of 12 matched: offset p50 3" in screen, screen
+    page = write_report([run_from_json(data)], tmp_path / "r.html").read_text()
+    assert "sound - picture offset p50" in page and "sound - picture |offset| p95" in page
