@@ -232,7 +232,12 @@ def main(argv: list[str] | None = None) -> int:
     runs: list[Run] = []
     with tempfile.TemporaryDirectory(prefix="vvcast-restart-") as tmp:
         for n in range(1, args.runs + 1):
-            runs.append(run_once(args, Path(tmp), n))
+            try:
+                runs.append(run_once(args, Path(tmp), n))
+            except SystemExit as exc:  # this run could not be measured: said, and counted as never back
+                print(f"run {n}: not measured: {exc}\n", flush=True)
+                runs.append(Run(float("nan"), float("nan"), float("nan")))
+                continue
             print_run(n, runs[-1])
     lasts = [r.last_s for r in runs]
     median = statistics.median(lasts)
