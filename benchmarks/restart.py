@@ -20,6 +20,7 @@ headset's arrival) is printed with PASS/FAIL.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import signal
 import statistics
@@ -225,12 +226,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--after", type=float, default=8.0, help="seconds after every headset has a session again (default 8)"
     )
+    parser.add_argument("--keep", metavar="DIR", help="keep the servers' and replays' logs and records in DIR")
     args = parser.parse_args(argv)
     if not TRACES.is_dir():
         print(f"benchmarks.restart: error: no HoloLens traces in {TRACES}", file=sys.stderr)
         return 2
     runs: list[Run] = []
-    with tempfile.TemporaryDirectory(prefix="vvcast-restart-") as tmp:
+    where = contextlib.nullcontext(args.keep) if args.keep else tempfile.TemporaryDirectory(prefix="vvcast-restart-")
+    with where as tmp:
+        Path(tmp).mkdir(parents=True, exist_ok=True)
         for n in range(1, args.runs + 1):
             try:
                 runs.append(run_once(args, Path(tmp), n))
