@@ -95,6 +95,7 @@ def score_sample(sample: dict[str, Any]) -> dict[str, Any]:
 
     from headset.score.reconstruct import EyeView, reconstruct_eye
     from headset.score.viewport import ViewportError, parse_depth, parse_viewport
+    from server.protocol.errors import ProtocolError
     from server.protocol.foveation import FoveationLayout
 
     state = _STATE
@@ -106,14 +107,18 @@ def score_sample(sample: dict[str, Any]) -> dict[str, Any]:
     meta = sample["meta"]
     content_frame = meta.get("content_frame")
     picture = np.asarray(Image.open(state["folder"] / sample["picture"]).convert("RGB"))
-    layout = None if meta.get("foveation") is None else FoveationLayout.parse(meta["foveation"])
+    try:  # the frame's foveation layout, refused as the client refuses it
+        layout = None if meta.get("foveation") is None else FoveationLayout.parse(meta["foveation"])
+    except ProtocolError as exc:
+        return out | {"skipped": f"refused: {exc}"}
     method = options.reprojection or header.get("reprojection", "rotation")
     background = header.get("background_rgba")
     eyes: list[EyeSpec] = state["eyes"]
     position_m, orientation_xyzw = content_pose(header, sample["true_position_m"], sample["true_orientation_xyzw"])
     try:  # the frame's content boxes and depth grid, refused as the client refuses them
         video_size = (picture.shape[1], picture.shape[0])
-        viewport = parse_viewport(meta.get("viewport"), len(eyes), (eyes[0].width_px, eyes[0].height_px), video_size)
+        eye_size = (eyes[0].width_px, eyes[0].height_px)
+        viewport = parse_viewport(meta.get("viewport"), len(eyes), eye_size, video_size, meta.get("foveation"))
         depth = parse_depth(meta.get("depth"), len(eyes))
     except ViewportError as exc:
         return out | {"skipped": f"refused: {exc}"}

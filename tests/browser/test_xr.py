@@ -38,7 +38,8 @@ def test_webxr_vr_and_ar_under_iwer(vv_server, browser_ctx, tmp_path):
     # fps=80 (one of the emulated Quest 3's rates, not its default: the client must switch with
     # updateTargetFrameRate), adapt=0 (the stream keeps the size asked for, which this test compares)
     # whole eyes (viewport=0): this session checks the foveated frames, which content boxes go without
-    page.goto(vv_server.url + "/?xr_emulator=metaQuest3&stats=1&eye_h=480&fps=80&adapt=0&viewport=0")
+    # prefer=resolution: the hello says so and the server's controller takes it (adapt=0 keeps it from acting)
+    page.goto(vv_server.url + "/?xr_emulator=metaQuest3&stats=1&eye_h=480&fps=80&adapt=0&viewport=0&prefer=resolution")
     wait_stats(page, "s.connected && window.vvcast.ready", 60, log, "desktop session before XR")
     assert page.is_visible("#enter-vr") and page.is_visible("#enter-ar"), "the emulated Quest 3 offers VR and AR"
     desktop_session = stats(page)["session"]
@@ -76,6 +77,7 @@ def test_webxr_vr_and_ar_under_iwer(vv_server, browser_ctx, tmp_path):
     assert info["frameRate"] == 80 and hello["fps"] == 80 and hello["adapt"] is False, (info, hello)
     assert page.evaluate("() => window.vvcast.app.xr.session.frameRate") == 80
     assert stats(page)["server"]["quality"]["fps"] == 80
+    assert hello["prefer"] == "resolution" and stats(page)["server"]["quality"]["prefer"] == "resolution"
     # without ?fps= the highest rate offered is picked (up to 120 Hz); without ?eye_h= the viewport's full height
     picked = page.evaluate(
         "async () => (await import('/js/xr_session.js')).pickFrameRate(new Float32Array([72, 80, 90, 120, 144]), null)"

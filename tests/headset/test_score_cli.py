@@ -160,6 +160,26 @@ def test_a_content_frame_the_asset_lacks_is_counted_and_named(saved_run: Path, t
     assert named[0]["frame"] == lines[-1]["frame"] and "999" in named[0]["reason"]
 
 
+def test_a_frame_with_boxes_and_a_foveation_layout_is_refused_as_the_client_refuses_it(
+    saved_run: Path, tmp_path: Path
+) -> None:
+    run = _copy(saved_run, tmp_path)
+    lines = _lines(run)
+    from server.protocol.foveation import FoveationLayout, FoveationSettings
+
+    layout = FoveationLayout.for_frame(1280, 480, 2, FoveationSettings())
+    assert layout is not None
+    lines[-1]["meta"]["viewport"] = []
+    lines[-1]["meta"]["foveation"] = layout.to_json()
+    lines[-2]["meta"]["foveation"] = {"views": 2}  # not a layout: refused too, in one line
+    (score_folder(run) / "frames.jsonl").write_text("".join(json.dumps(x) + "\n" for x in lines))
+    assert main(["score", str(run), "--no-flip", "--workers", "1"]) == 0
+    seen = json.loads(run.read_text())["summary"]["seen"]
+    assert seen["not_scored"].get("refused") == 2
+    named = {f["frame"]: f["reason"] for f in seen["not_scored_frames"] if f["reason"].startswith("refused")}
+    assert "never packed" in named[lines[-1]["frame"]] and "foveation" in named[lines[-2]["frame"]]
+
+
 @pytest.mark.parametrize("fault", ["missing run", "no scoring data", "cut mid-line", "lines missing", "other content"])
 def test_bad_input_one_line_exit_2_nothing_written(
     fault: str, saved_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
