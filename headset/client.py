@@ -26,8 +26,8 @@ from typing import TYPE_CHECKING, Any
 import aiohttp
 import numpy as np
 
-from headset.link import Link, ReplayError, audio_summary, ws_url
-from headset.reconnect import RECONNECT
+from headset.link import Link, ReplayError, audio_summary, ws_url  # noqa: F401 (headset/__init__ takes ReplayError here)
+from headset.reconnect import reconnect
 from headset.records import FrameRecord, ShownFrame, TruePoses, build_records, finite_only, too_late_ms
 from headset.status import LiveStatus
 from headset.summary import link_counts, spread, stream_settled, summarize
@@ -266,31 +266,12 @@ class ReplaySession:
         return link
 
     async def _reconnect(self, http: aiohttp.ClientSession, lost: Link, until_ms: float) -> Link | None:
-        """Replace ``lost`` with a new session, waiting between attempts; None when the replay ends first."""
-        lost_ms = self._now()
-        # tried_ms: when the last attempt began; back_ms: when its session was up (WebRTC connected)
-        event: dict[str, Any] = {"lost_ms": lost_ms, "reason": lost.reason, "attempts": 0, "tried_ms": None}
-        event["back_ms"] = None
+        """Replace ``lost`` with a new session (headset.reconnect's schedule); None when the replay ends first."""
+        event: dict[str, Any] = {"lost_ms": self._now(), "reason": lost.reason, "attempts": 0}
         self._reconnects.append(event)
         self._link = None
         await lost.close()
-        attempt = 0
-        while self._now() < until_ms and not self._stop.is_set():
-            delay_s = RECONNECT.wait_s(attempt, self._rng.random())  # jittered: a restarted server's clients spread out
-            with contextlib.suppress(asyncio.TimeoutError):
-                await asyncio.wait_for(self._stop.wait(), delay_s)
-            attempt += 1
-            event["attempts"] = attempt
-            event["tried_ms"] = self._now()
-            try:
-                link = await self._open_link(http)
-            except (ReplayError, TimeoutError) as exc:
-                log.info("reconnect attempt %d failed: %s", attempt, exc)
-                continue
-            event["back_ms"] = self._now()
-            log.info("reconnected after %.0f ms (%d attempts)", self._now() - lost_ms, attempt)
-            return link
-        return None
+        return await reconnect(lambda: self._open_link(http), event, self._now, self._stop, until_ms, self._rng)
 
     def stop(self, reason: str = "interrupted") -> None:
         """End the replay early (Ctrl-C): ``run()`` returns what was measured so far, marked aborted and partial."""

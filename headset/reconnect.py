@@ -13,7 +13,18 @@ refused at once and costs nothing, and the cap bounds how late a client sees the
 
 from __future__ import annotations
 
+import asyncio
+import contextlib
+import logging
+import random
+from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
+from typing import Any, TypeVar
+
+from headset.link import ReplayError
+
+log = logging.getLogger(__name__)
+L = TypeVar("L")
 
 
 @dataclass(frozen=True)
@@ -42,3 +53,36 @@ class ReconnectSchedule:
 
 #: the project's schedule (docs/replay.md, docs/client.md): 0.25 s, 0.5 s, then every 0.5 s, each x0.5-1.5
 RECONNECT = ReconnectSchedule(first_s=0.25, factor=2.0, cap_s=0.5, jitter=0.5)
+
+
+async def reconnect(
+    open_link: Callable[[], Awaitable[L]],
+    event: dict[str, Any],
+    now_ms: Callable[[], float],
+    stop: asyncio.Event,
+    until_ms: float,
+    rng: random.Random,
+) -> L | None:
+    """Try ``open_link()`` by :data:`RECONNECT` until one attempt opens a session (returned), ``until_ms`` (the
+    ``now_ms`` clock) passes or ``stop`` is set (None). ``event`` (a ``summary.reconnects`` entry, docs/replay.md)
+    gets ``attempts``, ``tried_ms`` (when the last attempt began), ``failed`` (the last failed attempt's error) and
+    ``back_ms`` (when the session was up, None until then)."""
+    event.update(attempts=0, tried_ms=None, back_ms=None)
+    attempt = 0
+    while now_ms() < until_ms and not stop.is_set():
+        with contextlib.suppress(asyncio.TimeoutError):  # jittered: a restarted server's clients spread out
+            await asyncio.wait_for(stop.wait(), RECONNECT.wait_s(attempt, rng.random()))
+        if stop.is_set():
+            break
+        attempt += 1
+        event["attempts"], event["tried_ms"] = attempt, now_ms()
+        try:
+            link = await open_link()
+        except (ReplayError, TimeoutError) as exc:
+            log.info("reconnect attempt %d failed: %s", attempt, exc)
+            event["failed"] = f"attempt {attempt}: {exc}"  # while a server restarts: refused
+            continue
+        event["back_ms"] = now_ms()
+        log.info("reconnected after %.0f ms (%d attempts)", now_ms() - event["lost_ms"], attempt)
+        return link
+    return None
