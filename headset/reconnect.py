@@ -1,4 +1,5 @@
-"""The reconnect schedule: how long a client waits before each attempt to get a new session after losing one.
+"""The reconnect schedule: how long a client waits before each attempt to get a new session after losing one, and
+the fake headset's loop of attempts that keeps it (:func:`reconnect`).
 
 One schedule for every client of the project: the fake headset (``vvcast replay --reconnect``) and the web client
 (client_web/js/connection.js ``RECONNECT``, which tests/browser/test_client_units.py checks equal to this one).
