@@ -137,15 +137,16 @@ def _all_streaming(server: Server, replays: list[subprocess.Popen], outs: list[P
 
 
 def _arrival(trace: str, out: Path, stopped_ms: float, ready_ms: float) -> Arrival:
-    """One headset's way back through the restart: its first loss after the stop signal (a later loss, e.g. a
-    connection that failed under load, is another story: ``sessions`` shows it) and the first frame shown after."""
+    """One headset's way back through the restart: its first reconnect that ended after the stop signal (a session
+    lost just before it comes back through the restart too; a later loss, e.g. a connection that failed under
+    load, is another story: ``sessions`` shows it) and the first frame shown after."""
     got = Arrival(trace)
     if not out.is_file():
         return got
     data = json.loads(out.read_text())
     s = data["summary"]
     got.sessions = len(s["sessions"])
-    losses = [e for e in s["reconnects"] if e["lost_ms"] >= stopped_ms]
+    losses = [e for e in s["reconnects"] if e["back_ms"] is None or e["back_ms"] >= stopped_ms]
     if not losses:
         return got
     back = losses[0]
