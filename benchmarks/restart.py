@@ -124,6 +124,8 @@ class Server:
 def _replay(url: str, trace: Path, out: Path, args: argparse.Namespace) -> subprocess.Popen:
     cmd = [sys.executable, "-m", "server.cli", "replay", str(trace), "--url", url, "--reconnect", "--quiet"]
     cmd += ["--json", str(out), "--width", str(args.width), "--height", str(args.height), "--warmup", "0"]
+    if args.late_drop_ms is not None:
+        cmd += ["--late-drop-ms", str(args.late_drop_ms)]
     return subprocess.Popen(cmd, cwd=REPO, stdout=out.with_suffix(".log").open("wb"), stderr=subprocess.STDOUT)
 
 
@@ -226,6 +228,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--settle", type=float, default=3.0, help="seconds of streaming before the stop (default 3)")
     parser.add_argument(
         "--after", type=float, default=8.0, help="seconds after every headset has a session again (default 8)"
+    )
+    parser.add_argument(
+        "--late-drop-ms",
+        type=float,
+        metavar="MS",
+        help="the replays' --late-drop-ms (default theirs; 0: every frame that comes counts as shown)",
     )
     parser.add_argument("--keep", metavar="DIR", help="keep the servers' and replays' logs and records in DIR")
     args = parser.parse_args(argv)
