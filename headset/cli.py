@@ -186,8 +186,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
         choices=("framerate", "resolution"),
         default="framerate",
         help="when the server cannot keep up, what it keeps (hello.prefer): framerate (default: the resolution gives "
-        "way) or resolution (the frame rate gives way, down to half the rate asked for, which a headset's own "
-        "reprojection covers)",
+        "way) or resolution (the frame rate gives way, down to 0.55 of the rate asked for: half is what a "
+        "headset's own reprojection covers)",
     )
     parser.add_argument(
         "--no-adapt",

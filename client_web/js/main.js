@@ -249,7 +249,7 @@ class App {
     this.helloDepth = this.reprojectionMethod === "depth";
     if (this.helloDepth) hello.depth = true;
     if (params.get("adapt") === "0") hello.adapt = false; // the asked size and rate, whatever the box can do
-    // `?prefer=resolution`: when the box cannot keep up, the frame rate gives way first (down to half the rate;
+    // `?prefer=resolution`: when the box cannot keep up, the frame rate gives way first (down to 0.55 of it;
     // the XR compositor re-shows frames at the display's rate), docs/protocol.md hello.prefer
     if (params.get("prefer") === "resolution") hello.prefer = "resolution";
     return hello;

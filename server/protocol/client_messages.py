@@ -93,7 +93,7 @@ class Hello:
     #: whether the server may step resolution, frame rate and bitrate to keep up (docs/protocol.md, quality)
     adapt: bool = True
     #: which gives way first when the box cannot keep up: "framerate" (the resolution gives way; the default) or
-    #: "resolution" (the frame rate, down to half the rate asked for; docs/protocol.md, quality)
+    #: "resolution" (the frame rate, down to 0.55 of the rate asked for; docs/protocol.md, quality)
     prefer: str = "framerate"
     #: foveated encoding asked for (docs/foveation.md); None: whole frames
     foveation: FoveationSettings | None = None

@@ -29,10 +29,11 @@ Compute (the asked frame rate is kept first, as a headset's compositor needs it;
 
 ``prefer`` (``hello.prefer``) says which gives way first. ``framerate`` (the default, above): the resolution, the
 frame rate only at the smallest scale. ``resolution``: the frame rate first, down to the lowest of
-:func:`fps_levels` (half the rate asked for: the floor a headset's own reprojection needs, as it re-shows each frame
-at the display's rate), and the scale only for the overload the frame rate cannot cover (one change that does
-both); under budget the scale steps up first, the frame rate once the scale is at its ceiling. The seen-picture
-score finds the picture's error set by the resolution and nearly blind to the frame rate down to that floor
+:func:`fps_levels` with ``lowest`` :data:`RESOLUTION_LOWEST` (just over half the rate asked for: half is the floor a
+headset's own reprojection needs, as it re-shows each frame at the display's rate, and the margin keeps the frames
+a busy box drops from taking the shown rate under it), and the scale only for the overload the frame rate cannot
+cover (one change that does both); under budget the scale steps up first, the frame rate once the scale is at its
+ceiling. The seen-picture score finds the picture's error set mostly by the resolution down to that floor
 (docs/measurements.md, the grid of fixed settings), so a headset that reprojects is better served this way.
 
 Bitrate (when ``adapt``): loss-based like WebRTC's GCC: RTCP loss (smoothed over intervals) over 10 % cuts the
@@ -104,6 +105,8 @@ BITS_PER_PIXEL_CEILING = 0.2
 PREFER_FRAMERATE = "framerate"
 PREFER_RESOLUTION = "resolution"
 PREFERENCES = (PREFER_FRAMERATE, PREFER_RESOLUTION)
+#: with ``prefer`` resolution, the lowest frame rate as a share of the one asked for (see the module docstring)
+RESOLUTION_LOWEST = 0.55
 #: the bitrate range when neither the hello nor the server's configuration gives one (kbit/s)
 DEFAULT_MIN_KBPS = 300
 DEFAULT_MAX_KBPS = 50_000
@@ -156,10 +159,11 @@ def frame_size(full_width: int, full_height: int, scale: float, views: int) -> t
     return eye_w * views, h
 
 
-def fps_levels(asked_fps: float) -> list[float]:
-    """The frame rates the controller steps through, from the one asked for down to :data:`FPS_FLOOR`."""
+def fps_levels(asked_fps: float, lowest: float = 0.5) -> list[float]:
+    """The frame rates the controller steps through: the one asked for, 3/4 of it and ``lowest`` of it, those not
+    under :data:`FPS_FLOOR`."""
     levels = [asked_fps]
-    for f in (asked_fps * 0.75, asked_fps * 0.5):
+    for f in (asked_fps * 0.75, asked_fps * lowest):
         if f >= FPS_FLOOR - 1e-9:
             levels.append(round(f, 2))
     return levels
@@ -211,7 +215,7 @@ class QualityController:
         if self.max_size is not None:  # scale down until the frame fits
             mw, mh = self.max_size
             self.max_scale = min(self.max_scale, mw / self.full_width, mh / self.full_height)
-        self.levels = fps_levels(self.asked_fps)
+        self.levels = fps_levels(self.asked_fps, RESOLUTION_LOWEST if self.prefer == PREFER_RESOLUTION else 0.5)
         start = int(min(max(self.start_kbps, lo), hi))
         scale = self.max_scale
         w, h = frame_size(self.full_width, self.full_height, scale, self.views)

@@ -345,15 +345,15 @@ def test_the_step_decides_what_the_session_changes():
 
 
 def test_preferring_resolution_gives_the_frame_rate_first_down_to_half():
-    """The box that holds about 1/8 of the pixels at 72 Hz: preferring the resolution, the stream goes to 36 fps
-    (the lowest level, half the rate) and a scale about sqrt(2) larger than the frame-rate-first one."""
+    """The box that holds about 1/8 of the pixels at 72 Hz: preferring the resolution, the stream goes to 39.6 fps
+    (the lowest level, just over half the rate) and a scale about sqrt(1.8) larger than the frame-rate-first one."""
     by_rate = run(controller(), cost_ms_at_full=100.0, intervals=40)
     q = controller(prefer="resolution")
     s = run(q, cost_ms_at_full=100.0, intervals=40)
     assert by_rate.fps == 72.0
-    assert s.fps == 36.0  # never under half the asked rate
-    assert s.scale > 1.25 * by_rate.scale, (s.scale, by_rate.scale)
-    period = 1000.0 / 36
+    assert s.fps == 39.6  # never under half the asked rate, with a margin
+    assert s.scale > 1.2 * by_rate.scale, (s.scale, by_rate.scale)
+    period = 1000.0 / 39.6
     assert 100.0 * s.scale**2 <= 0.85 * period  # it holds the rate at the size it chose
     assert "fps" in s.reason or "scale" in s.reason
     assert q.to_json()["prefer"] == "resolution"
@@ -368,7 +368,7 @@ def test_preferring_resolution_a_small_overload_costs_frame_rate_not_pixels():
 def test_preferring_resolution_room_to_spare_raises_the_scale_then_the_rate():
     q = controller(full_width=1280, full_height=480, asked_fps=30.0, prefer="resolution")
     run(q, cost_ms_at_full=400.0, intervals=30)
-    assert q.state.fps == 22.5 and q.state.scale < 1.0  # 30 fps asked: levels 30, 22.5 (15 is under FPS_FLOOR)
+    assert q.state.fps == 22.5 and q.state.scale < 1.0  # 30 fps asked: levels 30, 22.5 (16.5 is under FPS_FLOOR)
     s = run(q, cost_ms_at_full=2.0, intervals=200)  # the load went away (its peak is kept for PEAK_WINDOW)
     assert s.scale == pytest.approx(1.0) and s.fps == 30.0
 
