@@ -15,9 +15,9 @@ as the headset does). Parts:
   x foveation on / off;
 - ``adaptive``: the quality controller's own choice (adapt on, ``--prefer`` framerate or resolution, foveation
   ``--adaptive-foveation``, default as a headset asks: on; these two apply to every adapting run below);
-- ``predictors``: the HoloLens 2 class's adaptive stream with ``kalman``, ``baseline`` and ``cv``, at the default
-  network and at 80 ms round trip (+- 10 ms), each scored with rotation reprojection and rescored without any
-  (``vvcast score --reprojection none``);
+- ``predictors``: the HoloLens 2 class at one fixed setting the box holds (60 fps, scale 0.25, foveation off),
+  with ``kalman``, ``baseline`` and ``cv``, at the default network and at 80 ms round trip (+- 10 ms), each scored
+  with rotation reprojection and rescored without any (``vvcast score --reprojection none``);
 - ``viewport``: the adaptive stream with whole eyes against content boxes (``--content-viewport``), ``--repeat``
   interleaved pairs: frame rate, content density (video pixels per eye pixel of area on the content), FLIP;
 - ``depth``: content boxes with depth reprojection (``--reprojection depth``), ``kalman`` and ``baseline``, at the
@@ -106,6 +106,11 @@ class Adaptive:
         return f"{self.prefer}" + ("" if self.foveation == "auto" else f"-fov{self.foveation}")
 
 
+def grid_score_args(k: HeadsetClass, duration_s: float, samples: int, settle_s: float) -> list[str]:
+    """A fixed run's scoring options: it starts ``settle_s`` into the trace (the adapting runs' longer warm-up)."""
+    return [*_score_args(k, duration_s, samples), "--start", f"{settle_s:g}"]
+
+
 def conditions(
     key: str,
     parts: set[str],
@@ -133,7 +138,7 @@ def conditions(
                     name = f"{key}-{fps:g}fps-s{scale:g}-fov{fov}"
                     what = f"{k.name} fixed {fps:g} fps, scale {scale:g}, foveation {fov}"
                     replay = [*k.replay, "--fps", f"{fps:g}", "--scale", f"{scale:g}", "--no-adapt"]
-                    grid_score = [*_score_args(k, duration_s, samples), "--start", f"{settle_s:g}"]
+                    grid_score = grid_score_args(k, duration_s, samples, settle_s)
                     out.append(("grid", Condition(name, what, [*replay, "--foveation", fov, *grid_score])))
     if "adaptive" in parts:
         for i in range(repeat):
@@ -141,17 +146,14 @@ def conditions(
             what = f"{k.name} adaptive, prefer {adaptive.prefer}, foveation {adaptive.foveation}"
             out.append(("adaptive", Condition(name, what, [*k.replay, *score])))
     if "predictors" in parts and key == "hololens2":
+        # one fixed stream the box holds at the display rate, so that only the predictor differs between runs
+        fixed = [*k.replay, "--no-adapt", "--scale", "0.25", "--foveation", "off"]
+        fixed += grid_score_args(k, duration_s, samples, settle_s)
         for predictor in PREDICTORS:
-            here = Condition(f"{key}-{predictor}", f"{k.name} {predictor}", [*k.replay, *score], predictor=predictor)
+            here = Condition(f"{key}-{predictor}", f"{k.name} {predictor}", fixed, predictor=predictor)
             out.append(("predictors", here))
-            rtt = Condition(
-                f"{key}-{predictor}-rtt80",
-                f"{k.name} {predictor}, RTT 80 +- 10 ms",
-                [*k.replay, *score],
-                delay_ms=40.0,
-                jitter_ms=5.0,
-                predictor=predictor,
-            )
+            what = f"{k.name} {predictor}, RTT 80 +- 10 ms"
+            rtt = Condition(f"{key}-{predictor}-rtt80", what, fixed, delay_ms=40.0, jitter_ms=5.0, predictor=predictor)
             out.append(("predictors", rtt))
     if "viewport" in parts:
         for i in range(repeat):
