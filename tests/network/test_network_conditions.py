@@ -4,7 +4,7 @@ cap and blackout and measures the replay), each against the behaviour it guards:
 
 - 2 % loss each way: no gap over 500 ms, >= 95 % of the frames the server sent shown (the video's loss recovery);
 - the poses on the unordered data channel under 10 % loss each way (from 4 s in, once the session is up): the
-  oldest pose a frame was rendered from under 150 ms (on the WebSocket's TCP a lost segment whose retransmission is
+  oldest pose a frame was rendered from under 200 ms (on the WebSocket's TCP a lost segment whose retransmission is
   lost too holds every later pose for the retransmission timeout, 200 ms at least and doubling: at 60 poses a second
   that comes several times in 12 s at 10 %, and about once in 40 s at 2 %);
 - a 3 s blackout: the same session back within 2 s of the network's return, no frame shown over 500 ms late;
@@ -90,8 +90,10 @@ def test_poses_on_the_data_channel_stay_fresh_under_loss(network: Network, holol
     # not how soon a data channel opens under 10 % loss (the fake headset sends on the WebSocket until it is open)
     c = Condition("loss10", "320x240 @ 30, 10% loss each way from 4 s", SMALL, [loss_rule(0.10)], setup_at_s=4.0)
     r = _replay(network, hololens_dir / "2.csv", tmp_path, c, 12.0, 4.0)
+    # a TCP hold lasts the retransmission timeout (200 ms at least) on top of the frame's own time, so the bound
+    # leaves a loaded box's render and encode time to the data channel (what each gave: docs/measurements.md)
     oldest = r["pose_to_encoder_max"]
-    assert oldest is not None and oldest < 150, r
+    assert oldest is not None and oldest < 200, r
     via = r["poses_via"]
     assert via["datachannel"] > 10 * via.get("websocket", 0), via
 
