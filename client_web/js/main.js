@@ -149,7 +149,10 @@ class App {
     this.audio = new SpatialAudio(); // the content's sound at the figure (audio.js)
     this.connection = new Connection({
       url: socketUrl(location, params.get("token")),
-      hello: () => this.buildHello(),
+      hello: () => {
+        this.newStreamGeneration(); // a hello goes out: a new session, whose track is yet to come
+        return this.buildHello();
+      },
       on: {
         state: (state, detail) => this.onState(state, detail),
         welcome: (msg) => this.onWelcome(msg),
@@ -216,8 +219,9 @@ class App {
     requestAnimationFrame(loop);
   }
 
+  /** The hello the next session sends (pure: pages and tests may call it to look; the connection's hello
+   * callback is what starts a new stream generation). */
   buildHello() {
-    this.newStreamGeneration();
     const hello = { client: "browser", convention: "webxr", codec: params.get("codec") ?? "vp8" };
     if (this.predictorChoice) hello.predictor = this.predictorChoice;
     const xr = this.xrStartInfo;
