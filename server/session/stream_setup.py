@@ -170,9 +170,13 @@ def apply_quality(session: Session, decision: QualityDecision) -> None:
     """Run the session's stream as its quality controller decided: the view's size, the track's rate, the
     encoder's bitrate; and count it."""
     if decision.size is not None and session.view is not None and session.content_viewport is None:
-        # (with a content viewport the video frame keeps its size: the scale is the boxes' pixel budget)
         session.width, session.height = decision.size
         session.view = replace(session.view, width=session.width, height=session.height)
+    elif decision.size is not None and session.content_viewport is not None:
+        # the boxes' video frame follows the pixel budget: kept at the start's size (the whole eyes at full
+        # resolution), every frame rendered, read back, converted and encoded all of it, mostly black, whatever
+        # the budget, and a HoloLens-2-class session with boxes fell to 17 fps where whole eyes held 59
+        session.content_viewport = replace(session.content_viewport, video_size=decision.size)
     if decision.fps is not None and session.track is not None:
         session.track.set_fps(decision.fps)
     if session.sender is not None:

@@ -31,7 +31,8 @@ DEPTH_CELLS = (DEFAULT_ROWS, DEFAULT_COLS)
 @dataclass(frozen=True)
 class ContentViewport:
     """The stream of one session with content viewports: ``view`` is its eyes at the hello's full resolution (the
-    boxes' "eye pixels"); ``video_size`` the encoder's frame (width, height), fixed for the stream."""
+    boxes' "eye pixels"); ``video_size`` the encoder's frame (width, height): the size a whole-eye frame at the
+    quality controller's scale would have (its pixel budget), changed with it as whole eyes are."""
 
     view: View
     video_size: tuple[int, int]

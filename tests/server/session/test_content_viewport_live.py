@@ -133,3 +133,18 @@ def test_every_frame_has_one_depth_grid_per_eye_of_its_stream(hello: dict, eyes:
         assert all((g > 0).any() for g in grids), "the figure is in every eye"
     if "foveation" in hello:
         assert welcome["stream"]["foveated"] is True and all(m["foveation"] for m in frames)
+
+
+def test_the_boxes_video_frame_follows_the_quality_controllers_scale() -> None:
+    """With adapt on, a HoloLens-2-class request with content boxes starts at the whole eyes' full size, which this
+    box cannot render at 60 fps: the controller steps the scale down and the video frame (what is rendered, read
+    back and encoded) shrinks with it, as whole eyes do; it stayed at the start's size before."""
+    views = [{"vfov_deg": 29, "eye_offset_m": [-0.032, 0, 0]}, {"vfov_deg": 29, "eye_offset_m": [0.032, 0, 0]}]
+    hello = {"width": 2880, "height": 936, "views": views, "fps": 60, "content_viewport": True}
+    peer = asyncio.run(session(ServerConfig(fps=60), frames=120, **hello))
+    sizes = [(f.shape[1], f.shape[0]) for f in peer.frames]
+    assert sizes[0] == (2880, 936), sizes[0]
+    assert sizes[-1][0] * sizes[-1][1] < 0.5 * 2880 * 936, f"the video frame kept its size: {sorted(set(sizes))}"
+    quality = peer.messages["stats"][-1]["quality"]
+    assert quality["content_viewport"] is True and quality["scale"] < 1.0
+    assert quality["encoded"] == [quality["width"], quality["height"]], quality
