@@ -154,9 +154,11 @@ def test_desktop_controls_and_predictor_switch(vv_server, browser_ctx):
 
 
 def _negotiated_codec(page) -> str | None:
+    """The video codec the peer connection negotiated (the sound's Opus is a codec entry of its own)."""
     return page.evaluate(
         """async () => { const r = await window.vvcast.connection.pc.getStats(); let c = null;
-           r.forEach((s) => { if (s.type === "codec") c = s.mimeType; }); return c; }"""
+           r.forEach((s) => { if (s.type === "codec" && s.mimeType.startsWith("video/")) c = s.mimeType; });
+           return c; }"""
     )
 
 
