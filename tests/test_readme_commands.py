@@ -42,7 +42,14 @@ def _headline_commands() -> dict[str, list[str]]:
 def _headline_table() -> dict[str, dict[str, tuple[float, float]]]:
     """{traces folder: {method: (angle deg, position mm)}} from the README's headline table."""
     section = _headline_section()
-    rows = [ln for ln in section.splitlines() if ln.startswith("|")]
+    # the predictors' table: the one whose header starts with "| headset |" (the section has others)
+    lines = section.splitlines()
+    start = next(i for i, ln in enumerate(lines) if ln.startswith("| headset |"))
+    rows = []
+    for ln in lines[start:]:
+        if not ln.startswith("|"):
+            break
+        rows.append(ln)
     methods = [cell.strip(" `") for cell in rows[0].strip("|").split("|")[1:]]
     table = {}
     for row in rows[2:]:
