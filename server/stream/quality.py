@@ -311,24 +311,26 @@ class QualityController:
             self._under += 1
             if self._under >= UP_AFTER:
                 self._under = 0
-                if self.prefer == PREFER_RESOLUTION and s.scale < self.max_scale - 1e-6:
-                    scale = min(self.max_scale, s.scale * SCALE_STEP_UP)
-                    if self.peak_load(scale, s.fps) <= OVER_LOAD:
-                        why = f"up: load {load * 100:.0f}%: scale {s.scale:.2f} -> {scale:.2f}"
-                        return self._changed(s, scale, s.fps, why)
-                elif self._fps_level > 0:
-                    fps = self.levels[self._fps_level - 1]
-                    if self.peak_load(s.scale, fps) <= OVER_LOAD:
-                        self._fps_level -= 1
-                        why = f"up: load {load * 100:.0f}%: {s.fps:g} -> {fps:g} fps"
-                        return self._changed(s, s.scale, fps, why)
-                elif s.scale < self.max_scale - 1e-6:
-                    scale = min(self.max_scale, s.scale * SCALE_STEP_UP)
-                    if self.peak_load(scale, s.fps) <= OVER_LOAD:
-                        why = f"up: load {load * 100:.0f}%: scale {s.scale:.2f} -> {scale:.2f}"
-                        return self._changed(s, scale, s.fps, why)
+                return self._step_up(s, load)
         else:
             self._under = 0
+        return s
+
+    def _step_up(self, s: QualityState, load: float) -> QualityState:
+        """Under budget: one step back up, the frame rate or the scale, whichever ``prefer`` keeps first and can
+        still go up; only where the recent peak would fit at the new setting (else nothing this time)."""
+        for what in ("scale", "fps") if self.prefer == PREFER_RESOLUTION else ("fps", "scale"):
+            if what == "fps" and self._fps_level > 0:
+                fps = self.levels[self._fps_level - 1]
+                if self.peak_load(s.scale, fps) > OVER_LOAD:
+                    return s
+                self._fps_level -= 1
+                return self._changed(s, s.scale, fps, f"up: load {load * 100:.0f}%: {s.fps:g} -> {fps:g} fps")
+            if what == "scale" and s.scale < self.max_scale - 1e-6:
+                scale = min(self.max_scale, s.scale * SCALE_STEP_UP)
+                if self.peak_load(scale, s.fps) > OVER_LOAD:
+                    return s
+                return self._changed(s, scale, s.fps, f"up: load {load * 100:.0f}%: scale {s.scale:.2f} -> {scale:.2f}")
         return s
 
     def _rate_first_down(self, s: QualityState, overload: float, why: str, severe: bool) -> QualityState:
