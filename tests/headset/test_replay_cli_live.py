@@ -24,16 +24,11 @@ from cryptography import x509
 from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import NameOID
+from serve_kit import free_port, stop
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
 
 VVCAST = str(Path(__file__).resolve().parents[2] / ".venv" / "bin" / "vvcast")
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _self_signed(folder: Path) -> tuple[Path, Path]:
@@ -62,7 +57,7 @@ def _self_signed(folder: Path) -> tuple[Path, Path]:
 
 
 def _serve(extra: list[str], scheme: str, context: ssl.SSLContext | None = None) -> tuple[subprocess.Popen, str]:
-    port = _free_port()
+    port = free_port()
     proc = subprocess.Popen(
         [VVCAST, "serve", "--port", str(port), "--log-level", "warning", *extra],
         stdout=subprocess.PIPE,
@@ -84,15 +79,6 @@ def _serve(extra: list[str], scheme: str, context: ssl.SSLContext | None = None)
         time.sleep(0.2)
 
 
-def _stop(proc: subprocess.Popen) -> None:
-    proc.send_signal(signal.SIGINT)
-    try:
-        proc.wait(timeout=15)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
-
-
 @pytest.fixture(scope="module")
 def tls_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str, Path]]:
     """`vvcast serve --cert --key` on a self-signed certificate; yields (https URL, the certificate)."""
@@ -101,7 +87,7 @@ def tls_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str, 
     try:
         yield url, cert
     finally:
-        _stop(proc)
+        stop(proc)
 
 
 def _replay(trace: Path, url: str, *extra: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess:
@@ -173,7 +159,7 @@ def test_a_lost_server_still_leaves_the_runs_json(hololens_dir: Path, tmp_path: 
     try:
         time.sleep(8)
     finally:
-        _stop(proc)
+        stop(proc)
     _, err = replay.communicate(timeout=60)
     assert replay.returncode == 1, err
     summary = json.loads(out.read_text())["summary"]
