@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import socket
 import sys
 import tempfile
 from pathlib import Path
@@ -32,6 +31,7 @@ from headset.network_faults import (
     Condition,
     Network,
     cap_rule,
+    free_port,
     loss_rule,
     reexec_in_namespace,
     run_condition,
@@ -66,12 +66,6 @@ CONDITIONS = [
         blackout_s=BLACKOUT_S,
     ),
 ]
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def verdicts(results: dict[str, dict[str, Any]]) -> list[tuple[str, str, bool | None]]:
@@ -157,7 +151,7 @@ def main(argv: list[str] | None = None) -> int:
             args.duration,
             args.warmup,
             out_dir,
-            port=_free_port(),
+            port=free_port(),
             cwd=ROOT,
             poses_over=args.poses_over,
         )

@@ -35,7 +35,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import socket
 import statistics
 import subprocess
 import sys
@@ -50,6 +49,7 @@ from headset.network_faults import (
     Condition,
     Network,
     cap_rule,
+    free_port,
     reexec_in_namespace,
     run_condition,
 )
@@ -79,12 +79,6 @@ class HeadsetClass:
 
 
 CLASSES = {"quest3": HeadsetClass("Quest 3", QUEST3, 72.0), "hololens2": HeadsetClass("HoloLens 2", HOLOLENS2, 60.0)}
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _score_args(k: HeadsetClass, duration_s: float, samples: int) -> list[str]:
@@ -391,7 +385,7 @@ def main(argv: list[str] | None = None) -> int:
             name = c.name
             Network().clear()
             measured = run_condition(
-                c, args.trace, args.duration, args.warmup, out_dir, port=_free_port(), cwd=ROOT, nice=False, after_s=600
+                c, args.trace, args.duration, args.warmup, out_dir, port=free_port(), cwd=ROOT, nice=False, after_s=600
             )
             row = seen_row(part, c, measured, out_dir / f"{name}.json")
             if part in RESCORE and "error" not in row:

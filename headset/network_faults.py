@@ -23,6 +23,7 @@ import json
 import os
 import random
 import shutil
+import socket
 import subprocess
 import sys
 import threading
@@ -142,6 +143,13 @@ class Delayer:
                     continue
                 heapq.heappop(self._heap)
             pkt.accept()
+
+
+def free_port() -> int:
+    """A TCP port free on 127.0.0.1 now, for :func:`run_condition`'s server."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
 
 
 def reexec_in_namespace(module: str, argv: list[str], cwd: Path) -> int | None:
