@@ -15,7 +15,7 @@ from typing import Any
 
 from server.config import spec as _spec
 from server.config.spec import NOT_EMPTY, Check, ConfigError, OptionSpec, above, at_least, even_at_least, min_length
-from server.config.values import is_loopback_host, is_origin, parse_loopback_ice, show
+from server.config.values import is_loopback_host, is_origin, parse_loopback_ice, parse_processes, show
 from server.protocol.constants import CODECS
 from server.protocol.ice_server import IceServer
 
@@ -217,6 +217,15 @@ class ServerConfig:
         "through a front door to another node (docs/scale-out.md).",
     )
     max_sessions: int = opt(8, "concurrent sessions; more get HTTP 503", check=at_least(1))
+    processes: int | None = opt(
+        1,
+        "render processes behind the one port: N, or auto (one per two cores, as many as the memory holds)",
+        metavar="N|auto",
+        check=at_least(1),
+        parse=parse_processes,
+        more="Above 1 this process is the front: it starts N workers on 127.0.0.1 and relays each new /ws to the "
+        'least-loaded one; --max-sessions is the box\'s, split across them (docs/server.md, "Several processes").',
+    )
     max_width: int = opt(4608, "largest frame width a client may ask for (two Quest 3 eyes)", check=at_least(16))
     max_height: int = opt(2560, "largest frame height a client may ask for", check=at_least(16))
     ping_interval_s: float = opt(1.0, "clock-sync ping period", check=above(0))
@@ -315,6 +324,11 @@ def check_values(values: dict[str, Any], label: Callable[[str], str] | None = No
         raise ConfigError(
             f"{name_of('idle_timeout_s')} {show(v['idle_timeout_s'])} must be longer than "
             f"{name_of('ping_interval_s')} {show(v['ping_interval_s'])} (clients answer each ping)"
+        )
+    if v["processes"] is not None and v["processes"] > v["max_sessions"]:
+        raise ConfigError(
+            f"{name_of('processes')} {v['processes']} is more than {name_of('max_sessions')} {v['max_sessions']}: "
+            "a worker would have no room for a session"
         )
     if v["turn_secret"] is not None and v["turn_secret_file"] is not None:
         raise ConfigError(

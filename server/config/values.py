@@ -112,6 +112,16 @@ def parse_loopback_ice(text: str, label: str) -> bool | None:
         raise ConfigError(f"{label}: {text!r} is not one of auto, on, off") from None
 
 
+def parse_processes(text: str, label: str) -> int | None:
+    """``auto`` (None: decided at start from the cores and memory found, server.web.box.sizing) or a whole number."""
+    if text.strip().lower() == "auto":
+        return None
+    try:
+        return int(text)
+    except ValueError:
+        raise ConfigError(f"{label}: {text!r} is not a whole number or auto") from None
+
+
 def parse_ice_servers(text: str, where: str = "--ice-server") -> tuple[IceServer, ...]:
     """Parse ICE servers from JSON (a list of ``{"urls", "username", "credential"}``, as WebRTC's
     ``iceServers``) or from a comma/space separated list of URLs, where a TURN URL may carry credentials as

@@ -4,6 +4,8 @@ the token)."""
 
 from __future__ import annotations
 
+import time
+
 from aiohttp import web
 
 from server.rtc.names import switched_off
@@ -24,6 +26,8 @@ def _body(state, status: str) -> dict:
         "draining": state.draining,
         # the RTC seam's protections switched off by --allow-degraded-rtc (server/rtc/names.py); empty normally
         "rtc_degraded": list(switched_off()),
+        # this process's CPU time, s: a box's front reads it from each worker for placement (server/web/box)
+        "cpu_s": round(time.process_time(), 3),
     }
 
 

@@ -139,7 +139,11 @@ def run(args: argparse.Namespace) -> int:
         LOG.warning("%s", warning)
     try:
         _check_predictor(loaded)  # after the logging set-up: it logs the predictors that cannot run live
-        asyncio.run(serve(config))
+        processes = _processes(loaded)
+        if processes > 1:
+            asyncio.run(_serve_box(loaded, cli_values(args), processes))
+        else:
+            asyncio.run(serve(config))
     except ConfigError as exc:
         return _error(exc)
     except OSError as exc:
@@ -155,6 +159,42 @@ def run(args: argparse.Namespace) -> int:
             return _error(exc)
         raise
     return 0
+
+
+def _processes(loaded: Loaded) -> int:
+    """How many worker processes ``--processes`` asks for on this box (1: this process serves, as always)."""
+    if loaded.config.processes == 1:
+        return 1
+    from server.web.box.sizing import box_resources, resolve_processes
+
+    n = resolve_processes(
+        loaded.config.processes, box_resources(), loaded.config.max_sessions, loaded.label("processes")
+    )
+    if loaded.config.processes is None:
+        LOG.info("--processes auto: %d worker process(es) on this box", n)
+    return n
+
+
+async def _serve_box(loaded: Loaded, cli: dict[str, Any], processes: int) -> None:
+    """This process as the front of ``processes`` workers (server/web/box): each a ``vvcast serve`` with the
+    same options on 127.0.0.1, plain HTTP (TLS ends here), its share of --max-sessions, and loopback ICE
+    candidates as this process would have offered them."""
+    from server.stream.ice import loopback_wanted
+    from server.web.box.front import serve_front
+    from server.web.box.pool import Pool, worker_argv
+    from server.web.box.sizing import session_shares
+
+    config = loaded.config
+    ssl_ctx = _ssl_context(config)
+    shares = session_shares(config.max_sessions, processes)
+    loopback = config.loopback_ice if config.loopback_ice is not None else loopback_wanted(config.host)
+    fixed = {"host": "127.0.0.1", "port": "0", "processes": "1", "cert": "none", "key": "none"}
+    fixed["loopback_ice"] = "on" if loopback else "off"
+
+    def argv(index: int) -> list[str]:
+        return worker_argv(cli, {**fixed, "max_sessions": str(shares[index])})
+
+    await serve_front(config, Pool(shares, argv), ssl_ctx)
 
 
 def _error(message: object) -> int:
