@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from PIL import Image
+from timed_bounds import record_bound
 
 from .harness import PageLog, stats, wait_stats
 
@@ -27,7 +28,7 @@ def _metric(text: str, name: str, **labels: str) -> float:
     return float(m.group(1))
 
 
-def test_desktop_end_to_end(vv_server, browser_ctx, tmp_path):
+def test_desktop_end_to_end(vv_server, browser_ctx, tmp_path, request):
     page = browser_ctx.new_page()
     log = PageLog(page)
     page.goto(vv_server.url + "/?stats=1&adapt=0")  # the picture at the asked size (the controller has its tests)
@@ -64,6 +65,9 @@ def test_desktop_end_to_end(vv_server, browser_ctx, tmp_path):
         samples.append((s["server"]["m2p_ms"]["p50"], s["server"]["lookahead_ms"], s["m2pLocalMs"]))
     m2p = float(np.median([x[0] for x in samples]))
     look_err = float(np.median([abs(x[1] - x[0]) for x in samples]))
+    record_bound(request.node.nodeid, "m2p_p50_ms_lower", m2p, 5.0, "min")
+    record_bound(request.node.nodeid, "m2p_p50_ms_upper", m2p, 400.0, "max")
+    record_bound(request.node.nodeid, "lookahead_off_m2p_ms", look_err, max(15.0, 0.35 * m2p), "max")
     assert 5 < m2p < 400, samples
     assert look_err < max(15.0, 0.35 * m2p), f"look-ahead does not follow M2P: (m2p, look, local) {samples}"
     # the page's own M2P against the server's: means of the samples, not medians: each side's value is itself a
@@ -72,10 +76,13 @@ def test_desktop_end_to_end(vv_server, browser_ctx, tmp_path):
     # of five such samples picks either mode
     local = [x[2] for x in samples if x[2] is not None]
     server_mean = float(np.mean([x[0] for x in samples]))
+    local_off_ms = abs(float(np.mean(local)) - server_mean) if local else None
+    record_bound(request.node.nodeid, "page_m2p_off_server_ms", local_off_ms, max(30.0, 0.5 * server_mean), "max")
     assert local and abs(float(np.mean(local)) - server_mean) < max(30.0, 0.5 * server_mean), samples
     assert s["connected"] is True and s["connectionState"] == "connected"
     # half the server's 30 fps, even on a loaded box (headless Chromium shows 27-29 a second of a 30 fps stream,
     # ../shared/recipes/README.md), so a twofold regression fails
+    record_bound(request.node.nodeid, "fps", s["fps"], 15.0, "min")
     assert s["fps"] >= 15 and s["bitrateKbps"] and s["bitrateKbps"] > 0, s
     assert s["registrationErrorDeg"] is not None and s["predictor"] in s["predictors"], s
 

@@ -29,6 +29,7 @@ import pytest
 from build_check import ScriptRun, container, docker
 from needs import docker_compose, require, require_root
 from ruamel.yaml import YAML
+from timed_bounds import record_bound
 
 pytestmark = [pytest.mark.docker, pytest.mark.slow]
 
@@ -176,7 +177,7 @@ def _get(url: str, context: ssl.SSLContext, token: str | None = None) -> tuple[i
 
 
 @pytest.mark.timeout(BUILD_TIMEOUT_S + COMPOSE_WAIT_S + 420)
-def test_compose_up_serves_a_replayed_trace(hololens_dir: Path, tmp_path: Path) -> None:
+def test_compose_up_serves_a_replayed_trace(hololens_dir: Path, tmp_path: Path, request: pytest.FixtureRequest) -> None:
     _require_root()
     _require_script()
     traces = sorted(hololens_dir.glob("*.csv"))
@@ -287,6 +288,8 @@ def test_compose_up_serves_a_replayed_trace(hololens_dir: Path, tmp_path: Path) 
         summary = result["summary"]
         print(replay.stdout)
         received = summary["frames_received_total"]
+        record_bound(request.node.nodeid, "frames_received_total", received, 45.0, "min")
+        record_bound(request.node.nodeid, "frames_measured", summary["frames_measured"], 30.0, "min")
         assert received >= 45, summary  # 6 s at 30 fps, less start-up, on a busy 2-core machine
         assert summary["frames_measured"] >= 30, summary  # tag decoded and M2P measured
         assert summary["frames_untagged"] <= received // 10, summary

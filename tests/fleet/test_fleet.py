@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 from fleet_kit import CAPACITY, DRAIN_S, HEIGHT, WIDTH, Fleet, gap_after, haproxy_binary
 from needs import require
+from timed_bounds import record_bound
 
 from headset import ReplayConfig, ReplaySession
 from headset.link import ReplayError
@@ -59,7 +60,9 @@ def _logs(fleet: Fleet) -> str:
     return "\n".join(f"--- {p.name}\n{p.read_text()[-2500:]}" for p in sorted(fleet.workdir.glob("*.log")))
 
 
-def test_six_sessions_land_two_per_node_and_a_seventh_is_told_full(fleet: Fleet, trace) -> None:
+def test_six_sessions_land_two_per_node_and_a_seventh_is_told_full(
+    fleet: Fleet, trace, request: pytest.FixtureRequest
+) -> None:
     async def main():
         # five long replays and one that ends early, freeing a slot for the seventh
         long = [asyncio.ensure_future(_replay(trace, fleet.url, 24.0).run()) for _ in range(5)]
@@ -95,8 +98,10 @@ def test_six_sessions_land_two_per_node_and_a_seventh_is_told_full(fleet: Fleet,
     assert "HTTP 503" in refusal, refusal
     status_code, reason, body = front_door
     assert status_code == 503 and "full" in reason.lower() and body["status"] == "full", front_door
+    record_bound(request.node.nodeid, "full_answer_s", full_answer_s, 3.0, "max")
     assert full_answer_s < 3.0
     assert seventh is not None, _logs(fleet)
+    record_bound(request.node.nodeid, "seventh_frames", seventh.summary["frames_received_total"], 30.0, "min")
     assert seventh.summary["frames_received_total"] > 30, seventh.summary
     for r in results:
         assert not r.summary["aborted"] and len(r.summary["sessions"]) == 1, r.summary["reconnects"]
@@ -112,7 +117,9 @@ def _busiest(fleet: Fleet):
     return next(n for n in fleet.nodes if n.name == name), placement
 
 
-def test_sigterm_drain_and_sigkill_move_sessions_to_other_nodes(fleet: Fleet, trace) -> None:
+def test_sigterm_drain_and_sigkill_move_sessions_to_other_nodes(
+    fleet: Fleet, trace, request: pytest.FixtureRequest
+) -> None:
     fleet.wait_all_ready(60)
     events: list[tuple[str, str, float, dict]] = []
 
@@ -162,10 +169,13 @@ def test_sigterm_drain_and_sigkill_move_sessions_to_other_nodes(fleet: Fleet, tr
         assert all(e["back_ms"] is not None for e in r.summary["reconnects"]), r.summary["reconnects"]
     for kind, node, _placement, gaps, limit in report:
         assert len(gaps) == CAPACITY, (kind, node, gaps, _logs(fleet))
+        record_bound(request.node.nodeid, f"{kind.lower()}_gap_ms", max(gaps), limit, "max")
         assert max(gaps) < limit, (kind, node, gaps)
 
 
-def test_rolling_restart_with_drain_keeps_every_replay_running(fleet: Fleet, trace) -> None:
+def test_rolling_restart_with_drain_keeps_every_replay_running(
+    fleet: Fleet, trace, request: pytest.FixtureRequest
+) -> None:
     fleet.wait_all_ready(60)
 
     async def main():
@@ -193,4 +203,5 @@ def test_rolling_restart_with_drain_keeps_every_replay_running(fleet: Fleet, tra
     for r in results:
         s = r.summary
         assert not s["aborted"], s["aborted"]
+        record_bound(request.node.nodeid, "max_gap_ms", s["max_gap_ms"], ROLLING_GAP_MS, "max")
         assert s["max_gap_ms"] < ROLLING_GAP_MS, (s["max_gap_ms"], s["reconnects"])

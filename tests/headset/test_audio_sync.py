@@ -101,3 +101,46 @@ def test_the_sound_is_in_the_text_summary_and_the_report(tmp_path) -> None:
     assert "sound: 300 frames (0 gaps), markers 12 of 12 matched: offset p50 3" in screen, screen
     page = write_report([run_from_json(data)], tmp_path / "r.html").read_text()
     assert "sound - picture offset p50" in page and "sound - picture |offset| p95" in page
+
+
+def test_a_grown_buffer_shrinks_when_nine_frames_in_ten_come_early() -> None:
+    """Frames handed over 15 ms before the slack needs, one in ten only 2 ms before: the timeline moves sooner
+    by what nine in ten had to spare (a player that waited for every frame of a second to be early never would)."""
+    pcm = np.concatenate([soundtrack(FRAMES, FPS).samples[:, 0]] * 2)
+    sync = AudioSync()
+    frames = _frames(pcm)
+    sync.on_frame(0, frames[0], 1000.0)  # the anchor: plays at 1000 + slack
+    for i, frame in enumerate(frames[1:], start=1):
+        early_ms = 2.0 if i % 10 == 0 else 15.0
+        sync.on_frame(0, frame, 1000.0 + frame.pts / 48.0 - early_ms)
+    assert sync.catch_ups >= 1 and sync.gaps == 0
+    play_ms, _ = sync._anchor[0]
+    assert 1000.0 + OUTPUT_SLACK_MS - 15.0 - 1.0 <= play_ms <= 1000.0 + OUTPUT_SLACK_MS - 15.0 + 2.0 + 1.0
+
+
+def test_opus_delay_is_what_aiortcs_own_codec_adds() -> None:
+    """OPUS_DELAY_MS (part of what the headset tells the server) against the markers of the demo's soundtrack put
+    through aiortc's Opus encoder and decoder, timed by the decoded frames' own timestamps."""
+    import fractions
+
+    from aiortc.codecs import get_decoder, get_encoder
+    from aiortc.jitterbuffer import JitterFrame
+    from aiortc.rtcrtpparameters import RTCRtpCodecParameters
+
+    from headset.audio_sync import OPUS_DELAY_MS
+    from server.asset.markers import MarkerDetector
+
+    codec = RTCRtpCodecParameters(mimeType="audio/opus", clockRate=48000, channels=2, payloadType=96)
+    encoder, decoder = get_encoder(codec), get_decoder(codec)
+    heard_in, heard_out = MarkerDetector(48000), MarkerDetector(48000)
+    sent, got = [], []
+    for frame in _frames(np.concatenate([soundtrack(FRAMES, FPS).samples[:, 0]] * 2)):
+        sent += heard_in.feed(frame.to_ndarray().reshape(-1), frame.pts / 48000)
+        frame.time_base = fractions.Fraction(1, 48000)
+        payloads, timestamp = encoder.encode(frame)
+        for payload in payloads:
+            for out in decoder.decode(JitterFrame(data=payload, timestamp=timestamp)):
+                got += heard_out.feed(out.to_ndarray().reshape(-1, len(out.layout.channels))[:, 0], out.pts / 48000)
+    assert len(sent) == len(got) == 2 * FRAMES // EVERY_FRAMES
+    delays_ms = [(o.t_s - i.t_s) * 1000.0 for i, o in zip(sent, got, strict=True)]
+    assert abs(float(np.median(delays_ms)) - OPUS_DELAY_MS) < 1.0

@@ -15,6 +15,7 @@ import pytest
 from aiohttp import web
 from scipy.spatial.transform import Rotation
 from serve_kit import VVCAST, serve_subprocess
+from timed_bounds import record_bound
 
 from headset import ReplayConfig, ReplayError, ReplayResult, ReplaySession
 from predictor.traces.loader import load_trace
@@ -64,7 +65,7 @@ def moving_segment(hololens_dir: Path) -> tuple[Trace, float]:
 
 
 def test_recorded_trace_round_trip_frames_in_order_with_m2p(
-    moving_segment: tuple[Trace, float], tmp_path: Path
+    moving_segment: tuple[Trace, float], tmp_path: Path, request: pytest.FixtureRequest
 ) -> None:
     """Write a real segment in the project's format, read it back, replay it through a server with a token."""
     trace, start_s = moving_segment
@@ -88,6 +89,7 @@ def test_recorded_trace_round_trip_frames_in_order_with_m2p(
     assert s["last_stats"]["poses"]["datachannel"] >= len(segment) // 2, s["last_stats"]  # up to 1 s before the end
     # 640x480 @ 30 (the server's default) holds its rate even on a loaded 2-core box (the claim: 30.0 fps, README),
     # and the frames' tags decode in order
+    record_bound(request.node.nodeid, "fps", s["fps"], 25.0, "min")
     assert s["fps"] >= 25, s
     numbers = [r.frame for r in result.frames]
     assert numbers == sorted(numbers) and len(set(numbers)) == len(numbers)
@@ -99,6 +101,7 @@ def test_recorded_trace_round_trip_frames_in_order_with_m2p(
     assert len(measured) >= 0.9 * s["frames_measured"]
     assert s["m2p_ms"]["n"] == len(measured)
     # the claim is a p95 of about 37 ms (README); 120 leaves the loaded box its margin, a threefold regression fails
+    record_bound(request.node.nodeid, "m2p_p95_ms", s["m2p_ms"]["p95"], 120.0, "max")
     assert 0 < s["m2p_ms"]["p50"] <= s["m2p_ms"]["p95"] <= 120, s["m2p_ms"]
     for r in measured:
         assert r.m2p_ms == pytest.approx(r.shown_ms - r.pose_t_ms)

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from aiohttp import web
+from timed_bounds import record_bound
 
 from assets.export import demo_frames, export
 from headset import ReplayConfig, ReplaySession
@@ -50,13 +51,16 @@ async def _serve_and_replay(asset: Path, trace_path: Path) -> dict:
 
 
 @pytest.mark.parametrize("kind", ["obj", "points"])
-def test_replay_against_an_imported_capture(kind: str, imported, hololens_dir: Path) -> None:
+def test_replay_against_an_imported_capture(
+    kind: str, imported, hololens_dir: Path, request: pytest.FixtureRequest
+) -> None:
     out = asyncio.run(_serve_and_replay(imported[kind], hololens_dir / "1.csv"))
     s = out["summary"]
     assert s["aborted"] is None and s["server_errors"] == {}, s
     assert (s["width"], s["height"]) == (640, 480)
     # half the claimed rate, even on a loaded 2-core box: `vvcast serve` plays imported captures at 30 fps
     # (benchmarks/bench_serve_memory.py, README), so a twofold regression fails
+    record_bound(request.node.nodeid, "fps", s["fps"], 15.0, "min")
     assert s["fps"] >= 15, s
     numbers = out["frames"]
     assert len(numbers) > 15 and numbers == sorted(numbers) and len(set(numbers)) == len(numbers)

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 from aiohttp import web
 from scipy.spatial.transform import Rotation
+from timed_bounds import record_bound
 
 from headset import ReplayConfig, ReplayResult, ReplaySession
 from predictor.traces.loader import load_trace
@@ -58,12 +59,13 @@ def results(hololens_dir: Path) -> dict[str, ReplayResult]:
     return asyncio.run(_replays(trace, _fastest_start_s(trace, SEGMENT_S), ("baseline", "kalman")))
 
 
-def test_lookahead_aims_at_the_shown_time(results: dict[str, ReplayResult]) -> None:
+def test_lookahead_aims_at_the_shown_time(results: dict[str, ReplayResult], request: pytest.FixtureRequest) -> None:
     result = results["kalman"]
     s = result.summary
     assert s["aborted"] is None and s["server_errors"] == {}, s
     # the server has a (shown - tick) estimate and reports it
     last = result.stats[-1]
+    record_bound(request.node.nodeid, "tick_to_shown_p50_ms", last["tick_to_shown_ms"]["p50"], 1000.0, "max")
     assert last["tick_to_shown_ms"]["n"] > 30 and 0 < last["tick_to_shown_ms"]["p50"] < 1000, last
     assert last["clock_offset_ms"] is not None
     # frames of the second half of the measured window: the estimate has settled there
@@ -79,9 +81,12 @@ def test_lookahead_aims_at_the_shown_time(results: dict[str, ReplayResult]) -> N
     lookahead = [r.lookahead_ms for r in frames]
     # converges to the measured M2P on average (medians: on a loaded box a few frames are shown 100+ ms late)
     median_m2p = statistics.median(m2p)
+    off_ms = abs(statistics.median(lookahead) - median_m2p)
+    record_bound(request.node.nodeid, "lookahead_off_m2p_ms", off_ms, max(8.0, 0.15 * median_m2p), "max")
     assert statistics.median(lookahead) == pytest.approx(median_m2p, abs=max(8.0, 0.15 * median_m2p))
     # and centred on the shown time: half the frames are shown before the time they were predicted for
     miss_ms = [r.target_t_ms - r.shown_ms for r in frames]
+    record_bound(request.node.nodeid, "median_miss_ms", abs(statistics.median(miss_ms)), 8.0, "max")
     assert abs(statistics.median(miss_ms)) < 8.0, miss_ms
 
 

@@ -25,6 +25,7 @@ from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import NameOID
 from serve_kit import free_port, stop
+from timed_bounds import record_bound
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
 
@@ -167,7 +168,7 @@ def test_a_lost_server_still_leaves_the_runs_json(hololens_dir: Path, tmp_path: 
     assert "partial results" in err
 
 
-def test_ctrl_c_while_connecting_ends_at_once(hololens_dir: Path) -> None:
+def test_ctrl_c_while_connecting_ends_at_once(hololens_dir: Path, request: pytest.FixtureRequest) -> None:
     """A server that accepts the connection and never answers: Ctrl-C does not wait out --connect-timeout."""
     with socket.socket() as hole:
         hole.bind(("127.0.0.1", 0))
@@ -180,6 +181,8 @@ def test_ctrl_c_while_connecting_ends_at_once(hololens_dir: Path) -> None:
         replay.send_signal(signal.SIGINT)
         t0 = time.monotonic()
         _, err = replay.communicate(timeout=30)
+        exit_s = time.monotonic() - t0
         conn.close()
-    assert replay.returncode == 130 and time.monotonic() - t0 < 10, err
+    record_bound(request.node.nodeid, "exit_after_sigint_s", exit_s, 10.0, "max")
+    assert replay.returncode == 130 and exit_s < 10, err
     assert err.strip().splitlines() == ["vvcast replay: interrupted"], err

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import pytest
 from serve_kit import free_port
+from timed_bounds import record_bound
 
 from headset import ReplayConfig, ReplaySession
 from headset.reconnect import RECONNECT
@@ -74,7 +75,9 @@ async def _until(check, within_s: float, what: str) -> None:
         await asyncio.sleep(0.1)
 
 
-def test_eight_replays_come_back_after_a_server_restart(hololens_dir: Path, tmp_path: Path):
+def test_eight_replays_come_back_after_a_server_restart(
+    hololens_dir: Path, tmp_path: Path, request: pytest.FixtureRequest
+):
     trace = load_trace(hololens_dir / "1.csv")
     port = free_port()
     log = tmp_path / "serve.log"
@@ -140,6 +143,8 @@ def test_eight_replays_come_back_after_a_server_restart(hololens_dir: Path, tmp_
         # at least one a second (the server's rate is FPS: a loaded box gives less), the new session's rendered from
         # poses measured after the attempt that opened it (none is sent while no session is up) and moving on
         end_ms = s["clock"]["client_start_ms"] + s["duration_s"] * 1000.0  # ended by stop(): when it was
+        record_bound(request.node.nodeid, "last_frame_before_end_ms", end_ms - max(shown), 2000.0, "max")
+        record_bound(request.node.nodeid, "new_session_fps", len(shown) / ((end_ms - first_ms) / 1000.0), 1.0, "min")
         assert max(shown) > end_ms - 2000.0, (max(shown), end_ms)
         assert len(shown) >= (end_ms - first_ms) / 1000.0, (len(shown), end_ms - first_ms)
         poses_ms = [f.pose_t_ms for f in result.frames if f.session == new and f.pose_t_ms is not None]
@@ -150,5 +155,7 @@ def test_eight_replays_come_back_after_a_server_restart(hololens_dir: Path, tmp_
     first_s = max(f for _, f in ways_back) / 1000.0
     print(f"/readyz to the last attempt begun {tried_s:.2f} s (bound {ATTEMPT_BY_S:.2f} s)")
     print(f"/readyz to the last headset streaming {first_s:.2f} s (bound {ATTEMPT_BY_S + SETUP_WITHIN_S:.2f} s)")
+    record_bound(request.node.nodeid, "attempt_after_readyz_s", tried_s, ATTEMPT_BY_S, "max")
+    record_bound(request.node.nodeid, "first_frame_after_readyz_s", first_s, ATTEMPT_BY_S + SETUP_WITHIN_S, "max")
     assert tried_s <= ATTEMPT_BY_S, ways_back
     assert first_s <= ATTEMPT_BY_S + SETUP_WITHIN_S, ways_back

@@ -24,6 +24,7 @@ from typing import Any
 
 import pytest
 from needs import require_root, tool
+from timed_bounds import record_bound
 
 from headset.network_faults import (
     HOLOLENS2,
@@ -80,12 +81,16 @@ def loss2(network: Network, hololens_dir: Path, tmp_path_factory: pytest.TempPat
     return _replay(network, hololens_dir / "2.csv", tmp_path_factory.mktemp("loss2"), c, 12.0, 3.0)
 
 
-def test_two_percent_loss_keeps_the_video_coming(loss2: dict[str, Any]) -> None:
+def test_two_percent_loss_keeps_the_video_coming(loss2: dict[str, Any], request: pytest.FixtureRequest) -> None:
+    record_bound(request.node.nodeid, "shown_of_rendered", loss2["shown_of_rendered"], 0.95, "min")
+    record_bound(request.node.nodeid, "max_gap_ms", loss2["max_gap_ms"], 500.0, "max")
     assert loss2["shown_of_rendered"] >= 0.95, loss2
     assert loss2["max_gap_ms"] <= 500, loss2
 
 
-def test_poses_on_the_data_channel_stay_fresh_under_loss(network: Network, hololens_dir: Path, tmp_path) -> None:
+def test_poses_on_the_data_channel_stay_fresh_under_loss(
+    network: Network, hololens_dir: Path, tmp_path, request: pytest.FixtureRequest
+) -> None:
     # the loss starts once the session and its data channel are up: what is measured is a running session's poses,
     # not how soon a data channel opens under 10 % loss (the fake headset sends on the WebSocket until it is open)
     c = Condition("loss10", "320x240 @ 30, 10% loss each way from 4 s", SMALL, [loss_rule(0.10)], setup_at_s=4.0)
@@ -93,32 +98,43 @@ def test_poses_on_the_data_channel_stay_fresh_under_loss(network: Network, holol
     # a TCP hold lasts the retransmission timeout (200 ms at least) on top of the frame's own time, so the bound
     # leaves a loaded box's render and encode time to the data channel (what each gave: docs/measurements.md)
     oldest = r["pose_to_encoder_max"]
+    record_bound(request.node.nodeid, "pose_to_encoder_max_ms", oldest, 200.0, "max")
     assert oldest is not None and oldest < 200, r
     via = r["poses_via"]
     assert via["datachannel"] > 10 * via.get("websocket", 0), via
 
 
-def test_a_three_second_blackout_resumes_the_same_session(network: Network, hololens_dir: Path, tmp_path) -> None:
+def test_a_three_second_blackout_resumes_the_same_session(
+    network: Network, hololens_dir: Path, tmp_path, request: pytest.FixtureRequest
+) -> None:
     c = Condition("blackout", "320x240 @ 30, 3 s blackout", SMALL, blackout_at_s=8.0, blackout_s=3.0)
     r = _replay(network, hololens_dir / "2.csv", tmp_path, c, 14.0, 2.0)
     assert r["sessions"] == 1 and r["aborted"] is None, r  # the session survived the blackout ...
+    record_bound(request.node.nodeid, "resume_ms", r["resume_ms"], 2000.0, "max")
     assert r["resume_ms"] is not None and r["resume_ms"] <= 2000, r  # ... and its frames came back soon after
     assert r["late_500_after_blackout"] == 0, r
 
 
-def test_the_bitrate_settles_under_a_three_mbit_cap(network: Network, hololens_dir: Path, tmp_path) -> None:
+def test_the_bitrate_settles_under_a_three_mbit_cap(
+    network: Network, hololens_dir: Path, tmp_path, request: pytest.FixtureRequest
+) -> None:
     c = Condition("cap3", "2x 1440x936 @ 60, 3 Mbit/s cap", HOLOLENS2, [cap_rule(3)])
     r = _replay(network, hololens_dir / "2.csv", tmp_path, c, 15.0, 0.0)
     settle = settle_s(r, 3000.0)
+    record_bound(request.node.nodeid, "settle_s", settle, 10.0, "max")
     assert settle is not None and settle <= 10, (settle, r["bitrate_series"])
 
 
-def test_the_controller_steps_a_request_down_and_holds_its_rate(network: Network, hololens_dir: Path, tmp_path) -> None:
+def test_the_controller_steps_a_request_down_and_holds_its_rate(
+    network: Network, hololens_dir: Path, tmp_path, request: pytest.FixtureRequest
+) -> None:
     c = Condition("quest3", "2x 2064x2208 @ 72, H.264", QUEST3)
     r = _replay(network, hololens_dir / "2.csv", tmp_path, c, 10.0, 10.0)
     series = r["quality_series"]
     assert series, r
     t0 = series[0][0]
     down = [t for t, scale, fps, _ in series if (scale, fps) != (series[0][1], series[0][2])]
+    record_bound(request.node.nodeid, "step_down_ms", down[0] - t0 if down else None, 10_000.0, "max")
     assert down and down[0] - t0 <= 10_000, series
+    record_bound(request.node.nodeid, "shown_fraction", r["shown_fraction"], 0.9, "min")
     assert r["shown_fraction"] >= 0.9, (r["fps"], r["stream"], series)

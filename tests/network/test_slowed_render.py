@@ -15,6 +15,7 @@ from typing import Any
 
 import pytest
 from server_testkit import running_server
+from timed_bounds import record_bound
 
 from headset import ReplayConfig, ReplaySession
 from predictor.traces.loader import load_trace
@@ -58,7 +59,7 @@ class Slowed:
         return getattr(self._real, name)
 
 
-def test_a_slowed_render_is_seen_and_answered(hololens_dir: Path) -> None:
+def test_a_slowed_render_is_seen_and_answered(hololens_dir: Path, request: pytest.FixtureRequest) -> None:
     slow_ms = [0.0]
     real = DefaultRendererFactory(load_asset(default_asset_path()), "auto", 256)
     trace = load_trace(hololens_dir / "2.csv")
@@ -84,10 +85,12 @@ def test_a_slowed_render_is_seen_and_answered(hololens_dir: Path) -> None:
     start = (before[-1]["scale"], before[-1]["fps"])
     # seen and answered: a step down (smaller or slower) within 10 s of the slowdown
     down = [t for t, q in after if q["scale"] * q["fps"] < start[0] * start[1]]
+    record_bound(request.node.nodeid, "step_down_ms", down[0] - slowed_ms if down else None, 10_000.0, "max")
     assert down and down[0] - slowed_ms <= 10_000, (start, [(t - slowed_ms, q) for t, q in after])
     assert next(q for t, q in after if t == down[0])["reason"].startswith("down"), after  # says why
     # and then held: the frames shown over the last 5 s are >= 90 % of the rate the controller asked for then
     end_ms = max(f.shown_ms for f in result.frames)
     last = [f for f in result.frames if f.shown_ms > end_ms - 5000]
     asked = [q["fps"] for t, q in after if t > after[-1][0] - 5000]
+    record_bound(request.node.nodeid, "held_fps", len(last) / 5.0, 0.9 * min(asked), "min")
     assert len(last) / 5.0 >= 0.9 * min(asked), (len(last) / 5.0, asked, after[-5:])

@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 from aiohttp import web
 from coturn_testkit import RENDER_SERVER_IP, Coturn
+from timed_bounds import record_bound
 
 from server.config import IceServer, ServerConfig
 from server.web.app import create_app
@@ -53,7 +54,7 @@ async def _serve_and_replay(config: ServerConfig, replay_args: list[str]) -> tup
 
 
 def test_replay_gets_frames_through_the_relay_with_its_sessions_credential(
-    coturn: Coturn, hololens_dir: Path, tmp_path: Path
+    coturn: Coturn, hololens_dir: Path, tmp_path: Path, request: pytest.FixtureRequest
 ) -> None:
     secret_file = tmp_path / "turn-secret"
     secret_file.write_text(coturn.secret.decode())
@@ -72,6 +73,8 @@ def test_replay_gets_frames_through_the_relay_with_its_sessions_credential(
     assert rc == 0, output
     summary = json.loads(out_json.read_text())["summary"]
     assert summary["aborted"] is None and summary["server_errors"] == {}, summary
+    record_bound(request.node.nodeid, "frames_received_total", summary["frames_received_total"], 40.0, "min")
+    record_bound(request.node.nodeid, "frames_measured", summary["frames_measured"], 20.0, "min")
     assert summary["frames_received_total"] >= 40, summary  # 4 s at 30 fps, less start-up, on a busy box
     assert summary["frames_measured"] >= 20, summary
 

@@ -11,6 +11,7 @@ from typing import Any
 import aiohttp
 import pytest
 from server_testkit import Peer, client_ms, running_server
+from timed_bounds import record_bound
 
 from server.config import ServerConfig
 from server.protocol import POSE_CHANNEL_LABEL
@@ -127,7 +128,7 @@ def test_another_data_channel_is_refused_and_closed_and_a_websocket_session_keep
     asyncio.run(main())
 
 
-def test_a_flood_on_the_channel_counts_against_the_sessions_limits_and_ends_it():
+def test_a_flood_on_the_channel_counts_against_the_sessions_limits_and_ends_it(request: pytest.FixtureRequest):
     """The channel is one more way in for an attacker: its messages share the session's rate limit and flood rule."""
 
     async def main():
@@ -148,6 +149,7 @@ def test_a_flood_on_the_channel_counts_against_the_sessions_limits_and_ends_it()
             taken = float(text.split('vvcast_poses_received_total{via="datachannel"} ')[1].split()[0])
             # the bucket's burst of 50, plus its refill of 50 a second while the 400 arrive (62 in a fresh clone's CI
             # run, whose channel spread them over about 0.25 s), the rest refused: without the shared limit all 400
+            record_bound(request.node.nodeid, "poses_taken", taken, 100.0, "max")  # the refill while they arrive
             assert 40 <= taken <= 100, taken
             await peer.close()
 

@@ -16,6 +16,7 @@ import pytest
 from aiortc import RTCBundlePolicy, RTCConfiguration, RTCPeerConnection, RTCRtpReceiver, RTCSessionDescription
 from aiortc.mediastreams import MediaStreamError
 from server_testkit import Peer, running_server
+from timed_bounds import record_bound
 
 from server.asset.audio import Pcm
 from server.asset.markers import EVERY_FRAMES, PITCHES_HZ, MarkerDetector
@@ -63,7 +64,7 @@ def test_the_track_follows_the_content_position_loops_and_resyncs() -> None:
     assert stats["frames_sent"] == 5 and stats["resyncs"] == 1
 
 
-def test_the_track_paces_itself_at_its_rate() -> None:
+def test_the_track_paces_itself_at_its_rate(request: pytest.FixtureRequest) -> None:
     async def main() -> float:
         track = SoundtrackTrack(_ramp_pcm(0.5), 0.5, lambda now_s: 0.0)
         t0 = time.monotonic()
@@ -73,6 +74,8 @@ def test_the_track_paces_itself_at_its_rate() -> None:
         return time.monotonic() - t0
 
     elapsed = asyncio.run(main())
+    record_bound(request.node.nodeid, "elapsed_s_lower", elapsed, 0.45, "min")
+    record_bound(request.node.nodeid, "elapsed_s_upper", elapsed, 0.8, "max")
     assert 0.45 < elapsed < 0.8, elapsed  # 25 frames of 20 ms after the first
 
 

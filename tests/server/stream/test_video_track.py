@@ -11,6 +11,7 @@ import time
 import av
 import numpy as np
 import pytest
+from timed_bounds import record_bound
 
 from server.stream.video_track import VIDEO_CLOCK_HZ, RenderedFrame, SteadyRateVideoTrack
 
@@ -39,7 +40,7 @@ class TimedSource:
         self.dropped[reason] += count
 
 
-def test_steady_rate_when_everything_keeps_up():
+def test_steady_rate_when_everything_keeps_up(request: pytest.FixtureRequest):
     async def main():
         source = TimedSource(render_s=0.005)
         track = SteadyRateVideoTrack(source, fps=25)
@@ -49,6 +50,8 @@ def test_steady_rate_when_everything_keeps_up():
         await track.wait_stopped()
         late = source.dropped["late"]  # a busy shared machine may oversleep a tick now and then
         assert late <= 10 and source.dropped["stale"] == 0
+        record_bound(request.node.nodeid, "elapsed_s_lower", elapsed, 0.9, "min")
+        record_bound(request.node.nodeid, "elapsed_s_upper", elapsed, 1.1 + late * 0.04, "max")
         assert 0.9 <= elapsed <= 1.1 + late * 0.04
         assert source.sent == list(range(1, 26))
         period = VIDEO_CLOCK_HZ / 25
@@ -75,7 +78,7 @@ def test_slow_consumer_gets_the_newest_frame_and_stale_ones_are_dropped():
     asyncio.run(main())
 
 
-def test_slow_renderer_skips_ticks_and_renders_at_once():
+def test_slow_renderer_skips_ticks_and_renders_at_once(request: pytest.FixtureRequest):
     async def main():
         source = TimedSource(render_s=0.05)  # 50 ms per frame at 50 fps (20 ms ticks)
         track = SteadyRateVideoTrack(source, fps=50)
@@ -85,6 +88,7 @@ def test_slow_renderer_skips_ticks_and_renders_at_once():
         elapsed = time.monotonic() - t0
         await track.wait_stopped()
         assert source.dropped["late"] >= 10
+        record_bound(request.node.nodeid, "elapsed_s", elapsed, 1.0, "max")
         assert elapsed < 1.0  # back to back renders (~20 fps), no catching up on the missed ticks
         gaps = np.diff(source.ticks)
         assert np.all(gaps >= 0.04 - 1e-6) and 0.04 - 1e-6 <= np.median(gaps) <= 0.08  # on the grid, no waits

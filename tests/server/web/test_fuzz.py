@@ -17,6 +17,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from server_testkit import Peer, running_server
+from timed_bounds import record_bound
 
 from server import protocol as p
 from server.config import ServerConfig
@@ -238,7 +239,7 @@ def _refused_offline(data: str | bytes) -> bool:
     return False
 
 
-def test_ten_thousand_mutated_messages_over_live_sockets(caplog):
+def test_ten_thousand_mutated_messages_over_live_sockets(caplog, request: pytest.FixtureRequest):
     caplog.set_level(logging.INFO)
     config = ServerConfig(fps=15, max_messages_per_s=100_000, max_bytes_per_s=10**9, flood_close_per_s=100_000)
 
@@ -288,4 +289,6 @@ def test_ten_thousand_mutated_messages_over_live_sockets(caplog):
     tracebacks = [r for r in caplog.records if r.exc_info and r.name.startswith("vvcast")]
     assert not tracebacks, tracebacks[0].getMessage()
     # the streaming session kept its frame rate (15 fps asked; loopback, 160x120)
+    record_bound(request.node.nodeid, "victim_fps", fps, 12.0, "min")
+    record_bound(request.node.nodeid, "victim_gap_s", gap_s, 1.0, "max")
     assert fps >= 12.0 and gap_s < 1.0, (fps, gap_s, elapsed)

@@ -17,6 +17,7 @@ from pathlib import Path
 import aiohttp
 import pytest
 from server_testkit import Peer, running_server
+from timed_bounds import record_bound
 
 from server.asset.default import default_asset_path
 from server.config import ServerConfig
@@ -160,7 +161,7 @@ def test_a_socket_that_never_says_hello_is_closed():
     run(main())
 
 
-def test_a_silent_client_loses_its_session():
+def test_a_silent_client_loses_its_session(request: pytest.FixtureRequest):
     async def main():
         config = ServerConfig(idle_timeout_s=1.5, ping_interval_s=0.5)
         async with running_server(config) as (url, state):
@@ -168,13 +169,15 @@ def test_a_silent_client_loses_its_session():
             await peer.connect()
             await peer.hello(**SMALL)
             assert len(state.sessions) == 1
-            assert await wait_sessions(state, 0, 5) < 5
+            freed_s = await wait_sessions(state, 0, 30)  # measured past the bound, so that a slow run is recorded
+            record_bound(request.node.nodeid, "slot_freed_s", freed_s, 5.0, "max")
+            assert freed_s < 5
             await peer.close()
 
     run(main())
 
 
-def test_a_client_killed_with_sigkill_frees_its_slot_within_5_s(tmp_path: Path):
+def test_a_client_killed_with_sigkill_frees_its_slot_within_5_s(tmp_path: Path, request: pytest.FixtureRequest):
     client = tmp_path / "client.py"
     client.write_text(
         "import asyncio, json, sys, aiohttp\n"
@@ -195,7 +198,9 @@ def test_a_client_killed_with_sigkill_frees_its_slot_within_5_s(tmp_path: Path):
                 assert b"welcome" in line, line
                 assert len(state.sessions) == 1
                 os.kill(proc.pid, signal.SIGKILL)
-                assert await wait_sessions(state, 0, 5) < 5
+                freed_s = await wait_sessions(state, 0, 30)
+                record_bound(request.node.nodeid, "slot_freed_s", freed_s, 5.0, "max")
+                assert freed_s < 5
             finally:
                 with contextlib.suppress(ProcessLookupError):
                     proc.kill()
@@ -235,7 +240,7 @@ class _FaultyRenderer:
 
 
 @pytest.mark.parametrize("fault", ["start", "mid", "close", "hang"])
-def test_renderer_faults_end_the_session_and_free_the_slot(fault):
+def test_renderer_faults_end_the_session_and_free_the_slot(fault, request: pytest.FixtureRequest):
     async def main():
         config = ServerConfig(max_sessions=1, fps=15)
         async with running_server(config, renderer_factory=lambda: _FaultyRenderer(fault)) as (url, state):
@@ -253,7 +258,8 @@ def test_renderer_faults_end_the_session_and_free_the_slot(fault):
                 else:
                     await peer.wait_frames(3)
                     await peer.close()  # the client leaves; the renderer's close fails or hangs
-            t = await wait_sessions(state, 0, 5)
+            t = await wait_sessions(state, 0, 30)
+            record_bound(request.node.nodeid, "slot_freed_s", t, 5.0, "max")
             assert t < 5
             again = Peer(url)
             await again.connect()

@@ -12,6 +12,7 @@ import time
 import aiohttp
 import pytest
 from server_testkit import Peer, client_ms, running_server
+from timed_bounds import record_bound
 
 from server.config import ServerConfig
 
@@ -47,7 +48,7 @@ async def send_poses(peer: Peer, stop: asyncio.Event, rate_hz: float = 60.0, sta
     return seq
 
 
-def test_frames_arrive_with_tags_in_order_and_metadata():
+def test_frames_arrive_with_tags_in_order_and_metadata(request: pytest.FixtureRequest):
     async def main():
         # adapt off: this checks the frames' size and tags, which the quality controller would change on a busy box
         async with running_server(ServerConfig(fps=30, adapt=False)) as (url, state):
@@ -78,6 +79,7 @@ def test_frames_arrive_with_tags_in_order_and_metadata():
             stats = (await peer.wait_for("stats"))[-1]
             assert stats["frames_sent"] > 0 and stats["predictor"] == "kalman"
             assert stats["clock_offset_ms"] == pytest.approx(50_000.0, abs=5.0)
+            record_bound(request.node.nodeid, "pose_age_p50_ms", stats["pose_age_ms"]["p50"], 200.0, "max")
             assert 0 <= stats["pose_age_ms"]["p50"] < 200  # poses every 16.7 ms, frames every 33 ms
             await peer.close()
 
@@ -244,7 +246,7 @@ def test_each_bad_input_is_answered_counted_and_survived():
     run(main())
 
 
-def test_flood_ends_only_that_session():
+def test_flood_ends_only_that_session(request: pytest.FixtureRequest):
     async def main():
         config = ServerConfig(max_messages_per_s=50, flood_close_per_s=200)
         async with running_server(config) as (url, state):
@@ -257,6 +259,8 @@ def test_flood_ends_only_that_session():
             errors = [e for e in peer.messages["error"] if e["code"] == "rate_limited"]
             assert 1 <= len(errors) <= 3 and "flood" in errors[-1]["reason"]
             assert peer.ws.closed and peer.closed_code == aiohttp.WSCloseCode.POLICY_VIOLATION
+            # the bucket's burst, plus its refill while the 400 pings arrive
+            record_bound(request.node.nodeid, "pongs", len(peer.messages["pong"]), 60.0, "max")
             assert 45 <= len(peer.messages["pong"]) <= 60
             await peer.close()
             other = Peer(url)
