@@ -1,0 +1,219 @@
+"""`vvcast serve --processes 2` as real processes on 127.0.0.1 (a front and two workers, real renders, real
+aiortc fake headsets at 320x240 @ 15 fps): sessions placed by open sessions, the box's /readyz and /metrics summed
+from the workers', SIGTERM draining both workers while the front answers 503, and a worker killed with SIGKILL
+started again while the other worker's session streams on."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import aiohttp
+import pytest
+from prometheus_client.parser import text_string_to_metric_families
+from serve_kit import free_port
+
+from headset import ReplayConfig, ReplaySession
+from predictor.traces.loader import load_trace
+from predictor.traces.sampling import interpolate
+from server.web.box.pool import START_WITHIN_S
+
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(400)]
+FPS = 15
+#: the untouched session's frames while the other worker dies and starts again: at 15 fps one comes every 67 ms;
+#: a second without one (15 frame times) is a stall of the session, not the box's load, and fails. The killed
+#: worker's headset reconnects meanwhile onto this same worker (the only one up), whose event loop sets its new
+#: session up beside the untouched one: that set-up, not the dead worker, is the largest gap seen
+MAX_GAP_MS = 1000.0
+
+
+def _serve(port: int, log: Path, *options: str) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "server.cli", "serve", "--port", str(port), "--processes", "2", "--fps", str(FPS)]
+    return subprocess.Popen(
+        [*cmd, *options],
+        stdout=log.open("ab"),
+        stderr=subprocess.STDOUT,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
+
+
+async def _get(url: str) -> tuple[int, dict | str] | None:
+    with contextlib.suppress(aiohttp.ClientError, OSError, asyncio.TimeoutError):
+        async with aiohttp.ClientSession(timeout=aiohttp.ClientTimeout(total=2.0)) as http:
+            async with http.get(url) as r:
+                body = await r.json() if r.content_type == "application/json" else await r.text()
+                return r.status, body
+    return None
+
+
+async def _until(check, within_s: float, what: str) -> None:
+    deadline = time.monotonic() + within_s
+    while not await check():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"not within {within_s} s: {what}")
+        await asyncio.sleep(0.1)
+
+
+async def _ready(base: str) -> dict:
+    async def up() -> bool:
+        got = await _get(base + "/readyz")
+        return got is not None and got[0] == 200
+
+    await _until(up, 2 * START_WITHIN_S, "the box answering /readyz 200")
+    got = await _get(base + "/readyz")
+    assert got is not None
+    return got[1]  # type: ignore[return-value]
+
+
+def _series(text: str, name: str) -> float:
+    return sum(s.value for f in text_string_to_metric_families(text) for s in f.samples if s.name == name)
+
+
+def _replays(hololens_dir: Path, base: str, n: int, *, reconnect: bool) -> list[ReplaySession]:
+    out = []
+    for i in range(n):
+        trace = load_trace(hololens_dir / f"{i + 1}.csv")
+        config = ReplayConfig(
+            url=base,
+            duration_s=90.0,
+            width=320,
+            height=240,
+            warmup_s=0.5,
+            reconnect=reconnect,
+            late_drop_ms=None,  # every frame that comes is counted: the mechanism here, not how late it is
+        )
+        out.append(ReplaySession(trace, config, lambda t, trace=trace: interpolate(trace, t)))
+    return out
+
+
+def _stop(server: subprocess.Popen) -> None:
+    if server.poll() is None:
+        server.send_signal(signal.SIGTERM)
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            server.wait(30)
+    if server.poll() is None:
+        server.kill()
+        server.wait()
+
+
+def test_three_sessions_go_two_and_one_and_the_box_drains_as_one(hololens_dir: Path, tmp_path: Path):
+    port, log = free_port(), tmp_path / "serve.log"
+    base = f"http://127.0.0.1:{port}"
+
+    async def main():
+        server = _serve(port, log, "--drain-s", "5")
+        try:
+            ready = await _ready(base)
+            assert ready["max_sessions"] == 8 and [w["max_sessions"] for w in ready["workers"]] == [4, 4]
+            sessions = _replays(hololens_dir, base, 3, reconnect=False)
+            replays = [asyncio.ensure_future(r.run()) for r in sessions]
+
+            async def streaming() -> bool:
+                return all(r.live().shown >= 10 for r in sessions)
+
+            await _until(streaming, 90, "every replay streaming")
+            status, box = await _get(base + "/readyz")  # type: ignore[misc]
+            assert status == 200 and box["sessions"] == 3, box
+            assert sorted(w["sessions"] for w in box["workers"]) == [1, 2], box
+            # each worker's own count says the same: the sessions are really there, not only counted by the front
+            own = [await _get(w["url"] + "/readyz") for w in box["workers"]]
+            assert sorted(o[1]["sessions"] for o in own) == [1, 2], own  # type: ignore[index]
+            worker_metrics = [(await _get(w["url"] + "/metrics"))[1] for w in box["workers"]]  # type: ignore[index]
+            _, front_metrics = await _get(base + "/metrics")  # type: ignore[misc]
+            assert _series(front_metrics, "vvcast_sessions_open") == 3
+            assert _series(front_metrics, "vvcast_sessions_opened_total") == 3
+            assert [_series(t, "vvcast_sessions_open") for t in worker_metrics] in ([1, 2], [2, 1])
+            # a counter read after the workers' own: at least their sum
+            sent = sum(_series(t, "vvcast_frames_sent_total") for t in worker_metrics)
+            assert sent > 0 and _series(front_metrics, "vvcast_frames_sent_total") >= sent
+            assert _series(front_metrics, "vvcast_box_workers") == 2
+
+            server.send_signal(signal.SIGTERM)
+            seen: list[tuple[int, str]] = []
+            while (got := await _get(base + "/readyz")) is not None:
+                seen.append((got[0], got[1]["status"]))  # type: ignore[index]
+                await asyncio.sleep(0.02)
+            results = await asyncio.gather(*replays)
+            await asyncio.to_thread(server.wait, 30)
+            return seen, results
+        finally:
+            _stop(server)
+
+    seen, results = asyncio.run(main())
+    text = log.read_text()
+    assert seen and all(s == (503, "draining") for s in seen), seen
+    for result in results:  # each heard its worker's 1012 ("service restart": reconnect), passed on by the front
+        assert result.summary["aborted"] == "the server closed the WebSocket (code 1012)", result.summary["aborted"]
+    asked = sorted(int(line.split("draining: ")[1].split()[0]) for line in text.splitlines() if "draining: " in line)
+    assert asked == [1, 2], text[-3000:]  # both workers drained their own sessions
+    assert server_exit_ok(text)
+
+
+def server_exit_ok(text: str) -> bool:
+    return "Traceback" not in text
+
+
+def test_a_killed_worker_is_started_again_and_the_other_streams_on(hololens_dir: Path, tmp_path: Path):
+    port, log = free_port(), tmp_path / "serve.log"
+    base = f"http://127.0.0.1:{port}"
+
+    async def main():
+        server = _serve(port, log)
+        try:
+            await _ready(base)
+            sessions = _replays(hololens_dir, base, 2, reconnect=True)
+            replays = [asyncio.ensure_future(r.run()) for r in sessions]
+
+            async def streaming() -> bool:
+                return all(r.live().shown >= 10 and r.live().connected for r in sessions)
+
+            await _until(streaming, 90, "both replays streaming")
+            _, box = await _get(base + "/readyz")  # type: ignore[misc]
+            assert [w["sessions"] for w in box["workers"]] == [1, 1], box
+            victim = box["workers"][0]
+            killed_ms = time.monotonic() * 1000.0
+            os.kill(victim["pid"], signal.SIGKILL)
+            states: list[str] = []
+
+            async def back() -> bool:
+                got = await _get(base + "/readyz")
+                if got is None:
+                    return False
+                w = got[1]["workers"][0]  # type: ignore[index]
+                states.append(w["state"])
+                return w["state"] == "up" and w["restarts"] == 1 and w["pid"] != victim["pid"]
+
+            await _until(back, 2 * START_WITHIN_S, "the killed worker started again")
+
+            async def both_back() -> bool:
+                return all(r.live().connected for r in sessions) and sum(r.live().reconnects for r in sessions) == 1
+
+            await _until(both_back, 60, "the killed worker's headset streaming again")
+            await asyncio.sleep(2.0)
+            _, after = await _get(base + "/readyz")  # type: ignore[misc]
+            restarted_ms = time.monotonic() * 1000.0
+            for r in sessions:
+                r.stop("the test is done")
+            return killed_ms, restarted_ms, states, after, await asyncio.gather(*replays)
+        finally:
+            _stop(server)
+
+    killed_ms, restarted_ms, states, after, results = asyncio.run(main())
+    text = log.read_text()
+    assert {"exited", "starting"} <= set(states), states  # /readyz said it was down before it was back
+    assert "worker 0: exited (killed by SIGKILL)" in text, text[-3000:]
+    assert after["status"] == "ready" and all(w["state"] == "up" for w in after["workers"]), after
+    reconnects = sorted(len(r.summary["reconnects"]) for r in results)
+    assert reconnects == [0, 1], [r.summary["reconnects"] for r in results]
+    untouched = next(r for r in results if not r.summary["reconnects"])
+    shown = sorted(f.shown_ms for f in untouched.frames if f.shown_ms is not None)
+    during = [t for t in shown if killed_ms <= t <= restarted_ms]
+    gaps = [b - a for a, b in zip(during, during[1:], strict=False)]
+    print(f"the other worker's session: {len(during)} frames while worker 0 restarted, largest gap {max(gaps):.0f} ms")
+    assert len(during) >= 2 and max(gaps) <= MAX_GAP_MS, max(gaps)
