@@ -66,6 +66,9 @@ services:
       VVCAST_BITRATE_KBPS:
       VVCAST_BACKEND:
       VVCAST_MAX_SESSIONS:
+      # render processes behind the one port (docs/server.md, "Several processes"): auto is one per two cores, as
+      # many as mem_limit holds; 1 for a single process
+      VVCAST_PROCESSES: ${VVCAST_PROCESSES:-auto}
       VVCAST_LOG_LEVEL:
 
   turn:

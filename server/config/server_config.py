@@ -224,7 +224,7 @@ class ServerConfig:
         check=at_least(1),
         parse=parse_processes,
         more="Above 1 this process is the front: it starts N workers on 127.0.0.1 and relays each new /ws to the "
-        'least-loaded one; --max-sessions is the box\'s, split across them (docs/server.md, "Several processes").',
+        'least-loaded one; --max-sessions is the box\'s, split across them ("Several processes" below).',
     )
     max_width: int = opt(4608, "largest frame width a client may ask for (two Quest 3 eyes)", check=at_least(16))
     max_height: int = opt(2560, "largest frame height a client may ask for", check=at_least(16))
