@@ -76,7 +76,7 @@ _RULES: tuple[tuple[str, str], ...] = (
         ENCODE,
         r"aiortc/codecs/|server/rtc/encoders\.py|server/stream/(encoder_tuning|hwaccel)\.py|[ (/]av/|CodecContext",
     ),
-    (ENCODE, r"\((libvpx|libx264|libavcodec)|vpx_codec|x264_|_next_encoded_frame"),
+    (ENCODE, r"\((libvpx|libx264|libav(codec|util))|vpx_codec|x264_|_next_encoded_frame"),
     (SRTP, r"pylibsrtp|\(libsrtp|srtp_"),
     (SCTP, r"aiortc/rtcsctptransport\.py|aiortc/rtcdatachannel\.py"),
     (DTLS, r"aiortc/rtcdtlstransport\.py|OpenSSL/|cryptography/|\((libssl|libcrypto)|server/(stream|rtc)/dtls"),
@@ -125,8 +125,14 @@ class Stack:
     process: str = ""
 
 
+_UNRESOLVED = re.compile(r"^0x[0-9a-fA-F]+ \(")
+
+
 def _leaf_waits(frames: Sequence[str]) -> bool:
-    return bool(frames) and bool(_WAIT_LEAF.search(frames[-1]))
+    """The innermost frame with a name (native frames py-spy could not name, libc's futex calls, are skipped)
+    blocks."""
+    named = [f for f in frames if not _UNRESOLVED.match(f)]
+    return bool(named) and bool(_WAIT_LEAF.search(named[-1]))
 
 
 def classify(frames: Sequence[str], thread_name: str = "") -> str:
@@ -155,8 +161,8 @@ _THREAD = re.compile(r"^thread \((0x[0-9a-fA-F]+|\d+)\)(?::\s*(.*))?$")
 
 
 def parse_collapsed(text: str) -> list[Stack]:
-    """Every stack of a py-spy ``--format raw`` file; lines without a trailing sample count are an error naming
-    the line."""
+    """Every stack of a py-spy ``--format raw`` file, its process the innermost process frame; lines without a
+    trailing sample count are an error naming the line."""
     stacks: list[Stack] = []
     for number, line in enumerate(text.splitlines(), start=1):
         if not line.strip():
@@ -166,7 +172,7 @@ def parse_collapsed(text: str) -> list[Stack]:
             raise ValueError(f"line {number}: no sample count at its end: {line[:80]!r}")
         frames = head.split(";")
         process, thread_id, thread_name = "", None, ""
-        if frames and frames[0].startswith("process "):
+        while frames and frames[0].startswith("process "):  # --subprocesses nests a child under its parent
             process = frames.pop(0)
         if frames and (m := _THREAD.match(frames[0])):
             frames.pop(0)

@@ -19,9 +19,15 @@ and % of the wall time it held the interpreter lock (GIL samples / rate x durati
 listed by thread name under the table. The fake headsets' own CPU is printed too (they share the box).
 
 Both passes use py-spy's ``--nonblocking`` (the server is not paused 100 times a second, and two samplers can
-watch one process). ``--native`` adds C frames to the CPU pass; py-spy can only unwind native stacks with the
-process paused, so that pass then pauses it, and on a busy box it falls behind its rate. py-spy needs ptrace
+watch one process). ``--native`` adds C frames to the CPU pass, to read which library a stage's time is in; py-spy
+unwinds native stacks only with the process paused, so that pass then stops the server at every sample: its frame
+rate falls and the GIL pass sees a stopped process, so take the table's numbers without it. py-spy needs ptrace
 rights on the server (root, or CAP_SYS_PTRACE in a container).
+
+Read on a quiet box: py-spy counts a runnable thread that waits for a core as running, and a thread preempted while
+it holds the interpreter lock as holding it, so on a loaded box the shares lean towards the threads that wait
+longest and the lock column can exceed the Python threads' own CPU. ``--processes N`` passes the option to
+``vvcast serve``; every worker is sampled, and the lock column is then the sum of the workers' own locks.
 """
 
 from __future__ import annotations
@@ -29,6 +35,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -38,7 +45,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from benchmarks.profile_rules import STAGES, WAITING, parse_collapsed, tally
+from benchmarks.profile_rules import STAGES, WAITING, Stack, classify, parse_collapsed, tally
 from benchmarks.stress import REPO, TRACES, Server
 
 SERVE_ARGS = ("--no-adapt", "--codec", "vp8", "--width", "640", "--height", "480", "--fps", "30")
@@ -181,6 +188,7 @@ class Profile:
     headset_cpu_s: float
     replays: list[dict]
     behind: list[str]
+    gil_by_process: dict[int, int] = field(default_factory=dict)
 
     def rows(self) -> list[tuple[str, float, float, float]]:
         """(stage, % of samples, % of a core, % holding the GIL) for every stage seen."""
@@ -195,8 +203,22 @@ class Profile:
         return out
 
 
-def _native_name(name: str) -> str:
+def _native_name(name: str, process_name: str) -> str:
+    """A thread's group in the table: its name without the number (llvmpipe-0 -> llvmpipe); threads a library
+    started without a name of their own carry the process's."""
+    if name == process_name:
+        return f"unnamed ({name}: codec and library threads)"
     return name.rstrip("0123456789").rstrip("-_:$") or name
+
+
+def _gil_by_process(stacks: list[Stack]) -> dict[int, int]:
+    """GIL samples (waits left out) by process id: each worker process has an interpreter lock of its own."""
+    out: dict[int, int] = {}
+    for st in stacks:
+        m = re.match(r"process (\d+)", st.process)
+        if m and classify(st.frames, st.thread_name) != WAITING:
+            out[int(m.group(1))] = out.get(int(m.group(1)), 0) + st.count
+    return out
 
 
 def profile(k: int, args: argparse.Namespace, work: Path) -> Profile:
@@ -204,7 +226,8 @@ def profile(k: int, args: argparse.Namespace, work: Path) -> Profile:
     missing = [str(t) for t in traces if not t.exists()]
     if missing:
         raise SystemExit(f"no trace {missing[0]} (--sessions {k} needs HoloLens traces 1..{k})")
-    server = Server(work / f"serve-{k}.log", *SERVE_ARGS)
+    extra = ("--processes", str(args.processes)) if args.processes else ()
+    server = Server(work / f"serve-{k}.log", *SERVE_ARGS, *extra)
     try:
         outs = [work / f"replay-{k}-{i}.json" for i in range(1, k + 1)]
         replays = [
@@ -231,11 +254,13 @@ def profile(k: int, args: argparse.Namespace, work: Path) -> Profile:
     threads = clock.by_thread()
     listing = [{"tid": t, "name": n, "cpu_s": round(s, 3), "ran_python": t in sampled} for t, (n, s) in threads.items()]
     (work / f"threads-{k}.json").write_text(json.dumps(listing, indent=1))
+    process_name = threads.get(server.proc.pid, ("", 0.0))[0]
     for tid, (name, s) in threads.items():
         if tid in sampled:
             python_cpu_s += s
         elif s > 0:
-            native[_native_name(name)] = native.get(_native_name(name), 0.0) + s
+            group = _native_name(name, process_name)
+            native[group] = native.get(group, 0.0) + s
     cpu = tally(cpu_stacks)
     gil = tally(gil_stacks)
     for counts in (cpu, gil):
@@ -260,6 +285,7 @@ def profile(k: int, args: argparse.Namespace, work: Path) -> Profile:
         clock.headset_cpu_s(),
         results,
         behind[-2:],
+        _gil_by_process(gil_stacks),
     )
 
 
@@ -290,6 +316,10 @@ def report(p: Profile) -> str:
             f"- headset {i}: {_fmt(s.get('fps'))} fps, M2P p95 {_fmt(m2p.get('p95'), '.0f')} ms, longest "
             f"gap {_fmt(s.get('max_gap_ms'), '.0f')} ms"
         )
+    if len(p.gil_by_process) > 1:
+        ticks = p.rate_hz * p.duration_s
+        held = ", ".join(f"pid {pid} {100 * n / ticks:.1f} %" for pid, n in sorted(p.gil_by_process.items()))
+        lines.append(f"interpreter lock held, each process its own: {held}")
     lines += [f"(sampler: {b})" for b in p.behind]
     return "\n".join(lines)
 
@@ -301,6 +331,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--warmup", type=float, default=6.0, help="seconds of streaming before sampling (default 6)")
     parser.add_argument("--rate", type=int, default=100, help="samples per second (default 100)")
     parser.add_argument("--native", action="store_true", help="C frames in the CPU pass (pauses the server)")
+    parser.add_argument("--processes", help="pass --processes N|auto to vvcast serve (its workers are sampled too)")
     parser.add_argument("--keep", type=Path, help="keep the raw collapsed stacks, logs and replays' JSON here")
     args = parser.parse_args(argv)
     bad = [k for k in args.sessions if k < 1] + ([args.duration] if args.duration < 1 else [])

@@ -55,7 +55,7 @@ RAW = f"""\
 {PROC};thread (103): vvcast-render-db4e7fb7_0;{POOL} 3
 {PROC};thread (103): vvcast-render-db4e7fb7_0;{POOL};Future.set_result (concurrent/futures/_base.py:549);Future._invoke_callbacks (concurrent/futures/_base.py:340);BaseEventLoop.call_soon_threadsafe (asyncio/base_events.py:812) 4
 {PROC};thread (104): asyncio_1;0x7f35983278ec (libc.so.6);thread_run (libpython3.11.so.1.0);{POOL};Vp8Encoder.encode (aiortc/codecs/vpx.py:230);vpx_codec_encode (libvpx.so.7) 3
-{PROC};thread (104): asyncio_1;0x7f35983278ec (libc.so.6);thread_run (libpython3.11.so.1.0);_worker (concurrent/futures/thread.py:81);_queue_SimpleQueue_get (_queuemodule.c.h:177);PyThread_acquire_lock_timed (libpython3.11.so.1.0);pthread_cond_timedwait (libc.so.6) 20
+{PROC};thread (104): asyncio_1;0x7f35983278ec (libc.so.6);thread_run (libpython3.11.so.1.0);_worker (concurrent/futures/thread.py:81);_queue_SimpleQueue_get (_queuemodule.c.h:177);PyThread_acquire_lock_timed (libpython3.11.so.1.0);pthread_cond_timedwait (libc.so.6);0x7f35982a3f16 (libc.so.6) 20
 {PROC};thread (101): MainThread;mystery (somewhere.py:1) 1
 """
 
@@ -91,7 +91,7 @@ def test_parse_reads_threads_counts_and_frames() -> None:
         (14, RENDER),  # a render thread caught in the pool's call of its job: the thread's name decides
         (15, EVENT_LOOP),  # handing the result back to the loop
         (16, ENCODE),  # native frames: libvpx
-        (17, WAITING),  # native frames: blocked on the queue's lock
+        (17, WAITING),  # native frames: blocked on the queue's lock, under libc's frames py-spy could not name
         (18, OTHER),
     ],
 )
@@ -111,6 +111,13 @@ def test_tally_sums_samples_by_stage() -> None:
     assert counts[READBACK] == 6 + 14
     assert counts[RENDER] == 6 + 3
     assert sum(counts.values()) == sum(s.count for s in parse_collapsed(RAW))
+
+
+def test_a_worker_process_nested_under_its_parent_keeps_its_thread() -> None:
+    worker = 'process 105:"/work/main/.venv/bin/python -m server.cli serve --port 0 --processes 1"'
+    (s,) = parse_collapsed(f"{PROC};{worker};thread (106): vvcast-render-1_0;{POOL};glFinish (OpenGL/platform.py:1) 4")
+    assert (s.process, s.thread_id, s.count) == (worker, 106, 4)
+    assert s.frames[0].startswith("Thread._bootstrap") and classify(s.frames, s.thread_name) == RENDER
 
 
 def test_a_line_without_a_count_is_one_clear_error() -> None:
