@@ -6,10 +6,13 @@ Playout: aiortc's receiver holds a few frames (its audio jitter buffer) and hand
 plays each on one continuous timeline (a frame's samples follow the previous frame's) that starts
 ``OUTPUT_SLACK_MS`` after the first frame's hand-over (the player's own output buffer, which absorbs the hand-over's
 jitter), and re-anchors at a frame handed over after its place on the timeline (the buffer ran dry: a gap, as in
-a real player); when every frame of a second came more than ``CATCH_UP_MS`` earlier than the slack needs, the
-timeline moves that much sooner (as WebRTC's NetEq shrinks a buffer that has grown). ``PLAYOUT_DELAY_MS`` is what
-the headset tells the server its sound's path adds (``hello.audio_delay_ms``): aiortc's audio jitter buffer
-releases a frame once ``PREFETCH_FRAMES`` more are there, then the output slack.
+a real player); when nine frames in ten of a second came more than ``CATCH_UP_MS`` earlier than the slack needs
+(``CATCH_UP_QUANTILE`` of their leads), the timeline moves sooner by what that quantile has beyond the slack (as
+WebRTC's NetEq shrinks a buffer that has grown: the tenth that came later is what the slack is for).
+``PLAYOUT_DELAY_MS`` is what the headset tells the server its sound's path adds (``hello.audio_delay_ms``):
+aiortc's audio jitter buffer releases a frame once ``PREFETCH_FRAMES`` more are there, the output slack, and
+Opus's own algorithmic delay (``OPUS_DELAY_MS``: the encoder's look-ahead, which the decoder's output keeps;
+tests/headset/test_audio_sync.py measures it through aiortc's own encoder and decoder).
 """
 
 from __future__ import annotations
@@ -26,8 +29,10 @@ from server.asset.markers import EVERY_FRAMES, PITCHES_HZ, MarkerDetector
 
 PREFETCH_FRAMES = 4  # aiortc's audio JitterBuffer(prefetch=4), of 20 ms frames
 OUTPUT_SLACK_MS = 20.0
-PLAYOUT_DELAY_MS = PREFETCH_FRAMES * 20.0 + OUTPUT_SLACK_MS
-CATCH_UP_FRAMES, CATCH_UP_MS = 50, 10.0  # a second of frames all this much earlier than the slack: play sooner
+OPUS_DELAY_MS = 6.5  # Opus's algorithmic delay at 48 kHz (RFC 7845's usual pre-skip, 312 samples)
+PLAYOUT_DELAY_MS = PREFETCH_FRAMES * 20.0 + OUTPUT_SLACK_MS + OPUS_DELAY_MS
+CATCH_UP_FRAMES, CATCH_UP_MS = 50, 5.0  # a second of frames this much earlier than the slack (at the quantile)...
+CATCH_UP_QUANTILE = 0.1  # ...at this quantile of their leads: play sooner
 MATCH_WINDOW_MS = 250.0  # a marker and a shown frame further apart than this are not taken as the same
 MAX_SKIPPED = 3  # a marker's frame not shown is placed between its neighbours when they are this close
 DRIFT_EDGE = 0.25  # drift: the median offset of the last quarter of the markers less that of the first
@@ -69,9 +74,10 @@ class AudioSync:
         play_ms = anchor[0] + pts * 1000.0 / rate
         leads = self._leads.setdefault(session, deque(maxlen=CATCH_UP_FRAMES))
         leads.append(play_ms - handed_ms)
-        if len(leads) == CATCH_UP_FRAMES and min(leads) > OUTPUT_SLACK_MS + CATCH_UP_MS:
-            # a second of frames all came more than the slack early: play the next ones that much sooner
-            anchor = (anchor[0] - (min(leads) - OUTPUT_SLACK_MS), pts)
+        early = float(np.quantile(leads, CATCH_UP_QUANTILE)) if len(leads) == CATCH_UP_FRAMES else -np.inf
+        if early > OUTPUT_SLACK_MS + CATCH_UP_MS:
+            # nine in ten frames of a second came more than the slack early: play the next ones that much sooner
+            anchor = (anchor[0] - (early - OUTPUT_SLACK_MS), pts)
             leads.clear()
             self.catch_ups += 1
         self._anchor[session] = (anchor[0], pts + len(samples))
@@ -130,6 +136,8 @@ class AudioSync:
             "abs_offset_ms_p95": None,
             "drift_ms": None,
             "playout_delay_ms": PLAYOUT_DELAY_MS,
+            # (play ms on the client clock, offset ms) of every matched marker: the drift and the resumes over time
+            "marker_offsets": [[round(t, 1), round(o, 2)] for t, o in zip(times, offsets, strict=True)],
         }
         if offsets:
             o = np.asarray(offsets)

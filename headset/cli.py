@@ -224,6 +224,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "frame.target_t_ms: pose time + look-ahead; default 150; 0: show all)",
     )
     parser.add_argument(
+        "--no-audio",
+        action="store_true",
+        help="ask for no sound (hello.audio false): the server sends no audio track and summary.audio is absent",
+    )
+    parser.add_argument(
         "--score",
         action="store_true",
         help="score the picture the viewer sees (docs/replay.md, 'Seen-picture score'): keep sampled shown frames "
@@ -306,6 +311,7 @@ def _config(args: argparse.Namespace, score: Any) -> Any:
         foveation=args.foveation == "on" or (args.foveation == "auto" and args.views == 2),
         content_viewport=args.content_viewport,
         depth=args.reprojection == "depth",
+        audio=not args.no_audio,
         late_drop_ms=args.late_drop_ms or None,
         warmup_s=args.warmup,
         connect_timeout_s=args.connect_timeout,

@@ -89,6 +89,7 @@ class ReplayConfig:
     foveation: bool = False  # hello.foveation: the server's default layout (docs/foveation.md)
     content_viewport: bool = False  # hello.content_viewport: only each eye's content box (vvcast replay asks it)
     depth: bool = False  # hello.depth: each frame's depth grid (--reprojection depth)
+    audio: bool = True  # hello.audio: the content's sound, where it has one (--no-audio: none)
     vfov_deg: float = 60.0
     # a frame shown more than this long after its target time is dropped, not shown (a late frame in MR is a
     # wrong image); None: show every frame
@@ -237,6 +238,7 @@ class ReplaySession:
             foveation=p.FoveationSettings() if cfg.foveation else None,
             content_viewport=cfg.content_viewport,
             depth=cfg.depth,
+            audio=cfg.audio,
         )
 
     async def _open_link(self, http: aiohttp.ClientSession) -> Link:

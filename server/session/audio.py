@@ -28,6 +28,9 @@ from server.stream.audio_track import SoundtrackTrack
 if TYPE_CHECKING:
     from server.session.session import Session
 
+SETTLE_SHOWN_SAMPLES = 30  # shown reports before the sound starts: half the look-ahead's window, its median settled
+SETTLE_WAIT_S = 2.0  # ...or this long after the first frame (a client that reports few or none hears sound still)
+
 
 @dataclass(frozen=True)
 class Soundtrack:
@@ -73,8 +76,10 @@ def soundtrack_for(session: Session, hello: p.Hello) -> Soundtrack | None:
 
 
 def content_position(session: Session) -> Callable[[float], float | None]:
-    """The content time (s) whose sound is to be sent at server monotonic time ``now_s``; None before the first
-    frame's tick. Until the first ``shown`` report the tick -> shown delay is the look-ahead's starting value.
+    """The content time (s) whose sound is to be sent at server monotonic time ``now_s``; None (silence) until
+    the session knows when its frames are shown: the first frame's tick and ``SETTLE_SHOWN_SAMPLES`` of the
+    client's ``shown`` reports (the sound then starts where the frames are, not where a guess put them), or
+    ``SETTLE_WAIT_S`` after that tick (a client with no ``shown`` reports: the look-ahead's starting value).
     Made at the offer, after the hello."""
     hello = session.hello
     delay_ms = session.config.audio_delay_ms
@@ -87,8 +92,11 @@ def content_position(session: Session) -> Callable[[float], float | None]:
         if first is None:
             return None
         shown_ms = session.lookahead.tick_to_shown_ms
-        if shown_ms is None:
-            shown_ms = session.lookahead.value_ms
+        if session.lookahead.tick_to_shown_samples < SETTLE_SHOWN_SAMPLES:
+            if now_s - first < SETTLE_WAIT_S:
+                return None  # silence until the frames' shown times are known: a start out of sync is heard
+            if shown_ms is None:  # a client that never says when it shows: the look-ahead's starting value
+                shown_ms = session.lookahead.value_ms
         lag_ms = session.render_lag.quantile(0.5) or 0.0
         return now_s - first - (lag_ms + shown_ms) / 1000.0 + delay_s
 

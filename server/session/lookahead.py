@@ -146,6 +146,11 @@ class LookaheadEstimator:
         return self._tick_to_shown.quantile(self.quantile)
 
     @property
+    def tick_to_shown_samples(self) -> int:
+        """How many (shown - tick) samples the estimate holds now (at most its window)."""
+        return len(self._tick_to_shown)
+
+    @property
     def value_ms(self) -> float:
         """The look-ahead from the pose time when there is no tick to aim from: fixed, else the clamped M2P
         estimate, else ``init_ms``."""

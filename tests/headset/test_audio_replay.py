@@ -1,6 +1,6 @@
 """The fake headset's ears live: `vvcast replay` against `vvcast serve` with the demo (its soundtrack of markers)
 hears the markers in sync with the frames of the same content frames (headset/audio_sync.py); against
-`vvcast serve --no-audio` it hears none."""
+`vvcast serve --no-audio`, or when it asks `--no-audio` itself, it hears none."""
 
 from __future__ import annotations
 
@@ -14,8 +14,9 @@ from serve_kit import VVCAST, serve_subprocess
 pytestmark = pytest.mark.slow
 
 
-def _replay(url: str, trace: Path, out: Path, seconds: int) -> dict:
+def _replay(url: str, trace: Path, out: Path, seconds: int, *extra: str) -> dict:
     cmd = [VVCAST, "replay", str(trace), "--url", url, "--duration", str(seconds), "--json", str(out), "--quiet"]
+    cmd += extra
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr[-2000:]
     return json.loads(out.read_text())["summary"]
@@ -38,3 +39,12 @@ def test_no_audio_serve_sends_none(hololens_dir: Path, tmp_path: Path) -> None:
     with serve_subprocess("--no-audio") as url:
         summary = _replay(url, hololens_dir / "1.csv", tmp_path / "out.json", 4)
     assert summary["audio"] is None and summary["frames_received_total"] > 0
+
+
+def test_a_replay_that_asks_for_no_audio_gets_none(hololens_dir: Path, tmp_path: Path) -> None:
+    with serve_subprocess() as url:
+        out = tmp_path / "out.json"
+        summary = _replay(url, hololens_dir / "1.csv", out, 4, "--no-audio")
+        stats = json.loads(out.read_text())["stats"]
+    assert summary["audio"] is None and summary["frames_received_total"] > 0
+    assert stats and all(s.get("audio") is None for s in stats), stats[-1]  # the server sent no sound either

@@ -21,6 +21,7 @@ from timed_bounds import record_bound
 from server.asset.audio import Pcm
 from server.asset.markers import EVERY_FRAMES, PITCHES_HZ, MarkerDetector
 from server.config import ServerConfig
+from server.session.audio import SETTLE_WAIT_S
 from server.stream.audio_track import FRAME_S, RESYNC_S, SoundtrackTrack
 
 pytestmark = pytest.mark.timeout(180)
@@ -124,7 +125,8 @@ def test_a_session_hears_the_demo_soundtrack_in_order_and_counts_it() -> None:
                 welcome = await peer.hello()
                 video, audio = await _offer(peer)
                 deadline = time.monotonic() + 40
-                while len(audio) < 200 and time.monotonic() < deadline:  # 4 s of sound
+                # 4 s of sound after the first SETTLE_WAIT_S of silence (this peer sends no shown reports)
+                while len(audio) < 200 + SETTLE_WAIT_S / 0.02 and time.monotonic() < deadline:
                     await asyncio.sleep(0.1)
                 stats = (await peer.wait_for("stats", timeout_s=10))[-1]
                 async with aiohttp.ClientSession() as http, http.get(url + "/metrics") as response:
