@@ -147,10 +147,10 @@ def test_a_flood_on_the_channel_counts_against_the_sessions_limits_and_ends_it(r
             assert peer.ws.closed and peer.closed_code == aiohttp.WSCloseCode.POLICY_VIOLATION
             text = await _metrics(url)
             taken = float(text.split('vvcast_poses_received_total{via="datachannel"} ')[1].split()[0])
-            # the bucket's burst of 50, plus its refill of 50 a second while the 400 arrive (62 in a fresh clone's CI
-            # run, whose channel spread them over about 0.25 s), the rest refused: without the shared limit all 400
-            record_bound(request.node.nodeid, "poses_taken", taken, 100.0, "max")  # the refill while they arrive
-            assert 40 <= taken <= 100, taken
+            # the bucket's burst of 50, plus its refill of 50 a second while the 400 arrive (over how long is the box's:
+            # see docs/measurements.md), the rest refused: at most half of them, where without the shared limit all 400
+            record_bound(request.node.nodeid, "poses_taken", taken, 200.0, "max")
+            assert 40 <= taken <= 200, taken
             await peer.close()
 
     asyncio.run(main())

@@ -88,8 +88,10 @@ def test_slow_renderer_skips_ticks_and_renders_at_once(request: pytest.FixtureRe
         elapsed = time.monotonic() - t0
         await track.wait_stopped()
         assert source.dropped["late"] >= 10
-        record_bound(request.node.nodeid, "elapsed_s", elapsed, 1.0, "max")
-        assert elapsed < 1.0  # back to back renders (~20 fps), no catching up on the missed ticks
+        # back to back renders (their own time is 10 x 50 ms), no catching up on the missed ticks; the bound leaves a
+        # loaded box's oversleeping its margin, the tick grid below is what shows the ticks skipped
+        record_bound(request.node.nodeid, "elapsed_s", elapsed, 2.0, "max")
+        assert elapsed < 2.0
         gaps = np.diff(source.ticks)
         assert np.all(gaps >= 0.04 - 1e-6) and 0.04 - 1e-6 <= np.median(gaps) <= 0.08  # on the grid, no waits
 

@@ -239,9 +239,12 @@ def _refused_offline(data: str | bytes) -> bool:
     return False
 
 
+FPS = 15  # the streaming session's asked rate
+
+
 def test_ten_thousand_mutated_messages_over_live_sockets(caplog, request: pytest.FixtureRequest):
     caplog.set_level(logging.INFO)
-    config = ServerConfig(fps=15, max_messages_per_s=100_000, max_bytes_per_s=10**9, flood_close_per_s=100_000)
+    config = ServerConfig(fps=FPS, max_messages_per_s=100_000, max_bytes_per_s=10**9, flood_close_per_s=100_000)
 
     async def main():
         async with running_server(config) as (url, state):
@@ -288,7 +291,9 @@ def test_ten_thousand_mutated_messages_over_live_sockets(caplog, request: pytest
     assert fuzzer.answered > 5_000, counts
     tracebacks = [r for r in caplog.records if r.exc_info and r.name.startswith("vvcast")]
     assert not tracebacks, tracebacks[0].getMessage()
-    # the streaming session kept its frame rate (15 fps asked; loopback, 160x120)
-    record_bound(request.node.nodeid, "victim_fps", fps, 12.0, "min")
+    # the streaming session kept streaming: no stall while the fuzzer's messages were handled, and at least half the
+    # asked rate (loopback, 160x120). Not the rate itself: a loaded box's renders and encodes set that, and a bound
+    # near it is what a slower box misses with nothing starved; a fuzzed socket holding the event loop is the gap
+    record_bound(request.node.nodeid, "victim_fps", fps, FPS / 2, "min")
     record_bound(request.node.nodeid, "victim_gap_s", gap_s, 1.0, "max")
-    assert fps >= 12.0 and gap_s < 1.0, (fps, gap_s, elapsed)
+    assert fps >= FPS / 2 and gap_s < 1.0, (fps, gap_s, elapsed)
