@@ -131,7 +131,8 @@ async def ws_handler(request: web.Request) -> web.StreamResponse:
     if opened is None:
         raise web.HTTPServiceUnavailable(text=f"full: no worker has room ({config.max_sessions} sessions in all)\n")
     worker, upstream = opened
-    ws = web.WebSocketResponse(max_msg_size=0, heartbeat=config.heartbeat_s)
+    # the same hard limit as a single process's /ws (server/web/app.py): the worker answers too_large below it
+    ws = web.WebSocketResponse(max_msg_size=max(16 * config.max_message_bytes, 1 << 20), heartbeat=config.heartbeat_s)
     try:
         await ws.prepare(request)
         box.relays.add(ws)

@@ -1,0 +1,151 @@
+"""One process against ``--processes N`` (issue 34): K fake headsets on the same box, in interleaved pairs.
+
+    python -m benchmarks.processes [--sessions 4] [--pairs 2] [--duration 40] [--processes 2]
+
+Each run starts ``vvcast serve`` (640x480 @ 30 fps, VP8, ``--no-adapt`` so that the resolution stays put) as its
+own process on 127.0.0.1, waits for /readyz, and replays HoloLens traces 1..K at once as ``vvcast replay --json``
+processes (``--no-adapt``). The two settings alternate within each pair, the pair after in the other order
+(1, N, N, 1, ...), so the box's drift falls on both alike. Per run it prints each session's fps, M2P p95 and
+largest gap between shown frames, and the headsets' own CPU share: their processes' CPU time (rusage, user +
+system) over the run's wall time and the box's cores, i.e. how much of the box the measuring clients took from
+the server. The lead runs it on a quiet box for the numbers (docs/measurements.md); ``--duration 5`` checks it runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+import urllib.request
+from dataclasses import dataclass
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+TRACES = REPO.parent / "shared" / "traces" / "hololens"
+STREAM = ("--width", "640", "--height", "480", "--codec", "vp8", "--no-adapt")
+
+
+@dataclass(frozen=True)
+class Run:
+    """One run: the processes it served with and each session's summary, with the headsets' CPU share (0..1 of the
+    box)."""
+
+    processes: int
+    sessions: list[dict]
+    headsets_cpu_share: float
+    wall_s: float
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _ready(url: str, proc: subprocess.Popen, within_s: float = 180.0) -> None:
+    deadline = time.monotonic() + within_s
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise SystemExit(f"vvcast serve ended before it was ready (exit {proc.returncode})")
+        try:
+            with urllib.request.urlopen(url + "/readyz", timeout=1) as r:
+                if r.status == 200:
+                    return
+        except OSError:
+            pass
+        time.sleep(0.2)
+    raise SystemExit(f"vvcast serve was not ready within {within_s:.0f} s")
+
+
+def _wait_with_cpu(proc: subprocess.Popen) -> float:
+    """Wait for ``proc``; its CPU time (user + system, s) as the kernel counted it."""
+    _, status, usage = os.wait4(proc.pid, 0)
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    return usage.ru_utime + usage.ru_stime
+
+
+def run_once(processes: int, sessions: int, duration_s: float, work: Path, log: Path) -> Run:
+    port = _free_port()
+    url = f"http://127.0.0.1:{port}"
+    serve = [sys.executable, "-m", "server.cli", "serve", "--port", str(port), "--fps", "30", *STREAM]
+    serve += ["--processes", str(processes), "--max-sessions", str(max(8, sessions)), "--log-level", "warning"]
+    server = subprocess.Popen(serve, stdout=log.open("ab"), stderr=subprocess.STDOUT)
+    try:
+        _ready(url, server)
+        outs = [work / f"p{processes}-{i}-{time.monotonic_ns()}.json" for i in range(sessions)]
+        t0 = time.monotonic()
+        replays = [
+            subprocess.Popen(
+                [sys.executable, "-m", "server.cli", "replay", str(TRACES / f"{i % 4 + 1}.csv"), "--url", url]
+                + ["--fps", "30", *STREAM, "--duration", str(duration_s), "--json", str(out), "--quiet"],
+                stdout=subprocess.DEVNULL,
+                stderr=log.open("ab"),
+            )
+            for i, out in enumerate(outs)
+        ]
+        cpu_s = sum(_wait_with_cpu(p) for p in replays)
+        wall_s = time.monotonic() - t0
+        summaries = []
+        for p, out in zip(replays, outs, strict=True):
+            if p.returncode != 0 or not out.exists():
+                summaries.append({"failed": f"exit {p.returncode}"})
+            else:
+                summaries.append(json.loads(out.read_text())["summary"])
+        return Run(processes, summaries, cpu_s / (wall_s * (os.cpu_count() or 1)), wall_s)
+    finally:
+        server.send_signal(signal.SIGTERM)
+        try:
+            server.wait(60)
+        except subprocess.TimeoutExpired:
+            server.kill()
+            server.wait()
+
+
+def _cell(value: float | None, fmt: str) -> str:
+    return "-" if value is None else format(value, fmt)
+
+
+def report(run: Run) -> None:
+    print(f"--processes {run.processes}: {len(run.sessions)} sessions, headsets' CPU {run.headsets_cpu_share:.0%}")
+    for i, s in enumerate(run.sessions):
+        if "failed" in s:
+            print(f"  session {i}: failed ({s['failed']})")
+            continue
+        p95 = (s.get("m2p_ms") or {}).get("p95")
+        print(
+            f"  session {i}: {_cell(s.get('fps'), '.1f')} fps, M2P p95 {_cell(p95, '.0f')} ms, "
+            f"largest gap {_cell(s.get('max_gap_ms'), '.0f')} ms"
+        )
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m benchmarks.processes", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--sessions", type=int, default=4, help="fake headsets at once (default 4)")
+    ap.add_argument("--pairs", type=int, default=2, help="interleaved pairs of runs (default 2)")
+    ap.add_argument("--duration", type=float, default=40.0, help="seconds each replay runs (default 40)")
+    ap.add_argument("--processes", type=int, default=2, help="the box's processes against 1 (default 2)")
+    args = ap.parse_args(argv)
+    if args.sessions < 1 or args.pairs < 1 or args.duration <= 0 or args.processes < 2:
+        ap.error("--sessions and --pairs must be >= 1, --duration > 0, --processes >= 2")
+    if not TRACES.is_dir():
+        print(f"python -m benchmarks.processes: error: no HoloLens traces at {TRACES}", file=sys.stderr)
+        return 2
+    print(f"{args.sessions} sessions, 640x480 @ 30 fps VP8 --no-adapt, {args.duration:g} s, load {os.getloadavg()}")
+    with tempfile.TemporaryDirectory(prefix="vvcast-processes-") as tmp:
+        work = Path(tmp)
+        log = work / "serve.log"
+        for pair in range(args.pairs):
+            order = (1, args.processes) if pair % 2 == 0 else (args.processes, 1)
+            for n in order:
+                report(run_once(n, args.sessions, args.duration, work, log))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
