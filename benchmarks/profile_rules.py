@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import re
 from collections import Counter
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 
 POSE = "pose handling"
@@ -37,6 +37,7 @@ ICE = "ICE and UDP sockets"
 AUDIO = "audio"
 STATS = "stats and metrics"
 WEB = "web and signalling"
+HANDOFF = "thread hand-offs"
 EVENT_LOOP = "event loop overhead"
 OTHER = "other"
 WAITING = "waiting"
@@ -58,6 +59,7 @@ STAGES: tuple[str, ...] = (
     AUDIO,
     STATS,
     WEB,
+    HANDOFF,
     EVENT_LOOP,
     OTHER,
 )
@@ -66,6 +68,8 @@ STAGES: tuple[str, ...] = (
 # function names come before the module that holds them (the audio level is computed in aiortc/rtp.py, the stats
 # walk ends in aioice), conversion before the encoder that calls it.
 _RULES: tuple[tuple[str, str], ...] = (
+    # a job given to a pool thread and its result given back to the loop (the queue's put, the loop's self-pipe)
+    (HANDOFF, r"ThreadPoolExecutor\.submit|call_soon_threadsafe|_write_to_self|_chain_future|Future\.set_result"),
     (STATS, r"getStats|_get_stats|get_statistics|prometheus_client/|server/session/(statistics|metrics)\.py"),
     (STATS, r"server/stream/(session_quality|quality|bitrate)\.py|_stats_loop|server/web/metrics"),
     (AUDIO, r"compute_audio_level|aiortc/codecs/(opus|g711)|server/stream/audio_track|server/session/audio\.py"),
@@ -104,6 +108,8 @@ _WAIT_LEAF = re.compile(
 # the threads the server names, for a job whose leaf is the pool's own call of it (a C callable, or the
 # sample caught between the pool's frame and the job's)
 _THREAD_RULES: tuple[tuple[str, str], ...] = (
+    # a job given to a pool thread and its result given back to the loop (the queue's put, the loop's self-pipe)
+    (HANDOFF, r"ThreadPoolExecutor\.submit|call_soon_threadsafe|_write_to_self|_chain_future|Future\.set_result"),
     (RENDER, r"^vvcast-render"),
     (CONTENT, r"^vvcast-volumetric-decode"),
 )
@@ -126,6 +132,12 @@ class Stack:
 
 
 _UNRESOLVED = re.compile(r"^0x[0-9a-fA-F]+ \(")
+_LOCATION = re.compile(r"\(([^():]+\.py):(\d+)\)$")
+# a Python leaf at a line that calls one of these is in that C call: the picture's copy or conversion
+_CONVERSION_CALL = re.compile(r"from_ndarray|to_ndarray|ascontiguousarray|frombuffer|\.reformat\(|\.tobytes\(")
+
+#: (file as py-spy shortens it, line number) -> that line's text ("" when unknown)
+SourceLine = Callable[[str, int], str]
 
 
 def _leaf_waits(frames: Sequence[str]) -> bool:
@@ -135,13 +147,17 @@ def _leaf_waits(frames: Sequence[str]) -> bool:
     return bool(named) and bool(_WAIT_LEAF.search(named[-1]))
 
 
-def classify(frames: Sequence[str], thread_name: str = "") -> str:
+def classify(frames: Sequence[str], thread_name: str = "", source: SourceLine | None = None) -> str:
     """The stage of one stack (frames root first) sampled on ``thread_name``: "waiting" when the leaf blocks;
-    else the first frame from the leaf that a rule names; else, when the leaf is a pool running its job, the stage
-    of the server's thread by its name; else the event loop's overhead when a generic frame of the loop or a pool
-    is there; else "other"."""
+    read-back and conversion when the leaf is a Python line (read with ``source``) that calls a conversion in C
+    (py-spy shows no frame for a C function called from Python); else the first frame from the leaf that a rule
+    names; else, when the leaf is a pool running its job, the stage of the server's thread by its name; else the
+    event loop's overhead when a generic frame of the loop or a pool is there; else "other"."""
     if _leaf_waits(frames):
         return WAITING
+    if source is not None and frames and (where := _LOCATION.search(frames[-1])):
+        if _CONVERSION_CALL.search(source(where.group(1), int(where.group(2)))):
+            return READBACK
     for frame in reversed(frames):
         for stage, pattern in _COMPILED:
             if pattern.search(frame):
@@ -182,9 +198,9 @@ def parse_collapsed(text: str) -> list[Stack]:
     return stacks
 
 
-def tally(stacks: Iterable[Stack]) -> Counter[str]:
+def tally(stacks: Iterable[Stack], source: SourceLine | None = None) -> Counter[str]:
     """Samples by stage ("waiting" kept apart, for the caller to drop)."""
     counts: Counter[str] = Counter()
     for s in stacks:
-        counts[classify(s.frames, s.thread_name)] += s.count
+        counts[classify(s.frames, s.thread_name, source)] += s.count
     return counts

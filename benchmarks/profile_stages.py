@@ -34,11 +34,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import linecache
 import os
 import re
 import shutil
 import subprocess
 import sys
+import sysconfig
 import tempfile
 import threading
 import time
@@ -211,12 +213,25 @@ def _native_name(name: str, process_name: str) -> str:
     return name.rstrip("0123456789").rstrip("-_:$") or name
 
 
+_SOURCE_ROOTS = (REPO, *(Path(p) for p in dict.fromkeys(sysconfig.get_paths()[k] for k in ("purelib", "stdlib"))))
+
+
+def source_line(short: str, line: int) -> str:
+    """The text of a sampled line, its file as py-spy shortens it (relative to the checkout, site-packages or the
+    standard library)."""
+    for root in _SOURCE_ROOTS:
+        path = root / short
+        if path.is_file():
+            return linecache.getline(str(path), line)
+    return ""
+
+
 def _gil_by_process(stacks: list[Stack]) -> dict[int, int]:
     """GIL samples (waits left out) by process id: each worker process has an interpreter lock of its own."""
     out: dict[int, int] = {}
     for st in stacks:
         m = re.match(r"process (\d+)", st.process)
-        if m and classify(st.frames, st.thread_name) != WAITING:
+        if m and classify(st.frames, st.thread_name, source_line) != WAITING:
             out[int(m.group(1))] = out.get(int(m.group(1)), 0) + st.count
     return out
 
@@ -261,8 +276,8 @@ def profile(k: int, args: argparse.Namespace, work: Path) -> Profile:
         elif s > 0:
             group = _native_name(name, process_name)
             native[group] = native.get(group, 0.0) + s
-    cpu = tally(cpu_stacks)
-    gil = tally(gil_stacks)
+    cpu = tally(cpu_stacks, source_line)
+    gil = tally(gil_stacks, source_line)
     for counts in (cpu, gil):
         counts.pop(WAITING, None)
     results = []

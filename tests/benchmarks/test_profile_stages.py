@@ -11,6 +11,7 @@ from benchmarks.profile_rules import (
     DTLS,
     ENCODE,
     EVENT_LOOP,
+    HANDOFF,
     OTHER,
     PACKETISATION,
     POSE,
@@ -76,7 +77,7 @@ def test_parse_reads_threads_counts_and_frames() -> None:
     [
         (0, SRTP),  # the innermost frame that names a stage wins over the RTP sender and DTLS around it
         (1, PACKETISATION),
-        (2, ENCODE),  # handing the frame to the encoder's pool is the encoder's cost, not the loop's
+        (2, HANDOFF),  # handing the frame to the encoder's pool
         (3, PREDICTION),  # the predictor's update inside pose handling is prediction
         (4, POSE),  # JSON parsing of a client message is pose handling (json names no stage)
         (5, SCTP),  # SCTP inside DTLS's receive loop is SCTP
@@ -89,7 +90,7 @@ def test_parse_reads_threads_counts_and_frames() -> None:
         (12, READBACK),
         (13, RENDER),
         (14, RENDER),  # a render thread caught in the pool's call of its job: the thread's name decides
-        (15, EVENT_LOOP),  # handing the result back to the loop
+        (15, HANDOFF),  # handing the result back to the loop
         (16, ENCODE),  # native frames: libvpx
         (17, WAITING),  # native frames: blocked on the queue's lock, under libc's frames py-spy could not name
         (18, OTHER),
@@ -100,6 +101,20 @@ def test_classify(line: int, stage: str) -> None:
     assert classify(s.frames, s.thread_name) == stage
 
 
+def test_a_python_leaf_in_a_c_conversion_call_is_read_back() -> None:
+    """py-spy shows no frame for a C function called from Python: the leaf's own line says what it calls."""
+    frames = [*POOL.split(";"), "RenderWorker._render (server/render/worker.py:185)"]
+    lines = {("server/render/worker.py", 185): '    frame = av.VideoFrame.from_ndarray(rgb, format="rgb24")'}
+
+    def source(path: str, line: int) -> str:
+        return lines.get((path, line), "")
+
+    assert classify(frames, "vvcast-render-1_0", source) == READBACK
+    assert classify(frames, "vvcast-render-1_0") == RENDER  # without the source: the file's stage
+    lines[("server/render/worker.py", 185)] = "    rgb = renderer.render(job.pose, job.view)"
+    assert classify(frames, "vvcast-render-1_0", source) == RENDER
+
+
 def test_pool_leaf_on_an_unnamed_thread_is_the_loops_overhead() -> None:
     assert classify(POOL.split(";"), "asyncio_0") == EVENT_LOOP
 
@@ -107,7 +122,8 @@ def test_pool_leaf_on_an_unnamed_thread_is_the_loops_overhead() -> None:
 def test_tally_sums_samples_by_stage() -> None:
     counts = tally(parse_collapsed(RAW))
     assert counts[WAITING] == 9 + 8 + 20
-    assert counts[ENCODE] == 4 + 11 + 3
+    assert counts[ENCODE] == 11 + 3
+    assert counts[HANDOFF] == 4 + 4
     assert counts[READBACK] == 6 + 14
     assert counts[RENDER] == 6 + 3
     assert sum(counts.values()) == sum(s.count for s in parse_collapsed(RAW))
