@@ -94,6 +94,8 @@ def verdicts(results: dict[str, dict[str, Any]]) -> list[tuple[str, str, bool | 
         add("loss2 max_gap <= 300", f"{r['max_gap_ms']:.0f}", r["max_gap_ms"] <= 300)
         add("loss2 M2P p95 <= 80", f"{r['m2p_p95']:.1f}", r["m2p_p95"] <= 80)
         add("loss2 shown > 200 ms late <= 1%", f"{r['late_200'] * 100:.2f}%", r["late_200"] <= 0.01)
+        if r.get("audio_abs_p95") is not None:
+            add("loss2 sound |offset| p95 <= 40 ms", f"{r['audio_abs_p95']:.1f}", r["audio_abs_p95"] <= 40)
     if (r := get("cap3")) is not None:
         settle = _settle_s(r, 3000.0)
         add(
@@ -117,6 +119,13 @@ def verdicts(results: dict[str, dict[str, Any]]) -> list[tuple[str, str, bool | 
             resume is not None and resume <= 2000 and r["sessions"] == 1 and not r["aborted"],
         )
         add("blackout <= 3 frames > 500 ms late", str(r["late_500_after_blackout"]), r["late_500_after_blackout"] <= 3)
+        if r.get("audio_matched") is not None:
+            back = r.get("audio_resume_ms")
+            add(
+                "blackout sound in sync again within 1 s",
+                "never" if back is None else f"{back:.0f} ms",
+                back is not None and back <= 1000,
+            )
     return out
 
 
@@ -159,14 +168,16 @@ def main(argv: list[str] | None = None) -> int:
         brief = {k: v for k, v in r.items() if k != "bitrate_series"}
         print(json.dumps(brief, default=str), flush=True)
     (out_dir / "results.json").write_text(json.dumps(results, indent=1, default=str))
-    print(f"\n{'condition':28} {'fps':>6} {'shown':>6} {'p50':>6} {'p95':>6} {'gap':>6} {'>200ms':>7} stream")
+    print(
+        f"\n{'condition':28} {'fps':>6} {'shown':>6} {'p50':>6} {'p95':>6} {'gap':>6} {'>200ms':>7} {'sound':>6} stream"
+    )
     for r in results.values():
         if "error" in r:
             print(f"{r['name']:28} ERROR {r['error']}")
             continue
         print(
             f"{r['name']:28} {r['fps']:6.1f} {r['shown_fraction'] * 100:5.1f}% {r['m2p_p50']:6.1f} {r['m2p_p95']:6.1f} "
-            f"{r['max_gap_ms']:6.0f} {r['late_200'] * 100:6.2f}% {r['stream']}"
+            f"{r['max_gap_ms']:6.0f} {r['late_200'] * 100:6.2f}% {_ms(r.get('audio_abs_p95')):>6} {r['stream']}"
         )
     print()
     failed = 0
@@ -175,6 +186,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{'PASS' if ok else 'FAIL'}  {what:45} {text}")
     print(f"\n(replay JSONs in {out_dir})")
     return 1 if failed else 0
+
+
+def _ms(value: float | None) -> str:
+    return "-" if value is None else f"{value:.0f}"
 
 
 if __name__ == "__main__":

@@ -37,6 +37,7 @@ from headset.records import percentile
 VGA = ["--width", "640", "--height", "480", "--codec", "vp8"]
 HOLOLENS2 = ["--views", "2", "--eye-size", "1440x936", "--fps", "60", "--codec", "h264"]
 QUEST3 = ["--views", "2", "--eye-size", "2064x2208", "--fps", "72", "--codec", "h264"]
+AUDIO_IN_SYNC_MS = 40.0  # a marker this close to its frame's showing is in sync (the sound's bar: p95 of |offset|)
 BLOCK_ALL = ["iptables", "-I", "INPUT", "-i", "lo", "-j", "DROP"]
 UNBLOCK_ALL = ["iptables", "-D", "INPUT", "-i", "lo", "-j", "DROP"]
 
@@ -305,8 +306,15 @@ def measure(c: Condition, data: dict[str, Any], blackout_ms: tuple[float, float]
         for st in stats
         if (q := st.get("quality") or {})
     ]
+    audio = s.get("audio") or {}
+    out["audio_abs_p95"] = audio.get("abs_offset_ms_p95")  # the sound's sync (None: no sound)
+    out["audio_matched"] = audio.get("matched")
     if blackout_ms is not None:
         back = blackout_ms[1]
+        # the first marker heard in sync after the blackout (markers come every half second: an upper bound on
+        # when the sound came back in step)
+        in_sync = [t for t, o in audio.get("marker_offsets") or [] if t > back and abs(o) <= AUDIO_IN_SYNC_MS]
+        out["audio_resume_ms"] = (min(in_sync) - back) if in_sync else None
         after = sorted(f["shown_ms"] for f in data["frames"] if f["shown_ms"] > back)
         out["resume_ms"] = (after[0] - back) if after else None
         out["late_500_after_blackout"] = sum(
