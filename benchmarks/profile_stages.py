@@ -44,6 +44,7 @@ import sysconfig
 import tempfile
 import threading
 import time
+import urllib.request
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -226,6 +227,20 @@ def source_line(short: str, line: int) -> str:
     return ""
 
 
+def _wait_sessions(url: str, k: int, within_s: float) -> None:
+    """Until the server's /healthz counts ``k`` open sessions, so that sampling starts with every headset in."""
+    deadline = time.monotonic() + within_s
+    while time.monotonic() < deadline:
+        try:
+            with urllib.request.urlopen(url + "/healthz", timeout=2) as r:
+                if json.loads(r.read()).get("sessions", 0) >= k:
+                    return
+        except (OSError, ValueError):
+            pass
+        time.sleep(0.25)
+    raise SystemExit(f"the {k} fake headset(s) did not all open a session within {within_s:g} s")
+
+
 def _gil_by_process(stacks: list[Stack]) -> dict[int, int]:
     """GIL samples (waits left out) by process id: each worker process has an interpreter lock of its own."""
     out: dict[int, int] = {}
@@ -238,16 +253,14 @@ def _gil_by_process(stacks: list[Stack]) -> dict[int, int]:
 
 def profile(k: int, args: argparse.Namespace, work: Path) -> Profile:
     traces = [TRACES / f"{i}.csv" for i in range(1, k + 1)]
-    missing = [str(t) for t in traces if not t.exists()]
-    if missing:
-        raise SystemExit(f"no trace {missing[0]} (--sessions {k} needs HoloLens traces 1..{k})")
     extra = ("--processes", str(args.processes)) if args.processes else ()
     server = Server(work / f"serve-{k}.log", *SERVE_ARGS, *extra)
+    outs = [work / f"replay-{k}-{i}.json" for i in range(1, k + 1)]
+    replays: list[subprocess.Popen] = []
     try:
-        outs = [work / f"replay-{k}-{i}.json" for i in range(1, k + 1)]
-        replays = [
-            _replay(server.url, t, o, args.warmup + args.duration + 5.0) for t, o in zip(traces, outs, strict=True)
-        ]
+        for trace, out in zip(traces, outs, strict=True):
+            replays.append(_replay(server.url, trace, out, args.warmup + args.duration + 5.0))
+        _wait_sessions(server.url, k, within_s=90.0)
         time.sleep(args.warmup)
         clock = ThreadClock(server.proc.pid, [p.pid for p in replays])
         ticker = clock.start()
@@ -261,6 +274,9 @@ def profile(k: int, args: argparse.Namespace, work: Path) -> Profile:
         for p in replays:
             p.wait(args.warmup + args.duration + 120)
     finally:
+        for p in replays:
+            if p.poll() is None:
+                p.terminate()
         server.close()
     cpu_stacks = parse_collapsed(passes[0].path.read_text())
     gil_stacks = parse_collapsed(passes[1].path.read_text())
@@ -352,6 +368,9 @@ def main(argv: list[str] | None = None) -> int:
     bad = [k for k in args.sessions if k < 1] + ([args.duration] if args.duration < 1 else [])
     if bad or args.rate < 1 or args.warmup < 0:
         parser.error("--sessions and --rate take whole numbers >= 1, --duration >= 1 s and --warmup >= 0 s")
+    missing = [TRACES / f"{i}.csv" for i in range(1, max(args.sessions) + 1) if not (TRACES / f"{i}.csv").exists()]
+    if missing:
+        parser.error(f"no trace {missing[0]} (--sessions {max(args.sessions)} needs HoloLens traces 1..N)")
     _py_spy()
     with tempfile.TemporaryDirectory(prefix="vvcast-profile-") as tmp:
         work = args.keep or Path(tmp)
