@@ -31,6 +31,7 @@ FPS = 15
 #: worker's headset reconnects meanwhile onto this same worker (the only one up), whose event loop sets its new
 #: session up beside the untouched one: that set-up, not the dead worker, is the largest gap seen
 MAX_GAP_MS = 1000.0
+TOKEN = "box-test-token-0123456789"
 
 
 def _serve(port: int, log: Path, *options: str) -> subprocess.Popen:
@@ -43,10 +44,10 @@ def _serve(port: int, log: Path, *options: str) -> subprocess.Popen:
     )
 
 
-async def _get(url: str) -> tuple[int, dict | str] | None:
+async def _get(url: str, **headers: str) -> tuple[int, dict | str] | None:
     with contextlib.suppress(aiohttp.ClientError, OSError, asyncio.TimeoutError):
         async with aiohttp.ClientSession(timeout=aiohttp.ClientTimeout(total=2.0)) as http:
-            async with http.get(url) as r:
+            async with http.get(url, headers=headers) as r:
                 body = await r.json() if r.content_type == "application/json" else await r.text()
                 return r.status, body
     return None
@@ -75,12 +76,15 @@ def _series(text: str, name: str) -> float:
     return sum(s.value for f in text_string_to_metric_families(text) for s in f.samples if s.name == name)
 
 
-def _replays(hololens_dir: Path, base: str, n: int, *, reconnect: bool) -> list[ReplaySession]:
+def _replays(
+    hololens_dir: Path, base: str, n: int, *, reconnect: bool, token: str | None = None
+) -> list[ReplaySession]:
     out = []
     for i in range(n):
         trace = load_trace(hololens_dir / f"{i + 1}.csv")
         config = ReplayConfig(
             url=base,
+            token=token,
             duration_s=90.0,
             width=320,
             height=240,
@@ -107,11 +111,24 @@ def test_three_sessions_go_two_and_one_and_the_box_drains_as_one(hololens_dir: P
     base = f"http://127.0.0.1:{port}"
 
     async def main():
-        server = _serve(port, log, "--drain-s", "5")
+        server = _serve(port, log, "--drain-s", "5", "--token", TOKEN)
         try:
             ready = await _ready(base)
             assert ready["max_sessions"] == 8 and [w["max_sessions"] for w in ready["workers"]] == [4, 4]
-            sessions = _replays(hololens_dir, base, 3, reconnect=False)
+            # the front is the box's one door: the web client, the token and the Origin as one process has them
+            page = await _get(base + "/")
+            assert page is not None and page[0] == 200 and "<html" in str(page[1]).lower()
+            assert (await _get(base + "/metrics"))[0] == 401  # type: ignore[index]
+            ws_url = base.replace("http", "ws") + "/ws"
+            async with aiohttp.ClientSession() as http:
+                for headers, status in (({}, 401), ({"Origin": "https://evil.example"}, 403)):
+                    query = "" if status == 401 else f"?token={TOKEN}"
+                    with pytest.raises(aiohttp.WSServerHandshakeError) as refused:
+                        await http.ws_connect(ws_url + query, headers=headers)
+                    assert refused.value.status == status
+            # and a worker asked directly wants the token too: the front passes it on, the workers check it
+            assert (await _get(ready["workers"][0]["url"] + "/metrics"))[0] == 401  # type: ignore[index]
+            sessions = _replays(hololens_dir, base, 3, reconnect=False, token=TOKEN)
             replays = [asyncio.ensure_future(r.run()) for r in sessions]
 
             async def streaming() -> bool:
@@ -124,8 +141,9 @@ def test_three_sessions_go_two_and_one_and_the_box_drains_as_one(hololens_dir: P
             # each worker's own count says the same: the sessions are really there, not only counted by the front
             own = [await _get(w["url"] + "/readyz") for w in box["workers"]]
             assert sorted(o[1]["sessions"] for o in own) == [1, 2], own  # type: ignore[index]
-            worker_metrics = [(await _get(w["url"] + "/metrics"))[1] for w in box["workers"]]  # type: ignore[index]
-            _, front_metrics = await _get(base + "/metrics")  # type: ignore[misc]
+            auth = {"Authorization": f"Bearer {TOKEN}"}
+            worker_metrics = [(await _get(w["url"] + "/metrics", **auth))[1] for w in box["workers"]]  # type: ignore[index]
+            _, front_metrics = await _get(base + "/metrics", **auth)  # type: ignore[misc]
             assert _series(front_metrics, "vvcast_sessions_open") == 3
             assert _series(front_metrics, "vvcast_sessions_opened_total") == 3
             assert [_series(t, "vvcast_sessions_open") for t in worker_metrics] in ([1, 2], [2, 1])

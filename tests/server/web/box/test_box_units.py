@@ -201,3 +201,21 @@ def test_summing_one_worker_changes_nothing():
     assert _samples(a) == {
         (s.name, tuple(sorted(s.labels.items()))): s.value for f in summed.values() for s in f.samples
     }
+
+
+def test_when_no_worker_starts_vvcast_serve_names_each_and_ends(tmp_path):
+    bad = tmp_path / "broken.glb"
+    bad.write_bytes(b"not a glTF file at all")
+    proc = subprocess.run(
+        [sys.executable, "-m", "server.cli", "serve", "--processes", "2", "--asset", str(bad), "--port", "0"]
+        + ["--log-level", "error"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 2, proc.stdout[-2000:] + proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("vvcast serve: error: no worker started: worker 0 did not start"), (
+        proc.stderr
+    )
+    assert "; worker 1 did not start (exit code 2): " in lines[0] and "broken.glb" in lines[0], lines[0]
