@@ -77,6 +77,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="seconds of trace to replay (default: to the trace's end; a shorter trace stops at its end)",
     )
     parser.add_argument(
+        "--loop",
+        action="store_true",
+        help="with --duration longer than the trace: play it forward, then backward, and again (a soak run; the "
+        "head turns back where the recording ends instead of jumping to its start)",
+    )
+    parser.add_argument(
         "--start",
         type=non_negative_float,
         default=0.0,
@@ -341,6 +347,15 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"bad trace: {exc}") from None
     except OSError as exc:
         raise UsageError(f"cannot read trace {args.trace}: {exc.strerror or exc}") from None
+    if args.loop:
+        from predictor.traces.ping_pong import ping_pong
+
+        if args.duration is None:
+            raise UsageError("--loop needs --duration (how long to go back and forth)")
+        try:
+            trace = ping_pong(trace, args.start + args.duration)
+        except ValueError as exc:
+            raise UsageError(f"{args.trace}: --loop: {exc}") from None
     config = _config(args, score)
     try:
         session = ReplaySession(trace, config, lambda t_s: interpolate(trace, t_s))

@@ -87,3 +87,8 @@ def test_scale_goes_into_the_hello(hololens_dir: Path) -> None:
     session = ReplaySession(trace, _config(args, None), lambda t_s: interpolate(trace, t_s))
     hello = client_messages.parse_client_message(json.dumps(session._hello().to_json()))
     assert (hello.scale, hello.adapt, hello.width, hello.height) == (0.25, False, 2880, 936)
+
+
+def test_loop_needs_a_duration(hololens_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["replay", str(hololens_dir / "1.csv"), "--loop", "--url", f"http://127.0.0.1:{_free_port()}"]) == 2
+    assert "--loop needs --duration" in _one_line_error(capsys)
