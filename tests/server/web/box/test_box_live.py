@@ -235,3 +235,77 @@ def test_a_killed_worker_is_started_again_and_the_other_streams_on(hololens_dir:
     gaps = [b - a for a, b in zip(during, during[1:], strict=False)]
     print(f"the other worker's session: {len(during)} frames while worker 0 restarted, largest gap {max(gaps):.0f} ms")
     assert len(during) >= 2 and max(gaps) <= MAX_GAP_MS, max(gaps)
+
+
+def _self_signed(folder: Path) -> tuple[Path, Path]:
+    """A certificate for 127.0.0.1 signed by its own key (cert.pem, key.pem)."""
+    import datetime
+    import ipaddress
+
+    from cryptography import x509
+    from cryptography.hazmat.primitives import hashes, serialization
+    from cryptography.hazmat.primitives.asymmetric import ec
+    from cryptography.x509.oid import NameOID
+
+    key = ec.generate_private_key(ec.SECP256R1())
+    name = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, "127.0.0.1")])
+    now = datetime.datetime.now(datetime.UTC)
+    cert = (
+        x509.CertificateBuilder()
+        .subject_name(name)
+        .issuer_name(name)
+        .public_key(key.public_key())
+        .serial_number(1)
+        .not_valid_before(now)
+        .not_valid_after(now + datetime.timedelta(days=1))
+        .add_extension(x509.SubjectAlternativeName([x509.IPAddress(ipaddress.ip_address("127.0.0.1"))]), False)
+        .sign(key, hashes.SHA256())
+    )
+    cert_path, key_path = folder / "cert.pem", folder / "key.pem"
+    cert_path.write_bytes(cert.public_bytes(serialization.Encoding.PEM))
+    key_path.write_bytes(
+        key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8, serialization.NoEncryption())
+    )
+    return cert_path, key_path
+
+
+def test_tls_ends_at_the_front_and_a_session_streams_through_it(hololens_dir: Path, tmp_path: Path):
+    import ssl
+
+    cert, key = _self_signed(tmp_path)
+    port, log = free_port(), tmp_path / "serve.log"
+    base = f"https://127.0.0.1:{port}"
+    ctx = ssl.create_default_context(cafile=str(cert))
+
+    async def main():
+        server = _serve(port, log, "--cert", str(cert), "--key", str(key), "--token", TOKEN)
+        try:
+            deadline = time.monotonic() + 2 * START_WITHIN_S
+            box = None
+            async with aiohttp.ClientSession(connector=aiohttp.TCPConnector(ssl=ctx)) as http:
+                while box is None and time.monotonic() < deadline:
+                    with contextlib.suppress(aiohttp.ClientError, OSError):
+                        async with http.get(base + "/readyz") as r:
+                            box = await r.json() if r.status == 200 else None
+                    await asyncio.sleep(0.2)
+            assert box is not None, log.read_text()[-2000:]
+            assert all(w["url"].startswith("http://127.0.0.1:") for w in box["workers"]), box
+            trace = load_trace(hololens_dir / "1.csv")
+            config = ReplayConfig(
+                url=base, token=TOKEN, duration_s=60.0, width=320, height=240, warmup_s=0.5, ssl_context=ctx
+            )
+            replay = ReplaySession(trace, config, lambda t: interpolate(trace, t))
+            task = asyncio.ensure_future(replay.run())
+
+            async def streaming() -> bool:
+                return replay.live().shown >= 10 or task.done()
+
+            await _until(streaming, 90, "the replay streaming over wss:// through the front")
+            replay.stop("the test is done")
+            return await task
+        finally:
+            _stop(server)
+
+    result = asyncio.run(main())
+    assert result.summary["aborted"] == "the test is done", result.summary["aborted"]
+    assert result.summary["frames_received_total"] >= 10
