@@ -28,7 +28,15 @@ import numpy as np
 
 from headset.link import Link, ReplayError, audio_summary, ws_url  # noqa: F401 (headset/__init__ takes ReplayError here)
 from headset.reconnect import reconnect
-from headset.records import FrameRecord, ShownFrame, TruePoses, build_records, finite_only, too_late_ms
+from headset.records import (
+    Arrival,
+    FrameRecord,
+    ShownFrame,
+    TruePoses,
+    build_records,
+    finite_only,
+    too_late_ms,
+)
 from headset.status import LiveStatus
 from headset.summary import link_counts, spread, stream_settled, summarize
 from headset.trace_clock import TraceClock, client_clock_ms, pose_schedule
@@ -171,20 +179,22 @@ class ReplaySession:
             self._server_errors[msg.code] = self._server_errors.get(msg.code, 0) + 1
             log.warning("server error %s: %s", msg.code, msg.reason)
 
-    def _on_shown(self, epoch: int, number: int | None, shown_ms: float) -> bool:
-        """A frame arrived; False when it is dropped as too late (``late_drop_ms`` past its target time, or its pose
-        over MAX_POSE_AGE_MS old), or as unverifiable: no metadata yet while the session's WebSocket has been silent
-        for over MAX_POSE_AGE_MS (after an outage the video, on UDP, comes back before TCP's backed-off
-        retransmissions: those frames are rendered from poses the server got before the outage)."""
+    def _on_shown(self, epoch: int, number: int | None, shown_ms: float) -> Arrival:
+        """A frame arrived: shown, or dropped as too late: LATE when ``late_drop_ms`` past its target time, STALE
+        when its pose is over MAX_POSE_AGE_MS old or it is unverifiable: no metadata yet while the session's
+        WebSocket has been silent for over MAX_POSE_AGE_MS (after an outage the video, on UDP, comes back before
+        TCP's backed-off retransmissions: those frames are rendered from poses the server got before the outage)."""
         limit = self._cfg.late_drop_ms
         if number is not None and limit is not None:
             silent_ms = shown_ms - self._last_message_ms.get(epoch, shown_ms)
-            late_ms = too_late_ms(self._metas.get((epoch, number)), shown_ms, silent_ms, limit, MAX_POSE_AGE_MS)
+            meta = self._metas.get((epoch, number))
+            late_ms = too_late_ms(meta, shown_ms, silent_ms, limit, MAX_POSE_AGE_MS)
             if late_ms is not None:
                 self._dropped_late.append(late_ms)
-                return False
+                stale = meta is None or (meta.pose_t_ms is not None and shown_ms - meta.pose_t_ms > MAX_POSE_AGE_MS)
+                return Arrival.STALE if stale else Arrival.LATE
         self._shown.append(ShownFrame(frame=number, shown_ms=shown_ms, index=len(self._shown), session=epoch))
-        return True
+        return Arrival.SHOWN
 
     # ----- poses -----
     async def _send_poses(self) -> None:

@@ -20,6 +20,7 @@ import aiohttp
 import numpy as np
 
 from headset.audio_sync import PLAYOUT_DELAY_MS, AudioSync, audio_summary, receive_audio
+from headset.records import Arrival
 from server import protocol as p
 from server.protocol import frametag
 
@@ -73,14 +74,15 @@ def prepare_process(url: str) -> None:
 class Link:
     """One session: ``await open(...)`` once, then ``send``; ``on_message(epoch, msg)`` hears the server's messages
     (after pings are answered here) and ``on_shown(epoch, number, shown_ms)`` each received video frame (``number``
-    None when its tag did not decode). ``epoch`` numbers the replay's links from 0."""
+    None when its tag did not decode; it says whether the frame was shown: headset.records.Arrival). ``epoch``
+    numbers the replay's links from 0."""
 
     def __init__(
         self,
         epoch: int,
         now_ms: Callable[[], float],
         on_message: Callable[[int, p.ServerMessage], None],
-        on_shown: Callable[[int, int | None, float], bool | None],
+        on_shown: Callable[[int, int | None, float], Arrival],
         decoder: ThreadPoolExecutor,
     ) -> None:
         self.epoch = epoch
@@ -196,11 +198,12 @@ class Link:
                 return
             shown_ms = self._now()  # the decoded frame is available to display now
             number = await loop.run_in_executor(self._decoder, self._decode_tag, frame)
-            shown = self._on_shown(self.epoch, number, shown_ms)  # False: dropped as too late to show
-            if shown is not False and self.on_picture is not None:
+            arrival = self._on_shown(self.epoch, number, shown_ms)
+            if arrival is Arrival.SHOWN and self.on_picture is not None:
                 self.on_picture(self.epoch, number, shown_ms, frame)
-            if number is not None and shown is not False:
-                await self.send(p.Shown(number, shown_ms))
+            # a frame dropped as late is still reported: how late frames arrive is what the server aims the next by
+            if number is not None and arrival is not Arrival.STALE:
+                await self.send(p.Shown(number, shown_ms, dropped=arrival is Arrival.LATE))
 
     def _hear(self, track: Any) -> None:
         if track.kind == "audio":

@@ -3,6 +3,7 @@ time and the trace's true pose (times on the client clock in ms; poses Unity, qu
 
 from __future__ import annotations
 
+import enum
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -13,6 +14,14 @@ import numpy as np
 from headset.registration import registration_error
 from headset.trace_clock import TraceClock
 from server.protocol import FrameMessage
+
+
+class Arrival(enum.Enum):
+    """What the headset did with a video frame that arrived."""
+
+    SHOWN = "shown"
+    LATE = "late"  # dropped: past its target time (reported as ``shown`` with ``dropped``: its timing is the server's)
+    STALE = "stale"  # dropped: from a pose too old, or unverifiable after an outage (not reported)
 
 
 @dataclass

@@ -282,18 +282,28 @@ class PoseMessage:
 
 @dataclass(frozen=True)
 class Shown:
-    """Frame ``frame`` (its tag's number) reached the display at client time ``t_ms``."""
+    """Frame ``frame`` (its tag's number) reached the display at client time ``t_ms``; ``dropped``: it arrived
+    then but too late for the time it was rendered for, and was not shown (its timing still tells the server
+    when its frames arrive, so that the next ones are aimed later)."""
 
     TYPE: ClassVar[str] = "shown"
     frame: int
     t_ms: float
+    dropped: bool = False
 
     @classmethod
     def parse(cls, obj: dict[str, Any], limits: MessageLimits) -> Shown:
-        return cls(f.required_integer(obj, "shown", "frame"), f.required_number(obj, "shown", "t_ms"))
+        return cls(
+            f.required_integer(obj, "shown", "frame"),
+            f.required_number(obj, "shown", "t_ms"),
+            f.boolean(obj, "shown", "dropped", False),
+        )
 
     def to_json(self) -> dict[str, Any]:
-        return {"type": self.TYPE, "frame": self.frame, "t_ms": self.t_ms}
+        out: dict[str, Any] = {"type": self.TYPE, "frame": self.frame, "t_ms": self.t_ms}
+        if self.dropped:
+            out["dropped"] = True
+        return out
 
 
 @dataclass(frozen=True)

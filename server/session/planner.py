@@ -208,7 +208,7 @@ class FramePlanner:
         offset = self.clock.offset_ms
         if offset is not None:  # the current offset, the one the next targets are computed with
             self.lookahead.add_tick_to_shown(msg.t_ms - tick_to_client_ms(record.tick_server_ms, offset))
-        if record.pose_t_ms is not None:  # before the first pose: no M2P, no registration error
+        if record.pose_t_ms is not None and not msg.dropped:  # no pose yet, or never shown: no registration error
             self.pending_registration.append((msg.t_ms, record))
             self._score_pending()
         return ShownReport(m2p_ms)

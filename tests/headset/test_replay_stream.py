@@ -12,6 +12,7 @@ import pytest
 
 from headset import cli
 from headset.client import ReplayConfig, ReplaySession, stream_settled
+from headset.records import Arrival
 from server import protocol as p
 
 
@@ -43,13 +44,14 @@ def test_a_frame_far_older_than_its_pose_is_dropped():
     s = _session(late_drop_ms=150.0)
     s._metas[(0, 5)] = p.FrameMessage(5, 1, 1000.0, 50.0, 1050.0, (0, 0, 0), (0, 0, 0, 1))
     s._metas[(0, 6)] = p.FrameMessage(6, 2, 1100.0, 50.0, 1150.0, (0, 0, 0), (0, 0, 0, 1))
-    assert s._on_shown(0, 5, 1250.0) is False  # 200 ms after the time it was rendered for
-    assert s._on_shown(0, 6, 1150.0) is True
-    assert s._on_shown(0, None, 1160.0) is True  # no tag: shown (a headset displays it)
+    assert s._on_shown(0, 5, 1250.0) is Arrival.LATE  # 200 ms after the time it was rendered for
+    assert s._on_shown(0, 6, 1150.0) is Arrival.SHOWN
+    assert s._on_shown(0, None, 1160.0) is Arrival.SHOWN  # no tag: shown (a headset displays it)
     assert [f.frame for f in s._shown] == [6, None] and len(s._dropped_late) == 1
-    # on time for its target, but predicted from a pose 600 ms old (an uplink stall): dropped too
+    # on time for its target, but predicted from a pose 600 ms old (an uplink stall): dropped, not reported
     s._metas[(0, 7)] = p.FrameMessage(7, 3, 1000.0, 560.0, 1560.0, (0, 0, 0), (0, 0, 0, 1))
-    assert s._on_shown(0, 7, 1600.0) is False
+    assert s._on_shown(0, 7, 1600.0) is Arrival.STALE
+    assert s._on_shown(0, 8, 1600.0) is Arrival.SHOWN  # no metadata yet, the WebSocket not silent: shown
 
 
 def test_summary_stream_is_the_last_quality_state():

@@ -135,5 +135,10 @@ def test_hello_with_webxr_views():
 
 def test_other_messages():
     assert parse_client_message('{"type": "shown", "frame": 812, "t_ms": 51290.1}') == Shown(812, 51290.1)
+    dropped = '{"type": "shown", "frame": 812, "t_ms": 51290.1, "dropped": true}'
+    assert parse_client_message(dropped) == Shown(812, 51290.1, dropped=True)
+    assert Shown(812, 51290.1, dropped=True).to_json()["dropped"] is True and "dropped" not in Shown(1, 2.0).to_json()
+    with pytest.raises(ProtocolError, match="shown.dropped"):
+        parse_client_message('{"type": "shown", "frame": 812, "t_ms": 51290.1, "dropped": 1}')
     assert parse_client_message('{"type": "set_lookahead", "lat_ms": null}') == SetLookahead(None)
     assert parse_client_message('{"type": "set_lookahead", "lat_ms": 60}') == SetLookahead(60.0)

@@ -78,6 +78,20 @@ def test_shown_gives_the_m2p_and_the_registration_error_once_a_later_pose_arrive
     assert again.value.code == "bad_field" and again.value.ref == "frame"
 
 
+def test_a_frame_dropped_as_late_times_the_next_but_is_not_scored():
+    scored = []
+    fp = planner("baseline", fixed_ms=None, on_registration=lambda a, d: scored.append((a, d)))
+    fp.clock.add(0.0, 0.0, 0.0)  # client clock = server clock
+    turning(fp, n=10)
+    fp.plan(3, tick_server_ms=1095.0)
+    assert fp.on_shown(Shown(3, 1390.0, dropped=True)).m2p_ms == pytest.approx(300.0)
+    assert fp.lookahead.tick_to_shown_ms == pytest.approx(295.0)  # the next frames are aimed that much later
+    for i in range(10, 60):  # poses up to 1590 ms: the truth at 1390 ms is known, yet nothing is scored
+        t_ms = 1000.0 + i * 10.0
+        fp.on_pose(PoseMessage(i, t_ms, (t_ms / 1000.0, 1.6, 0.0), yaw_xyzw(90.0 * t_ms / 1000.0)))
+    assert not scored and not fp.pending_registration
+
+
 def test_stale_poses_and_implausible_m2p_are_refused():
     fp = planner(fixed_ms=None)
     fp.on_pose(PoseMessage(5, 100.0, (0.0, 1.6, 0.0), (0.0, 0.0, 0.0, 1.0)))
