@@ -198,16 +198,33 @@ def test_a_killed_worker_is_started_again_and_the_other_streams_on(hololens_dir:
             killed_ms = time.monotonic() * 1000.0
             os.kill(victim["pid"], signal.SIGKILL)
             states: list[str] = []
+            seen: dict[str, tuple[int, dict]] = {}
 
-            async def back() -> bool:
+            async def worker0(want) -> bool:
                 got = await _get(base + "/readyz")
                 if got is None:
                     return False
                 w = got[1]["workers"][0]  # type: ignore[index]
                 states.append(w["state"])
-                return w["state"] == "up" and w["restarts"] == 1 and w["pid"] != victim["pid"]
+                if want(w):
+                    seen[w["state"]] = (got[0], got[1])  # type: ignore[assignment]
+                    return True
+                return False
 
-            await _until(back, 2 * START_WITHIN_S, "the killed worker started again")
+            # started again: killed once more while it starts, it is a worker that failed to start, named in
+            # /readyz while the box stays ready on the other; then it is started again
+            await _until(
+                lambda: worker0(lambda w: w["state"] == "starting" and w["pid"] not in (None, victim["pid"])),
+                30,
+                "the killed worker being started again",
+            )
+            os.kill(seen["starting"][1]["workers"][0]["pid"], signal.SIGKILL)
+            await _until(lambda: worker0(lambda w: w["state"] == "failed"), 30, "the worker that failed its start")
+            await _until(
+                lambda: worker0(lambda w: w["state"] == "up" and w["restarts"] == 2),
+                2 * START_WITHIN_S,
+                "the killed worker started again",
+            )
 
             async def both_back() -> bool:
                 return all(r.live().connected for r in sessions) and sum(r.live().reconnects for r in sessions) == 1
@@ -218,13 +235,18 @@ def test_a_killed_worker_is_started_again_and_the_other_streams_on(hololens_dir:
             restarted_ms = time.monotonic() * 1000.0
             for r in sessions:
                 r.stop("the test is done")
-            return killed_ms, restarted_ms, states, after, await asyncio.gather(*replays)
+            return killed_ms, restarted_ms, states, seen, after, await asyncio.gather(*replays)
         finally:
             _stop(server)
 
-    killed_ms, restarted_ms, states, after, results = asyncio.run(main())
+    killed_ms, restarted_ms, states, seen, after, results = asyncio.run(main())
     text = log.read_text()
-    assert {"exited", "starting"} <= set(states), states  # /readyz said it was down before it was back
+    assert {"exited", "starting", "failed"} <= set(states), states  # /readyz said it was down before it was back
+    status, failed = seen["failed"]
+    assert status == 200 and failed["status"] == "ready", failed  # the other worker serves
+    assert failed["workers"][0]["error"].startswith("did not start (killed by SIGKILL)"), failed
+    assert failed["max_sessions"] == 4, failed  # the box's capacity is the workers' that are up
+    assert "worker 0: did not start (killed by SIGKILL)" in text, text[-3000:]
     assert "worker 0: exited (killed by SIGKILL)" in text, text[-3000:]
     assert after["status"] == "ready" and all(w["state"] == "up" for w in after["workers"]), after
     reconnects = sorted(len(r.summary["reconnects"]) for r in results)
