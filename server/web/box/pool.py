@@ -187,7 +187,7 @@ class Pool:
                     first.set_result(True)
                 self._changed()
         code = await proc.wait()
-        w.process, w.url = None, None
+        w.process, w.url, w.reported_sessions, w.cpu_share = None, None, 0, 0.0
         if self._stopping:
             w.state = "stopped"
             return up_at is not None, 0.0

@@ -51,6 +51,8 @@ async def relay(client: web.WebSocketResponse, worker: aiohttp.ClientWebSocketRe
         await asyncio.gather(up, down, return_exceptions=True)
     ended = down if down in done else up
     how = None if ended.cancelled() or ended.exception() is not None else ended.result()
+    if ended is down and how is None and client.closed:  # the client went while a message was passed to it
+        ended = up
     if ended is down:
         if how is None:
             LOG.warning("%s: the worker's socket ended without a close frame: the client is asked to reconnect", name)
