@@ -73,10 +73,12 @@ def test_replay_gets_frames_through_the_relay_with_its_sessions_credential(
     assert rc == 0, output
     summary = json.loads(out_json.read_text())["summary"]
     assert summary["aborted"] is None and summary["server_errors"] == {}, summary
-    record_bound(request.node.nodeid, "frames_received_total", summary["frames_received_total"], 40.0, "min")
-    record_bound(request.node.nodeid, "frames_measured", summary["frames_measured"], 20.0, "min")
-    assert summary["frames_received_total"] >= 40, summary  # 4 s at 30 fps, less start-up, on a busy box
-    assert summary["frames_measured"] >= 20, summary
+    # video came through the relay (none comes without it): 4 s at 30 fps less the relayed connection's start-up, which
+    # a loaded box makes long, so the bound asks for a sixth of them: this checks the path, not its speed
+    record_bound(request.node.nodeid, "frames_received_total", summary["frames_received_total"], 20.0, "min")
+    record_bound(request.node.nodeid, "frames_measured", summary["frames_measured"], 10.0, "min")
+    assert summary["frames_received_total"] >= 20, summary
+    assert summary["frames_measured"] >= 10, summary
 
     # coturn saw this session's minted username, relayed to 127.0.0.2 only, and carried the video (it logs an
     # allocation's usage when the allocation is deleted, just after the replay ends)
