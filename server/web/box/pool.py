@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import ctypes
 import logging
 import os
 import re
@@ -26,6 +27,7 @@ START_WITHIN_S = 120.0
 RESTART_WAITS_S = (0.2, 1.0, 2.0, 5.0, 10.0)
 #: a worker that served this long before it exited starts again after the first wait, s
 STEADY_S = 30.0
+SIGTERM_NUMBER = int(signal.SIGTERM)
 
 
 @dataclass
@@ -111,6 +113,24 @@ def worker_argv(cli: Mapping[str, Any], overrides: Mapping[str, str]) -> list[st
     return out
 
 
+def _libc() -> Any:
+    with contextlib.suppress(OSError, AttributeError):
+        return ctypes.CDLL(None, use_errno=True) if sys.platform == "linux" else None
+    return None
+
+
+#: found before any fork: the child runs only the one call, taking no lock another thread of the front could hold
+_LIBC = _libc()
+PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent() -> None:
+    """In the worker, before it runs: SIGTERM (so it drains) when the front ends, even killed with SIGKILL, so no
+    worker outlives its front (Linux's PR_SET_PDEATHSIG; elsewhere nothing)."""
+    if _LIBC is not None:
+        _LIBC.prctl(PR_SET_PDEATHSIG, SIGTERM_NUMBER)
+
+
 class Pool:
     """Start, watch, restart and stop the workers. ``argv(index)`` is each worker's ``vvcast serve`` arguments."""
 
@@ -158,6 +178,7 @@ class Pool:
             stderr=asyncio.subprocess.STDOUT,
             env={**os.environ, "PYTHONUNBUFFERED": "1"},
             start_new_session=True,  # Ctrl-C at the terminal reaches the front only: it stops the workers itself
+            preexec_fn=_die_with_parent,
         )
         w.process, w.pid, w.started_at = proc, proc.pid, time.monotonic()
         up_at: float | None = None

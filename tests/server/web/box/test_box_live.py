@@ -32,6 +32,7 @@ FPS = 15
 #: session up beside the untouched one: that set-up, not the dead worker, is the largest gap seen
 MAX_GAP_MS = 1000.0
 TOKEN = "box-test-token-0123456789"
+DRAIN_S = 2.0
 
 
 def _serve(port: int, log: Path, *options: str) -> subprocess.Popen:
@@ -259,6 +260,15 @@ def test_a_killed_worker_is_started_again_and_the_other_streams_on(hololens_dir:
     assert len(during) >= 2 and max(gaps) <= MAX_GAP_MS, max(gaps)
 
 
+def _alive(pid: int) -> bool:
+    """Whether process ``pid`` still runs (a zombie, ended but not yet reaped by its new parent, does not)."""
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return False
+    return state not in ("Z", "X")
+
+
 def _self_signed(folder: Path) -> tuple[Path, Path]:
     """A certificate for 127.0.0.1 signed by its own key (cert.pem, key.pem)."""
     import datetime
@@ -291,7 +301,9 @@ def _self_signed(folder: Path) -> tuple[Path, Path]:
     return cert_path, key_path
 
 
-def test_tls_ends_at_the_front_and_a_session_streams_through_it(hololens_dir: Path, tmp_path: Path):
+def test_tls_ends_at_the_front_a_session_streams_through_it_and_no_worker_outlives_it(
+    hololens_dir: Path, tmp_path: Path
+):
     import ssl
 
     cert, key = _self_signed(tmp_path)
@@ -300,7 +312,7 @@ def test_tls_ends_at_the_front_and_a_session_streams_through_it(hololens_dir: Pa
     ctx = ssl.create_default_context(cafile=str(cert))
 
     async def main():
-        server = _serve(port, log, "--cert", str(cert), "--key", str(key), "--token", TOKEN)
+        server = _serve(port, log, "--cert", str(cert), "--key", str(key), "--token", TOKEN, "--drain-s", str(DRAIN_S))
         try:
             deadline = time.monotonic() + 2 * START_WITHIN_S
             box = None
@@ -324,7 +336,17 @@ def test_tls_ends_at_the_front_and_a_session_streams_through_it(hololens_dir: Pa
 
             await _until(streaming, 90, "the replay streaming over wss:// through the front")
             replay.stop("the test is done")
-            return await task
+            result = await task
+            # a front killed outright takes its workers with it (they hear SIGTERM and drain): none outlives it
+            server.kill()
+            server.wait()
+            pids = [w["pid"] for w in box["workers"]]
+
+            async def workers_gone() -> bool:
+                return not any(_alive(pid) for pid in pids)
+
+            await _until(workers_gone, DRAIN_S + 10.0, f"the workers {pids} ending with their front")
+            return result
         finally:
             _stop(server)
 
