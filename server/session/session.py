@@ -14,6 +14,7 @@ import asyncio
 import contextlib
 import logging
 import secrets
+import time
 from collections import OrderedDict
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, replace
@@ -25,6 +26,7 @@ from aiortc import RTCDataChannel, RTCPeerConnection, RTCRtpSender
 from predictor.base import Predictor
 from server import protocol as p
 from server.config import ServerConfig
+from server.protocol.viewport import ViewportBox
 from server.render.view import View
 from server.render.worker import RendererLike, RenderJob, RenderWorker
 from server.session.audio import Soundtrack
@@ -98,6 +100,7 @@ class Session:
         self.content_viewport: ContentViewport | None = None  # asked for in hello and allowed (docs/protocol.md)
         self.depth_cells: tuple[int, int] | None = None  # the depth grid's (rows, cols) when hello asked for it
         self.viewport_density: float | None = None  # the last content boxes' density (video px per eye px)
+        self.viewport_boxes: tuple[ViewportBox, ...] | None = None  # the last frame's content boxes
         self.lookahead = LookaheadEstimator(
             min_ms=self.config.lat_min_ms,
             max_ms=self.config.lat_max_ms,
@@ -259,6 +262,11 @@ class Session:
         self.planner.rendered(number, result.content_frame, result.viewport, result.depth)
         if result.viewport:
             self.viewport_density = viewport_density(result.viewport)
+            self.viewport_boxes = result.viewport
+            if self.content_viewport is not None:  # the boxes' shape moved away from the frame's: reshape it
+                self.content_viewport = self.content_viewport.reshaped(result.viewport, time.monotonic()) or (
+                    self.content_viewport
+                )
         self.metrics.frames_rendered.inc()
         render_s = result.render_s
         self.metrics.render_seconds.observe(render_s)

@@ -6,6 +6,7 @@ means); then changed by the quality controller's decisions (:func:`apply_quality
 from __future__ import annotations
 
 import logging
+import time
 from dataclasses import replace
 from typing import TYPE_CHECKING
 
@@ -14,7 +15,7 @@ from server.render.worker import RenderWorker
 from server.session.audio import new_track, soundtrack_for
 from server.session.clock import server_ms
 from server.session.planner import FramePlanner
-from server.session.viewport import DEPTH_CELLS, content_viewport_for
+from server.session.viewport import DEPTH_CELLS, content_viewport_for, shaped_video_size
 from server.session.views import view_for_hello
 from server.stream.bitrate import set_encoder_bitrate
 from server.stream.foveated_stream import FoveatedStream
@@ -176,7 +177,13 @@ def apply_quality(session: Session, decision: QualityDecision) -> None:
         # the boxes' video frame follows the pixel budget: kept at the start's size (the whole eyes at full
         # resolution), every frame rendered, read back, converted and encoded all of it, mostly black, whatever
         # the budget, and a HoloLens-2-class session with boxes fell to 17 fps where whole eyes held 59
-        session.content_viewport = replace(session.content_viewport, video_size=decision.size)
+        # and takes the boxes' shape (server/session/viewport.py shaped_video_size)
+        session.content_viewport = replace(
+            session.content_viewport,
+            video_size=shaped_video_size(decision.size, session.viewport_boxes),
+            budget_size=decision.size,
+            shaped_at_s=time.monotonic(),
+        )
     if decision.fps is not None and session.track is not None:
         session.track.set_fps(decision.fps)
     if session.sender is not None:

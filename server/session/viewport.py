@@ -5,10 +5,14 @@ quality controller's budget buys for the boxes, and the margin for the predictio
 The quality controller keeps choosing a scale as for whole eyes; with a viewport that scale is a pixel budget (the
 pixels a whole-eye frame at that scale would render), spent on the boxes instead, up to the eyes' own density (1
 video pixel per eye pixel) and capped so that both boxes fit the video frame
-(server/render/content_box.py ``plan``)."""
+(server/render/content_box.py ``plan``). The video frame has the budget's area but the boxes' shape
+(:func:`shaped_video_size`): two tall boxes of a standing figure side by side in a frame of the eyes' wide shape
+fill its height long before its width, and the budget beside them would go to black pixels."""
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from collections.abc import Iterable
 from dataclasses import dataclass
 
@@ -26,6 +30,10 @@ CONTENT_CENTRE_M = CONTENT_ANCHOR_M + np.array([0.0, 0.85, 0.0])
 #: registration errors needed before their p95 is used for the margin (else the a-priori error alone)
 MIN_REGISTRATIONS = 10
 DEPTH_CELLS = (DEFAULT_ROWS, DEFAULT_COLS)
+#: the boxes' shape against the video frame's (width/height ratio, either way) past which the frame is reshaped...
+RESHAPE_ASPECT = 1.25
+#: ...once it has kept its shape this long (s): each new size is a key frame
+RESHAPE_MIN_S = 2.0
 
 
 @dataclass(frozen=True)
@@ -36,6 +44,20 @@ class ContentViewport:
 
     view: View
     video_size: tuple[int, int]
+    budget_size: tuple[int, int] | None = None  # the whole-eye frame whose area is the budget (None: video_size)
+    shaped_at_s: float = -math.inf  # when the video frame was last given its shape (monotonic s)
+
+    def reshaped(self, boxes: tuple[ViewportBox, ...] | None, now_s: float) -> ContentViewport | None:
+        """This viewport with its video frame reshaped to ``boxes`` (the last frame's), when their shape has moved
+        more than :data:`RESHAPE_ASPECT` from the frame's and the frame kept its shape :data:`RESHAPE_MIN_S`; else
+        None (each new size costs the encoder a key frame)."""
+        if not boxes or now_s - self.shaped_at_s < RESHAPE_MIN_S:
+            return None
+        size = shaped_video_size(self.budget_size or self.video_size, boxes)
+        aspect_change = (size[0] / size[1]) / (self.video_size[0] / self.video_size[1])
+        if max(aspect_change, 1.0 / aspect_change) <= RESHAPE_ASPECT:
+            return None
+        return dataclasses.replace(self, video_size=size, shaped_at_s=now_s)
 
     @property
     def reserved_top_px(self) -> int:
@@ -59,6 +81,26 @@ class ContentViewport:
         margin_deg = expected_error_deg(lookahead_ms, p95_deg, p95_m, distance_m)
         budget = scale * scale * self.view.width * self.view.height
         return ViewportRequest(self.video_size, 1.0, margin_deg, self.reserved_top_px, pixel_budget=budget)
+
+
+def shaped_video_size(budget_size: tuple[int, int], boxes: tuple[ViewportBox, ...] | None) -> tuple[int, int]:
+    """The boxes' video frame for a pixel budget of ``budget_size`` (width, height: a whole-eye frame's): its
+    area, in the shape of ``boxes`` (the last frame's) side by side under the frame tag's strip, at most the boxes'
+    own eye-pixel size (1 video pixel per eye pixel), sides rounded up to multiples of 8 (encoders' blocks);
+    ``budget_size`` itself with no box (nothing in view: nothing to shape it by)."""
+    if not boxes:
+        return budget_size
+    need_w = sum(b.box[2] for b in boxes)
+    need_h = max(b.box[3] for b in boxes)
+    d = min(1.0, math.sqrt(budget_size[0] * budget_size[1] / (need_w * need_h)))
+    box_h = math.ceil(need_h * d)
+    h = max(64, _up8(box_h + frametag.block_side_px(box_h)))
+    w = max(_up8(need_w * d), _up8(frametag.N_BLOCKS * frametag.block_side_px(h)))
+    return w, h
+
+
+def _up8(px: float) -> int:
+    return int(math.ceil(px / 8.0 - 1e-9)) * 8
 
 
 def density(boxes: tuple[ViewportBox, ...] | None) -> float | None:

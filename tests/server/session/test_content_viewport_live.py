@@ -16,6 +16,7 @@ from server_testkit import Peer, running_server
 from server.config import ServerConfig
 from server.protocol import frametag
 from server.render import depth_grid
+from server.session.viewport import RESHAPE_ASPECT
 
 pytestmark = pytest.mark.timeout(240)
 EYE_W, EYE_H = 320, 240
@@ -38,20 +39,24 @@ async def session(config: ServerConfig, frames: int = 20, **hello: object) -> Pe
         return peer
 
 
-def test_a_session_with_the_viewport_gets_boxes_inside_the_eyes_and_a_constant_frame() -> None:
+def test_a_session_with_the_viewport_gets_boxes_inside_the_eyes_in_a_frame_of_their_shape() -> None:
     peer = asyncio.run(session(ServerConfig(fps=30, adapt=False), content_viewport=True, depth=True, scale=0.5))
     welcome = peer.messages["welcome_"][0]
     assert welcome["stream"].get("content_viewport") is True and welcome["stream"]["foveated"] is False
-    shapes = {f.shape for f in peer.frames}
-    assert len(shapes) == 1, f"the video frame's size changed: {shapes}"
-    ((video_h, video_w, _),) = shapes
-    assert (video_w, video_h) == (320, 120)  # the stream's size at scale 0.5
+    sizes = [(f.shape[1], f.shape[0]) for f in peer.frames]
+    assert sizes[0] == (320, 120)  # the stream's size at scale 0.5, until the first boxes give the frame their shape
+    # then the budget's pixels (up to the rounding to 8 and the tag's strip), shaped like the two boxes side by side
+    # (taller than the eyes' 320x120), and not reshaped back and forth (each new size is a key frame)
+    assert all(w * h <= 1.25 * 320 * 120 for w, h in sizes), sorted(set(sizes))
+    assert sizes[-1][0] / sizes[-1][1] < 320 / 120 / RESHAPE_ASPECT, sizes[-1]
+    assert sum(a != b for a, b in zip(sizes, sizes[1:], strict=False)) <= 2, sorted(set(sizes))
     metas = {m["frame"]: m for m in peer.messages["frame"]}
     checked = 0
     for number, picture in peer.pictures.items():
         meta = metas.get(number)
         if meta is None:
             continue
+        video_h, video_w = picture.shape[:2]
         boxes = meta["viewport"]
         assert [b["eye"] for b in boxes] == [0, 1], "the figure is in front of both eyes"
         inside = np.zeros((video_h, video_w), bool)
@@ -76,7 +81,7 @@ def test_a_session_with_the_viewport_gets_boxes_inside_the_eyes_and_a_constant_f
         checked += 1
     assert checked >= 10, checked
     quality = peer.messages["stats"][-1]["quality"]
-    assert quality["content_viewport"] is True and quality["encoded"] == [video_w, video_h]
+    assert quality["content_viewport"] is True and tuple(quality["encoded"]) in set(sizes)
     assert 0.0 < quality["viewport_density"] <= 1.0
 
 
@@ -147,4 +152,5 @@ def test_the_boxes_video_frame_follows_the_quality_controllers_scale() -> None:
     assert sizes[-1][0] * sizes[-1][1] < 0.5 * 2880 * 936, f"the video frame kept its size: {sorted(set(sizes))}"
     quality = peer.messages["stats"][-1]["quality"]
     assert quality["content_viewport"] is True and quality["scale"] < 1.0
-    assert quality["encoded"] == [quality["width"], quality["height"]], quality
+    encoded_w, encoded_h = quality["encoded"]  # the budget's pixels in the boxes' shape
+    assert encoded_w * encoded_h <= 1.25 * quality["width"] * quality["height"], quality

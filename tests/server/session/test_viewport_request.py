@@ -66,3 +66,33 @@ def test_density_is_the_smallest_of_the_boxes() -> None:
     assert density(None) is None and density(()) is None
     boxes = (ViewportBox(0, (0, 0, 100, 50), (0, 8, 50, 25)), ViewportBox(1, (0, 0, 100, 50), (50, 8, 40, 20)))
     assert density(boxes) == 0.4
+
+
+def _boxes(w: int, h: int) -> tuple[ViewportBox, ...]:
+    return (ViewportBox(0, (400, 60, w, h), (0, 0, 1, 1)), ViewportBox(1, (440, 60, w, h), (0, 0, 1, 1)))
+
+
+def test_the_video_frame_has_the_budgets_pixels_in_the_boxes_shape() -> None:
+    from server.session.viewport import shaped_video_size
+
+    boxes = _boxes(600, 800)  # a standing figure's tall boxes, side by side 1200 x 800 eye pixels
+    w, h = shaped_video_size((720, 232), boxes)  # a whole-eye frame 3.1:1 at a quarter of 2880 x 936
+    assert w % 8 == 0 and h % 8 == 0
+    assert 720 * 232 <= w * h <= 1.15 * 720 * 232  # the budget, up to the rounding and the tag's strip
+    assert abs(w / (h - frametag.block_side_px(h)) - 1200 / 800) < 0.1  # the boxes' shape
+    # never more than one video pixel per eye pixel: a big budget stops at the boxes' own size
+    w, h = shaped_video_size((2880, 936), boxes)
+    assert w == 1200 and 800 < h <= 800 + 2 * frametag.block_side_px(800) + 8
+    assert shaped_video_size((720, 232), None) == (720, 232)  # nothing in view: nothing to shape by
+
+
+def test_the_frame_is_reshaped_when_the_boxes_shape_moves_and_not_more_often() -> None:
+    from server.session.viewport import RESHAPE_MIN_S
+
+    viewport = ContentViewport(View.stereo(2880, 936), (720, 232), budget_size=(720, 232))
+    tall = viewport.reshaped(_boxes(600, 800), now_s=100.0)
+    assert tall is not None and tall.video_size[0] / tall.video_size[1] < 2 and tall.budget_size == (720, 232)
+    assert tall.reshaped(_boxes(1000, 400), now_s=100.0 + RESHAPE_MIN_S / 2) is None  # too soon after the last
+    assert tall.reshaped(_boxes(620, 790), now_s=200.0) is None  # about the same shape: kept (no key frame)
+    wide = tall.reshaped(_boxes(1000, 400), now_s=200.0)
+    assert wide is not None and wide.video_size[0] / wide.video_size[1] > 3
