@@ -15,7 +15,14 @@ from typing import Any
 
 from server.config import spec as _spec
 from server.config.spec import NOT_EMPTY, Check, ConfigError, OptionSpec, above, at_least, even_at_least, min_length
-from server.config.values import is_loopback_host, is_origin, parse_loopback_ice, parse_processes, show
+from server.config.values import (
+    is_loopback_host,
+    is_origin,
+    parse_loopback_ice,
+    parse_nvenc_sessions,
+    parse_processes,
+    show,
+)
 from server.protocol.constants import CODECS
 from server.protocol.ice_server import IceServer
 
@@ -225,6 +232,15 @@ class ServerConfig:
         parse=parse_processes,
         more="Above 1 this process is the front: it starts N workers on 127.0.0.1 and relays each new /ws to the "
         'least-loaded one; --max-sessions is the box\'s, split across them ("Several processes" below).',
+    )
+    nvenc_sessions: int | None = opt(
+        None,
+        "NVENC H.264 sessions at once per GPU; beyond them a session encodes with libx264",
+        metavar="N|auto|unlimited",
+        parse=parse_nvenc_sessions,
+        default_text="auto",
+        more="auto: 8 on a consumer (GeForce) card, as NVIDIA's driver allows, else unlimited. With --processes "
+        'above 1 each GPU\'s sessions are split across the workers on it ("Several processes" below).',
     )
     max_width: int = opt(4608, "largest frame width a client may ask for (two Quest 3 eyes)", check=at_least(16))
     max_height: int = opt(2560, "largest frame height a client may ask for", check=at_least(16))

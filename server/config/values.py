@@ -122,6 +122,26 @@ def parse_processes(text: str, label: str) -> int | None:
         raise ConfigError(f"{label}: {text!r} is not a whole number or auto") from None
 
 
+#: ``--nvenc-sessions unlimited`` (more NVENC sessions than any box opens; server/web/box/gpus.py's UNLIMITED)
+NVENC_UNLIMITED = 1 << 30
+
+
+def parse_nvenc_sessions(text: str, label: str) -> int | None:
+    """``auto`` (None: from the GPU's name), ``unlimited``, or a whole number >= 0 (0: never NVENC)."""
+    word = text.strip().lower()
+    if word == "auto":
+        return None
+    if word == "unlimited":
+        return NVENC_UNLIMITED
+    try:
+        n = int(word)
+    except ValueError:
+        raise ConfigError(f"{label}: {text!r} is not a whole number, auto or unlimited") from None
+    if n < 0:
+        raise ConfigError(f"{label}: {text!r} is negative: give 0 or more, auto or unlimited")
+    return n
+
+
 def parse_ice_servers(text: str, where: str = "--ice-server") -> tuple[IceServer, ...]:
     """Parse ICE servers from JSON (a list of ``{"urls", "username", "credential"}``, as WebRTC's
     ``iceServers``) or from a comma/space separated list of URLs, where a TURN URL may carry credentials as

@@ -127,18 +127,31 @@ def select_backend(requested: str = "auto", libs: Libraries = Libraries()) -> st
 _EGL_EXTENSIONS = 0x3055
 
 
+def pick_hardware(hardware: list, gpu_index: str | None):
+    """The hardware EGL device for a worker given ``VVCAST_GPU_INDEX`` (``gpu_index``, nvidia-smi's index; the
+    box's front sets it with CUDA_VISIBLE_DEVICES, server/web/box/gpus.py): the only one when the driver shows
+    just that GPU, else that index among the hardware devices, else the first. None when there is none."""
+    if not hardware:
+        return None
+    if gpu_index is not None and gpu_index.isdigit() and len(hardware) > 1 and int(gpu_index) < len(hardware):
+        return hardware[int(gpu_index)]
+    return hardware[0]
+
+
 def _pick_egl_device(egl):  # egl: pyrender.platforms.egl
-    """EGL_DEVICE_ID when set; else the first hardware device (an NVIDIA GPU), else Mesa's software device."""
+    """EGL_DEVICE_ID when set; else the hardware device (an NVIDIA GPU) VVCAST_GPU_INDEX names, or the first one;
+    else Mesa's software device."""
     if "EGL_DEVICE_ID" in os.environ:
         return egl.get_device_by_index(int(os.environ["EGL_DEVICE_ID"]))
     if egl._eglQueryDevicesEXT is None:
         return egl.get_default_device()
     devices = egl.query_devices()
+    hardware = []
     for device in devices:
         extensions = egl._eglQueryDeviceStringEXT(device._display, _EGL_EXTENSIONS) or b""
         if b"EGL_MESA_device_software" not in extensions:
-            return device
-    return devices[0]
+            hardware.append(device)
+    return pick_hardware(hardware, os.environ.get("VVCAST_GPU_INDEX")) or devices[0]
 
 
 def create_context(backend: str, width: int, height: int):  # -> pyrender.platforms.base.Platform

@@ -21,6 +21,7 @@ import av
 from aiortc.codecs import h264, vpx
 
 from server.rtc import names
+from server.stream import nvenc_sessions
 
 LOG = logging.getLogger("vvcast.rtc")
 _H264, _VPX = "aiortc.codecs.h264", "aiortc.codecs.vpx"
@@ -142,6 +143,7 @@ class TunedH264Encoder(ControlledH264Encoder):  # type: ignore[misc, valid-type]
         if codec is None or self.recipe.must_reopen(codec, frame, self.target_bitrate, fps):
             self._reset_bitstream()
             self.codec = self.recipe.open_h264(frame.width, frame.height, self.target_bitrate, fps)
+            nvenc_sessions.SESSIONS.use_x264(self)
         yield from super()._encode_frame(frame, force_keyframe)
 
 
@@ -156,6 +158,13 @@ class HardwareH264Encoder(TunedH264Encoder):
         self.codec_name, self._open_hardware = recipe.h264_hardware
 
     def _encode_frame(self, frame: av.VideoFrame, force_keyframe: bool) -> Iterator[bytes]:
+        if self._open_hardware is not None and not nvenc_sessions.SESSIONS.take_nvenc(self):
+            LOG.warning(
+                "%s: all %d session(s) of this process in use (--nvenc-sessions); this stream encodes with libx264",
+                self.codec_name,
+                nvenc_sessions.SESSIONS.limit,
+            )
+            self.codec_name, self._open_hardware = "libx264", None
         if self._open_hardware is None:
             yield from super()._encode_frame(frame, force_keyframe)
             return
@@ -171,6 +180,7 @@ class HardwareH264Encoder(TunedH264Encoder):
         except HARDWARE_ERRORS as exc:
             LOG.warning("%s failed (%s); this stream continues with libx264", self.codec_name, exc)
             self.codec_name, self._open_hardware = "libx264", None
+            nvenc_sessions.SESSIONS.use_x264(self)
             self.codec = None
             yield from super()._encode_frame(frame, True)
             return

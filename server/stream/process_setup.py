@@ -64,4 +64,10 @@ def configure_process(config: ServerConfig, *, hardware: bool = True, allow_degr
         bounds.min_bps // 1000,
         bounds.max_bps // 1000,
     )
-    return detect_hardware() if hardware else None
+    if not hardware:
+        return None
+    info = detect_hardware()
+    from server.stream.nvenc_sessions import set_limit
+
+    set_limit(config.nvenc_sessions, getattr(info, "gpu", None))
+    return info

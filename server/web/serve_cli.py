@@ -7,6 +7,7 @@ import argparse
 import asyncio
 import contextlib
 import logging
+import os
 import signal
 import ssl
 import sys
@@ -165,13 +166,15 @@ def _processes(loaded: Loaded) -> int:
     """How many worker processes ``--processes`` asks for on this box (1: this process serves, as always)."""
     if loaded.config.processes == 1:
         return 1
+    from server.web.box.gpus import find_gpus
     from server.web.box.sizing import box_resources, resolve_processes
 
+    gpus = len(find_gpus()) if loaded.config.processes is None else 0
     n = resolve_processes(
-        loaded.config.processes, box_resources(), loaded.config.max_sessions, loaded.label("processes")
+        loaded.config.processes, box_resources(), loaded.config.max_sessions, loaded.label("processes"), gpus
     )
     if loaded.config.processes is None:
-        LOG.info("--processes auto: %d worker process(es) on this box", n)
+        LOG.info("--processes auto: %d worker process(es) on this box (%d GPU(s) found)", n, gpus)
     return n
 
 
@@ -181,8 +184,9 @@ async def _serve_box(loaded: Loaded, cli: dict[str, Any], processes: int) -> Non
     candidates as this process would have offered them."""
     from server.stream.ice import loopback_wanted
     from server.web.box.front import serve_front
+    from server.web.box.gpus import assign_gpus, find_gpus, nvenc_shares, worker_env
     from server.web.box.pool import Pool, worker_argv
-    from server.web.box.sizing import session_shares
+    from server.web.box.sizing import box_resources, session_shares
 
     config = loaded.config
     ssl_ctx = _ssl_context(config)
@@ -190,11 +194,23 @@ async def _serve_box(loaded: Loaded, cli: dict[str, Any], processes: int) -> Non
     loopback = config.loopback_ice if config.loopback_ice is not None else loopback_wanted(config.host)
     fixed = {"host": "127.0.0.1", "port": "0", "processes": "1", "cert": "none", "key": "none"}
     fixed["loopback_ice"] = "on" if loopback else "off"
+    gpus = assign_gpus(find_gpus(), processes)
+    nvenc = nvenc_shares(gpus, config.nvenc_sessions)
+    cores = box_resources().cores
+    for index, gpu in enumerate(gpus):
+        if gpu is not None:
+            LOG.info("worker %d: GPU %d (%s), %s NVENC session(s)", index, gpu.index, gpu.name, nvenc[index])
 
     def argv(index: int) -> list[str]:
-        return worker_argv(cli, {**fixed, "max_sessions": str(shares[index])})
+        own = {"max_sessions": str(shares[index])}
+        if nvenc[index] is not None:
+            own["nvenc_sessions"] = str(nvenc[index])
+        return worker_argv(cli, {**fixed, **own})
 
-    await serve_front(config, Pool(shares, argv), ssl_ctx)
+    def env(index: int) -> dict[str, str]:
+        return worker_env(gpus[index], processes, cores, os.environ)
+
+    await serve_front(config, Pool(shares, argv, env=env), ssl_ctx)
 
 
 def _error(message: object) -> int:

@@ -132,11 +132,13 @@ def _die_with_parent() -> None:
 
 
 class Pool:
-    """Start, watch, restart and stop the workers. ``argv(index)`` is each worker's ``vvcast serve`` arguments."""
+    """Start, watch, restart and stop the workers. ``argv(index)`` is each worker's ``vvcast serve`` arguments,
+    ``env(index)`` (optional) the variables it gets besides the front's own."""
 
-    def __init__(self, shares: Sequence[int], argv: Any, on_change: Any = None) -> None:
+    def __init__(self, shares: Sequence[int], argv: Any, on_change: Any = None, env: Any = None) -> None:
         self.workers = [Worker(i, n) for i, n in enumerate(shares)]
         self._argv = argv
+        self._env = env  # env(index): the variables that worker gets on top of the front's (server/web/box/gpus.py)
         self._stopping = False
         self._tasks: list[asyncio.Task[None]] = []
         self._first: dict[int, asyncio.Future[bool]] = {}
@@ -176,7 +178,7 @@ class Pool:
             stdin=asyncio.subprocess.DEVNULL,
             stdout=asyncio.subprocess.PIPE,
             stderr=asyncio.subprocess.STDOUT,
-            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+            env={**os.environ, **(self._env(w.index) if self._env else {}), "PYTHONUNBUFFERED": "1"},
             start_new_session=True,  # Ctrl-C at the terminal reaches the front only: it stops the workers itself
             preexec_fn=_die_with_parent,
         )

@@ -54,13 +54,16 @@ def box_resources(proc: Path = Path("/proc"), cgroup: Path = Path("/sys/fs/cgrou
     return BoxResources(cores, available)
 
 
-def resolve_processes(asked: int | None, box: BoxResources, max_sessions: int, label: str = "--processes") -> int:
-    """The number of workers: ``asked`` (None: auto = cores // CORES_PER_WORKER, at least 1, no more than the
-    memory holds at WORKER_BYTES each nor than ``max_sessions``). An explicit N the memory cannot hold is a
-    ConfigError naming ``label``; auto on a box short of memory for even one extra worker is 1 (today's server)."""
+def resolve_processes(
+    asked: int | None, box: BoxResources, max_sessions: int, label: str = "--processes", gpus: int = 0
+) -> int:
+    """The number of workers: ``asked`` (None: auto = cores // CORES_PER_WORKER, at least 1 and at least one per
+    GPU found (``gpus``), no more than the memory holds at WORKER_BYTES each nor than ``max_sessions``). An
+    explicit N the memory cannot hold is a ConfigError naming ``label``; auto on a box short of memory for even one
+    extra worker is 1 (today's server)."""
     holds = None if box.available_bytes is None else box.available_bytes // WORKER_BYTES
     if asked is None:
-        n = max(1, box.cores // CORES_PER_WORKER)
+        n = max(1, box.cores // CORES_PER_WORKER, gpus)
         if holds is not None:
             n = min(n, max(1, holds))
         return min(n, max_sessions)
