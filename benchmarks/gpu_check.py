@@ -13,6 +13,7 @@ so a silent fallback to the CPU cannot pass.
     .venv/bin/python -m benchmarks.gpu_check --allow-cpu     # same measurement on a CPU box, for comparison
     .venv/bin/python -m benchmarks.gpu_check --headset quest3     # a headset-class request
     .venv/bin/python -m benchmarks.gpu_check --headset all        # each headset class in turn
+    .venv/bin/python -m benchmarks.gpu_check --sessions-per-gpu   # sessions per GPU, --processes auto
 
 Headset classes (two eyes side by side at the display's rate): ``quest3`` 2 x 2064x2208 @ 72, ``hololens2`` 2 x
 1440x936 @ 60, ``pico4`` 2 x 2160x2160 @ 90. To check on the first GPU run: NVENC's H.264 encoder is commonly
@@ -91,7 +92,20 @@ def main() -> int:
         help="a headset-class request instead of --width/--height/--fps ('all': each in turn, in fresh processes)",
     )
     parser.add_argument("--json", type=Path, default=None, help="also write the numbers as JSON here")
-    args = parser.parse_args()
+    parser.add_argument(
+        "--sessions-per-gpu",
+        action="store_true",
+        help="instead: sessions per GPU with --processes auto (benchmarks/sessions_per_gpu.py; the rest of the "
+        "arguments go to it)",
+    )
+    args, rest = parser.parse_known_args()
+    if args.sessions_per_gpu:
+        sys.path.insert(0, str(Path(__file__).resolve().parent))
+        from sessions_per_gpu import main as sessions_per_gpu
+
+        return sessions_per_gpu(rest)
+    if rest:
+        parser.error("unrecognized arguments: " + " ".join(rest))
     if args.headset == "all":
         import subprocess
 

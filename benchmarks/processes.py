@@ -70,7 +70,7 @@ def _wait_with_cpu(proc: subprocess.Popen) -> float:
     return usage.ru_utime + usage.ru_stime
 
 
-def run_once(processes: int, sessions: int, duration_s: float, work: Path, log: Path) -> Run:
+def run_once(processes: int | str, sessions: int, duration_s: float, work: Path, log: Path) -> Run:
     port = _free_port()
     url = f"http://127.0.0.1:{port}"
     serve = [sys.executable, "-m", "server.cli", "serve", "--port", str(port), "--fps", "30", *STREAM]
