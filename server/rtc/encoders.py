@@ -20,8 +20,7 @@ from typing import Any
 import av
 from aiortc.codecs import h264, vpx
 
-from server.rtc import names
-from server.stream import nvenc_sessions
+from server.rtc import names, nvenc_sessions
 
 LOG = logging.getLogger("vvcast.rtc")
 _H264, _VPX = "aiortc.codecs.h264", "aiortc.codecs.vpx"

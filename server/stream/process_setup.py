@@ -67,7 +67,7 @@ def configure_process(config: ServerConfig, *, hardware: bool = True, allow_degr
     if not hardware:
         return None
     info = detect_hardware()
-    from server.stream.nvenc_sessions import set_limit
+    from server.rtc.nvenc_sessions import set_limit
 
     set_limit(config.nvenc_sessions, getattr(info, "gpu", None))
     return info

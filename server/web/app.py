@@ -52,7 +52,7 @@ def create_app(
     if configure:
         configure_process(config, hardware=False)
     metrics = ServerMetrics()
-    from server.stream.nvenc_sessions import SESSIONS as encoder_sessions  # the process's streams by encoder
+    from server.rtc.nvenc_sessions import SESSIONS as encoder_sessions  # the process's streams by encoder
 
     metrics.registry.register(encoder_sessions)
     make_predictor, predictor_names = live_predictors()

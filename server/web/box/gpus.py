@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from server.config.values import NVENC_UNLIMITED as UNLIMITED  # --nvenc-sessions unlimited
-from server.stream.nvenc_sessions import default_nvenc_sessions
+from server.rtc.nvenc_sessions import default_nvenc_sessions
 
 LOG = logging.getLogger("vvcast.box")
 

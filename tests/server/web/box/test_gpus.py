@@ -19,8 +19,8 @@ from prometheus_client.parser import text_string_to_metric_families
 from server.config import ConfigError, ServerConfig, load
 from server.config.values import NVENC_UNLIMITED
 from server.render.backend import pick_hardware
+from server.rtc import nvenc_sessions
 from server.rtc.encoders import HardwareH264Encoder
-from server.stream import nvenc_sessions
 from server.stream.encoder_tuning import recipe
 from server.web.box.gpus import (
     GPU_ENV,
@@ -64,6 +64,7 @@ def test_find_gpus_asks_nvidia_smi_then_proc_and_finds_none_here(tmp_path: Path)
 
 
 def test_nvenc_limit_from_the_gpu_name() -> None:
+    assert nvenc_sessions.NVENC_UNLIMITED == NVENC_UNLIMITED  # the seam's own copy of the option's "unlimited"
     limit = nvenc_sessions.default_nvenc_sessions
     assert limit("NVIDIA GeForce RTX 4090") == limit("NVIDIA TITAN RTX") == limit("NVIDIA RTX 4080") == 8
     for pro in ("NVIDIA H100 80GB HBM3", "NVIDIA RTX A6000", "Quadro RTX 8000", "NVIDIA L4", "Tesla T4", None):

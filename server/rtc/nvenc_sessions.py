@@ -17,9 +17,10 @@ from typing import Any
 
 from prometheus_client.core import GaugeMetricFamily
 
-from server.config.values import NVENC_UNLIMITED
-
 LOG = logging.getLogger("vvcast.encoder")
+#: ``--nvenc-sessions unlimited`` (more sessions than any box opens; server.config.values.NVENC_UNLIMITED, which
+#: the RTC seam may not import, is the same number)
+NVENC_UNLIMITED = 1 << 30
 #: NVENC sessions at once on one consumer (GeForce / TITAN) card, per NVIDIA's support matrix for current drivers
 GEFORCE_NVENC_SESSIONS = 8
 #: the names the counts use: /metrics' ``encoder`` label
