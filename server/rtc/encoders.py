@@ -240,6 +240,18 @@ def h264_encoder_name() -> str:
     return hardware[0] if hardware else "libx264"
 
 
+def implementation(encoder: Any) -> str | None:
+    """What a sender's ``encoder`` encodes with now, as ``stats.quality.encoder`` says it: ``"nvenc"`` or
+    ``"x264"`` for H.264 (``"x264"`` too once an NVENC stream fell back, or when NVENC's session limit was reached),
+    ``"vp8"``; None before the sender made its encoder (or for a codec the factory does not make)."""
+    if isinstance(encoder, h264.H264Encoder):
+        name = getattr(encoder, "codec_name", "libx264")
+        return nvenc_sessions.NVENC_LABEL if name != "libx264" else nvenc_sessions.X264_LABEL
+    if isinstance(encoder, vpx.Vp8Encoder):
+        return "vp8"
+    return None
+
+
 def set_bitrate_range(min_bps: int, default_bps: int, max_bps: int) -> bool:
     """Where aiortc's VP8 and H.264 encoders start (``default_bps``) and clamp every later target; they read these
     module constants at each use. False when the protection is switched off."""

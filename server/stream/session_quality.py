@@ -14,6 +14,8 @@ from aiortc import RTCRtpSender
 from server import protocol as p
 from server.config import ServerConfig
 from server.protocol.foveation import FoveationLayout
+from server.rtc import encoders as rtc_encoders
+from server.rtc.sender import sender_encoder
 from server.stream.bitrate import remb_kbps, rtcp_report
 from server.stream.quality import NetworkReport, QualityController, QualityState
 
@@ -92,12 +94,16 @@ def quality_stats(
     layout: FoveationLayout | None,
     video_size: tuple[int, int] | None = None,
     viewport_density: float | None = None,
+    sender: RTCRtpSender | None = None,
 ) -> dict[str, Any]:
     """``stats.quality``: the controller's state and what goes to the encoder: the packed frame when foveated
     (``width``/``height`` are the rendered eyes'), the fixed video frame with a content viewport (``video_size``;
     then ``content_viewport`` is true, the scale is the boxes' pixel budget and ``viewport_density`` the last
-    boxes' video pixels per eye pixel, null before any)."""
+    boxes' video pixels per eye pixel, null before any); with the video's ``sender``, ``encoder``: what encodes
+    it (server/rtc/encoders.py's ``implementation``: nvenc, x264, vp8; null before its first frame)."""
     out = q.to_json()
+    if sender is not None:
+        out["encoder"] = rtc_encoders.implementation(sender_encoder(sender))
     out["foveated"] = layout is not None
     out["encoded"] = list(layout.packed_size) if layout is not None else [out["width"], out["height"]]
     if video_size is not None:

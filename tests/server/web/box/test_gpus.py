@@ -20,7 +20,7 @@ from server.config import ConfigError, ServerConfig, load
 from server.config.values import NVENC_UNLIMITED
 from server.render.backend import pick_hardware
 from server.rtc import nvenc_sessions
-from server.rtc.encoders import HardwareH264Encoder
+from server.rtc.encoders import HardwareH264Encoder, implementation
 from server.stream.encoder_tuning import recipe
 from server.web.box.gpus import (
     GPU_ENV,
@@ -152,6 +152,8 @@ def test_streams_beyond_the_nvenc_limit_encode_with_libx264(sessions) -> None:
         for s in streams:
             s.encode(_frame(i), force_keyframe=(i == 0))
     assert [s.codec_name for s in streams] == ["h264_nvenc", "h264_nvenc", "libx264"]
+    assert [implementation(s) for s in streams] == ["nvenc", "nvenc", "x264"]  # stats.quality.encoder
+    assert implementation(None) is None
     assert len(opened) == 2 and sessions.counts() == {"nvenc": 2, "x264": 1}
     registry = CollectorRegistry()
     registry.register(sessions)
