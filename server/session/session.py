@@ -329,7 +329,8 @@ class Session:
         video_size = None if self.content_viewport is None else self.content_viewport.video_size
         quality = None
         if self.quality is not None:
-            quality = quality_stats(self.quality, self.foveation.layout(self.view), video_size, self.viewport_density)
+            layout = self.foveation.layout(self.view)
+            quality = quality_stats(self.quality, layout, video_size, self.viewport_density, sender=self.sender)
         message = self.statistics.message(server_ms(), self.planner, self.track)
         audio = None if self.audio_track is None else self.audio_track.stats()
         return replace(message, poses=self.poses.to_json(), quality=quality, audio=audio)

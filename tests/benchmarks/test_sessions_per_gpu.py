@@ -35,7 +35,7 @@ def test_the_most_held_is_the_last_of_the_first_run_that_held() -> None:
     assert held_most([]) == 0
 
 
-@pytest.mark.skipif(bool(find_gpus()), reason="this machine has a GPU: the measurement itself would run")
+@pytest.mark.skipif(bool(find_gpus()), reason="an NVIDIA GPU: the no-GPU path cannot be observed where one is")
 def test_without_a_gpu_it_says_not_measured() -> None:
     out = subprocess.run(
         [sys.executable, str(REPO / "benchmarks" / "gpu_check.py"), "--sessions-per-gpu", "--duration", "5"],

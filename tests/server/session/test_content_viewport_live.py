@@ -82,6 +82,7 @@ def test_a_session_with_the_viewport_gets_boxes_inside_the_eyes_in_a_frame_of_th
     assert checked >= 10, checked
     quality = peer.messages["stats"][-1]["quality"]
     assert quality["content_viewport"] is True and tuple(quality["encoded"]) in set(sizes)
+    assert quality["encoder"] == "vp8"  # what encodes the stream (the hello's codec)
     assert 0.0 < quality["viewport_density"] <= 1.0
 
 

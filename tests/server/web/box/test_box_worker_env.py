@@ -35,7 +35,6 @@ def _environ(pid: int) -> dict[str, str]:
     return dict(item.split("=", 1) for item in raw.decode(errors="replace").split("\0") if "=" in item)
 
 
-@pytest.mark.skipif(not Path("/proc/self/environ").exists(), reason="needs Linux's /proc")
 def test_each_worker_gets_its_share_of_the_cores_as_render_threads(tmp_path: Path) -> None:
     port = free_port()
     env = {k: v for k, v in os.environ.items() if k not in ("LP_NUM_THREADS", "CUDA_VISIBLE_DEVICES", "EGL_DEVICE_ID")}
