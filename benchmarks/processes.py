@@ -70,11 +70,14 @@ def _wait_with_cpu(proc: subprocess.Popen) -> float:
     return usage.ru_utime + usage.ru_stime
 
 
-def run_once(processes: int | str, sessions: int, duration_s: float, work: Path, log: Path) -> Run:
+def run_once(processes: int | str, sessions: int, duration_s: float, work: Path, log: Path, audio: bool = False) -> Run:
+    """One run of ``sessions`` fake headsets against a box of ``processes``; without ``audio`` the server sends
+    no sound (the capacity measured is the video's, as the issue's one-process numbers were taken)."""
     port = _free_port()
     url = f"http://127.0.0.1:{port}"
     serve = [sys.executable, "-m", "server.cli", "serve", "--port", str(port), "--fps", "30", *STREAM]
     serve += ["--processes", str(processes), "--max-sessions", str(max(8, sessions)), "--log-level", "warning"]
+    serve += [] if audio else ["--no-audio"]
     server = subprocess.Popen(serve, stdout=log.open("ab"), stderr=subprocess.STDOUT)
     try:
         _ready(url, server)
@@ -130,20 +133,23 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--pairs", type=int, default=2, help="interleaved pairs of runs (default 2)")
     ap.add_argument("--duration", type=float, default=40.0, help="seconds each replay runs (default 40)")
     ap.add_argument("--processes", type=int, default=2, help="the box's processes against 1 (default 2)")
+    ap.add_argument("--audio", action="store_true", help="serve the demo's sound too (default: video only)")
     args = ap.parse_args(argv)
     if args.sessions < 1 or args.pairs < 1 or args.duration <= 0 or args.processes < 2:
         ap.error("--sessions and --pairs must be >= 1, --duration > 0, --processes >= 2")
     if not TRACES.is_dir():
         print(f"python -m benchmarks.processes: error: no HoloLens traces at {TRACES}", file=sys.stderr)
         return 2
-    print(f"{args.sessions} sessions, 640x480 @ 30 fps VP8 --no-adapt, {args.duration:g} s, load {os.getloadavg()}")
+    sound = "with sound" if args.audio else "no sound"
+    what = f"{args.sessions} sessions, 640x480 @ 30 fps VP8 --no-adapt, {sound}, {args.duration:g} s"
+    print(f"{what}, load {os.getloadavg()}")
     with tempfile.TemporaryDirectory(prefix="vvcast-processes-") as tmp:
         work = Path(tmp)
         log = work / "serve.log"
         for pair in range(args.pairs):
             order = (1, args.processes) if pair % 2 == 0 else (args.processes, 1)
             for n in order:
-                report(run_once(n, args.sessions, args.duration, work, log))
+                report(run_once(n, args.sessions, args.duration, work, log, args.audio))
     return 0
 
 

@@ -166,6 +166,7 @@ def _arrival(trace: str, out: Path, stopped_ms: float, ready_ms: float) -> Arriv
 def run_once(args: argparse.Namespace, work: Path, n: int) -> Run:
     port = _free_port()
     options = ["--fps", str(args.fps), "--max-sessions", str(max(8, args.clients)), "--log-level", "warning"]
+    options += [] if args.audio else ["--no-audio"]
     log = work / f"serve-{n}.log"
     traces = [TRACES / f"{1 + i % 10}.csv" for i in range(args.clients)]
     outs = [work / f"run{n}-headset{i}.json" for i in range(args.clients)]
@@ -234,6 +235,12 @@ def main(argv: list[str] | None = None) -> int:
         type=float,
         metavar="MS",
         help="the replays' --late-drop-ms (default theirs; 0: every frame that comes counts as shown)",
+    )
+    parser.add_argument(
+        "--audio",
+        action="store_true",
+        help="serve the demo's sound too (default: none; what is measured is the reconnect, and eight sessions "
+        "with sound each, their fake headsets on the same 2 cores, are more than the box shows on time)",
     )
     parser.add_argument("--keep", metavar="DIR", help="keep the servers' and replays' logs and records in DIR")
     args = parser.parse_args(argv)
