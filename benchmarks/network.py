@@ -120,10 +120,10 @@ def verdicts(results: dict[str, dict[str, Any]]) -> list[tuple[str, str, bool | 
         )
         add("blackout <= 3 frames > 500 ms late", str(r["late_500_after_blackout"]), r["late_500_after_blackout"] <= 3)
         if r.get("audio_matched") is not None:
-            back = r.get("audio_resume_ms")
+            back, in_sync = r.get("audio_resume_ms"), r.get("audio_in_sync_ms")
             add(
-                "blackout sound in sync again within 1 s",
-                "never" if back is None else f"{back:.0f} ms",
+                "blackout sound back within 1 s",
+                "never" if back is None else f"{back:.0f} ms (first marker in sync at {_ms(in_sync)} ms)",
                 back is not None and back <= 1000,
             )
     return out

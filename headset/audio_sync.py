@@ -33,6 +33,7 @@ OPUS_DELAY_MS = 6.5  # Opus's algorithmic delay at 48 kHz (RFC 7845's usual pre-
 PLAYOUT_DELAY_MS = PREFETCH_FRAMES * 20.0 + OUTPUT_SLACK_MS + OPUS_DELAY_MS
 CATCH_UP_FRAMES, CATCH_UP_MS = 50, 5.0  # a second of frames this much earlier than the slack (at the quantile)...
 CATCH_UP_QUANTILE = 0.1  # ...at this quantile of their leads: play sooner
+RESUME_FRAMES = 10  # frames missing in a row (200 ms) that make the next one a resume (an outage, not a loss)
 MATCH_WINDOW_MS = 250.0  # a marker and a shown frame further apart than this are not taken as the same
 MAX_SKIPPED = 3  # a marker's frame not shown is placed between its neighbours when they are this close
 DRIFT_EDGE = 0.25  # drift: the median offset of the last quarter of the markers less that of the first
@@ -55,6 +56,8 @@ class AudioSync:
     lost_frames: int = 0  # frames missing between those received (by their timestamps)
     markers: list[HeardMarker] = field(default_factory=list)
     catch_ups: int = 0  # times the timeline moved earlier: a second in which the buffer held more than it needs
+    #: (hand-over ms, frames missing before it) of each frame after an outage of RESUME_FRAMES or more
+    resumes: list[tuple[float, int]] = field(default_factory=list)
     _anchor: dict[int, tuple[float, int]] = field(default_factory=dict)  # session -> (play ms of pts 0, next pts)
     _leads: dict[int, deque[float]] = field(default_factory=dict)  # session -> how early the recent frames came
     _detectors: dict[int, MarkerDetector] = field(default_factory=dict)
@@ -66,7 +69,10 @@ class AudioSync:
         samples = frame.to_ndarray().reshape(-1, len(frame.layout.channels))[:, 0]
         anchor = self._anchor.get(session)
         if anchor is not None and pts > anchor[1]:
-            self.lost_frames += round((pts - anchor[1]) / max(1, len(samples)))
+            missing = round((pts - anchor[1]) / max(1, len(samples)))
+            self.lost_frames += missing
+            if missing >= RESUME_FRAMES:
+                self.resumes.append((handed_ms, missing))
         if anchor is None or handed_ms > anchor[0] + pts * 1000.0 / rate:
             if anchor is not None:
                 self.gaps += 1
@@ -138,6 +144,8 @@ class AudioSync:
             "playout_delay_ms": PLAYOUT_DELAY_MS,
             # (play ms on the client clock, offset ms) of every matched marker: the drift and the resumes over time
             "marker_offsets": [[round(t, 1), round(o, 2)] for t, o in zip(times, offsets, strict=True)],
+            # (hand-over ms, frames missing before it) of the first frame after each outage of 200 ms or more
+            "resumes": [[round(t, 1), n] for t, n in self.resumes],
         }
         if offsets:
             o = np.asarray(offsets)
@@ -188,5 +196,9 @@ def audio_summary(
         heard.gaps += link.audio.gaps
         heard.lost_frames += link.audio.lost_frames
         heard.catch_ups += link.audio.catch_ups
+        heard.resumes += link.audio.resumes
         heard.markers += link.audio.markers
-    return heard.summary(content_shown(shown, metas), since_ms)
+    out = heard.summary(content_shown(shown, metas), since_ms)
+    # lost packets the receiver went on without (headset/audio_recovery.py)
+    out["packets_skipped"] = sum(getattr(link.audio_buffer, "skipped", 0) for link in links)
+    return out

@@ -105,6 +105,7 @@ class Link:
         #: ``(epoch, number, shown_ms, frame)`` for each frame put on the display (the seen-picture score's capture)
         self.on_picture: Callable[[int, int | None, float, Any], None] | None = None
         self.audio = AudioSync()  # the server's sound as heard on this link (headset/audio_sync.py)
+        self.audio_buffer: Any = None  # its audio jitter buffer (headset/audio_recovery.py), once the offer has one
 
     # ---- sending and receiving ------------------------------------------------------------------------------
 
@@ -278,7 +279,13 @@ class Link:
         if pose_channel:
             self.pose_channel = pc.createDataChannel(p.POSE_CHANNEL_LABEL, ordered=False, maxRetransmits=0)
         if welcome.audio is not None:  # the content's sound (docs/protocol.md, hello.audio)
-            pc.addTransceiver("audio", direction="recvonly")
+            from headset import audio_recovery
+
+            hearing = pc.addTransceiver("audio", direction="recvonly")
+            try:  # over a lost packet as a player does; the seam checks the aiortc names it needs first
+                self.audio_buffer = audio_recovery.install(hearing.receiver)
+            except RtcSeamError as exc:
+                raise ReplayError(str(exc)) from None
         tracks: asyncio.Queue[Any] = asyncio.Queue()
         pc.on("track", lambda track: tracks.put_nowait(track) if track.kind == "video" else self._hear(track))
         await pc.setLocalDescription(await pc.createOffer())

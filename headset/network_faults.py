@@ -313,8 +313,14 @@ def measure(c: Condition, data: dict[str, Any], blackout_ms: tuple[float, float]
         back = blackout_ms[1]
         # the first marker heard in sync after the blackout (markers come every half second: an upper bound on
         # when the sound came back in step)
+        # the sound's first frame after the outage (the receiver's hand-over), and the first marker heard in sync
+        # after it (markers come every half second, and their match needs the frames' metadata, which comes over
+        # the WebSocket: TCP's backed-off retransmissions bring it later than the video)
+        begun = blackout_ms[0]
+        resumed = [t for t, _ in audio.get("resumes") or [] if t > begun]
+        out["audio_resume_ms"] = (min(resumed) - back) if resumed else None
         in_sync = [t for t, o in audio.get("marker_offsets") or [] if t > back and abs(o) <= AUDIO_IN_SYNC_MS]
-        out["audio_resume_ms"] = (min(in_sync) - back) if in_sync else None
+        out["audio_in_sync_ms"] = (min(in_sync) - back) if in_sync else None
         after = sorted(f["shown_ms"] for f in data["frames"] if f["shown_ms"] > back)
         out["resume_ms"] = (after[0] - back) if after else None
         out["late_500_after_blackout"] = sum(

@@ -38,7 +38,7 @@ PROTECTIONS: dict[str, str] = {
     BITRATE_CONTROL: "the quality controller's per-session bitrate target (REMB alone sets the rate)",
     KEYFRAME_THROTTLE: "key frames on request at most one per interval",
     RETRANSMIT_LIMIT: "retransmissions within a repeat time and a share of the bitrate",
-    VIDEO_RECOVERY: "the fake headset's shorter wait for lost packets and repeated NACKs",
+    VIDEO_RECOVERY: "the fake headset's shorter wait for lost packets (video and audio) and repeated NACKs",
 }
 #: the protections the server installs (the fake headset's video recovery is the client's own)
 SERVER_PROTECTIONS = tuple(p for p in PROTECTIONS if p != VIDEO_RECOVERY)

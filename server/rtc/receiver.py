@@ -1,7 +1,8 @@
 """aiortc's RTP receiver, reached into by the fake headset's video recovery (headset/video_recovery.py): its
 name-mangled video jitter buffer (replaced by :class:`BoundedWaitJitterBuffer`, which uses the buffer's private
 ``_packets`` / ``_origin`` / ``_capacity`` and overrides ``_is_overdue``), its NACK generator's missing packets, and
-its ``_send_rtcp_nack``."""
+its ``_send_rtcp_nack``; and the audio receiver's jitter buffer (replaced by :class:`LossSkippingAudioJitterBuffer`,
+which also uses ``remove``)."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ from typing import Any
 
 from aiortc.jitterbuffer import JitterBuffer, JitterFrame
 from aiortc.rtp import RtpPacket
-from aiortc.utils import uint16_gt, uint32_add, uint32_gt
+from aiortc.utils import uint16_add, uint16_gt, uint32_add, uint32_gt
 
 from server.rtc import names
 
@@ -26,6 +27,7 @@ names.register(
     names.function(names.VIDEO_RECOVERY, _BUFFER, "JitterBuffer._is_overdue", ("self", "packet")),
     *(names.instance_has(names.VIDEO_RECOVERY, _BUFFER, "JitterBuffer", a, 16) for a in ("_packets", "_origin")),
     names.instance_has(names.VIDEO_RECOVERY, _BUFFER, "JitterBuffer", "_capacity", 16),
+    names.function(names.VIDEO_RECOVERY, _BUFFER, "JitterBuffer.remove", ("self", "count")),
 )
 VIDEO_CLOCK_HZ = 90_000  # RTP's video clock (RFC 7741 section 4.1, RFC 6184 section 5.1)
 CAPACITY = 512  # packets, as aiortc's receiver has it for video
@@ -82,8 +84,38 @@ class BoundedWaitJitterBuffer(JitterBuffer):
         return None
 
 
-def replace_jitter_buffer(receiver: Any, buffer: BoundedWaitJitterBuffer) -> bool:
-    """Make ``buffer`` aiortc's video ``receiver``'s jitter buffer (before any packet arrives); False when the
+class LossSkippingAudioJitterBuffer(JitterBuffer):
+    """aiortc's audio :class:`~aiortc.jitterbuffer.JitterBuffer` (capacity 16, prefetch 4, as its receiver makes
+    it) that releases each packet (an Opus packet is one frame) once ``prefetch`` newer sequence numbers have
+    arrived, as aiortc's does when nothing is lost, whether or not the packets between came: a missing one is
+    skipped then (the decoder goes on; a player conceals the 20 ms). aiortc's holds every frame behind a lost packet,
+    and the newest before it, until the buffer's capacity fills (16 packets, 320 ms) and then releases them at once,
+    so a player behind it re-anchors its timeline later after every loss."""
+
+    def __init__(self, capacity: int = 16, prefetch: int = 4) -> None:
+        super().__init__(capacity=capacity, prefetch=prefetch)
+        self.prefetch = prefetch
+        self.skipped = 0  # packets given up on (lost, or later than prefetch newer ones)
+        self._newest: int | None = None  # the newest sequence number seen
+
+    def add(self, packet: RtpPacket, retransmitted: bool = False) -> tuple[bool, list[JitterFrame]]:
+        pli_flag, frames = super().add(packet, retransmitted)
+        seq = packet.sequence_number
+        if self._newest is None or uint16_gt(seq, self._newest):
+            self._newest = seq
+        due = uint16_add(self._newest, -self.prefetch)  # the newest sequence number that is due to leave
+        while self._origin is not None and not uint16_gt(self._origin, due):
+            held = self._packets[self._origin % self._capacity]
+            if held is None:
+                self.skipped += 1
+            else:
+                frames.append(JitterFrame(data=held._data, timestamp=held.timestamp))
+            self.remove(1)
+        return pli_flag, frames
+
+
+def replace_jitter_buffer(receiver: Any, buffer: JitterBuffer) -> bool:
+    """Make ``buffer`` aiortc's ``receiver``'s jitter buffer (before any packet arrives); False when the
     protection is switched off."""
     if not names.require(names.VIDEO_RECOVERY):
         return False

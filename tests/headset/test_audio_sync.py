@@ -144,3 +144,14 @@ def test_opus_delay_is_what_aiortcs_own_codec_adds() -> None:
     assert len(sent) == len(got) == 2 * FRAMES // EVERY_FRAMES
     delays_ms = [(o.t_s - i.t_s) * 1000.0 for i, o in zip(sent, got, strict=True)]
     assert abs(float(np.median(delays_ms)) - OPUS_DELAY_MS) < 1.0
+
+
+def test_an_outage_is_a_resume_and_a_loss_is_not() -> None:
+    pcm = np.concatenate([soundtrack(FRAMES, FPS).samples[:, 0]] * 4)
+    sync = AudioSync()
+    for i, frame in enumerate(_frames(pcm)):
+        if i == 20 or 100 <= i < 150:  # one frame lost, then a second's outage
+            continue
+        sync.on_frame(0, frame, 1000.0 + frame.pts / 48.0)
+    assert sync.lost_frames == 51
+    assert sync.resumes == [(1000.0 + 150 * 20.0, 50)]
