@@ -102,12 +102,17 @@ def run_once(processes: int | str, sessions: int, duration_s: float, work: Path,
                 summaries.append(json.loads(out.read_text())["summary"])
         return Run(processes, summaries, cpu_s / (wall_s * (os.cpu_count() or 1)), wall_s)
     finally:
-        server.send_signal(signal.SIGTERM)
-        try:
-            server.wait(60)
-        except subprocess.TimeoutExpired:
-            server.kill()
-            server.wait()
+        stop(server)
+
+
+def stop(server: subprocess.Popen, within_s: float = 60.0) -> None:
+    """SIGTERM (the server drains), then SIGKILL if it has not ended within ``within_s``."""
+    server.send_signal(signal.SIGTERM)
+    try:
+        server.wait(within_s)
+    except subprocess.TimeoutExpired:
+        server.kill()
+        server.wait()
 
 
 def _cell(value: float | None, fmt: str) -> str:

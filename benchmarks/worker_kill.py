@@ -27,7 +27,7 @@ import urllib.request
 from dataclasses import dataclass
 from pathlib import Path
 
-from benchmarks.processes import STREAM, TRACES, _free_port, _ready
+from benchmarks.processes import STREAM, TRACES, _free_port, _ready, stop
 
 BACK_WITHIN_S = 5.0
 OTHERS_GAP_MS = 300.0
@@ -106,12 +106,7 @@ def run_once(sessions: int, processes: int, kill_at_s: float, duration_s: float,
             results.append(headset_result(i % 10 + 1, json.loads(out.read_text()), kill_ms))
         return results
     finally:
-        server.send_signal(signal.SIGTERM)
-        try:
-            server.wait(60)
-        except subprocess.TimeoutExpired:
-            server.kill()
-            server.wait()
+        stop(server)
 
 
 def report(results: list[Headset]) -> bool:

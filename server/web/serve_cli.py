@@ -78,7 +78,6 @@ async def _check_renderer(config: ServerConfig, asset: Any) -> str:
 
 
 async def serve(config: ServerConfig, stop: asyncio.Event | None = None, ready: Any = None) -> None:
-    from aiohttp import web
 
     from server.asset import load as load_asset
     from server.asset.default import default_asset_path
@@ -100,19 +99,9 @@ async def serve(config: ServerConfig, stop: asyncio.Event | None = None, ready: 
     for sig in (signal.SIGINT, signal.SIGTERM):
         with contextlib.suppress(NotImplementedError, RuntimeError):
             loop.add_signal_handler(sig, stop.set)
-    runner = web.AppRunner(app, access_log=None, shutdown_timeout=2.0)
-    await runner.setup()
-    site = web.TCPSite(runner, config.host, config.port, ssl_context=ssl_ctx)
-    await site.start()
-    scheme = "https" if ssl_ctx else "http"
-    for addr in runner.addresses:
-        host, port = addr[0], addr[1]
-        shown = f"[{host}]" if ":" in host else host
-        print(
-            f"vvcast serve: listening on {scheme}://{shown}:{port}/ (WebSocket /ws"
-            f"{', token required' if config.token else ''})",
-            flush=True,
-        )
+    from server.web.listen import listen
+
+    runner = await listen(app, config, ssl_ctx)
     if ready is not None:
         ready(runner.addresses)
     try:

@@ -4,8 +4,6 @@ into a pipe, Ctrl-C that writes what was measured so far, and a server lost mid-
 
 from __future__ import annotations
 
-import datetime
-import ipaddress
 import json
 import os
 import pty
@@ -20,41 +18,12 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from cryptography import x509
-from cryptography.hazmat.primitives import hashes, serialization
-from cryptography.hazmat.primitives.asymmetric import ec
-from cryptography.x509.oid import NameOID
-from serve_kit import free_port, stop
+from serve_kit import free_port, self_signed, stop
 from timed_bounds import record_bound
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
 
 VVCAST = str(Path(__file__).resolve().parents[2] / ".venv" / "bin" / "vvcast")
-
-
-def _self_signed(folder: Path) -> tuple[Path, Path]:
-    """A certificate for 127.0.0.1 signed by its own key (cert.pem, key.pem)."""
-    key = ec.generate_private_key(ec.SECP256R1())
-    name = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, "127.0.0.1")])
-    now = datetime.datetime.now(datetime.UTC)
-    cert = (
-        x509.CertificateBuilder()
-        .subject_name(name)
-        .issuer_name(name)
-        .public_key(key.public_key())
-        .serial_number(x509.random_serial_number())
-        .not_valid_before(now - datetime.timedelta(minutes=5))
-        .not_valid_after(now + datetime.timedelta(days=1))
-        .add_extension(x509.SubjectAlternativeName([x509.IPAddress(ipaddress.ip_address("127.0.0.1"))]), False)
-        .add_extension(x509.BasicConstraints(ca=True, path_length=None), True)
-        .sign(key, hashes.SHA256())
-    )
-    cert_path, key_path = folder / "cert.pem", folder / "key.pem"
-    cert_path.write_bytes(cert.public_bytes(serialization.Encoding.PEM))
-    key_path.write_bytes(
-        key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8, serialization.NoEncryption())
-    )
-    return cert_path, key_path
 
 
 def _serve(extra: list[str], scheme: str, context: ssl.SSLContext | None = None) -> tuple[subprocess.Popen, str]:
@@ -83,7 +52,7 @@ def _serve(extra: list[str], scheme: str, context: ssl.SSLContext | None = None)
 @pytest.fixture(scope="module")
 def tls_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str, Path]]:
     """`vvcast serve --cert --key` on a self-signed certificate; yields (https URL, the certificate)."""
-    cert, key = _self_signed(tmp_path_factory.mktemp("tls"))
+    cert, key = self_signed(tmp_path_factory.mktemp("tls"))
     proc, url = _serve(["--cert", str(cert), "--key", str(key)], "https", ssl.create_default_context(cafile=cert))
     try:
         yield url, cert

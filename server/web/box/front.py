@@ -23,6 +23,7 @@ from server.web.box.metrics_sum import box_exposition
 from server.web.box.placement import WorkerLoad, choose
 from server.web.box.pool import Pool, Worker
 from server.web.box.relay import relay
+from server.web.listen import listen
 from server.web.static import add_static_routes, security_headers
 
 LOG = logging.getLogger("vvcast.box")
@@ -211,19 +212,7 @@ async def serve_front(config: ServerConfig, pool: Pool, ssl_ctx: Any, stop: asyn
         for w in pool.workers:
             if not w.up:
                 LOG.error("%s %s; the others serve", w.name, w.error)
-        runner = web.AppRunner(create_front_app(box), access_log=None, shutdown_timeout=2.0)
-        await runner.setup()
-        site = web.TCPSite(runner, config.host, config.port, ssl_context=ssl_ctx)
-        await site.start()
-        scheme = "https" if ssl_ctx else "http"
-        for addr in runner.addresses:
-            host, port = addr[0], addr[1]
-            shown = f"[{host}]" if ":" in host else host
-            print(
-                f"vvcast serve: listening on {scheme}://{shown}:{port}/ (WebSocket /ws"
-                f"{', token required' if config.token else ''}; {len(pool.workers)} worker processes)",
-                flush=True,
-            )
+        runner = await listen(create_front_app(box), config, ssl_ctx, f"; {len(pool.workers)} worker processes")
         try:
             await stop.wait()
         finally:
