@@ -88,7 +88,9 @@ class LossSkippingAudioJitterBuffer(JitterBuffer):
     """aiortc's audio :class:`~aiortc.jitterbuffer.JitterBuffer` (capacity 16, prefetch 4, as its receiver makes
     it) that releases each packet (an Opus packet is one frame) once ``prefetch`` newer sequence numbers have
     arrived, as aiortc's does when nothing is lost, whether or not the packets between came: a missing one is
-    skipped then (the decoder goes on; a player conceals the 20 ms). aiortc's holds every frame behind a lost packet,
+    skipped then (the decoder goes on; a player conceals the 20 ms); after an outage longer than the buffer (a packet
+    over ``capacity`` newer than the newest), what it held is dropped, not played seconds late. aiortc's holds every
+    frame behind a lost packet,
     and the newest before it, until the buffer's capacity fills (16 packets, 320 ms) and then releases them at once,
     so a player behind it re-anchors its timeline later after every loss."""
 
@@ -99,6 +101,12 @@ class LossSkippingAudioJitterBuffer(JitterBuffer):
         self._newest: int | None = None  # the newest sequence number seen
 
     def add(self, packet: RtpPacket, retransmitted: bool = False) -> tuple[bool, list[JitterFrame]]:
+        if self._origin is not None and self._newest is not None:
+            ahead = uint16_add(packet.sequence_number, -self._newest)
+            if self._capacity < ahead < 0x8000:  # after an outage: what is held is too old to be played now
+                self.skipped += sum(p is not None for p in self._packets)
+                self.remove(self._capacity)
+                self._origin = None  # aiortc's buffer starts again from this packet
         pli_flag, frames = super().add(packet, retransmitted)
         seq = packet.sequence_number
         if self._newest is None or uint16_gt(seq, self._newest):

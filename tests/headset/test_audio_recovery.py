@@ -45,3 +45,15 @@ def test_a_late_packet_after_the_skip_is_ignored_and_counted() -> None:
     late = RtpPacket(payload_type=111, sequence_number=10, timestamp=10 * 960, ssrc=1)
     late._data = b"x"
     assert buffer.add(late) == (False, []) and buffer.skipped == 1
+
+
+def test_after_an_outage_the_frames_held_before_it_are_dropped_not_played_late() -> None:
+    """Packets 0..19, a 3 s outage (150 packets never come), then 170..189: aiortc's buffer releases the frames it
+    kept back before the outage when the first packet after it comes (3 s late, and a player behind it re-anchors
+    its timeline 3 s later); this one drops them and starts again on time."""
+    lost = set(range(20, 170))
+    skipping = _release_times(LossSkippingAudioJitterBuffer(), lost, count=190)
+    aiortcs = _release_times(JitterBuffer(capacity=16, prefetch=4), lost, count=190)
+    assert all(aiortcs[n] == 170 for n in range(16, 19)), "aiortc's: the last before the outage, released after it"
+    assert all(n not in skipping for n in range(16, 20)) and all(skipping[n] == n + 4 for n in range(0, 16))
+    assert all(skipping[n] == n + 4 for n in range(170, 186)), "after it, on aiortc's own schedule again"
