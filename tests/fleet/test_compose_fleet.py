@@ -96,8 +96,8 @@ def test_compose_fleet_places_two_sessions_per_node(hololens_dir: Path, tmp_path
         assert len(token) >= 24
 
         def replay(duration_s: float) -> ReplaySession:
-            config = ReplayConfig(
-                url=f"http://127.0.0.1:{front}", token=token, duration_s=duration_s, width=320, height=240
+            config = ReplayConfig(  # no sound: placement is tested, and six headsets' sound in one process costs frames
+                url=f"http://127.0.0.1:{front}", token=token, duration_s=duration_s, width=320, height=240, audio=False
             )
             return ReplaySession(trace, config, lambda t: interpolate(trace, t))
 

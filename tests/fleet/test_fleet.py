@@ -48,7 +48,11 @@ def trace(hololens_dir: Path):
 
 
 def _replay(trace, url: str, duration_s: float, reconnect: bool = True) -> ReplaySession:
-    config = ReplayConfig(url=url, duration_s=duration_s, width=WIDTH, height=HEIGHT, warmup_s=0.5, reconnect=reconnect)
+    # no sound: placement and drains are what is tested, and seven headsets' sound decoded in this one process (one
+    # interpreter, beside three nodes on the box's two cores) took the time their frames needed
+    config = ReplayConfig(
+        url=url, duration_s=duration_s, width=WIDTH, height=HEIGHT, warmup_s=0.5, reconnect=reconnect, audio=False
+    )
     return ReplaySession(trace, config, lambda t: interpolate(trace, t))
 
 
