@@ -1,4 +1,4 @@
-"""One process against ``--processes N`` (issue 34): K fake headsets on the same box, in interleaved pairs.
+"""One process against ``--processes N``: K fake headsets on the same box, in interleaved pairs.
 
     python -m benchmarks.processes [--sessions 4] [--pairs 2] [--duration 40] [--processes 2]
 

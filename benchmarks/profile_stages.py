@@ -1,4 +1,4 @@
-"""Where the server's CPU time and its interpreter lock go, by stage, for 1 and for K sessions (issue 34, item 1).
+"""Where the server's CPU time and its interpreter lock go, by stage, for 1 and for K sessions.
 
     python -m benchmarks.profile_stages [--sessions 1 4] [--duration 40] [--keep DIR] [--native]
 

@@ -1,4 +1,4 @@
-"""A worker of ``vvcast serve --processes N`` killed under K sessions (issue 34): how soon its headsets stream again,
+"""A worker of ``vvcast serve --processes N`` killed under K sessions: how soon its headsets stream again,
 and whether the other workers' sessions noticed.
 
     python -m benchmarks.worker_kill [--sessions 4] [--processes 2] [--kill-at 15] [--duration 40] [--runs 1]
