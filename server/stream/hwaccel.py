@@ -130,27 +130,44 @@ def nvidia_gpu_name(
     nodes = sorted(p.name for p in dev_dir.glob("nvidia[0-9]*") if p.name[len("nvidia") :].isdigit())
     if not nodes:
         return None
+    names = [line.strip() for line in (query_nvidia_smi("name", nvidia_smi, timeout_s) or "").splitlines()]
+    if names := [n for n in names if n]:
+        return names[0]
+    return next((m for m in proc_gpu_models(proc_dir) if m), f"NVIDIA GPU ({nodes[0]})")
+
+
+def query_nvidia_smi(fields: str, nvidia_smi: str | None = "nvidia-smi", timeout_s: float = 10.0) -> str | None:
+    """``nvidia-smi --query-gpu=FIELDS --format=csv,noheader``'s output; None when it is not on the PATH, fails or
+    does not answer within ``timeout_s``."""
     smi = shutil.which(nvidia_smi) if nvidia_smi else None
-    if smi:
-        try:
-            out = subprocess.run(
-                [smi, "--query-gpu=name", "--format=csv,noheader"],
-                capture_output=True,
-                text=True,
-                timeout=timeout_s,
-                check=False,
-            )
-            names = [line.strip() for line in out.stdout.splitlines() if line.strip()]
-            if out.returncode == 0 and names:
-                return names[0]
-        except (OSError, subprocess.TimeoutExpired) as exc:
-            log.debug("nvidia-smi failed: %s", exc)
+    if not smi:
+        return None
+    try:
+        out = subprocess.run(
+            [smi, f"--query-gpu={fields}", "--format=csv,noheader"],
+            capture_output=True,
+            text=True,
+            timeout=timeout_s,
+            check=False,
+        )
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        log.debug("nvidia-smi failed: %s", exc)
+        return None
+    return out.stdout if out.returncode == 0 else None
+
+
+def proc_gpu_models(proc_dir: Path) -> list[str | None]:
+    """The Model line of each ``/proc/driver/nvidia/gpus/*/information``, in bus order (None where it has none)."""
+    models: list[str | None] = []
     for info in sorted((proc_dir / "driver" / "nvidia" / "gpus").glob("*/information")):
+        model = None
         for line in info.read_text(errors="replace").splitlines():
             key, _, value = line.partition(":")
             if key.strip() == "Model" and value.strip():
-                return value.strip()
-    return f"NVIDIA GPU ({nodes[0]})"
+                model = value.strip()
+                break
+        models.append(model)
+    return models
 
 
 def nvidia_egl_library(vendor_dirs: Sequence[Path]) -> tuple[str | None, str]:

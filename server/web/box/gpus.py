@@ -6,14 +6,13 @@ rules are tested with made-up lists on a box without a GPU (where nothing change
 from __future__ import annotations
 
 import logging
-import shutil
-import subprocess
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 from server.config.values import NVENC_UNLIMITED as UNLIMITED  # --nvenc-sessions unlimited
 from server.rtc.nvenc_sessions import default_nvenc_sessions
+from server.stream.hwaccel import proc_gpu_models, query_nvidia_smi
 
 LOG = logging.getLogger("vvcast.box")
 
@@ -44,29 +43,10 @@ def parse_nvidia_smi(text: str) -> list[Gpu]:
 def find_gpus(nvidia_smi: str | None = "nvidia-smi", proc: Path = Path("/proc"), timeout_s: float = 10.0) -> list[Gpu]:
     """This box's NVIDIA GPUs: from ``nvidia-smi`` when it is on the PATH and answers, else one per
     ``/proc/driver/nvidia/gpus/*/information`` (name from its Model line, numbered in bus order), else none."""
-    smi = shutil.which(nvidia_smi) if nvidia_smi else None
-    if smi:
-        try:
-            out = subprocess.run(
-                [smi, "--query-gpu=index,name,uuid", "--format=csv,noheader"],
-                capture_output=True,
-                text=True,
-                timeout=timeout_s,
-                check=False,
-            )
-            if out.returncode == 0 and (gpus := parse_nvidia_smi(out.stdout)):
-                return gpus
-        except (OSError, subprocess.TimeoutExpired) as exc:
-            LOG.debug("nvidia-smi failed: %s", exc)
-    gpus = []
-    for i, info in enumerate(sorted((proc / "driver" / "nvidia" / "gpus").glob("*/information"))):
-        name = "NVIDIA GPU"
-        for line in info.read_text(errors="replace").splitlines():
-            key, _, value = line.partition(":")
-            if key.strip() == "Model" and value.strip():
-                name = value.strip()
-        gpus.append(Gpu(i, name))
-    return gpus
+    text = query_nvidia_smi("index,name,uuid", nvidia_smi, timeout_s)
+    if text is not None and (gpus := parse_nvidia_smi(text)):
+        return gpus
+    return [Gpu(i, model or "NVIDIA GPU") for i, model in enumerate(proc_gpu_models(proc))]
 
 
 def assign_gpus(gpus: Sequence[Gpu], workers: int) -> list[Gpu | None]:
