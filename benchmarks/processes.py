@@ -17,7 +17,6 @@ import argparse
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -25,6 +24,8 @@ import time
 import urllib.request
 from dataclasses import dataclass
 from pathlib import Path
+
+from headset.network_faults import free_port
 
 REPO = Path(__file__).resolve().parents[1]
 TRACES = REPO.parent / "shared" / "traces" / "hololens"
@@ -40,12 +41,6 @@ class Run:
     sessions: list[dict]
     headsets_cpu_share: float
     wall_s: float
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _ready(url: str, proc: subprocess.Popen, within_s: float = 180.0) -> None:
@@ -73,7 +68,7 @@ def _wait_with_cpu(proc: subprocess.Popen) -> float:
 def run_once(processes: int | str, sessions: int, duration_s: float, work: Path, log: Path, audio: bool = False) -> Run:
     """One run of ``sessions`` fake headsets against a box of ``processes``; without ``audio`` the server sends
     no sound (the capacity measured is the video's, as the issue's one-process numbers were taken)."""
-    port = _free_port()
+    port = free_port()
     url = f"http://127.0.0.1:{port}"
     serve = [sys.executable, "-m", "server.cli", "serve", "--port", str(port), "--fps", "30", *STREAM]
     serve += ["--processes", str(processes), "--max-sessions", str(max(8, sessions)), "--log-level", "warning"]

@@ -33,6 +33,8 @@ import urllib.request
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from headset.network_faults import free_port
+
 REPO = Path(__file__).resolve().parents[1]
 TRACES = REPO.parent / "shared" / "traces" / "hololens"
 TARGET_S = 3.0  # /readyz to the last headset streaming, median of the runs
@@ -40,14 +42,6 @@ TARGET_S = 3.0  # /readyz to the last headset streaming, median of the runs
 
 def _now_ms() -> float:
     return time.monotonic() * 1000.0
-
-
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _get(url: str, timeout_s: float = 0.5) -> dict | None:
@@ -164,7 +158,7 @@ def _arrival(trace: str, out: Path, stopped_ms: float, ready_ms: float) -> Arriv
 
 
 def run_once(args: argparse.Namespace, work: Path, n: int) -> Run:
-    port = _free_port()
+    port = free_port()
     options = ["--fps", str(args.fps), "--max-sessions", str(max(8, args.clients)), "--log-level", "warning"]
     options += [] if args.audio else ["--no-audio"]
     log = work / f"serve-{n}.log"

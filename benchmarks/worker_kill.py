@@ -27,7 +27,8 @@ import urllib.request
 from dataclasses import dataclass
 from pathlib import Path
 
-from benchmarks.processes import STREAM, TRACES, _free_port, _ready, stop
+from benchmarks.processes import STREAM, TRACES, _ready, stop
+from headset.network_faults import free_port
 
 BACK_WITHIN_S = 5.0
 OTHERS_GAP_MS = 300.0
@@ -72,7 +73,7 @@ def headset_result(trace: int, data: dict, kill_ms: float) -> Headset:
 
 
 def run_once(sessions: int, processes: int, kill_at_s: float, duration_s: float, work: Path) -> list[Headset]:
-    port = _free_port()
+    port = free_port()
     url = f"http://127.0.0.1:{port}"
     serve = [sys.executable, "-m", "server.cli", "serve", "--port", str(port), "--fps", "30", *STREAM, "--no-audio"]
     serve += ["--processes", str(processes), "--max-sessions", str(max(8, sessions)), "--log-level", "warning"]
