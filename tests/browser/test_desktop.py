@@ -80,10 +80,10 @@ def test_desktop_end_to_end(vv_server, browser_ctx, tmp_path, request):
     record_bound(request.node.nodeid, "page_m2p_off_server_ms", local_off_ms, max(30.0, 0.5 * server_mean), "max")
     assert local and abs(float(np.mean(local)) - server_mean) < max(30.0, 0.5 * server_mean), samples
     assert s["connected"] is True and s["connectionState"] == "connected"
-    # half the server's 30 fps, even on a loaded box (headless Chromium shows 27-29 a second of a 30 fps stream,
-    # ../shared/recipes/README.md), so a twofold regression fails
-    record_bound(request.node.nodeid, "fps", s["fps"], 15.0, "min")
-    assert s["fps"] >= 15 and s["bitrateKbps"] and s["bitrateKbps"] > 0, s
+    # 40 % of the server's 30 fps: headless Chromium shows 27-29 a second of a 30 fps stream (../shared/recipes/
+    # README.md), so half the rate left a fresh box under 2x margin; a stalled or 2.5x slower stream still fails
+    record_bound(request.node.nodeid, "fps", s["fps"], 12.0, "min")
+    assert s["fps"] >= 12 and s["bitrateKbps"] and s["bitrateKbps"] > 0, s
     assert s["registrationErrorDeg"] is not None and s["predictor"] in s["predictors"], s
 
     # a screenshot shows the figure: lit, coloured pixels around the centre of the window

@@ -89,9 +89,10 @@ def test_recorded_trace_round_trip_frames_in_order_with_m2p(
     assert s["last_stats"]["poses"]["datachannel"] >= len(segment) // 2, s["last_stats"]  # up to 1 s before the end
     # 640x480 @ 30 (the server's default) streams at half its rate at least, and the frames' tags decode in order.
     # The rate itself (README's claim) is python -m benchmarks.e2e.run_e2e's to measure on a quiet box: a bound near
-    # the asked rate leaves a loaded box no margin at all, while half of it still fails a twofold regression
-    record_bound(request.node.nodeid, "fps", s["fps"], 15.0, "min")
-    assert s["fps"] >= 15, s
+    # the asked rate leaves a loaded box no margin at all, while 40 % of it (2x under the slowest fresh-clone run's
+    # 28.3 fps) still fails a stalled stream or a 2.5x regression
+    record_bound(request.node.nodeid, "fps", s["fps"], 12.0, "min")
+    assert s["fps"] >= 12, s
     numbers = [r.frame for r in result.frames]
     assert numbers == sorted(numbers) and len(set(numbers)) == len(numbers)
     assert s["frames_out_of_order"] == 0

@@ -82,7 +82,8 @@ def loss2(network: Network, hololens_dir: Path, tmp_path_factory: pytest.TempPat
 
 
 def test_two_percent_loss_keeps_the_video_coming(loss2: dict[str, Any], request: pytest.FixtureRequest) -> None:
-    record_bound(request.node.nodeid, "shown_of_rendered", loss2["shown_of_rendered"], 0.95, "min")
+    # the margin is on what was lost (a loaded box loses more frames, it cannot show more than it rendered)
+    record_bound(request.node.nodeid, "lost_of_rendered", 1.0 - loss2["shown_of_rendered"], 0.05, "max")
     record_bound(request.node.nodeid, "max_gap_ms", loss2["max_gap_ms"], 500.0, "max")
     assert loss2["shown_of_rendered"] >= 0.95, loss2
     assert loss2["max_gap_ms"] <= 500, loss2
@@ -136,5 +137,5 @@ def test_the_controller_steps_a_request_down_and_holds_its_rate(
     down = [t for t, scale, fps, _ in series if (scale, fps) != (series[0][1], series[0][2])]
     record_bound(request.node.nodeid, "step_down_ms", down[0] - t0 if down else None, 10_000.0, "max")
     assert down and down[0] - t0 <= 10_000, series
-    record_bound(request.node.nodeid, "shown_fraction", r["shown_fraction"], 0.9, "min")
+    record_bound(request.node.nodeid, "missed_fraction", 1.0 - r["shown_fraction"], 0.1, "max")  # as lost_of_rendered
     assert r["shown_fraction"] >= 0.9, (r["fps"], r["stream"], series)

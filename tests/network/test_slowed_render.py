@@ -92,5 +92,6 @@ def test_a_slowed_render_is_seen_and_answered(hololens_dir: Path, request: pytes
     end_ms = max(f.shown_ms for f in result.frames)
     last = [f for f in result.frames if f.shown_ms > end_ms - 5000]
     asked = [q["fps"] for t, q in after if t > after[-1][0] - 5000]
-    record_bound(request.node.nodeid, "held_fps", len(last) / 5.0, 0.9 * min(asked), "min")
+    # the margin is on the shortfall from the asked rate (the rate itself cannot exceed what was asked)
+    record_bound(request.node.nodeid, "held_shortfall", 1.0 - len(last) / 5.0 / min(asked), 0.1, "max")
     assert len(last) / 5.0 >= 0.9 * min(asked), (len(last) / 5.0, asked, after[-5:])

@@ -75,9 +75,11 @@ def test_the_track_paces_itself_at_its_rate(request: pytest.FixtureRequest) -> N
         return time.monotonic() - t0
 
     elapsed = asyncio.run(main())
-    record_bound(request.node.nodeid, "elapsed_s_lower", elapsed, 0.45, "min")
-    record_bound(request.node.nodeid, "elapsed_s_upper", elapsed, 0.8, "max")
-    assert 0.45 < elapsed < 0.8, elapsed  # 25 frames of 20 ms after the first
+    # 25 frames of 20 ms after the first: 0.5 s. The margins are on the pacing error, early (a track that does not
+    # pace at all is early by 0.5 s; load cannot make it early) and late (what load does)
+    record_bound(request.node.nodeid, "early_s", max(0.0, 0.5 - elapsed), 0.05, "max")
+    record_bound(request.node.nodeid, "late_s", max(0.0, elapsed - 0.5), 0.3, "max")
+    assert 0.45 < elapsed < 0.8, elapsed
 
 
 async def _offer(peer: Peer, audio: bool = True) -> tuple[list[Any], list[Any]]:

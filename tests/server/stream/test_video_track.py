@@ -50,8 +50,10 @@ def test_steady_rate_when_everything_keeps_up(request: pytest.FixtureRequest):
         await track.wait_stopped()
         late = source.dropped["late"]  # a busy shared machine may oversleep a tick now and then
         assert late <= 10 and source.dropped["stale"] == 0
-        record_bound(request.node.nodeid, "elapsed_s_lower", elapsed, 0.9, "min")
-        record_bound(request.node.nodeid, "elapsed_s_upper", elapsed, 1.1 + late * 0.04, "max")
+        # 24 ticks of 40 ms after the first: 0.96 s; the margins are on the pacing error, early (no pacing at all is
+        # early by 0.96 s; load cannot make it early) and late (what load does; each late tick allows its 40 ms)
+        record_bound(request.node.nodeid, "early_s", max(0.0, 0.96 - elapsed), 0.06, "max")
+        record_bound(request.node.nodeid, "late_s", max(0.0, elapsed - 0.96), 0.14 + late * 0.04, "max")
         assert 0.9 <= elapsed <= 1.1 + late * 0.04
         assert source.sent == list(range(1, 26))
         period = VIDEO_CLOCK_HZ / 25

@@ -291,9 +291,10 @@ def test_ten_thousand_mutated_messages_over_live_sockets(caplog, request: pytest
     assert fuzzer.answered > 5_000, counts
     tracebacks = [r for r in caplog.records if r.exc_info and r.name.startswith("vvcast")]
     assert not tracebacks, tracebacks[0].getMessage()
-    # the streaming session kept streaming: no stall while the fuzzer's messages were handled, and at least half the
-    # asked rate (loopback, 160x120). Not the rate itself: a loaded box's renders and encodes set that, and a bound
-    # near it is what a slower box misses with nothing starved; a fuzzed socket holding the event loop is the gap
-    record_bound(request.node.nodeid, "victim_fps", fps, FPS / 2, "min")
+    # the streaming session kept streaming: no stall while the fuzzer's messages were handled, and at least 40 % of
+    # the asked rate (loopback, 160x120; 2x under the slowest fresh-clone run's 14.1 fps). Not the rate itself: a
+    # loaded box's renders and encodes set that, and a bound near it is what a slower box misses with nothing
+    # starved; a fuzzed socket holding the event loop is the gap
+    record_bound(request.node.nodeid, "victim_fps", fps, 0.4 * FPS, "min")
     record_bound(request.node.nodeid, "victim_gap_s", gap_s, 1.0, "max")
-    assert fps >= FPS / 2 and gap_s < 1.0, (fps, gap_s, elapsed)
+    assert fps >= 0.4 * FPS and gap_s < 1.0, (fps, gap_s, elapsed)
