@@ -20,10 +20,11 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from server import protocol as p
-from server.asset.audio import CODEC, Pcm, check_audio
+from server.asset.audio import CODEC, check_audio
 from server.asset.manifest import read_manifest
 from server.render.camera import CONTENT_ANCHOR_M
 from server.stream.audio_track import SoundtrackTrack
+from server.stream.opus_loop import OpusLoop, encode_loop
 
 if TYPE_CHECKING:
     from server.session.session import Session
@@ -34,11 +35,11 @@ SETTLE_WAIT_S = 2.0  # ...or this long after the first frame (a client that repo
 
 @dataclass(frozen=True)
 class Soundtrack:
-    """The content's sound, decoded once for every session: the PCM, the frames' loop length (s) and where the
-    sound comes from (``source_m``: the centre of the content's bounds where the renderer places it, Unity, m)."""
+    """The content's sound, encoded once for every session (``opus``: the frames' loop as Opus packets,
+    server/stream/opus_loop.py) and where it comes from (``source_m``: the centre of the content's bounds where the
+    renderer places it, Unity, m)."""
 
-    pcm: Pcm
-    loop_s: float
+    opus: OpusLoop
     source_m: tuple[float, float, float]
 
     def welcome(self, hello: p.Hello) -> dict:
@@ -49,20 +50,21 @@ class Soundtrack:
         at = c.vector_to_unity(tuple(s - o for s, o in zip(self.source_m, origin, strict=True)))  # an involution
         return {
             "codec": CODEC,
-            "sample_rate": self.pcm.sample_rate,
-            "channels": self.pcm.channels,
+            "sample_rate": self.opus.sample_rate,
+            "channels": self.opus.channels,
             "position_m": [round(v, 4) for v in at],
         }
 
 
 def load_soundtrack(asset: object, enabled: bool) -> Soundtrack | None:
-    """The soundtrack of ``asset`` (a volumetric video with ``audio``), decoded and checked; None when it has none
-    or ``enabled`` is False (``--no-audio``)."""
+    """The soundtrack of ``asset`` (a volumetric video with ``audio``), decoded, checked and encoded for the
+    stream over the frames' loop; None when it has none or ``enabled`` is False (``--no-audio``)."""
     track = getattr(asset, "audio", None)
     if not enabled or track is None:
         return None
     _, manifest = read_manifest(track.manifest or track.file.parent)
-    return Soundtrack(check_audio(track), float(asset.duration_s), _centre(manifest))  # type: ignore[attr-defined]
+    opus = encode_loop(check_audio(track), float(asset.duration_s))  # type: ignore[attr-defined]
+    return Soundtrack(opus, _centre(manifest))
 
 
 def _centre(manifest: dict) -> tuple[float, float, float]:
@@ -112,4 +114,4 @@ def new_track(session: Session, soundtrack: Soundtrack) -> SoundtrackTrack:
         if resynced:
             metrics.audio_resyncs.inc()
 
-    return SoundtrackTrack(soundtrack.pcm, soundtrack.loop_s, content_position(session), on_frame=counted)
+    return SoundtrackTrack(soundtrack.opus, content_position(session), on_frame=counted)

@@ -1,13 +1,15 @@
 """The session's sound: the content's soundtrack as an aiortc audio track (Opus on the wire), timed on the
 volumetric frames' clock so that the sound of content time ``c`` plays when the frame rendered for ``c`` is shown.
 
-Each 20 ms frame is emitted at its own time (the track paces itself: aiortc's sender sends what ``recv`` returns
-at once). What it holds is asked of ``position(now_s)``: the content time (s) whose sound should start now
-(the session's: the frames' clock, less the tick -> shown delay it measures, plus the sound's own path delay,
-server/session/audio.py), or None for silence (before the first frame). The track plays on from where it is
-while that stays within ``RESYNC_S`` of where it should be, and jumps there when it has not for ``RESYNC_FRAMES``
-frames, or at once when it is ``JUMP_S`` off (counted in ``resyncs``: the estimates settling at the start, a
-stalled sender); the sound loops with the frames (``loop_s``).
+The track sends the server's pre-encoded packets (server/stream/opus_loop.py) as ``av.Packet``s, which aiortc's
+sender packs without encoding. Each 20 ms frame is emitted at its own time (the track paces itself: aiortc's
+sender sends what ``recv`` returns at once). What it holds is asked of ``position(now_s)``: the content time (s)
+whose sound should start now (the session's: the frames' clock, less the tick -> shown delay it measures, plus
+the sound's own path delay, server/session/audio.py), or None for silence (before the first frame). The track
+plays on from where it is while that stays within ``RESYNC_S`` of where it should be, and jumps there when it has
+not for ``RESYNC_FRAMES`` frames, or at once when it is ``JUMP_S`` off (counted in ``resyncs``: the estimates
+settling at the start, a stalled sender), to the nearest of the loop's 5 ms steps; the sound loops with the
+frames.
 """
 
 from __future__ import annotations
@@ -18,10 +20,9 @@ import time
 from collections.abc import Callable
 
 import av
-import numpy as np
 from aiortc.mediastreams import MediaStreamError, MediaStreamTrack
 
-from server.asset.audio import Pcm
+from server.stream.opus_loop import OpusLoop
 
 FRAME_S = 0.02  # each audio frame's length (one Opus frame)
 RESYNC_S = 0.015  # drift from where the sound should be before the track jumps...
@@ -34,25 +35,17 @@ class SoundtrackTrack(MediaStreamTrack):
 
     def __init__(
         self,
-        pcm: Pcm,
-        loop_s: float,
+        sound: OpusLoop,
         position: Callable[[float], float | None],
         clock: Callable[[], float] = time.monotonic,
         on_frame: Callable[[bool, bool], None] | None = None,
     ) -> None:
         """``on_frame(sound, resynced)`` hears each frame sent (``sound`` False: silence), e.g. for /metrics."""
         super().__init__()
-        if not loop_s > 0:
-            raise ValueError(f"loop_s must be > 0, got {loop_s}")
-        self.rate = pcm.sample_rate
+        self.rate = sound.sample_rate
         self.frame_n = int(round(FRAME_S * self.rate))
-        self.layout = "mono" if pcm.channels == 1 else "stereo"
-        loop_n = int(round(loop_s * self.rate))
-        samples = pcm.samples[:loop_n]
-        if len(samples) < loop_n:  # shorter than the frames (by less than a frame): silence to the loop's end
-            samples = np.concatenate([samples, np.zeros((loop_n - len(samples), pcm.channels), np.int16)])
-        self._loop = samples
-        self._silence = np.zeros((self.frame_n, pcm.channels), np.int16)
+        self._sound = sound
+        self._time_base = fractions.Fraction(1, self.rate)
         self._position = position
         self._clock = clock
         self._on_frame = on_frame
@@ -64,6 +57,7 @@ class SoundtrackTrack(MediaStreamTrack):
         self.frames_silent = 0
         self.resyncs = 0
         self.last_error_s: float | None = None  # where the sound was less where it should be, at the last frame
+        self.last_start: int | None = None  # the loop's sample that the last frame started at (None: silence)
 
     def stats(self) -> dict:
         """``stats.audio`` (docs/protocol.md)."""
@@ -75,25 +69,29 @@ class SoundtrackTrack(MediaStreamTrack):
             "offset_ms": error,
         }
 
-    def _samples(self, target_s: float | None) -> np.ndarray:
+    def _packet(self, target_s: float | None) -> bytes:
         if target_s is None or target_s < 0:
-            self._at_s, self.last_error_s = None, None
+            self._at_s, self.last_error_s, self.last_start = None, None, None
             self.frames_silent += 1
-            return self._silence
+            return self._sound.silence
         error = None if self._at_s is None else abs(self._at_s - target_s)
         self._off = self._off + 1 if error is not None and error > RESYNC_S else 0
         if error is None or error > JUMP_S or self._off >= RESYNC_FRAMES:
             if error is not None:
                 self.resyncs += 1
-            self._at_s, self._off = target_s, 0
+            # to the step nearest where it should be: then each frame after it is the next in its encode
+            start = int(round(target_s * self.rate))
+            grid = self._sound.index(start) * self._sound.grid_n
+            self._at_s, self._off = target_s + (grid - start % self._sound.loop_n) / self.rate, 0
+            if abs(self._at_s - target_s) > FRAME_S:  # a step past the loop's end: the first one, just after it
+                self._at_s += self._sound.loop_n / self.rate * (1 if self._at_s < target_s else -1)
         self.last_error_s = self._at_s - target_s
-        loop_n = len(self._loop)
-        start = int(round(self._at_s * self.rate)) % loop_n
-        idx = (start + np.arange(self.frame_n)) % loop_n
+        index = self._sound.index(int(round(self._at_s * self.rate)))
+        self.last_start = index * self._sound.grid_n
         self._at_s += FRAME_S
-        return self._loop[idx]
+        return self._sound.packets[index]
 
-    async def recv(self) -> av.AudioFrame:
+    async def recv(self) -> av.Packet:
         if self.readyState != "live":
             raise MediaStreamError
         now = self._clock()
@@ -105,15 +103,12 @@ class SoundtrackTrack(MediaStreamTrack):
         elif now - due > 0.5:  # the sender stalled: start the timeline again rather than send a burst
             self._start_s = now - self._pts / self.rate
         resyncs = self.resyncs
-        samples = self._samples(self._position(self._clock()))
+        data = self._packet(self._position(self._clock()))
         if self._on_frame is not None:
             self._on_frame(self._at_s is not None, self.resyncs != resyncs)
-        frame = av.AudioFrame.from_ndarray(
-            np.ascontiguousarray(samples).reshape(1, -1), format="s16", layout=self.layout
-        )
-        frame.sample_rate = self.rate
-        frame.pts = self._pts
-        frame.time_base = fractions.Fraction(1, self.rate)
+        packet = av.Packet(data)
+        packet.pts = self._pts
+        packet.time_base = self._time_base
         self._pts += self.frame_n
         self.frames_sent += 1
-        return frame
+        return packet

@@ -8,6 +8,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import time
+from fractions import Fraction
 from typing import Any
 
 import aiohttp
@@ -23,51 +24,63 @@ from server.asset.markers import EVERY_FRAMES, PITCHES_HZ, MarkerDetector
 from server.config import ServerConfig
 from server.session.audio import SETTLE_WAIT_S
 from server.stream.audio_track import FRAME_S, RESYNC_S, SoundtrackTrack
+from server.stream.opus_loop import OpusLoop, encode_loop
 
 pytestmark = pytest.mark.timeout(180)
 RATE = 48000
 BUNDLE = RTCBundlePolicy.MAX_BUNDLE  # video and sound on one transport, as the fake headset offers them
 
 
-def _ramp_pcm(seconds: float) -> Pcm:
-    """Sample i holds i mod 30000: where a frame came from in the loop reads off its first sample."""
-    n = int(seconds * RATE)
-    return Pcm((np.arange(n) % 30000).astype(np.int16).reshape(-1, 1))
+@pytest.fixture(scope="module")
+def half_second() -> OpusLoop:
+    """A 0.5 s loop of a tone, encoded as the server encodes its soundtrack: 100 steps of 5 ms."""
+    t = np.arange(RATE // 2) / RATE
+    return encode_loop(Pcm((8000 * np.sin(2 * np.pi * 440 * t)).astype(np.int16).reshape(-1, 1)), 0.5)
 
 
-def test_the_track_follows_the_content_position_loops_and_resyncs() -> None:
+def test_the_track_follows_the_content_position_loops_and_resyncs(half_second: OpusLoop) -> None:
     where: list[float | None] = [None]
+    sound = half_second
 
     async def main() -> list[Any]:
-        track = SoundtrackTrack(_ramp_pcm(0.5), 0.5, lambda now_s: where[0])
-        frames = [await track.recv()]  # before the first frame: silence
-        where[0] = 0.1
-        frames.append(await track.recv())
-        where[0] = 0.1 + FRAME_S + RESYNC_S / 2  # within the tolerance: plays on from where it was
-        frames.append(await track.recv())
-        where[0] = 0.47  # far off: jumps there
-        frames.append(await track.recv())
-        where[0] = 0.49  # on time: this frame wraps over the loop's end
-        frames.append(await track.recv())
+        track = SoundtrackTrack(sound, lambda now_s: where[0])
+        got = []
+
+        async def frame(at_s: float | None) -> None:
+            where[0] = at_s
+            got.append((await track.recv(), track.last_start, track.last_error_s))
+
+        await frame(None)  # before the first frame: silence
+        await frame(0.1)
+        await frame(0.1 + FRAME_S + RESYNC_S / 2)  # within the tolerance: plays on from where it was
+        await frame(0.47)  # far off: jumps there
+        await frame(0.49)  # on time: the next step, and the frame plays over the loop's end
+        await frame(0.51)  # on time: the loop again from its start
+        await frame(0.3013)  # between steps: jumps to the nearest (0.300 s), 1.3 ms early
+        await frame(0.4999)  # just before the loop's end: the nearest step is its start, 0.1 ms late
         track.stop()
-        return [frames, track]
+        return [got, track]
 
-    frames, track = asyncio.run(main())
-    first = [int(f.to_ndarray().reshape(-1)[0]) for f in frames]
-    assert first[0] == 0 and np.all(frames[0].to_ndarray() == 0)
-    assert first[1] == int(0.1 * RATE) and first[2] == int((0.1 + FRAME_S) * RATE)
-    assert first[3] == int(0.47 * RATE)
-    wrapped = frames[4].to_ndarray().reshape(-1)
-    assert wrapped[0] == int(0.49 * RATE) and wrapped[479] == RATE // 2 - 1 and wrapped[480] == 0
-    assert [f.pts for f in frames] == [960 * i for i in range(5)] and frames[0].sample_rate == RATE
-    assert track.frames_sent == 5 and track.frames_silent == 1 and track.resyncs == 1
+    got, track = asyncio.run(main())
+    packets = [bytes(packet) for packet, _, _ in got]
+    starts = [start for _, start, _ in got]
+    assert packets[0] == sound.silence and starts[0] is None and got[0][2] is None
+    assert starts[1:6] == [4800, 5760, 22560, 23520, 480]  # 0.1 s, 0.12 s, 0.47 s, 0.49 s, the loop's 0.01 s
+    assert starts[6:] == [60 * 240, 0]
+    assert packets[1:] == [sound.packets[s // sound.grid_n] for s in starts[1:]]  # the server's packets as they are
+    errors_ms = [None if e is None else round(e * 1000, 3) for _, _, e in got]
+    assert errors_ms[1] == 0 and errors_ms[2] == -RESYNC_S / 2 * 1000 and errors_ms[3:6] == [0, 0, 0]
+    assert errors_ms[6] == pytest.approx(-1.3, abs=0.02) and errors_ms[7] == pytest.approx(0.1, abs=0.02)
+    assert [packet.pts for packet, _, _ in got] == [960 * i for i in range(8)]
+    assert all(packet.time_base == Fraction(1, RATE) for packet, _, _ in got)
+    assert track.frames_sent == 8 and track.frames_silent == 1 and track.resyncs == 3
     stats = track.stats()
-    assert stats["frames_sent"] == 5 and stats["resyncs"] == 1
+    assert stats["frames_sent"] == 8 and stats["resyncs"] == 3 and stats["offset_ms"] == pytest.approx(0.1, abs=0.02)
 
 
-def test_the_track_paces_itself_at_its_rate(request: pytest.FixtureRequest) -> None:
+def test_the_track_paces_itself_at_its_rate(half_second: OpusLoop, request: pytest.FixtureRequest) -> None:
     async def main() -> float:
-        track = SoundtrackTrack(_ramp_pcm(0.5), 0.5, lambda now_s: 0.0)
+        track = SoundtrackTrack(half_second, lambda now_s: 0.0)
         t0 = time.monotonic()
         for _ in range(26):
             await track.recv()
