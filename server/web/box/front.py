@@ -20,7 +20,7 @@ from server.session.metrics import ServerMetrics
 from server.session.session import server_ms
 from server.web.auth import authorized, forbidden_origin, origin_allowed, unauthorized
 from server.web.box.metrics_sum import box_exposition
-from server.web.box.placement import WorkerLoad, choose
+from server.web.box.placement import WorkerLoad, choose, wait_for_restart
 from server.web.box.pool import Pool, Worker
 from server.web.box.relay import relay
 from server.web.listen import listen
@@ -29,6 +29,8 @@ from server.web.static import add_static_routes, security_headers
 LOG = logging.getLogger("vvcast.box")
 POLL_S = 0.5  # how often each worker's /readyz is read (its load for placement, the box's /readyz)
 WORKER_HTTP_S = 2.0  # a worker's /readyz or /metrics answer within this, or it is taken as not answering
+RESTART_WAIT_S = 8.0  # the longest a new session waits for a worker that is being started again (placement.py)
+RESTART_POLL_S = 0.05
 
 
 class Box:
@@ -46,7 +48,10 @@ class Box:
         return self.pool.workers
 
     def loads(self) -> list[WorkerLoad]:
-        return [WorkerLoad(w.index, w.up, w.sessions, w.max_sessions, w.cpu_share, w.draining) for w in self.workers]
+        return [
+            WorkerLoad(w.index, w.up, w.sessions, w.max_sessions, w.cpu_share, w.draining, w.coming_back)
+            for w in self.workers
+        ]
 
     @property
     def ready(self) -> bool:
@@ -89,8 +94,15 @@ class Box:
 
     async def open_worker_ws(self, request: web.Request) -> tuple[Worker, aiohttp.ClientWebSocketResponse] | None:
         """A WebSocket to the least-loaded worker with room; the next one if that one refuses; None when none takes
-        it. The worker is counted as having the session from the moment it is picked."""
+        it. The worker is counted as having the session from the moment it is picked. While a worker that died is
+        started again and the others each have a session, it first waits for that one (up to RESTART_WAIT_S)."""
         assert self.http is not None
+        loop = asyncio.get_running_loop()
+        until = loop.time() + RESTART_WAIT_S
+        if wait_for_restart(self.loads()):
+            LOG.info("a session waits for a worker that is being started again")
+            while wait_for_restart(self.loads()) and loop.time() < until and not self.draining:
+                await asyncio.sleep(RESTART_POLL_S)
         refused: set[int] = set()
         while True:
             loads = [w for w in self.loads() if w.index not in refused]

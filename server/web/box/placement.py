@@ -1,6 +1,10 @@
 """Which worker takes a new session: the least loaded of those that have room, by open sessions first (each is
 a render thread and an encoder), then by the CPU the worker measured using (its /readyz ``cpu_s``, as a share of
-one core), then by its number, so the same loads always give the same choice (never chance)."""
+one core), then by its number, so the same loads always give the same choice (never chance).
+
+While a worker that died is being started again, a new session waits for it (:func:`wait_for_restart`) rather
+than go to a worker that already has one: the dead worker's own headsets reconnect within a second, before it is
+back, and placed at once they would all land on the others and stay there, two workers' sessions on one."""
 
 from __future__ import annotations
 
@@ -20,6 +24,7 @@ class WorkerLoad:
     max_sessions: int
     cpu_share: float = 0.0
     draining: bool = False
+    coming_back: bool = False  # died while it served and is being started again (not one that failed to start)
 
     @property
     def has_room(self) -> bool:
@@ -32,3 +37,12 @@ def choose(workers: Sequence[WorkerLoad]) -> int | None:
     if not open_ones:
         return None
     return min(open_ones, key=lambda w: (w.sessions, w.cpu_share, w.index)).index
+
+
+def wait_for_restart(workers: Sequence[WorkerLoad]) -> bool:
+    """Whether a new session should wait for a worker that is coming back rather than be placed now: some worker is
+    coming back, and every worker with room already has a session (or none has room), so that placing it now would
+    leave the box two sessions or more out of balance once that worker is up."""
+    if not any(w.coming_back for w in workers):
+        return False
+    return all(w.sessions >= 1 for w in workers if w.has_room)

@@ -61,6 +61,11 @@ class Worker:
         return self.state == "up" and self.url is not None
 
     @property
+    def coming_back(self) -> bool:
+        """Died while it served and is being started again (a worker that failed to start may keep failing)."""
+        return self.state in ("exited", "starting") and (self.error or "").startswith("exited")
+
+    @property
     def sessions(self) -> int:
         """Open sessions for placement: the relays open now or its own count, whichever is more."""
         return max(self.relayed, self.reported_sessions)

@@ -13,8 +13,8 @@ from prometheus_client.parser import text_string_to_metric_families
 from server.config import ConfigError, load
 from server.session.metrics import ServerMetrics
 from server.web.box.metrics_sum import box_exposition, sum_expositions
-from server.web.box.placement import WorkerLoad, choose
-from server.web.box.pool import worker_argv
+from server.web.box.placement import WorkerLoad, choose, wait_for_restart
+from server.web.box.pool import Worker, worker_argv
 from server.web.box.sizing import WORKER_BYTES, BoxResources, resolve_processes, session_shares
 
 GIB = 1024**3
@@ -46,6 +46,30 @@ def test_placing_sessions_one_after_another_spreads_them_evenly():
         i = choose([_w(n, s) for n, s in enumerate(sessions)])
         sessions[i] += 1
     assert sorted(sessions) == [2, 2, 3]
+
+
+def test_a_session_waits_for_a_worker_coming_back_only_while_the_others_each_have_one():
+    back = WorkerLoad(0, False, 0, 4, coming_back=True)
+    assert wait_for_restart([back, _w(1, 2)])  # the dead worker's headsets reconnect: not all onto worker 1
+    assert wait_for_restart([back, _w(1, 4)])  # none has room: wait for it rather than say full
+    assert not wait_for_restart([back, _w(1, 1), _w(2, 0)])  # worker 2 is idle: no reason to wait
+    assert not wait_for_restart([_w(0, 0, up=False), _w(1, 2)])  # down, not coming back (failed to start)
+    assert not wait_for_restart([_w(0, 3), _w(1, 2)])
+
+
+def test_only_a_worker_that_died_while_serving_is_coming_back():
+    w = Worker(0, 4)
+    assert not w.coming_back  # its first start
+    w.state, w.error = "exited", "exited (killed by SIGKILL) after serving 12.0 s"
+    assert w.coming_back
+    w.state = "starting"  # started again: the error stays until it is up
+    assert w.coming_back
+    w.state, w.error = "failed", "did not start (exit code 1): no GL"
+    assert not w.coming_back
+    w.state = "starting"
+    assert not w.coming_back  # one that keeps failing is not waited for
+    w.state, w.error = "up", None
+    assert not w.coming_back
 
 
 @pytest.mark.parametrize(
