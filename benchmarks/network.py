@@ -8,11 +8,12 @@ every rule it adds (``tc`` on ``lo``, ``iptables`` on the namespace's INPUT chai
 other address is touched. How each condition is made without ``netem`` (../shared/recipes/README.md), and what is
 measured of it: headset/network_faults.py, shared with the CI-sized runs of tests/network.
 
-Each condition is one replay of ``--duration`` seconds of a HoloLens trace, ``--warmup`` s left out, against a
-fresh server; replay JSONs go to ``--out``. Conditions: the Quest-3-class and HoloLens-2-class stereo requests,
-today's 640x480 @ 30 VP8, and at 640x480 @ 30: 2 % loss each way, a 3 Mbit/s cap (at the HoloLens-2-class request,
-whose bitrate would otherwise climb past it), 80 ms round trip +- 10 ms jitter (kalman and baseline), a 3 s
-blackout 20 s in.
+Each condition is one replay of ``--duration`` seconds of a HoloLens trace, ``--warmup`` s left out, against a fresh
+server; replay JSONs go to ``--out``. Conditions: the Quest-3-class and HoloLens-2-class stereo requests, whole eyes
+and content boxes (``--content-viewport``: the frame rate each holds without the seen-picture score's capture, which
+the score's own runs carry; benchmarks.seen_grid), today's 640x480 @ 30 VP8, and at 640x480 @ 30: 2 % loss each way, a
+3 Mbit/s cap (at the HoloLens-2-class request, whose bitrate would otherwise climb past it), 80 ms round trip +- 10 ms
+jitter (kalman and baseline), a 3 s blackout 20 s in.
 """
 
 from __future__ import annotations
@@ -46,6 +47,8 @@ BLACKOUT_S = 3.0
 CONDITIONS = [
     Condition("quest3", "2x 2064x2208 @ 72, H.264", QUEST3),
     Condition("hololens2", "2x 1440x936 @ 60, H.264", HOLOLENS2),
+    Condition("quest3_boxes", "2x 2064x2208 @ 72, H.264, content boxes", [*QUEST3, "--content-viewport"]),
+    Condition("hololens2_boxes", "2x 1440x936 @ 60, H.264, content boxes", [*HOLOLENS2, "--content-viewport"]),
     Condition("vga", "640x480 @ 30, VP8", VGA),
     Condition("loss2", "640x480 @ 30, 2% loss each way", VGA, [loss_rule(0.02)]),
     Condition("cap3", "2x 1440x936 @ 60, 3 Mbit/s cap", HOLOLENS2, [cap_rule(3)]),
@@ -86,6 +89,9 @@ def verdicts(results: dict[str, dict[str, Any]]) -> list[tuple[str, str, bool | 
         add("hololens2 fps >= 57", f"{r['fps']:.1f} at {r['stream']}", r["fps"] >= 57)
         add("hololens2 M2P p50 <= 35", f"{r['m2p_p50']:.1f}", r["m2p_p50"] <= 35)
         add("hololens2 M2P p95 <= 60", f"{r['m2p_p95']:.1f}", r["m2p_p95"] <= 60)
+    for name, floor in (("quest3_boxes", 68), ("hololens2_boxes", 57)):
+        if (r := get(name)) is not None:
+            add(f"{name} fps >= {floor}", f"{r['fps']:.1f} at {r['stream']}", r["fps"] >= floor)
     if (r := get("vga")) is not None:
         add("vga fps >= 29.5 (30)", f"{r['fps']:.1f}", r["fps"] >= 29.5)
         add("vga M2P p50 <= 25", f"{r['m2p_p50']:.1f}", r["m2p_p50"] <= 25)

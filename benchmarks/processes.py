@@ -1,6 +1,6 @@
 """One process against ``--processes N``: K fake headsets on the same box, in interleaved pairs.
 
-    python -m benchmarks.processes [--sessions 4] [--pairs 2] [--duration 40] [--processes 2]
+    python -m benchmarks.processes [--sessions 4] [--pairs 2] [--duration 40] [--processes 2] [--hololens2 K]
 
 Each run starts ``vvcast serve`` (640x480 @ 30 fps, VP8, ``--no-adapt`` so that the resolution stays put) as its
 own process on 127.0.0.1, waits for /readyz, and replays HoloLens traces 1..K at once as ``vvcast replay --json``
@@ -8,7 +8,10 @@ processes (``--no-adapt``). The two settings alternate within each pair, the pai
 (1, N, N, 1, ...), so the box's drift falls on both alike. Per run it prints each session's fps, M2P p95 and
 largest gap between shown frames, and the headsets' own CPU share: their processes' CPU time (rusage, user +
 system) over the run's wall time and the box's cores, i.e. how much of the box the measuring clients took from
-the server. The lead runs it on a quiet box for the numbers (docs/measurements.md); ``--duration 5`` checks it runs.
+the server. ``--hololens2 K`` makes K of the sessions HoloLens-2-class (two 1440x936 eyes @ 60 fps, H.264,
+adapting: the server then adapts, and the 640x480 headsets ask ``--no-adapt`` in their hello), to see whether each
+holds its own rate beside the others. The lead runs it on a quiet box for the numbers (docs/measurements.md);
+``--duration 5`` checks it runs.
 """
 
 from __future__ import annotations
@@ -25,7 +28,7 @@ import urllib.request
 from dataclasses import dataclass
 from pathlib import Path
 
-from headset.network_faults import free_port
+from headset.network_faults import HOLOLENS2, free_port
 
 REPO = Path(__file__).resolve().parents[1]
 TRACES = REPO.parent / "shared" / "traces" / "hololens"
@@ -65,12 +68,22 @@ def _wait_with_cpu(proc: subprocess.Popen) -> float:
     return usage.ru_utime + usage.ru_stime
 
 
-def run_once(processes: int | str, sessions: int, duration_s: float, work: Path, log: Path, audio: bool = False) -> Run:
-    """One run of ``sessions`` fake headsets against a box of ``processes``; without ``audio`` the server sends
-    no sound (the capacity measured is the video's, as the issue's one-process numbers were taken)."""
+def run_once(
+    processes: int | str,
+    sessions: int,
+    duration_s: float,
+    work: Path,
+    log: Path,
+    audio: bool = False,
+    hololens2: int = 0,
+) -> Run:
+    """One run of ``sessions`` fake headsets against a box of ``processes``, the last ``hololens2`` of them
+    HoloLens-2-class; without ``audio`` the server sends no sound (the capacity measured is the video's, as the
+    one-process numbers were first taken)."""
     port = free_port()
     url = f"http://127.0.0.1:{port}"
-    serve = [sys.executable, "-m", "server.cli", "serve", "--port", str(port), "--fps", "30", *STREAM]
+    server_stream = STREAM if not hololens2 else tuple(a for a in STREAM if a != "--no-adapt")
+    serve = [sys.executable, "-m", "server.cli", "serve", "--port", str(port), "--fps", "30", *server_stream]
     serve += ["--processes", str(processes), "--max-sessions", str(max(8, sessions)), "--log-level", "warning"]
     serve += [] if audio else ["--no-audio"]
     server = subprocess.Popen(serve, stdout=log.open("ab"), stderr=subprocess.STDOUT)
@@ -81,7 +94,8 @@ def run_once(processes: int | str, sessions: int, duration_s: float, work: Path,
         replays = [
             subprocess.Popen(
                 [sys.executable, "-m", "server.cli", "replay", str(TRACES / f"{i % 4 + 1}.csv"), "--url", url]
-                + ["--fps", "30", *STREAM, "--duration", str(duration_s), "--json", str(out), "--quiet"],
+                + (HOLOLENS2 if i >= sessions - hololens2 else ["--fps", "30", *STREAM])
+                + ["--duration", str(duration_s), "--json", str(out), "--quiet"],
                 stdout=subprocess.DEVNULL,
                 stderr=log.open("ab"),
             )
@@ -121,8 +135,10 @@ def report(run: Run) -> None:
             print(f"  session {i}: failed ({s['failed']})")
             continue
         p95 = (s.get("m2p_ms") or {}).get("p95")
+        st = s.get("stream") or {}
         print(
-            f"  session {i}: {_cell(s.get('fps'), '.1f')} fps, M2P p95 {_cell(p95, '.0f')} ms, "
+            f"  session {i} ({st.get('width')}x{st.get('height')} @ {st.get('fps')}): "
+            f"{_cell(s.get('fps'), '.1f')} fps, M2P p95 {_cell(p95, '.0f')} ms, "
             f"largest gap {_cell(s.get('max_gap_ms'), '.0f')} ms"
         )
 
@@ -134,14 +150,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--duration", type=float, default=40.0, help="seconds each replay runs (default 40)")
     ap.add_argument("--processes", type=int, default=2, help="the box's processes against 1 (default 2)")
     ap.add_argument("--audio", action="store_true", help="serve the demo's sound too (default: video only)")
+    ap.add_argument("--hololens2", type=int, default=0, help="of the sessions, HoloLens-2-class ones (default 0)")
     args = ap.parse_args(argv)
     if args.sessions < 1 or args.pairs < 1 or args.duration <= 0 or args.processes < 2:
         ap.error("--sessions and --pairs must be >= 1, --duration > 0, --processes >= 2")
+    if not 0 <= args.hololens2 <= args.sessions:
+        ap.error(f"--hololens2 must be 0..--sessions ({args.sessions}), got {args.hololens2}")
     if not TRACES.is_dir():
         print(f"python -m benchmarks.processes: error: no HoloLens traces at {TRACES}", file=sys.stderr)
         return 2
     sound = "with sound" if args.audio else "no sound"
-    what = f"{args.sessions} sessions, 640x480 @ 30 fps VP8 --no-adapt, {sound}, {args.duration:g} s"
+    what = f"{args.sessions - args.hololens2} sessions 640x480 @ 30 fps VP8 --no-adapt"
+    what += f" and {args.hololens2} HoloLens-2-class (2 x 1440x936 @ 60, H.264, adapting)" if args.hololens2 else ""
+    what += f", {sound}, {args.duration:g} s"
     print(f"{what}, load {os.getloadavg()}")
     with tempfile.TemporaryDirectory(prefix="vvcast-processes-") as tmp:
         work = Path(tmp)
@@ -149,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
         for pair in range(args.pairs):
             order = (1, args.processes) if pair % 2 == 0 else (args.processes, 1)
             for n in order:
-                report(run_once(n, args.sessions, args.duration, work, log, args.audio))
+                report(run_once(n, args.sessions, args.duration, work, log, args.audio, args.hololens2))
     return 0
 
 
