@@ -35,6 +35,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import statistics
 import subprocess
 import sys
@@ -283,7 +284,9 @@ def viewport_verdicts(rows: list[dict[str, Any]], keys: list[str]) -> list[tuple
     ok_rows = [r for r in rows if "error" not in r]
 
     def med(prefix: str, field: str) -> float | None:
-        return _median([r.get(field) for r in ok_rows if r["name"] == prefix or r["name"].startswith(prefix + "-")])
+        """The median over the viewport part's pairs (``prefix``, ``prefix-2``, ...), not the cap part's runs."""
+        pair = re.compile(re.escape(prefix) + r"(-\d+)?")
+        return _median([r.get(field) for r in ok_rows if r["part"] == "viewport" and pair.fullmatch(r["name"])])
 
     def get(name: str) -> dict[str, Any] | None:
         return next((r for r in ok_rows if r["name"] == name), None)
