@@ -57,6 +57,18 @@ class AudioFit:
     trim: bool = False
 
 
+def layout_for(channels: int) -> str:
+    """PyAV's channel layout for 1 (mono) or 2 (stereo) channels."""
+    return "mono" if channels == 1 else "stereo"
+
+
+def s16_frame(samples: np.ndarray, layout: str, sample_rate: int, pts: int) -> av.AudioFrame:
+    """Interleaved int16 samples (n, channels) as a PyAV frame for an encoder, starting at sample ``pts``."""
+    frame = av.AudioFrame.from_ndarray(np.ascontiguousarray(samples).reshape(1, -1), format="s16", layout=layout)
+    frame.sample_rate, frame.pts = sample_rate, pts
+    return frame
+
+
 @dataclass(frozen=True)
 class Pcm:
     """Decoded sound: ``samples`` (n, channels) int16 interleaved at ``sample_rate`` Hz."""
@@ -85,7 +97,7 @@ def decode(path: Path, what: str = "audio") -> Pcm:
             raise AssetError(path, f"{what}: the file has no audio stream")
         stream = container.streams.audio[0]
         channels = 1 if stream.codec_context.channels == 1 else 2
-        resampler = av.AudioResampler(format="s16", layout="mono" if channels == 1 else "stereo", rate=SAMPLE_RATE_HZ)
+        resampler = av.AudioResampler(format="s16", layout=layout_for(channels), rate=SAMPLE_RATE_HZ)
         chunks: list[np.ndarray] = []
         try:
             for frame in container.decode(stream):
@@ -132,15 +144,13 @@ def write_opus(path: Path, pcm: Pcm) -> AudioTrack:
     """Write ``pcm`` as Ogg Opus at ``path`` (atomically; byte-identical for the same samples)."""
 
     def encode(tmp: Path) -> None:
-        layout = "mono" if pcm.channels == 1 else "stereo"
+        layout = layout_for(pcm.channels)
         out = av.open(str(tmp), "w", format="ogg", options={"fflags": "+bitexact"})
         try:
             stream = out.add_stream("libopus", rate=pcm.sample_rate, layout=layout)
             stream.bit_rate = BITRATE_BPS[pcm.channels]
             for start in range(0, len(pcm.samples), OPUS_FRAME):
-                chunk = np.ascontiguousarray(pcm.samples[start : start + OPUS_FRAME])
-                frame = av.AudioFrame.from_ndarray(chunk.reshape(1, -1), format="s16", layout=layout)
-                frame.sample_rate, frame.pts = pcm.sample_rate, start
+                frame = s16_frame(pcm.samples[start : start + OPUS_FRAME], layout, pcm.sample_rate, start)
                 out.mux(stream.encode(frame))
             out.mux(stream.encode(None))
         finally:

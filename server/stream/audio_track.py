@@ -79,12 +79,11 @@ class SoundtrackTrack(MediaStreamTrack):
         if error is None or error > JUMP_S or self._off >= RESYNC_FRAMES:
             if error is not None:
                 self.resyncs += 1
-            # to the step nearest where it should be: then each frame after it is the next in its encode
-            start = int(round(target_s * self.rate))
-            grid = self._sound.index(start) * self._sound.grid_n
-            self._at_s, self._off = target_s + (grid - start % self._sound.loop_n) / self.rate, 0
-            if abs(self._at_s - target_s) > FRAME_S:  # a step past the loop's end: the first one, just after it
-                self._at_s += self._sound.loop_n / self.rate * (1 if self._at_s < target_s else -1)
+            # to the step nearest where it should be (then each frame after it is the next in its encode), by its
+            # offset from there the short way round the loop: the loop's first step is just after its end
+            start, loop_n = int(round(target_s * self.rate)), self._sound.loop_n
+            ahead = (self._sound.index(start) * self._sound.grid_n - start) % loop_n
+            self._at_s, self._off = target_s + (ahead if ahead <= loop_n // 2 else ahead - loop_n) / self.rate, 0
         self.last_error_s = self._at_s - target_s
         index = self._sound.index(int(round(self._at_s * self.rate)))
         self.last_start = index * self._sound.grid_n

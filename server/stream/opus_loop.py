@@ -2,8 +2,8 @@
 they are: a session then costs an RTP packet and its SRTP a frame, not an Opus encode in aiortc's thread pool.
 
 A session's sound starts wherever its frames are (server/session/audio.py), not on a fixed grid, so the loop is
-encoded at every ``GRID_S`` (5 ms) step: ``packet(i)`` holds the 20 ms Opus frame of the loop's samples from
-``i * grid_n`` on (cyclic over the loop). Frame ``i`` follows frame ``i - FRAMES_PER_GRID``'s samples and encoder
+encoded at every ``GRID_S`` (5 ms) step: ``packets[i]`` holds the 20 ms Opus frame of the loop's samples from
+``i * grid_n`` on (cyclic over the loop). Frame ``i`` follows frame ``i - 4``'s samples and encoder
 state (the four 5 ms phases are four continuous encodes, each primed with the two frames before its first), so a
 track that plays on (``i``, ``i + 4``, ...) decodes as one stream; a jump (a resync, the loop's end) starts a
 frame of another encode, as a jump in the sound always was. A jump lands within half a step (2.5 ms) of where it
@@ -22,10 +22,9 @@ from dataclasses import dataclass
 import av
 import numpy as np
 
-from server.asset.audio import BITRATE_BPS, OPUS_FRAME, SAMPLE_RATE_HZ, Pcm
+from server.asset.audio import BITRATE_BPS, OPUS_FRAME, SAMPLE_RATE_HZ, Pcm, layout_for, s16_frame
 
 GRID_S = 0.005  # where a jump can land: every 5 ms of the loop
-FRAMES_PER_GRID = 4  # 20 ms Opus frames / 5 ms steps
 PRIME_FRAMES = 2  # frames encoded (and dropped) before each phase's first, so that it has the samples before it
 
 
@@ -55,16 +54,14 @@ def _encoder(channels: int) -> av.AudioCodecContext:
     codec = av.CodecContext.create("libopus", "w")
     codec.bit_rate = BITRATE_BPS[channels]
     codec.format = "s16"
-    codec.layout = "mono" if channels == 1 else "stereo"
+    codec.layout = layout_for(channels)
     codec.sample_rate = SAMPLE_RATE_HZ
     codec.time_base = fractions.Fraction(1, SAMPLE_RATE_HZ)
     return codec
 
 
 def _encode(codec: av.AudioCodecContext, samples: np.ndarray, pts: int) -> list[bytes]:
-    frame = av.AudioFrame.from_ndarray(np.ascontiguousarray(samples).reshape(1, -1), format="s16", layout=codec.layout)
-    frame.sample_rate = SAMPLE_RATE_HZ
-    frame.pts = pts
+    frame = s16_frame(samples, codec.layout.name, SAMPLE_RATE_HZ, pts)
     frame.time_base = codec.time_base
     return [bytes(p) for p in codec.encode(frame)]
 
