@@ -174,6 +174,12 @@ class ServerConfig:
         check=at_least(0),
         more="0: never kept (decoded as played). /metrics: vvcast_decoded_frames_bytes.",
     )
+    mesh_lod_error_px: float = opt(
+        1.0,
+        "draw each eye's mesh at the coarsest level of detail that looks within this many pixels of the full mesh",
+        check=at_least(0),
+        more="Levels built in the background at the lowest CPU priority (docs/rendering.md); 0: full detail always.",
+    )
     max_message_bytes: int = opt(
         65536,
         "larger client messages get too_large",

@@ -7,6 +7,8 @@ with a y-flipped projection, so the rows glReadPixels returns are already top-fi
 
 from __future__ import annotations
 
+import ctypes
+
 import numpy as np
 from OpenGL import GL
 
@@ -42,6 +44,27 @@ class Framebuffer:
         GL.glPixelStorei(GL.GL_PACK_ALIGNMENT, 1)
         GL.glReadPixels(0, 0, self.width, self.height, GL.GL_RGB, GL.GL_UNSIGNED_BYTE, out)
         return out
+
+    def read_rgba_into(self, rows: np.ndarray) -> None:
+        """Read the framebuffer's pixels as RGBA into ``rows``: (height, >= 4 * width) uint8, C-contiguous, the row
+        stride a multiple of 4 (a PyAV ``rgba`` frame's plane, rows padded to its line size). RGBA is the
+        framebuffer's own layout: no per-pixel repacking (RGB is 0.5 ms at 640x480 on llvmpipe, RGBA 0.07), and
+        the read goes straight into the video frame, without the GIL (PyOpenGL's ctypes call)."""
+        if rows.dtype != np.uint8 or rows.ndim != 2 or rows.shape[0] < self.height or rows.shape[1] < 4 * self.width:
+            raise ValueError(
+                f"read_rgba_into: rows of {rows.shape} {rows.dtype} cannot hold {self.width}x{self.height}"
+            )
+        if rows.shape[1] % 4 or not rows.flags.c_contiguous or not rows.flags.writeable:
+            raise ValueError("read_rgba_into: rows must be writeable, C-contiguous, with a stride a multiple of 4")
+        GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, self.fbo)
+        GL.glPixelStorei(GL.GL_PACK_ALIGNMENT, 4)
+        GL.glPixelStorei(GL.GL_PACK_ROW_LENGTH, rows.shape[1] // 4)
+        try:
+            GL.glReadPixels(
+                0, 0, self.width, self.height, GL.GL_RGBA, GL.GL_UNSIGNED_BYTE, ctypes.c_void_p(rows.ctypes.data)
+            )
+        finally:
+            GL.glPixelStorei(GL.GL_PACK_ROW_LENGTH, 0)
 
     def read_depth(self, x: int, y: int, width: int, height: int) -> np.ndarray:
         """A new (height, width) float32 array of the window depths [0, 1] of the rectangle at (x, y), rows in the

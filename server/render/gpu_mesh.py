@@ -80,11 +80,13 @@ class GpuMesh(_Buffers):
             GL.glTexImage2D(GL.GL_TEXTURE_2D, 0, GL.GL_RGB8, w, h, 0, GL.GL_RGB, GL.GL_UNSIGNED_BYTE, data)
             self._tex_size = (w, h)
 
-    def draw(self) -> None:
+    def draw(self, first_face: int = 0, faces: int | None = None) -> None:
+        """Faces ``first_face .. first_face + faces - 1`` (all by default): one level of a MeshLevels' mesh."""
+        count = self.n_indices - 3 * first_face if faces is None else 3 * faces
         GL.glActiveTexture(GL.GL_TEXTURE0)
         GL.glBindTexture(GL.GL_TEXTURE_2D, self.texture)
         GL.glBindVertexArray(self.vao)
-        GL.glDrawElements(GL.GL_TRIANGLES, self.n_indices, GL.GL_UNSIGNED_INT, ctypes.c_void_p(0))
+        GL.glDrawElements(GL.GL_TRIANGLES, count, GL.GL_UNSIGNED_INT, ctypes.c_void_p(12 * first_face))
         GL.glBindVertexArray(0)
 
     def delete(self) -> None:

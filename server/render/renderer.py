@@ -25,6 +25,8 @@ from server.render.content_box import ViewportPlan, ViewportRequest, eye_draws, 
 from server.render.content_box import plan as plan_viewport
 from server.render.depth_grid import DepthGrids, grid_from_depth
 from server.render.frame_cache import DecodedFrameCache
+from server.render.mesh_levels_pool import MeshLevelsPool
+from server.render.mesh_lod import MAX_ERROR_PX, MIN_DISTANCE_M, MeshLevels, single_level
 from server.render.view import View
 
 __all__ = ["Renderer", "RendererUnavailable"]
@@ -65,6 +67,11 @@ class Renderer:
         yuv_on_gpu: whether ``render_yuv420`` is the way to get the encoder's frames from this renderer (the
             conversion on the GPU, server/render/yuv_pass.py); None: on hardware GPUs, not on Mesa's software
             rasterisers (where swscale is faster).
+        mesh_levels: the asset's mesh levels of detail (server/render/mesh_levels_pool.py: the server's one per
+            asset), or None to draw every mesh at full detail. A frame whose levels are not built yet is drawn at
+            full detail.
+        max_error_px: with ``mesh_levels``, each eye draws the coarsest level whose deviation looks this many
+            pixels or less from the content's nearest point (server/render/mesh_lod.py).
     """
 
     def __init__(
@@ -79,6 +86,8 @@ class Renderer:
         wait_for_frames: bool = True,
         frame_cache: DecodedFrameCache | None = None,
         yuv_on_gpu: bool | None = None,
+        mesh_levels: MeshLevelsPool | None = None,
+        max_error_px: float = MAX_ERROR_PX,
     ) -> None:
         self.backend_name = select_backend(backend)
         if isinstance(asset, TexturedMesh | VolumetricVideo | PointCloudVideo):
@@ -115,6 +124,12 @@ class Renderer:
         self._foveation_pass = None
         self._yuv_pass = None
         self._shown_index: int | None = None
+        self._mesh_levels = mesh_levels
+        self.max_error_px = max_error_px
+        #: the levels of the mesh on the GPU (one level until the pool has built the frame's)
+        self._levels: MeshLevels | None = None
+        #: the mesh level each eye drew in the last render (0: full detail); empty for a point cloud
+        self.last_mesh_levels: tuple[int, ...] = ()
         #: the last render's eyes and what it drew of them: (eye, projection, (x, y, w, h) in the framebuffer)
         self._eye_count = 0
         self._draws: list[tuple[int, np.ndarray, tuple[int, int, int, int]]] = []
@@ -135,7 +150,7 @@ class Renderer:
             self._bounds_m = (np.asarray(self.asset.bounds_m[0]), np.asarray(self.asset.bounds_m[1]))
         if isinstance(self.asset, TexturedMesh):
             self._bounds_m = mesh_bounds(self.asset.mesh)
-            self._mesh.set_mesh(self.asset.mesh)
+            self._set_mesh(0, self.asset.mesh)
             self._mesh.set_texture(self.asset.texture)
         else:
             from server.render.playback import Prefetcher
@@ -165,10 +180,37 @@ class Renderer:
             frame = self._prefetch.get(index)
             if frame.index != self._shown_index:
                 self._bounds_m = mesh_bounds(frame.mesh)
-                self._mesh.set_mesh(frame.mesh)
+                self._set_mesh(frame.index, frame.mesh)
                 if frame.texture is not None:
                     self._mesh.set_texture(frame.texture)
         self._shown_index = frame.index
+
+    def _set_mesh(self, index: int, mesh: Any) -> None:
+        """Upload frame ``index``'s mesh: with its levels when the pool has them."""
+        levels = None if self._mesh_levels is None else self._mesh_levels.get(index)
+        self._levels = levels if levels is not None else single_level(mesh)
+        self._mesh.set_mesh(self._levels.mesh)
+
+    def _refresh_levels(self) -> None:
+        """Pick up the shown mesh's levels once the pool has built them (a static mesh, or a frame shown before)."""
+        if self._mesh_levels is None or self._levels is None or self._levels.count > 1:
+            return
+        index = 0 if isinstance(self.asset, TexturedMesh) else self._shown_index
+        levels = None if index is None else self._mesh_levels.get(index)
+        if levels is not None:
+            self._levels = levels
+            self._mesh.set_mesh(levels.mesh)
+
+    def _mesh_level(self, pose: Pose, projection: np.ndarray, height_px: int) -> int:
+        """The level to draw for an eye drawn ``height_px`` high with ``projection`` (server/render/mesh_lod.py)."""
+        levels = self._levels
+        if levels is None or levels.count == 1 or self._bounds_m is None:
+            return 0
+        lo, hi = self._bounds_m[0] + self._anchor_m, self._bounds_m[1] + self._anchor_m
+        eye = np.asarray(pose.position_m, dtype=float)
+        nearest_m = max(float(np.linalg.norm(eye - np.clip(eye, lo, hi))), MIN_DISTANCE_M)
+        f_px = abs(float(projection[1, 1])) * height_px / 2.0
+        return levels.choose(f_px / nearest_m, self.max_error_px)
 
     def _focal_px(self, view: View) -> float:
         """The largest focal length in pixels of the view's eyes (vertical)."""
@@ -256,6 +298,29 @@ class Renderer:
         self.last_timings_s = {"frame": frame_s, "draw": t2 - t0 - frame_s, "read": t3 - t2}
         return frame
 
+    def render_rgba(
+        self,
+        rows: np.ndarray,
+        pose: Pose,
+        view: View,
+        t_s: float | None = None,
+        frame_number: int | None = None,
+        foveation: FoveationLayout | None = None,
+        viewport: ViewportPlan | ViewportRequest | None = None,
+    ) -> None:
+        """``render``'s frame read as RGBA (alpha 255) into ``rows``: (H, >= 4 W) uint8, e.g. a PyAV ``rgba``
+        frame's plane (server/render/framebuffer.py ``read_rgba_into``), for ``(W, H) = output_size(view,
+        foveation, viewport)``; the tag stamped as ``render`` stamps it."""
+        t0 = time.perf_counter()
+        fb, frame_s = self._draw(pose, view, t_s, foveation, viewport)
+        t2 = time.perf_counter()
+        fb.read_rgba_into(rows)
+        t3 = time.perf_counter()
+        if self.tag and frame_number is not None and frametag.fits_size(fb.width, fb.height):
+            pixels = rows[: fb.height].reshape(fb.height, -1, 4)[:, : fb.width, :3]
+            frametag.stamp(pixels, frame_number)
+        self.last_timings_s = {"frame": frame_s, "draw": t2 - t0 - frame_s, "read": t3 - t2}
+
     def render_yuv420(
         self,
         planes: tuple[np.ndarray, np.ndarray, np.ndarray],
@@ -311,11 +376,14 @@ class Renderer:
         levels = 0
         if isinstance(self.asset, VolumetricVideo):
             self._show(0 if t_s is None else self.asset.index_at(t_s))
+            self._refresh_levels()
         elif isinstance(self.asset, PointCloudVideo):
             index = 0 if t_s is None else self.asset.index_at(t_s)
             levels = self._point_levels(pose, view, index)
             self._show(index, levels)
             levels = min(levels, self._shown_levels)  # a frame decoded with fewer levels may be shown meanwhile
+        else:
+            self._refresh_levels()
         frame_s = time.perf_counter() - t0
         self.last_content_frame = self._shown_index
         if isinstance(viewport, ViewportRequest):
@@ -348,6 +416,7 @@ class Renderer:
             count = self.asset.points_up_to(self._shown_index, levels)
             spacing = self.asset.spacing_m[levels - 1]
             self.last_points = {"levels": levels, "points": count, "spacing_m": spacing}
+        mesh_levels = []
         for _, eye, projection, (x, y, w, h) in draws:
             mvp = _FLIP_Y @ projection @ view_matrix_gl(pose, eye.eye_offset_m) @ self._model
             gl.glViewport(x, y, w, h)
@@ -358,7 +427,11 @@ class Renderer:
                 gl.glUniform1f(self._program.max_splat_px, MAX_SPLAT_PX)
                 self._mesh.draw(count)
             else:
-                self._mesh.draw()
+                level = self._mesh_level(pose, projection, h)
+                mesh_levels.append(level)
+                assert self._levels is not None
+                self._mesh.draw(*self._levels.faces[level])
+        self.last_mesh_levels = tuple(mesh_levels)
         if foveation is not None:
             if self._foveation_pass is None:
                 from server.render.foveation_pass import FoveationPass

@@ -2,10 +2,13 @@
 GL context never leaves the thread that made it (pyrender/EGL/OSMesa contexts are not thread-safe).
 
 The worker hands the encoder an :class:`av.VideoFrame`: ``yuv420p`` when the renderer converts on the GPU into the
-frame's planes (:class:`Yuv420Renderer`), else the ``rgb24`` picture, which the encoder converts with swscale on its
-own thread (server/stream/encoder_tuning.py ``yuv420p_frame``). Converting here instead kept the render thread, the
-stream's slowest stage, busy for it (a Quest-3-class frame of 776x414: 3 ms of about 11 live), while the encoder's
-thread, a stage of its own that overlaps with the next render, has time to spare."""
+frame's planes (:class:`Yuv420Renderer`), else ``rgba`` read straight into the frame's buffer
+(:class:`RgbaRenderer`; a renderer with neither: its ``rgb24`` picture, copied), which the encoder converts with
+swscale on its own thread (server/stream/encoder_tuning.py ``yuv420p_frame``). Copying an RGB array into a PyAV
+frame (``from_ndarray``) holds the interpreter lock: in a 72 fps stream it was the lock's largest single holder
+(docs/measurements.md). Converting here instead kept the render thread, the stream's slowest stage, busy for it (a
+Quest-3-class frame of 776x414: 3 ms of about 11 live), while the encoder's thread, a stage of its own that
+overlaps with the next render, has time to spare."""
 
 from __future__ import annotations
 
@@ -26,6 +29,8 @@ from server.protocol.foveation import FoveationLayout
 from server.protocol.viewport import DepthGrid, ViewportBox
 from server.render.content_box import ViewportRequest
 from server.render.frame_cache import DEFAULT_BUDGET_MB, DecodedFrameCache
+from server.render.mesh_levels_pool import MeshLevelsPool
+from server.render.mesh_lod import MAX_ERROR_PX
 from server.render.view import View
 from server.render.yuv420 import fits as yuv420_fits
 
@@ -75,6 +80,24 @@ class Yuv420Renderer(RendererLike, Protocol):
     ) -> None: ...
 
 
+@runtime_checkable
+class RgbaRenderer(RendererLike, Protocol):
+    """A renderer that reads its frame as RGBA straight into a video frame's buffer (the real one, on Mesa's
+    software rasterisers: server/render/framebuffer.py ``read_rgba_into``)."""
+
+    def output_size(self, view: View, foveation: FoveationLayout | None = None) -> tuple[int, int]: ...
+
+    def render_rgba(
+        self,
+        rows: np.ndarray,
+        pose: Pose,
+        view: View,
+        t_s: float | None = None,
+        frame_number: int | None = None,
+        foveation: FoveationLayout | None = None,
+    ) -> None: ...
+
+
 @dataclass(frozen=True)
 class RenderJob:
     """Render ``pose`` (Unity frame, quaternion xyzw) with ``view`` at volumetric playback time ``t_s``, pack it
@@ -93,7 +116,7 @@ class RenderJob:
 
 @dataclass(frozen=True)
 class RenderResult:
-    video: av.VideoFrame  # yuv420p (converted on the GPU) or rgb24 (the encoder converts it)
+    video: av.VideoFrame  # yuv420p (converted on the GPU), or rgba / rgb24 (the encoder converts it)
     render_s: float  # render + read back (+ the conversion on the GPU) (s)
     content_frame: int | None = None  # the volumetric video's frame drawn; None: a static asset
     viewport: tuple[ViewportBox, ...] | None = None  # the boxes drawn (frame.viewport); None: whole eyes
@@ -107,26 +130,50 @@ class DefaultRendererFactory:
 
     For a loaded volumetric video the renderers it makes share one cache of the video's decoded frames
     (``frame_cache``, server/render/frame_cache.py) of up to ``frame_cache_mb`` MB (0: none), so that a looping
-    video is decoded once per server, not every loop of every session."""
+    video is decoded once per server, not every loop of every session. A mesh asset's levels of detail
+    (``mesh_levels``, server/render/mesh_levels_pool.py) are built once too, from the first session on, and each
+    renderer draws the coarsest that looks within ``mesh_lod_error_px`` of the full mesh (0: full detail always)."""
 
     def __init__(
-        self, asset: str | Path | Asset, backend: str = "auto", frame_cache_mb: float = DEFAULT_BUDGET_MB
+        self,
+        asset: str | Path | Asset,
+        backend: str = "auto",
+        frame_cache_mb: float = DEFAULT_BUDGET_MB,
+        mesh_lod_error_px: float = MAX_ERROR_PX,
     ) -> None:
-        from server.asset import PointCloudVideo, VolumetricVideo
+        from server.asset import PointCloudVideo, TexturedMesh, VolumetricVideo
 
         self.asset = asset
         self.backend = backend
+        self.mesh_lod_error_px = mesh_lod_error_px
         self.frame_cache: DecodedFrameCache | None = None
         if frame_cache_mb > 0 and isinstance(asset, VolumetricVideo | PointCloudVideo):
             name = str(getattr(asset, "path", "") or type(asset).__name__)
             self.frame_cache = DecodedFrameCache(asset.frame_count, int(frame_cache_mb * 1e6), name=name)
+        #: the asset's mesh levels of detail, built in the background once the first session renders
+        self.mesh_levels: MeshLevelsPool | None = None
+        if mesh_lod_error_px > 0 and isinstance(asset, TexturedMesh | VolumetricVideo):
+            self.mesh_levels = MeshLevelsPool(asset)
 
     def __call__(self) -> RendererLike:
         from server.render.renderer import Renderer
 
+        if self.mesh_levels is not None:
+            self.mesh_levels.start()
         return Renderer(
-            asset=self.asset, backend=self.backend, tag=True, wait_for_frames=False, frame_cache=self.frame_cache
+            asset=self.asset,
+            backend=self.backend,
+            tag=True,
+            wait_for_frames=False,
+            frame_cache=self.frame_cache,
+            mesh_levels=self.mesh_levels,
+            max_error_px=self.mesh_lod_error_px,
         )
+
+    def close(self) -> None:
+        """Stop building mesh levels (the server's shutdown). Idempotent."""
+        if self.mesh_levels is not None:
+            self.mesh_levels.close()
 
 
 class RenderWorker:
@@ -178,6 +225,14 @@ class RenderWorker:
                     foveation=job.foveation,
                     **extra,
                 )
+        if frame is None and isinstance(renderer, RgbaRenderer):
+            width, height = renderer.output_size(job.view, job.foveation, **extra)
+            frame = av.VideoFrame(width, height, "rgba")
+            plane = frame.planes[0]
+            rows = np.frombuffer(plane, np.uint8).reshape(plane.height, plane.line_size)
+            renderer.render_rgba(
+                rows, job.pose, job.view, t_s=job.t_s, frame_number=job.frame_number, foveation=job.foveation, **extra
+            )
         if frame is None:
             rgb = renderer.render(
                 job.pose, job.view, t_s=job.t_s, frame_number=job.frame_number, foveation=job.foveation, **extra

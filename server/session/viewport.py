@@ -73,14 +73,24 @@ class ContentViewport:
     ) -> ViewportRequest:
         """This frame's request: ``scale`` the quality controller's (0, 1], ``lookahead_ms`` the frame's, and the
         session's recent registration errors (angle deg, position m) for the margin."""
-        recent = np.asarray(list(registration), dtype=float).reshape(-1, 2)
+        recent = np.array(registration, dtype=float).reshape(-1, 2)
         p95_deg = p95_m = None
         if len(recent) >= MIN_REGISTRATIONS:
-            p95_deg, p95_m = (float(v) for v in np.percentile(recent, 95, axis=0))
+            p95_deg, p95_m = (float(v) for v in p95_columns(recent))
         distance_m = float(np.linalg.norm(np.asarray(head_position_m, dtype=float) - CONTENT_CENTRE_M))
         margin_deg = expected_error_deg(lookahead_ms, p95_deg, p95_m, distance_m)
         budget = scale * scale * self.view.width * self.view.height
         return ViewportRequest(self.video_size, 1.0, margin_deg, self.reserved_top_px, pixel_budget=budget)
+
+
+def p95_columns(values: np.ndarray) -> np.ndarray:
+    """Each column's 95th percentile, as ``np.percentile(values, 95, axis=0)`` computes it (linear between the
+    two nearest ranks), without its general machinery, which costs several times more on every frame."""
+    ranked = np.sort(values, axis=0)
+    position = 0.95 * (len(ranked) - 1)
+    below = int(position)
+    above = min(below + 1, len(ranked) - 1)
+    return ranked[below] + (position - below) * (ranked[above] - ranked[below])
 
 
 def shaped_video_size(budget_size: tuple[int, int], boxes: tuple[ViewportBox, ...] | None) -> tuple[int, int]:

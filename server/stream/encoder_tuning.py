@@ -21,7 +21,7 @@ sent 1.74x its target; :func:`frame_rate` gives the stream's real rate from its 
 :func:`recipe` hands these to the RTC seam's one encoder factory (server/rtc/encoders.py), which opens each
 stream's context with them (server/stream/hwaccel.py adds NVENC when it chooses it). Both codecs take the render
 worker's frames as they come (server/render/worker.py): ``yuv420p`` when the renderer converted on the GPU, else
-``rgb24``, which :func:`yuv420p_frame` converts, on the encoder's thread."""
+``rgba`` (or a test renderer's ``rgb24``), which :func:`yuv420p_frame` converts, on the encoder's thread."""
 
 from __future__ import annotations
 

@@ -59,7 +59,7 @@ def create_app(
     if renderer_factory is None:
         if asset is None:
             asset = load_asset(config.asset or default_asset_path())
-        factory = DefaultRendererFactory(asset, config.backend, config.frame_cache_mb)
+        factory = DefaultRendererFactory(asset, config.backend, config.frame_cache_mb, config.mesh_lod_error_px)
         if factory.frame_cache is not None:
             metrics.watch_frame_cache(factory.frame_cache)
         renderer_factory = factory
@@ -82,6 +82,13 @@ def create_app(
     app.router.add_get("/metrics", metrics_handler)
     add_static_routes(app, config.static_dir)
     app.on_shutdown.append(close_sessions)
+    close_factory = getattr(renderer_factory, "close", None)
+    if callable(close_factory):
+
+        async def stop_building(_: web.Application) -> None:
+            close_factory()
+
+        app.on_cleanup.append(stop_building)
     return app
 
 

@@ -69,7 +69,8 @@ async def _check_renderer(config: ServerConfig, asset: Any) -> str:
     """Start one renderer of ``asset`` (opens GL) and close it: fail at start-up, not later."""
     from server.render.worker import DefaultRendererFactory, RenderWorker
 
-    worker = RenderWorker(DefaultRendererFactory(asset, config.backend, 0), name="vvcast-render-check")
+    # no frame cache, no mesh levels: one renderer, opened and closed
+    worker = RenderWorker(DefaultRendererFactory(asset, config.backend, 0, 0), name="vvcast-render-check")
     try:
         await worker.start()
         return f"{worker.backend_name} [{worker.gl_renderer}]"

@@ -135,7 +135,7 @@ def test_the_render_worker_hands_over_the_boxes_and_the_depth(on_gpu: bool) -> N
 
     result = asyncio.run(run())
     assert (result.video.width, result.video.height) == (640, 480)
-    assert result.video.format.name == ("yuv420p" if on_gpu else "rgb24")
+    assert result.video.format.name == ("yuv420p" if on_gpu else "rgba")
     assert result.viewport is not None and [b.eye for b in result.viewport] == [0, 1]
     assert result.depth is not None and len(result.depth.eyes) == 2 and result.depth.rows == 32
     if on_gpu:

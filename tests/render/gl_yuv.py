@@ -117,7 +117,7 @@ def test_odd_sizes_are_refused(renderer: Renderer) -> None:
 @pytest.mark.parametrize("on_gpu", [True, False])
 def test_render_worker_hands_the_encoder_the_same_frame(on_gpu: bool) -> None:
     """The session's render worker: with the GPU conversion it hands over the yuv420p frame the pass filled;
-    without, the RGB picture, which the encoder converts with swscale (``yuv420p_frame``, on the encoder's thread).
+    without, the RGBA picture, which the encoder converts with swscale (``yuv420p_frame``, on the encoder's thread).
     Either way, as the encoder gets it, a yuv420p frame whose luma carries the tag, the same picture."""
     import asyncio
 
@@ -138,7 +138,7 @@ def test_render_worker_hands_the_encoder_the_same_frame(on_gpu: bool) -> None:
             await worker.close()
 
     handed = asyncio.run(run())
-    assert handed.format.name == ("yuv420p" if on_gpu else "rgb24")
+    assert handed.format.name == ("yuv420p" if on_gpu else "rgba")
     handed.pts, handed.time_base = 1234, fractions.Fraction(1, 90_000)
     video = yuv420p_frame(handed)
     assert video.format.name == "yuv420p" and (video.width, video.height) == (776, 414)
