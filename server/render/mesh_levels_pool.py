@@ -25,7 +25,7 @@ import logging
 import multiprocessing
 import os
 import threading
-from concurrent.futures import Future, ProcessPoolExecutor
+from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -42,8 +42,6 @@ if TYPE_CHECKING:
 
 LOG = logging.getLogger("vvcast.render")
 
-#: frames built per task: one Draco reader per task in the child
-FRAMES_PER_TASK = 10
 #: the default budget (MB): the demo's 60 frames' levels take about 57 MB
 DEFAULT_BUDGET_MB = 256
 #: bump when the levels built from the same mesh change (the algorithm, its libraries' behaviour)
@@ -129,22 +127,31 @@ def _low_priority() -> None:
     os.setpriority(os.PRIO_PROCESS, 0, 19)
 
 
-def _build_frames(asset: VolumetricVideo | TexturedMesh, start: int, stop: int) -> list[MeshLevels]:
-    """In the child: the levels of frames ``start .. stop - 1`` (a static mesh: its one mesh, frame 0)."""
+def _child(asset: VolumetricVideo | TexturedMesh, out: Connection) -> None:
+    """The child: each frame's levels (a static mesh: its one mesh, frame 0) sent as built, in order; an error
+    sent instead, for the parent to log."""
     from server.asset import TexturedMesh
 
-    if isinstance(asset, TexturedMesh):
-        return [build_levels(asset.mesh)]
-    reader = asset.reader()
+    _low_priority()
     try:
-        return [build_levels(reader.mesh(i)) for i in range(start, stop)]
+        if isinstance(asset, TexturedMesh):
+            out.send(build_levels(asset.mesh))
+            return
+        reader = asset.reader()
+        try:
+            for i in range(asset.frame_count):
+                out.send(build_levels(reader.mesh(i)))
+        finally:
+            reader.close()
+    except Exception as e:
+        out.send(e)
     finally:
-        reader.close()
+        out.close()
 
 
 class MeshLevelsPool:
     """The levels of ``asset``'s meshes (a TexturedMesh: one; a mesh VolumetricVideo: one per frame) by frame
-    index, once built. ``start`` begins building (idempotent); ``close`` stops."""
+    index, once built or loaded. ``start`` begins (idempotent); ``close`` stops (the child is ended)."""
 
     def __init__(
         self,
@@ -158,19 +165,19 @@ class MeshLevelsPool:
         self.frame_count = 1 if isinstance(asset, TexturedMesh) else asset.frame_count
         self.budget_bytes = budget_bytes
         self.cache_dir = default_cache_dir() if cache_dir is None else cache_dir
-        #: where the levels came from: "" (not yet), "built" or "cache"
+        #: where the levels came from: "" (not yet, or never), "built" or "cache"
         self.source = ""
         self._levels: dict[int, MeshLevels] = {}
         self._bytes = 0
         self._lock = threading.Lock()
-        self._pool: ProcessPoolExecutor | None = None
+        self._child: multiprocessing.process.BaseProcess | None = None
         self._started = False
         self._off = False
         self._closed = False
         self._cache_path: Path | None = None
 
     def get(self, index: int) -> MeshLevels | None:
-        """Frame ``index``'s levels, or None while they are not built (or never will be)."""
+        """Frame ``index``'s levels, or None while they are not here (or never will be)."""
         return self._levels.get(index)
 
     @property
@@ -182,8 +189,14 @@ class MeshLevelsPool:
     def nbytes(self) -> int:
         return self._bytes
 
+    @property
+    def building(self) -> bool:
+        """Whether the child is building levels now."""
+        child = self._child
+        return child is not None and child.is_alive()
+
     def start(self) -> None:
-        """Load the levels from the cache, or start building them (a background thread; idempotent)."""
+        """Load the levels from the cache, or build them (a background thread and a child; idempotent)."""
         with self._lock:
             if self._started or self._closed:
                 return
@@ -194,64 +207,81 @@ class MeshLevelsPool:
         try:
             self._cache_path = self.cache_dir / f"{cache_key(self.asset)}.npz"
         except OSError as e:
-            LOG.warning("mesh levels: cannot read the asset's meshes for the cache key (%s): not cached", e)
+            LOG.warning("mesh levels: cannot read the asset's meshes for the cache key (%s): not kept", e)
         path = self._cache_path
         if path is not None and path.exists():
             try:
                 levels = load(path, self.frame_count)
             except (OSError, ValueError, KeyError) as e:
-                LOG.warning("mesh levels: the cache %s is unreadable (%s): building them again", path, e)
+                LOG.warning("mesh levels: the kept file %s is unreadable (%s): building them again", path, e)
             else:
                 with self._lock:
-                    if not self._closed:
-                        for index, level in enumerate(levels):
-                            self._keep(index, level)
-                        self.source = "cache" if not self._off else ""
+                    if self._closed:
+                        return
+                    for index, level in enumerate(levels):
+                        if not self._keep(index, level):
+                            return
+                    self.source = "cache"
                 LOG.info("mesh levels of detail loaded from %s: %d frame(s)", path, len(levels))
                 return
+        self._build()
+
+    def _build(self) -> None:
+        """Start the child and keep each frame's levels as it sends them; write them to the cache when all are here."""
+        ctx = _context()
+        receive, send = ctx.Pipe(duplex=False)
         with self._lock:
             if self._closed or self._off:
                 return
-            self._pool = ProcessPoolExecutor(max_workers=1, mp_context=_context(), initializer=_low_priority)
-            for start in range(0, self.frame_count, FRAMES_PER_TASK):
-                stop = min(start + FRAMES_PER_TASK, self.frame_count)
-                future = self._pool.submit(_build_frames, self.asset, start, stop)
-                future.add_done_callback(lambda f, s=start: self._done(s, f))
-
-    def _done(self, start: int, future: Future[list[MeshLevels]]) -> None:
-        if future.cancelled():
-            return
-        error = future.exception()
-        with self._lock:
-            if self._off or self._closed:
-                return
-            if error is not None:
-                self._stop(f"building the mesh levels of frames {start}.. failed ({error!r}): drawn at full detail")
-                return
-            for offset, levels in enumerate(future.result()):
-                if not self._keep(start + offset, levels):
+            self._child = ctx.Process(target=_child, args=(self.asset, send), name="vvcast-mesh-levels", daemon=True)
+            self._child.start()
+        send.close()
+        complete: list[MeshLevels] | None = None
+        try:
+            for index in range(self.frame_count):
+                try:
+                    levels = receive.recv()
+                except (EOFError, OSError):
+                    with self._lock:
+                        if not self._closed:
+                            self._stop("mesh levels: the child ended before building them all: drawn at full detail")
                     return
-            if len(self._levels) < self.frame_count:
-                return
-            self.source = "built"
+                with self._lock:
+                    if self._closed or self._off:
+                        return
+                    if isinstance(levels, BaseException):
+                        self._stop(f"mesh levels: building them failed ({levels!r}): drawn at full detail")
+                        return
+                    if not self._keep(index, levels):
+                        return
+            with self._lock:
+                self.source = "built"
+                complete = [self._levels[i] for i in range(self.frame_count)]
             LOG.info("mesh levels of detail built: %d frame(s), %.0f MB", self.frame_count, self._bytes / 1e6)
-            complete = [self._levels[i] for i in range(self.frame_count)]
-            path = self._cache_path
-            pool, self._pool = self._pool, None
-        if pool is not None:
-            pool.shutdown(wait=False)  # the child has nothing left to build
-        if path is not None:
+        finally:
+            receive.close()
+            self._end_child()
+        path = self._cache_path
+        if path is not None and complete is not None:
             try:
                 save(path, complete)
             except OSError as e:
                 LOG.warning("mesh levels: cannot keep them in %s (%s): built again at the next start", path, e)
+
+    def _end_child(self) -> None:
+        with self._lock:
+            child, self._child = self._child, None
+        if child is not None:
+            if child.is_alive():
+                child.terminate()
+            child.join(5.0)
 
     def _keep(self, index: int, levels: MeshLevels) -> bool:
         """With the lock held: keep frame ``index``'s levels within the budget; False (and off) when over it."""
         size = frame_nbytes(levels.mesh)
         if self._bytes + size > self.budget_bytes or size * self.frame_count > self.budget_bytes:
             self._stop(
-                f"the mesh levels need about {size * self.frame_count / 1e6:.0f} MB, over the "
+                f"mesh levels: they need about {size * self.frame_count / 1e6:.0f} MB, over the "
                 f"{self.budget_bytes / 1e6:.0f} MB budget: drawn at full detail"
             )
             return False
@@ -263,18 +293,16 @@ class MeshLevelsPool:
         return True
 
     def _stop(self, why: str) -> None:
-        """With the lock held: drop every level and build no more."""
+        """With the lock held: drop every level and build no more (the child is ended by its reader)."""
         LOG.warning(why)
         self._off = True
         self._levels = {}
         self._bytes = 0
-        if self._pool is not None:
-            self._pool.shutdown(wait=False, cancel_futures=True)
 
     def close(self) -> None:
-        """Stop building (the child ends after the frame it is on). Idempotent."""
+        """Stop: the child, if building, is ended where it is (SIGTERM). Idempotent."""
         with self._lock:
             self._closed = True
-            pool, self._pool = self._pool, None
-        if pool is not None:
-            pool.shutdown(wait=False, cancel_futures=True)
+            child = self._child
+        if child is not None and child.is_alive():
+            child.terminate()

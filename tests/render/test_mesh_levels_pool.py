@@ -55,7 +55,7 @@ def test_built_in_the_background_then_kept_and_loaded(figure: Any, tmp_path: Pat
     again.start()
     try:
         _wait(again, lambda: again.get(0) is not None)
-        assert again.source == "cache" and again._pool is None  # loaded: no child started
+        assert again.source == "cache" and again._child is None  # loaded: no child started
         loaded = again.get(0)
         assert loaded is not None and loaded.faces == built.faces
         np.testing.assert_array_equal(loaded.mesh.faces, built.mesh.faces)
@@ -137,4 +137,19 @@ def test_close_before_start_builds_nothing(figure: Any, tmp_path: Path) -> None:
     pool.close()
     pool.start()
     time.sleep(0.2)
-    assert pool._pool is None and pool.get(0) is None and not any(tmp_path.iterdir())
+    assert pool._child is None and pool.get(0) is None and not any(tmp_path.iterdir())
+
+
+def test_close_ends_a_child_that_is_building(tmp_path: Path) -> None:
+    """A server that stops while its levels are being built does not wait for them: the child is ended."""
+    video = load(assets.default_asset_path())  # 60 frames: seconds of building
+    pool = MeshLevelsPool(video, cache_dir=tmp_path)
+    pool.start()
+    _wait(pool, lambda: pool.building)
+    child = pool._child
+    assert child is not None and pool.built < video.frame_count
+    pool.close()
+    child.join(10.0)
+    assert not child.is_alive()
+    _wait(pool, lambda: pool._child is None)
+    assert not any(tmp_path.iterdir()), "nothing kept from a build that did not finish"
