@@ -1,6 +1,7 @@
 """The render thread's frame path on this machine's GL, per frame, as a session runs it: render at a recorded head
 pose, hand the encoder a video frame, and the encoder thread's conversion to YUV 4:2:0, for the ways the server has
-had of doing it, interleaved frame by frame so that the box's load falls on all of them alike:
+had of doing it, interleaved frame by frame (each first, second and third in turn) so that the box's load falls on
+all of them alike:
 
 - ``rgb copy``: read RGB, copy it into a PyAV frame (``from_ndarray``), swscale rgb24 -> yuv420p;
 - ``rgba``: read RGBA straight into the PyAV frame's rows, swscale rgba -> yuv420p;
@@ -113,7 +114,7 @@ def main(argv: list[str] | None = None) -> None:
                 i = (k * 2) % len(trace.t_s)  # 30 fps along a 60 Hz recording
                 pose = Pose(float(trace.t_s[i]), trace.position_m[i], trace.orientation_xyzw[i])
                 t_s = k / 30.0
-                for way in VARIANTS:
+                for way in VARIANTS[k % 3 :] + VARIANTS[: k % 3]:  # each way first, second and third in turn
                     r = renderers[way]
                     extra = {} if request is None else {"viewport": request}
                     with LockLatency() as latency:
