@@ -70,8 +70,8 @@ COPY benchmarks/gpu_check.py /app/benchmarks/gpu_check.py
 ENV PATH=/opt/venv/bin:$PATH PYTHONUNBUFFERED=1
 
 # The demo asset, built by the project's own generator into the image (the volume at /data is for your own
-# assets and recorded traces).
-RUN vvcast assets build
+# assets and recorded traces), and its mesh levels of detail beside it (docs/rendering.md).
+RUN vvcast assets build && python -m server.render.mesh_levels_pool
 
 # /data: the volume (token, TLS, assets, traces; also $HOME, for Mesa's shader cache). /turn-secret: the TURN
 # secret's own volume, shared with the turn service and holding nothing else. compose.yaml runs the container

@@ -40,4 +40,6 @@ fi
 
 if .venv/bin/vvcast assets --help >/dev/null 2>&1; then
   .venv/bin/vvcast assets build
+  # the demo's mesh levels of detail, beside it: no server then builds them in the background (docs/rendering.md)
+  .venv/bin/python -m server.render.mesh_levels_pool
 fi

@@ -127,6 +127,46 @@ def _low_priority() -> None:
     os.setpriority(os.PRIO_PROCESS, 0, 19)
 
 
+#: the folder beside an asset that holds its levels when built ahead (``python -m server.render.mesh_levels_pool``)
+BESIDE_DIR = ".mesh-levels"
+
+
+def beside_dir(asset: VolumetricVideo | TexturedMesh) -> Path:
+    """Where levels built ahead of serving sit: a folder beside the asset's files (read-only at serving time)."""
+    from server.asset import TexturedMesh
+
+    return (asset.path.parent if isinstance(asset, TexturedMesh) else asset.path) / BESIDE_DIR
+
+
+def _build_range(asset: VolumetricVideo | TexturedMesh, start: int, stop: int) -> list[MeshLevels]:
+    """Frames ``start .. stop - 1``'s levels (a static mesh: its one mesh)."""
+    from server.asset import TexturedMesh
+
+    if isinstance(asset, TexturedMesh):
+        return [build_levels(asset.mesh)]
+    reader = asset.reader()
+    try:
+        return [build_levels(reader.mesh(i)) for i in range(start, stop)]
+    finally:
+        reader.close()
+
+
+def build_beside(asset: VolumetricVideo | TexturedMesh, workers: int = 1) -> Path:
+    """Build all of ``asset``'s levels now, on ``workers`` processes, into :func:`beside_dir`; the file written.
+    An install or image build runs it for the demo, so that no server builds them in the background."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    count = 1 if not hasattr(asset, "frame_count") else asset.frame_count
+    step = max(1, -(-count // max(1, workers * 4)))
+    ranges = [(start, min(start + step, count)) for start in range(0, count, step)]
+    with ProcessPoolExecutor(max_workers=max(1, workers), mp_context=_context()) as pool:
+        parts = list(pool.map(_build_range, [asset] * len(ranges), *zip(*ranges, strict=True)))
+    levels = [level for part in parts for level in part]
+    path = beside_dir(asset) / f"{cache_key(asset)}.npz"
+    save(path, levels)
+    return path
+
+
 def _child(asset: VolumetricVideo | TexturedMesh, out: Connection) -> None:
     """The child: each frame's levels (a static mesh: its one mesh, frame 0) sent as built, in order; an error
     sent instead, for the parent to log."""
@@ -143,7 +183,7 @@ def _child(asset: VolumetricVideo | TexturedMesh, out: Connection) -> None:
                 out.send(build_levels(reader.mesh(i)))
         finally:
             reader.close()
-    except Exception as e:
+    except Exception as e:  # any failure: the parent logs it
         out.send(e)
     finally:
         out.close()
@@ -190,6 +230,11 @@ class MeshLevelsPool:
         return self._bytes
 
     @property
+    def settled(self) -> bool:
+        """Whether the pool is done: every frame's levels here, or none coming (off, or closed)."""
+        return len(self._levels) == self.frame_count or self._off or self._closed
+
+    @property
     def building(self) -> bool:
         """Whether the child is building levels now."""
         child = self._child
@@ -209,6 +254,9 @@ class MeshLevelsPool:
         except OSError as e:
             LOG.warning("mesh levels: cannot read the asset's meshes for the cache key (%s): not kept", e)
         path = self._cache_path
+        if path is not None and not path.exists():
+            ahead = beside_dir(self.asset) / path.name
+            path = ahead if ahead.exists() else path
         if path is not None and path.exists():
             try:
                 levels = load(path, self.frame_count)
@@ -306,3 +354,30 @@ class MeshLevelsPool:
             child = self._child
         if child is not None and child.is_alive():
             child.terminate()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m server.render.mesh_levels_pool [ASSET] [--workers N]``: build ASSET's levels (default: the
+    server's default asset, the demo) beside it."""
+    import argparse
+    import time
+
+    from server.asset import TexturedMesh, VolumetricVideo, load
+    from server.asset.default import default_asset_path
+
+    parser = argparse.ArgumentParser(description="build an asset's mesh levels of detail beside it, ahead of serving")
+    parser.add_argument("asset", nargs="?", help="the asset (default: the demo)")
+    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="processes (default: the cores)")
+    args = parser.parse_args(argv)
+    asset = load(args.asset or default_asset_path())
+    if not isinstance(asset, TexturedMesh | VolumetricVideo):
+        print(f"{args.asset or 'the default asset'}: not a mesh asset, no levels to build")
+        return 0
+    t0 = time.perf_counter()
+    path = build_beside(asset, args.workers)
+    print(f"wrote {path} ({path.stat().st_size / 1e6:.0f} MB) in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

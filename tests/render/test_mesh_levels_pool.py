@@ -142,8 +142,16 @@ def test_close_before_start_builds_nothing(figure: Any, tmp_path: Path) -> None:
 
 def test_close_ends_a_child_that_is_building(tmp_path: Path) -> None:
     """A server that stops while its levels are being built does not wait for them: the child is ended."""
-    video = load(assets.default_asset_path())  # 60 frames: seconds of building
-    pool = MeshLevelsPool(video, cache_dir=tmp_path)
+    import shutil
+
+    demo = assets.default_asset_path()
+    copy = tmp_path / "demo"
+    copy.mkdir()
+    for part in demo.parent.glob(f"{demo.stem}.*"):  # the demo video, without the levels built ahead beside it
+        shutil.copy(part, copy / part.name)
+    video = load(copy / demo.name)  # 60 frames: seconds of building
+    cache = tmp_path / "cache"
+    pool = MeshLevelsPool(video, cache_dir=cache)
     pool.start()
     _wait(pool, lambda: pool.building)
     child = pool._child
@@ -152,4 +160,28 @@ def test_close_ends_a_child_that_is_building(tmp_path: Path) -> None:
     child.join(10.0)
     assert not child.is_alive()
     _wait(pool, lambda: pool._child is None)
-    assert not any(tmp_path.iterdir()), "nothing kept from a build that did not finish"
+    assert not cache.exists() or not any(cache.iterdir()), "nothing kept from a build that did not finish"
+
+
+def test_levels_built_ahead_beside_the_asset_are_used(tmp_path: Path) -> None:
+    """``python -m server.render.mesh_levels_pool ASSET`` (what the install and the image run for the demo) writes
+    the levels beside the asset; a server's pool then loads them from there and starts no child."""
+    import shutil
+
+    from server.render.mesh_levels_pool import beside_dir, main
+
+    for name in ("figure.drc", "figure.png"):
+        shutil.copy(assets.static_asset_path().parent / name, tmp_path / name)
+    figure = load(tmp_path / "figure.drc")
+    assert main([str(tmp_path / "figure.drc"), "--workers", "1"]) == 0
+    ahead = beside_dir(figure) / f"{cache_key(figure)}.npz"
+    assert ahead.exists() and ahead.parent == tmp_path / ".mesh-levels"
+    cache = tmp_path / "user-cache"
+    pool = MeshLevelsPool(figure, cache_dir=cache)
+    pool.start()
+    try:
+        _wait(pool, lambda: pool.get(0) is not None)
+        assert pool.source == "cache" and pool._child is None
+    finally:
+        pool.close()
+    assert not cache.exists(), "nothing written to the user's cache"

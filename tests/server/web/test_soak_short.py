@@ -15,7 +15,7 @@ from test_server import send_poses
 
 from server.config import ServerConfig
 
-pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
 
 
 def _rss_mb() -> float:
@@ -57,6 +57,14 @@ def test_sessions_come_and_go_and_leave_nothing_behind():
             for _ in range(2):  # warm-up: the pools that stay (the loop's default executor), the allocator's arenas
                 await round_of_four(url)
             await asyncio.sleep(5.0)
+            # the server's one-time mesh levels of detail (the demo's: 57 MB, built in the background in a low-priority
+            # child unless kept from an earlier start) land before the measured rounds, as its decoded frames do
+            levels = state.context.renderer_factory.mesh_levels
+            for _ in range(3000):
+                if levels is None or levels.settled:
+                    break
+                await asyncio.sleep(0.1)
+            assert levels is None or levels.settled, "the mesh levels were not built within 300 s"
             idle = (len(_threads()), _fds())
             rss = [_rss_mb()]
             for _ in range(3):
