@@ -52,6 +52,12 @@ class Slowed:
         self._sleep(planes[0].size)
         return out
 
+    def render_rgba(self, rows: Any, *args: Any, **kw: Any) -> Any:
+        """The real renderer's way on Mesa (into the video frame's rows, 4 bytes a pixel): slowed as the others."""
+        out = self._real.render_rgba(rows, *args, **kw)
+        self._sleep(rows.size // 4)
+        return out
+
     def close(self) -> None:
         self._real.close()
 
