@@ -64,10 +64,9 @@ def test_built_in_the_background_then_kept_and_loaded(figure: Any, tmp_path: Pat
         again.close()
 
 
-def test_a_damaged_cache_is_rebuilt(figure: Any, tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
-    kept = tmp_path / f"{cache_key(figure)}.npz"
-    kept.write_bytes(b"not an npz")
-    pool = MeshLevelsPool(figure, cache_dir=tmp_path)
+def _rebuilt_despite(figure: Any, cache_dir: Path, caplog: pytest.LogCaptureFixture) -> list[str]:
+    """Run a pool over ``cache_dir`` until it has the figure's levels; it built them: the warnings it logged."""
+    pool = MeshLevelsPool(figure, cache_dir=cache_dir)
     with caplog.at_level(logging.WARNING, logger="vvcast.render"):
         pool.start()
         try:
@@ -75,23 +74,21 @@ def test_a_damaged_cache_is_rebuilt(figure: Any, tmp_path: Path, caplog: pytest.
         finally:
             pool.close()
     assert pool.source == "built"
-    assert any("unreadable" in r.getMessage() and str(kept) in r.getMessage() for r in caplog.records)
+    return [r.getMessage() for r in caplog.records]
+
+
+def test_a_damaged_cache_is_rebuilt(figure: Any, tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    kept = tmp_path / f"{cache_key(figure)}.npz"
+    kept.write_bytes(b"not an npz")
+    warnings = _rebuilt_despite(figure, tmp_path, caplog)
+    assert any("unreadable" in w and str(kept) in w for w in warnings)
 
 
 def test_levels_of_another_asset_are_refused(figure: Any, tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
     """A kept file whose frame count is not the asset's (a key collision, a hand-copied file) is not used."""
-    kept = tmp_path / f"{cache_key(figure)}.npz"
     levels = build_levels(figure.mesh)
-    save(kept, [levels, levels])
-    pool = MeshLevelsPool(figure, cache_dir=tmp_path)
-    with caplog.at_level(logging.WARNING, logger="vvcast.render"):
-        pool.start()
-        try:
-            _wait(pool, lambda: pool.get(0) is not None)
-        finally:
-            pool.close()
-    assert pool.source == "built"
-    assert any("levels of 2 frames" in r.getMessage() for r in caplog.records)
+    save(tmp_path / f"{cache_key(figure)}.npz", [levels, levels])
+    assert any("levels of 2 frames" in w for w in _rebuilt_despite(figure, tmp_path, caplog))
 
 
 def test_over_the_budget_nothing_is_kept(figure: Any, tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
