@@ -96,3 +96,13 @@ def test_the_frame_is_reshaped_when_the_boxes_shape_moves_and_not_more_often() -
     assert tall.reshaped(_boxes(620, 790), now_s=200.0) is None  # about the same shape: kept (no key frame)
     wide = tall.reshaped(_boxes(1000, 400), now_s=200.0)
     assert wide is not None and wide.video_size[0] / wide.video_size[1] > 3
+
+
+def test_the_margins_p95_is_numpys() -> None:
+    """The p95 the margin takes of the recent registration errors, computed directly, is ``np.percentile``'s."""
+    from server.session.viewport import p95_columns
+
+    rng = np.random.default_rng(3)
+    for n in (10, 11, 37, 90):
+        errors = rng.gamma(2.0, 1.0, size=(n, 2))
+        np.testing.assert_allclose(p95_columns(errors), np.percentile(errors, 95, axis=0), rtol=1e-12)
