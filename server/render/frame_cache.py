@@ -39,12 +39,13 @@ def frame_nbytes(frame: Any) -> int:
     return 0
 
 
-def _freeze(frame: Any) -> None:
+def freeze(frame: Any) -> None:
+    """Make a decoded frame's arrays (a dataclass's, recursively) read-only: shared by threads, never written."""
     if isinstance(frame, np.ndarray):
         frame.flags.writeable = False
     elif dataclasses.is_dataclass(frame) and not isinstance(frame, type):
         for f in dataclasses.fields(frame):
-            _freeze(getattr(frame, f.name))
+            freeze(getattr(frame, f.name))
 
 
 class DecodedFrameCache:
@@ -95,7 +96,7 @@ class DecodedFrameCache:
             if estimate > self.budget_bytes:
                 self._disable(estimate)
                 return
-            _freeze(frame)
+            freeze(frame)
             self._frames[index] = frame
             self._sizes[index] = size
             self.bytes = total

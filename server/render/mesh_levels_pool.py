@@ -25,6 +25,7 @@ import logging
 import multiprocessing
 import os
 import threading
+from collections.abc import Iterator
 from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -34,7 +35,7 @@ import numpy as np
 from server.asset.atomic import replace_with
 from server.asset.types import MeshFrame
 from server.render import mesh_lod
-from server.render.frame_cache import frame_nbytes
+from server.render.frame_cache import frame_nbytes, freeze
 from server.render.mesh_lod import MeshLevels, build_levels
 
 if TYPE_CHECKING:
@@ -138,17 +139,31 @@ def beside_dir(asset: VolumetricVideo | TexturedMesh) -> Path:
     return (asset.path.parent if isinstance(asset, TexturedMesh) else asset.path) / BESIDE_DIR
 
 
-def _build_range(asset: VolumetricVideo | TexturedMesh, start: int, stop: int) -> list[MeshLevels]:
-    """Frames ``start .. stop - 1``'s levels (a static mesh: its one mesh)."""
+def frame_count(asset: VolumetricVideo | TexturedMesh) -> int:
+    """The meshes an asset's levels are kept for: a static mesh's one, a volumetric video's frames."""
+    from server.asset import TexturedMesh
+
+    return 1 if isinstance(asset, TexturedMesh) else asset.frame_count
+
+
+def _levels_of(asset: VolumetricVideo | TexturedMesh, start: int, stop: int) -> Iterator[MeshLevels]:
+    """Frames ``start .. stop - 1``'s levels one by one as built (a static mesh: its one mesh)."""
     from server.asset import TexturedMesh
 
     if isinstance(asset, TexturedMesh):
-        return [build_levels(asset.mesh)]
+        yield build_levels(asset.mesh)
+        return
     reader = asset.reader()
     try:
-        return [build_levels(reader.mesh(i)) for i in range(start, stop)]
+        for i in range(start, stop):
+            yield build_levels(reader.mesh(i))
     finally:
         reader.close()
+
+
+def _build_range(asset: VolumetricVideo | TexturedMesh, start: int, stop: int) -> list[MeshLevels]:
+    """Frames ``start .. stop - 1``'s levels (a pool worker's share of ``build_beside``)."""
+    return list(_levels_of(asset, start, stop))
 
 
 def build_beside(asset: VolumetricVideo | TexturedMesh, workers: int = 1) -> Path:
@@ -156,7 +171,7 @@ def build_beside(asset: VolumetricVideo | TexturedMesh, workers: int = 1) -> Pat
     An install or image build runs it for the demo, so that no server builds them in the background."""
     from concurrent.futures import ProcessPoolExecutor
 
-    count = 1 if not hasattr(asset, "frame_count") else asset.frame_count
+    count = frame_count(asset)
     step = max(1, -(-count // max(1, workers * 4)))
     ranges = [(start, min(start + step, count)) for start in range(0, count, step)]
     with ProcessPoolExecutor(max_workers=max(1, workers), mp_context=_context()) as pool:
@@ -170,19 +185,10 @@ def build_beside(asset: VolumetricVideo | TexturedMesh, workers: int = 1) -> Pat
 def _child(asset: VolumetricVideo | TexturedMesh, out: Connection) -> None:
     """The child: each frame's levels (a static mesh: its one mesh, frame 0) sent as built, in order; an error
     sent instead, for the parent to log."""
-    from server.asset import TexturedMesh
-
     _low_priority()
     try:
-        if isinstance(asset, TexturedMesh):
-            out.send(build_levels(asset.mesh))
-            return
-        reader = asset.reader()
-        try:
-            for i in range(asset.frame_count):
-                out.send(build_levels(reader.mesh(i)))
-        finally:
-            reader.close()
+        for levels in _levels_of(asset, 0, frame_count(asset)):
+            out.send(levels)
     except Exception as e:  # any failure: the parent logs it
         out.send(e)
     finally:
@@ -199,10 +205,8 @@ class MeshLevelsPool:
         budget_bytes: int = int(DEFAULT_BUDGET_MB * 1e6),
         cache_dir: Path | None = None,
     ) -> None:
-        from server.asset import TexturedMesh
-
         self.asset = asset
-        self.frame_count = 1 if isinstance(asset, TexturedMesh) else asset.frame_count
+        self.frame_count = frame_count(asset)
         self.budget_bytes = budget_bytes
         self.cache_dir = default_cache_dir() if cache_dir is None else cache_dir
         #: where the levels came from: "" (not yet, or never), "built" or "cache"
@@ -333,9 +337,7 @@ class MeshLevelsPool:
                 f"{self.budget_bytes / 1e6:.0f} MB budget: drawn at full detail"
             )
             return False
-        for array in (levels.mesh.positions_m, levels.mesh.faces, levels.mesh.uv, levels.mesh.colours):
-            if array is not None:
-                array.flags.writeable = False
+        freeze(levels)
         self._levels[index] = levels
         self._bytes += size
         return True

@@ -117,8 +117,8 @@ def build_levels(
         if len(tri) == 0 or previous - len(tri) < MIN_REDUCTION * (previous - target):
             break
         points = np.asarray(points, np.float64)
-        to_original_m, _, _ = _nearest_on(positions, faces0, points)
-        to_level_m, _, _ = _nearest_on(points, tri, positions)
+        to_original_m = _distance_m(points, positions, faces0)
+        to_level_m = _distance_m(positions, points, tri)
         face, at = _nearest_in_umbrella(points, np.asarray(cluster, np.int64), faces0, original)
         uv = _interpolate(mesh.uv, faces0, original, face, at)
         colours = _interpolate(mesh.colours, faces0, original, face, at)
@@ -144,15 +144,12 @@ def build_levels(
     return MeshLevels(merged, tuple(ranges), tuple(errors))
 
 
-def _nearest_on(
-    vertices: np.ndarray, faces: np.ndarray, points: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """For each point its distance to the surface ``(vertices, faces)`` (m), the face it is nearest to and the
-    closest point on it (libigl's AABB tree: exact)."""
+def _distance_m(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Each point's distance (m) to the surface ``(vertices, faces)`` (libigl's AABB tree: exact)."""
     import igl
 
-    squared, face, closest = igl.point_mesh_squared_distance(points, vertices, faces)
-    return np.sqrt(squared), np.asarray(face, np.int64), np.asarray(closest, np.float64)
+    squared, _, _ = igl.point_mesh_squared_distance(points, vertices, faces)
+    return np.sqrt(squared)
 
 
 def _nearest_in_umbrella(

@@ -206,11 +206,16 @@ class Renderer:
         levels = self._levels
         if levels is None or levels.count == 1 or self._bounds_m is None:
             return 0
+        f_px = abs(float(projection[1, 1])) * height_px / 2.0
+        return levels.choose(f_px / self._nearest_m(pose), self.max_error_px)
+
+    def _nearest_m(self, pose: Pose) -> float:
+        """The distance (m) from the head to the nearest point of the shown content's bounds, at least
+        MIN_DISTANCE_M: what a level of detail is chosen by (a mesh's, a point cloud's)."""
+        assert self._bounds_m is not None
         lo, hi = self._bounds_m[0] + self._anchor_m, self._bounds_m[1] + self._anchor_m
         eye = np.asarray(pose.position_m, dtype=float)
-        nearest_m = max(float(np.linalg.norm(eye - np.clip(eye, lo, hi))), MIN_DISTANCE_M)
-        f_px = abs(float(projection[1, 1])) * height_px / 2.0
-        return levels.choose(f_px / nearest_m, self.max_error_px)
+        return max(float(np.linalg.norm(eye - np.clip(eye, lo, hi))), MIN_DISTANCE_M)
 
     def _focal_px(self, view: View) -> float:
         """The largest focal length in pixels of the view's eyes (vertical)."""
@@ -220,11 +225,7 @@ class Renderer:
         """How many levels of detail of frame ``index`` to draw for this pose and view."""
         video = self.asset
         assert isinstance(video, PointCloudVideo)
-        lo = np.asarray(video.bounds_m[0]) + self._anchor_m
-        hi = np.asarray(video.bounds_m[1]) + self._anchor_m
-        eye = np.asarray(pose.position_m, dtype=float)
-        nearest = float(np.linalg.norm(eye - np.clip(eye, lo, hi)))
-        nearest = max(nearest, 0.25)
+        nearest = self._nearest_m(pose)  # the cloud's own bounds (self._bounds_m)
         f_px = self._focal_px(view)
         levels = video.levels
         for k, spacing in enumerate(video.spacing_m):

@@ -60,14 +60,18 @@ class RendererLike(Protocol):
     def close(self) -> None: ...
 
 
+class IntoFrameRenderer(RendererLike, Protocol):
+    """A renderer that reads its frame straight into a video frame's buffers, of ``output_size``."""
+
+    def output_size(self, view: View, foveation: FoveationLayout | None = None) -> tuple[int, int]: ...
+
+
 @runtime_checkable
-class Yuv420Renderer(RendererLike, Protocol):
+class Yuv420Renderer(IntoFrameRenderer, Protocol):
     """A renderer that converts to the encoder's YUV 4:2:0 itself (the real one: on the GPU, server/render/yuv_pass.py)
     and reads the planes straight into a video frame's buffers, when ``yuv_on_gpu``."""
 
     yuv_on_gpu: bool
-
-    def output_size(self, view: View, foveation: FoveationLayout | None = None) -> tuple[int, int]: ...
 
     def render_yuv420(
         self,
@@ -81,11 +85,9 @@ class Yuv420Renderer(RendererLike, Protocol):
 
 
 @runtime_checkable
-class RgbaRenderer(RendererLike, Protocol):
+class RgbaRenderer(IntoFrameRenderer, Protocol):
     """A renderer that reads its frame as RGBA straight into a video frame's buffer (the real one, on Mesa's
     software rasterisers: server/render/framebuffer.py ``read_rgba_into``)."""
-
-    def output_size(self, view: View, foveation: FoveationLayout | None = None) -> tuple[int, int]: ...
 
     def render_rgba(
         self,
@@ -215,9 +217,8 @@ class RenderWorker:
             width, height = renderer.output_size(job.view, job.foveation, **extra)
             if yuv420_fits(width, height):
                 frame = av.VideoFrame(width, height, "yuv420p")
-                planes = tuple(np.frombuffer(p, np.uint8).reshape(p.height, p.line_size) for p in frame.planes)
                 renderer.render_yuv420(
-                    planes,
+                    _plane_rows(frame),
                     job.pose,
                     job.view,
                     t_s=job.t_s,
@@ -228,8 +229,7 @@ class RenderWorker:
         if frame is None and isinstance(renderer, RgbaRenderer):
             width, height = renderer.output_size(job.view, job.foveation, **extra)
             frame = av.VideoFrame(width, height, "rgba")
-            plane = frame.planes[0]
-            rows = np.frombuffer(plane, np.uint8).reshape(plane.height, plane.line_size)
+            (rows,) = _plane_rows(frame)
             renderer.render_rgba(
                 rows, job.pose, job.view, t_s=job.t_s, frame_number=job.frame_number, foveation=job.foveation, **extra
             )
@@ -268,6 +268,11 @@ class RenderWorker:
     @property
     def thread(self) -> threading.Thread | None:
         return self._thread
+
+
+def _plane_rows(frame: av.VideoFrame) -> tuple[np.ndarray, ...]:
+    """Each of ``frame``'s planes as a writeable (rows, line size) uint8 view of its own buffer (rows padded)."""
+    return tuple(np.frombuffer(p, np.uint8).reshape(p.height, p.line_size) for p in frame.planes)
 
 
 def _content_frame(renderer: RendererLike) -> int | None:
