@@ -16,17 +16,30 @@ function isInt(v) {
   return typeof v === "number" && Number.isInteger(v);
 }
 
-function rect(raw, what) {
+/** How far a box may reach past each edge of its eye, as a share of the eye's width and height (the margin
+ * rendered beyond the edge, which reprojection brings into view when the head turns; server/protocol/viewport.py). */
+export const MAX_OVERSCAN = 0.25;
+
+/** The most pixels a box may reach past either edge of an eye `eyePx` pixels wide (or high). */
+export function overscanPx(eyePx) {
+  return Math.floor(MAX_OVERSCAN * eyePx);
+}
+
+function rect(raw, what, signed = false) {
   if (!Array.isArray(raw) || raw.length !== 4) throw new Error(`${what} ${JSON.stringify(raw)} is not [x, y, w, h]`);
   if (!raw.every(isInt)) throw new Error(`${what} ${JSON.stringify(raw)} is not four whole pixels`);
   const [x, y, w, h] = raw;
-  if (x < 0 || y < 0 || w < 1 || h < 1) throw new Error(`${what} ${JSON.stringify(raw)}: x, y must be >= 0 and w, h >= 1`);
+  if (signed && (w < 1 || h < 1)) throw new Error(`${what} ${JSON.stringify(raw)} must have w, h >= 1`);
+  if (!signed && (x < 0 || y < 0 || w < 1 || h < 1)) {
+    throw new Error(`${what} ${JSON.stringify(raw)}: x, y must be >= 0 and w, h >= 1`);
+  }
   return raw.slice();
 }
 
 /**
  * `frame.viewport` -> Map(eye -> {box: [x, y, w, h], video: [x, y, w, h]}) (an eye absent: nothing to draw), or
- * null when the frame has none (whole eyes). Throws on a box that is malformed, outside its eye, a video rect
+ * null when the frame has none (whole eyes). Throws on a box that is malformed, outside its eye grown by
+ * MAX_OVERSCAN of its size past each edge, a video rect
  * outside the decoded frame, or sizes that do not keep one density (up to a pixel of rounding); and on boxes with
  * a `foveation` layout (the frame's `frame.foveation`): content boxes are never packed.
  */
@@ -43,10 +56,12 @@ export function parseViewport(raw, eyes, eyeW, eyeH, videoW, videoH, foveation =
     const eye = entry.eye;
     if (!isInt(eye) || eye < 0 || eye >= eyes) throw new Error(`${where}.eye ${eye} is not an eye of this ${eyes}-eye stream`);
     if (out.has(eye)) throw new Error(`${where}: eye ${eye} placed twice`);
-    const box = rect(entry.box, `${where}.box`);
+    const box = rect(entry.box, `${where}.box`, true);
     const video = rect(entry.video, `${where}.video`);
-    if (box[0] + box[2] > eyeW || box[1] + box[3] > eyeH) {
-      throw new Error(`${where}.box [${box}] is outside the ${eyeW}x${eyeH} eye`);
+    const ox = overscanPx(eyeW);
+    const oy = overscanPx(eyeH);
+    if (box[0] < -ox || box[1] < -oy || box[0] + box[2] > eyeW + ox || box[1] + box[3] > eyeH + oy) {
+      throw new Error(`${where}.box [${box}] is outside the ${eyeW}x${eyeH} eye (+${ox}/${oy} px overscan)`);
     }
     if (video[0] + video[2] > videoW || video[1] + video[3] > videoH) {
       throw new Error(`${where}.video [${video}] is outside the ${videoW}x${videoH} video frame`);

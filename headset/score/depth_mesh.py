@@ -118,7 +118,7 @@ def rasterise(
     pixel = py * width_px + px
     order = np.lexsort((t_index[k], pixel))  # by pixel, then draw order: the last of each pixel wins
     pixel, k, b = pixel[order], k[order], np.stack([b0, b1, b2], 1)[order]
-    last = np.r_[pixel[1:] != pixel[:-1], True]
+    last = np.r_[pixel[1:] != pixel[:-1], True] if len(pixel) else np.zeros(0, bool)  # nothing of it in the eye
     pixel, k, b = pixel[last], k[last], b[last]
     inv_w = 1.0 / w[tris[k]]  # (P, 3)
     bw = b * inv_w

@@ -34,6 +34,7 @@ from headset.score.viewport import Placement, ViewportError
 from server.protocol.convention import WEBXR
 from server.protocol.convention import convention as convention_named
 from server.protocol.foveation import FoveationLayout
+from server.protocol.viewport import box_fits_eye
 
 METHODS = ("none", "rotation", "depth")
 BLEND_MODES = ("opaque", "alpha-blend", "additive")
@@ -295,7 +296,9 @@ def reconstruct_eye(
         placement = viewport[eye]
         x, y, w, h = placement.box
         vx, vy, vw, vh = placement.video
-        if x + w > view.width_px or y + h > view.height_px or vx + vw > picture.shape[1] or vy + vh > picture.shape[0]:
+        if not box_fits_eye((x, y, w, h), view.width_px, view.height_px) or (
+            vx + vw > picture.shape[1] or vy + vh > picture.shape[0]
+        ):
             raise ViewportError(f"reconstruct_eye: the placement {placement} does not fit the eye or the picture")
     box = (0, 0, view.width_px, view.height_px) if placement is None else placement.box
     texture = VideoTexture(picture, eye, eyes, layout, placement)

@@ -18,6 +18,8 @@ from typing import Any
 
 import numpy as np
 
+from server.protocol.viewport import box_fits_eye, overscan_px
+
 #: the depth grid's encoding on the wire
 DEPTH_FORMAT = "zlib-u16le-mm"
 #: the depth a mesh vertex takes where no cell of the grid has a surface (m)
@@ -41,13 +43,17 @@ class Placement:
     video: Rect
 
 
-def _rect(raw: Any, what: str) -> Rect:
+def _rect(raw: Any, what: str, signed: bool = False) -> Rect:
+    """``[x, y, w, h]`` whole pixels, w, h >= 1; x, y >= 0 unless ``signed`` (a box may start past its eye's
+    edge, by at most the protocol's overscan)."""
     if not isinstance(raw, list | tuple) or len(raw) != 4:
         raise ViewportError(f"{what} {raw!r} is not [x, y, w, h]")
     if not all(isinstance(v, int) and not isinstance(v, bool) for v in raw):
         raise ViewportError(f"{what} {raw!r} is not four whole pixels")
     x, y, w, h = raw
-    if x < 0 or y < 0 or w < 1 or h < 1:
+    if signed and (w < 1 or h < 1):
+        raise ViewportError(f"{what} {raw!r} must have w, h >= 1")
+    if not signed and (x < 0 or y < 0 or w < 1 or h < 1):
         raise ViewportError(f"{what} {raw!r}: x, y must be >= 0 and w, h >= 1")
     return (x, y, w, h)
 
@@ -59,7 +65,8 @@ def parse_viewport(
     viewport (whole eyes). ``eye_size_px``: (width, height) of one eye as asked; ``video_size_px``: the decoded
     frame's (width, height); ``foveation``: the frame's ``frame.foveation`` (content boxes are never packed, so boxes
     with a layout are refused, as the web client refuses them). ViewportError when a box is malformed, outside its
-    eye, its video rect outside the frame, or the two sizes do not keep one density (up to a pixel of rounding)."""
+    eye grown by the protocol's overscan (``MAX_OVERSCAN`` of its size past each edge), its video rect outside the
+    frame, or the two sizes do not keep one density (up to a pixel of rounding)."""
     if raw is None:
         return None
     if not isinstance(raw, list):
@@ -77,9 +84,10 @@ def parse_viewport(
             raise ViewportError(f"{where}.eye {eye!r} is not an eye of this {eyes}-eye stream")
         if eye in out:
             raise ViewportError(f"{where}: eye {eye} placed twice")
-        box, video = _rect(entry.get("box"), f"{where}.box"), _rect(entry.get("video"), f"{where}.video")
-        if box[0] + box[2] > eye_w or box[1] + box[3] > eye_h:
-            raise ViewportError(f"{where}.box {list(box)} is outside the {eye_w}x{eye_h} eye")
+        box, video = _rect(entry.get("box"), f"{where}.box", signed=True), _rect(entry.get("video"), f"{where}.video")
+        if not box_fits_eye(box, eye_w, eye_h):
+            ox, oy = overscan_px(eye_w), overscan_px(eye_h)
+            raise ViewportError(f"{where}.box {list(box)} is outside the {eye_w}x{eye_h} eye (+{ox}/{oy} px overscan)")
         if video[0] + video[2] > video_w or video[1] + video[3] > video_h:
             raise ViewportError(f"{where}.video {list(video)} is outside the {video_w}x{video_h} video frame")
         if abs(video[2] * box[3] - video[3] * box[2]) > max(box[2], box[3]):

@@ -12,10 +12,26 @@ from server.protocol.errors import ProtocolError
 
 DEPTH_FORMAT = "zlib-u16le-mm"
 MAX_DEPTH_CELLS = 256  # per side
+#: how far a box may reach past each edge of its eye, as a share of the eye's width (left, right) and height (top,
+#: bottom): the margin rendered beyond the eye's edge, which reprojection brings into view when the head turns
+MAX_OVERSCAN = 0.25
 Rect = tuple[int, int, int, int]
 
 
-def _rect(value: Any, where: str) -> Rect:
+def overscan_px(eye_px: int) -> int:
+    """The most pixels a box may reach past either edge of an eye ``eye_px`` pixels wide (or high)."""
+    return int(MAX_OVERSCAN * eye_px)
+
+
+def box_fits_eye(box: Rect, eye_width: int, eye_height: int) -> bool:
+    """Whether ``box`` (x, y, w, h, eye pixels) lies within the eye grown by :func:`overscan_px` on every side."""
+    x, y, w, h = box
+    ox, oy = overscan_px(eye_width), overscan_px(eye_height)
+    return x >= -ox and y >= -oy and x + w <= eye_width + ox and y + h <= eye_height + oy
+
+
+def _rect(value: Any, where: str, signed: bool = False) -> Rect:
+    """``[x, y, w, h]`` integers, w, h >= 1; x, y >= 0 unless ``signed`` (a box may start past its eye's edge)."""
     if (
         not isinstance(value, list)
         or len(value) != 4
@@ -23,8 +39,9 @@ def _rect(value: Any, where: str) -> Rect:
     ):
         raise ProtocolError("bad_field", f"{where}: expected [x, y, w, h] integers, got {f.json_kind(value)}", where)
     x, y, w, h = value
-    if x < 0 or y < 0 or w < 1 or h < 1:
-        raise ProtocolError("bad_field", f"{where}: {value} needs x, y >= 0 and w, h >= 1", where)
+    if w < 1 or h < 1 or (not signed and (x < 0 or y < 0)):
+        need = "w, h >= 1" if signed else "x, y >= 0 and w, h >= 1"
+        raise ProtocolError("bad_field", f"{where}: {value} needs {need}", where)
     return (x, y, w, h)
 
 
@@ -47,7 +64,8 @@ class ViewportBox:
         eye = obj.get("eye")
         if eye not in (0, 1) or isinstance(eye, bool):
             raise ProtocolError("bad_field", f"{where}.eye: expected 0 or 1, got {eye!r}", "viewport")
-        return cls(eye, _rect(obj.get("box"), f"{where}.box"), _rect(obj.get("video"), f"{where}.video"))
+        box = _rect(obj.get("box"), f"{where}.box", signed=True)
+        return cls(eye, box, _rect(obj.get("video"), f"{where}.video"))
 
 
 def parse_viewport(value: Any) -> tuple[ViewportBox, ...] | None:

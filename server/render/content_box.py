@@ -23,7 +23,7 @@ import numpy as np
 
 from predictor.pose import Pose
 from server.asset.types import MeshFrame, bounds
-from server.protocol.viewport import ViewportBox
+from server.protocol.viewport import ViewportBox, overscan_px
 from server.render.camera import model_matrix_gl, view_matrix_gl
 from server.render.view import NEAR_M, EyeView
 
@@ -173,16 +173,20 @@ def content_box(
     grow_px: int,
 ) -> Rect | None:
     """The part of the eye (eye pixels) that the content's asset-local bounds ``bounds_m`` (lo, hi; Unity, m),
-    placed at ``anchor_m``, cover at ``pose``, grown by ``grow_px`` on every side and clipped to the eye; None when
-    the content is behind the viewer or outside the eye."""
+    placed at ``anchor_m``, cover at ``pose``, grown by ``grow_px`` on every side and clipped to the eye grown by
+    the same margin (at most :data:`~server.protocol.viewport.MAX_OVERSCAN` of it): content just past the eye's edge
+    is rendered too, since the display pose's reprojection brings that strip into view when the head turns (clipped
+    to the eye itself, that strip showed as a hole along the edge in the frames where the figure entered the view);
+    None when the content is behind the viewer or farther than the margin outside the eye."""
     local = box_corners_m(*bounds_m)
     world = np.c_[local, np.ones(8)] @ model_matrix_gl(anchor_m).T
     extent = project_box(world[:, :3], pose, eye, eye_width, eye_height)
     if extent is None:
         return None
+    ox, oy = min(grow_px, overscan_px(eye_width)), min(grow_px, overscan_px(eye_height))
     x0, y0, x1, y1 = extent
-    x0, y0 = max(0, math.floor(x0) - grow_px), max(0, math.floor(y0) - grow_px)
-    x1, y1 = min(eye_width, math.ceil(x1) + grow_px), min(eye_height, math.ceil(y1) + grow_px)
+    x0, y0 = max(-ox, math.floor(x0) - grow_px), max(-oy, math.floor(y0) - grow_px)
+    x1, y1 = min(eye_width + ox, math.ceil(x1) + grow_px), min(eye_height + oy, math.ceil(y1) + grow_px)
     if x1 <= x0 or y1 <= y0:
         return None
     return Rect(x0, y0, x1 - x0, y1 - y0)

@@ -1,8 +1,9 @@
 """Content boxes and depth reprojection (issue 28) drawn by the web client's XR renderer in real Chromium
 (reconstruct_xr_page.html: xr_renderer.js, reprojection.js, depth_mesh.js, viewport.js into an iwer WebXR session)
 equal the fake headset's reconstruction (headset/score/reconstruct.py) of the same frame, boxes, depth grid and
-poses: boxes at their place with rotation reprojection, depth reprojection of a translated and turned head with
-and without boxes, an eye left out; and the browser refuses the boxes and depth grids the fake headset refuses."""
+poses: boxes at their place with rotation reprojection (also past the eye's edges), depth reprojection of a
+translated and turned head with and without boxes, an eye left out; and the browser refuses the boxes and depth
+grids the fake headset refuses."""
 
 from __future__ import annotations
 
@@ -156,6 +157,28 @@ def test_depth_reprojection_of_boxes_matches_the_clients_xr_picture(xr_page, mod
     _check(scores, log)
     rotation = _compare(result, picture, 2, "rotation", viewport, None, background)
     assert all(r["psnr_db"] < s["psnr_db"] - 3 for r, s in zip(rotation, scores, strict=True)), (rotation, scores)
+
+
+#: the same boxes reaching past the emulated eyes' (640x720) edges, as the server renders the margin beyond an eye's
+#: edge: the left eye's past its left and top, the right eye's past its right and bottom (within the overscan)
+BOXES_PAST = [(0, (-100, -80, 240, 300), (0, 40, 180, 225)), (1, (500, 500, 240, 300), (190, 40, 180, 225))]
+
+
+@pytest.mark.parametrize("method", ["rotation", "depth"])
+def test_boxes_past_the_eye_edges_match_the_clients_xr_picture(xr_page, method: str) -> None:  # noqa: F811
+    picture, viewport = _video_with_boxes(BOXES_PAST, 280, 400)
+    depth = encode_depth(_depth_grids(2)) if method == "depth" else None
+    js_depth = None
+    if depth is not None:
+        js_depth = {"rows": 24, "cols": 20, "eyes": [g.ravel().tolist() for g in parse_depth(depth, 2)]}
+    page, log = xr_page(stereo=True)
+    result = _draw(page, picture, 2, "immersive-vr", method, viewport, js_depth)
+    assert [tuple(v["viewport"][2:]) for v in result["views"]] == [(640, 720)] * 2, result["views"]
+    scores = _compare(result, picture, 2, method, viewport, depth, BLACK)
+    _check(scores, log)
+    if method == "rotation":  # depth moves the boxes by the head's translation too, and the test's is large
+        # the part of each box inside its eye is drawn (about 140x220 of 640x720 each), the rest clipped
+        assert all(0.03 < s["covered_share"] < 0.12 for s in scores), scores
 
 
 def test_depth_reprojection_of_a_whole_mono_eye_matches(xr_page) -> None:  # noqa: F811

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from headset.score.depth_mesh import EyePose, mesh_vertices
+from headset.score.depth_mesh import EyePose, mesh_vertices, rasterise
 from headset.score.viewport import ViewportError, encode_depth, filled_depth, parse_depth, parse_viewport
 
 from .harness import REPO_ROOT
@@ -34,7 +34,12 @@ VIEWPORTS = [
     ([{**GOOD, "box": [10, 10, 40]}], "is not [x, y, w, h]"),
     ([{**GOOD, "box": [10, 10, 40.5, 30]}], "is not four whole pixels"),
     ([{**GOOD, "box": [10, 10, 0, 30]}], "w, h >= 1"),
-    ([{**GOOD, "box": [300, 10, 40, 30]}], "is outside the 320x240 eye"),
+    # a box may reach a quarter of the eye past each edge (80 x 60 px here), no farther
+    ([{**GOOD, "box": [-80, -60, 40, 30]}, {"eye": 1, "box": [360, 250, 40, 30], "video": [110, 0, 40, 30]}], None),
+    ([{**GOOD, "box": [-81, 10, 40, 30]}], "is outside the 320x240 eye (+80/60 px overscan)"),
+    ([{**GOOD, "box": [370, 10, 40, 30]}], "is outside the 320x240 eye"),
+    ([{**GOOD, "box": [10, 271, 40, 30]}], "is outside the 320x240 eye"),
+    ([{**GOOD, "video": [-1, 0, 40, 30]}], "x, y must be >= 0"),
     ([{**GOOD, "video": [200, 0, 40, 30]}], "is outside the 224x120 video frame"),
     ([{**GOOD, "video": [64, 0, 40, 60]}], "video 40x60 is not the box 40x30 at one density"),
 ]
@@ -192,3 +197,15 @@ def test_a_grid_of_one_cell_or_a_few_makes_a_closed_mesh(n: int) -> None:
         EyePose((0, 0, 0), (0, 0, 0, 1)),
     )
     assert len(clip) == (n + 2) ** 2 and len(tris) == 2 * (n + 1) ** 2 and tris.max() == len(clip) - 1
+
+
+def test_a_mesh_wholly_outside_the_eye_covers_nothing() -> None:
+    """A box past the eye's edge (the overscan) that the display pose moves wholly out of view draws nothing, as
+    GL clips it, instead of failing on the empty pixel list."""
+    p = _projection(1.0, 60.0)
+    turned = EyePose((0, 0, 0), tuple(Rotation.from_euler("y", 90, degrees=True).as_quat()))
+    clip, quad, tris = mesh_vertices(
+        (-20, 0, 40, 40), (100, 100), np.full((4, 4), 2.0), p, EyePose((0, 0, 0), (0, 0, 0, 1)), p, turned
+    )
+    u, v, covered = rasterise(clip, quad, tris, 100, 100)
+    assert covered.shape == (100, 100) and not covered.any()

@@ -183,8 +183,12 @@ GOOD = {"eye": 0, "box": [10, 10, 40, 30], "video": [64, 0, 40, 30]}
         ([{**GOOD, "box": [10, 10, 40]}], "viewport[0].box [10, 10, 40] is not [x, y, w, h]"),
         ([{**GOOD, "box": [10, 10, 40.5, 30]}], "is not four whole pixels"),
         ([{**GOOD, "box": [10, 10, 0, 30]}], "w, h >= 1"),
-        ([{**GOOD, "box": [-1, 10, 40, 30]}], "x, y must be >= 0"),
-        ([{**GOOD, "box": [300, 10, 40, 30]}], "viewport[0].box [300, 10, 40, 30] is outside the 320x240 eye"),
+        ([{**GOOD, "video": [-1, 0, 40, 30]}], "x, y must be >= 0"),
+        # a box may reach a quarter of the eye past each edge (80 x 60 px here), no farther
+        ([{**GOOD, "box": [-81, 10, 40, 30]}], "viewport[0].box [-81, 10, 40, 30] is outside the 320x240 eye"),
+        ([{**GOOD, "box": [370, 10, 40, 30]}], "viewport[0].box [370, 10, 40, 30] is outside the 320x240 eye"),
+        ([{**GOOD, "box": [10, -61, 40, 30]}], "(+80/60 px overscan)"),
+        ([{**GOOD, "box": [10, 271, 40, 30]}], "is outside the 320x240 eye"),
         ([{**GOOD, "video": [200, 0, 40, 30]}], "is outside the 224x120 video frame"),
         ([{**GOOD, "video": [64, 0, 40, 60]}], "video 40x60 is not the box 40x30 at one density"),
     ],
@@ -193,6 +197,12 @@ def test_a_box_that_cannot_be_placed_is_refused_in_one_line(raw, message: str) -
     with pytest.raises(ViewportError) as err:
         parse_viewport(raw, 2, (320, 240), (224, 120))
     assert message in str(err.value) and "\n" not in str(err.value), str(err.value)
+
+
+@pytest.mark.parametrize("box", [[-80, 10, 40, 30], [360, 10, 40, 30], [-80, -60, 480, 360], [300, 250, 40, 30]])
+def test_a_box_past_the_eye_edge_within_the_overscan_is_placed(box: list[int]) -> None:
+    placed = parse_viewport([{**GOOD, "box": box}], 2, (320, 240), (224, 120))
+    assert placed is not None and placed[0].box == tuple(box)
 
 
 def test_boxes_with_a_foveation_layout_are_refused_as_the_web_client_refuses_them() -> None:

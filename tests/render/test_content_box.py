@@ -1,6 +1,7 @@
-"""The content viewport's maths (server/render/content_box.py): a known cube at a known pose gives the expected
-pixel box; behind the viewer -> absent; partly outside -> clipped; the margin grows with the look-ahead; the boxes
-are laid side by side below the tag's strip; the off-axis projection maps the box onto the whole viewport."""
+"""The content viewport's maths (server/render/content_box.py): a known cube at a known pose gives the expected pixel
+box; behind the viewer -> absent; partly outside -> clipped to the eye grown by the margin; the margin grows with
+the look-ahead; the boxes are laid side by side below the tag's strip; the off-axis projection maps the box onto
+the whole viewport."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ import pytest
 
 from predictor.pose import Pose
 from server.asset.types import MeshFrame
+from server.protocol.viewport import box_fits_eye
 from server.render import content_box as cb
 from server.render.view import View
 
@@ -46,12 +48,27 @@ def test_behind_the_viewer_or_outside_the_eye_is_absent() -> None:
     assert cb.content_box(CUBE, np.array([10.0, 0.0, 3.0]), AHEAD, eye, 640, 480, grow_px=4) is None
 
 
-def test_partly_outside_is_clipped_and_around_the_viewer_is_the_whole_eye() -> None:
+def test_partly_outside_is_clipped_to_the_eye_and_its_margin_and_around_the_viewer_is_the_whole_eye() -> None:
     eye = View.mono(640, 480).eyes[0]
     box = cb.content_box(CUBE, np.array([1.5, 0.0, 3.0]), AHEAD, eye, 640, 480, grow_px=4)
-    assert box is not None and box.x + box.w == 640 and box.x > 320 and box.inside(640, 480)
+    # the margin is rendered past the eye's edge too (reprojection brings it into view), and no farther
+    assert box is not None and box.x + box.w == 640 + 4 and box.x > 320 and not box.inside(640, 480)
     around = cb.content_box(CUBE, np.array([0.0, 0.0, 0.2]), AHEAD, eye, 640, 480, grow_px=4)
-    assert around == cb.Rect(0, 0, 640, 480)
+    assert around == cb.Rect(-4, -4, 648, 488)
+    # a margin past the protocol's overscan (a quarter of the eye) is cut there
+    wide = cb.content_box(CUBE, np.array([0.0, 0.0, 0.2]), AHEAD, eye, 640, 480, grow_px=500)
+    assert wide == cb.Rect(-160, -120, 960, 720)
+    assert box_fits_eye(wide.as_tuple(), 640, 480)
+
+
+def test_content_just_outside_the_eye_is_rendered_when_within_the_margin() -> None:
+    eye = View.mono(640, 480).eyes[0]
+    # the cube's left edge (x = 2.8 m) on its far face (z = 3.5 m) projects at 320 + F_PX * 2.8 / 3.5 ~ 652 px: 12 px
+    # past the right edge of the eye, the nearest any of it comes
+    anchor = np.array([3.3, 0.0, 3.0])
+    assert cb.content_box(CUBE, anchor, AHEAD, eye, 640, 480, grow_px=4) is None
+    near = cb.content_box(CUBE, anchor, AHEAD, eye, 640, 480, grow_px=40)
+    assert near is not None and near.x < 640 < near.x + near.w == 640 + 40
 
 
 def test_the_margin_grows_with_the_lookahead_and_the_measured_error() -> None:

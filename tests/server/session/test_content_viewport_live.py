@@ -1,9 +1,9 @@
-"""Content viewports and depth grids in a live session (docs/protocol.md, "Content viewport and depth"): a real
-server, renderer (Mesa) and aiortc peer. A hello that asks gets frames whose boxes lie inside the eyes and inside
-the constant-size video frame, with the content drawn there and nothing elsewhere, and a depth grid per eye; a
-hello that does not ask, or a server run with --no-content-viewport, gets today's whole eyes. A hello that asks for
-boxes and foveation gets boxes and is told why not foveation; every frame's depth has one grid per eye of its
-stream, mono or stereo, boxes, whole or packed eyes."""
+"""Content viewports and depth grids in a live session (docs/protocol.md, "Content viewport and depth"): a real server,
+renderer (Mesa) and aiortc peer. A hello that asks gets frames whose boxes lie on the eyes (up to the overscan past
+their edges) and inside the video frame, with the content drawn there and nothing elsewhere, and a depth grid per
+eye; a hello that does not ask, or a server run with --no-content-viewport, gets today's whole eyes. A hello that
+asks for boxes and foveation gets boxes and is told why not foveation; every frame's depth has one grid per eye of
+its stream, mono or stereo, boxes, whole or packed eyes."""
 
 from __future__ import annotations
 
@@ -15,6 +15,7 @@ from server_testkit import Peer, running_server
 
 from server.config import ServerConfig
 from server.protocol import frametag
+from server.protocol.viewport import box_fits_eye
 from server.render import depth_grid
 from server.session.viewport import RESHAPE_ASPECT
 
@@ -39,7 +40,7 @@ async def session(config: ServerConfig, frames: int = 20, **hello: object) -> Pe
         return peer
 
 
-def test_a_session_with_the_viewport_gets_boxes_inside_the_eyes_in_a_frame_of_their_shape() -> None:
+def test_a_session_with_the_viewport_gets_boxes_on_the_eyes_in_a_frame_of_their_shape() -> None:
     peer = asyncio.run(session(ServerConfig(fps=30, adapt=False), content_viewport=True, depth=True, scale=0.5))
     welcome = peer.messages["welcome_"][0]
     assert welcome["stream"].get("content_viewport") is True and welcome["stream"]["foveated"] is False
@@ -62,7 +63,9 @@ def test_a_session_with_the_viewport_gets_boxes_inside_the_eyes_in_a_frame_of_th
         inside = np.zeros((video_h, video_w), bool)
         for b in boxes:
             x, y, w, h = b["box"]
-            assert 0 <= x and 0 <= y and x + w <= EYE_W and y + h <= EYE_H and w * h < EYE_W * EYE_H
+            # in the eye, or past its edge by at most the protocol's overscan (the margin rendered beyond it)
+            assert box_fits_eye((x, y, w, h), EYE_W, EYE_H) and w * h < EYE_W * EYE_H
+            assert x < EYE_W and y < EYE_H and x + w > 0 and y + h > 0
             vx, vy, vw, vh = b["video"]
             assert vy >= frametag.block_side_px(video_h) and vx + vw <= video_w and vy + vh <= video_h
             assert abs(vw / w - vh / h) <= 2.0 / min(w, h)  # one density up to rounding
