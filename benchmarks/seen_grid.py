@@ -20,8 +20,11 @@ as the headset does). Parts:
   with rotation reprojection and rescored without any (``vvcast score --reprojection none``);
 - ``viewport``: the adaptive stream with whole eyes against content boxes (``--content-viewport``), ``--repeat``
   interleaved pairs: frame rate, content density (video pixels per eye pixel of area on the content), FLIP;
-- ``depth``: content boxes with depth reprojection (``--reprojection depth``), ``kalman`` and ``baseline``, at the
-  default network and at 80 ms round trip, each rescored with rotation reprojection (the same frames);
+- ``depth``: content boxes with depth reprojection (``--reprojection depth``) at the default network and at 80 ms
+  round trip, each rescored with rotation reprojection (the same frames): ``kalman`` on the adapting stream (the
+  stream as a headset gets it: depth against rotation, holes), and ``kalman`` and ``baseline`` on one fixed stream
+  per class (``--no-adapt`` at the class's ``boxes_scale``, what the adapting stream settles at), so that the
+  predictor is all that differs between those two;
 - ``cap``: whole eyes against content boxes under a 3 Mbit/s cap on the link.
 
 The table gives per run the frames shown per second, the stream, and the score (FLIP mean, PSNR-Y, holes, the
@@ -74,12 +77,18 @@ class HeadsetClass:
     name: str
     replay: list[str]
     display_hz: float
+    #: the depth part's fixed content-box budget (a scale this box holds at the display rate, what the adapting
+    #: stream settles at), so that only the predictor differs between its kalman and baseline runs
+    boxes_scale: float
 
     def fps_levels(self) -> list[float]:
         return [self.display_hz, self.display_hz * 0.75, self.display_hz * 0.5]
 
 
-CLASSES = {"quest3": HeadsetClass("Quest 3", QUEST3, 72.0), "hololens2": HeadsetClass("HoloLens 2", HOLOLENS2, 60.0)}
+CLASSES = {
+    "quest3": HeadsetClass("Quest 3", QUEST3, 72.0, 0.125),
+    "hololens2": HeadsetClass("HoloLens 2", HOLOLENS2, 60.0, 0.3),
+}
 
 
 def _score_args(k: HeadsetClass, duration_s: float, samples: int) -> list[str]:
@@ -157,14 +166,23 @@ def conditions(
             boxes = [*k.replay, "--content-viewport", *score]
             out.append(("viewport", Condition(f"{key}-boxes{n}", f"{k.name} content boxes", boxes)))
     if "depth" in parts:
-        depth = [*k.replay, "--content-viewport", "--reprojection", "depth", *score]
-        for predictor in ("kalman", "baseline"):
-            what = f"{k.name} boxes, depth, {predictor}"
-            out.append(("depth", Condition(f"{key}-depth-{predictor}", what, depth, predictor=predictor)))
+        # the stream as a headset gets it (adapting): depth against rotation on the same frames, and the holes
+        adapting = [*k.replay, "--content-viewport", "--reprojection", "depth", *score]
+        # and one fixed stream, as in the predictors part, for kalman against baseline: an adapting stream settles at
+        # a size that differs from run to run (512x272 for one predictor, 640x344 for the other), and the density,
+        # not the predictor, then set FLIP
+        fixed = [*k.replay, "--content-viewport", "--reprojection", "depth", "--no-adapt"]
+        fixed += ["--scale", f"{k.boxes_scale:g}", *grid_score_args(k, duration_s, samples, settle_s)]
+        runs = [("depth", "kalman", adapting, "")] + [
+            ("depth-fixed", p, fixed, ", fixed") for p in ("kalman", "baseline")
+        ]
+        for tag, predictor, args, note in runs:
+            what = f"{k.name} boxes, depth, {predictor}{note}"
+            out.append(("depth", Condition(f"{key}-{tag}-{predictor}", what, args, predictor=predictor)))
             rtt = Condition(
-                f"{key}-depth-{predictor}-rtt80",
+                f"{key}-{tag}-{predictor}-rtt80",
                 f"{what}, RTT 80",
-                depth,
+                args,
                 delay_ms=40.0,
                 jitter_ms=5.0,
                 predictor=predictor,
@@ -308,21 +326,23 @@ def viewport_verdicts(rows: list[dict[str, Any]], keys: list[str]) -> list[tuple
         flip = (med(f"{key}-boxes", "flip_mean"), med(f"{key}-eyes", "flip_mean"))
         ratio(f"{label} FLIP, boxes / whole eyes", *flip, BOX_FLIP)
         for net, holes_max in (("", 1.0), ("-rtt80", 3.0)):
-            k_run, b_run = get(f"{key}-depth-kalman{net}"), get(f"{key}-depth-baseline{net}")
             where = f"{label} {'80 ms RTT' if net else 'default network'}"
-            if k_run is None:
-                continue
-            if net:
-                rot = k_run["rescored"]
-                ratio(
-                    f"{where}: registration p95, depth / rotation", k_run.get("reg_px_p95"), rot.get("reg_px_p95"), 0.6
-                )
-                ratio(f"{where}: FLIP, depth / rotation", k_run.get("flip_mean"), rot.get("flip_mean"), 0.85)
-            if b_run is not None:
-                ratio(f"{where}: depth FLIP, kalman / baseline", k_run.get("flip_mean"), b_run.get("flip_mean"), 1.0)
-            holes = k_run.get("holes_pct")
-            if holes is not None:
-                out.append((f"{where}: holes {holes:.2f} % <= {holes_max:g} %", holes <= holes_max))
+            for tag, note in (("depth", ""), ("depth-fixed", " (fixed stream)")):
+                k_run = get(f"{key}-{tag}-kalman{net}")
+                if k_run is None:
+                    continue
+                if net:
+                    rot = k_run["rescored"]
+                    reg = (k_run.get("reg_px_p95"), rot.get("reg_px_p95"))
+                    ratio(f"{where}{note}: registration p95, depth / rotation", *reg, 0.6)
+                    ratio(f"{where}{note}: FLIP, depth / rotation", k_run.get("flip_mean"), rot.get("flip_mean"), 0.85)
+                holes = k_run.get("holes_pct")
+                if holes is not None:
+                    out.append((f"{where}{note}: holes {holes:.2f} % <= {holes_max:g} %", holes <= holes_max))
+            k_run, b_run = get(f"{key}-depth-fixed-kalman{net}"), get(f"{key}-depth-fixed-baseline{net}")
+            if k_run is not None and b_run is not None:
+                kb = (k_run.get("flip_mean"), b_run.get("flip_mean"))
+                ratio(f"{where} (fixed stream): depth FLIP, kalman / baseline", *kb, 1.0)
         e_cap, b_cap = get(f"{key}-eyes-cap3"), get(f"{key}-boxes-cap3")
         if e_cap is not None and b_cap is not None:
             ratio(f"{label} 3 Mbit/s: FLIP, boxes / whole eyes", b_cap.get("flip_mean"), e_cap.get("flip_mean"), 1.0)

@@ -28,3 +28,29 @@ def test_boxes_against_eyes_take_the_viewport_pairs_not_the_capped_runs() -> Non
     assert "0.0070 / 0.0100 = 0.70x" in flip and held[flip]
     cap = next(k for k in held if "3 Mbit/s" in k)
     assert "0.0010 / 0.0200" in cap and held[cap]
+
+
+def _depth_row(name: str, flip: float, reg95: float, rot_flip: float, rot_reg95: float, holes: float) -> dict:
+    rescored = {"method": "rotation", "flip_mean": rot_flip, "reg_px_p95": rot_reg95}
+    return {"part": "depth", "name": name, "flip_mean": flip, "reg_px_p95": reg95, "holes_pct": holes} | {
+        "rescored": rescored
+    }
+
+
+def test_kalman_against_baseline_takes_the_fixed_stream_and_depth_against_rotation_both() -> None:
+    rows = [
+        # the adapting stream: settled at another size than the fixed runs, so its FLIP is not the predictor's
+        _depth_row("quest3-depth-kalman-rtt80", 0.0068, 0.5, 0.0086, 16.0, 0.4),
+        _depth_row("quest3-depth-fixed-kalman-rtt80", 0.0081, 0.7, 0.0088, 6.7, 0.01),
+        _depth_row("quest3-depth-fixed-baseline-rtt80", 0.0082, 2.0, 0.0149, 41.0, 0.03),
+    ]
+    held = dict(viewport_verdicts(rows, ["quest3"]))
+    kb = [k for k in held if "kalman / baseline" in k]
+    assert len(kb) == 1 and "(fixed stream)" in kb[0] and "0.0081 / 0.0082" in kb[0] and held[kb[0]]
+    flips = {k: v for k, v in held.items() if "FLIP, depth / rotation" in k}
+    assert len(flips) == 2  # the adapting stream's and the fixed one's, both shown
+    adapting = next(k for k in flips if "fixed" not in k)
+    fixed = next(k for k in flips if "fixed" in k)
+    assert "0.0068 / 0.0086" in adapting and held[adapting]
+    assert "0.0081 / 0.0088 = 0.92x" in fixed and not held[fixed]
+    assert sum("holes" in k for k in held) == 2 and all(held[k] for k in held if "holes" in k)
