@@ -34,6 +34,8 @@ DEPTH_CELLS = (DEFAULT_ROWS, DEFAULT_COLS)
 RESHAPE_ASPECT = 1.25
 #: ...once it has kept its shape this long (s): each new size is a key frame
 RESHAPE_MIN_S = 2.0
+#: the boxes' video frame may exceed its pixel budget by this share (the rounding to 8 and the tag's strip)
+BUDGET_SLACK = 1.15
 
 
 @dataclass(frozen=True)
@@ -97,15 +99,34 @@ def shaped_video_size(budget_size: tuple[int, int], boxes: tuple[ViewportBox, ..
     """The boxes' video frame for a pixel budget of ``budget_size`` (width, height: a whole-eye frame's): its
     area, in the shape of ``boxes`` (the last frame's) side by side under the frame tag's strip, at most the boxes'
     own eye-pixel size (1 video pixel per eye pixel), sides rounded up to multiples of 8 (encoders' blocks);
-    ``budget_size`` itself with no box (nothing in view: nothing to shape it by)."""
+    ``budget_size`` itself with no box (nothing in view: nothing to shape it by).
+
+    The area stays within :data:`BUDGET_SLACK` of the budget. For a sliver of the figure at an eye's edge (boxes
+    narrow and as tall as the eye, or wide and flat) the frame's least width (the tag's 32 blocks, which grow with
+    its height) or height (64 rows) alone would make it several times the budget (832x1536 for a 512x288 budget,
+    a frame that every stage then paid for): the boxes' density is lowered until the frame fits."""
     if not boxes:
         return budget_size
     need_w = sum(b.box[2] for b in boxes)
     need_h = max(b.box[3] for b in boxes)
+    allowed = BUDGET_SLACK * budget_size[0] * budget_size[1]
     d = min(1.0, math.sqrt(budget_size[0] * budget_size[1] / (need_w * need_h)))
-    box_h = math.ceil(need_h * d)
+    size = _frame_at(need_w, need_h, d)
+    if size[0] * size[1] <= allowed:
+        return size
+    lo, hi = 0.0, d  # the frame's area grows with the density: the largest density whose frame fits
+    for _ in range(24):
+        mid = (lo + hi) / 2.0
+        w, h = _frame_at(need_w, need_h, mid)
+        lo, hi = (mid, hi) if w * h <= allowed else (lo, mid)
+    return _frame_at(need_w, need_h, lo)
+
+
+def _frame_at(need_w: int, need_h: int, density: float) -> tuple[int, int]:
+    """The frame for boxes ``need_w`` x ``need_h`` eye pixels side by side at ``density``, under the tag's strip."""
+    box_h = math.ceil(need_h * density)
     h = max(64, _up8(box_h + frametag.block_side_px(box_h)))
-    w = max(_up8(need_w * d), _up8(frametag.N_BLOCKS * frametag.block_side_px(h)))
+    w = max(_up8(need_w * density), _up8(frametag.N_BLOCKS * frametag.block_side_px(h)))
     return w, h
 
 

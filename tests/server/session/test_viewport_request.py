@@ -5,6 +5,7 @@ and the boxes and depth grid drawn come back in the frame's message."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from predictor.registry import make_predictor
 from server.protocol import frametag
@@ -106,3 +107,15 @@ def test_the_margins_p95_is_numpys() -> None:
     for n in (10, 11, 37, 90):
         errors = rng.gamma(2.0, 1.0, size=(n, 2))
         np.testing.assert_allclose(p95_columns(errors), np.percentile(errors, 95, axis=0), rtol=1e-12)
+
+
+@pytest.mark.parametrize(("w", "h"), [(40, 2300), (16, 2300), (2100, 12), (2100, 40)])
+def test_a_sliver_at_the_eyes_edge_keeps_the_frame_within_its_budget(w: int, h: int) -> None:
+    """Boxes narrow and eye-tall (the figure half out of view at a Quest 3 eye's side) or wide and flat: the tag's
+    least width, or the least height, must not make the frame several times its budget (832x1536 for 512x288)."""
+    from server.session.viewport import BUDGET_SLACK, shaped_video_size
+
+    fw, fh = shaped_video_size((512, 288), _boxes(w, h))
+    assert fw % 8 == 0 and fh % 8 == 0 and fh >= 64
+    assert fw * fh <= BUDGET_SLACK * 512 * 288, (fw, fh)
+    assert fw >= frametag.N_BLOCKS * frametag.block_side_px(fh)  # the tag still fits its strip
