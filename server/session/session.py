@@ -319,6 +319,8 @@ class Session:
             await asyncio.sleep(interval_s)
             await self.statistics.update_bitrate(self.sender)
             if self.quality is not None:  # the quality controller's step
+                if self.content_viewport is not None:  # the boxes' frame: the pixels rendered, not the budget
+                    self.quality.frame_used(*self.content_viewport.video_size)
                 decision = await quality_step(self.quality, interval_s, self.sender, self.statistics.bitrate_kbps)
                 apply_quality(self, decision)
             self.send(self.stats())

@@ -14,8 +14,9 @@ Compute (the asked frame rate is kept first, as a headset's compositor needs it;
   a **severe** one, under :data:`SEVERE_FPS` of the rate with frames taking over :data:`SEVERE_LOAD` periods, for
   :data:`SEVERE_AFTER` intervals after the first, and the next step after one settling interval: a Quest-3-class
   request on the 2-core box took 11 s at 7-35 fps to come down to a size it could hold):
-  the scale steps down by the measured overload (area ~ cost), by a factor of 0.35 at most and 0.9 at least; at the
-  smallest scale the frame rate steps down instead;
+  the scale steps down by the measured overload (area ~ cost; from the scale of the pixels rendered, which for
+  content boxes smaller than their budget is their frame's: :meth:`QualityController.frame_used`), by a factor of
+  0.35 at most and 0.9 at least; at the smallest scale the frame rate steps down instead;
 - **under budget** for :data:`UP_AFTER` intervals in a row (slower of render and encode under 55 % of the period
   and the rate kept): the frame rate steps back up first, then the scale (by 10 %), never above what was asked,
   and only to where the recent **peak** frame time would still fit (under 85 % of the period). A frame's cost
@@ -201,6 +202,7 @@ class QualityController:
     _capacity_kbps: float | None = field(default=None, init=False)
     _rtts: list[float] = field(default_factory=list, init=False)
     _loss: float | None = field(default=None, init=False)  # what got through at the last loss
+    _used_scale: float | None = field(default=None, init=False)  # the scale of the pixels rendered (frame_used)
     # frame time per rendered pixel, per interval, the last PEAK_WINDOW of them
     _ms_per_px: deque[float] = field(default_factory=lambda: deque(maxlen=PEAK_WINDOW), init=False)
     last_measured: dict[str, Any] = field(default_factory=dict, init=False)
@@ -231,6 +233,14 @@ class QualityController:
         self._sent += 1
         if encode_ms is not None:
             self._encode_ms.append(encode_ms)
+
+    def frame_used(self, width: int, height: int) -> None:
+        """The frame the stream rendered this interval (pixels), when it is not the scale's own: content boxes,
+        whose frame has at most their own eye-pixel size, use less than the scale's pixel budget while they are
+        small. A step down then starts from the scale those pixels are (``_used``), since the cost follows the
+        pixels rendered: a step from the unused budget lowered the budget and hardly the frame, so the controller
+        took several steps, seconds apart, to reach a frame the box holds (docs/measurements.md)."""
+        self._used_scale = math.sqrt(width * height / (self.full_width * self.full_height))
 
     # ---- the decision -----------------------------------------------------------------------------------
 
@@ -266,6 +276,10 @@ class QualityController:
         self.state = new
         return new
 
+    def _used(self, s: QualityState) -> float:
+        """The scale a step down starts from: the state's, or the frame's own when it renders fewer pixels."""
+        return s.scale if self._used_scale is None else min(s.scale, self._used_scale)
+
     def _note_peak(self, s: QualityState, busy_ms: float) -> None:
         self._ms_per_px.append(busy_ms / (s.width * s.height))
 
@@ -298,7 +312,7 @@ class QualityController:
                 return self._rate_first_down(s, overload, why, severe)
             if s.scale > MIN_SCALE + 1e-6:
                 factor = min(0.9, max(MAX_STEP_DOWN, math.sqrt(1.0 / overload)))
-                scale = max(MIN_SCALE, s.scale * factor)
+                scale = max(MIN_SCALE, self._used(s) * factor)
                 why = f"down: {why}: scale {s.scale:.2f} -> {scale:.2f}"
                 return self._changed(s, scale, s.fps, why, settle=SEVERE_SETTLE if severe else SETTLE)
             if self._fps_level + 1 < len(self.levels):
@@ -344,7 +358,7 @@ class QualityController:
         remaining = overload * fps / s.fps
         scale = s.scale
         if remaining > 1.0 / 0.9 and s.scale > MIN_SCALE + 1e-6:
-            scale = max(MIN_SCALE, s.scale * min(0.9, max(MAX_STEP_DOWN, math.sqrt(1.0 / remaining))))
+            scale = max(MIN_SCALE, self._used(s) * min(0.9, max(MAX_STEP_DOWN, math.sqrt(1.0 / remaining))))
         size = f", scale {s.scale:.2f} -> {scale:.2f}" if scale != s.scale else ""
         why = f"down: {why}: {s.fps:g} -> {fps:g} fps{size}"
         return self._changed(s, scale, fps, why, settle=SEVERE_SETTLE if severe else SETTLE)

@@ -4,6 +4,7 @@ back up when there is room, and moves the bitrate with loss, queueing and the re
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 import pytest
@@ -376,3 +377,25 @@ def test_preferring_resolution_room_to_spare_raises_the_scale_then_the_rate():
 def test_an_unknown_preference_is_refused():
     with pytest.raises(ValueError, match="prefer 'speed'"):
         controller(prefer="speed")
+
+
+def test_content_boxes_smaller_than_their_budget_step_down_from_the_pixels_they_render():
+    """A frame at one video pixel per eye pixel that uses a third of the budget: the step takes the frame down by the
+    overload, not the unused budget (from which the first step lowered the frame by a fifth)."""
+
+    def first_step(used: tuple[int, int] | None) -> float:
+        q = QualityController(2880, 936, 2, 60.0, (300, 50000), 2500)
+        for _ in range(10):
+            for _ in range(30):
+                q.frame_rendered(30.0)  # 1.8 periods a frame
+                q.frame_sent(30.0)
+            if used is not None:
+                q.frame_used(*used)
+            q.decide(1.0)
+            if q.state.scale < 1.0:
+                return q.state.scale
+        raise AssertionError("no step down")
+
+    from_budget, from_frame = first_step(None), first_step((1160, 888))
+    used = math.sqrt(1160 * 888 / (2880 * 936))
+    assert from_frame < 0.8 * used and from_frame < 0.75 * from_budget, (from_budget, from_frame, used)
