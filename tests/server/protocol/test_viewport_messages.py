@@ -54,6 +54,8 @@ def test_frame_viewport_and_depth_round_trip() -> None:
     assert back == frame
     assert isinstance(back, p.FrameMessage) and back.depth is not None
     np.testing.assert_array_equal(depth_grid.decode(back.depth.eyes[1], 32, 32), grid)
+    past = p.FrameMessage(**{**FRAME.__dict__, "viewport": (ViewportBox(0, (-24, -8, 200, 300), (0, 8, 200, 300)),)})
+    assert p.parse_server_message(json.dumps(past.to_json())) == past  # a margin rendered past the eye's edge
     empty = p.FrameMessage(**{**FRAME.__dict__, "viewport": ()})  # nothing of the content in view
     assert empty.to_json()["viewport"] == []
     assert p.parse_server_message(json.dumps(empty.to_json())) == empty
@@ -66,6 +68,8 @@ def test_frame_viewport_and_depth_round_trip() -> None:
         ("viewport", [{"eye": 2, "box": [0, 0, 1, 1], "video": [0, 0, 1, 1]}], "frame.viewport[0].eye"),
         ("viewport", [{"eye": 0, "box": [0, 0, 0, 1], "video": [0, 0, 1, 1]}], "frame.viewport[0].box"),
         ("viewport", [{"eye": 0, "box": [0, 0, 1, 1], "video": [0, 0, 1.5, 1]}], "frame.viewport[0].video"),
+        # a box may start past its eye's edge (the overscan; the client checks it against its eye), a video rect not
+        ("viewport", [{"eye": 0, "box": [-8, -4, 40, 30], "video": [-1, 0, 1, 1]}], "frame.viewport[0].video"),
         (
             "viewport",
             [
