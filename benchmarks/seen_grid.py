@@ -166,13 +166,14 @@ def conditions(
             boxes = [*k.replay, "--content-viewport", *score]
             out.append(("viewport", Condition(f"{key}-boxes{n}", f"{k.name} content boxes", boxes)))
     if "depth" in parts:
+        boxes_depth = [*k.replay, "--content-viewport", "--reprojection", "depth"]
         # the stream as a headset gets it (adapting): depth against rotation on the same frames, and the holes
-        adapting = [*k.replay, "--content-viewport", "--reprojection", "depth", *score]
+        adapting = [*boxes_depth, *score]
         # and one fixed stream, as in the predictors part, for kalman against baseline: an adapting stream settles at
-        # a size that differs from run to run (512x272 for one predictor, 640x344 for the other), and the density,
-        # not the predictor, then set FLIP
-        fixed = [*k.replay, "--content-viewport", "--reprojection", "depth", "--no-adapt"]
-        fixed += ["--scale", f"{k.boxes_scale:g}", *grid_score_args(k, duration_s, samples, settle_s)]
+        # a size that differs from run to run, and the density, not the predictor, then set FLIP
+        # (docs/measurements.md, 2026-12-24, "kalman against baseline")
+        fixed = [*boxes_depth, "--no-adapt", "--scale", f"{k.boxes_scale:g}"]
+        fixed += grid_score_args(k, duration_s, samples, settle_s)
         runs = [("depth", "kalman", adapting, "")] + [
             ("depth-fixed", p, fixed, ", fixed") for p in ("kalman", "baseline")
         ]
