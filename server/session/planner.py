@@ -54,6 +54,8 @@ FRAME_RECORDS = 600  # frames remembered for `shown` (20 s at 30 fps)
 PENDING_REGISTRATION = 300  # shown frames waiting for a pose after their shown time
 RECENT = 90  # registration errors and pose ages in the statistics
 RECENT_LOOKAHEADS = 30  # look-aheads of the last frames rendered, for stats.lookahead_ms
+#: the poses the head's angular speed is taken over (ms): a few poses at 60-90 Hz, recent enough for a turn
+SPEED_WINDOW_MS = 50.0
 
 
 class PoseFate(Enum):
@@ -312,6 +314,10 @@ class FramePlanner:
                     "session %s: predictor %s failed; rendering unpredicted poses", self.label, self.predictor_name
                 )
             return position, orientation
+
+    def angular_speed_deg_s(self) -> float:
+        """The head's angular speed (deg/s) over the last :data:`SPEED_WINDOW_MS` of received poses (0 before two)."""
+        return self.history.angular_speed_deg_s(SPEED_WINDOW_MS)
 
     def forget(self, number: int) -> None:
         """Frame ``number`` was dropped before it was sent: no ``shown`` will come for it."""

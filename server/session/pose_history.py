@@ -52,5 +52,19 @@ class PoseHistory:
         p = (p0[0] + u * (p1[0] - p0[0]), p0[1] + u * (p1[1] - p0[1]), p0[2] + u * (p1[2] - p0[2]))
         return p, quaternion_floats.slerp(self._q[i - 1], self._q[i], u)
 
+    def angular_speed_deg_s(self, window_ms: float) -> float:
+        """The head's angular speed (deg/s) over the last ``window_ms`` of poses: the angle from the pose
+        ``window_ms`` before the newest to the newest, over that time (over the whole history when it is shorter);
+        0 with fewer than two poses."""
+        if len(self._t) < 2:
+            return 0.0
+        newest_ms = self._t[-1]
+        start_ms = max(self._t[0], newest_ms - window_ms)
+        then = self.at(start_ms)
+        if then is None or newest_ms <= start_ms:
+            return 0.0
+        angle_deg = quaternion_floats.geodesic_angle_deg(then[1], self._q[-1])
+        return angle_deg * 1000.0 / (newest_ms - start_ms)
+
     def __len__(self) -> int:
         return len(self._t)

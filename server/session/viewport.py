@@ -72,15 +72,24 @@ class ContentViewport:
         lookahead_ms: float,
         registration: Iterable[tuple[float, float]],
         head_position_m: np.ndarray,
+        angular_speed_deg_s: float = 0.0,
+        hold_s: float = 0.0,
     ) -> ViewportRequest:
         """This frame's request: ``scale`` the quality controller's (0, 1], ``lookahead_ms`` the frame's, and the
-        session's recent registration errors (angle deg, position m) for the margin."""
+        session's recent registration errors (angle deg, position m) for the margin.
+
+        The margin also covers the turn of ``hold_s`` at the head's ``angular_speed_deg_s`` (the stream's frame
+        period: a frame that comes too late for its refresh is shown again at the next one, reprojected to a pose
+        one period further on than the one it was predicted for, which the registration errors, scored at the
+        frame's first showing, never see). Without it a figure at the eye's edge under a turn showed a strip of
+        holes along the edge in a held frame (docs/measurements.md, "holes at the eye's edge")."""
         recent = np.array(registration, dtype=float).reshape(-1, 2)
         p95_deg = p95_m = None
         if len(recent) >= MIN_REGISTRATIONS:
             p95_deg, p95_m = (float(v) for v in p95_columns(recent))
         distance_m = float(np.linalg.norm(np.asarray(head_position_m, dtype=float) - CONTENT_CENTRE_M))
         margin_deg = expected_error_deg(lookahead_ms, p95_deg, p95_m, distance_m)
+        margin_deg += max(0.0, angular_speed_deg_s) * max(0.0, hold_s)
         budget = scale * scale * self.view.width * self.view.height
         return ViewportRequest(self.video_size, 1.0, margin_deg, self.reserved_top_px, pixel_budget=budget)
 

@@ -9,6 +9,7 @@ import pytest
 
 from predictor.registry import make_predictor
 from server.protocol import frametag
+from server.protocol.client_messages import PoseMessage
 from server.protocol.viewport import DepthGrid, ViewportBox
 from server.render.content_box import expected_error_deg
 from server.render.view import View
@@ -44,6 +45,29 @@ def test_the_margin_grows_with_the_lookahead_then_follows_the_measured_error() -
     assert cv.request(1.0, 60.0, few, HEAD_M).margin_deg == expected_error_deg(60.0)
     many = [(9.0, 0.0)] * MIN_REGISTRATIONS
     assert cv.request(1.0, 60.0, many, HEAD_M).margin_deg == 9.0
+
+
+def test_the_margin_covers_a_held_frames_turn() -> None:
+    """A frame shown again at the next refresh is reprojected a frame period further on: the margin grows by the
+    head's turn over that period (and not at all when the head is still)."""
+    cv = ContentViewport(FULL, (776, 414))
+    still = cv.request(1.0, 60.0, [], HEAD_M, angular_speed_deg_s=0.0, hold_s=1 / 60)
+    turning = cv.request(1.0, 60.0, [], HEAD_M, angular_speed_deg_s=120.0, hold_s=1 / 60)
+    assert still.margin_deg == expected_error_deg(60.0)
+    assert turning.margin_deg == pytest.approx(expected_error_deg(60.0) + 2.0)
+
+
+def test_the_planner_measures_the_heads_turn_from_the_received_poses() -> None:
+    """120 deg/s about the vertical axis, poses at 60 Hz: the speed the planner reads from its last poses."""
+    lookahead = LookaheadEstimator(min_ms=0, max_ms=250, init_ms=50, window=20, fixed_ms=50.0)
+    fp = FramePlanner(make_predictor("cv"), "cv", lookahead, ClockOffsetEstimator())
+    assert fp.angular_speed_deg_s() == 0.0
+    for k in range(12):
+        t_ms = 1000.0 + k * 1000.0 / 60.0
+        half = np.radians(120.0 * (t_ms - 1000.0) / 1000.0) / 2.0
+        pose = PoseMessage(k, t_ms, (0.0, 1.6, 0.0), (0.0, float(np.sin(half)), 0.0, float(np.cos(half))))
+        fp.on_pose(pose)
+    assert fp.angular_speed_deg_s() == pytest.approx(120.0, rel=1e-6)
 
 
 def test_the_planner_sends_what_was_drawn() -> None:
