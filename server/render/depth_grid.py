@@ -3,7 +3,11 @@ cells covering the rendered box uniformly, row 0 at the top, each the NEAREST su
 distance along the eye's axis (-z in OpenGL eye space) in millimetres, uint16 little-endian (0: no surface),
 zlib-compressed (RFC 1950) and base64-encoded.
 
-Pure numpy: the renderer reads the depth buffer back (server/render/renderer.py) and hands it here.
+Pure numpy: the renderer reads the depth buffer back (server/render/renderer.py) and hands it here, as 32-bit
+normalised integers (:func:`grid_from_depth_u32`: GL's own conversion of the 24-bit buffer, cheaper to read back
+than floats) reduced a block of rows at a time, then per cell: every frame of a depth stream pays for it on the
+render thread, where the quality controller counts it as the frame's cost (docs/measurements.md, 2026-12-24, "the
+depth grid's cost"). :func:`grid_from_depth` on float depth is the reference it is tested against.
 """
 
 from __future__ import annotations
@@ -61,6 +65,25 @@ def _cell_min(values: np.ndarray, rows: int, cols: int) -> np.ndarray:
     return np.minimum.reduceat(np.minimum.reduceat(values, r_idx, axis=0), c_idx, axis=1)
 
 
+def _cell_min_by_rows(values: np.ndarray, rows: int, cols: int) -> np.ndarray:
+    """:func:`_cell_min`, the rows reduced one cell's block at a time (contiguous, where ``reduceat`` down the rows
+    walks the array column by column: about 2-3x slower at a box's size)."""
+    h, w = values.shape
+    r_idx = (np.arange(rows) * h) // rows
+    ends = np.append(r_idx[1:], h)
+    by_rows = np.empty((rows, w), dtype=values.dtype)
+    for i in range(rows):
+        if ends[i] > r_idx[i]:
+            np.minimum.reduce(values[r_idx[i] : ends[i]], axis=0, out=by_rows[i])
+        else:  # a cell shorter than a pixel takes the row it starts in, as reduceat does
+            by_rows[i] = values[r_idx[i]]
+    return np.minimum.reduceat(by_rows, (np.arange(cols) * w) // cols, axis=1)
+
+
+#: the largest 32-bit normalised depth: window depth 1 (GL's conversion of a cleared 24-bit depth)
+U32_ONE = 0xFFFFFFFF
+
+
 def _to_mm(distance_m: np.ndarray) -> np.ndarray:
     mm = np.where(np.isfinite(distance_m), np.clip(np.rint(distance_m * 1000.0), 1, MAX_MM), 0)
     return mm.astype(np.uint16)
@@ -77,6 +100,15 @@ def grid_from_depth(depth01: np.ndarray, projection: np.ndarray, rows: int, cols
     drawn with ``projection``: window depth grows with distance, so the nearest of a cell is its smallest depth,
     and only the cells are linearised (the same grid as ``reduce_nearest(linearise(...))``, a fraction of the cost)."""
     return _to_mm(linearise(_cell_min(depth01, rows, cols), projection))
+
+
+def grid_from_depth_u32(depth_u32: np.ndarray, projection: np.ndarray, rows: int, cols: int) -> np.ndarray:
+    """:func:`grid_from_depth` of window depths read as 32-bit normalised integers ((H, W) uint32, ``U32_ONE``
+    being 1, row 0 on top): the integers keep the order of the depths, so the cells' minima are taken on them and
+    only the cells become [0, 1] floats."""
+    cells = _cell_min_by_rows(np.asarray(depth_u32, dtype=np.uint32), rows, cols)
+    depth01 = cells.astype(np.float64) / U32_ONE
+    return _to_mm(linearise(depth01, projection))
 
 
 def encode(grid_mm: np.ndarray) -> str:

@@ -75,6 +75,15 @@ class Framebuffer:
         GL.glReadPixels(x, y, width, height, GL.GL_DEPTH_COMPONENT, GL.GL_FLOAT, out)
         return out
 
+    def read_depth_u32(self, x: int, y: int, width: int, height: int) -> np.ndarray:
+        """:meth:`read_depth` as 32-bit normalised integers ((height, width) uint32, 0xFFFFFFFF = depth 1): GL's own
+        conversion of the 24-bit buffer, cheaper than to floats."""
+        out = np.empty((height, width), dtype=np.uint32)
+        GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, self.fbo)
+        GL.glPixelStorei(GL.GL_PACK_ALIGNMENT, 4)
+        GL.glReadPixels(x, y, width, height, GL.GL_DEPTH_COMPONENT, GL.GL_UNSIGNED_INT, out)
+        return out
+
     def delete(self) -> None:
         GL.glDeleteFramebuffers(1, [self.fbo])
         GL.glDeleteTextures([self.colour])

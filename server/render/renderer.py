@@ -23,7 +23,7 @@ from server.render.backend import RendererUnavailable, create_context, release_c
 from server.render.camera import CONTENT_ANCHOR_M, model_matrix_gl, view_matrix_gl
 from server.render.content_box import ViewportPlan, ViewportRequest, eye_draws, mesh_bounds
 from server.render.content_box import plan as plan_viewport
-from server.render.depth_grid import DepthGrids, grid_from_depth
+from server.render.depth_grid import DepthGrids, grid_from_depth_u32
 from server.render.frame_cache import DecodedFrameCache
 from server.render.mesh_levels_pool import MeshLevelsPool
 from server.render.mesh_lod import MAX_ERROR_PX, MIN_DISTANCE_M, MeshLevels, single_level
@@ -267,8 +267,8 @@ class Renderer:
         self._platform.make_current()
         grids = [np.zeros((rows, cols), np.uint16) for _ in range(self._eye_count)]
         for eye, projection, (x, y, w, h) in self._draws:
-            depth = self._framebuffer.read_depth(x, y, w, h)
-            grids[eye] = grid_from_depth(depth, projection, rows, cols)
+            depth = self._framebuffer.read_depth_u32(x, y, w, h)
+            grids[eye] = grid_from_depth_u32(depth, projection, rows, cols)
         return DepthGrids(rows, cols, tuple(grids))
 
     def render(

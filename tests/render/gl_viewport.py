@@ -100,6 +100,23 @@ def test_the_depth_of_a_plane_at_2_m_is_2000_mm_where_covered() -> None:
             assert (grid > 0).mean() > 0.7 and (grid[grid > 0] == 2000).all()
 
 
+def test_the_depth_grid_read_as_integers_is_the_float_reads() -> None:
+    """The renderer's depth grid (32-bit normalised read-back) equals the float read-back's reference grid, box by
+    box, on the demo figure."""
+    from server.render.depth_grid import grid_from_depth
+
+    view = View.stereo(1280, 480)
+    request = ViewportRequest((640, 480), 1.0, margin_deg=2.0, reserved_top_px=frametag.block_side_px(480))
+    with Renderer(assets.default_asset_path(), backend=BACKEND, tag=False) as r:
+        r.render(HEAD, view, t_s=0.0, viewport=request)
+        grids = r.depth_grids(32, 32).grids
+        assert r.last_viewport is not None and len(r.last_viewport.boxes) == 2
+        for eye, projection, (x, y, w, h) in r._draws:
+            reference = grid_from_depth(r._framebuffer.read_depth(x, y, w, h), projection, 32, 32)
+            assert (reference > 0).mean() > 0.1
+            np.testing.assert_array_equal(grids[eye], reference)
+
+
 def test_no_geometry_gives_an_empty_frame() -> None:
     with Renderer(plane(2.0, 0.5, faces=False), backend=BACKEND, tag=True, anchor_m=np.zeros(3)) as r:
         request = ViewportRequest((640, 480), 1.0, margin_deg=1.0, reserved_top_px=8)

@@ -55,6 +55,20 @@ def test_reducing_window_depth_first_gives_the_same_grid() -> None:
     assert (expected[:14, :14] == 0).all() and (expected > 0).mean() > 0.7
 
 
+@pytest.mark.parametrize("shape", [(90, 130), (336, 373), (3, 5), (31, 64)])
+def test_the_integer_read_gives_the_float_references_grid(shape: tuple[int, int]) -> None:
+    """The render thread's path (32-bit normalised depth, the rows reduced block by block) against the float
+    reference, on the same depths; boxes smaller than the grid too (a cell narrower than a pixel)."""
+    projection = perspective(70, 1.2)
+    rng = np.random.default_rng(11)
+    depth = window_depth(rng.uniform(0.3, 9.0, shape), projection).astype(np.float32)
+    depth[: shape[0] // 3, : shape[1] // 2] = 1.0  # no surface
+    as_u32 = np.rint(depth.astype(np.float64) * dg.U32_ONE).astype(np.uint32)
+    expected = dg.grid_from_depth(depth, projection, 32, 32)
+    np.testing.assert_array_equal(dg.grid_from_depth_u32(as_u32, projection, 32, 32), expected)
+    np.testing.assert_array_equal(dg._cell_min_by_rows(as_u32, 32, 24), dg._cell_min(as_u32, 32, 24))
+
+
 def test_wire_form_round_trips_and_is_checked() -> None:
     grid = np.arange(32 * 32, dtype=np.uint16).reshape(32, 32) * 7
     text = dg.encode(grid)
