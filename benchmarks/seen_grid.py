@@ -18,8 +18,9 @@ as the headset does). Parts:
 - ``predictors``: the HoloLens 2 class at one fixed setting the box holds (60 fps, scale 0.25, foveation off),
   with ``kalman``, ``baseline`` and ``cv``, at the default network and at 80 ms round trip (+- 10 ms), each scored
   with rotation reprojection and rescored without any (``vvcast score --reprojection none``);
-- ``viewport``: the adaptive stream with whole eyes against content boxes (``--content-viewport``), ``--repeat``
-  interleaved pairs: frame rate, content density (video pixels per eye pixel of area on the content), FLIP;
+- ``viewport``: the adaptive stream with whole eyes (rotation reprojection, as before content boxes) against
+  content boxes (``--content-viewport``), with rotation and with depth reprojection, ``--repeat`` interleaved
+  triples: frame rate, content density (video pixels per eye pixel of area on the content), FLIP;
 - ``depth``: content boxes with depth reprojection (``--reprojection depth``) at the default network and at 80 ms
   round trip, each rescored with rotation reprojection (the same frames): ``kalman`` on the adapting stream (the
   stream as a headset gets it: depth against rotation, holes), and ``kalman`` and ``baseline`` on one fixed stream
@@ -36,9 +37,11 @@ registration p50 / p95); then, per class, the best fixed setting that holds the 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import re
+import shlex
 import statistics
 import subprocess
 import sys
@@ -165,6 +168,9 @@ def conditions(
             out.append(("viewport", Condition(f"{key}-eyes{n}", f"{k.name} whole eyes", [*k.replay, *score])))
             boxes = [*k.replay, "--content-viewport", *score]
             out.append(("viewport", Condition(f"{key}-boxes{n}", f"{k.name} content boxes", boxes)))
+            # and the issue's whole change: the boxes with the depth reprojection that comes with them
+            depth = [*k.replay, "--content-viewport", "--reprojection", "depth", *score]
+            out.append(("viewport", Condition(f"{key}-boxes-depth{n}", f"{k.name} content boxes, depth", depth)))
     if "depth" in parts:
         boxes_depth = [*k.replay, "--content-viewport", "--reprojection", "depth"]
         # the stream as a headset gets it (adapting): depth against rotation on the same frames, and the holes
@@ -319,13 +325,14 @@ def viewport_verdicts(rows: list[dict[str, Any]], keys: list[str]) -> list[tuple
 
     for key in keys:
         label = CLASSES[key].name
-        fps = med(f"{key}-boxes", "fps")
-        if fps is not None:
-            out.append((f"{label} boxes {fps:.1f} fps >= {BOX_FPS[key]:g}", fps >= BOX_FPS[key]))
-        density = (med(f"{key}-boxes", "content_density"), med(f"{key}-eyes", "content_density"))
-        ratio(f"{label} content density, boxes / whole eyes", *density, BOX_DENSITY, above=True)
-        flip = (med(f"{key}-boxes", "flip_mean"), med(f"{key}-eyes", "flip_mean"))
-        ratio(f"{label} FLIP, boxes / whole eyes", *flip, BOX_FLIP)
+        for run, what in (("boxes", "boxes"), ("boxes-depth", "boxes with depth reprojection")):
+            fps = med(f"{key}-{run}", "fps")
+            if fps is not None:
+                out.append((f"{label} {what} {fps:.1f} fps >= {BOX_FPS[key]:g}", fps >= BOX_FPS[key]))
+            density = (med(f"{key}-{run}", "content_density"), med(f"{key}-eyes", "content_density"))
+            ratio(f"{label} content density, {what} / whole eyes", *density, BOX_DENSITY, above=True)
+            flip = (med(f"{key}-{run}", "flip_mean"), med(f"{key}-eyes", "flip_mean"))
+            ratio(f"{label} FLIP, {what} / whole eyes", *flip, BOX_FLIP)
         for net, holes_max in (("", 1.0), ("-rtt80", 3.0)):
             where = f"{label} {'80 ms RTT' if net else 'default network'}"
             for tag, note in (("depth", ""), ("depth-fixed", " (fixed stream)")):
@@ -367,7 +374,7 @@ def main(argv: list[str] | None = None) -> int:
     )  # fmt: skip
     ap.add_argument("--scales", default="0.125,0.25,0.5", help="the grid's scales (0.125,0.25,0.5)")
     ap.add_argument("--foveation", default="on,off", help="the grid's foveation settings (on,off)")
-    ap.add_argument("--repeat", type=int, default=1, help="runs of the adaptive stream, pairs of viewport (1)")
+    ap.add_argument("--repeat", type=int, default=1, help="runs of the adaptive stream, triples of viewport (1)")
     ap.add_argument(
         "--prefer", choices=("framerate", "resolution"), default="framerate", help="the adapting runs' hello.prefer"
     )
@@ -379,6 +386,9 @@ def main(argv: list[str] | None = None) -> int:
         "--with", dest="earlier", type=Path, action="append", default=[],
         help="an earlier run's results.json whose rows join the table and the verdicts (e.g. the grid's)",
     )  # fmt: skip
+    ap.add_argument(
+        "--serve", default="", help="more `vvcast serve` options for every run, as one string ('--mesh-lod-error-px 2')"
+    )
     ap.add_argument("--trace", type=Path, default=TRACE)
     ap.add_argument("--out", type=Path, default=None, help="where the run JSONs go (default: a temporary dir)")
     args = ap.parse_args(argv)
@@ -406,6 +416,8 @@ def main(argv: list[str] | None = None) -> int:
         ):
             if only and c.name not in only:
                 continue
+            if args.serve:
+                c = dataclasses.replace(c, serve=[*c.serve, *shlex.split(args.serve)])
             name = c.name
             Network().clear()
             measured = run_condition(

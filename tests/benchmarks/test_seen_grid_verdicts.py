@@ -24,10 +24,29 @@ def test_boxes_against_eyes_take_the_viewport_pairs_not_the_capped_runs() -> Non
     assert fps.startswith("HoloLens 2 boxes 57.0 fps") and held[fps]  # the median of 58 and 56, not the capped 10
     density = next(k for k in held if "content density" in k)
     assert "0.3000 / 0.1000 = 3.00x" in density and held[density]
-    flip = next(k for k in held if k.startswith("HoloLens 2 FLIP"))
+    flip = next(k for k in held if k.startswith("HoloLens 2 FLIP, boxes /"))
     assert "0.0070 / 0.0100 = 0.70x" in flip and held[flip]
     cap = next(k for k in held if "3 Mbit/s" in k)
     assert "0.0010 / 0.0200" in cap and held[cap]
+    assert not any("depth reprojection" in k for k in held)  # no such runs: no such verdicts
+
+
+def test_boxes_with_depth_are_judged_on_their_own_runs() -> None:
+    rows = [
+        _row("viewport", "quest3-eyes", 70.0, 0.010, 0.04),
+        _row("viewport", "quest3-boxes", 69.0, 0.008, 0.10),
+        _row("viewport", "quest3-boxes-depth", 66.0, 0.006, 0.13),
+        _row("viewport", "quest3-eyes-2", 70.0, 0.010, 0.04),
+        _row("viewport", "quest3-boxes-2", 69.0, 0.008, 0.10),
+        _row("viewport", "quest3-boxes-depth-2", 68.0, 0.007, 0.11),
+    ]
+    held = dict(viewport_verdicts(rows, ["quest3"]))
+    fps = next(k for k in held if k.startswith("Quest 3 boxes with depth reprojection"))
+    assert "67.0 fps >= 68" in fps and not held[fps]
+    flip = next(k for k in held if k.startswith("Quest 3 FLIP, boxes with depth"))
+    assert "0.0065 / 0.0100 = 0.65x" in flip and held[flip]
+    rotation = next(k for k in held if k.startswith("Quest 3 FLIP, boxes /"))
+    assert "0.0080 / 0.0100" in rotation and not held[rotation]
 
 
 def _depth_row(name: str, flip: float, reg95: float, rot_flip: float, rot_reg95: float, holes: float) -> dict:
