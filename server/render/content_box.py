@@ -9,9 +9,13 @@ places them (server/render/camera.py).
 
 The margin (:func:`margin_px`) covers the prediction's expected angular error at the frame's look-ahead: the
 measured registration error p95 of the session (angle, plus the position error seen from the content's distance)
-when known, and never less than an a-priori error that grows linearly with the look-ahead
-(:data:`PRIOR_ERROR_DEG_PER_S`), converted to pixels through the eye's focal length, plus a floor of
-:data:`MARGIN_FLOOR_PX` pixels for rasterisation and rounding.
+once known, before that an a-priori error that grows linearly with the look-ahead (:data:`PRIOR_ERROR_DEG_PER_S`),
+converted to pixels through the eye's focal length, plus a floor of :data:`MARGIN_FLOOR_PX` pixels for
+rasterisation and rounding. The prior is a p95 over whole recordings, busy stretches included; as a floor under the
+session's own p95 it kept every box as wide as the busiest, a third of the margin's pixels or more spent on nothing
+in a quiet stretch (docs/measurements.md, 2026-12-24, "the margin"), so once measured the session's own error
+decides (the session adds the head's turn over a frame period to it, server/session/viewport.py, which follows a
+sudden turn at once, where a p95 over the last frames lags).
 """
 
 from __future__ import annotations
@@ -126,14 +130,13 @@ def expected_error_deg(
     content_distance_m: float = 2.0,
 ) -> float:
     """The prediction's expected angular error (deg) at ``lookahead_ms``: the session's measured registration p95
-    (the position error p95 seen from ``content_distance_m`` added) when known, never less than the a-priori
+    (the position error p95 seen from ``content_distance_m`` added) when known, else the a-priori
     :data:`PRIOR_ERROR_DEG_PER_S` times the look-ahead."""
     error_deg = PRIOR_ERROR_DEG_PER_S * max(0.0, lookahead_ms) / 1000.0
     if registration_p95_deg is not None:
-        measured = registration_p95_deg
+        error_deg = registration_p95_deg
         if position_p95_m is not None:
-            measured += math.degrees(position_p95_m / max(content_distance_m, 0.25))
-        error_deg = max(error_deg, measured)
+            error_deg += math.degrees(position_p95_m / max(content_distance_m, 0.25))
     return min(error_deg, 60.0)
 
 

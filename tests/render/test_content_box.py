@@ -76,7 +76,8 @@ def test_the_margin_grows_with_the_lookahead_and_the_measured_error() -> None:
     assert short < long
     assert cb.margin_px(F_PX, short) < cb.margin_px(F_PX, long)
     assert cb.margin_px(F_PX, 0.0) == cb.MARGIN_FLOOR_PX
-    assert cb.expected_error_deg(20.0, registration_p95_deg=5.0) == 5.0  # a measured error above the prior wins
+    assert cb.expected_error_deg(20.0, registration_p95_deg=5.0) == 5.0  # a measured error replaces the prior ...
+    assert cb.expected_error_deg(120.0, registration_p95_deg=0.5) == 0.5  # ... below it too
     with_position = cb.expected_error_deg(20.0, registration_p95_deg=5.0, position_p95_m=0.02, content_distance_m=2)
     assert with_position == pytest.approx(5.0 + math.degrees(0.01))
     assert cb.margin_px(F_PX, 2.0) == cb.MARGIN_FLOOR_PX + math.ceil(F_PX * math.tan(math.radians(2.0)))

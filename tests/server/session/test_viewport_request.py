@@ -45,6 +45,10 @@ def test_the_margin_grows_with_the_lookahead_then_follows_the_measured_error() -
     assert cv.request(1.0, 60.0, few, HEAD_M).margin_deg == expected_error_deg(60.0)
     many = [(9.0, 0.0)] * MIN_REGISTRATIONS
     assert cv.request(1.0, 60.0, many, HEAD_M).margin_deg == 9.0
+    # a session predicted better than the prior's p95 over whole recordings gets its own, smaller, margin
+    good = [(0.4, 0.0)] * MIN_REGISTRATIONS
+    margin_deg = cv.request(1.0, 60.0, good, HEAD_M).margin_deg
+    assert margin_deg == pytest.approx(0.4) and margin_deg < expected_error_deg(60.0)
 
 
 def test_the_margin_covers_a_held_frames_turn() -> None:
