@@ -60,16 +60,20 @@ def _cell_min(values: np.ndarray, rows: int, cols: int) -> np.ndarray:
     """(rows, cols) minimum of each cell of ``values`` ((H, W)), cells splitting it uniformly (a cell narrower than a
     pixel takes the pixel it starts in)."""
     h, w = values.shape
-    r_idx = (np.arange(rows) * h) // rows
-    c_idx = (np.arange(cols) * w) // cols
+    r_idx, c_idx = _cell_starts(h, rows), _cell_starts(w, cols)
     return np.minimum.reduceat(np.minimum.reduceat(values, r_idx, axis=0), c_idx, axis=1)
+
+
+def _cell_starts(pixels: int, cells: int) -> np.ndarray:
+    """The first pixel of each of ``cells`` cells splitting ``pixels`` uniformly."""
+    return (np.arange(cells) * pixels) // cells
 
 
 def _cell_min_by_rows(values: np.ndarray, rows: int, cols: int) -> np.ndarray:
     """:func:`_cell_min`, the rows reduced one cell's block at a time (contiguous, where ``reduceat`` down the rows
     walks the array column by column: about 2-3x slower at a box's size)."""
     h, w = values.shape
-    r_idx = (np.arange(rows) * h) // rows
+    r_idx = _cell_starts(h, rows)
     ends = np.append(r_idx[1:], h)
     by_rows = np.empty((rows, w), dtype=values.dtype)
     for i in range(rows):
@@ -77,7 +81,7 @@ def _cell_min_by_rows(values: np.ndarray, rows: int, cols: int) -> np.ndarray:
             np.minimum.reduce(values[r_idx[i] : ends[i]], axis=0, out=by_rows[i])
         else:  # a cell shorter than a pixel takes the row it starts in, as reduceat does
             by_rows[i] = values[r_idx[i]]
-    return np.minimum.reduceat(by_rows, (np.arange(cols) * w) // cols, axis=1)
+    return np.minimum.reduceat(by_rows, _cell_starts(w, cols), axis=1)
 
 
 #: the largest 32-bit normalised depth: window depth 1 (GL's conversion of a cleared 24-bit depth)

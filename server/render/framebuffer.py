@@ -69,19 +69,19 @@ class Framebuffer:
     def read_depth(self, x: int, y: int, width: int, height: int) -> np.ndarray:
         """A new (height, width) float32 array of the window depths [0, 1] of the rectangle at (x, y), rows in the
         order drawn (top-first, as read_rgb)."""
-        out = np.empty((height, width), dtype=np.float32)
-        GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, self.fbo)
-        GL.glPixelStorei(GL.GL_PACK_ALIGNMENT, 1)
-        GL.glReadPixels(x, y, width, height, GL.GL_DEPTH_COMPONENT, GL.GL_FLOAT, out)
-        return out
+        return self._read_depth(x, y, width, height, np.float32, GL.GL_FLOAT)
 
     def read_depth_u32(self, x: int, y: int, width: int, height: int) -> np.ndarray:
         """:meth:`read_depth` as 32-bit normalised integers ((height, width) uint32, 0xFFFFFFFF = depth 1): GL's own
         conversion of the 24-bit buffer, cheaper than to floats."""
-        out = np.empty((height, width), dtype=np.uint32)
+        return self._read_depth(x, y, width, height, np.uint32, GL.GL_UNSIGNED_INT)
+
+    def _read_depth(self, x: int, y: int, width: int, height: int, dtype: type, gl_type: int) -> np.ndarray:
+        """The rectangle's depth as a new (height, width) array of ``dtype``, read as ``gl_type`` (4 bytes each)."""
+        out = np.empty((height, width), dtype=dtype)
         GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, self.fbo)
         GL.glPixelStorei(GL.GL_PACK_ALIGNMENT, 4)
-        GL.glReadPixels(x, y, width, height, GL.GL_DEPTH_COMPONENT, GL.GL_UNSIGNED_INT, out)
+        GL.glReadPixels(x, y, width, height, GL.GL_DEPTH_COMPONENT, gl_type, out)
         return out
 
     def delete(self) -> None:

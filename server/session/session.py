@@ -142,6 +142,12 @@ class Session:
     def predictor_name(self) -> str:
         return self.planner.predictor_name if self.planner is not None else self.config.predictor
 
+    @property
+    def stream_fps(self) -> float:
+        """The rate the video streams at now: the quality controller's (which moves the track with it), else the
+        server's default."""
+        return self.quality.state.fps if self.quality is not None else self.config.fps
+
     # ---- outgoing ---------------------------------------------------------------------------------------
 
     def send(self, message: Serialisable) -> None:
@@ -247,14 +253,13 @@ class Session:
             scale = 1.0 if self.quality is None else self.quality.state.scale
             view = self.content_viewport.view
             lookahead_ms = planned.message.lookahead_ms
-            fps = self.quality.state.fps if self.quality is not None else self.config.fps
             request = self.content_viewport.request(
                 scale,
                 lookahead_ms,
                 self.planner.registration,
                 planned.pose.position_m,
                 angular_speed_deg_s=self.planner.angular_speed_deg_s(),
-                hold_s=1.0 / fps,
+                hold_s=1.0 / self.stream_fps,
             )
         t_s = tick_s - self._first_tick_s
         job = RenderJob(planned.pose, view, t_s, number, layout, viewport=request, depth_cells=self.depth_cells)

@@ -140,9 +140,8 @@ async def on_offer(session: Session, msg: p.Offer) -> None:
         raise p.ProtocolError(
             "bad_state", "this session already has a peer connection (one offer per session)", "offer"
         )
-    fps = session.quality.state.fps if session.quality else session.config.fps
     phase = session.pose_phase.adjustment_s if session.pose_phase is not None else None
-    track = SteadyRateVideoTrack(session, fps, phase=phase)
+    track = SteadyRateVideoTrack(session, session.stream_fps, phase=phase)
     sound = None if session.soundtrack is None else new_track(session, session.soundtrack)
     try:
         peer = await answer_offer(
