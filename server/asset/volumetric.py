@@ -80,6 +80,9 @@ class VolumetricFrame:
     index: int
     mesh: MeshFrame
     texture: np.ndarray | None  # (H, W, 3) uint8 RGB, row 0 at the top; None for a vertex-coloured video
+    #: asset-local points (m) whose convex hull holds the mesh, the content viewport's outline
+    #: (server/render/content_box.py ``with_outline``, on the playback's decoder thread); None: not computed
+    outline_m: np.ndarray | None = None
 
 
 class VolumetricReader:

@@ -4,8 +4,14 @@ the fixed-size video frame.
 
 Pure maths, no GL. Pixel coordinates are integers with the origin at the TOP-LEFT, x right, y down, in "eye
 pixels" (the eye's full requested resolution) unless named ``video``. Poses are Unity-frame head poses, quaternion
-scalar last (x, y, z, w); the content's bounds are asset-local (Unity, m) and placed at ``anchor_m`` as the renderer
+scalar last (x, y, z, w); the content's outline is asset-local (Unity, m) and placed at ``anchor_m`` as the renderer
 places them (server/render/camera.py).
+
+The content's outline is a set of points whose convex hull holds the content: a mesh's own convex hull's vertices
+(:func:`mesh_outline`), else a bounding box's corners. A perspective projection maps a convex hull onto the convex hull
+of the projected points, so the rectangle around the projected hull vertices is the rectangle around the whole
+projected mesh, exactly; a bounding box's corners stick out beyond a figure's silhouette (its near corners most), and
+the box they gave was larger by a third or more (docs/measurements.md, 2026-12-24, "the outline").
 
 The margin (:func:`margin_px`) covers the prediction's expected angular error at the frame's look-ahead: the
 measured registration error p95 of the session (angle, plus the position error seen from the content's distance)
@@ -20,8 +26,10 @@ sudden turn at once, where a p95 over the last frames lags).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -34,8 +42,16 @@ from server.render.view import NEAR_M, EyeView
 #: the a-priori angular prediction error growth, deg per second of look-ahead: about the p95 of the default
 #: predictor's error on the HoloLens and Quest Pro traces (docs/predictors.md), so a 60 ms look-ahead gets 3 deg
 PRIOR_ERROR_DEG_PER_S = 50.0
-#: pixels always added around the projected bounds (rasterisation, the box's integer rounding)
+#: pixels always added around the projected outline (rasterisation, the box's integer rounding, and a mesh level
+#: of detail's deviation, which server/render/mesh_lod.py keeps within a pixel)
 MARGIN_FLOOR_PX = 4
+#: a mesh with at most this many vertices is its own outline (no hull to compute)
+OUTLINE_ALL_VERTICES = 64
+#: boxes go one above the other in the video frame only when that draws them this much denser than side by side
+STACK_GAIN = 1.02
+#: segments from the points in front of the near plane to those behind it, past which a straddling outline is cut
+#: by its bounding box's corners instead (:func:`project_box`: each segment is a crossing to project)
+MAX_CUT_PAIRS = 16384
 
 
 @dataclass(frozen=True)
@@ -149,16 +165,25 @@ def margin_px(f_px: float, error_deg: float) -> int:
 def project_box(
     corners_world_gl: np.ndarray, pose: Pose, eye: EyeView, eye_width: int, eye_height: int
 ) -> tuple[float, float, float, float] | None:
-    """The pixel extent (x0, y0, x1, y1, not clipped) of ``corners_world_gl`` ((N, 3), OpenGL world, m) seen by
-    ``eye`` of the head ``pose``; None when every corner is behind the near plane. When only some are, the content
-    surrounds or straddles the viewer: the whole eye (conservative)."""
+    """The pixel extent (x0, y0, x1, y1, not clipped) of the convex hull of ``corners_world_gl`` ((N, 3), OpenGL
+    world, m) seen by ``eye`` of the head ``pose``, its part in front of the near plane; None when every point is
+    behind the near plane.
+
+    When only some are (the content beside or around the viewer), the hull is cut at the near plane: its part in
+    front is the hull of the points in front and of the near-plane crossings of the segments from each of them to
+    each point behind (every such segment lies in the hull). With more than :data:`MAX_CUT_PAIRS` such segments the
+    points' bounding box's 8 corners are cut instead (a hull that holds the points' own). A figure beside a head
+    turned away had been given the whole eye here, and the stream spent its frame on nothing."""
     homo = np.c_[corners_world_gl, np.ones(len(corners_world_gl))]
     cam = homo @ view_matrix_gl(pose, eye.eye_offset_m).T
     in_front = -cam[:, 2] > NEAR_M
     if not in_front.any():
         return None
     if not in_front.all():
-        return (0.0, 0.0, float(eye_width), float(eye_height))
+        if in_front.sum() * (~in_front).sum() > MAX_CUT_PAIRS:
+            lo, hi = bounds(np.asarray(corners_world_gl, dtype=float))
+            return project_box(box_corners_m(lo, hi), pose, eye, eye_width, eye_height)
+        cam = _cut_at_near_plane(cam[in_front], cam[~in_front])
     clip = cam @ eye.projection.T
     ndc = clip[:, :2] / clip[:, 3:4]
     px = (ndc[:, 0] + 1.0) * eye_width / 2.0
@@ -166,8 +191,18 @@ def project_box(
     return float(px.min()), float(py.min()), float(px.max()), float(py.max())
 
 
+def _cut_at_near_plane(front: np.ndarray, behind: np.ndarray) -> np.ndarray:
+    """Camera-space points (homogeneous, OpenGL: -z ahead) ``front`` with the near-plane crossings of the segments
+    from each of them to each of ``behind``."""
+    d_front, d_behind = -front[:, 2], -behind[:, 2]  # distance ahead of the eye (m)
+    t = (d_front[:, None] - NEAR_M) / (d_front[:, None] - d_behind[None, :])  # (F, B), in [0, 1)
+    crossings = front[:, None, :] + t[..., None] * (behind[None, :, :] - front[:, None, :])
+    crossings[..., 2] = -NEAR_M  # on the plane exactly (rounding would put some a hair behind it)
+    return np.concatenate([front, crossings.reshape(-1, 4)])
+
+
 def content_box(
-    bounds_m: tuple[np.ndarray, np.ndarray],
+    outline_m: np.ndarray,
     anchor_m: np.ndarray,
     pose: Pose,
     eye: EyeView,
@@ -175,14 +210,15 @@ def content_box(
     eye_height: int,
     grow_px: int,
 ) -> Rect | None:
-    """The part of the eye (eye pixels) that the content's asset-local bounds ``bounds_m`` (lo, hi; Unity, m),
-    placed at ``anchor_m``, cover at ``pose``, grown by ``grow_px`` on every side and clipped to the eye grown by
-    the same margin (at most :data:`~server.protocol.viewport.MAX_OVERSCAN` of it): content just past the eye's edge
-    is rendered too, since the display pose's reprojection brings that strip into view when the head turns (clipped
-    to the eye itself, that strip showed as a hole along the edge in the frames where the figure entered the view);
-    None when the content is behind the viewer or farther than the margin outside the eye."""
-    local = box_corners_m(*bounds_m)
-    world = np.c_[local, np.ones(8)] @ model_matrix_gl(anchor_m).T
+    """The part of the eye (eye pixels) that the content's asset-local outline ``outline_m`` ((N, 3) points whose
+    convex hull holds the content; Unity, m), placed at ``anchor_m``, covers at ``pose``, grown by ``grow_px`` on
+    every side and clipped to the eye grown by the same margin (at most :data:`~server.protocol.viewport.MAX_OVERSCAN`
+    of it): content just past the eye's edge is rendered too, since the display pose's reprojection brings that strip
+    into view when the head turns (clipped to the eye itself, that strip showed as a hole along the edge in the frames
+    where the figure entered the view); None when the content is behind the viewer or farther than the margin
+    outside the eye."""
+    local = np.asarray(outline_m, dtype=float)
+    world = np.c_[local, np.ones(len(local))] @ model_matrix_gl(anchor_m).T
     extent = project_box(world[:, :3], pose, eye, eye_width, eye_height)
     if extent is None:
         return None
@@ -195,6 +231,25 @@ def content_box(
     return Rect(x0, y0, x1 - x0, y1 - y0)
 
 
+def fit_density(sizes: list[tuple[int, int]], video_size: tuple[int, int], reserved_top_px: int) -> tuple[float, bool]:
+    """The density (video pixels per eye pixel) at which boxes of ``sizes`` (width, height, eye pixels) fill a video
+    frame of ``video_size`` below its top ``reserved_top_px`` rows, and whether one above the other (True) or side
+    by side (False) gives it: whichever lets them be drawn denser, side by side unless one above the other is
+    :data:`STACK_GAIN` denser. A standing figure's two tall boxes go side by side; the same boxes in a frame shaped
+    for them while they are cut short at the eye's top or bottom (wide and flat) go one above the other, which in
+    that frame had left two thirds of it black until the frame was reshaped (docs/measurements.md, 2026-12-24,
+    "arrangement")."""
+    vw, vh = video_size
+    free_h = vh - reserved_top_px
+    if not sizes or free_h < 1:
+        return 0.0, False
+    side = min(vw / sum(w for w, _ in sizes), free_h / max(h for _, h in sizes))
+    if len(sizes) < 2:
+        return side, False
+    stacked = min(vw / max(w for w, _ in sizes), free_h / sum(h for _, h in sizes))
+    return (stacked, True) if stacked > STACK_GAIN * side else (side, False)
+
+
 def layout(
     boxes: list[tuple[int, Rect]],
     eye_size: tuple[int, int],
@@ -202,24 +257,28 @@ def layout(
     density: float,
     reserved_top_px: int,
 ) -> ViewportPlan:
-    """Place the eyes' boxes (``(eye index, box)``, left eye first) side by side in a video frame of ``video_size``
-    (width, height) below its top ``reserved_top_px`` rows (the frame tag's strip, docs/frametag.md) at ``density``
-    video pixels per eye pixel, lowered as far as needed for them to fit."""
+    """Place the eyes' boxes (``(eye index, box)``, left eye first) in a video frame of ``video_size`` (width,
+    height) below its top ``reserved_top_px`` rows (the frame tag's strip, docs/frametag.md) at ``density`` video
+    pixels per eye pixel, lowered as far as needed for them to fit: side by side, or one above the other where that
+    fits them denser (:func:`fit_density`)."""
     vw, vh = video_size
     free_h = vh - reserved_top_px
     if not boxes or free_h < 1:
         return ViewportPlan(video_size, eye_size, ())
-    total_w = sum(b.w for _, b in boxes)
-    d = min(density, vw / total_w, free_h / max(b.h for _, b in boxes))
+    fit, stacked = fit_density([(b.w, b.h) for _, b in boxes], video_size, reserved_top_px)
+    d = min(density, fit)
     placed = []
-    x = 0
+    x, y = 0, reserved_top_px
     for eye, box in boxes:
-        if x >= vw:
+        if x >= vw or y >= vh:
             break
         w = max(1, min(vw - x, math.floor(box.w * d + 1e-9)))
-        h = max(1, min(free_h, math.floor(box.h * d + 1e-9)))
-        placed.append(PlacedBox(eye, box, Rect(x, reserved_top_px, w, h)))
-        x += w
+        h = max(1, min(vh - y, math.floor(box.h * d + 1e-9)))
+        placed.append(PlacedBox(eye, box, Rect(x, y, w, h)))
+        if stacked:
+            y += h
+        else:
+            x += w
     return ViewportPlan(video_size, eye_size, tuple(placed))
 
 
@@ -236,20 +295,20 @@ def crop_projection(projection: np.ndarray, box: Rect, eye_width: int, eye_heigh
 
 def plan(
     request: ViewportRequest,
-    bounds_m: tuple[np.ndarray, np.ndarray] | None,
+    outline_m: np.ndarray | None,
     anchor_m: np.ndarray,
     pose: Pose,
     eyes: tuple[EyeView, ...],
     eye_size: tuple[int, int],
 ) -> ViewportPlan:
-    """The boxes of ``eyes`` (each ``eye_size`` pixels) for content with asset-local ``bounds_m`` (None: no
-    geometry, so no box) at ``pose``, placed as :func:`layout` places them."""
+    """The boxes of ``eyes`` (each ``eye_size`` pixels) for content with asset-local outline ``outline_m`` (None:
+    no geometry, so no box) at ``pose``, placed as :func:`layout` places them."""
     ew, eh = eye_size
     boxes: list[tuple[int, Rect]] = []
-    if bounds_m is not None:
+    if outline_m is not None:
         for k, eye in enumerate(eyes):
             grow = margin_px(max(focal_px(eye, ew, eh)), request.margin_deg)
-            box = content_box(bounds_m, anchor_m, pose, eye, ew, eh, grow)
+            box = content_box(outline_m, anchor_m, pose, eye, ew, eh, grow)
             if box is not None:
                 boxes.append((k, box))
     density = request.density
@@ -266,6 +325,23 @@ def mesh_bounds(mesh: MeshFrame) -> tuple[np.ndarray, np.ndarray] | None:
     return lo.astype(float), hi.astype(float)
 
 
+def mesh_outline(mesh: MeshFrame) -> np.ndarray | None:
+    """The content outline ((N, 3) float asset-local points, m) of a mesh: the vertices of its vertices' convex
+    hull (scipy's Qhull), all of them for a mesh of at most :data:`OUTLINE_ALL_VERTICES`, its bounding box's corners
+    where no hull can be made (every vertex in one plane or line); None for a mesh with no triangle."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    if len(mesh.faces) == 0 or len(mesh.positions_m) == 0:
+        return None
+    points = np.asarray(mesh.positions_m, dtype=float)
+    if len(points) <= OUTLINE_ALL_VERTICES:
+        return points.copy()
+    try:
+        return points[ConvexHull(points).vertices]
+    except (QhullError, ValueError):
+        return box_corners_m(*bounds(points))
+
+
 def eye_draws(
     eyes: tuple[EyeView, ...], whole_rects: list[tuple[int, int, int, int]], viewport: ViewportPlan | None
 ) -> list[tuple[int, EyeView, np.ndarray, tuple[int, int, int, int]]]:
@@ -278,3 +354,10 @@ def eye_draws(
         (b.eye, eyes[b.eye], crop_projection(eyes[b.eye].projection, b.box, ew, eh), b.video.as_tuple())
         for b in viewport.boxes
     ]
+
+
+def with_outline(frame: Any) -> Any:
+    """A decoded volumetric frame (server/asset/volumetric.py ``VolumetricFrame``) with its mesh's outline filled
+    in: what the playback's decoder thread does to each frame it decodes, so that the hull is computed once per
+    frame (and kept with it in the server's decoded-frame cache), never on the GL thread."""
+    return dataclasses.replace(frame, outline_m=mesh_outline(frame.mesh))

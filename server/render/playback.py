@@ -8,6 +8,7 @@ taken from it without decoding, and each frame decoded is offered to it.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -36,12 +37,22 @@ class Prefetcher:
     (a live server: a frame must not wait for the decoder) it returns the newest frame already decoded instead,
     and frame i once it is ready: a mesh is always shown with its own texture, the content only falls behind
     the clock when decoding cannot keep up, and the decoder never queues more than one frame.
+
+    ``prepare``, when given, is applied on the worker thread to each frame decoded, before it is offered to the
+    cache or returned (the renderer's content outline, server/render/content_box.py ``with_outline``).
     """
 
-    def __init__(self, video: Any, wait: bool = True, cache: DecodedFrameCache | None = None) -> None:
+    def __init__(
+        self,
+        video: Any,
+        wait: bool = True,
+        cache: DecodedFrameCache | None = None,
+        prepare: Callable[[Any], Any] | None = None,
+    ) -> None:
         self.video = video
         self.wait = wait
         self._cache = cache
+        self._prepare = prepare
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="vvcast-volumetric-decode")
         self._reader = video.reader()  # touched only on the worker thread from here on
         self._job: _Job | None = None
@@ -60,6 +71,8 @@ class Prefetcher:
     def _decode(self, index: int, levels: int | None) -> Any:
         """On the worker thread: frame ``index`` from the reader, offered to the cache."""
         frame = self._reader.frame(index) if levels is None else self._reader.frame(index, levels)
+        if self._prepare is not None:
+            frame = self._prepare(frame)
         if self._cache is not None:
             self._cache.offer(index, frame)
         return frame

@@ -21,7 +21,15 @@ from server.protocol import frametag
 from server.protocol.foveation import FoveationLayout
 from server.render.backend import RendererUnavailable, create_context, release_context, select_backend
 from server.render.camera import CONTENT_ANCHOR_M, model_matrix_gl, view_matrix_gl
-from server.render.content_box import ViewportPlan, ViewportRequest, eye_draws, mesh_bounds
+from server.render.content_box import (
+    ViewportPlan,
+    ViewportRequest,
+    box_corners_m,
+    eye_draws,
+    mesh_bounds,
+    mesh_outline,
+    with_outline,
+)
 from server.render.content_box import plan as plan_viewport
 from server.render.depth_grid import DepthGrids, grid_from_depth_u32
 from server.render.frame_cache import DecodedFrameCache
@@ -135,9 +143,11 @@ class Renderer:
         self._draws: list[tuple[int, np.ndarray, tuple[int, int, int, int]]] = []
         self._shown_levels = 0
         self._prefetch = None
-        #: asset-local bounds (lo, hi; Unity, m) of the geometry shown, None when it has none; the last render's
-        #: content viewports (None: whole eyes)
+        #: asset-local bounds (lo, hi; Unity, m) of the geometry shown, None when it has none; its outline for the
+        #: content viewports ((N, 3) points whose convex hull holds it, server/render/content_box.py); the last
+        #: render's content viewports (None: whole eyes)
         self._bounds_m: tuple[np.ndarray, np.ndarray] | None = None
+        self._outline_m: np.ndarray | None = None
         self.last_viewport: ViewportPlan | None = None
         #: the volumetric video's frame index the last render drew (with ``wait_for_frames=False`` it may be older
         #: than the one its playback time asked for); None for a static mesh or before the first render
@@ -148,14 +158,17 @@ class Renderer:
         self.last_points: dict[str, float] = {}
         if isinstance(self.asset, PointCloudVideo):
             self._bounds_m = (np.asarray(self.asset.bounds_m[0]), np.asarray(self.asset.bounds_m[1]))
+            self._outline_m = box_corners_m(*self._bounds_m)
         if isinstance(self.asset, TexturedMesh):
             self._bounds_m = mesh_bounds(self.asset.mesh)
+            self._outline_m = mesh_outline(self.asset.mesh)
             self._set_mesh(0, self.asset.mesh)
             self._mesh.set_texture(self.asset.texture)
         else:
             from server.render.playback import Prefetcher
 
-            self._prefetch = Prefetcher(self.asset, wait=wait_for_frames, cache=frame_cache)
+            prepare = None if self._points else with_outline  # the hull on the decoder's thread, not the GL one
+            self._prefetch = Prefetcher(self.asset, wait=wait_for_frames, cache=frame_cache, prepare=prepare)
             self._show(0)
         self._closed = False
 
@@ -180,6 +193,10 @@ class Renderer:
             frame = self._prefetch.get(index)
             if frame.index != self._shown_index:
                 self._bounds_m = mesh_bounds(frame.mesh)
+                outline = frame.outline_m
+                self._outline_m = (
+                    outline if outline is not None or self._bounds_m is None else box_corners_m(*self._bounds_m)
+                )
                 self._set_mesh(frame.index, frame.mesh)
                 if frame.texture is not None:
                     self._mesh.set_texture(frame.texture)
@@ -388,7 +405,7 @@ class Renderer:
         frame_s = time.perf_counter() - t0
         self.last_content_frame = self._shown_index
         if isinstance(viewport, ViewportRequest):
-            viewport = plan_viewport(viewport, self._bounds_m, self._anchor_m, pose, view.eyes, eye_size)
+            viewport = plan_viewport(viewport, self._outline_m, self._anchor_m, pose, view.eyes, eye_size)
         self.last_viewport = viewport
         draws = eye_draws(view.eyes, view.viewports(), viewport)
         fb = self._target(*(viewport.video_size if viewport is not None else (view.width, view.height)))

@@ -21,7 +21,7 @@ import numpy as np
 from server.protocol import frametag
 from server.protocol.viewport import ViewportBox
 from server.render.camera import CONTENT_ANCHOR_M
-from server.render.content_box import ViewportRequest, expected_error_deg
+from server.render.content_box import STACK_GAIN, ViewportRequest, expected_error_deg, fit_density
 from server.render.depth_grid import DEFAULT_COLS, DEFAULT_ROWS
 from server.render.view import View
 
@@ -30,10 +30,16 @@ CONTENT_CENTRE_M = CONTENT_ANCHOR_M + np.array([0.0, 0.85, 0.0])
 #: registration errors needed before their p95 is used for the margin (else the a-priori error alone)
 MIN_REGISTRATIONS = 10
 DEPTH_CELLS = (DEFAULT_ROWS, DEFAULT_COLS)
-#: the boxes' shape against the video frame's (width/height ratio, either way) past which the frame is reshaped...
-RESHAPE_ASPECT = 1.25
+#: the density a reshaped video frame would give the boxes, over what the frame they are in gives them, past which
+#: the frame is reshaped... (1.12: a quarter more pixels on the content)
+RESHAPE_GAIN = 1.12
 #: ...once it has kept its shape this long (s): each new size is a key frame
 RESHAPE_MIN_S = 2.0
+#: a reshape that would give this much more density waits only RESHAPE_URGENT_S (the figure coming back into view
+#: after a turn away changes the boxes' shape at once, and a frame of the old shape held a third of its pixels on
+#: it for the two seconds: docs/measurements.md, 2026-12-24, "arrangement")
+RESHAPE_URGENT_GAIN = 1.5
+RESHAPE_URGENT_S = 0.5
 #: the boxes' video frame may exceed its pixel budget by this share (the rounding to 8 and the tag's strip)
 BUDGET_SLACK = 1.15
 
@@ -50,14 +56,17 @@ class ContentViewport:
     shaped_at_s: float = -math.inf  # when the video frame was last given its shape (monotonic s)
 
     def reshaped(self, boxes: tuple[ViewportBox, ...] | None, now_s: float) -> ContentViewport | None:
-        """This viewport with its video frame reshaped to ``boxes`` (the last frame's), when their shape has moved
-        more than :data:`RESHAPE_ASPECT` from the frame's and the frame kept its shape :data:`RESHAPE_MIN_S`; else
-        None (each new size costs the encoder a key frame)."""
-        if not boxes or now_s - self.shaped_at_s < RESHAPE_MIN_S:
+        """This viewport with its video frame reshaped to ``boxes`` (the last frame's), when the reshaped frame
+        would draw them :data:`RESHAPE_GAIN` denser and the frame kept its shape :data:`RESHAPE_MIN_S`, or
+        :data:`RESHAPE_URGENT_GAIN` denser after :data:`RESHAPE_URGENT_S`; else None (each new size costs the
+        encoder a key frame)."""
+        waited_s = now_s - self.shaped_at_s
+        if not boxes or waited_s < min(RESHAPE_MIN_S, RESHAPE_URGENT_S):
             return None
         size = shaped_video_size(self.budget_size or self.video_size, boxes)
-        aspect_change = (size[0] / size[1]) / (self.video_size[0] / self.video_size[1])
-        if max(aspect_change, 1.0 / aspect_change) <= RESHAPE_ASPECT:
+        now_d = _boxes_density(boxes, self.video_size)
+        gain = _boxes_density(boxes, size) / now_d if now_d > 0 else math.inf
+        if not (gain > RESHAPE_GAIN and waited_s >= RESHAPE_MIN_S or gain > RESHAPE_URGENT_GAIN):
             return None
         return dataclasses.replace(self, video_size=size, shaped_at_s=now_s)
 
@@ -106,18 +115,27 @@ def p95_columns(values: np.ndarray) -> np.ndarray:
 
 def shaped_video_size(budget_size: tuple[int, int], boxes: tuple[ViewportBox, ...] | None) -> tuple[int, int]:
     """The boxes' video frame for a pixel budget of ``budget_size`` (width, height: a whole-eye frame's): its
-    area, in the shape of ``boxes`` (the last frame's) side by side under the frame tag's strip, at most the boxes'
-    own eye-pixel size (1 video pixel per eye pixel), sides rounded up to multiples of 8 (encoders' blocks);
+    area, in the shape of ``boxes`` (the last frame's) side by side under the frame tag's strip, or one above the
+    other where that draws them denser (server/render/content_box.py ``fit_density``), at most the boxes' own
+    eye-pixel size (1 video pixel per eye pixel), sides rounded up to multiples of 8 (encoders' blocks);
     ``budget_size`` itself with no box (nothing in view: nothing to shape it by).
 
     The area stays within :data:`BUDGET_SLACK` of the budget. For a sliver of the figure at an eye's edge (boxes
     narrow and as tall as the eye, or wide and flat) the frame's least width (the tag's 32 blocks, which grow with
-    its height) or height (64 rows) alone would make it several times the budget (832x1536 for a 512x288 budget,
+    its height) or height (64 rows) alone would make it several times the budget (832x1536 for 512x288 budget,
     a frame that every stage then paid for): the boxes' density is lowered until the frame fits."""
     if not boxes:
         return budget_size
-    need_w = sum(b.box[2] for b in boxes)
-    need_h = max(b.box[3] for b in boxes)
+    widths, heights = [b.box[2] for b in boxes], [b.box[3] for b in boxes]
+    side = _shaped(budget_size, sum(widths), max(heights))
+    if len(boxes) < 2:
+        return side
+    stacked = _shaped(budget_size, max(widths), sum(heights))
+    return stacked if _boxes_density(boxes, stacked) > STACK_GAIN * _boxes_density(boxes, side) else side
+
+
+def _shaped(budget_size: tuple[int, int], need_w: int, need_h: int) -> tuple[int, int]:
+    """The frame of the budget's area for ``need_w`` x ``need_h`` eye pixels of boxes (shaped_video_size)."""
     allowed = BUDGET_SLACK * budget_size[0] * budget_size[1]
     d = min(1.0, math.sqrt(budget_size[0] * budget_size[1] / (need_w * need_h)))
     size = _frame_at(need_w, need_h, d)
@@ -131,8 +149,15 @@ def shaped_video_size(budget_size: tuple[int, int], boxes: tuple[ViewportBox, ..
     return _frame_at(need_w, need_h, lo)
 
 
+def _boxes_density(boxes: tuple[ViewportBox, ...], video_size: tuple[int, int]) -> float:
+    """The density ``boxes`` (their eye-pixel sizes) are drawn at in a video frame of ``video_size``, at most 1."""
+    reserved = frametag.block_side_px(video_size[1])
+    fit, _ = fit_density([(b.box[2], b.box[3]) for b in boxes], video_size, reserved)
+    return min(1.0, fit)
+
+
 def _frame_at(need_w: int, need_h: int, density: float) -> tuple[int, int]:
-    """The frame for boxes ``need_w`` x ``need_h`` eye pixels side by side at ``density``, under the tag's strip."""
+    """The frame for ``need_w`` x ``need_h`` eye pixels of boxes at ``density``, under the tag's strip."""
     box_h = math.ceil(need_h * density)
     h = max(64, _up8(box_h + frametag.block_side_px(box_h)))
     w = max(_up8(need_w * density), _up8(frametag.N_BLOCKS * frametag.block_side_px(h)))

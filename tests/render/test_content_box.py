@@ -16,7 +16,7 @@ from server.protocol.viewport import box_fits_eye
 from server.render import content_box as cb
 from server.render.view import View
 
-CUBE = (np.array([-0.5, -0.5, -0.5]), np.array([0.5, 0.5, 0.5]))
+CUBE = cb.box_corners_m(np.array([-0.5, -0.5, -0.5]), np.array([0.5, 0.5, 0.5]))  # its outline: the corners
 AHEAD = Pose(0.0, np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]))  # Unity: at the origin, looking +z
 BEHIND = Pose(0.0, np.zeros(3), np.array([0.0, 1.0, 0.0, 0.0]))  # turned 180 deg about +y
 F_PX = 240 / math.tan(math.radians(30))  # 60 deg vertical field of view at 480 rows (square pixels)
@@ -137,3 +137,89 @@ def test_mesh_bounds_and_an_empty_mesh() -> None:
     np.testing.assert_array_equal(lo, [-1, 0, 0])
     np.testing.assert_array_equal(hi, [1, 2, 3])
     assert cb.mesh_bounds(MeshFrame(mesh.positions_m, None, np.zeros((0, 3), np.uint32))) is None
+
+
+def _extent(points_m: np.ndarray, pose: Pose, anchor_m: np.ndarray) -> tuple[float, float, float, float]:
+    """The pixel extent of asset-local ``points_m`` seen by a 640x480 mono eye at ``pose``."""
+    world = np.c_[points_m, np.ones(len(points_m))] @ cb.model_matrix_gl(anchor_m).T
+    extent = cb.project_box(world[:, :3], pose, View.mono(640, 480).eyes[0], 640, 480)
+    assert extent is not None
+    return extent
+
+
+def test_the_demo_meshs_outline_projects_to_its_whole_extent_and_inside_its_bounds() -> None:
+    """The demo's first mesh (tens of thousands of vertices): its outline is a few hundred of them, and at head
+    poses turned and moved about the figure the rectangle around the projected outline is the rectangle around
+    every projected vertex (to float rounding), inside the bounding box corners' rectangle and smaller."""
+    import assets
+    from server.asset import load
+
+    video = load(assets.default_asset_path())
+    reader = video.reader()
+    try:
+        frame = cb.with_outline(reader.frame(0))
+    finally:
+        reader.close()
+    mesh, outline = frame.mesh, frame.outline_m
+    assert outline is not None and 20 < len(outline) < len(mesh.positions_m) / 10
+    corners = cb.box_corners_m(*cb.mesh_bounds(mesh))
+    anchor = np.array([0.0, -0.9, 2.0])  # the figure's middle ahead of the eye
+    rng = np.random.default_rng(5)
+    areas = []
+    for _ in range(12):
+        yaw, pitch = np.radians(rng.uniform(-12, 12, 2))
+        q = np.array([np.sin(pitch / 2) * np.cos(yaw / 2), np.sin(yaw / 2) * np.cos(pitch / 2), 0.0, 1.0])
+        pose = Pose(0.0, rng.uniform(-0.3, 0.3, 3), q / np.linalg.norm(q))
+        hull = _extent(outline, pose, anchor)
+        every = _extent(mesh.positions_m.astype(float), pose, anchor)
+        box = _extent(corners, pose, anchor)
+        np.testing.assert_allclose(hull, every, atol=1e-3)
+        assert box[0] <= hull[0] and box[1] <= hull[1] and hull[2] <= box[2] and hull[3] <= box[3]
+        areas.append((hull[2] - hull[0]) * (hull[3] - hull[1]) / ((box[2] - box[0]) * (box[3] - box[1])))
+    assert max(areas) < 0.95
+
+
+def test_outlines_of_small_flat_and_empty_meshes() -> None:
+    """A small mesh is its own outline; a flat one (no 3-D hull) falls back to its bounding box's corners, which
+    hold every vertex; a mesh with no triangle has none."""
+    tri = MeshFrame(np.array([[0, 0, 0], [1, 2, 3], [-1, 0, 1]], np.float32), None, np.array([[0, 1, 2]], np.uint32))
+    np.testing.assert_array_equal(cb.mesh_outline(tri), tri.positions_m)
+    grid = np.stack(np.meshgrid(np.linspace(-1, 1, 10), np.linspace(0, 2, 10)), -1).reshape(-1, 2)
+    flat = MeshFrame(np.c_[grid, np.full(len(grid), 3.0)].astype(np.float32), None, np.array([[0, 1, 2]], np.uint32))
+    outline = cb.mesh_outline(flat)
+    assert outline is not None and len(outline) == 8
+    assert (outline.min(axis=0) <= flat.positions_m.min(axis=0)).all()
+    assert (outline.max(axis=0) >= flat.positions_m.max(axis=0)).all()
+    assert cb.mesh_outline(MeshFrame(tri.positions_m, None, np.zeros((0, 3), np.uint32))) is None
+
+
+def test_an_outline_beside_the_viewer_is_cut_at_the_near_plane() -> None:
+    """A cube level with the eye and 3 m to its side straddles the near plane but is nowhere in view: no box (the
+    whole eye, before). A cube half behind the eye and ahead of it to one side gives the extent of its part in
+    front: that of a fine grid of its points in front of the near plane, which lies inside it."""
+    eye = View.mono(640, 480).eyes[0]
+    assert cb.content_box(CUBE, np.array([3.0, 0.0, 0.0]), AHEAD, eye, 640, 480, grow_px=20) is None
+    anchor = np.array([0.9, 0.2, 0.3])  # z from -0.2 to 0.8 m: partly behind the eye
+    box = cb.content_box(CUBE, anchor, AHEAD, eye, 640, 480, grow_px=0)
+    axis = np.linspace(-0.5, 0.5, 81)
+    grid = np.stack(np.meshgrid(axis, axis, axis), -1).reshape(-1, 3)
+    world = np.c_[grid, np.ones(len(grid))] @ cb.model_matrix_gl(anchor).T
+    cam = world @ cb.view_matrix_gl(AHEAD, eye.eye_offset_m).T
+    seen = world[-cam[:, 2] > cb.NEAR_M + 1e-9, :3]
+    x0, y0, x1, y1 = cb.project_box(seen, AHEAD, eye, 640, 480)
+    assert box is not None and box.w < 640  # not the whole eye
+    # the grid's extent, clipped to the eye as the box is, within the box and within a few pixels of it
+    gx0, gy0, gx1, gy1 = max(x0, 0), max(y0, 0), min(x1, 640), min(y1, 480)
+    assert box.x <= gx0 and box.y <= gy0 and box.x + box.w >= gx1 and box.y + box.h >= gy1
+    assert gx0 - box.x < 8 and gy0 - box.y < 8 and box.x + box.w - gx1 < 8 and box.y + box.h - gy1 < 8
+
+
+def test_a_straddling_outline_with_many_points_is_cut_by_its_bounds() -> None:
+    """Past MAX_CUT_PAIRS segments the bounding box's corners are cut instead: a box that holds the points' own."""
+    rng = np.random.default_rng(2)
+    points = rng.uniform(-0.5, 0.5, (400, 3))
+    anchor = np.array([0.9, 0.2, 0.3])
+    eye = View.mono(640, 480).eyes[0]
+    many = cb.content_box(points, anchor, AHEAD, eye, 640, 480, grow_px=0)
+    few = cb.content_box(cb.box_corners_m(points.min(0), points.max(0)), anchor, AHEAD, eye, 640, 480, grow_px=0)
+    assert many == few and many is not None and many.w < 640

@@ -111,3 +111,26 @@ def test_bad_arguments() -> None:
     with pytest.raises(ValueError, match=">= 0 bytes"):
         DecodedFrameCache(3, -1)
     assert not DecodedFrameCache(3, 0).enabled
+
+
+def test_prepare_runs_on_the_decoder_thread_and_its_frames_are_kept(video: Any) -> None:
+    """The renderer's ``prepare`` (the content outline) runs on the decoder's thread, once per frame decoded, and
+    the frames it returns are what the player hands out and what the cache keeps for the next player."""
+    import threading
+
+    from server.render.content_box import with_outline
+
+    threads: list[str] = []
+
+    def prepare(frame: Any) -> Any:
+        threads.append(threading.current_thread().name)
+        return with_outline(frame)
+
+    cache = DecodedFrameCache(video.frame_count, 256_000_000)
+    first = Prefetcher(video, wait=True, cache=cache, prepare=prepare)
+    frames = _play(first, 3)
+    first.close()
+    assert all(f.outline_m is not None for f in frames)
+    assert threads and all(name.startswith("vvcast-volumetric-decode") for name in threads)
+    assert 3 <= len(threads) <= 4  # once per frame decoded: the three, and the one read ahead unless cancelled
+    assert cache.get(1).outline_m is frames[1].outline_m

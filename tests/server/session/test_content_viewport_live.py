@@ -17,7 +17,6 @@ from server.config import ServerConfig
 from server.protocol import frametag
 from server.protocol.viewport import box_fits_eye
 from server.render import depth_grid
-from server.session.viewport import RESHAPE_ASPECT
 
 pytestmark = pytest.mark.timeout(240)
 EYE_W, EYE_H = 320, 240
@@ -49,7 +48,7 @@ def test_a_session_with_the_viewport_gets_boxes_on_the_eyes_in_a_frame_of_their_
     # then the budget's pixels (up to the rounding to 8 and the tag's strip), shaped like the two boxes side by side
     # (taller than the eyes' 320x120), and not reshaped back and forth (each new size is a key frame)
     assert all(w * h <= 1.25 * 320 * 120 for w, h in sizes), sorted(set(sizes))
-    assert sizes[-1][0] / sizes[-1][1] < 320 / 120 / RESHAPE_ASPECT, sizes[-1]
+    assert sizes[-1][0] / sizes[-1][1] < 320 / 120 / 1.25, sizes[-1]
     assert sum(a != b for a, b in zip(sizes, sizes[1:], strict=False)) <= 2, sorted(set(sizes))
     metas = {m["frame"]: m for m in peer.messages["frame"]}
     checked = 0

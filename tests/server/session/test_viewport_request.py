@@ -116,15 +116,40 @@ def test_the_video_frame_has_the_budgets_pixels_in_the_boxes_shape() -> None:
 
 
 def test_the_frame_is_reshaped_when_the_boxes_shape_moves_and_not_more_often() -> None:
-    from server.session.viewport import RESHAPE_MIN_S
+    from server.session.viewport import RESHAPE_MIN_S, RESHAPE_URGENT_S
 
     viewport = ContentViewport(View.stereo(2880, 936), (720, 232), budget_size=(720, 232))
     tall = viewport.reshaped(_boxes(600, 800), now_s=100.0)
     assert tall is not None and tall.video_size[0] / tall.video_size[1] < 2 and tall.budget_size == (720, 232)
-    assert tall.reshaped(_boxes(1000, 400), now_s=100.0 + RESHAPE_MIN_S / 2) is None  # too soon after the last
     assert tall.reshaped(_boxes(620, 790), now_s=200.0) is None  # about the same shape: kept (no key frame)
-    wide = tall.reshaped(_boxes(1000, 400), now_s=200.0)
-    assert wide is not None and wide.video_size[0] / wide.video_size[1] > 3
+    # cut short at the eye's top (wide and flat): one above the other fills the same frame, no key frame needed
+    assert tall.reshaped(_boxes(1000, 400), now_s=200.0) is None
+    # slivers at the eye's side fill neither way: reshaped, but not sooner than RESHAPE_URGENT_S after the last
+    assert tall.reshaped(_boxes(150, 900), now_s=100.0 + RESHAPE_URGENT_S / 2) is None
+    thin = tall.reshaped(_boxes(150, 900), now_s=100.0 + RESHAPE_URGENT_S)
+    assert thin is not None and thin.video_size[0] / thin.video_size[1] < 0.6
+    # a smaller gain waits the whole RESHAPE_MIN_S
+    assert tall.reshaped(_boxes(600, 1200), now_s=100.0 + RESHAPE_URGENT_S) is None
+    assert tall.reshaped(_boxes(600, 1200), now_s=100.0 + RESHAPE_MIN_S) is not None
+
+
+def test_boxes_go_one_above_the_other_where_that_fits_them_denser() -> None:
+    """Two wide, flat boxes in a frame shaped for tall ones are stacked (the plan's layout and the frame's shape
+    agree), and two tall ones stay side by side; each box keeps one density on both axes up to rounding."""
+    from server.render.content_box import Rect, layout
+    from server.session.viewport import shaped_video_size
+
+    flat = [(0, Rect(100, 0, 1000, 400)), (1, Rect(60, 0, 1000, 400))]
+    plan = layout(flat, (2064, 2208), (784, 704), 1.0, 12)
+    (left, right) = plan.boxes
+    assert left.video.x == right.video.x == 0 and right.video.y == left.video.y + left.video.h
+    assert plan.density > 0.7  # side by side it would have been 784 / 2000
+    tall = [(0, Rect(100, 0, 600, 800)), (1, Rect(60, 0, 600, 800))]
+    (left, right) = layout(tall, (2064, 2208), (784, 704), 1.0, 12).boxes
+    assert left.video.y == right.video.y == 12 and right.video.x == left.video.w
+    # a frame shaped for them: side by side, as dense as stacked would be there
+    w, h = shaped_video_size((720, 232), _boxes(1000, 200))
+    assert w / h > 5
 
 
 def test_the_margins_p95_is_numpys() -> None:
