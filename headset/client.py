@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING, Any
 import aiohttp
 import numpy as np
 
+from headset.display import DisplayClock, display_rate_hz
 from headset.link import Link, ReplayError, audio_summary, ws_url  # noqa: F401 (headset/__init__ takes ReplayError here)
 from headset.reconnect import reconnect
 from headset.records import (
@@ -162,6 +163,7 @@ class ReplaySession:
         self._pose_late_ms: list[float] = []
         self._dropped_late: list[float] = []  # how late (ms after its pose) each frame dropped as late was
         self._clock: TraceClock | None = None
+        self._display: DisplayClock | None = None  # the headset's display, from the replay's start (headset/display.py)
         self._decoder = ThreadPoolExecutor(max_workers=1, thread_name_prefix="replay-tag")
         self._links: list[Link] = []  # every session's link, in order
         self._capture: ScoreCapture | None = None  # with config.score, from the first welcome on
@@ -257,6 +259,7 @@ class ReplaySession:
         link = Link(self._epochs, self._now, self._on_message, self._on_shown, self._decoder)
         self._epochs += 1
         link.on_picture = lambda *shown: self._capture.on_picture(*shown) if self._capture is not None else None
+        link.display = self._display  # a reconnection's frames are seen on the same display
         try:
             welcome = await link.open(
                 http,
@@ -297,6 +300,11 @@ class ReplaySession:
         start_ms = None if self._clock is None else self._clock.client_start_ms
         return LiveStatus(self._now(), start_ms, len(self._shown), m2p, len(self._reconnects), self._link is not None)
 
+    def _display_hz(self, welcome: p.Welcome) -> float:
+        """The display's refresh rate: ``--display-hz`` (with --score), else the rate asked for, else the stream's."""
+        asked = self._cfg.score.display_hz if self._cfg.score is not None else None
+        return display_rate_hz(asked, self._cfg.fps, (welcome.stream or {}).get("fps_asked"), welcome.fps)
+
     # ----- the run -----
     async def run(self) -> ReplayResult:
         """Connect, replay, disconnect; the measurements. Raises :class:`ReplayError` when it cannot run."""
@@ -315,6 +323,8 @@ class ReplaySession:
                 welcome = link.welcome
                 start_ms = self._now() + 20.0  # the first pose is measured 20 ms from now
                 self._clock = TraceClock(trace_start_s=float(self._t_s[self._schedule[0]]), client_start_ms=start_ms)
+                self._display = DisplayClock.at_rate(start_ms, self._display_hz(welcome))
+                link.display = self._display
                 end_ms = self._clock.client_ms(float(self._t_s[self._schedule[-1]]))
                 if cfg.score is not None:
                     from headset.score.wiring import start_capture

@@ -27,6 +27,7 @@ from server.protocol import frametag
 __all__ = ["Link", "ReplayError", "audio_summary", "ws_url"]  # audio_summary: the replay's summary.audio
 
 if TYPE_CHECKING:
+    from headset.display import DisplayClock
     from headset.video_recovery import VideoRecovery
 
 log = logging.getLogger(__name__)
@@ -102,8 +103,12 @@ class Link:
         #: the poses' data channel (docs/protocol.md, "Poses over a data channel"), when asked for in ``open``
         self.pose_channel: Any = None
         self.poses_via: dict[str, int] = {"datachannel": 0, "websocket": 0}
-        #: ``(epoch, number, shown_ms, frame)`` for each frame put on the display (the seen-picture score's capture)
+        #: ``(epoch, number, ready_ms, frame)`` for each frame put on the display (the seen-picture score's capture),
+        #: ``ready_ms`` the time it was decoded (the capture samples the refreshes itself)
         self.on_picture: Callable[[int, int | None, float, Any], None] | None = None
+        #: the headset's display (headset/display.py): a frame is ``shown`` at its first refresh once ready; None
+        #: (before the replay's display starts): when it is ready
+        self.display: DisplayClock | None = None
         self.audio = AudioSync()  # the server's sound as heard on this link (headset/audio_sync.py)
         self.audio_buffer: Any = None  # its audio jitter buffer (headset/audio_recovery.py), once the offer has one
 
@@ -197,11 +202,12 @@ class Link:
             except MediaStreamError:
                 self._lose("the video track ended")
                 return
-            shown_ms = self._now()  # the decoded frame is available to display now
+            ready_ms = self._now()  # the decoded frame is available to display now...
+            shown_ms = ready_ms if self.display is None else self.display.refresh_at_or_after(ready_ms)  # ...seen then
             number = await loop.run_in_executor(self._decoder, self._decode_tag, frame)
             arrival = self._on_shown(self.epoch, number, shown_ms)
             if arrival is Arrival.SHOWN and self.on_picture is not None:
-                self.on_picture(self.epoch, number, shown_ms, frame)
+                self.on_picture(self.epoch, number, ready_ms, frame)
             # a frame dropped as late is still reported: how late frames arrive is what the server aims the next by
             if number is not None and arrival is not Arrival.STALE:
                 await self.send(p.Shown(number, shown_ms, dropped=arrival is Arrival.LATE))

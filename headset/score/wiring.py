@@ -59,12 +59,13 @@ def mono_views(vfov_deg: float) -> tuple[p.ViewSpec, ...]:
 def start_capture(setup: ScoreSetup, hello: p.Hello, welcome: p.Welcome) -> ScoreCapture:
     """The capture of one replay, for the session its first ``hello`` / ``welcome`` opened; AssetError when the
     content cannot be read."""
+    from headset.display import display_rate_hz
     from server.asset.default import default_asset_path
 
     asset = setup.asset_path if setup.asset_path is not None else default_asset_path()
     views = hello.views or ()
     stream = welcome.stream or {}
-    display_hz = float(setup.display_hz or hello.fps or stream.get("fps_asked") or welcome.fps)
+    display_hz = display_rate_hz(setup.display_hz, hello.fps, stream.get("fps_asked"), welcome.fps)
     settings = CaptureSettings(
         folder=setup.folder,
         every=setup.every or default_every(display_hz),

@@ -107,6 +107,10 @@ def test_recorded_trace_round_trip_frames_in_order_with_m2p(
     # on a quiet box: on a loaded one it moves with the load, and a bound near the claim failed correct code
     record_bound(request.node.nodeid, "m2p_p95_ms", s["m2p_ms"]["p95"], 750.0, "max")
     assert 0 < s["m2p_ms"]["p50"] <= s["m2p_ms"]["p95"] <= 750, s["m2p_ms"]
+    # shown at the display's refreshes (30 Hz: the rate asked for), the display time the protocol's `shown` says
+    period_ms = 1000.0 / s["stream"]["asked"]["fps"]
+    steps = [(r.shown_ms - measured[0].shown_ms) / period_ms for r in measured]
+    assert max(abs(k - round(k)) for k in steps) < 1e-6, steps[:10]
     for r in measured:
         assert r.m2p_ms == pytest.approx(r.shown_ms - r.pose_t_ms)
         assert r.angle_error_deg is not None and 0 <= r.angle_error_deg < 90
