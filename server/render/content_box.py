@@ -13,14 +13,14 @@ of the projected points, so the rectangle around the projected hull vertices is 
 projected mesh, exactly; a bounding box's corners stick out beyond a figure's silhouette (its near corners most), and
 the box they gave was larger by a third or more (docs/measurements.md, 2026-12-24, "the outline").
 
-The margin (:func:`margin_px`) covers the prediction's expected angular error at the frame's look-ahead: the
-measured registration error p95 of the session (angle, plus the position error seen from the content's distance)
-once known, before that an a-priori error that grows linearly with the look-ahead (:data:`PRIOR_ERROR_DEG_PER_S`),
-converted to pixels through the eye's focal length, plus a floor of :data:`MARGIN_FLOOR_PX` pixels for
-rasterisation and rounding. The prior is a p95 over whole recordings, busy stretches included; as a floor under the
-session's own p95 it kept every box as wide as the busiest, a third of the margin's pixels or more spent on nothing
-in a quiet stretch (docs/measurements.md, 2026-12-24, "the margin"), so once measured the session's own error
-decides (the session adds the head's turn over a frame period to it, server/session/viewport.py, which follows a
+The margin covers the prediction's expected angular error at the frame's look-ahead: the measured registration
+error p95 of the session (angle, plus the position error seen from the content's distance) once known, before that
+an a-priori error that grows linearly with the look-ahead (:data:`PRIOR_ERROR_DEG_PER_S`), turned into pixels at
+each of the box's edges in that edge's own direction (:func:`widened_px`), plus a floor of :data:`MARGIN_FLOOR_PX`
+pixels for rasterisation and rounding. The prior is a p95 over whole recordings, busy stretches included; as a floor
+under the session's own p95 it kept every box as wide as the busiest, a third of the margin's pixels or more spent
+on nothing in a quiet stretch (docs/measurements.md, 2026-12-24, "the margin"), so once measured the session's own
+error decides (the session adds the head's turn over a frame period to it, server/session/viewport.py, which follows a
 sudden turn at once, where a p95 over the last frames lags).
 """
 
@@ -45,6 +45,8 @@ PRIOR_ERROR_DEG_PER_S = 50.0
 #: pixels always added around the projected outline (rasterisation, the box's integer rounding, and a mesh level
 #: of detail's deviation, which server/render/mesh_lod.py keeps within a pixel)
 MARGIN_FLOOR_PX = 4
+#: the widest direction a widened box edge may take from the eye's axis (rad): tangents beyond stay finite
+MAX_EDGE_ANGLE_RAD = math.radians(85.0)
 #: a mesh with at most this many vertices is its own outline (no hull to compute)
 OUTLINE_ALL_VERTICES = 64
 #: boxes go one above the other in the video frame only when that draws them this much denser than side by side
@@ -156,10 +158,18 @@ def expected_error_deg(
     return min(error_deg, 60.0)
 
 
-def margin_px(f_px: float, error_deg: float) -> int:
-    """Pixels to grow the projected bounds by for a focal length ``f_px`` (pixels) and an angular error
-    ``error_deg``: the error through the focal length, plus the floor."""
-    return MARGIN_FLOOR_PX + math.ceil(f_px * math.tan(math.radians(max(0.0, min(error_deg, 60.0)))))
+def widened_px(px: float, size_px: int, scale: float, offset: float, error_deg: float, outward: int) -> float:
+    """An eye-pixel coordinate ``px`` along one axis of ``size_px`` pixels moved outward (``outward`` +1: towards
+    larger pixel coordinates, -1: smaller) by the angle ``error_deg`` about the eye: the pixel is taken to the
+    tangent of its direction (``scale`` and ``offset``: the projection's focal term and off-axis term for that
+    axis, NDC = scale * tangent - offset, with the pixel axis along NDC), the direction turned by the error, and
+    back. A turn moves a point at the eye's edge further in pixels than one at its centre (by the squared secant:
+    1.8x at a HoloLens 2 class eye's side), so a margin of ``f * tan(error)`` pixels everywhere, as before, fell
+    short at the edges, where the figure enters the view in a turn (docs/measurements.md, 2026-12-24)."""
+    ndc = 2.0 * px / size_px - 1.0
+    angle = math.atan((ndc + offset) / scale) + math.copysign(math.radians(max(0.0, error_deg)), outward * scale)
+    angle = max(-MAX_EDGE_ANGLE_RAD, min(MAX_EDGE_ANGLE_RAD, angle))
+    return (math.tan(angle) * scale - offset + 1.0) * size_px / 2.0
 
 
 def project_box(
@@ -209,6 +219,7 @@ def content_box(
     eye_width: int,
     eye_height: int,
     grow_px: int,
+    margin_deg: float = 0.0,
 ) -> Rect | None:
     """The part of the eye (eye pixels) that the content's asset-local outline ``outline_m`` ((N, 3) points whose
     convex hull holds the content; Unity, m), placed at ``anchor_m``, covers at ``pose``, grown by ``grow_px`` on
@@ -222,10 +233,24 @@ def content_box(
     extent = project_box(world[:, :3], pose, eye, eye_width, eye_height)
     if extent is None:
         return None
-    ox, oy = min(grow_px, overscan_px(eye_width)), min(grow_px, overscan_px(eye_height))
+    p = eye.projection
+    # x: NDC = P00 tan - P02 with pixels along NDC; y: pixels run down, so along -NDC (scale -P11, offset -P12)
+    sx, ox, sy, oy = float(p[0, 0]), float(p[0, 2]), -float(p[1, 1]), -float(p[1, 2])
+
+    def wx(px: float, out: int) -> float:
+        return widened_px(px, eye_width, sx, ox, margin_deg, out)
+
+    def wy(px: float, out: int) -> float:
+        return widened_px(px, eye_height, sy, oy, margin_deg, out)
+
     x0, y0, x1, y1 = extent
-    x0, y0 = max(-ox, math.floor(x0) - grow_px), max(-oy, math.floor(y0) - grow_px)
-    x1, y1 = min(eye_width + ox, math.ceil(x1) + grow_px), min(eye_height + oy, math.ceil(y1) + grow_px)
+    # the eye's own edges widened alike (and by grow_px), at most the protocol's overscan past them
+    lo_x = max(-overscan_px(eye_width), math.floor(wx(0.0, -1)) - grow_px)
+    hi_x = min(eye_width + overscan_px(eye_width), math.ceil(wx(float(eye_width), 1)) + grow_px)
+    lo_y = max(-overscan_px(eye_height), math.floor(wy(0.0, -1)) - grow_px)
+    hi_y = min(eye_height + overscan_px(eye_height), math.ceil(wy(float(eye_height), 1)) + grow_px)
+    x0, y0 = max(lo_x, math.floor(wx(x0, -1)) - grow_px), max(lo_y, math.floor(wy(y0, -1)) - grow_px)
+    x1, y1 = min(hi_x, math.ceil(wx(x1, 1)) + grow_px), min(hi_y, math.ceil(wy(y1, 1)) + grow_px)
     if x1 <= x0 or y1 <= y0:
         return None
     return Rect(x0, y0, x1 - x0, y1 - y0)
@@ -307,8 +332,7 @@ def plan(
     boxes: list[tuple[int, Rect]] = []
     if outline_m is not None:
         for k, eye in enumerate(eyes):
-            grow = margin_px(max(focal_px(eye, ew, eh)), request.margin_deg)
-            box = content_box(outline_m, anchor_m, pose, eye, ew, eh, grow)
+            box = content_box(outline_m, anchor_m, pose, eye, ew, eh, MARGIN_FLOOR_PX, request.margin_deg)
             if box is not None:
                 boxes.append((k, box))
     density = request.density

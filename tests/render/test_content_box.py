@@ -74,13 +74,54 @@ def test_content_just_outside_the_eye_is_rendered_when_within_the_margin() -> No
 def test_the_margin_grows_with_the_lookahead_and_the_measured_error() -> None:
     short, long = cb.expected_error_deg(20.0), cb.expected_error_deg(120.0)
     assert short < long
-    assert cb.margin_px(F_PX, short) < cb.margin_px(F_PX, long)
-    assert cb.margin_px(F_PX, 0.0) == cb.MARGIN_FLOOR_PX
     assert cb.expected_error_deg(20.0, registration_p95_deg=5.0) == 5.0  # a measured error replaces the prior ...
     assert cb.expected_error_deg(120.0, registration_p95_deg=0.5) == 0.5  # ... below it too
     with_position = cb.expected_error_deg(20.0, registration_p95_deg=5.0, position_p95_m=0.02, content_distance_m=2)
     assert with_position == pytest.approx(5.0 + math.degrees(0.01))
-    assert cb.margin_px(F_PX, 2.0) == cb.MARGIN_FLOOR_PX + math.ceil(F_PX * math.tan(math.radians(2.0)))
+
+
+def test_the_margin_is_the_error_turned_at_each_edge() -> None:
+    """At the eye's centre the margin is f tan(error) pixels, as a turn of the error moves a point there; near the
+    eye's side a turn moves a point further, and the box is widened by that much: the box around a cube seen at
+    the side of a wide eye holds the cube's extent after the head turns by the error either way (yaw: it turns
+    every point's direction by exactly the error), and its widening there is more than f tan(error)."""
+    eye = View.mono(640, 480).eyes[0]
+    f = F_PX
+    centred = cb.content_box(CUBE, np.array([0.0, 0.0, 3.0]), AHEAD, eye, 640, 480, grow_px=0)
+    grown = cb.content_box(CUBE, np.array([0.0, 0.0, 3.0]), AHEAD, eye, 640, 480, grow_px=0, margin_deg=2.0)
+    widen = f * math.tan(math.radians(2.0))  # about the centre the two agree to a pixel
+    assert abs((centred.x - grown.x) - widen) < 1.5 and abs((grown.x + grown.w) - (centred.x + centred.w) - widen) < 1.5
+    assert cb.widened_px(320.0, 640, 1.0, 0.0, 0.0, 1) == pytest.approx(320.0)  # no error: unmoved
+
+    wide = View.mono(1440, 936, vfov_deg=60.0).eyes[0]  # a HoloLens 2 class eye: about 83 deg across
+    f_wide = 936 / 2 / math.tan(math.radians(30.0))
+    anchor = np.array([1.6, 0.0, 3.0])  # right of centre, its right edge near the eye's side (40 deg out)
+    error = 1.5
+    box = cb.content_box(CUBE, anchor, AHEAD, wide, 1440, 936, grow_px=0, margin_deg=error)
+    plain = cb.content_box(CUBE, anchor, AHEAD, wide, 1440, 936, grow_px=0)
+    assert box is not None and plain is not None and plain.x + plain.w < 1440
+    assert (box.x + box.w) - (plain.x + plain.w) > 1.4 * f_wide * math.tan(math.radians(error))
+    world = np.c_[CUBE, np.ones(8)] @ cb.model_matrix_gl(anchor).T
+    for yaw in (-error, error):
+        q = np.array([0.0, math.sin(math.radians(yaw) / 2), 0.0, math.cos(math.radians(yaw) / 2)])
+        x0, _, x1, _ = cb.project_box(world[:, :3], Pose(0.0, np.zeros(3), q), wide, 1440, 936)
+        assert box.x <= x0 and x1 <= box.x + box.w, (yaw, box, x0, x1)
+
+
+def test_an_off_axis_eye_widens_about_its_own_axis() -> None:
+    """A WebXR-style asymmetric projection (the eye's axis off the viewport's centre): a turn by the error about the
+    eye still stays within the widened box."""
+    eye = View.mono(640, 480).eyes[0]
+    skewed = np.array(eye.projection, dtype=float)
+    skewed[0, 2], skewed[1, 2] = 0.2, -0.1  # the frustum shifted: NDC = P00 tan - P02
+    off = type(eye)(projection=skewed, eye_offset_m=eye.eye_offset_m)
+    anchor = np.array([0.6, 0.3, 3.0])
+    box = cb.content_box(CUBE, anchor, AHEAD, off, 640, 480, grow_px=0, margin_deg=2.0)
+    world = np.c_[CUBE, np.ones(8)] @ cb.model_matrix_gl(anchor).T
+    for yaw in (-2.0, 2.0):
+        q = np.array([0.0, math.sin(math.radians(yaw) / 2), 0.0, math.cos(math.radians(yaw) / 2)])
+        x0, _, x1, _ = cb.project_box(world[:, :3], Pose(0.0, np.zeros(3), q), off, 640, 480)
+        assert box is not None and box.x <= x0 and x1 <= box.x + box.w
 
 
 def test_layout_side_by_side_below_the_tag_capped_to_fit() -> None:
