@@ -260,9 +260,9 @@ FIGURES: tuple[tuple[str, str], ...] = (
     (
         "m2p_stages",
         "M2P per shown frame, split at the server's encoder input: pose -> encoder (the pose's age at the frame "
-        "tick, the render and the colour conversion) and encoder -> shown (encode, RTP, network, decode; the replay "
-        "shows a frame when it is decoded, so it has no display wait). The line is the M2P; the grey band the "
-        "warm-up, left out of the table.",
+        "tick, the render and the colour conversion) and encoder -> shown (encode, RTP, network, decode, and the wait "
+        "for the display's next refresh, when the replay reports the frame shown). The line is the M2P; the grey "
+        "band the warm-up, left out of the table.",
     ),
     (
         "lookahead",
