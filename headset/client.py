@@ -301,9 +301,11 @@ class ReplaySession:
         return LiveStatus(self._now(), start_ms, len(self._shown), m2p, len(self._reconnects), self._link is not None)
 
     def _display_hz(self, welcome: p.Welcome) -> float:
-        """The display's refresh rate: ``--display-hz`` (with --score), else the rate asked for, else the stream's."""
-        asked = self._cfg.score.display_hz if self._cfg.score is not None else None
-        return display_rate_hz(asked, self._cfg.fps, (welcome.stream or {}).get("fps_asked"), welcome.fps)
+        """The display's refresh rate: the score capture's (the refreshes it samples), else the rate asked for, else
+        the stream's."""
+        if self._capture is not None:
+            return self._capture.settings.display_hz
+        return display_rate_hz(None, self._cfg.fps, (welcome.stream or {}).get("fps_asked"), welcome.fps)
 
     # ----- the run -----
     async def run(self) -> ReplayResult:
@@ -323,14 +325,14 @@ class ReplaySession:
                 welcome = link.welcome
                 start_ms = self._now() + 20.0  # the first pose is measured 20 ms from now
                 self._clock = TraceClock(trace_start_s=float(self._t_s[self._schedule[0]]), client_start_ms=start_ms)
-                self._display = DisplayClock.at_rate(start_ms, self._display_hz(welcome))
-                link.display = self._display
                 end_ms = self._clock.client_ms(float(self._t_s[self._schedule[-1]]))
                 if cfg.score is not None:
                     from headset.score.wiring import start_capture
 
                     self._capture = start_capture(cfg.score, self._hello(), welcome)
                     self._capture.start(start_ms, (start_ms + cfg.warmup_s * 1000.0, end_ms))
+                self._display = DisplayClock.at_rate(start_ms, self._display_hz(welcome))
+                link.display = self._display
                 pose_task = asyncio.ensure_future(self._send_poses())
                 until_ms = end_ms + cfg.drain_s * 1000.0
                 current: Link | None = link
