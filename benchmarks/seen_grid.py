@@ -389,6 +389,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--serve", default="", help="more `vvcast serve` options for every run, as one string ('--mesh-lod-error-px 2')"
     )
+    ap.add_argument(
+        "--replay", default="", help="more `vvcast replay` options for every run, as one string ('--scale 0.25')"
+    )
     ap.add_argument("--trace", type=Path, default=TRACE)
     ap.add_argument("--out", type=Path, default=None, help="where the run JSONs go (default: a temporary dir)")
     args = ap.parse_args(argv)
@@ -418,6 +421,8 @@ def main(argv: list[str] | None = None) -> int:
                 continue
             if args.serve:
                 c = dataclasses.replace(c, serve=[*c.serve, *shlex.split(args.serve)])
+            if args.replay:
+                c = dataclasses.replace(c, replay=[*c.replay, *shlex.split(args.replay)])
             name = c.name
             Network().clear()
             measured = run_condition(

@@ -172,7 +172,8 @@ class ServerConfig:
         256.0,
         "keep a volumetric video's decoded frames once for every session when the whole video fits in this many MB",
         check=at_least(0),
-        more="0: never kept (decoded as played). /metrics: vvcast_decoded_frames_bytes.",
+        more="`vvcast serve` decodes them as it starts, in the background. 0: never kept (decoded as played). "
+        "/metrics: vvcast_decoded_frames_bytes.",
     )
     mesh_lod_error_px: float = opt(
         1.0,

@@ -20,6 +20,8 @@ from __future__ import annotations
 import dataclasses
 import logging
 import threading
+import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -114,3 +116,60 @@ class DecodedFrameCache:
             estimate / 1e6,
             self.budget_bytes / 1e6,
         )
+
+
+class CacheFill:
+    """Decodes every frame of ``video`` (a VolumetricVideo or a PointCloudVideo, all its levels) into ``cache`` on
+    one background thread, in order (the readers decode sequentially), each through ``prepare`` first when given
+    (the renderer's content outline, as its playback would: server/render/playback.py): a server fills the cache as
+    it starts, before its first viewer, instead of during that viewer's first seconds. Filled as played, the first
+    loop's decoding (and outlines) ran on the cores that render and encode the first session's frames, and the
+    quality controller stepped that session down for a cost that never comes back (docs/measurements.md,
+    2026-12-24, "the cache filled at start"). Sessions that start meanwhile decode what is not kept yet, as before.
+
+    Stops when the cache turns itself off (the video does not fit), when it is complete, or at :meth:`close`.
+    ``seconds`` is how long the fill took (None until it ended)."""
+
+    def __init__(self, video: Any, cache: DecodedFrameCache, prepare: Callable[[Any], Any] | None = None) -> None:
+        self.video = video
+        self.cache = cache
+        self.prepare = prepare
+        self.seconds: float | None = None
+        self.error: str | None = None
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="vvcast-cache-fill", daemon=True)
+
+    def start(self) -> CacheFill:
+        self._thread.start()
+        return self
+
+    def _run(self) -> None:
+        t0 = time.perf_counter()
+        reader = self.video.reader()
+        try:
+            for index in range(self.cache.frame_count):
+                if self._stop.is_set() or not self.cache.enabled:
+                    return
+                if self.cache.get(index) is not None:
+                    continue
+                frame = reader.frame(index)
+                if self.prepare is not None:
+                    frame = self.prepare(frame)
+                self.cache.offer(index, frame)
+        except Exception as e:  # a frame that cannot be decoded: sessions meet it as they play, and say so
+            self.error = f"{type(e).__name__}: {e}"
+            LOG.warning("%s: filling the decoded-frame cache stopped: %s", self.cache.name, self.error)
+        finally:
+            reader.close()
+            self.seconds = time.perf_counter() - t0
+
+    def join(self, timeout_s: float | None = None) -> bool:
+        """Wait for the fill to end; whether it did within ``timeout_s``."""
+        self._thread.join(timeout_s)
+        return not self._thread.is_alive()
+
+    def close(self, timeout_s: float = 5.0) -> None:
+        """Stop after the frame being decoded (idempotent)."""
+        self._stop.set()
+        if self._thread.is_alive() and threading.current_thread() is not self._thread:
+            self._thread.join(timeout_s)

@@ -27,8 +27,8 @@ import numpy as np
 from predictor.pose import Pose
 from server.protocol.foveation import FoveationLayout
 from server.protocol.viewport import DepthGrid, ViewportBox
-from server.render.content_box import ViewportRequest
-from server.render.frame_cache import DEFAULT_BUDGET_MB, DecodedFrameCache
+from server.render.content_box import ViewportRequest, with_outline
+from server.render.frame_cache import DEFAULT_BUDGET_MB, CacheFill, DecodedFrameCache
 from server.render.mesh_levels_pool import MeshLevelsPool
 from server.render.mesh_lod import MAX_ERROR_PX
 from server.render.view import View
@@ -156,6 +156,8 @@ class DefaultRendererFactory:
         self.mesh_levels: MeshLevelsPool | None = None
         if mesh_lod_error_px > 0 and isinstance(asset, TexturedMesh | VolumetricVideo):
             self.mesh_levels = MeshLevelsPool(asset)
+        #: the decoded-frame cache's fill at start (:meth:`fill_cache`), None until asked
+        self.cache_fill: CacheFill | None = None
 
     def __call__(self) -> RendererLike:
         from server.render.renderer import Renderer
@@ -172,8 +174,23 @@ class DefaultRendererFactory:
             max_error_px=self.mesh_lod_error_px,
         )
 
+    def fill_cache(self) -> CacheFill | None:
+        """Start decoding the whole video into the decoded-frame cache in the background (a server's start,
+        server/render/frame_cache.py ``CacheFill``), each mesh frame with its outline as a renderer's playback
+        computes it; None when there is no cache. Idempotent."""
+        if self.frame_cache is None:
+            return None
+        if self.cache_fill is None:
+            from server.asset import VolumetricVideo
+
+            prepare = with_outline if isinstance(self.asset, VolumetricVideo) else None
+            self.cache_fill = CacheFill(self.asset, self.frame_cache, prepare).start()
+        return self.cache_fill
+
     def close(self) -> None:
-        """Stop building mesh levels (the server's shutdown). Idempotent."""
+        """Stop building mesh levels and filling the cache (the server's shutdown). Idempotent."""
+        if self.cache_fill is not None:
+            self.cache_fill.close()
         if self.mesh_levels is not None:
             self.mesh_levels.close()
 

@@ -42,12 +42,14 @@ def create_app(
     asset: Any = None,
     hardware: Any = None,
     configure: bool = True,
+    fill_cache: bool = False,
 ) -> web.Application:
     """The server app for ``config``. ``renderer_factory`` defaults to the real Renderer with ``asset`` (an
     already loaded asset), else the configured one (the default asset, server.asset.default, when none is
     configured), loaded once here and shared by every session's renderer (it is immutable; loading it per session
     cost 1.2 s of each session's start); ``hardware`` (server.stream.hwaccel.HardwareInfo) is exported in /metrics
-    when given."""
+    when given. ``fill_cache``: decode a volumetric video's frames into the server's decoded-frame cache as the
+    app starts, in the background (``vvcast serve`` does; server/render/frame_cache.py ``CacheFill``)."""
     config = config or ServerConfig()
     if configure:
         configure_process(config, hardware=False)
@@ -63,6 +65,8 @@ def create_app(
         if factory.frame_cache is not None:
             metrics.watch_frame_cache(factory.frame_cache)
         renderer_factory = factory
+        if fill_cache:
+            factory.fill_cache()
     context = SessionContext(
         config=config,
         metrics=metrics,

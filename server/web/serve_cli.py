@@ -93,7 +93,7 @@ async def serve(config: ServerConfig, stop: asyncio.Event | None = None, ready: 
     asset = await asyncio.to_thread(load_asset, config.asset or default_asset_path())
     hardware = configure_process(config)
     LOG.info("renderer: %s", await _check_renderer(config, asset))
-    app = create_app(config, asset=asset, hardware=hardware)
+    app = create_app(config, asset=asset, hardware=hardware, fill_cache=True)
     # before the port is open (and said to be): a SIGTERM right after the 'listening' line drains
     stop = stop or asyncio.Event()
     loop = asyncio.get_running_loop()

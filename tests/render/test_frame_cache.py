@@ -12,7 +12,7 @@ import pytest
 import assets
 from server.asset import PointCloudFrame, load
 from server.asset.types import PointFrame
-from server.render.frame_cache import DecodedFrameCache, frame_nbytes
+from server.render.frame_cache import CacheFill, DecodedFrameCache, frame_nbytes
 from server.render.playback import Prefetcher
 
 
@@ -134,3 +134,59 @@ def test_prepare_runs_on_the_decoder_thread_and_its_frames_are_kept(video: Any) 
     assert threads and all(name.startswith("vvcast-volumetric-decode") for name in threads)
     assert 3 <= len(threads) <= 4  # once per frame decoded: the three, and the one read ahead unless cancelled
     assert cache.get(1).outline_m is frames[1].outline_m
+
+
+def test_the_fill_at_start_keeps_every_frame_with_its_outline(video: Any) -> None:
+    """A server's start (CacheFill) decodes the whole video into the cache on its own thread, each frame with the
+    outline a renderer's playback would give it, so that the first session's player decodes nothing."""
+    from server.render.content_box import with_outline
+
+    cache = DecodedFrameCache(video.frame_count, 256_000_000)
+    fill = CacheFill(video, cache, with_outline).start()
+    assert fill.join(60.0) and fill.error is None and fill.seconds is not None
+    assert cache.complete
+    expected = with_outline(video.reader().frame(17))
+    kept = cache.get(17)
+    assert np.array_equal(kept.mesh.positions_m, expected.mesh.positions_m)
+    assert np.array_equal(kept.texture, expected.texture) and np.array_equal(kept.outline_m, expected.outline_m)
+    player = Prefetcher(video, wait=False, cache=cache, prepare=with_outline)
+    decoded = _counting(player)
+    assert [player.get(i).index for i in (0, 1, 30, 59)] == [0, 1, 30, 59]
+    player.close()
+    assert decoded == []
+
+
+def test_the_fill_stops_when_the_video_does_not_fit_or_when_closed(video: Any) -> None:
+    """Over the budget the cache turns itself off at the first frame and the fill stops there, keeping nothing;
+    a fill closed early stops after the frame it is decoding (the server's shutdown)."""
+    small = DecodedFrameCache(video.frame_count, 20_000_000)
+    fill = CacheFill(video, small).start()
+    assert fill.join(60.0) and not small.enabled and small.bytes == 0
+    cache = DecodedFrameCache(video.frame_count, 256_000_000)
+    seen: list[int] = []
+
+    def slow(frame: Any) -> Any:
+        seen.append(frame.index)
+        if len(seen) == 2:
+            early.close(timeout_s=0.0)  # from its own thread: asks it to stop, does not wait for itself
+        return frame
+
+    early = CacheFill(video, cache, slow)
+    early.start()
+    assert early.join(60.0)
+    assert seen == [0, 1] and not cache.complete and len(cache._frames) == 2
+
+
+def test_the_server_fills_its_cache_as_it_starts(video: Any) -> None:
+    """``create_app(fill_cache=True)`` (``vvcast serve``) starts the fill with the app; without it nothing is
+    decoded before a session asks (the tests' apps)."""
+    from server.config.server_config import ServerConfig
+    from server.web.app import create_app
+    from server.web.state import STATE
+
+    app = create_app(ServerConfig(), asset=video, configure=False, fill_cache=True)
+    factory = app[STATE].context.renderer_factory
+    assert factory.cache_fill is not None and factory.cache_fill.join(60.0)
+    assert factory.frame_cache.complete
+    plain = create_app(ServerConfig(), asset=video, configure=False)
+    assert plain[STATE].context.renderer_factory.cache_fill is None
