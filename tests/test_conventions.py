@@ -102,3 +102,18 @@ def test_the_protocols_convention_is_the_renderers_mirror() -> None:
         pos, quat = WEBXR.pose_to_unity(tuple(p), tuple(q))
         assert np.allclose(pos, mirror_position(p)) and np.allclose(quat, mirror_quaternion(q))
         assert UNITY.pose_to_unity(tuple(p), tuple(q)) == (tuple(p), tuple(q))
+
+
+def test_the_closed_form_camera_equals_scipy_s_rotation() -> None:
+    """camera_to_world_gl's closed-form quaternion -> matrix (the render thread's, four times a frame) against its
+    oracle, scipy's Rotation, on random and unnormalised quaternions and an eye offset: S R S and S p."""
+    rng = np.random.default_rng(3)
+    for q in [*rng.normal(size=(50, 4)), np.array([0.0, 0.0, 0.0, 2.0]), np.array([1e-3, 0.0, 0.0, 0.0])]:
+        position, offset = rng.normal(size=3), rng.normal(size=3) * 0.05
+        r = Rotation.from_quat(q / np.linalg.norm(q)).as_matrix()
+        expected = np.eye(4)
+        expected[:3, :3] = S @ r @ S
+        expected[:3, 3] = S @ (position + r @ offset)
+        assert np.allclose(camera_to_world_gl(Pose(0, position, q), offset), expected, atol=1e-12)
+    with pytest.raises(ValueError, match="is not a rotation"):
+        camera_to_world_gl(Pose(0, [0, 0, 0], [0, 0, 0, 0]))

@@ -79,7 +79,9 @@ class VolumetricVideo:
 class VolumetricFrame:
     index: int
     mesh: MeshFrame
-    texture: np.ndarray | None  # (H, W, 3) uint8 RGB, row 0 at the top; None for a vertex-coloured video
+    #: (H, W, 3) uint8 RGB, row 0 at the top, as decoded; (H, W, 4) RGBA once a playback prepared it for upload
+    #: (server/render/decoded_frame.py); None for a vertex-coloured video
+    texture: np.ndarray | None
     #: asset-local points (m) whose convex hull holds the mesh, the content viewport's outline
     #: (server/render/content_box.py ``with_outline``, on the playback's decoder thread); None: not computed
     outline_m: np.ndarray | None = None

@@ -7,8 +7,9 @@ which for a scalar-last quaternion (x, y, z, w) is (-x, -y, z, w). S is its own 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from predictor import quaternion
 from predictor.pose import Pose
@@ -19,7 +20,8 @@ from predictor.pose import Pose
 CONTENT_ANCHOR_M = np.array([0.0, 0.75, 2.0])
 
 
-_S = np.diag([1.0, 1.0, -1.0])
+_MIRROR = np.array([1.0, 1.0, -1.0])
+_MIRROR_RS = np.outer(_MIRROR, _MIRROR)  # S R S, elementwise
 S4 = np.diag([1.0, 1.0, -1.0, 1.0])
 
 
@@ -39,11 +41,21 @@ def webxr_to_unity(position_m: np.ndarray, orientation_xyzw: np.ndarray, t_s: fl
 
 
 def _rotation(orientation_xyzw: np.ndarray) -> np.ndarray:
-    q = np.asarray(orientation_xyzw, dtype=float)
-    n = np.linalg.norm(q)
-    if not np.isfinite(n) or n < 1e-9:
-        raise ValueError(f"orientation quaternion (x, y, z, w) {q.tolist()} is not a rotation")
-    return Rotation.from_quat(q / n).as_matrix()
+    """(3, 3) rotation matrix of a quaternion (x, y, z, w), normalised first: the closed form on floats, several
+    times cheaper than scipy's ``Rotation.from_quat(q).as_matrix()`` (its oracle in tests/test_conventions.py), which
+    cost 50 us of the render thread's time, four times a frame."""
+    x, y, z, w = (float(v) for v in np.asarray(orientation_xyzw, dtype=float).reshape(4))
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    if not math.isfinite(n) or n < 1e-9:
+        raise ValueError(f"orientation quaternion (x, y, z, w) {[x, y, z, w]} is not a rotation")
+    x, y, z, w = x / n, y / n, z / n, w / n
+    return np.array(
+        [
+            [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - z * w), 2.0 * (x * z + y * w)],
+            [2.0 * (x * y + z * w), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - x * w)],
+            [2.0 * (x * z - y * w), 2.0 * (y * z + x * w), 1.0 - 2.0 * (x * x + y * y)],
+        ]
+    )
 
 
 def camera_to_world_gl(pose: Pose, eye_offset_m: np.ndarray | None = None) -> np.ndarray:
@@ -58,8 +70,8 @@ def camera_to_world_gl(pose: Pose, eye_offset_m: np.ndarray | None = None) -> np
     if eye_offset_m is not None:
         p_u = p_u + r_u @ np.asarray(eye_offset_m, dtype=float)
     m = np.eye(4)
-    m[:3, :3] = _S @ r_u @ _S
-    m[:3, 3] = _S @ p_u
+    m[:3, :3] = r_u * _MIRROR_RS  # S R S: the mirror flips the sign of the third row and column
+    m[:3, 3] = p_u * _MIRROR
     return m
 
 

@@ -40,7 +40,7 @@ class GpuMesh(_Buffers):
         super().__init__()
         self.vbo_pos, self.vbo_uv, self.vbo_colour, self.ebo = GL.glGenBuffers(4)
         self.texture = GL.glGenTextures(1)
-        self._tex_size: tuple[int, int] | None = None
+        self._tex_size: tuple[int, int, bool] | None = None  # width, height, RGBA
         self.n_indices = 0
         GL.glBindVertexArray(self.vao)
         _attribute(0, self.vbo_pos, 3, GL.GL_FLOAT, False)
@@ -69,16 +69,20 @@ class GpuMesh(_Buffers):
         self.n_indices = int(mesh.faces.size)
 
     def set_texture(self, image: np.ndarray) -> None:
-        """``image``: (H, W, 3) uint8 RGB, row 0 at the top (the shader flips v)."""
+        """``image``: (H, W, 3) uint8 RGB or (H, W, 4) RGBA, row 0 at the top (the shader flips v). RGBA uploads
+        as it is; RGB is converted by the GL on this thread (on llvmpipe 8x slower: server/render/decoded_frame.py
+        has the decoder thread add the alpha)."""
         h, w = image.shape[:2]
+        rgba = image.ndim == 3 and image.shape[2] == 4
         data = np.ascontiguousarray(image, dtype=np.uint8)
+        fmt, internal = (GL.GL_RGBA, GL.GL_RGBA8) if rgba else (GL.GL_RGB, GL.GL_RGB8)
         GL.glBindTexture(GL.GL_TEXTURE_2D, self.texture)
         GL.glPixelStorei(GL.GL_UNPACK_ALIGNMENT, 1)
-        if self._tex_size == (w, h):
-            GL.glTexSubImage2D(GL.GL_TEXTURE_2D, 0, 0, 0, w, h, GL.GL_RGB, GL.GL_UNSIGNED_BYTE, data)
+        if self._tex_size == (w, h, rgba):
+            GL.glTexSubImage2D(GL.GL_TEXTURE_2D, 0, 0, 0, w, h, fmt, GL.GL_UNSIGNED_BYTE, data)
         else:
-            GL.glTexImage2D(GL.GL_TEXTURE_2D, 0, GL.GL_RGB8, w, h, 0, GL.GL_RGB, GL.GL_UNSIGNED_BYTE, data)
-            self._tex_size = (w, h)
+            GL.glTexImage2D(GL.GL_TEXTURE_2D, 0, internal, w, h, 0, fmt, GL.GL_UNSIGNED_BYTE, data)
+            self._tex_size = (w, h, rgba)
 
     def draw(self, first_face: int = 0, faces: int | None = None) -> None:
         """Faces ``first_face .. first_face + faces - 1`` (all by default): one level of a MeshLevels' mesh."""

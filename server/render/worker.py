@@ -27,7 +27,8 @@ import numpy as np
 from predictor.pose import Pose
 from server.protocol.foveation import FoveationLayout
 from server.protocol.viewport import DepthGrid, ViewportBox
-from server.render.content_box import ViewportRequest, with_outline
+from server.render.content_box import ViewportRequest
+from server.render.decoded_frame import prepare_for_upload
 from server.render.frame_cache import DEFAULT_BUDGET_MB, CacheFill, DecodedFrameCache
 from server.render.mesh_levels_pool import MeshLevelsPool
 from server.render.mesh_lod import MAX_ERROR_PX
@@ -176,14 +177,14 @@ class DefaultRendererFactory:
 
     def fill_cache(self) -> CacheFill | None:
         """Start decoding the whole video into the decoded-frame cache in the background (a server's start,
-        server/render/frame_cache.py ``CacheFill``), each mesh frame with its outline as a renderer's playback
-        computes it; None when there is no cache. Idempotent."""
+        server/render/frame_cache.py ``CacheFill``), each mesh frame prepared as a renderer's playback prepares
+        it (server/render/decoded_frame.py); None when there is no cache. Idempotent."""
         if self.frame_cache is None:
             return None
         if self.cache_fill is None:
             from server.asset import VolumetricVideo
 
-            prepare = with_outline if isinstance(self.asset, VolumetricVideo) else None
+            prepare = prepare_for_upload if isinstance(self.asset, VolumetricVideo) else None
             self.cache_fill = CacheFill(self.asset, self.frame_cache, prepare).start()
         return self.cache_fill
 

@@ -117,6 +117,21 @@ def test_glb_renders_like_drc(static: Renderer) -> None:
     assert differ < 0.002, differ
 
 
+def test_an_rgba_texture_draws_what_the_rgb_one_does(static: Renderer) -> None:
+    """The decoder thread hands the renderer RGBA textures (server/render/decoded_frame.py): the same mesh drawn
+    with its texture uploaded as RGBA is the same picture, pixel for pixel, as with the RGB upload."""
+    import dataclasses
+
+    from server.render.decoded_frame import rgba_texture
+
+    asset = static.asset
+    with Renderer(dataclasses.replace(asset, texture=rgba_texture(asset.texture)), backend=BACKEND) as rgba:
+        a = rgba.render(HEAD, View.mono(640, 480))
+    b = static.render(HEAD, View.mono(640, 480))
+    assert near(b, atlas.SHIRT).mean() > 0.01  # the figure's textured shirt is in the picture
+    assert np.array_equal(a, b)
+
+
 def test_volumetric_plays_in_step_and_loops(video: Renderer) -> None:
     view = View.mono(640, 480)
     assert video.frame_count == 60

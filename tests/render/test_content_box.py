@@ -14,6 +14,7 @@ from predictor.pose import Pose
 from server.asset.types import MeshFrame
 from server.protocol.viewport import box_fits_eye
 from server.render import content_box as cb
+from server.render.camera import model_matrix_gl
 from server.render.view import View
 
 CUBE = cb.box_corners_m(np.array([-0.5, -0.5, -0.5]), np.array([0.5, 0.5, 0.5]))  # its outline: the corners
@@ -101,7 +102,7 @@ def test_the_margin_is_the_error_turned_at_each_edge() -> None:
     plain = cb.content_box(CUBE, anchor, AHEAD, wide, 1440, 936, grow_px=0)
     assert box is not None and plain is not None and plain.x + plain.w < 1440
     assert (box.x + box.w) - (plain.x + plain.w) > 1.4 * f_wide * math.tan(math.radians(error))
-    world = np.c_[CUBE, np.ones(8)] @ cb.model_matrix_gl(anchor).T
+    world = np.c_[CUBE, np.ones(8)] @ model_matrix_gl(anchor).T
     for yaw in (-error, error):
         q = np.array([0.0, math.sin(math.radians(yaw) / 2), 0.0, math.cos(math.radians(yaw) / 2)])
         x0, _, x1, _ = cb.project_box(world[:, :3], Pose(0.0, np.zeros(3), q), wide, 1440, 936)
@@ -117,7 +118,7 @@ def test_an_off_axis_eye_widens_about_its_own_axis() -> None:
     off = type(eye)(projection=skewed, eye_offset_m=eye.eye_offset_m)
     anchor = np.array([0.6, 0.3, 3.0])
     box = cb.content_box(CUBE, anchor, AHEAD, off, 640, 480, grow_px=0, margin_deg=2.0)
-    world = np.c_[CUBE, np.ones(8)] @ cb.model_matrix_gl(anchor).T
+    world = np.c_[CUBE, np.ones(8)] @ model_matrix_gl(anchor).T
     for yaw in (-2.0, 2.0):
         q = np.array([0.0, math.sin(math.radians(yaw) / 2), 0.0, math.cos(math.radians(yaw) / 2)])
         x0, _, x1, _ = cb.project_box(world[:, :3], Pose(0.0, np.zeros(3), q), off, 640, 480)
@@ -182,7 +183,7 @@ def test_mesh_bounds_and_an_empty_mesh() -> None:
 
 def _extent(points_m: np.ndarray, pose: Pose, anchor_m: np.ndarray) -> tuple[float, float, float, float]:
     """The pixel extent of asset-local ``points_m`` seen by a 640x480 mono eye at ``pose``."""
-    world = np.c_[points_m, np.ones(len(points_m))] @ cb.model_matrix_gl(anchor_m).T
+    world = np.c_[points_m, np.ones(len(points_m))] @ model_matrix_gl(anchor_m).T
     extent = cb.project_box(world[:, :3], pose, View.mono(640, 480).eyes[0], 640, 480)
     assert extent is not None
     return extent
@@ -244,7 +245,7 @@ def test_an_outline_beside_the_viewer_is_cut_at_the_near_plane() -> None:
     box = cb.content_box(CUBE, anchor, AHEAD, eye, 640, 480, grow_px=0)
     axis = np.linspace(-0.5, 0.5, 81)
     grid = np.stack(np.meshgrid(axis, axis, axis), -1).reshape(-1, 3)
-    world = np.c_[grid, np.ones(len(grid))] @ cb.model_matrix_gl(anchor).T
+    world = np.c_[grid, np.ones(len(grid))] @ model_matrix_gl(anchor).T
     cam = world @ cb.view_matrix_gl(AHEAD, eye.eye_offset_m).T
     seen = world[-cam[:, 2] > cb.NEAR_M + 1e-9, :3]
     x0, y0, x1, y1 = cb.project_box(seen, AHEAD, eye, 640, 480)

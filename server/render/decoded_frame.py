@@ -1,0 +1,41 @@
+"""What a volumetric playback's decoder thread does to each frame it decodes, before a renderer uploads it (and
+before the server's decoded-frame cache keeps it): the mesh's outline for the content viewport
+(server/render/content_box.py ``with_outline``) and the texture as RGBA.
+
+RGBA because that is what the GL keeps: on Mesa's llvmpipe an RGB upload (``glTexSubImage2D`` with ``GL_RGB``) is
+converted texel by texel on the render thread, 0.61 ms for the demo's 512x512 texture against 0.075 ms for RGBA
+(docs/measurements.md, 2026-12-24, "the texture upload"), at every content frame the renderer shows. Adding the
+alpha channel on the decoder's thread costs that thread about 2 ms a frame, once per frame kept; the demo's kept
+textures grow from 47 to 63 MB.
+
+No GL here: the decoder thread never touches it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+
+from server.render.content_box import with_outline
+
+
+def rgba_texture(image: np.ndarray) -> np.ndarray:
+    """(H, W, 4) uint8 RGBA (alpha 255) of an (H, W, 3) RGB or (H, W, 4) RGBA uint8 image (returned as it is)."""
+    if image.ndim != 3 or image.shape[2] not in (3, 4) or image.dtype != np.uint8:
+        raise ValueError(f"a texture is (H, W, 3 or 4) uint8, got {image.shape} {image.dtype}")
+    if image.shape[2] == 4:
+        return image
+    out = np.empty((*image.shape[:2], 4), dtype=np.uint8)
+    out[..., :3] = image
+    out[..., 3] = 255
+    return out
+
+
+def prepare_for_upload(frame: Any) -> Any:
+    """A decoded ``VolumetricFrame`` (server/asset/volumetric.py) with its outline filled in and its texture RGBA."""
+    frame = with_outline(frame)
+    if frame.texture is None:
+        return frame
+    return dataclasses.replace(frame, texture=rgba_texture(frame.texture))
