@@ -42,8 +42,8 @@ def webxr_to_unity(position_m: np.ndarray, orientation_xyzw: np.ndarray, t_s: fl
 
 def _rotation(orientation_xyzw: np.ndarray) -> np.ndarray:
     """(3, 3) rotation matrix of a quaternion (x, y, z, w), normalised first: the closed form on floats, several
-    times cheaper than scipy's ``Rotation.from_quat(q).as_matrix()`` (its oracle in tests/test_conventions.py), which
-    cost 50 us of the render thread's time, four times a frame."""
+    times cheaper than scipy's ``Rotation.from_quat(q).as_matrix()`` (its oracle in tests/test_conventions.py) on
+    the render thread, which builds four a frame (docs/measurements.md, 2026-12-24, "the render thread trimmed")."""
     x, y, z, w = (float(v) for v in np.asarray(orientation_xyzw, dtype=float).reshape(4))
     n = math.sqrt(x * x + y * y + z * z + w * w)
     if not math.isfinite(n) or n < 1e-9:

@@ -3,10 +3,9 @@ before the server's decoded-frame cache keeps it): the mesh's outline for the co
 (server/render/content_box.py ``with_outline``) and the texture as RGBA.
 
 RGBA because that is what the GL keeps: on Mesa's llvmpipe an RGB upload (``glTexSubImage2D`` with ``GL_RGB``) is
-converted texel by texel on the render thread, 0.61 ms for the demo's 512x512 texture against 0.075 ms for RGBA
-(docs/measurements.md, 2026-12-24, "the texture upload"), at every content frame the renderer shows. Adding the
-alpha channel on the decoder's thread costs that thread about 2 ms a frame, once per frame kept; the demo's kept
-textures grow from 47 to 63 MB.
+converted texel by texel on the render thread, several times slower than an RGBA one (docs/measurements.md,
+2026-12-24, "the render thread trimmed"), at every content frame the renderer shows. The decoder's thread adds the
+alpha channel once per frame kept; the kept textures grow by a third.
 
 No GL here: the decoder thread never touches it.
 """

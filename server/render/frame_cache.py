@@ -28,7 +28,8 @@ import numpy as np
 
 LOG = logging.getLogger("vvcast.render")
 
-#: the default budget (MB): the demo's 60 decoded frames take 79 MB (meshes 32, 512x512 textures 47)
+#: the default budget (MB): the demo's 60 decoded frames take 95 MB as a renderer keeps them (meshes 32, 512x512
+#: RGBA textures 63; server/render/decoded_frame.py)
 DEFAULT_BUDGET_MB = 256
 
 

@@ -70,8 +70,8 @@ class GpuMesh(_Buffers):
 
     def set_texture(self, image: np.ndarray) -> None:
         """``image``: (H, W, 3) uint8 RGB or (H, W, 4) RGBA, row 0 at the top (the shader flips v). RGBA uploads
-        as it is; RGB is converted by the GL on this thread (on llvmpipe 8x slower: server/render/decoded_frame.py
-        has the decoder thread add the alpha)."""
+        as it is; RGB is converted by the GL on this thread (on llvmpipe several times slower:
+        server/render/decoded_frame.py has the decoder thread add the alpha)."""
         h, w = image.shape[:2]
         rgba = image.ndim == 3 and image.shape[2] == 4
         data = np.ascontiguousarray(image, dtype=np.uint8)
