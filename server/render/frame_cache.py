@@ -124,9 +124,9 @@ class CacheFill:
     one background thread, in order (the readers decode sequentially), each through ``prepare`` first when given
     (what a renderer's playback does to each frame it decodes: server/render/decoded_frame.py): a server fills the
     cache as it starts, before its first viewer, instead of during that viewer's first seconds. Filled as played,
-    the first loop's decoding (and outlines) ran on the cores that render and encode the first session's frames,
-    and the quality controller stepped that session down for a cost that never comes back (docs/measurements.md,
-    2026-12-24, "the cache filled at start"). Sessions that start meanwhile decode what is not kept yet, as before.
+    the first loop's decoding (and outlines) ran on the cores that render and encode the first session's frames, in
+    the seconds its quality controller measures them (docs/measurements.md, 2026-12-24, "the cache filled at
+    start"). Sessions that start meanwhile decode what is not kept yet, as before.
 
     Stops when the cache turns itself off (the video does not fit), when it is complete, or at :meth:`close`.
     ``seconds`` is how long the fill took (None until it ended)."""
