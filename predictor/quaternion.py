@@ -72,15 +72,16 @@ def mirror_z(q_xyzw: np.ndarray) -> np.ndarray:
 
 
 def to_matrix(q_xyzw: np.ndarray) -> np.ndarray:
-    """(..., 3, 3) rotation matrices of unit quaternions (scalar last): ``to_matrix(q) @ v == rotate(q, v)``."""
+    """(..., 3, 3) rotation matrices of unit quaternions (scalar last): ``to_matrix(q) @ v == rotate(q, v)``.
+    Filled in place, element by element (the renderer calls it for one quaternion several times a frame, where
+    stacking nested lists of arrays cost more than the arithmetic)."""
     q = np.asarray(q_xyzw, dtype=float)
     x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    rows = [
-        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - z * w), 2.0 * (x * z + y * w)],
-        [2.0 * (x * y + z * w), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - x * w)],
-        [2.0 * (x * z - y * w), 2.0 * (y * z + x * w), 1.0 - 2.0 * (x * x + y * y)],
-    ]
-    return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
+    m = np.empty((*q.shape[:-1], 3, 3))
+    m[..., 0, 0], m[..., 0, 1], m[..., 0, 2] = 1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - z * w), 2.0 * (x * z + y * w)
+    m[..., 1, 0], m[..., 1, 1], m[..., 1, 2] = 2.0 * (x * y + z * w), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - x * w)
+    m[..., 2, 0], m[..., 2, 1], m[..., 2, 2] = 2.0 * (x * z - y * w), 2.0 * (y * z + x * w), 1.0 - 2.0 * (x * x + y * y)
+    return m
 
 
 def exp_rotvec(rotvec: np.ndarray, small_angle_rad: float = EXP_SMALL_ANGLE_RAD) -> np.ndarray:

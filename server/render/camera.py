@@ -27,7 +27,7 @@ S4 = np.diag([1.0, 1.0, -1.0, 1.0])
 
 def mirror_position(position_m: np.ndarray) -> np.ndarray:
     """Unity <-> WebXR/OpenGL position, metres: (x, y, z) -> (x, y, -z)."""
-    return np.asarray(position_m, dtype=float) * np.array([1.0, 1.0, -1.0])
+    return np.asarray(position_m, dtype=float) * _MIRROR
 
 
 def mirror_quaternion(orientation_xyzw: np.ndarray) -> np.ndarray:
@@ -41,21 +41,13 @@ def webxr_to_unity(position_m: np.ndarray, orientation_xyzw: np.ndarray, t_s: fl
 
 
 def _rotation(orientation_xyzw: np.ndarray) -> np.ndarray:
-    """(3, 3) rotation matrix of a quaternion (x, y, z, w), normalised first: the closed form on floats, several
-    times cheaper than scipy's ``Rotation.from_quat(q).as_matrix()`` (its oracle in tests/test_conventions.py) on
-    the render thread, which builds four a frame (docs/measurements.md, 2026-12-24, "the render thread trimmed")."""
-    x, y, z, w = (float(v) for v in np.asarray(orientation_xyzw, dtype=float).reshape(4))
-    n = math.sqrt(x * x + y * y + z * z + w * w)
+    """(3, 3) rotation matrix of a quaternion (x, y, z, w), normalised first (``quaternion.to_matrix``; scipy's
+    ``Rotation``, which cost the render thread more, stays its oracle in tests/test_conventions.py)."""
+    q = np.asarray(orientation_xyzw, dtype=float).reshape(4)
+    n = math.sqrt(float(q @ q))
     if not math.isfinite(n) or n < 1e-9:
-        raise ValueError(f"orientation quaternion (x, y, z, w) {[x, y, z, w]} is not a rotation")
-    x, y, z, w = x / n, y / n, z / n, w / n
-    return np.array(
-        [
-            [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - z * w), 2.0 * (x * z + y * w)],
-            [2.0 * (x * y + z * w), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - x * w)],
-            [2.0 * (x * z - y * w), 2.0 * (y * z + x * w), 1.0 - 2.0 * (x * x + y * y)],
-        ]
-    )
+        raise ValueError(f"orientation quaternion (x, y, z, w) {q.tolist()} is not a rotation")
+    return quaternion.to_matrix(q / n)
 
 
 def camera_to_world_gl(pose: Pose, eye_offset_m: np.ndarray | None = None) -> np.ndarray:

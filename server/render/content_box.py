@@ -36,7 +36,7 @@ import numpy as np
 from predictor.pose import Pose
 from server.asset.types import MeshFrame, bounds
 from server.protocol.viewport import ViewportBox, overscan_px
-from server.render.camera import view_matrix_gl
+from server.render.camera import mirror_position, view_matrix_gl
 from server.render.view import NEAR_M, EyeView
 
 #: the a-priori angular prediction error growth, deg per second of look-ahead: about the p95 of the default
@@ -51,8 +51,6 @@ MAX_EDGE_ANGLE_RAD = math.radians(85.0)
 OUTLINE_ALL_VERTICES = 64
 #: boxes go one above the other in the video frame only when that draws them this much denser than side by side
 STACK_GAIN = 1.02
-#: the mirror that takes Unity coordinates to OpenGL's (server/render/camera.py): model_matrix_gl's linear part
-_MIRROR = np.array([1.0, 1.0, -1.0])
 #: segments from the points in front of the near plane to those behind it, past which a straddling outline is cut
 #: by its bounding box's corners instead (:func:`project_box`: each segment is a crossing to project)
 MAX_CUT_PAIRS = 16384
@@ -233,7 +231,7 @@ def content_box(
     into view when the head turns (clipped to the eye itself, that strip showed as a hole along the edge in the frames
     where the figure entered the view); None when the content is behind the viewer or farther than the margin
     outside the eye."""
-    world = (np.asarray(outline_m, dtype=float) + np.asarray(anchor_m, dtype=float)) * _MIRROR  # model_matrix_gl
+    world = mirror_position(np.asarray(outline_m, dtype=float) + np.asarray(anchor_m, dtype=float))  # model_matrix_gl
     extent = project_box(world, pose, eye, eye_width, eye_height)
     if extent is None:
         return None
