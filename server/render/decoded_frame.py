@@ -13,6 +13,7 @@ No GL here: the decoder thread never touches it.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -38,3 +39,12 @@ def prepare_for_upload(frame: Any) -> Any:
     if frame.texture is None:
         return frame
     return dataclasses.replace(frame, texture=rgba_texture(frame.texture))
+
+
+def preparation(video: Any) -> Callable[[Any], Any] | None:
+    """What a playback of ``video`` does to each frame it decodes (and the server's cache fill, so that the frames
+    kept are the ones a renderer would make): :func:`prepare_for_upload` for a mesh video, nothing for a point
+    cloud (its frames are points, with no outline or texture to prepare)."""
+    from server.asset import PointCloudVideo
+
+    return None if isinstance(video, PointCloudVideo) else prepare_for_upload

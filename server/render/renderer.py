@@ -30,7 +30,7 @@ from server.render.content_box import (
     mesh_outline,
 )
 from server.render.content_box import plan as plan_viewport
-from server.render.decoded_frame import prepare_for_upload
+from server.render.decoded_frame import preparation
 from server.render.depth_grid import DepthGrids, grid_from_depth_u32
 from server.render.frame_cache import DecodedFrameCache
 from server.render.mesh_levels_pool import MeshLevelsPool
@@ -168,7 +168,7 @@ class Renderer:
             from server.render.playback import Prefetcher
 
             # the hull and the RGBA texture on the decoder's thread, not the GL one
-            prepare = None if self._points else prepare_for_upload
+            prepare = preparation(self.asset)
             self._prefetch = Prefetcher(self.asset, wait=wait_for_frames, cache=frame_cache, prepare=prepare)
             self._show(0)
         self._closed = False

@@ -28,7 +28,7 @@ from predictor.pose import Pose
 from server.protocol.foveation import FoveationLayout
 from server.protocol.viewport import DepthGrid, ViewportBox
 from server.render.content_box import ViewportRequest
-from server.render.decoded_frame import prepare_for_upload
+from server.render.decoded_frame import preparation
 from server.render.frame_cache import DEFAULT_BUDGET_MB, CacheFill, DecodedFrameCache
 from server.render.mesh_levels_pool import MeshLevelsPool
 from server.render.mesh_lod import MAX_ERROR_PX
@@ -182,10 +182,7 @@ class DefaultRendererFactory:
         if self.frame_cache is None:
             return None
         if self.cache_fill is None:
-            from server.asset import VolumetricVideo
-
-            prepare = prepare_for_upload if isinstance(self.asset, VolumetricVideo) else None
-            self.cache_fill = CacheFill(self.asset, self.frame_cache, prepare).start()
+            self.cache_fill = CacheFill(self.asset, self.frame_cache, preparation(self.asset)).start()
         return self.cache_fill
 
     def close(self) -> None:

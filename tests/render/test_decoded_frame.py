@@ -30,3 +30,11 @@ def test_a_prepared_frame_has_the_outline_and_the_same_picture_as_rgba() -> None
     assert np.array_equal(prepared.outline_m, with_outline(frame).outline_m)
     assert prepared.mesh is frame.mesh and prepared.index == frame.index
     assert np.array_equal(prepared.texture[..., :3], frame.texture) and prepared.texture.shape[2] == 4
+
+
+def test_a_mesh_video_is_prepared_for_upload() -> None:
+    """The renderer's playback and the server's cache fill take their preparation from one place; a point cloud's
+    (none) is exercised by the point-cloud renders in test_import_render.py."""
+    from server.render.decoded_frame import preparation
+
+    assert preparation(load(assets.default_asset_path())) is prepare_for_upload
