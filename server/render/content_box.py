@@ -13,15 +13,17 @@ of the projected points, so the rectangle around the projected hull vertices is 
 projected mesh, exactly; a bounding box's corners stick out beyond a figure's silhouette (its near corners most), and
 the box they gave was larger by a third or more (docs/measurements.md, 2026-12-24, "the outline").
 
-The margin covers the prediction's expected angular error at the frame's look-ahead: the measured registration
-error p95 of the session (angle, plus the position error seen from the content's distance) once known, before that
-an a-priori error that grows linearly with the look-ahead (:data:`PRIOR_ERROR_DEG_PER_S`), turned into pixels at
-each of the box's edges in that edge's own direction (:func:`widened_px`), plus a floor of :data:`MARGIN_FLOOR_PX`
-pixels for rasterisation and rounding. The prior is a p95 over whole recordings, busy stretches included; as a floor
-under the session's own p95 it kept every box as wide as the busiest, a third of the margin's pixels or more spent
-on nothing in a quiet stretch (docs/measurements.md, 2026-12-24, "the margin"), so once measured the session's own
-error decides (the session adds the head's turn over a frame period to it, server/session/viewport.py, which follows a
-sudden turn at once, where a p95 over the last frames lags).
+The margin covers the prediction's expected angular error at the frame's look-ahead, where that error can uncover
+content: at the eye's edges. Inside the eye the frame holds all of the content (the rectangle around the hull), and
+the client's reprojection to the display pose carries it along with its box, so an error there uncovers nothing and
+the content's extent is grown by :data:`MARGIN_FLOOR_PX` alone (rasterisation, rounding, a level of detail's
+deviation). Where the content reaches past the eye's edge, what a turn brings into view is content the eye had cut,
+so the box goes on past that edge by the error turned there (:func:`widened_px`). Grown on every edge, as until
+2026-12-24, the margin took a quarter of the demo's boxes' area and more in turns (docs/measurements.md,
+2026-12-24, "the margin inside the eye"). The error: the measured registration error p95 of the session (angle, plus
+the position error seen from the content's distance) once known, before that an a-priori error that grows linearly
+with the look-ahead (:data:`PRIOR_ERROR_DEG_PER_S`); the session adds the head's turn over a frame period to it
+(server/session/viewport.py), which follows a sudden turn at once, where a p95 over the last frames lags.
 """
 
 from __future__ import annotations
@@ -226,11 +228,12 @@ def content_box(
 ) -> Rect | None:
     """The part of the eye (eye pixels) that the content's asset-local outline ``outline_m`` ((N, 3) points whose
     convex hull holds the content; Unity, m), placed at ``anchor_m``, covers at ``pose``, grown by ``grow_px`` on
-    every side and clipped to the eye grown by the same margin (at most :data:`~server.protocol.viewport.MAX_OVERSCAN`
-    of it): content just past the eye's edge is rendered too, since the display pose's reprojection brings that strip
-    into view when the head turns (clipped to the eye itself, that strip showed as a hole along the edge in the frames
-    where the figure entered the view); None when the content is behind the viewer or farther than the margin
-    outside the eye."""
+    every side and clipped to the eye grown by ``margin_deg`` turned at each of its edges and by ``grow_px`` (at most
+    :data:`~server.protocol.viewport.MAX_OVERSCAN` of it): content just past the eye's edge is rendered too, since the
+    display pose's reprojection brings that strip into view when the head turns (clipped to the eye itself, that strip
+    showed as a hole along the edge in the frames where the figure entered the view); None when the content is
+    behind the viewer or farther than the margin outside the eye. Inside the eye the margin adds nothing (the module
+    docstring)."""
     world = mirror_position(np.asarray(outline_m, dtype=float) + np.asarray(anchor_m, dtype=float))  # model_matrix_gl
     extent = project_box(world, pose, eye, eye_width, eye_height)
     if extent is None:
@@ -246,13 +249,15 @@ def content_box(
         return widened_px(px, eye_height, sy, oy, margin_deg, out)
 
     x0, y0, x1, y1 = extent
-    # the eye's own edges widened alike (and by grow_px), at most the protocol's overscan past them
+    # the eye's own edges widened by the margin (and by grow_px), at most the protocol's overscan past them; the
+    # content's own extent by grow_px alone: inside the eye the frame holds all of the content, which
+    # reprojection carries along with the box
     lo_x = max(-overscan_px(eye_width), math.floor(wx(0.0, -1)) - grow_px)
     hi_x = min(eye_width + overscan_px(eye_width), math.ceil(wx(float(eye_width), 1)) + grow_px)
     lo_y = max(-overscan_px(eye_height), math.floor(wy(0.0, -1)) - grow_px)
     hi_y = min(eye_height + overscan_px(eye_height), math.ceil(wy(float(eye_height), 1)) + grow_px)
-    x0, y0 = max(lo_x, math.floor(wx(x0, -1)) - grow_px), max(lo_y, math.floor(wy(y0, -1)) - grow_px)
-    x1, y1 = min(hi_x, math.ceil(wx(x1, 1)) + grow_px), min(hi_y, math.ceil(wy(y1, 1)) + grow_px)
+    x0, y0 = max(lo_x, math.floor(x0) - grow_px), max(lo_y, math.floor(y0) - grow_px)
+    x1, y1 = min(hi_x, math.ceil(x1) + grow_px), min(hi_y, math.ceil(y1) + grow_px)
     if x1 <= x0 or y1 <= y0:
         return None
     return Rect(x0, y0, x1 - x0, y1 - y0)

@@ -1,7 +1,7 @@
 """The content viewport's maths (server/render/content_box.py): a known cube at a known pose gives the expected pixel
-box; behind the viewer -> absent; partly outside -> clipped to the eye grown by the margin; the margin grows with
-the look-ahead; the boxes are laid side by side below the tag's strip; the off-axis projection maps the box onto
-the whole viewport."""
+box; behind the viewer -> absent; partly outside -> clipped to the eye grown by the margin, which only the eye's
+edges get; the margin grows with the look-ahead; the boxes are laid side by side below the tag's strip; the
+off-axis projection maps the box onto the whole viewport."""
 
 from __future__ import annotations
 
@@ -81,48 +81,87 @@ def test_the_margin_grows_with_the_lookahead_and_the_measured_error() -> None:
     assert with_position == pytest.approx(5.0 + math.degrees(0.01))
 
 
-def test_the_margin_is_the_error_turned_at_each_edge() -> None:
-    """At the eye's centre the margin is f tan(error) pixels, as a turn of the error moves a point there; near the
-    eye's side a turn moves a point further, and the box is widened by that much: the box around a cube seen at
-    the side of a wide eye holds the cube's extent after the head turns by the error either way (yaw: it turns
-    every point's direction by exactly the error), and its widening there is more than f tan(error)."""
-    eye = View.mono(640, 480).eyes[0]
-    f = F_PX
-    centred = cb.content_box(CUBE, np.array([0.0, 0.0, 3.0]), AHEAD, eye, 640, 480, grow_px=0)
-    grown = cb.content_box(CUBE, np.array([0.0, 0.0, 3.0]), AHEAD, eye, 640, 480, grow_px=0, margin_deg=2.0)
-    widen = f * math.tan(math.radians(2.0))  # about the centre the two agree to a pixel
-    assert abs((centred.x - grown.x) - widen) < 1.5 and abs((grown.x + grown.w) - (centred.x + centred.w) - widen) < 1.5
-    assert cb.widened_px(320.0, 640, 1.0, 0.0, 0.0, 1) == pytest.approx(320.0)  # no error: unmoved
+def _lattice(n: int = 9) -> np.ndarray:
+    """Points filling the unit cube ``CUBE`` (asset-local, m): n x n x n of them, its surface included."""
+    axis = np.linspace(-0.5, 0.5, n)
+    return np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), axis=-1).reshape(-1, 3)
 
+
+def _pixel_x(point_world_gl: np.ndarray, pose: Pose, eye: object, width: int, height: int) -> float:
+    extent = cb.project_box(point_world_gl[None, :], pose, eye, width, height)  # type: ignore[arg-type]
+    assert extent is not None
+    return extent[0]
+
+
+def _yawed(yaw_deg: float) -> Pose:
+    half = math.radians(yaw_deg) / 2
+    return Pose(0.0, np.zeros(3), np.array([0.0, math.sin(half), 0.0, math.cos(half)]))
+
+
+def _covers_what_a_turn_shows(box: cb.Rect, anchor: np.ndarray, eye: object, width: int, height: int, error: float):
+    """Every point of the cube that a head turned by ``error`` deg either way sees inside the eye was rendered
+    inside ``box`` at the unturned pose (the client reprojects the frame to the turned pose: what it shows of the
+    content comes from the box), and some points were near enough to the eye's edge for that to be tested."""
+    world = np.c_[_lattice(), np.ones(9**3)] @ model_matrix_gl(anchor).T
+    seen_from_outside = 0
+    for yaw in (-error, error):
+        for point in world[:, :3]:
+            if not 0.0 <= _pixel_x(point, _yawed(yaw), eye, width, height) < width:
+                continue
+            x = _pixel_x(point, AHEAD, eye, width, height)
+            assert box.x <= x <= box.x + box.w, (yaw, box, x)
+            seen_from_outside += not 0.0 <= x < width
+    assert seen_from_outside > 0  # a turn brought content from beyond the eye's edge into view
+
+
+def test_inside_the_eye_the_margin_adds_nothing() -> None:
+    """The frame holds all of the content inside the eye, and reprojection to the display pose carries it along with
+    its box, so a prediction error uncovers nothing there: the box is the content's extent and ``grow_px``, whatever
+    the margin (the margin had grown every edge, a quarter of the demo's boxes' area or more,
+    docs/measurements.md, 2026-12-24, "the margin inside the eye")."""
+    eye = View.mono(640, 480).eyes[0]
+    plain = cb.content_box(CUBE, np.array([0.0, 0.0, 3.0]), AHEAD, eye, 640, 480, grow_px=4)
+    for margin_deg in (0.5, 2.0, 10.0):
+        assert cb.content_box(CUBE, np.array([0.0, 0.0, 3.0]), AHEAD, eye, 640, 480, 4, margin_deg) == plain
+
+
+def test_at_the_eyes_edge_the_margin_is_the_error_turned_there() -> None:
+    """Content cut by the eye's side is rendered past it by the error turned at that edge, which near the side of a
+    wide eye is more than f tan(error) pixels (a turn moves a point there further): whatever a turn of the error
+    either way brings into view was rendered. The edge inside the eye stays at the content's extent."""
     wide = View.mono(1440, 936, vfov_deg=60.0).eyes[0]  # a HoloLens 2 class eye: about 83 deg across
     f_wide = 936 / 2 / math.tan(math.radians(30.0))
-    anchor = np.array([1.6, 0.0, 3.0])  # right of centre, its right edge near the eye's side (40 deg out)
+    anchor = np.array([2.6, 0.0, 3.0])  # across the eye's right side
     error = 1.5
-    box = cb.content_box(CUBE, anchor, AHEAD, wide, 1440, 936, grow_px=0, margin_deg=error)
     plain = cb.content_box(CUBE, anchor, AHEAD, wide, 1440, 936, grow_px=0)
-    assert box is not None and plain is not None and plain.x + plain.w < 1440
-    assert (box.x + box.w) - (plain.x + plain.w) > 1.4 * f_wide * math.tan(math.radians(error))
-    world = np.c_[CUBE, np.ones(8)] @ model_matrix_gl(anchor).T
-    for yaw in (-error, error):
-        q = np.array([0.0, math.sin(math.radians(yaw) / 2), 0.0, math.cos(math.radians(yaw) / 2)])
-        x0, _, x1, _ = cb.project_box(world[:, :3], Pose(0.0, np.zeros(3), q), wide, 1440, 936)
-        assert box.x <= x0 and x1 <= box.x + box.w, (yaw, box, x0, x1)
+    box = cb.content_box(CUBE, anchor, AHEAD, wide, 1440, 936, grow_px=0, margin_deg=error)
+    assert plain is not None and box is not None and plain.x + plain.w == 1440
+    assert box.x == plain.x and (box.x + box.w) - 1440 > 1.4 * f_wide * math.tan(math.radians(error))
+    _covers_what_a_turn_shows(box, anchor, wide, 1440, 936, error)
+    assert cb.widened_px(320.0, 640, 1.0, 0.0, 0.0, 1) == pytest.approx(320.0)  # no error: unmoved
+
+
+def test_content_just_outside_the_eye_gets_a_box_within_the_angular_margin() -> None:
+    eye = View.mono(640, 480).eyes[0]
+    anchor = np.array([3.3, 0.0, 3.0])  # 12 px past the eye's right edge at the nearest (as above)
+    assert cb.content_box(CUBE, anchor, AHEAD, eye, 640, 480, grow_px=4) is None
+    box = cb.content_box(CUBE, anchor, AHEAD, eye, 640, 480, grow_px=4, margin_deg=4.0)
+    nearest_px = 320 + F_PX * 2.8 / 3.5
+    assert box is not None and box.x == math.floor(nearest_px) - 4 and box.x + box.w > nearest_px
+    _covers_what_a_turn_shows(box, anchor, eye, 640, 480, 4.0)
 
 
 def test_an_off_axis_eye_widens_about_its_own_axis() -> None:
-    """A WebXR-style asymmetric projection (the eye's axis off the viewport's centre): a turn by the error about the
-    eye still stays within the widened box."""
+    """A WebXR-style asymmetric projection (the eye's axis off the viewport's centre): what a turn by the error
+    brings into view past the eye's edge was still rendered."""
     eye = View.mono(640, 480).eyes[0]
     skewed = np.array(eye.projection, dtype=float)
     skewed[0, 2], skewed[1, 2] = 0.2, -0.1  # the frustum shifted: NDC = P00 tan - P02
     off = type(eye)(projection=skewed, eye_offset_m=eye.eye_offset_m)
-    anchor = np.array([0.6, 0.3, 3.0])
+    anchor = np.array([1.9, 0.3, 3.0])  # across the eye's right edge
     box = cb.content_box(CUBE, anchor, AHEAD, off, 640, 480, grow_px=0, margin_deg=2.0)
-    world = np.c_[CUBE, np.ones(8)] @ model_matrix_gl(anchor).T
-    for yaw in (-2.0, 2.0):
-        q = np.array([0.0, math.sin(math.radians(yaw) / 2), 0.0, math.cos(math.radians(yaw) / 2)])
-        x0, _, x1, _ = cb.project_box(world[:, :3], Pose(0.0, np.zeros(3), q), off, 640, 480)
-        assert box is not None and box.x <= x0 and x1 <= box.x + box.w
+    assert box is not None and box.x + box.w > 640
+    _covers_what_a_turn_shows(box, anchor, off, 640, 480, 2.0)
 
 
 def test_layout_side_by_side_below_the_tag_capped_to_fit() -> None:
