@@ -356,6 +356,16 @@ def mesh_bounds(mesh: MeshFrame) -> tuple[np.ndarray, np.ndarray] | None:
     return lo.astype(float), hi.astype(float)
 
 
+def frame_bounds(mesh: MeshFrame, outline_m: np.ndarray | None) -> tuple[np.ndarray, np.ndarray] | None:
+    """:func:`mesh_bounds` of ``mesh``, from its outline (:func:`mesh_outline`) when it has one: the outline's points
+    are mesh vertices that hold each axis's extremes (a hull's, all of them, or the bounding box's corners), so the
+    bounds are the same, from a few hundred points instead of every vertex on the render thread."""
+    if outline_m is None or len(mesh.faces) == 0:
+        return mesh_bounds(mesh)
+    lo, hi = bounds(np.asarray(outline_m, dtype=float))
+    return lo, hi
+
+
 def mesh_outline(mesh: MeshFrame) -> np.ndarray | None:
     """The content outline ((N, 3) float asset-local points, m) of a mesh: the vertices of its vertices' convex
     hull (scipy's Qhull), all of them for a mesh of at most :data:`OUTLINE_ALL_VERTICES`, its bounding box's corners

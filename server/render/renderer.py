@@ -26,6 +26,7 @@ from server.render.content_box import (
     ViewportRequest,
     box_corners_m,
     eye_draws,
+    frame_bounds,
     mesh_bounds,
     mesh_outline,
 )
@@ -193,8 +194,8 @@ class Renderer:
                 return
             frame = self._prefetch.get(index)
             if frame.index != self._shown_index:
-                self._bounds_m = mesh_bounds(frame.mesh)
                 outline = frame.outline_m
+                self._bounds_m = frame_bounds(frame.mesh, outline)
                 self._outline_m = (
                     outline if outline is not None or self._bounds_m is None else box_corners_m(*self._bounds_m)
                 )

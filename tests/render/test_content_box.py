@@ -304,3 +304,33 @@ def test_a_straddling_outline_with_many_points_is_cut_by_its_bounds() -> None:
     many = cb.content_box(points, anchor, AHEAD, eye, 640, 480, grow_px=0)
     few = cb.content_box(cb.box_corners_m(points.min(0), points.max(0)), anchor, AHEAD, eye, 640, 480, grow_px=0)
     assert many == few and many is not None and many.w < 640
+
+
+def test_a_frames_bounds_from_its_outline_are_its_meshs_own() -> None:
+    """The renderer takes a content frame's bounds (for its levels of detail) from the outline the decoder thread
+    made: exactly the mesh's, for the demo's frames (a hull of thousands of vertices), a mesh of a few vertices
+    (its own outline) and a flat one (its bounding box's corners); a mesh without triangles has none."""
+    import assets
+    from server.asset import load
+
+    reader = load(assets.default_asset_path()).reader()
+    try:
+        meshes = [reader.mesh(k) for k in (0, 17, 41)]
+    finally:
+        reader.close()
+    few = MeshFrame(np.array([[0, 0, 0], [1, 2, 3], [-1, 0, 1]], np.float32), None, np.array([[0, 1, 2]], np.uint32))
+    flat = MeshFrame(
+        np.array([[x, y, 0.5] for x in range(10) for y in range(10)], np.float32),
+        None,
+        np.array([[a, a + 1, a + 10] for a in range(80) if a % 10 < 9], np.uint32),
+    )
+    for mesh in [*meshes, few, flat]:
+        lo, hi = cb.frame_bounds(mesh, cb.mesh_outline(mesh))
+        want_lo, want_hi = cb.mesh_bounds(mesh)
+        np.testing.assert_array_equal(lo, want_lo)
+        np.testing.assert_array_equal(hi, want_hi)
+    empty = MeshFrame(few.positions_m, None, np.zeros((0, 3), np.uint32))
+    assert cb.frame_bounds(empty, None) is None
+    no_outline = cb.frame_bounds(few, None)  # a frame no decoder thread prepared: the mesh's own bounds
+    assert no_outline is not None
+    np.testing.assert_array_equal(no_outline[1], cb.mesh_bounds(few)[1])
