@@ -27,13 +27,21 @@ class DisplayClock:
     def at_rate(cls, start_ms: float, hz: float) -> DisplayClock:
         return cls(start_ms, 1000.0 / hz)
 
+    def index_at_or_after(self, t_ms: float) -> int:
+        """The number ``k`` of the first refresh at or after ``t_ms`` (0 or less before the first; a time within
+        rounding of a refresh is on it)."""
+        return math.ceil((t_ms - self.start_ms) / self.period_ms - 1e-9)
+
+    def refresh_ms(self, k: int) -> float:
+        """When refresh ``k`` happens (ms, the client's clock)."""
+        return self.start_ms + k * self.period_ms
+
     def refresh_at_or_after(self, t_ms: float) -> float:
         """The first refresh at or after ``t_ms``: when a frame ready at ``t_ms`` is seen (``t_ms`` itself before
         the display's first refresh)."""
         if t_ms <= self.start_ms:
             return t_ms
-        k = math.ceil((t_ms - self.start_ms) / self.period_ms - 1e-9)
-        return self.start_ms + k * self.period_ms
+        return self.refresh_ms(self.index_at_or_after(t_ms))
 
 
 def display_rate_hz(

@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from headset.display import DisplayClock
 from headset.records import TruePoses
 from headset.trace_clock import TraceClock
 from server.protocol import FrameMessage
@@ -109,14 +110,15 @@ class ScoreCapture:
         cur = self._showing
         if cur is None or self._start_ms is None:
             return
-        period, every = self.period_ms, self.settings.every
-        first = math.ceil((cur.shown_ms - self._start_ms) / period)
-        last = math.ceil((until_ms - self._start_ms) / period) - 1
+        every = self.settings.every
+        display = DisplayClock(self._start_ms, self.period_ms)
+        first = display.index_at_or_after(cur.shown_ms)
+        last = display.index_at_or_after(until_ms) - 1
         k = max(first, 0)
         k += -k % every
         lo, hi = self._window_ms
         while k <= last:
-            display_ms = self._start_ms + k * period
+            display_ms = display.refresh_ms(k)
             if lo <= display_ms <= hi:
                 if cur.saved is None:
                     cur.saved = f"{len(self._writes):06d}.png"
