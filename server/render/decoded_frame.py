@@ -41,6 +41,14 @@ def prepare_for_upload(frame: Any) -> Any:
     return dataclasses.replace(frame, texture=rgba_texture(frame.texture))
 
 
+def read_prepared(reader: Any, index: int, prepare: Callable[[Any], Any] | None, levels: int | None = None) -> Any:
+    """Frame ``index`` from a video's reader (with ``levels`` of a point cloud's detail when given), put through
+    ``prepare`` (:func:`preparation`'s; None: as read): what the playback's decoder thread and the server's cache
+    fill each make of a frame before the decoded-frame cache is offered it."""
+    frame = reader.frame(index) if levels is None else reader.frame(index, levels)
+    return frame if prepare is None else prepare(frame)
+
+
 def preparation(video: Any) -> Callable[[Any], Any] | None:
     """What a playback of ``video`` does to each frame it decodes (and the server's cache fill, so that the frames
     kept are the ones a renderer would make): :func:`prepare_for_upload` for a mesh video, nothing for a point

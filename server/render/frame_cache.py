@@ -26,6 +26,8 @@ from typing import Any
 
 import numpy as np
 
+from server.render.decoded_frame import read_prepared
+
 LOG = logging.getLogger("vvcast.render")
 
 #: the default budget (MB): the demo's 60 decoded frames take 95 MB as a renderer keeps them (meshes 32, 512x512
@@ -153,10 +155,7 @@ class CacheFill:
                     return
                 if self.cache.get(index) is not None:
                     continue
-                frame = reader.frame(index)
-                if self.prepare is not None:
-                    frame = self.prepare(frame)
-                self.cache.offer(index, frame)
+                self.cache.offer(index, read_prepared(reader, index, self.prepare))
         except Exception as e:  # a frame that cannot be decoded: sessions meet it as they play, and say so
             self.error = f"{type(e).__name__}: {e}"
             LOG.warning("%s: filling the decoded-frame cache stopped: %s", self.cache.name, self.error)

@@ -13,6 +13,8 @@ from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+from server.render.decoded_frame import read_prepared
+
 if TYPE_CHECKING:
     from server.render.frame_cache import DecodedFrameCache
 
@@ -70,9 +72,7 @@ class Prefetcher:
 
     def _decode(self, index: int, levels: int | None) -> Any:
         """On the worker thread: frame ``index`` from the reader, offered to the cache."""
-        frame = self._reader.frame(index) if levels is None else self._reader.frame(index, levels)
-        if self._prepare is not None:
-            frame = self._prepare(frame)
+        frame = read_prepared(self._reader, index, self._prepare, levels)
         if self._cache is not None:
             self._cache.offer(index, frame)
         return frame
