@@ -85,7 +85,7 @@ class ScoreCapture:
     _writes: list[Future[None]] = field(default_factory=list)
     _samples: list[dict[str, Any]] = field(default_factory=list)
     _showing: _Showing | None = None
-    _start_ms: float | None = None
+    _display: DisplayClock | None = None  # the headset's display, from start()
     _window_ms: tuple[float, float] = (math.inf, -math.inf)
 
     def __post_init__(self) -> None:
@@ -97,7 +97,7 @@ class ScoreCapture:
 
     def start(self, display_start_ms: float, window_ms: tuple[float, float]) -> None:
         """The display's first refresh (client clock, ms) and the window whose refreshes are sampled."""
-        self._start_ms = display_start_ms
+        self._display = DisplayClock(display_start_ms, self.period_ms)
         self._window_ms = window_ms
 
     def on_picture(self, session: int, frame: int | None, shown_ms: float, picture: Any) -> None:
@@ -108,10 +108,10 @@ class ScoreCapture:
     def _close_showing(self, until_ms: float) -> None:
         """Sample the display periods the current frame covered, up to ``until_ms``."""
         cur = self._showing
-        if cur is None or self._start_ms is None:
+        display = self._display
+        if cur is None or display is None:
             return
         every = self.settings.every
-        display = DisplayClock(self._start_ms, self.period_ms)
         first = display.index_at_or_after(cur.shown_ms)
         last = display.index_at_or_after(until_ms) - 1
         k = max(first, 0)
