@@ -25,7 +25,8 @@ as the headset does). Parts:
   round trip, each rescored with rotation reprojection (the same frames): ``kalman`` on the adapting stream (the
   stream as a headset gets it: depth against rotation, holes), and ``kalman`` and ``baseline`` on one fixed stream
   per class (``--no-adapt`` at the class's ``boxes_scale``, what the adapting stream settles at), so that the
-  predictor is all that differs between those two;
+  predictor is all that differs between those two; kalman is judged no worse than baseline on the samples both
+  runs took at the same trace times, paired (the samples differ by far more than the predictors do);
 - ``cap``: whole eyes against content boxes under a 3 Mbit/s cap on the link.
 
 The table gives per run the frames shown per second, the stream, and the score (FLIP mean, PSNR-Y, holes, the
@@ -214,7 +215,65 @@ def seen_row(part: str, c: Condition, measured: dict[str, Any], run: Path) -> di
     row |= {k: seen.get(k) for k in ("flip_mean", "psnr_db", "holes_pct", "reg_px_p50", "reg_px_p95")}
     row["content_density"] = seen.get("content_density")
     row |= {"frames_scored": seen.get("frames_scored"), "score_s": seen.get("score_s")}
+    row["samples"] = sample_flips(data.get("seen_frames") or [])
     return row
+
+
+def sample_flips(seen_frames: list[dict[str, Any]]) -> list[list[float]]:
+    """``[trace_t_s, FLIP mean of its eyes]`` of each scored sample that showed content (a sample with none scores
+    0 in every run and tells runs nothing apart), for :func:`paired_no_worse`."""
+    out = []
+    for s in seen_frames:
+        eyes = [e for e in s.get("eyes", []) if e.get("flip_mean") is not None]
+        if s.get("trace_t_s") is None or not eyes or not any(e.get("content_px") for e in eyes):
+            continue
+        out.append([float(s["trace_t_s"]), float(statistics.fmean(e["flip_mean"] for e in eyes))])
+    return out
+
+
+#: a paired comparison needs at least this many samples of the same trace times
+MIN_PAIRS = 5
+#: standard errors of the paired difference's mean that one run's FLIP may lie above the other's and still count as
+#: no worse (a one-sided test at about 97.5 %)
+PAIRED_SE = 2.0
+
+
+@dataclass(frozen=True)
+class Paired:
+    """Two runs' FLIP over the samples at the same trace times (s): their means, the difference's mean (a - b) and
+    its standard error, and how many pairs."""
+
+    a_mean: float
+    b_mean: float
+    diff_mean: float
+    diff_se: float
+    pairs: int
+
+    @property
+    def no_worse(self) -> bool:
+        """``a`` no worse than ``b``: its mean not above, or above by no more than :data:`PAIRED_SE` standard errors
+        of the difference (the runs' own noise cannot tell them apart)."""
+        return self.diff_mean <= max(0.0, PAIRED_SE * self.diff_se)
+
+
+def paired_no_worse(a: list[list[float]], b: list[list[float]]) -> Paired | None:
+    """Run ``a``'s per-sample FLIP (:func:`sample_flips`) against ``b``'s at the trace times both scored (within
+    1 ms); None with fewer than :data:`MIN_PAIRS` pairs. Both runs of a fixed stream show the same content along the
+    same poses at the same trace times, so the pairs take out what the samples differ by, which dwarfs what the
+    predictor changes (docs/measurements.md, "kalman against baseline, paired")."""
+    b_at = {round(t * 1000.0): f for t, f in b}
+    pairs = [(f, b_at[round(t * 1000.0)]) for t, f in a if round(t * 1000.0) in b_at]
+    if len(pairs) < MIN_PAIRS:
+        return None
+    diffs = [x - y for x, y in pairs]
+    se = statistics.stdev(diffs) / math.sqrt(len(diffs))
+    return Paired(
+        statistics.fmean(x for x, _ in pairs),
+        statistics.fmean(y for _, y in pairs),
+        statistics.fmean(diffs),
+        se,
+        len(pairs),
+    )
 
 
 def rescore(run: Path, method: str) -> dict[str, Any]:
@@ -349,12 +408,29 @@ def viewport_verdicts(rows: list[dict[str, Any]], keys: list[str]) -> list[tuple
                     out.append((f"{where}{note}: holes {holes:.2f} % <= {holes_max:g} %", holes <= holes_max))
             k_run, b_run = get(f"{key}-depth-fixed-kalman{net}"), get(f"{key}-depth-fixed-baseline{net}")
             if k_run is not None and b_run is not None:
-                kb = (k_run.get("flip_mean"), b_run.get("flip_mean"))
-                ratio(f"{where} (fixed stream): depth FLIP, kalman / baseline", *kb, 1.0)
+                out.extend(kalman_against_baseline(f"{where} (fixed stream)", k_run, b_run))
         e_cap, b_cap = get(f"{key}-eyes-cap3"), get(f"{key}-boxes-cap3")
         if e_cap is not None and b_cap is not None:
             ratio(f"{label} 3 Mbit/s: FLIP, boxes / whole eyes", b_cap.get("flip_mean"), e_cap.get("flip_mean"), 1.0)
     return out
+
+
+def kalman_against_baseline(where: str, k_run: dict[str, Any], b_run: dict[str, Any]) -> list[tuple[str, bool]]:
+    """kalman no worse than baseline on the same fixed stream: paired over the samples of the same trace times
+    (:func:`paired_no_worse`) where both runs have them, else the runs' FLIP means (kalman / baseline <= 1x)."""
+    paired = paired_no_worse(k_run.get("samples") or [], b_run.get("samples") or [])
+    if paired is None:
+        k, b = k_run.get("flip_mean"), b_run.get("flip_mean")
+        if k is None or not b:
+            return []
+        return [(f"{where}: depth FLIP, kalman / baseline: {k:.4f} / {b:.4f} = {k / b:.2f}x <= 1x", k / b <= 1.0)]
+    p = paired
+    what = (
+        f"{where}: depth FLIP, kalman / baseline over {p.pairs} paired samples: {p.a_mean:.4f} / {p.b_mean:.4f} = "
+        f"{p.a_mean / p.b_mean:.3f}x, difference {p.diff_mean:+.5f} (standard error {p.diff_se:.5f}) <= "
+        f"max(0, {PAIRED_SE:g} SE)"
+    )
+    return [(what, p.no_worse)]
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -100,7 +100,8 @@ def score_sample(sample: dict[str, Any]) -> dict[str, Any]:
 
     state = _STATE
     header, options = state["header"], state["options"]
-    out: dict[str, Any] = {k: sample.get(k) for k in ("display_ms", "frame", "session", "held_periods", "picture")}
+    keys = ("display_ms", "trace_t_s", "frame", "session", "held_periods", "picture")
+    out: dict[str, Any] = {k: sample.get(k) for k in keys}
     skip = _sample_skip(sample)
     if skip is not None:
         return out | {"skipped": skip}

@@ -3,7 +3,7 @@ part's runs, named ``KEY-boxes-cap3``, are judged on their own)."""
 
 from __future__ import annotations
 
-from benchmarks.seen_grid import viewport_verdicts
+from benchmarks.seen_grid import sample_flips, viewport_verdicts
 
 
 def _row(part: str, name: str, fps: float, flip: float, density: float) -> dict:
@@ -73,3 +73,58 @@ def test_kalman_against_baseline_takes_the_fixed_stream_and_depth_against_rotati
     assert "0.0068 / 0.0086" in adapting and held[adapting]
     assert "0.0081 / 0.0088 = 0.92x" in fixed and not held[fixed]
     assert sum("holes" in k for k in held) == 2 and all(held[k] for k in held if "holes" in k)
+
+
+def _fixed(name: str, flip: float, samples: list[list[float]]) -> dict:
+    return {"part": "depth", "name": name, "flip_mean": flip, "samples": samples}
+
+
+def _kb(rows: list[dict]) -> tuple[str, bool]:
+    held = dict(viewport_verdicts(rows, ["hololens2"]))
+    (k,) = [k for k in held if "kalman / baseline" in k]
+    return k, held[k]
+
+
+def test_kalman_against_baseline_pairs_the_samples_of_the_same_trace_times() -> None:
+    # the samples differ by far more than the predictors do: a tie whose mean kalman loses by the fourth digit
+    base = [0.004, 0.009, 0.006, 0.012, 0.005, 0.008]
+    noise = [+0.0002, -0.0001, +0.0003, -0.0002, +0.0001, 0.0]
+    t = [8.0 + i for i in range(len(base))]
+    kalman = [[ti, b + n] for ti, b, n in zip(t, base, noise, strict=True)]
+    baseline = [[ti, b] for ti, b in zip(t, base, strict=True)]
+    rows = [
+        _fixed("hololens2-depth-fixed-kalman", 0.00742, kalman),
+        _fixed("hololens2-depth-fixed-baseline", 0.0073, baseline),
+    ]
+    what, held = _kb(rows)
+    assert "over 6 paired samples" in what and "1.007x" in what and held
+    # the same kalman 4 % worse at every sample: the pairs show it, whatever the spread between samples
+    worse = [[ti, b * 1.04] for ti, b in zip(t, base, strict=True)]
+    what, held = _kb([_fixed("hololens2-depth-fixed-kalman", 0.0076, worse), rows[1]])
+    assert "1.040x" in what and not held
+
+
+def test_kalman_against_baseline_matches_trace_times_not_order_and_falls_back_without_pairs() -> None:
+    baseline = [[8.0 + i, 0.005 + 0.001 * i] for i in range(6)]
+    shuffled = [baseline[i] for i in (3, 0, 5, 1, 4, 2)]  # the same values, listed in another order
+    rows = [
+        _fixed("hololens2-depth-fixed-kalman", 0.0075, shuffled),
+        _fixed("hololens2-depth-fixed-baseline", 0.0075, baseline),
+    ]
+    what, held = _kb(rows)
+    assert "difference +0.00000" in what and held
+    # four samples in common (under MIN_PAIRS): the runs' means decide, as before pairing
+    rows[0]["samples"] = baseline[:4]
+    rows[0]["flip_mean"] = 0.0076
+    what, held = _kb(rows)
+    assert "paired" not in what and "0.0076 / 0.0075 = 1.01x" in what and not held
+
+
+def test_sample_flips_leave_out_samples_without_content_or_trace_time() -> None:
+    frames = [
+        {"trace_t_s": 8.0, "eyes": [{"flip_mean": 0.004, "content_px": 10}, {"flip_mean": 0.006, "content_px": 12}]},
+        {"trace_t_s": 9.0, "eyes": [{"flip_mean": 0.0, "content_px": 0}, {"flip_mean": 0.0, "content_px": 0}]},
+        {"trace_t_s": 10.0, "skipped": "no frame metadata"},
+        {"eyes": [{"flip_mean": 0.004, "content_px": 10}]},  # a run scored before samples kept their trace time
+    ]
+    assert sample_flips(frames) == [[8.0, 0.005]]

@@ -144,6 +144,9 @@ def test_score_a_run_rotation_reprojection_beats_none(saved_run: Path, tmp_path:
     assert 0.0 <= seen["holes_pct"] < seen_none["holes_pct"] + 1.0
     frames = json.loads(rotation.read_text())["seen_frames"]
     assert len(frames) == samples and all(len(f["eyes"]) == 2 for f in frames if "eyes" in f)
+    # each record keeps its sample's trace time, so that two runs' samples can be paired (benchmarks/seen_grid.py)
+    assert [f["trace_t_s"] for f in frames] == [s.get("trace_t_s") for s in _lines(run)[1:]]
+    assert all(f["trace_t_s"] is not None for f in frames if "eyes" in f)
     preview = score_folder(run) / frames[-1]["eyes"][0]["preview"]
     assert preview.is_file()
 
