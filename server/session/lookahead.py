@@ -10,6 +10,17 @@ misses the shown time by that jitter. Each frame is instead aimed at
 where tick is the server time (ms) the frame's render started, moved to the client's clock with the ping/pong
 clock offset (client - server, :mod:`server.session.clock`), and the estimate is a quantile (default the median) of the
 last ``window`` (shown - tick) samples. The look-ahead ``target - pose time`` is clamped to ``[min_ms, max_ms]``.
+
+(shown - tick) is the server's own part, (sent - tick): the render and the wait for the encoder to take the frame,
+known the moment the encoder takes it, and the rest, (shown - sent): encode, network, decode, the display's wait,
+known only from the client's report a round trip later. When the content's cost changes (a figure coming into
+view: renders of 4 ms became 14, the server's part rose from ~10 to 20-34 ms at once), a quantile over the last
+second of (shown - tick) follows only when half its window has the new delay, and for those frames (0.5-1 s) the
+frames were shown 20-47 ms after the time they were predicted for: on a rotation-reprojecting client that is the
+head's translation over those ms, seen as misregistration (docs/measurements.md, "late frames"). So, once both
+are measured, the estimate is the quantile of the last ``window`` (shown - sent) samples plus the median of the
+server's part of the last :data:`RECENT_SERVER_FRAMES` frames sent, which follows a change of cost within a
+frame or two and passes over a single slow one.
 Before a clock offset and a (shown - tick) sample exist, the frame is aimed at pose time + the M2P estimate
 (itself clamped). ``fixed_ms`` (``--lat-ms`` / ``set_lookahead``) fixes the look-ahead from the pose time."""
 
@@ -17,6 +28,7 @@ from __future__ import annotations
 
 import bisect
 import math
+import statistics
 from collections import deque
 from dataclasses import dataclass
 
@@ -25,6 +37,8 @@ PLAUSIBLE_M2P_MS = (0.0, 5000.0)
 #: (shown - tick) samples outside this range (ms) are left out of the estimate; slightly negative values are
 #: possible when the clock offset is off by up to half a round trip
 PLAUSIBLE_TICK_TO_SHOWN_MS = (-500.0, 5000.0)
+#: the server's part (sent - tick, ms) is taken as the median of this many latest frames sent
+RECENT_SERVER_FRAMES = 3
 
 
 def tick_to_client_ms(tick_server_ms: float, clock_offset_ms: float) -> float:
@@ -110,6 +124,8 @@ class LookaheadEstimator:
         self.fixed_ms = fixed_ms
         self._samples = SlidingQuantile(window)
         self._tick_to_shown = SlidingQuantile(window)
+        self._sent_to_shown = SlidingQuantile(window)
+        self._tick_to_sent: deque[float] = deque(maxlen=RECENT_SERVER_FRAMES)
         self.refused = 0
         self.tick_samples_refused = 0
 
@@ -122,14 +138,23 @@ class LookaheadEstimator:
         self._samples.add(m2p_ms)
         return True
 
-    def add_tick_to_shown(self, tick_to_shown_ms: float) -> bool:
-        """Take one (shown - tick) sample (ms, client clock); False (counted) when outside the plausible range."""
+    def add_tick_to_shown(self, tick_to_shown_ms: float, tick_to_sent_ms: float | None = None) -> bool:
+        """Take one (shown - tick) sample (ms, client clock) and, when the frame's (sent - tick) is known (ms),
+        its (shown - sent); False (counted) when outside the plausible range."""
         lo, hi = PLAUSIBLE_TICK_TO_SHOWN_MS
         if not (math.isfinite(tick_to_shown_ms) and lo <= tick_to_shown_ms <= hi):
             self.tick_samples_refused += 1
             return False
         self._tick_to_shown.add(tick_to_shown_ms)
+        if tick_to_sent_ms is not None and math.isfinite(tick_to_sent_ms) and tick_to_sent_ms >= 0.0:
+            self._sent_to_shown.add(tick_to_shown_ms - tick_to_sent_ms)
         return True
+
+    def add_tick_to_sent(self, tick_to_sent_ms: float) -> None:
+        """The server's part of a frame the encoder just took: (sent - tick), ms on the server's clock (a negative
+        or non-finite value, which a clock cannot give, is ignored)."""
+        if math.isfinite(tick_to_sent_ms) and tick_to_sent_ms >= 0.0:
+            self._tick_to_sent.append(tick_to_sent_ms)
 
     def fix(self, lat_ms: float | None) -> None:
         """Fix the look-ahead at ``lat_ms``; None returns to the measured estimate."""
@@ -144,6 +169,15 @@ class LookaheadEstimator:
     def tick_to_shown_ms(self) -> float | None:
         """The sliding quantile of (shown - tick), unclamped; None before any sample."""
         return self._tick_to_shown.quantile(self.quantile)
+
+    @property
+    def delivery_ms(self) -> float | None:
+        """The (shown - tick) estimate frames are aimed with: the server's recent part plus the quantile of (shown
+        - sent) once both are measured, else the quantile of (shown - tick); None before any sample."""
+        rest = self._sent_to_shown.quantile(self.quantile)
+        if rest is not None and self._tick_to_sent:
+            return statistics.median(self._tick_to_sent) + rest
+        return self.tick_to_shown_ms
 
     @property
     def tick_to_shown_samples(self) -> int:
@@ -163,11 +197,11 @@ class LookaheadEstimator:
     def for_frame(self, pose_t_ms: float, tick_client_ms: float | None) -> float:
         """The look-ahead (ms) for a frame rendered from the pose at ``pose_t_ms`` (client clock) at the tick
         ``tick_client_ms`` (client clock; None while the clock offset is unknown): ``target - pose_t_ms`` with
-        target = tick + the (shown - tick) estimate, clamped to ``[min_ms, max_ms]``. Fixed, or without a tick or
-        a (shown - tick) sample: :attr:`value_ms`."""
+        target = tick + the (shown - tick) estimate (:attr:`delivery_ms`), clamped to ``[min_ms, max_ms]``. Fixed,
+        or without a tick or a (shown - tick) sample: :attr:`value_ms`."""
         if self.fixed_ms is not None:
             return self.fixed_ms
-        delivery = self.tick_to_shown_ms
+        delivery = self.delivery_ms
         if tick_client_ms is None or delivery is None:
             return self.value_ms
         return clamp(tick_client_ms + delivery - pose_t_ms, self.min_ms, self.max_ms)

@@ -95,6 +95,7 @@ class FrameRecord:
     content_frame: int | None = None  # the volumetric video's frame drawn; None: a static asset (or not drawn yet)
     viewport: tuple[ViewportBox, ...] | None = None  # the content boxes drawn; None: whole eyes
     depth: DepthGrid | None = None  # the depth grid read back; None: not asked for
+    sent_server_ms: float | None = None  # server clock (ms) when the encoder took it; None: not yet
 
 
 @dataclass(frozen=True)
@@ -209,7 +210,9 @@ class FramePlanner:
                 )
         offset = self.clock.offset_ms
         if offset is not None:  # the current offset, the one the next targets are computed with
-            self.lookahead.add_tick_to_shown(msg.t_ms - tick_to_client_ms(record.tick_server_ms, offset))
+            sent = record.sent_server_ms
+            tick_to_sent = None if sent is None else sent - record.tick_server_ms
+            self.lookahead.add_tick_to_shown(msg.t_ms - tick_to_client_ms(record.tick_server_ms, offset), tick_to_sent)
         if record.pose_t_ms is not None and not msg.dropped:  # no pose yet, or never shown: no registration error
             self.pending_registration.append((msg.t_ms, record))
             self._score_pending()
@@ -276,9 +279,15 @@ class FramePlanner:
 
     def frame_message(self, number: int, server_ms: float | None = None) -> FrameMessage | None:
         """Frame ``number``'s ``frame`` message from its record, stamped with ``server_ms`` (the server's clock when
-        the encoder took it); None when no record of it is kept (too old, forgotten or shown)."""
+        the encoder took it, which also gives the look-ahead the server's part of its delay); None when no record
+        of it is kept (too old, forgotten or shown)."""
         record = self.frames.get(number)
-        return None if record is None else self._message(number, record, server_ms)
+        if record is None:
+            return None
+        if server_ms is not None and record.sent_server_ms is None:
+            record.sent_server_ms = server_ms
+            self.lookahead.add_tick_to_sent(server_ms - record.tick_server_ms)
+        return self._message(number, record, server_ms)
 
     def _message(self, number: int, record: FrameRecord, server_ms: float | None = None) -> FrameMessage:
         """The ``frame`` message of ``record``: its pose in the client's convention, the client's origin removed."""

@@ -138,3 +138,68 @@ def test_aiming_from_the_tick_removes_the_pose_age_jitter():
         la.add_tick_to_shown(shown - tick_client)
     assert abs(np.mean(miss_new)) < 1.0 and np.std(miss_new) < 2.5
     assert np.std(miss_old) > 2.0 * np.std(miss_new)
+
+
+def _misses(split: bool, step_at: int = 200, frames: int = 400, report_delay: int = 3) -> list[float]:
+    """Simulated 60 fps loop whose render cost steps up at frame ``step_at`` (the server's part, sent - tick, from
+    10 to 30 ms) while the rest (shown - sent) stays 20 +- 1 ms; each frame's ``shown`` reaches the server
+    ``report_delay`` frames later. The miss (shown - target, ms) of every frame from frame 100 on."""
+    rng = np.random.default_rng(5)
+    la = LookaheadEstimator(min_ms=0, max_ms=250, window=60)
+    pending: list[tuple[int, float, float, float]] = []
+    misses = []
+    for k in range(frames):
+        tick = 1000.0 + k * 1000.0 / 60.0
+        pose_t = tick - 5.0
+        target = pose_t + la.for_frame(pose_t, tick)
+        server_part = 10.0 if k < step_at else 30.0
+        sent = tick + server_part
+        shown = sent + 20.0 + rng.normal(0.0, 1.0)
+        if split:
+            la.add_tick_to_sent(sent - tick)
+        pending.append((k, tick, sent, shown))
+        while pending and pending[0][0] <= k - report_delay:
+            _, t0, s0, sh0 = pending.pop(0)
+            la.add_tick_to_shown(sh0 - t0, s0 - t0 if split else None)
+        if k >= 100:
+            misses.append(shown - target)
+    return misses
+
+
+def test_the_servers_own_part_moves_the_aim_within_frames_of_a_change_in_cost():
+    """A render cost that steps up by 20 ms: aimed with the (shown - tick) median alone, the frames are shown ~20
+    ms after their target for about half the window (30 frames, half a second); with the server's own part taken
+    from the frames just sent, only the frames already planned when the change came are late."""
+    split, alone = _misses(True), _misses(False)
+    after_split, after_alone = split[100:], alone[100:]  # frame 200 on
+    assert sum(m > 10.0 for m in after_split) <= 3 and sum(m > 10.0 for m in after_alone) >= 25
+    assert abs(float(np.mean(after_split[10:]))) < 1.0  # after the change, on time again
+    # before it both aim alike, on time (the sum of the two medians is the median of the sum)
+    for before in (split[:100], alone[:100]):
+        assert abs(float(np.mean(before))) < 0.5 and max(abs(m) for m in before) < 5.0
+
+
+def test_a_single_slow_frame_does_not_move_the_servers_part():
+    la = LookaheadEstimator(min_ms=0, max_ms=250, window=20)
+    for _ in range(10):
+        la.add_tick_to_shown(30.0, 10.0)  # 10 ms the server's, 20 the rest
+        la.add_tick_to_sent(10.0)
+    assert la.delivery_ms == pytest.approx(30.0)
+    la.add_tick_to_sent(80.0)  # one frame held up (a collection, a preempted thread)
+    assert la.delivery_ms == pytest.approx(30.0)  # the median of the last three
+    la.add_tick_to_sent(30.0)
+    la.add_tick_to_sent(30.0)  # the cost has changed
+    assert la.delivery_ms == pytest.approx(50.0)
+    la.add_tick_to_sent(-1.0)  # no clock goes back: ignored
+    la.add_tick_to_sent(float("nan"))
+    assert la.delivery_ms == pytest.approx(50.0)
+
+
+def test_without_the_servers_part_the_aim_is_the_shown_minus_tick_quantile():
+    la = LookaheadEstimator(min_ms=0, max_ms=250, window=20)
+    for v in (40.0, 42.0, 38.0):
+        la.add_tick_to_shown(v)  # a frame's sent time unknown: no (shown - sent) sample
+    la.add_tick_to_sent(12.0)
+    assert la.delivery_ms == la.tick_to_shown_ms == 40.0
+    la.add_tick_to_shown(40.0, 12.0)
+    assert la.delivery_ms == pytest.approx(12.0 + 28.0)

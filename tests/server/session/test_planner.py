@@ -92,6 +92,24 @@ def test_a_frame_dropped_as_late_times_the_next_but_is_not_scored():
     assert not scored and not fp.pending_registration
 
 
+def test_the_encoders_take_gives_the_server_part_and_the_shown_report_the_rest():
+    fp = planner("baseline", fixed_ms=None)
+    fp.clock.add(0.0, 0.0, 0.0)  # client clock = server clock
+    turning(fp, n=10)
+    for n, (tick, sent, shown) in enumerate(((1095.0, 1105.0, 1135.0), (1111.7, 1121.7, 1151.7)), start=3):
+        fp.plan(n, tick_server_ms=tick)
+        fp.frame_message(n, server_ms=sent)  # the encoder takes it: 10 ms the server's
+        fp.frame_message(n, server_ms=sent + 5.0)  # asked again: the first take counts
+        fp.on_shown(Shown(n, shown))
+    assert fp.lookahead.delivery_ms == pytest.approx(40.0)  # 10 + 30 (shown - sent)
+    fp.plan(5, tick_server_ms=1128.3)
+    fp.frame_message(5, server_ms=1158.3)  # the render got slower: 30 ms, before any report of it
+    fp.plan(6, tick_server_ms=1145.0)
+    fp.frame_message(6, server_ms=1175.0)
+    assert fp.lookahead.delivery_ms == pytest.approx(60.0)  # the next frame is aimed 20 ms later at once
+    assert fp.plan(7, tick_server_ms=1161.7).message.target_t_ms == pytest.approx(1161.7 + 60.0)
+
+
 def test_stale_poses_and_implausible_m2p_are_refused():
     fp = planner(fixed_ms=None)
     fp.on_pose(PoseMessage(5, 100.0, (0.0, 1.6, 0.0), (0.0, 0.0, 0.0, 1.0)))
