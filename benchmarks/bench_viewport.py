@@ -1,6 +1,7 @@
 """Content viewport and depth grid benchmark: per frame, the whole-eye stereo render against the content
 viewport's at the same pixel budget and at the eyes' density, and the depth grid's cost (read back, nearest per
-cell, zlib + base64), on the demo's volumetric figure seen from the default head.
+cell, zlib + base64) and the part of it left on the render thread (the read-back; the render worker reduces and
+encodes on a thread of its own), on the demo's volumetric figure seen from the default head.
 
     .venv/bin/python -m benchmarks.bench_viewport [--frames 60] [--backend auto] [--size 776x414]    # repo root
 
@@ -59,6 +60,8 @@ def main(argv: list[str] | None = None) -> None:
             rows.append((name, ms, cpu, drawn, plan.density))
         ms, cpu = _time(lambda: r.depth_grids(32, 32).message(), args.frames)
         rows.append(("depth grid 32x32 (after the last row)", ms, cpu, 0, 0.0))
+        ms, cpu = _time(r.read_depth, args.frames)
+        rows.append(("  of which the read-back (render thread)", ms, cpu, 0, 0.0))
         gl = r.gl_renderer
     print(f"content viewport, {args.backend} ({gl}), stream {w}x{h}, eyes {fw}x{fh}, {args.frames} frames")
     print(f"{'what':40s} {'ms':>7s} {'cpu ms':>7s} {'pixels':>8s} {'density':>8s}")

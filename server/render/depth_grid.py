@@ -3,11 +3,12 @@ cells covering the rendered box uniformly, row 0 at the top, each the NEAREST su
 distance along the eye's axis (-z in OpenGL eye space) in millimetres, uint16 little-endian (0: no surface),
 zlib-compressed (RFC 1950) and base64-encoded.
 
-Pure numpy: the renderer reads the depth buffer back (server/render/renderer.py) and hands it here, as 32-bit
-normalised integers (:func:`grid_from_depth_u32`: GL's own conversion of the 24-bit buffer, cheaper to read back
-than floats) reduced a block of rows at a time, then per cell: every frame of a depth stream pays for it on the
-render thread, where the quality controller counts it as the frame's cost (docs/measurements.md, 2026-12-24, "the
-depth grid's cost"). :func:`grid_from_depth` on float depth is the reference it is tested against.
+Pure numpy: the renderer reads the depth buffer back on the render thread (server/render/renderer.py
+``read_depth``: a :class:`DepthReadback`), as 32-bit normalised integers (GL's own conversion of the 24-bit buffer,
+cheaper to read back than floats), and the render worker's depth thread reduces it here (:func:`grid_from_depth_u32`:
+a block of rows at a time, then per cell) and encodes it, while the render thread goes on to the next frame
+(docs/measurements.md, 2026-12-24, "the depth grid's cost", and "the depth grid off the render thread").
+:func:`grid_from_depth` on float depth is the reference it is tested against.
 """
 
 from __future__ import annotations
@@ -42,6 +43,24 @@ class DepthGrids:
     def message(self) -> DepthGrid:
         """The grids as ``frame.depth`` carries them (compressed and encoded now: call it off the event loop)."""
         return DepthGrid(self.cols, self.rows, self.near_m, tuple(encode(g) for g in self.grids))
+
+
+@dataclass(frozen=True)
+class DepthReadback:
+    """The last render's depth as read back on the render thread: per eye drawn, ``(eye, projection, depth)`` with
+    ``depth`` the window depths of what it drew ((H, W) uint32 normalised, row 0 on top); ``eyes`` in the frame.
+    :meth:`grids` reduces it, on any thread (pure numpy: the reduction and encoding, most of a depth frame's cost
+    on the render thread, move off it, docs/measurements.md, "the depth grid off the render thread")."""
+
+    eyes: int
+    draws: tuple[tuple[int, np.ndarray, np.ndarray], ...]
+
+    def grids(self, rows: int, cols: int) -> DepthGrids:
+        """The grid per eye (an eye not drawn has no surface anywhere)."""
+        out = [np.zeros((rows, cols), np.uint16) for _ in range(self.eyes)]
+        for eye, projection, depth in self.draws:
+            out[eye] = grid_from_depth_u32(depth, projection, rows, cols)
+        return DepthGrids(rows, cols, tuple(out))
 
 
 def linearise(depth01: np.ndarray, projection: np.ndarray) -> np.ndarray:

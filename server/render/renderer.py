@@ -32,7 +32,7 @@ from server.render.content_box import (
 )
 from server.render.content_box import plan as plan_viewport
 from server.render.decoded_frame import preparation
-from server.render.depth_grid import DepthGrids, grid_from_depth_u32
+from server.render.depth_grid import DepthGrids, DepthReadback
 from server.render.frame_cache import DecodedFrameCache
 from server.render.mesh_levels_pool import MeshLevelsPool
 from server.render.mesh_lod import MAX_ERROR_PX, MIN_DISTANCE_M, MeshLevels, single_level
@@ -278,17 +278,22 @@ class Renderer:
             return viewport.video_size
         return foveation.packed_size if foveation is not None else (view.width, view.height)
 
-    def depth_grids(self, rows: int, cols: int) -> DepthGrids:
-        """The last render's depth as a grid per eye of its view (server/render/depth_grid.py), each covering what
-        that eye drew: its whole eye, or its content box; an eye not drawn (no box) has no surface anywhere."""
+    def read_depth(self) -> DepthReadback:
+        """The last render's depth, read back per eye of its view over what that eye drew (its whole eye, or its
+        content box), for :meth:`DepthReadback.grids` (server/render/depth_grid.py) on any thread."""
         if self._framebuffer is None:
-            raise RuntimeError("Renderer.depth_grids before any render")
+            raise RuntimeError("Renderer.read_depth before any render")
         self._platform.make_current()
-        grids = [np.zeros((rows, cols), np.uint16) for _ in range(self._eye_count)]
-        for eye, projection, (x, y, w, h) in self._draws:
-            depth = self._framebuffer.read_depth_u32(x, y, w, h)
-            grids[eye] = grid_from_depth_u32(depth, projection, rows, cols)
-        return DepthGrids(rows, cols, tuple(grids))
+        draws = tuple(
+            (eye, projection, self._framebuffer.read_depth_u32(x, y, w, h))
+            for eye, projection, (x, y, w, h) in self._draws
+        )
+        return DepthReadback(self._eye_count, draws)
+
+    def depth_grids(self, rows: int, cols: int) -> DepthGrids:
+        """The last render's depth as a grid per eye of its view (:meth:`read_depth`, reduced here); an eye not
+        drawn (no box) has no surface anywhere."""
+        return self.read_depth().grids(rows, cols)
 
     def render(
         self,

@@ -16,7 +16,7 @@ import asyncio
 import threading
 import time
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Protocol, runtime_checkable
@@ -44,7 +44,7 @@ class RendererLike(Protocol):
 
     A renderer may also say which frame of a volumetric video its last render drew, as ``last_content_frame``
     (int, or None for a static asset); one that does not is taken to draw static content. A job with a content
-    viewport or a depth grid needs the real renderer's ``viewport`` argument, ``last_viewport`` and ``depth_grids``."""
+    viewport or a depth grid needs the real renderer's ``viewport`` argument, ``last_viewport`` and ``read_depth``."""
 
     backend_name: str
     gl_renderer: str
@@ -123,7 +123,13 @@ class RenderResult:
     render_s: float  # render + read back (+ the conversion on the GPU) (s)
     content_frame: int | None = None  # the volumetric video's frame drawn; None: a static asset
     viewport: tuple[ViewportBox, ...] | None = None  # the boxes drawn (frame.viewport); None: whole eyes
-    depth: DepthGrid | None = None  # the depth grid read back (frame.depth), encoded
+    #: the depth grid (frame.depth, encoded) being reduced from the depth read back, on the worker's depth thread
+    depth_future: Future[DepthGrid] | None = None
+
+    @property
+    def depth(self) -> DepthGrid | None:
+        """The depth grid, waited for (a session awaits :attr:`depth_future` instead)."""
+        return None if self.depth_future is None else self.depth_future.result()
 
 
 class DefaultRendererFactory:
@@ -194,11 +200,15 @@ class DefaultRendererFactory:
 
 
 class RenderWorker:
-    """Owns one Renderer on one dedicated thread. Use from one asyncio task at a time."""
+    """Owns one Renderer on one dedicated thread. Use from one asyncio task at a time.
+
+    A job's depth grid is read back on the render thread and reduced and encoded on a second thread of the
+    worker's (no GL there: pure numpy), so that the next frame's render does not wait for it."""
 
     def __init__(self, make_renderer: Callable[[], RendererLike], name: str = "vvcast-render") -> None:
         self._make = make_renderer
         self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix=name)
+        self._depth_executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"{name}-depth")
         self._renderer: RendererLike | None = None
         self._thread: threading.Thread | None = None
         self._closed = False
@@ -259,7 +269,9 @@ class RenderWorker:
             viewport = None if plan is None else plan.message()
         depth = None
         if job.depth_cells is not None:
-            depth = renderer.depth_grids(*job.depth_cells).message()  # type: ignore[attr-defined]
+            readback = renderer.read_depth()  # type: ignore[attr-defined]
+            rows, cols = job.depth_cells
+            depth = self._depth_executor.submit(lambda: readback.grids(rows, cols).message())
         return RenderResult(frame, time.perf_counter() - t0, _content_frame(renderer), viewport, depth)
 
     async def close(self) -> None:
@@ -272,8 +284,10 @@ class RenderWorker:
             await loop.run_in_executor(self._executor, self._close)
         except BaseException:  # failed, or given up on (a close that hangs): do not wait for the thread
             self._executor.shutdown(wait=False)
+            self._depth_executor.shutdown(wait=False)
             raise
         await asyncio.to_thread(self._executor.shutdown, True)
+        await asyncio.to_thread(self._depth_executor.shutdown, True)
 
     def _close(self) -> None:
         renderer, self._renderer = self._renderer, None

@@ -277,6 +277,13 @@ class FramePlanner:
             record.viewport = viewport
             record.depth = depth
 
+    def depth_reduced(self, number: int, depth: DepthGrid) -> None:
+        """Frame ``number``'s depth grid, reduced after its render (server/render/worker.py); a frame dropped or
+        forgotten meanwhile keeps no record, and nothing is kept."""
+        record = self.frames.get(number)
+        if record is not None:
+            record.depth = depth
+
     def frame_message(self, number: int, server_ms: float | None = None) -> FrameMessage | None:
         """Frame ``number``'s ``frame`` message from its record, stamped with ``server_ms`` (the server's clock when
         the encoder took it, which also gives the look-ahead the server's part of its delay); None when no record

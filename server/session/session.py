@@ -11,6 +11,7 @@ unit-tested); the quality controller decides the stream's size, rate and bitrate
 from __future__ import annotations
 
 import asyncio
+import concurrent.futures
 import contextlib
 import logging
 import secrets
@@ -26,7 +27,7 @@ from aiortc import RTCDataChannel, RTCPeerConnection, RTCRtpSender
 from predictor.base import Predictor
 from server import protocol as p
 from server.config import ServerConfig
-from server.protocol.viewport import ViewportBox
+from server.protocol.viewport import DepthGrid, ViewportBox
 from server.render.view import View
 from server.render.worker import RendererLike, RenderJob, RenderWorker
 from server.session.audio import Soundtrack
@@ -270,7 +271,10 @@ class Session:
             self.send_error(p.ProtocolError("unavailable", f"rendering failed: {exc}; closing the session"))
             self.request_close(WSCloseCode.INTERNAL_ERROR, "rendering failed")
             raise
-        self.planner.rendered(number, result.content_frame, result.viewport, result.depth)
+        self.planner.rendered(number, result.content_frame, result.viewport)
+        ready = None
+        if result.depth_future is not None:
+            ready = asyncio.ensure_future(self._depth_reduced(number, result.depth_future))
         if result.viewport:
             self.viewport_density = viewport_density(result.viewport)
             self.viewport_boxes = result.viewport
@@ -284,7 +288,18 @@ class Session:
         self.statistics.frame_rendered(render_s)
         if self.quality is not None:
             self.quality.frame_rendered(render_s * 1000.0)
-        return RenderedFrame(number, result.video, tick_s, render_s)
+        return RenderedFrame(number, result.video, tick_s, render_s, ready)
+
+    async def _depth_reduced(self, number: int, depth: concurrent.futures.Future[DepthGrid]) -> None:
+        """Frame ``number``'s depth grid, reduced on the render worker's depth thread, into its record (the frame's
+        message carries it). A failure is logged and the frame goes without one."""
+        try:
+            grid = await asyncio.wrap_future(depth)
+        except Exception:
+            LOG.exception("session %s: frame %d's depth grid failed; the frame goes without one", self.id, number)
+            return
+        if self.planner is not None:
+            self.planner.depth_reduced(number, grid)
 
     def frame_sent(self, frame: RenderedFrame, encode_s: float | None) -> None:
         """Announce the frame the encoder takes now with its ``frame`` message (from the planner's record of it)."""

@@ -39,6 +39,9 @@ class RenderedFrame:
     video: av.VideoFrame
     tick_s: float  # server monotonic time of the frame's tick (s)
     render_s: float  # render + conversion time (s)
+    #: what the frame's message still waits for off the render thread (its depth grid): the encoder takes the
+    #: frame, and the frame's message goes out, once it is done; None: nothing
+    ready: asyncio.Future[None] | None = None
 
 
 class FrameSource(Protocol):
@@ -138,6 +141,8 @@ class SteadyRateVideoTrack(MediaStreamTrack):
             self._ready.clear()
             await self._ready.wait()
         frame, self._slot = self._slot, None
+        if frame.ready is not None:
+            await asyncio.wait({frame.ready})  # its failure is the frame source's to report
         assert self._start_s is not None
         video = frame.video
         video.pts = int(round((frame.tick_s - self._start_s) * VIDEO_CLOCK_HZ))

@@ -81,3 +81,17 @@ def test_wire_form_round_trips_and_is_checked() -> None:
     obj = grids.to_json()
     assert obj["format"] == "zlib-u16le-mm" and obj["rows"] == 32 and obj["cols"] == 32
     assert obj["near_m"] == NEAR_M and len(obj["eyes"]) == 2
+
+
+def test_a_readback_reduces_each_eye_drawn_and_none_elsewhere() -> None:
+    """server/render/depth_grid.py ``DepthReadback``: what the render thread reads back, reduced on another
+    thread, is each drawn eye's integer-read grid; an eye not drawn has no surface."""
+    projection = perspective(70, 1.2)
+    rng = np.random.default_rng(3)
+    depth = window_depth(rng.uniform(0.3, 9.0, (60, 44)), projection)
+    as_u32 = np.rint(depth * dg.U32_ONE).astype(np.uint32)
+    readback = dg.DepthReadback(2, ((1, projection, as_u32),))
+    grids = readback.grids(16, 8)
+    assert (grids.rows, grids.cols, len(grids.grids)) == (16, 8, 2)
+    np.testing.assert_array_equal(grids.grids[1], dg.grid_from_depth_u32(as_u32, projection, 16, 8))
+    assert not grids.grids[0].any() and grids.grids[1].all()

@@ -87,6 +87,13 @@ def test_the_planner_sends_what_was_drawn() -> None:
     assert one is not None and one.viewport == boxes and one.depth == depth and one.content_frame == 4
     assert two is not None and two.viewport is None and two.depth is None
     assert "viewport" not in two.to_json() and one.to_json()["viewport"][0]["eye"] == 1
+    # a depth grid reduced after the render (server/render/worker.py) joins the record; a forgotten frame's is lost
+    fp.depth_reduced(2, depth)
+    two = fp.frame_message(2)
+    assert two is not None and two.depth == depth
+    fp.forget(2)
+    fp.depth_reduced(2, depth)
+    assert fp.frame_message(2) is None
 
 
 def test_density_is_the_smallest_of_the_boxes() -> None:

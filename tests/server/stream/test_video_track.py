@@ -98,3 +98,41 @@ def test_slow_renderer_skips_ticks_and_renders_at_once(request: pytest.FixtureRe
         assert np.all(gaps >= 0.04 - 1e-6) and 0.04 - 1e-6 <= np.median(gaps) <= 0.08  # on the grid, no waits
 
     asyncio.run(main())
+
+
+def test_a_frame_is_handed_over_once_what_it_waits_for_is_done():
+    """A frame whose message still waits for work off the render thread (its depth grid): the encoder gets it, and
+    the source announces it, only once that work is done; a failure there still hands it over."""
+
+    class WaitingSource(TimedSource):
+        def __init__(self) -> None:
+            super().__init__(render_s=0.001)
+            self.done_at: dict[int, float] = {}
+            self.sent_at: dict[int, float] = {}
+
+        async def render_frame(self, number: int, tick_s: float) -> RenderedFrame:
+            frame = await super().render_frame(number, tick_s)
+
+            async def finish() -> None:
+                await asyncio.sleep(0.03)
+                self.done_at[number] = time.monotonic()
+                if number == 2:
+                    raise RuntimeError("the depth grid failed")
+
+            frame.ready = asyncio.ensure_future(finish())
+            return frame
+
+        def frame_sent(self, frame: RenderedFrame, encode_s: float | None) -> None:
+            super().frame_sent(frame, encode_s)
+            self.sent_at[frame.number] = time.monotonic()
+
+    async def main():
+        source = WaitingSource()
+        track = SteadyRateVideoTrack(source, fps=10)
+        for _ in range(3):
+            await track.recv()
+        await track.wait_stopped()
+        assert source.sent == [1, 2, 3]
+        assert all(source.sent_at[n] >= source.done_at[n] for n in source.sent)
+
+    asyncio.run(main())
