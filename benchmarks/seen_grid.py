@@ -20,7 +20,9 @@ as the headset does). Parts:
   with rotation reprojection and rescored without any (``vvcast score --reprojection none``);
 - ``viewport``: the adaptive stream with whole eyes (rotation reprojection, as before content boxes) against
   content boxes (``--content-viewport``), with rotation and with depth reprojection, ``--repeat`` interleaved
-  triples: frame rate, content density (video pixels per eye pixel of area on the content), FLIP;
+  triples: frame rate, content density (video pixels per eye pixel of area on the content), FLIP (its frame rates
+  need a window past the quality controller's first steps from the size asked for: docs/measurements.md runs it
+  with ``--duration 24 --warmup 3 --settle 10 --samples 16``);
 - ``depth``: content boxes with depth reprojection (``--reprojection depth``) at the default network and at 80 ms
   round trip, each rescored with rotation reprojection (the same frames): ``kalman`` on the adapting stream (the
   stream as a headset gets it: depth against rotation, holes), and ``kalman`` and ``baseline`` on one fixed stream
