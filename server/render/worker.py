@@ -126,11 +126,6 @@ class RenderResult:
     #: the depth grid (frame.depth, encoded) being reduced from the depth read back, on the worker's depth thread
     depth_future: Future[DepthGrid] | None = None
 
-    @property
-    def depth(self) -> DepthGrid | None:
-        """The depth grid, waited for (a session awaits :attr:`depth_future` instead)."""
-        return None if self.depth_future is None else self.depth_future.result()
-
 
 class DefaultRendererFactory:
     """Makes the real Renderer (server/render) of ``asset`` (a path or a loaded asset), imported only when a

@@ -267,15 +267,14 @@ class FramePlanner:
         number: int,
         content_frame: int | None,
         viewport: tuple[ViewportBox, ...] | None = None,
-        depth: DepthGrid | None = None,
     ) -> None:
         """Frame ``number`` was drawn with the volumetric video's frame ``content_frame`` (None: a static asset),
-        into the content boxes ``viewport`` (None: whole eyes), with the depth grid ``depth`` read back."""
+        into the content boxes ``viewport`` (None: whole eyes); its depth grid, if asked for, comes after
+        (:meth:`depth_reduced`)."""
         record = self.frames.get(number)
         if record is not None:
             record.content_frame = content_frame
             record.viewport = viewport
-            record.depth = depth
 
     def depth_reduced(self, number: int, depth: DepthGrid) -> None:
         """Frame ``number``'s depth grid, reduced after its render (server/render/worker.py); a frame dropped or

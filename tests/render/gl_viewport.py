@@ -154,11 +154,13 @@ def test_the_render_worker_hands_over_the_boxes_and_the_depth(on_gpu: bool) -> N
     assert (result.video.width, result.video.height) == (640, 480)
     assert result.video.format.name == ("yuv420p" if on_gpu else "rgba")
     assert result.viewport is not None and [b.eye for b in result.viewport] == [0, 1]
-    assert result.depth is not None and len(result.depth.eyes) == 2 and result.depth.rows == 32
+    assert result.depth_future is not None
+    depth = result.depth_future.result()
+    assert len(depth.eyes) == 2 and depth.rows == 32
     # reduced on the worker's depth thread, not the render thread: the same grid as the renderer's own at that pose
     with Renderer(assets.default_asset_path(), backend=BACKEND) as r:
         r.render(HEAD, view, t_s=0.0, frame_number=31, viewport=request)
-        assert r.depth_grids(32, 32).message() == result.depth
+        assert r.depth_grids(32, 32).message() == depth
     if on_gpu:
         with Renderer(assets.default_asset_path(), backend=BACKEND, tag=True) as r:
             rgb = r.render(HEAD, view, t_s=0.0, frame_number=31, viewport=request)

@@ -81,7 +81,8 @@ def test_the_planner_sends_what_was_drawn() -> None:
     fp.plan(2, tick_server_ms=33.0)
     boxes = (ViewportBox(1, (10, 20, 30, 40), (0, 8, 30, 40)),)
     depth = DepthGrid(32, 32, 0.05, ("eJw=", "eJw="))
-    fp.rendered(1, 4, boxes, depth)
+    fp.rendered(1, 4, boxes)
+    fp.depth_reduced(1, depth)
     fp.rendered(2, 5)
     one, two = fp.frame_message(1), fp.frame_message(2)
     assert one is not None and one.viewport == boxes and one.depth == depth and one.content_frame == 4
