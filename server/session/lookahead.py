@@ -41,6 +41,11 @@ PLAUSIBLE_TICK_TO_SHOWN_MS = (-500.0, 5000.0)
 RECENT_SERVER_FRAMES = 3
 
 
+def _server_part_plausible(tick_to_sent_ms: float) -> bool:
+    """A frame's (sent - tick), ms on the server's one clock: finite and not negative (no clock goes back)."""
+    return math.isfinite(tick_to_sent_ms) and tick_to_sent_ms >= 0.0
+
+
 def tick_to_client_ms(tick_server_ms: float, clock_offset_ms: float) -> float:
     """A server time (ms) on the client's clock; ``clock_offset_ms`` = client clock - server clock."""
     return tick_server_ms + clock_offset_ms
@@ -146,14 +151,14 @@ class LookaheadEstimator:
             self.tick_samples_refused += 1
             return False
         self._tick_to_shown.add(tick_to_shown_ms)
-        if tick_to_sent_ms is not None and math.isfinite(tick_to_sent_ms) and tick_to_sent_ms >= 0.0:
+        if tick_to_sent_ms is not None and _server_part_plausible(tick_to_sent_ms):
             self._sent_to_shown.add(tick_to_shown_ms - tick_to_sent_ms)
         return True
 
     def add_tick_to_sent(self, tick_to_sent_ms: float) -> None:
         """The server's part of a frame the encoder just took: (sent - tick), ms on the server's clock (a negative
         or non-finite value, which a clock cannot give, is ignored)."""
-        if math.isfinite(tick_to_sent_ms) and tick_to_sent_ms >= 0.0:
+        if _server_part_plausible(tick_to_sent_ms):
             self._tick_to_sent.append(tick_to_sent_ms)
 
     def fix(self, lat_ms: float | None) -> None:

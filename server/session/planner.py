@@ -95,7 +95,7 @@ class FrameRecord:
     content_frame: int | None = None  # the volumetric video's frame drawn; None: a static asset (or not drawn yet)
     viewport: tuple[ViewportBox, ...] | None = None  # the content boxes drawn; None: whole eyes
     depth: DepthGrid | None = None  # the depth grid read back; None: not asked for
-    sent_server_ms: float | None = None  # server clock (ms) when the encoder took it; None: not yet
+    tick_to_sent_ms: float | None = None  # (sent - tick), ms: the server's part, once the encoder took it
 
 
 @dataclass(frozen=True)
@@ -210,9 +210,8 @@ class FramePlanner:
                 )
         offset = self.clock.offset_ms
         if offset is not None:  # the current offset, the one the next targets are computed with
-            sent = record.sent_server_ms
-            tick_to_sent = None if sent is None else sent - record.tick_server_ms
-            self.lookahead.add_tick_to_shown(msg.t_ms - tick_to_client_ms(record.tick_server_ms, offset), tick_to_sent)
+            tick_to_shown = msg.t_ms - tick_to_client_ms(record.tick_server_ms, offset)
+            self.lookahead.add_tick_to_shown(tick_to_shown, record.tick_to_sent_ms)
         if record.pose_t_ms is not None and not msg.dropped:  # no pose yet, or never shown: no registration error
             self.pending_registration.append((msg.t_ms, record))
             self._score_pending()
@@ -290,9 +289,9 @@ class FramePlanner:
         record = self.frames.get(number)
         if record is None:
             return None
-        if server_ms is not None and record.sent_server_ms is None:
-            record.sent_server_ms = server_ms
-            self.lookahead.add_tick_to_sent(server_ms - record.tick_server_ms)
+        if server_ms is not None and record.tick_to_sent_ms is None:
+            record.tick_to_sent_ms = server_ms - record.tick_server_ms
+            self.lookahead.add_tick_to_sent(record.tick_to_sent_ms)
         return self._message(number, record, server_ms)
 
     def _message(self, number: int, record: FrameRecord, server_ms: float | None = None) -> FrameMessage:
