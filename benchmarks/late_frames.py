@@ -15,11 +15,14 @@ and RUN.score/frames.jsonl beside it), the scored samples with content that were
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import statistics
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+from headset.records import percentile
 
 LATE_MS = 20.0
 
@@ -43,13 +46,6 @@ class LateFrames:
         return 100.0 * self.late / self.frames if self.frames else 0.0
 
 
-def _p95(values: list[float]) -> float | None:
-    if not values:
-        return None
-    ordered = sorted(values)
-    return ordered[min(len(ordered) - 1, round(0.95 * (len(ordered) - 1)))]
-
-
 def late_frames(run: dict[str, Any], frames_jsonl: Path | None = None, late_ms: float = LATE_MS) -> LateFrames:
     """The late frames of a run's JSON object ``run``, its scored samples' from ``frames_jsonl`` when given."""
     shown = [f for f in run.get("frames", []) if not f.get("warmup") and f.get("target_t_ms") is not None]
@@ -57,7 +53,7 @@ def late_frames(run: dict[str, Any], frames_jsonl: Path | None = None, late_ms: 
     t0 = shown[0]["shown_ms"] if shown else 0.0
     seconds = tuple(sorted({int((f["shown_ms"] - t0) / 1000.0) for f in late}))
     m2p = [float(f["m2p_ms"]) for f in shown if f.get("m2p_ms") is not None]
-    out = LateFrames(len(shown), len(late), seconds, statistics.median(m2p) if m2p else None, _p95(m2p))
+    out = LateFrames(len(shown), len(late), seconds, percentile(m2p, 50), percentile(m2p, 95))
     if frames_jsonl is None or not run.get("seen_frames"):
         return out
     samples = {}
@@ -73,16 +69,12 @@ def late_frames(run: dict[str, Any], frames_jsonl: Path | None = None, late_ms: 
             continue
         reg = statistics.fmean(e["reg_px"] for e in eyes)
         (reg_late if sample["display_ms"] - meta["target_t_ms"] > late_ms else reg_on_time).append(reg)
-    return LateFrames(
-        out.frames,
-        out.late,
-        out.late_seconds,
-        out.m2p_p50_ms,
-        out.m2p_p95_ms,
-        len(reg_late) + len(reg_on_time),
-        len(reg_late),
-        statistics.fmean(reg_late) if reg_late else None,
-        statistics.fmean(reg_on_time) if reg_on_time else None,
+    return dataclasses.replace(
+        out,
+        samples=len(reg_late) + len(reg_on_time),
+        samples_late=len(reg_late),
+        reg_late_px=statistics.fmean(reg_late) if reg_late else None,
+        reg_on_time_px=statistics.fmean(reg_on_time) if reg_on_time else None,
     )
 
 
