@@ -59,7 +59,8 @@ def test_two_sessions_render_threads_parse_nothing(parses_off_main: list[str]) -
         try:
             whole = await worker.render(RenderJob(HEAD, view, 0.0, 1))
             boxes = await worker.render(RenderJob(HEAD, view, 0.0, 2, None, viewport=request, depth_cells=(16, 16)))
-            assert boxes.viewport is not None and boxes.depth is not None
+            assert boxes.viewport is not None and boxes.depth_future is not None
+            await asyncio.wrap_future(boxes.depth_future)  # the grid is reduced on the worker's depth thread
             return whole.video.width, boxes.video.width
         finally:
             await worker.close()
