@@ -1,6 +1,6 @@
 """benchmarks/late_frames.py on run files written here: frames shown past their target by more than the bound are
 counted (the warm-up and frames without a target left out), the scored samples split by lateness with their
-registration, and a file that is not a run's JSON is one line."""
+registration, and a file that is not a run's JSON, or scoring data that is damaged, is one line."""
 
 from __future__ import annotations
 
@@ -10,6 +10,8 @@ from pathlib import Path
 import pytest
 
 from benchmarks.late_frames import late_frames, main
+from headset.score.capture import FORMAT_VERSION
+from headset.score.runfile import load_score_data
 
 
 def _frame(shown_ms: float, target_ms: float | None, warmup: bool = False) -> dict:
@@ -29,18 +31,21 @@ def _run(tmp_path: Path) -> Path:
     run.write_text(json.dumps({"frames": frames, "seen_frames": seen}))
     score = tmp_path / "r.score"
     score.mkdir()
-    lines = [{"type": "vvcast-score"}]
-    lines += [
+    samples = [
         {"picture": f"00000{i}.png", "display_ms": d, "meta": {"target_t_ms": 1000.0}}
         for i, d in enumerate((1005.0, 1040.0, 1000.0))
     ]
+    for sample in samples:
+        (score / sample["picture"]).write_bytes(b"")  # the reader checks that each picture is there
+    header = {"type": "vvcast-score", "version": FORMAT_VERSION, "eyes": [{}], "asset": {}, "display_hz": 60.0}
+    lines = [{**header, "samples": len(samples)}, *samples]
     (score / "frames.jsonl").write_text("\n".join(json.dumps(x) for x in lines) + "\n")
     return run
 
 
 def test_late_frames_and_the_samples_registration(tmp_path: Path) -> None:
     run = _run(tmp_path)
-    r = late_frames(json.loads(run.read_text()), run.with_suffix(".score") / "frames.jsonl")
+    r = late_frames(json.loads(run.read_text()), load_score_data(run))
     assert (r.frames, r.late, r.late_seconds) == (66, 6, (1,))
     assert r.late_pct == pytest.approx(100 * 6 / 66)
     assert (r.samples, r.samples_late, r.reg_late_px, r.reg_on_time_px) == (2, 1, 8.0, 2.0)
@@ -58,3 +63,12 @@ def test_the_table_and_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture[s
     assert main([str(bad)]) == 2
     out = capsys.readouterr().out
     assert out.count("\n") == 2 and "bad.json: cannot read a run's JSON" in out
+
+
+def test_damaged_scoring_data_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    run = _run(tmp_path)
+    frames = run.with_suffix(".score") / "frames.jsonl"
+    frames.write_text(frames.read_text()[:-20])  # cut short, as by a run killed while writing
+    assert main([str(run)]) == 2
+    out = capsys.readouterr().out
+    assert out.count("\n") == 2 and "frames.jsonl: truncated" in out
