@@ -8,9 +8,11 @@ processes (``--no-adapt``). The two settings alternate within each pair, the pai
 (1, N, N, 1, ...), so the box's drift falls on both alike. Per run it prints each session's fps, M2P p95 and
 largest gap between shown frames, and the headsets' own CPU share: their processes' CPU time (rusage, user +
 system) over the run's wall time and the box's cores, i.e. how much of the box the measuring clients took from
-the server. ``--hololens2 K`` makes K of the sessions HoloLens-2-class (two 1440x936 eyes @ 60 fps, H.264,
-adapting: the server then adapts, and the 640x480 headsets ask ``--no-adapt`` in their hello), to see whether each
-holds its own rate beside the others. The lead runs it on a quiet box for the numbers (docs/measurements.md);
+the server; the server's share likewise (its process and its workers, from /proc over the same window); and the
+share of the box left idle (/proc/stat), which says whether the cores, rather than one interpreter, were the limit.
+``--hololens2 K`` makes K of the sessions HoloLens-2-class (two 1440x936 eyes @ 60 fps, H.264, adapting: the server
+then adapts, and the 640x480 headsets ask ``--no-adapt`` in their hello), to see whether each holds its own rate
+beside the others. The lead runs it on a quiet box for the numbers (docs/measurements.md);
 ``--duration 5`` checks it runs.
 """
 
@@ -44,6 +46,38 @@ class Run:
     sessions: list[dict]
     headsets_cpu_share: float
     wall_s: float
+    #: the server's processes' CPU over the window, and the box's idle time, as shares of the box (0..1)
+    server_cpu_share: float | None = None
+    box_idle_share: float | None = None
+
+
+def _tree_cpu_s(pid: int) -> float:
+    """CPU time (user + system, s) of process ``pid`` and its live descendants, from /proc."""
+    parents: dict[int, int] = {}
+    times: dict[int, float] = {}
+    tick = os.sysconf("SC_CLK_TCK")
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / "stat").read_text()
+        except OSError:
+            continue  # ended while listed
+        fields = stat[stat.rindex(")") + 2 :].split()  # after "pid (comm) ": state ppid ... utime(12) stime(13)
+        parents[int(entry.name)] = int(fields[1])
+        times[int(entry.name)] = (int(fields[11]) + int(fields[12])) / tick
+    tree, grew = {pid}, True
+    while grew:
+        more = {p for p, parent in parents.items() if parent in tree} - tree
+        tree |= more
+        grew = bool(more)
+    return sum(times.get(p, 0.0) for p in tree)
+
+
+def _box_times() -> tuple[int, int]:
+    """(idle, total) jiffies of the box's CPUs since boot (/proc/stat's ``cpu`` line; idle includes iowait)."""
+    values = [int(v) for v in Path("/proc/stat").read_text().splitlines()[0].split()[1:]]
+    return values[3] + values[4], sum(values[:8])
 
 
 def _ready(url: str, proc: subprocess.Popen, within_s: float = 180.0) -> None:
@@ -90,7 +124,7 @@ def run_once(
     try:
         _ready(url, server)
         outs = [work / f"p{processes}-{i}-{time.monotonic_ns()}.json" for i in range(sessions)]
-        t0 = time.monotonic()
+        t0, server_cpu0, box0 = time.monotonic(), _tree_cpu_s(server.pid), _box_times()
         replays = [
             subprocess.Popen(
                 [sys.executable, "-m", "server.cli", "replay", str(TRACES / f"{i % 4 + 1}.csv"), "--url", url]
@@ -103,13 +137,16 @@ def run_once(
         ]
         cpu_s = sum(_wait_with_cpu(p) for p in replays)
         wall_s = time.monotonic() - t0
+        server_cpu_s, box1 = _tree_cpu_s(server.pid) - server_cpu0, _box_times()
+        cores = os.cpu_count() or 1
+        idle = (box1[0] - box0[0]) / max(1, box1[1] - box0[1])
         summaries = []
         for p, out in zip(replays, outs, strict=True):
             if p.returncode != 0 or not out.exists():
                 summaries.append({"failed": f"exit {p.returncode}"})
             else:
                 summaries.append(json.loads(out.read_text())["summary"])
-        return Run(processes, summaries, cpu_s / (wall_s * (os.cpu_count() or 1)), wall_s)
+        return Run(processes, summaries, cpu_s / (wall_s * cores), wall_s, server_cpu_s / (wall_s * cores), idle)
     finally:
         stop(server)
 
@@ -129,7 +166,11 @@ def _cell(value: float | None, fmt: str) -> str:
 
 
 def report(run: Run) -> None:
-    print(f"--processes {run.processes}: {len(run.sessions)} sessions, headsets' CPU {run.headsets_cpu_share:.0%}")
+    print(
+        f"--processes {run.processes}: {len(run.sessions)} sessions, of the box's {os.cpu_count()} cores: "
+        f"headsets' CPU {run.headsets_cpu_share:.0%}, the server's {_cell(run.server_cpu_share, '.0%')}, "
+        f"idle {_cell(run.box_idle_share, '.0%')}"
+    )
     for i, s in enumerate(run.sessions):
         if "failed" in s:
             print(f"  session {i}: failed ({s['failed']})")
