@@ -30,6 +30,7 @@ import urllib.request
 from dataclasses import dataclass
 from pathlib import Path
 
+from benchmarks.proc_cpu import box_times, tree_cpu_s
 from headset.network_faults import HOLOLENS2, free_port
 
 REPO = Path(__file__).resolve().parents[1]
@@ -49,35 +50,6 @@ class Run:
     #: the server's processes' CPU over the window, and the box's idle time, as shares of the box (0..1)
     server_cpu_share: float | None = None
     box_idle_share: float | None = None
-
-
-def _tree_cpu_s(pid: int) -> float:
-    """CPU time (user + system, s) of process ``pid`` and its live descendants, from /proc."""
-    parents: dict[int, int] = {}
-    times: dict[int, float] = {}
-    tick = os.sysconf("SC_CLK_TCK")
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            stat = (entry / "stat").read_text()
-        except OSError:
-            continue  # ended while listed
-        fields = stat[stat.rindex(")") + 2 :].split()  # after "pid (comm) ": state ppid ... utime(12) stime(13)
-        parents[int(entry.name)] = int(fields[1])
-        times[int(entry.name)] = (int(fields[11]) + int(fields[12])) / tick
-    tree, grew = {pid}, True
-    while grew:
-        more = {p for p, parent in parents.items() if parent in tree} - tree
-        tree |= more
-        grew = bool(more)
-    return sum(times.get(p, 0.0) for p in tree)
-
-
-def _box_times() -> tuple[int, int]:
-    """(idle, total) jiffies of the box's CPUs since boot (/proc/stat's ``cpu`` line; idle includes iowait)."""
-    values = [int(v) for v in Path("/proc/stat").read_text().splitlines()[0].split()[1:]]
-    return values[3] + values[4], sum(values[:8])
 
 
 def _ready(url: str, proc: subprocess.Popen, within_s: float = 180.0) -> None:
@@ -124,7 +96,7 @@ def run_once(
     try:
         _ready(url, server)
         outs = [work / f"p{processes}-{i}-{time.monotonic_ns()}.json" for i in range(sessions)]
-        t0, server_cpu0, box0 = time.monotonic(), _tree_cpu_s(server.pid), _box_times()
+        t0, server_cpu0, box0 = time.monotonic(), tree_cpu_s(server.pid), box_times()
         replays = [
             subprocess.Popen(
                 [sys.executable, "-m", "server.cli", "replay", str(TRACES / f"{i % 4 + 1}.csv"), "--url", url]
@@ -137,7 +109,7 @@ def run_once(
         ]
         cpu_s = sum(_wait_with_cpu(p) for p in replays)
         wall_s = time.monotonic() - t0
-        server_cpu_s, box1 = _tree_cpu_s(server.pid) - server_cpu0, _box_times()
+        server_cpu_s, box1 = tree_cpu_s(server.pid) - server_cpu0, box_times()
         cores = os.cpu_count() or 1
         idle = (box1[0] - box0[0]) / max(1, box1[1] - box0[1])
         summaries = []

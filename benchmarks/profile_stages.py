@@ -48,11 +48,11 @@ import urllib.request
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from benchmarks.proc_cpu import descendants, stat_cpu_s
 from benchmarks.profile_rules import STAGES, WAITING, Stack, classify, parse_collapsed, tally
 from benchmarks.stress import REPO, TRACES, Server
 
 SERVE_ARGS = ("--no-adapt", "--codec", "vp8", "--width", "640", "--height", "480", "--fps", "30")
-_CLK_TCK = os.sysconf("SC_CLK_TCK")
 
 
 def _py_spy() -> str:
@@ -60,31 +60,6 @@ def _py_spy() -> str:
     if not Path(found).exists():
         raise SystemExit("py-spy not found: pip install -e '.[test]' -c constraints.txt")
     return found
-
-
-def _descendants(pid: int) -> list[int]:
-    """pid and every process below it (a server that starts worker processes)."""
-    out, todo = [], [pid]
-    while todo:
-        p = todo.pop()
-        out.append(p)
-        for task in Path(f"/proc/{p}/task").glob("*"):
-            try:
-                todo += [int(c) for c in (task / "children").read_text().split()]
-            except OSError:
-                pass
-    return out
-
-
-def _cpu_s(stat_path: Path) -> tuple[str, float] | None:
-    """(name, user + system CPU seconds) from a /proc stat file; None once the task is gone."""
-    try:
-        text = stat_path.read_text()
-    except OSError:
-        return None
-    name = text[text.index("(") + 1 : text.rindex(")")]
-    fields = text[text.rindex(")") + 2 :].split()
-    return name, (int(fields[11]) + int(fields[12])) / _CLK_TCK
 
 
 @dataclass
@@ -103,16 +78,16 @@ class ThreadClock:
     _started: bool = False
 
     def _poll(self) -> None:
-        for pid in _descendants(self.server_pid):
+        for pid in descendants(self.server_pid):
             for task in Path(f"/proc/{pid}/task").glob("*"):
-                got = _cpu_s(task / "stat")
+                got = stat_cpu_s(task / "stat")
                 if got is None:
                     continue
                 key = (pid, int(task.name))
                 self.first.setdefault(key, got[1] if not self._started else 0.0)
                 self.last[key] = got
         for pid in self.headsets:
-            got = _cpu_s(Path(f"/proc/{pid}/stat"))
+            got = stat_cpu_s(Path(f"/proc/{pid}/stat"))
             if got is not None:
                 self.headset_first.setdefault(pid, got[1])
                 self.headset_last[pid] = got[1]

@@ -1,5 +1,5 @@
-"""benchmarks/processes.py's CPU accounting on real processes: a server's share counts its workers (descendants) and
-not other processes, and the box's idle share comes from /proc/stat."""
+"""benchmarks/proc_cpu.py (benchmarks.processes' CPU accounting) on real processes: a server's share counts its
+workers (descendants) and not other processes, and the box's idle share comes from /proc/stat."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import subprocess
 import sys
 import time
 
-from benchmarks.processes import _box_times, _tree_cpu_s
+from benchmarks.proc_cpu import box_times, tree_cpu_s
 
 
 def test_a_tree_counts_its_descendants_only(tmp_path) -> None:
@@ -27,13 +27,13 @@ def test_a_tree_counts_its_descendants_only(tmp_path) -> None:
     root = subprocess.Popen([sys.executable, str(script)], start_new_session=True)  # its own group, with the leaf
     try:
         deadline = time.monotonic() + 30.0
-        while _tree_cpu_s(root.pid) < 0.95 and time.monotonic() < deadline:
+        while tree_cpu_s(root.pid) < 0.95 and time.monotonic() < deadline:
             time.sleep(0.1)
-        tree = _tree_cpu_s(root.pid)
+        tree = tree_cpu_s(root.pid)
         assert 0.95 <= tree < 1.5, tree  # the child's 0.5 s and the grandchild's, not the bystander's
-        assert _tree_cpu_s(bystander.pid) < 0.8
+        assert tree_cpu_s(bystander.pid) < 0.8
         mine = os.times()
-        assert _tree_cpu_s(os.getpid()) >= mine.user + mine.system + tree - 0.05
+        assert tree_cpu_s(os.getpid()) >= mine.user + mine.system + tree - 0.05
     finally:
         os.killpg(root.pid, signal.SIGKILL)
         bystander.kill()
@@ -42,9 +42,9 @@ def test_a_tree_counts_its_descendants_only(tmp_path) -> None:
 
 
 def test_the_box_times_advance() -> None:
-    idle0, total0 = _box_times()
+    idle0, total0 = box_times()
     t = time.process_time()
     while time.process_time() - t < 0.2:
         pass
-    idle1, total1 = _box_times()
+    idle1, total1 = box_times()
     assert 0 <= idle1 - idle0 <= total1 - total0 and total1 > total0
